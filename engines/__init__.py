@@ -1,0 +1,1 @@
+"""Engine adapters behind one Protocol, with a registry keyed by engine name."""

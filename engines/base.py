@@ -1,0 +1,117 @@
+"""The engine Protocol and the registry of adapters.
+
+An adapter turns a reference :class:`~reduction.model.MultibodyModel` into an
+engine's own model and hands back states in the reference's conventions
+(DESIGN.md): joint coordinates and velocities in the reference's charts,
+link-frame world poses and COM world positions.  It does no mechanics of
+its own beyond converting conventions.  Importing this module never imports
+an engine: each adapter module is imported on first request, so a missing
+engine makes only its own adapter unavailable, with the reason.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from reduction.model import MultibodyModel
+
+
+class EngineUnavailable(RuntimeError):
+    """The engine cannot be used on this machine (not installed, failed to import)."""
+
+
+class Unsupported(ValueError):
+    """The model uses something the engine cannot represent; ``str(e)`` is the reason."""
+
+
+@dataclass(frozen=True)
+class Integrator:
+    """An integrator an engine offers: its name, nominal order, fixed or error-controlled step."""
+
+    name: str
+    order: int
+    fixed_step: bool = True
+    default_dt: float = 1e-3
+    note: str = ""
+
+
+@dataclass
+class JointSupport:
+    """How an engine represents a joint type: ``native``, ``composed`` or ``unsupported`` (with the reason)."""
+
+    mode: str
+    detail: str = ""
+
+
+@runtime_checkable
+class Simulation(Protocol):
+    """One engine instance of one model, stepping with one integrator and step."""
+
+    def set_state(self, q: np.ndarray, v: np.ndarray) -> None: ...
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]: ...
+    def link_poses(self) -> np.ndarray: ...          # (N, 4, 4) world poses of the link frames
+    def com_positions(self) -> np.ndarray: ...       # (N, 3) world COM positions
+    def step(self, tau: np.ndarray | None = None) -> None: ...   # tau: generalised forces, reference coords
+    def mass_matrix(self) -> np.ndarray: ...         # engine's own, mapped to reference coordinates
+    def accelerations(self, tau: np.ndarray | None = None) -> np.ndarray: ...  # reference-coordinate qddot
+    def energy(self) -> float | None: ...            # engine-native, None where the engine has no API
+    def momentum(self) -> np.ndarray | None: ...     # engine-native spatial momentum about the world origin
+    def close(self) -> None: ...
+
+
+@runtime_checkable
+class EngineAdapter(Protocol):
+    name: str
+
+    def version(self) -> str: ...
+    def integrators(self) -> dict[str, Integrator]: ...
+    def default_configs(self) -> list[tuple[str, float]]: ...
+    def joint_support(self) -> dict[str, JointSupport]: ...
+    def build(self, model: MultibodyModel, integrator: str, dt: float) -> Simulation: ...
+
+
+#: engine name -> module that defines ``ADAPTER`` (imported on first use).
+ENGINE_MODULES: dict[str, str] = {
+    "drake": "engines.drake",
+    "pybullet": "engines.pybullet",
+    "mujoco": "engines.mujoco",
+    "dart": "engines.dart",
+}
+
+_cache: dict[str, EngineAdapter | EngineUnavailable] = {}
+
+
+def register_engine(name: str, module: str) -> None:
+    ENGINE_MODULES[name.lower()] = module
+    _cache.pop(name.lower(), None)
+
+
+def get_engine(name: str) -> EngineAdapter:
+    """The adapter for ``name`` (any case); raises EngineUnavailable with the reason, or ValueError."""
+    key = name.lower()
+    if key not in ENGINE_MODULES:
+        raise ValueError(f"unknown engine {name!r}; known engines: {', '.join(sorted(ENGINE_MODULES))}")
+    if key not in _cache:
+        try:
+            _cache[key] = importlib.import_module(ENGINE_MODULES[key]).ADAPTER
+        except Exception as e:  # an engine that fails to import is unavailable, not fatal
+            _cache[key] = EngineUnavailable(f"{name}: {type(e).__name__}: {e}")
+    got = _cache[key]
+    if isinstance(got, EngineUnavailable):
+        raise got
+    return got
+
+
+def available_engines() -> dict[str, str | None]:
+    """Every registered engine -> None if usable, else the reason it is not."""
+    out = {}
+    for name in ENGINE_MODULES:
+        try:
+            get_engine(name)
+            out[name] = None
+        except EngineUnavailable as e:
+            out[name] = str(e)
+    return out

@@ -1,0 +1,1 @@
+"""Runs, metrics, tolerance budgets, the command line and parallel execution."""
