@@ -19,9 +19,9 @@ from __future__ import annotations
 import numpy as np
 
 #: Angle (rad) below which every closed form is replaced by its Taylor series.
-#: Above it, the worst-conditioned coefficient used here ((phi - sin phi -
-#: phi^3/6) / phi^5) still has relative error < 1e-10 and enters multiplied by
-#: phi^4, so every result is accurate to float64 round-off on both sides.
+#: Above it, the worst-conditioned coefficient used here ((2 phi - 3 sin phi +
+#: phi cos phi) / (2 phi^5)) still has relative error < 1e-10 and enters
+#: multiplied by phi^4, so every result is accurate to float64 round-off on both sides.
 SMALL_ANGLE = 0.1
 
 
@@ -211,14 +211,14 @@ def _barfoot_Q(xi: np.ndarray) -> np.ndarray:
                   (ts - np.sin(ts)) / ts**3)
     c2 = np.where(small, 1 / 24 - t2 / 720 + t2**2 / 40320 - t2**3 / 3628800 + t2**4 / 479001600,
                   (ts**2 / 2 + np.cos(ts) - 1) / ts**4)
-    c3 = np.where(small, -1 / 120 + t2 / 5040 - t2**2 / 362880 + t2**3 / 39916800 - t2**4 / 6227020800,
-                  (ts - np.sin(ts) - ts**3 / 6) / ts**5)
+    c3 = np.where(small, 1 / 120 - t2 / 2520 + t2**2 / 120960 - t2**3 / 9979200,
+                  (2 * ts - 3 * np.sin(ts) + ts * np.cos(ts)) / (2 * ts**5))
     P, F = hat3(rho), hat3(phi)
     FP, PF = F @ P, P @ F
     FPF = FP @ F
     return (0.5 * P + c1[..., None, None] * (FP + PF + FPF)
             + c2[..., None, None] * (F @ FP + PF @ F - 3 * FPF)
-            + 0.5 * (c2 - 3 * c3)[..., None, None] * (FPF @ F + F @ FPF))
+            + c3[..., None, None] * (FPF @ F + F @ FPF))
 
 
 def se3_exp(xi: np.ndarray) -> np.ndarray:
