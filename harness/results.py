@@ -1,0 +1,58 @@
+"""Result folders: summary.json, trajectories.parquet, timeseries.parquet, written atomically."""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+
+def _atomic_write(path: Path, write) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return None if not np.isfinite(x) else float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def write_json(path: Path, obj) -> None:
+    _atomic_write(Path(path), lambda tmp: Path(tmp).write_text(json.dumps(_jsonable(obj), indent=2)))
+
+
+def write_parquet(path: Path, df: pd.DataFrame) -> None:
+    _atomic_write(Path(path), lambda tmp: df.to_parquet(tmp, index=False))
+
+
+def trajectory_frame(run_id: str, t: np.ndarray, bodies: list[str], com: np.ndarray, quat: np.ndarray) -> pd.DataFrame:
+    """Long format: run, t, body, com_x, com_y, com_z, qw, qx, qy, qz (qw >= 0)."""
+    S, N = com.shape[:2]
+    q = np.where(quat[..., :1] < 0, -quat, quat)
+    return pd.DataFrame({
+        "run": run_id, "t": np.repeat(t, N), "body": np.tile(bodies, S),
+        "com_x": com[..., 0].ravel(), "com_y": com[..., 1].ravel(), "com_z": com[..., 2].ravel(),
+        "qw": q[..., 0].ravel(), "qx": q[..., 1].ravel(), "qy": q[..., 2].ravel(), "qz": q[..., 3].ravel(),
+    })
