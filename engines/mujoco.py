@@ -1,0 +1,533 @@
+"""MuJoCo adapter: a reference model as an ``MjSpec``, states in the reference's charts.
+
+Engine model.  Body B_i is a MuJoCo body whose frame is J_i's joint frame
+(engines/convert.py); its inertial frame is the COM frame turned to the
+principal axes of ``J_i`` (numpy's ``eigh``, so MuJoCo receives a diagonal
+inertia and does no diagonalisation of its own).  No geoms, no contacts;
+gravity is the model's; damping, armature, frictionloss and springs are 0 and
+no joint is limited; inertia is never taken from geoms, ``balanceinertia`` is
+off (a body MuJoCo rejects, e.g. for A + B < C, is ``Unsupported`` with
+MuJoCo's message).
+
+Joints.  MuJoCo applies the joints of one body in their order, each about the
+body frame as already moved by the previous ones (``mj_kinematics``): the body
+pose is ``X_0 E_1(q_1) E_2(q_2) ...``.  A reference chart ``y(theta) =
+exp(theta_1 xi_1) ... exp(theta_d xi_d)`` is therefore reproduced exactly by
+one MuJoCo joint per exponential, in chart order, all in one body: a twist
+``(v, 0)`` is a slide along ``v``, a twist ``(p x a, a)`` a hinge about ``a``
+through ``p``, and a whole Euler-angle SO(3) factor one ball joint (its
+quaternion is the Euler product; the engine itself has no chart singularity).
+A twist with ``v . w != 0`` (a screw) has no MuJoCo joint: helical joints are
+``Unsupported`` (an equality constraint between a hinge and a slide is not
+the reduced dynamics of a joint).  A free joint on a root body is MuJoCo's
+free joint; elsewhere (MuJoCo allows free joints only under the world) it is
+three slides and a ball.
+
+Velocities.  MuJoCo's ``qvel`` is ``u = B(theta) thetadot`` with ``B``
+block-diagonal: the scale of each hinge/slide twist, the left-trivialised
+tangent ``T_f`` of each Euler factor (a ball's ``qvel`` is its angular velocity
+in the child frame), and for the native free joint ``u = (R_0 (xdot, ydot,
+zdot), T_f thetadot_angles)`` (linear velocity of the body origin in world,
+angular velocity in the body frame).  ``Bdot thetadot`` follows from the
+Maurer-Cartan structure of the charts (reduction/joints.py), exactly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import mujoco
+
+from reduction import lie
+from reduction.joints import JOINT_TYPES, JointType, Subgroup, euler_angles, joint_type
+from reduction.model import MultibodyModel
+
+from . import convert
+from .base import Integrator, JointSupport, Unsupported
+
+#: Relative size below which a twist component counts as zero when classifying
+#: a chart's exponentials (slide / hinge / screw); basis twists are O(1).
+_AXIS_TOL = 1e-12
+
+_INTEGRATORS = {
+    "euler": (mujoco.mjtIntegrator.mjINT_EULER,
+              Integrator("euler", 1, True, 1e-3, "semi-implicit Euler (MuJoCo's default); no joint damping, "
+                                                 "so no implicit damping term")),
+    "rk4": (mujoco.mjtIntegrator.mjINT_RK4,
+            Integrator("rk4", 4, True, 1e-3, "classical RK4; since 4.0.0 fourth order for ball/free "
+                                             "orientations too (RKMK correction)")),
+    "implicit": (mujoco.mjtIntegrator.mjINT_IMPLICIT,
+                 Integrator("implicit", 1, True, 1e-3, "implicit in velocity, all force derivatives incl. RNE")),
+    "implicitfast": (mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+                     Integrator("implicitfast", 1, True, 1e-3, "implicit in velocity without RNE derivatives "
+                                                               "(gyroscopic terms kept for standalone free bodies)")),
+    "discrete": (mujoco.mjtIntegrator.mjINT_DISCRETE,
+                 Integrator("discrete", 1, True, 1e-3, "new in 4.0: constraint solve and implicit update in one "
+                                                       "metric; qacc is the step map (v+ - v)/h")),
+}
+
+
+_WARNING_NAMES = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_INERTIA")
+_WARNINGS = np.array([int(getattr(mujoco.mjtWarning, n)) for n in _WARNING_NAMES])
+
+# --------------------------------------------------------------------------- chart helpers
+
+def _axis_rotation(a: np.ndarray, t: float) -> np.ndarray:
+    """Rodrigues' rotation about the unit axis ``a`` by ``t`` (scalar arithmetic, no batching)."""
+    c, s = np.cos(t), np.sin(t)
+    x, y, z = a
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return c * np.eye(3) + s * K + (1.0 - c) * np.outer(a, a)
+
+
+class _Euler:
+    """An Euler-angle SO(3) factor ``R = R_{a1}(t1) R_{a2}(t2) R_{a3}(t3)`` (axes in the moving frame).
+
+    The same chart as reduction/joints.py evaluates, in scalar closed forms (the
+    batched kernels there cost tens of microseconds per call, too much per step).
+    """
+
+    def __init__(self, f: Subgroup):
+        self.axes = np.array(f.basis[:, 3:], float)
+        name = f.name
+        self.order = name[name.index("[") + 1:-1] if "[" in name else None
+        if self.order is None or not np.allclose(self.axes, np.eye(3)[["XYZ".index(c) for c in self.order]]):
+            self.order = None   # not a canonical sequence: inverse by Newton from the guess only
+
+    def tangent(self, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``R`` and the body angular-velocity map ``T`` (3x3): ``omega = T thetadot``, column l = (R_{l+1}..R_3)^T a_l."""
+        R1, R2, R3 = (_axis_rotation(a, t) for a, t in zip(self.axes, th))
+        T = np.column_stack([(R2 @ R3).T @ self.axes[0], R3.T @ self.axes[1], self.axes[2]])
+        return R1 @ R2 @ R3, T
+
+    @staticmethod
+    def rate(T: np.ndarray, thd: np.ndarray) -> np.ndarray:
+        """``Tdot thetadot = sum_{l<m} (T_l x T_m) thd_l thd_m`` (Maurer-Cartan, reduction/joints.py)."""
+        return (np.cross(T[:, 0], T[:, 1]) * thd[0] * thd[1] + np.cross(T[:, 0], T[:, 2]) * thd[0] * thd[2]
+                + np.cross(T[:, 1], T[:, 2]) * thd[1] * thd[2])
+
+    def inverse(self, R: np.ndarray, guess: np.ndarray) -> np.ndarray:
+        """Angles of ``R`` on the branch nearest ``guess`` (closed form, 2 pi unwrapping, Newton polish)."""
+        guess = np.asarray(guess, float)
+        if self.order is not None:
+            a, b, c = euler_angles(R, self.order)
+            best = None
+            for cand in (np.array([a, b, c]), np.array([a + np.pi, np.pi - b, c + np.pi])):
+                cand = cand + 2 * np.pi * np.round((guess - cand) / (2 * np.pi))
+                if best is None or np.abs(cand - guess).max() < np.abs(best - guess).max():
+                    best = cand
+            th = best
+        else:
+            th = guess.copy()
+        for _ in range(20):
+            Rt, T = self.tangent(th)
+            E = Rt.T @ R
+            s = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+            ns = np.linalg.norm(s)
+            ang = np.arctan2(ns, 0.5 * (np.trace(E) - 1.0))
+            r = s * (ang / ns) if ns > 1e-300 else s
+            if np.linalg.norm(r) < 1e-15:
+                break
+            th = th + np.linalg.solve(T, r)
+        return th
+
+
+def _is_euler_factor(f: Subgroup) -> bool:
+    return f.singular_coordinate is not None and f.dim == 3 and np.allclose(f.basis[:, :3], 0.0)
+
+
+@dataclass
+class _Element:
+    """One MuJoCo joint: ``kind`` in hinge/slide/ball/free, the reference coordinates it carries."""
+
+    kind: str
+    coord: int                  # first reference coordinate (global index)
+    ncoord: int
+    axis: np.ndarray | None = None
+    pos: np.ndarray | None = None
+    scale: float = 1.0          # qpos = scale * theta for hinge/slide
+    factor: Subgroup | None = None
+    euler: _Euler | None = None
+    name: str = ""
+    qadr: int = -1
+    dadr: int = -1
+
+    def twist(self) -> np.ndarray:
+        """Unit-rate body twist of a hinge/slide in the body frame, linear first."""
+        if self.kind == "slide":
+            return np.concatenate([self.axis, np.zeros(3)])
+        return np.concatenate([np.cross(self.pos, self.axis), self.axis])
+
+
+def decompose(jt: JointType, *, root: bool, first_coord: int = 0) -> list[_Element]:
+    """MuJoCo joints reproducing ``jt``'s chart exactly, in order; raises ``Unsupported`` if none does."""
+    fs = jt.factors
+    if (root and len(fs) == 2 and fs[0].dim == 3 and np.allclose(fs[0].basis, np.eye(6)[:3])
+            and _is_euler_factor(fs[1])):
+        return [_Element("free", first_coord, 6, factor=fs[1], euler=_Euler(fs[1]))]
+    out: list[_Element] = []
+    c = first_coord
+    for f in jt.factors:
+        if _is_euler_factor(f):
+            out.append(_Element("ball", c, 3, factor=f, euler=_Euler(f)))
+            c += 3
+            continue
+        for xi in f.basis:
+            v, w = xi[:3], xi[3:]
+            nw, nv = np.linalg.norm(w), np.linalg.norm(v)
+            if nw < _AXIS_TOL:
+                out.append(_Element("slide", c, 1, axis=v / nv, pos=np.zeros(3), scale=nv))
+            elif abs(v @ w) < _AXIS_TOL * max(1.0, nv) * nw:
+                a = w / nw
+                out.append(_Element("hinge", c, 1, axis=a, pos=np.cross(a, v / nw), scale=nw))
+            else:
+                raise Unsupported(f"{jt.name} joint: its chart has a screw motion (twist {xi.tolist()}, "
+                                  f"pitch {v @ w / nw**2:.6g} m/rad); MuJoCo has no helical joint, and a "
+                                  "hinge-slide equality constraint is not the joint's reduced dynamics")
+            c += 1
+    return out
+
+
+def _support() -> dict[str, JointSupport]:
+    out = {}
+    for name in JOINT_TYPES:
+        jt = joint_type(name)
+        try:
+            els = decompose(jt, root=True)
+        except Unsupported as e:
+            out[name] = JointSupport("unsupported", str(e))
+            continue
+        if not els:
+            out[name] = JointSupport("native", "a body without joints (welded to its parent)")
+        elif len(els) == 1 and els[0].kind == "free":
+            out[name] = JointSupport("native", "free joint on a root body; elsewhere composed in one body as "
+                                               "3 slides then a ball (MuJoCo allows free joints only under the world)")
+        elif len(els) == 1:
+            out[name] = JointSupport("native", els[0].kind)
+        else:
+            out[name] = JointSupport("composed", "one body with joints " + " then ".join(e.kind for e in els)
+                                     + " (successive transforms about the moving body frame = the chart's "
+                                       "product of exponentials, exactly)")
+    return out
+
+
+# --------------------------------------------------------------------------- simulation
+
+class MujocoSimulation:
+    """One ``MjModel``/``MjData`` pair of a reference model; every quantity in reference coordinates."""
+
+    def __init__(self, model: MultibodyModel, integrator: str, dt: float):
+        self.model = model
+        self.integrator = integrator
+        self.dt = float(dt)
+        self._place = convert.placements(model)
+        self._elements: list[list[_Element]] = []
+        for i, j in enumerate(model.joints):
+            self._elements.append(decompose(j.type, root=j.parent < 0, first_coord=int(model.start[i])))
+        self.m = self._compile()
+        self.d = mujoco.MjData(self.m)
+        self._qpos, self._qvel, self._warning = self.d.qpos, self.d.qvel, self.d.warning   # views, cached
+        if self.m.nv != model.D:
+            raise RuntimeError(f"MuJoCo model has nv = {self.m.nv}, the reference D = {model.D}")
+        for els in self._elements:
+            for e in els:
+                jid = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, e.name)
+                e.qadr, e.dadr = int(self.m.jnt_qposadr[jid]), int(self.m.jnt_dofadr[jid])
+        self._bid = np.array([mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, b.name) for b in model.bodies])
+        self._link_in_body = np.stack([p.link_in_body for p in self._place])
+        self._q_last = np.zeros(model.D)
+        self._fresh = False
+        self.set_state(np.zeros(model.D), np.zeros(model.D))
+
+    # ---------------------------------------------------------------- build
+    def _compile(self) -> mujoco.MjModel:
+        model = self.model
+        spec = mujoco.MjSpec()
+        spec.modelname = model.name
+        c = spec.compiler
+        c.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+        c.balanceinertia = False
+        c.fusestatic = False
+        c.alignfree = False
+        c.boundmass = 0.0
+        c.boundinertia = 0.0
+        c.autolimits = False
+        o = spec.option
+        o.timestep = self.dt
+        o.gravity = model.gravity
+        o.integrator = _INTEGRATORS[self.integrator][0]
+        o.disableflags = int(mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_LIMIT
+                             | mujoco.mjtDisableBit.mjDSBL_AUTORESET | mujoco.mjtDisableBit.mjDSBL_FRICTIONLOSS
+                             | mujoco.mjtDisableBit.mjDSBL_SPRING | mujoco.mjtDisableBit.mjDSBL_DAMPER)
+        o.enableflags = int(mujoco.mjtEnableBit.mjENBL_ENERGY)
+        bodies = []
+        for i, (b, j) in enumerate(zip(model.bodies, model.joints)):
+            parent = spec.worldbody if j.parent < 0 else bodies[j.parent]
+            pl = self._place[i]
+            mb = parent.add_body(name=b.name)
+            mb.pos = pl.joint_in_parent[:3, 3]
+            mb.quat = lie.rotation_to_quaternion(pl.joint_in_parent[:3, :3])
+            ev, Q = np.linalg.eigh(np.asarray(b.inertia, float))
+            if np.linalg.det(Q) < 0:
+                Q[:, 0] *= -1.0
+            mb.explicitinertial = True
+            mb.mass = float(b.mass)
+            mb.ipos = pl.com_in_body[:3, 3]
+            mb.iquat = lie.rotation_to_quaternion(pl.com_in_body[:3, :3] @ Q)
+            mb.inertia = ev
+            for k, e in enumerate(self._elements[i]):
+                e.name = f"{j.name}#{k}"
+                if e.kind == "free":
+                    mj = mb.add_freejoint(name=e.name)
+                    mj.align = mujoco.mjtAlignFree.mjALIGNFREE_FALSE
+                else:
+                    mj = mb.add_joint(name=e.name)
+                    mj.type = {"hinge": mujoco.mjtJoint.mjJNT_HINGE, "slide": mujoco.mjtJoint.mjJNT_SLIDE,
+                               "ball": mujoco.mjtJoint.mjJNT_BALL}[e.kind]
+                    if e.kind != "ball":
+                        mj.axis = e.axis
+                        mj.pos = e.pos
+                    mj.ref = 0.0
+                mj.limited = mujoco.mjtLimited.mjLIMITED_FALSE
+                mj.damping = np.zeros(3)     # 4.0: damping is a polynomial (a, b, c)
+                mj.armature = 0.0
+                mj.frictionloss = 0.0
+                mj.stiffness = np.zeros(3)
+            bodies.append(mb)
+        try:
+            return spec.compile()
+        except Exception as err:  # MuJoCo's compiler rejects the model: say which body and why
+            raise Unsupported(f"MuJoCo rejects the model: {err}") from err
+
+    # ---------------------------------------------------------------- conventions
+    def _B(self, q: np.ndarray, v: np.ndarray | None = None):
+        """``B`` with ``qvel = B thetadot`` at ``q``, and (if ``v`` given) ``Bdot thetadot``."""
+        D = self.model.D
+        B = np.zeros((D, D))
+        Bdv = np.zeros(D)
+        for i, els in enumerate(self._elements):
+            r0 = self.model.joints[i].pose
+            for e in els:
+                c, a = e.coord, e.dadr
+                if e.kind in ("hinge", "slide"):
+                    B[a, c] = e.scale
+                    continue
+                off = 3 if e.kind == "free" else 0
+                if e.kind == "free":
+                    B[a:a + 3, c:c + 3] = r0[:3, :3]
+                _, T = e.euler.tangent(q[c + off:c + off + 3])
+                B[a + off:a + off + 3, c + off:c + off + 3] = T
+                if v is not None:
+                    Bdv[a + off:a + off + 3] = e.euler.rate(T, v[c + off:c + off + 3])
+        return B, Bdv
+
+    def _engine_joint(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Joint i's displacement ``y_i`` and twist ``w_i`` from MuJoCo's qpos/qvel (MuJoCo's composition)."""
+        qpos, qvel = self.d.qpos, self.d.qvel
+        els = self._elements[i]
+        if len(els) == 1 and els[0].kind == "free":
+            e = els[0]
+            X = lie.se3(lie.quaternion_to_rotation(qpos[e.qadr + 3:e.qadr + 7]), qpos[e.qadr:e.qadr + 3])
+            y = lie.se3_inv(self.model.joints[i].pose) @ X
+            u = qvel[e.dadr:e.dadr + 6]
+            return y, np.concatenate([X[:3, :3].T @ u[:3], u[3:]])
+        Es, xis, us = [], [], []
+        for e in els:
+            if e.kind == "ball":
+                Es.append(lie.se3(lie.quaternion_to_rotation(qpos[e.qadr:e.qadr + 4])))
+                xis.append(np.eye(6)[:, 3:])
+                us.append(qvel[e.dadr:e.dadr + 3])
+            else:
+                xi = e.twist()
+                Es.append(lie.se3_exp(qpos[e.qadr] * xi))
+                xis.append(xi[:, None])
+                us.append(qvel[e.dadr:e.dadr + 1])
+        y = np.eye(4)
+        w = np.zeros(6)
+        for E, xi, u in zip(Es[::-1], xis[::-1], us[::-1]):   # suffix products from the last joint back
+            w += lie.Ad_inv(y) @ (xi @ u)
+            y = E @ y
+        return y, w
+
+    def _forward(self) -> None:
+        if not self._fresh:
+            mujoco.mj_forward(self.m, self.d)
+            self._check("mj_forward")
+            self._fresh = True
+
+    def _check(self, where: str) -> None:
+        d = self.d
+        if not np.isfinite(self._qvel).all() or not np.isfinite(self._qpos).all():
+            raise FloatingPointError(f"MuJoCo: non-finite state after {where} at t = {d.time:.6g}")
+        number = self._warning.number
+        if number[_WARNINGS].any():
+            bad = [n for n, k in zip(_WARNING_NAMES, _WARNINGS) if number[k]]
+            raise FloatingPointError(f"MuJoCo raised {', '.join(bad)} during {where} at t = {d.time:.6g}")
+
+    def _q_fast(self) -> np.ndarray:
+        """Reference coordinates read off qpos element by element (for ``B`` inside a step).
+
+        Hinge and slide values are the chart's coordinates times their scale; Euler angles
+        come from the ball's quaternion by Newton from the last known angles.
+        """
+        q = self._q_last.copy()
+        qpos = self.d.qpos
+        for i, els in enumerate(self._elements):
+            r0 = self.model.joints[i].pose
+            for e in els:
+                c = e.coord
+                if e.kind in ("hinge", "slide"):
+                    q[c] = qpos[e.qadr] / e.scale
+                    continue
+                a = e.qadr + (3 if e.kind == "free" else 0)
+                R = lie.quaternion_to_rotation(qpos[a:a + 4])
+                if e.kind == "free":
+                    q[c:c + 3] = r0[:3, :3].T @ (qpos[e.qadr:e.qadr + 3] - r0[:3, 3])
+                    R = r0[:3, :3].T @ R
+                    c += 3
+                q[c:c + 3] = e.euler.inverse(R, q[c:c + 3])
+        self._q_last = q
+        return q
+
+    # ---------------------------------------------------------------- Protocol
+    def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
+        q = np.asarray(q, float).copy()
+        v = np.asarray(v, float)
+        self.model.check_chart(q)
+        d = self.d
+        for i, els in enumerate(self._elements):
+            r0 = self.model.joints[i].pose
+            for e in els:
+                c = e.coord
+                if e.kind in ("hinge", "slide"):
+                    d.qpos[e.qadr] = e.scale * q[c]
+                elif e.kind == "ball":
+                    R = e.euler.tangent(q[c:c + 3])[0]
+                    d.qpos[e.qadr:e.qadr + 4] = lie.rotation_to_quaternion(R)
+                else:
+                    R = e.euler.tangent(q[c + 3:c + 6])[0]
+                    d.qpos[e.qadr:e.qadr + 3] = r0[:3, 3] + r0[:3, :3] @ q[c:c + 3]
+                    d.qpos[e.qadr + 3:e.qadr + 7] = lie.rotation_to_quaternion(r0[:3, :3] @ R)
+        B, _ = self._B(q)
+        d.qvel[:] = B @ v
+        d.qfrc_applied[:] = 0.0
+        d.qacc_warmstart[:] = 0.0
+        self._q_last = q
+        self._fresh = False
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        ys, ws = zip(*(self._engine_joint(i) for i in range(self.model.N))) if self.model.N else ((), ())
+        q, v = convert.coordinates_from_joint_poses(self.model, list(ys), list(ws), guess=self._q_last)
+        self._q_last = q
+        return q, v
+
+    def link_poses(self) -> np.ndarray:
+        self._forward()
+        d = self.d
+        X = np.zeros((self.model.N, 4, 4))
+        X[:, :3, :3] = d.xmat[self._bid].reshape(-1, 3, 3)
+        X[:, :3, 3] = d.xpos[self._bid]
+        X[:, 3, 3] = 1.0
+        return X @ self._link_in_body
+
+    def com_positions(self) -> np.ndarray:
+        self._forward()
+        return self.d.xipos[self._bid].copy()
+
+    def _tau_engine(self, q: np.ndarray, tau) -> np.ndarray:
+        """``tau_engine`` with ``tau_ref = B^T tau_engine`` (power is coordinate-free)."""
+        if tau is None:
+            return np.zeros(self.model.D)
+        B, _ = self._B(q)
+        return np.linalg.solve(B.T, np.asarray(tau, float))
+
+    def step(self, tau: np.ndarray | None = None) -> None:
+        d = self.d
+        if tau is None:
+            d.qfrc_applied[:] = 0.0
+        else:
+            d.qfrc_applied[:] = self._tau_engine(self._q_fast(), tau)
+        try:
+            mujoco.mj_step(self.m, d)
+        except Exception as err:
+            raise RuntimeError(f"MuJoCo mj_step failed at t = {d.time:.6g}: {err}") from err
+        self._fresh = False
+        self._check("mj_step")
+
+    def mass_matrix(self) -> np.ndarray:
+        q = self._q_fast()
+        self._forward()
+        M = np.zeros((self.m.nv, self.m.nv))
+        mujoco.mj_fullM(self.m, self.d, M)
+        B, _ = self._B(q)
+        return B.T @ M @ B
+
+    def accelerations(self, tau: np.ndarray | None = None) -> np.ndarray:
+        """Reference ``thetaddot = B^-1 (qacc - Bdot thetadot)``, qacc from ``mj_forward``.
+
+        ``mj_forward`` runs with the Euler integrator selected so that ``qacc`` is the
+        continuous-time acceleration (under ``discrete`` it would be the step map).
+        """
+        q = self._q_fast()
+        B, _ = self._B(q)
+        v = np.linalg.solve(B, self._qvel)
+        B, Bdv = self._B(q, v)
+        d = self.d
+        saved_frc = d.qfrc_applied.copy()
+        saved_int = self.m.opt.integrator
+        try:
+            d.qfrc_applied[:] = self._tau_engine(q, tau)
+            self.m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+            mujoco.mj_forward(self.m, d)
+            self._check("mj_forward")
+            qacc = d.qacc.copy()
+        finally:
+            self.m.opt.integrator = saved_int
+            d.qfrc_applied[:] = saved_frc
+            self._fresh = False
+        return np.linalg.solve(B, qacc - Bdv)
+
+    def energy(self) -> float:
+        self._forward()
+        return float(self.d.energy[0] + self.d.energy[1])
+
+    def momentum(self) -> np.ndarray:
+        """``mj_subtreeVel`` of the world body: P = m x subtree COM velocity, L_O = L_com + c x P."""
+        self._forward()
+        mujoco.mj_subtreeVel(self.m, self.d)
+        d = self.d
+        P = self.m.body_subtreemass[0] * d.subtree_linvel[0]
+        L = d.subtree_angmom[0] + np.cross(d.subtree_com[0], P)
+        return np.concatenate([P, L])
+
+    def close(self) -> None:
+        self.d = None
+        self.m = None
+
+
+class MujocoAdapter:
+    name = "mujoco"
+
+    def version(self) -> str:
+        return mujoco.__version__
+
+    def integrators(self) -> dict[str, Integrator]:
+        return {k: v[1] for k, v in _INTEGRATORS.items()}
+
+    def default_configs(self) -> list[tuple[str, float]]:
+        return [("euler", 1e-3), ("implicitfast", 1e-3), ("rk4", 1e-3)]
+
+    def joint_support(self) -> dict[str, JointSupport]:
+        return _support()
+
+    def build(self, model: MultibodyModel, integrator: str, dt: float) -> MujocoSimulation:
+        key = integrator.lower()
+        if key not in _INTEGRATORS:
+            raise ValueError(f"unknown MuJoCo integrator {integrator!r}; known: {', '.join(_INTEGRATORS)}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"MuJoCo needs a positive fixed step, got dt = {dt}")
+        return MujocoSimulation(model, key, dt)
+
+
+ADAPTER = MujocoAdapter()
