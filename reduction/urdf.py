@@ -1,0 +1,367 @@
+"""URDF import: links, inertials and joints of a URDF file into a :class:`~reduction.model.MultibodyModel`.
+
+Parser.  The standard library's :mod:`xml.etree.ElementTree`.  Of the PyPI
+parsers, ``urdf-parser-py`` (0.0.4, 2021) is the ROS one, unmaintained off
+ROS and lenient (it fills missing elements with defaults and warns), and
+``yourdfpy`` (0.0.60) drags in ``trimesh[easy]`` and ``lxml`` for meshes we
+never read and also defaults a missing ``<mass>`` quietly.  What we read is
+five elements (``robot``, ``link/inertial``, ``joint`` with ``origin``,
+``axis``, ``parent``, ``child``), and every malformed or physically impossible
+input must be refused with a message that names the link or joint, so a
+strict reader of our own is shorter than the checks we would wrap around a
+lenient one.
+
+Mapping (URDF conventions: a joint's frame is ``origin`` in the parent link's
+frame, the child link's frame is the joint frame, ``axis`` is in the joint
+frame and defaults to (1, 0, 0); ``rpy`` is roll about X, pitch about Y, yaw
+about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
+
+* ``revolute`` and ``continuous`` become :func:`reduction.joints.revolute`,
+  ``prismatic`` :func:`reduction.joints.prismatic`, about / along the
+  normalised axis (a zero axis is refused); limits and ``<dynamics>``
+  (damping, friction) are read by nobody: the reference is conservative.
+  ``floating``, ``planar`` and ``<mimic>`` are refused for now.
+* ``fixed`` joints are merged: a link welded to its parent by a fixed joint
+  joins its parent's *cluster*, and each cluster is one body, named after
+  its head (the link its movable joint, or the free base, moves).  Merged
+  links disappear from the body list.  A body's mass is the cluster's
+  total; its COM frame is the URDF inertial frame of the cluster's one
+  massive link if there is exactly one (so an unmerged link keeps its
+  inertial frame exactly), otherwise a frame at the combined COM with the
+  axes of the head's link frame, holding the parallel-axis sum of the
+  members' inertias.  ``Body.link_pose`` is the head's link frame.
+* ``base='free'``: the root link (cluster) is mounted on a free joint named
+  ``root_joint`` (:func:`reduction.joints.free` with chart ``free_chart``)
+  whose joint frame is the root link frame at the world identity, so its
+  coordinates are the root link's position and Euler angles and its
+  velocity ``T^Y thetadot`` is the root link's body twist.
+  ``base='fixed'``: the root cluster is welded to the world and is part of
+  the ground; it is dropped and its children are mounted on the world by
+  their own joints (the reference needs one joint per body).
+* Coordinates: the free joint's first, then one per movable joint in URDF
+  document order (:class:`MultibodyModel` keeps that order whenever the file
+  lists parents before children, as URDF writers do; otherwise it is the
+  first topological order, see ``model.coordinate_names``).
+* Masses: a negative mass is refused anywhere; a link of mass 0 (or without
+  ``<inertial>``, which URDF reads as mass 0) is fine when a fixed joint
+  merges it into a massive cluster or when it belongs to the ground, but the
+  reference cannot represent a massless *moving* body, so a cluster of total
+  mass 0 is refused naming its head (PyBullet would read mass 0 as a static
+  body).  A mass-0 link with a non-zero inertia inside a moving cluster is
+  refused too (it is not a physical body); a ground link's inertia is
+  irrelevant and is not checked.  Every link of positive mass must have a
+  positive definite inertia obeying the triangle inequality.
+
+Gravity: ``gravity=None`` means none for a free base (a free-floating system,
+DESIGN.md) and (0, 0, -9.81) for a fixed base.
+
+Every refusal is a ``ValueError`` whose message starts with the source (file
+name or ``<string>``) and names the link or joint.
+"""
+from __future__ import annotations
+
+import math
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import joints as J
+from . import lie
+from .model import Body, Joint, MultibodyModel, validate_inertia
+
+#: URDF joint types this importer maps, and those it knows but refuses for now.
+MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
+REFUSED_TYPES = ("floating", "planar")
+URDF_TYPES = MOVABLE_TYPES + ("fixed",) + REFUSED_TYPES
+
+#: Name of the free joint that mounts the root link with ``base='free'``.
+FREE_JOINT_NAME = "root_joint"
+
+#: Gravity of a fixed-base model when none is given (m/s^2, world Z up).
+DEFAULT_FIXED_BASE_GRAVITY = (0.0, 0.0, -9.81)
+
+_XACRO_NS = "{http://www.ros.org/wiki/xacro}"
+
+
+@dataclass(frozen=True)
+class UrdfLink:
+    """A URDF link: its mass, the inertial frame in the link frame and the inertia in that frame."""
+
+    name: str
+    mass: float
+    inertial_origin: np.ndarray   # 4x4, the inertial (COM) frame in the link frame
+    inertia: np.ndarray           # 3x3, about the COM in the inertial frame
+    has_inertial: bool
+
+
+@dataclass(frozen=True)
+class UrdfJoint:
+    """A URDF joint: type, parent and child link names, origin in the parent link frame, unit axis."""
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    origin: np.ndarray            # 4x4, joint frame in the parent link frame
+    axis: np.ndarray              # unit 3-vector in the joint frame (movable joints)
+
+
+@dataclass(frozen=True)
+class UrdfRobot:
+    name: str
+    links: dict[str, UrdfLink]    # in document order
+    joints: list[UrdfJoint]       # in document order
+    source: str
+
+
+def rpy_to_rotation(rpy) -> np.ndarray:
+    """URDF ``rpy``: ``R_Z(yaw) R_Y(pitch) R_X(roll)`` (fixed-axis roll, pitch, yaw)."""
+    r, p, y = (float(a) for a in rpy)
+    return lie.axis_rotation("Z", y) @ lie.axis_rotation("Y", p) @ lie.axis_rotation("X", r)
+
+
+# --------------------------------------------------------------------------- parsing
+
+def _numbers(text: str | None, n: int, default, where: str, src: str) -> np.ndarray:
+    if text is None:
+        if default is None:
+            raise ValueError(f"{src}: {where} is missing")
+        return np.asarray(default, float)
+    try:
+        vals = [float(t) for t in text.split()]
+    except ValueError:
+        raise ValueError(f"{src}: {where} = {text!r} is not a list of numbers") from None
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"{src}: {where} = {text!r} needs {n} finite numbers")
+    return np.asarray(vals, float)
+
+
+def _origin(elem: ET.Element | None, where: str, src: str) -> np.ndarray:
+    """The pose of an ``<origin xyz rpy>`` element (identity where absent)."""
+    if elem is None:
+        return np.eye(4)
+    xyz = _numbers(elem.get("xyz"), 3, (0, 0, 0), f"{where} <origin xyz>", src)
+    rpy = _numbers(elem.get("rpy"), 3, (0, 0, 0), f"{where} <origin rpy>", src)
+    return lie.se3(rpy_to_rotation(rpy), xyz)
+
+
+def _read_link(el: ET.Element, src: str) -> UrdfLink:
+    name = el.get("name")
+    inertial = el.find("inertial")
+    if inertial is None:
+        return UrdfLink(name, 0.0, np.eye(4), np.zeros((3, 3)), False)
+    where = f"link {name!r}"
+    mass_el = inertial.find("mass")
+    if mass_el is None:
+        raise ValueError(f"{src}: {where}: <inertial> has no <mass>")
+    mass = float(_numbers(mass_el.get("value"), 1, None, f"{where} <mass value>", src)[0])
+    if mass < 0:
+        raise ValueError(f"{src}: {where} has negative mass {mass:g}")
+    inertia_el = inertial.find("inertia")
+    if inertia_el is None:
+        raise ValueError(f"{src}: {where}: <inertial> has no <inertia>")
+    c = {k: float(_numbers(inertia_el.get(k), 1, None, f"{where} <inertia {k}>", src)[0])
+         for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    I = np.array([[c["ixx"], c["ixy"], c["ixz"]],
+                  [c["ixy"], c["iyy"], c["iyz"]],
+                  [c["ixz"], c["iyz"], c["izz"]]])
+    return UrdfLink(name, mass, _origin(inertial.find("origin"), where + " <inertial>", src), I, True)
+
+
+def _read_joint(el: ET.Element, src: str) -> UrdfJoint:
+    name = el.get("name")
+    where = f"joint {name!r}"
+    jtype = el.get("type")
+    if jtype is None:
+        raise ValueError(f"{src}: {where} has no type")
+    if jtype not in URDF_TYPES:
+        raise ValueError(f"{src}: {where} has unknown type {jtype!r} (URDF types: {', '.join(URDF_TYPES)})")
+    if jtype in REFUSED_TYPES:
+        raise ValueError(f"{src}: {where}: type {jtype!r} is not supported yet "
+                         f"(supported: {', '.join(MOVABLE_TYPES)}, fixed)")
+    if el.find("mimic") is not None:
+        raise ValueError(f"{src}: {where}: <mimic> couples joints, which the reference does not support")
+    links = []
+    for tag in ("parent", "child"):
+        e = el.find(tag)
+        if e is None or not e.get("link"):
+            raise ValueError(f"{src}: {where} has no <{tag} link=...>")
+        links.append(e.get("link"))
+    axis_el = el.find("axis")
+    axis = _numbers(None if axis_el is None else axis_el.get("xyz"), 3, (1, 0, 0), f"{where} <axis xyz>", src)
+    n = float(np.linalg.norm(axis))
+    if jtype in MOVABLE_TYPES:
+        if n < 1e-12:
+            raise ValueError(f"{src}: {where} has a zero axis {axis.tolist()}")
+        axis = axis / n
+    return UrdfJoint(name, jtype, links[0], links[1], _origin(el.find("origin"), where, src), axis)
+
+
+def read_urdf(path_or_string) -> UrdfRobot:
+    """Parse a URDF file (path) or document (a string starting with ``<``) without interpreting it."""
+    if isinstance(path_or_string, (str, os.PathLike)) and not str(path_or_string).lstrip().startswith("<"):
+        path = Path(path_or_string)
+        src = path.name
+        try:
+            text = path.read_text()
+        except OSError as e:
+            raise ValueError(f"{src}: cannot read URDF: {e.strerror}") from None
+    else:
+        src, text = "<string>", str(path_or_string)
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as e:
+        raise ValueError(f"{src}: not well-formed XML ({e})") from None
+    if root.tag != "robot":
+        raise ValueError(f"{src}: the root element is <{root.tag}>, not <robot>")
+    if any(isinstance(e.tag, str) and e.tag.startswith(_XACRO_NS) for e in root.iter()):
+        raise ValueError(f"{src}: contains xacro macros; expand it with xacro first")
+    links: dict[str, UrdfLink] = {}
+    for el in root.findall("link"):
+        name = el.get("name")
+        if not name:
+            raise ValueError(f"{src}: a <link> has no name")
+        if name in links:
+            raise ValueError(f"{src}: link {name!r} is defined twice")
+        links[name] = _read_link(el, src)
+    joints: list[UrdfJoint] = []
+    for el in root.findall("joint"):
+        if not el.get("name"):
+            raise ValueError(f"{src}: a <joint> has no name")
+        j = _read_joint(el, src)
+        if any(k.name == j.name for k in joints):
+            raise ValueError(f"{src}: joint {j.name!r} is defined twice")
+        joints.append(j)
+    if not links:
+        raise ValueError(f"{src}: no <link> elements")
+    return UrdfRobot(root.get("name") or "robot", links, joints, src)
+
+
+# --------------------------------------------------------------------------- topology
+
+def _tree(robot: UrdfRobot) -> tuple[str, list[UrdfJoint]]:
+    """The root link and the joints in depth-first order from it; refuses anything but one tree."""
+    src = robot.source
+    parent_joint: dict[str, UrdfJoint] = {}
+    for j in robot.joints:
+        for role, link in (("parent", j.parent), ("child", j.child)):
+            if link not in robot.links:
+                raise ValueError(f"{src}: joint {j.name!r}: {role} link {link!r} is not defined")
+        if j.parent == j.child:
+            raise ValueError(f"{src}: joint {j.name!r} connects link {j.child!r} to itself (a cycle)")
+        if j.child in parent_joint:
+            raise ValueError(f"{src}: link {j.child!r} has two parents (joints {parent_joint[j.child].name!r} "
+                             f"and {j.name!r}): URDF describes a tree")
+        parent_joint[j.child] = j
+    roots = [n for n in robot.links if n not in parent_joint]
+    if not roots:
+        raise ValueError(f"{src}: every link has a parent, so the joints form a cycle")
+    if len(roots) > 1:
+        raise ValueError(f"{src}: several root links {roots}: the links are not connected into one tree")
+    children: dict[str, list[UrdfJoint]] = {n: [] for n in robot.links}
+    for j in robot.joints:
+        children[j.parent].append(j)
+    order, stack, seen = [], [roots[0]], {roots[0]}
+    while stack:
+        link = stack.pop()
+        for j in reversed(children[link]):
+            order.append(j)
+            seen.add(j.child)
+            stack.append(j.child)
+    unreached = [n for n in robot.links if n not in seen]
+    if unreached:
+        raise ValueError(f"{src}: links {unreached} are not reachable from the root link {roots[0]!r}: "
+                         f"their joints form a cycle")
+    return roots[0], order
+
+
+# --------------------------------------------------------------------------- bodies
+
+def _cluster_body(robot: UrdfRobot, head: str, members: list[str], world: dict[str, np.ndarray]) -> Body:
+    """One body from a cluster of links welded together (``members[0] == head``)."""
+    src = robot.source
+    merged = f" (with the links merged into it by fixed joints: {members[1:]})" if len(members) > 1 else ""
+    massive = [robot.links[name] for name in members if robot.links[name].mass > 0]
+    if not massive:
+        raise ValueError(f"{src}: link {head!r} has zero mass{merged}: the reference cannot represent a "
+                         f"massless moving body (PyBullet reads mass 0 as static); give it a mass or weld "
+                         f"it to a massive link with a fixed joint")
+    for name in members:
+        ln = robot.links[name]
+        if ln.mass > 0:
+            try:
+                validate_inertia(name, ln.mass, ln.inertia)
+            except ValueError as e:
+                raise ValueError(f"{src}: link {name!r}: {str(e).split(': ', 1)[-1]}") from None
+        elif np.any(ln.inertia != 0):
+            raise ValueError(f"{src}: link {name!r} has mass 0 but a non-zero inertia: not a physical body")
+    if len(massive) == 1:
+        ln = massive[0]
+        return Body(head, ln.mass, ln.inertia.copy(), world[ln.name] @ ln.inertial_origin, world[head])
+    R0 = world[head][:3, :3]
+    m = sum(ln.mass for ln in massive)
+    frames = [world[ln.name] @ ln.inertial_origin for ln in massive]
+    c = sum(ln.mass * F[:3, 3] for ln, F in zip(massive, frames)) / m
+    Jc = np.zeros((3, 3))
+    for ln, F in zip(massive, frames):
+        Rk = R0.T @ F[:3, :3]                      # member's inertial axes in the new COM frame
+        d = R0.T @ (F[:3, 3] - c)
+        Jc += Rk @ ln.inertia @ Rk.T + ln.mass * (d @ d * np.eye(3) - np.outer(d, d))
+    Jc = 0.5 * (Jc + Jc.T)
+    try:
+        validate_inertia(head, m, Jc)
+    except ValueError as e:
+        raise ValueError(f"{src}: link {head!r}{merged}: {str(e).split(': ', 1)[-1]}") from None
+    return Body(head, m, Jc, lie.se3(R0, c), world[head])
+
+
+def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str = "YXZ") -> MultibodyModel:
+    """A :class:`MultibodyModel` of a URDF (file path or XML string); see the module docstring.
+
+    ``base`` is ``'free'`` (the root link on a free joint, chart ``free_chart``)
+    or ``'fixed'`` (the root link welded to the world).  Raises ``ValueError``
+    naming the problem for any input the reference cannot use.
+    """
+    if base not in ("free", "fixed"):
+        raise ValueError(f"base must be 'free' or 'fixed', got {base!r}")
+    robot = read_urdf(path_or_string)
+    src = robot.source
+    root, order = _tree(robot)
+    world = {root: np.eye(4)}                      # link frames at q = 0, root link at the world identity
+    head_of = {root: root}                         # cluster head of every link
+    for j in order:
+        world[j.child] = world[j.parent] @ j.origin
+        head_of[j.child] = head_of[j.parent] if j.type == "fixed" else j.child
+    members: dict[str, list[str]] = {}
+    for name in [root] + [j.child for j in order]:
+        members.setdefault(head_of[name], []).append(name)
+
+    bodies: list[Body] = []
+    joints: list[Joint] = []
+    index: dict[str, int] = {}
+    if base == "free":
+        index[root] = 0
+        bodies.append(_cluster_body(robot, root, members[root], world))
+        names = {j.name for j in robot.joints}
+        free_name = FREE_JOINT_NAME
+        while free_name in names:
+            free_name += "_"
+        joints.append(Joint(free_name, J.free(free_chart), -1, 0, np.eye(4)))
+    movable = [j for j in robot.joints if j.type in MOVABLE_TYPES]   # document order
+    if not movable and base == "fixed":
+        raise ValueError(f"{src}: nothing moves: the root link {root!r} is welded to the world and "
+                         f"every joint is fixed")
+    for j in movable:
+        index[j.child] = len(bodies)
+        bodies.append(_cluster_body(robot, j.child, members[j.child], world))
+    for j in movable:
+        parent_head = head_of[j.parent]
+        parent = -1 if (base == "fixed" and parent_head == root) else index[parent_head]
+        jt = J.prismatic(j.axis) if j.type == "prismatic" else J.revolute(j.axis)
+        joints.append(Joint(j.name, jt, parent, index[j.child], world[j.child]))
+    if gravity is None:
+        gravity = (0.0, 0.0, 0.0) if base == "free" else DEFAULT_FIXED_BASE_GRAVITY
+    return MultibodyModel(bodies, joints, gravity=gravity, name=robot.name)

@@ -1,0 +1,278 @@
+"""URDF import: what ``load_urdf`` builds, and every input it must refuse with a message naming the problem."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reduction import lie
+from reduction.model import body_twists, com_body_twists, kinematics
+from reduction.urdf import load_urdf, rpy_to_rotation
+
+DATA = Path(__file__).parent / "data"
+#: Quantities computed by the same few float64 operations on both sides: round-off only.
+EXACT = 1e-13
+
+
+def _link(name, mass=1.0, inertia="0.1 0 0 0.1 0 0.1", xyz="0 0 0", rpy="0 0 0"):
+    ixx, ixy, ixz, iyy, iyz, izz = inertia.split()
+    return (f'<link name="{name}"><inertial><origin xyz="{xyz}" rpy="{rpy}"/><mass value="{mass}"/>'
+            f'<inertia ixx="{ixx}" ixy="{ixy}" ixz="{ixz}" iyy="{iyy}" iyz="{iyz}" izz="{izz}"/>'
+            f'</inertial></link>')
+
+
+def _joint(name, parent, child, jtype="revolute", xyz="0 0 0", rpy="0 0 0", axis="0 0 1"):
+    ax = "" if axis is None else f'<axis xyz="{axis}"/>'
+    return (f'<joint name="{name}" type="{jtype}"><parent link="{parent}"/><child link="{child}"/>'
+            f'<origin xyz="{xyz}" rpy="{rpy}"/>{ax}</joint>')
+
+
+def _robot(*parts, name="r"):
+    return f'<?xml version="1.0"?><robot name="{name}">{"".join(parts)}</robot>'
+
+
+def _kuka(name):
+    pybullet_data = pytest.importorskip("pybullet_data")
+    path = Path(pybullet_data.getDataPath()) / "kuka_iiwa" / name
+    if not path.exists():
+        pytest.skip(f"{path} is not shipped by this pybullet_data")
+    return path
+
+
+ARM = _robot(_link("base"), _joint("j1", "base", "arm"), _link("arm"))
+
+REFUSED = {
+    "unparseable XML": (ARM[:-12], ["not well-formed XML"]),
+    "not a robot": ("<model/>", ["not <robot>"]),
+    "zero-mass moving link": (_robot(_link("base"), _joint("j1", "base", "arm"), _link("arm", mass=0)),
+                              ["'arm'", "zero mass"]),
+    "negative mass": (_robot(_link("base"), _joint("j1", "base", "arm"), _link("arm", mass=-1)),
+                      ["'arm'", "negative mass"]),
+    "massless cluster": (_robot(_link("base"), _joint("j1", "base", "arm"), '<link name="arm"/>',
+                                _joint("f", "arm", "tip", "fixed"), '<link name="tip"/>'),
+                         ["'arm'", "zero mass", "'tip'"]),
+    "mass 0 with inertia, merged": (_robot(_link("base"), _joint("f", "base", "arm", "fixed"),
+                                           _link("arm", mass=0), _joint("j1", "base", "x"), _link("x")),
+                                    ["'arm'", "mass 0 but a non-zero inertia"]),
+    "two parents": (_robot(_link("a"), _link("b"), _link("c"), _joint("j1", "a", "b"), _joint("j2", "b", "c"),
+                           _joint("j3", "a", "c")), ["'c'", "two parents"]),
+    "cycle through the root": (_robot(_link("a"), _link("b"), _joint("j1", "a", "b"), _joint("j2", "b", "a")),
+                               ["cycle"]),
+    "cycle apart from the root": (_robot(_link("a"), _link("b"), _link("c"), _joint("j1", "a", "b"),
+                                         _joint("j2", "c", "b2"), _link("b2"), _joint("j3", "b2", "c")),
+                                  ["cycle", "'b2'", "'c'"]),
+    "self loop": (_robot(_link("a"), _joint("j1", "a", "a")), ["'j1'", "cycle"]),
+    "missing child link": (_robot(_link("base"), _joint("j1", "base", "ghost")), ["'j1'", "child link 'ghost'"]),
+    "missing parent link": (_robot(_link("arm"), _joint("j1", "ghost", "arm")), ["'j1'", "parent link 'ghost'"]),
+    "two roots": (_robot(_link("a"), _link("b")), ["several root links", "'a'", "'b'"]),
+    "inertia not positive definite": (_robot(_link("base"), _joint("j1", "base", "arm"),
+                                             _link("arm", inertia="0.1 0.2 0 0.1 0 0.1")),
+                                      ["link 'arm'", "not positive definite"]),
+    "triangle inequality": (_robot(_link("base"), _joint("j1", "base", "arm"), _link("arm", inertia="0.1 0 0 0.1 0 0.3")),
+                            ["link 'arm'", "triangle inequality"]),
+    "bad inertia of a merged link": (_robot(_link("base"), _joint("j1", "base", "arm"), _link("arm"),
+                                            _joint("f", "arm", "tip", "fixed"), _link("tip", inertia="1 0 0 1 0 -1")),
+                                     ["link 'tip'", "not positive definite"]),
+    "unknown joint type": (_robot(_link("base"), _joint("j1", "base", "arm", "hinge"), _link("arm")),
+                           ["'j1'", "unknown type 'hinge'"]),
+    "floating joint": (_robot(_link("base"), _joint("j1", "base", "arm", "floating"), _link("arm")),
+                       ["'j1'", "'floating' is not supported"]),
+    "planar joint": (_robot(_link("base"), _joint("j1", "base", "arm", "planar"), _link("arm")),
+                     ["'j1'", "'planar' is not supported"]),
+    "zero axis": (_robot(_link("base"), _joint("j1", "base", "arm", axis="0 0 0"), _link("arm")),
+                  ["'j1'", "zero axis"]),
+    "axis with two numbers": (_robot(_link("base"), _joint("j1", "base", "arm", axis="0 1"), _link("arm")),
+                              ["'j1'", "<axis xyz>", "needs 3"]),
+    "origin not numbers": (_robot(_link("base"), _joint("j1", "base", "arm", xyz="a b c"), _link("arm")),
+                           ["'j1'", "<origin xyz>"]),
+    "missing mass": (_robot(_link("base"), _joint("j1", "base", "arm"),
+                            '<link name="arm"><inertial><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/>'
+                            '</inertial></link>'), ["'arm'", "no <mass>"]),
+    "missing inertia": (_robot(_link("base"), _joint("j1", "base", "arm"),
+                               '<link name="arm"><inertial><mass value="1"/></inertial></link>'),
+                        ["'arm'", "no <inertia>"]),
+    "missing inertia entry": (_robot(_link("base"), _joint("j1", "base", "arm"),
+                                     '<link name="arm"><inertial><mass value="1"/>'
+                                     '<inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0"/></inertial></link>'),
+                              ["'arm'", "<inertia izz> is missing"]),
+    "duplicate link": (_robot(_link("a"), _link("a")), ["'a'", "defined twice"]),
+    "mimic joint": (_robot(_link("base"), _joint("j1", "base", "arm"), _link("arm"),
+                           _joint("j2", "arm", "b", axis="1 0 0").replace("</joint>", '<mimic joint="j1"/></joint>'),
+                           _link("b")), ["'j2'", "<mimic>"]),
+}
+
+
+@pytest.mark.parametrize("source, expected", list(REFUSED.values()), ids=list(REFUSED))
+def test_refused_inputs_name_the_problem(source, expected):
+    with pytest.raises(ValueError) as err:
+        load_urdf(source)
+    for fragment in expected:
+        assert fragment in str(err.value), str(err.value)
+
+
+def test_nothing_moves_with_a_fixed_base():
+    src = _robot(_link("base"), _joint("f", "base", "arm", "fixed"), _link("arm"))
+    load_urdf(src)   # a free base moves
+    with pytest.raises(ValueError, match="nothing moves"):
+        load_urdf(src, base="fixed")
+
+
+def test_unknown_base_and_unreadable_file():
+    with pytest.raises(ValueError, match="base must be"):
+        load_urdf(ARM, base="planar-ish")
+    with pytest.raises(ValueError, match="no_such.urdf: cannot read"):
+        load_urdf(DATA / "no_such.urdf")
+
+
+def test_kuka_with_massless_root_is_refused_naming_the_link():
+    """pybullet_data's ``kuka_iiwa/model.urdf`` gives its base mass 0 (PyBullet's 'static')."""
+    path = _kuka("model.urdf")
+    with pytest.raises(ValueError, match=r"model\.urdf: link 'lbr_iiwa_link_0' has zero mass"):
+        load_urdf(path)
+    m = load_urdf(path, base="fixed")          # welded to the world, its mass does not matter
+    assert m.N == 7 and m.D == 7 and (m.parent == np.arange(-1, 6)).all()
+    np.testing.assert_array_equal(m.gravity, [0, 0, -9.81])
+
+
+def test_kuka_free_base_loads():
+    m = load_urdf(_kuka("model_free_base.urdf"))
+    assert [b.name for b in m.bodies] == [f"lbr_iiwa_link_{k}" for k in range(8)]
+    assert [j.name for j in m.joints] == ["root_joint"] + [f"lbr_iiwa_joint_{k}" for k in range(1, 8)]
+    assert m.D == 13 and m.joints[0].type.name == "free"
+    np.testing.assert_array_equal(m.gravity, 0.0)
+    assert m.total_mass == pytest.approx(17.6, rel=1e-15)
+
+
+def test_rpy_is_the_urdf_fixed_axis_convention():
+    """Against the closed form of R_Z(y) R_Y(p) R_X(r) written out entry by entry (URDF/ROS)."""
+    r, p, y = 0.3, -0.7, 1.1
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    R = np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                  [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                  [-sp, cp * sr, cp * cr]])
+    np.testing.assert_allclose(rpy_to_rotation((r, p, y)), R, rtol=0, atol=EXACT)
+    np.testing.assert_allclose(rpy_to_rotation((np.pi / 2, 0, 0)) @ [0, 1, 0], [0, 0, 1], rtol=0, atol=EXACT)
+
+
+def test_single_link_keeps_its_inertial_frame():
+    J = "0.3 0.02 -0.01 0.25 0.03 0.35"
+    m = load_urdf(_robot(_link("base", mass=2.5, inertia=J, xyz="0.1 -0.2 0.3", rpy="0.3 -0.2 0.5")),
+                  free_chart="XYZ")
+    (b,) = m.bodies
+    v = [float(x) for x in J.split()]
+    np.testing.assert_array_equal(b.inertia, [[v[0], v[1], v[2]], [v[1], v[3], v[4]], [v[2], v[4], v[5]]])
+    np.testing.assert_allclose(b.com_pose, lie.se3(rpy_to_rotation((0.3, -0.2, 0.5)), (0.1, -0.2, 0.3)),
+                               rtol=0, atol=EXACT)
+    np.testing.assert_array_equal(b.link_pose, np.eye(4))
+    np.testing.assert_array_equal(m.joints[0].pose, np.eye(4))
+    assert m.coordinate_names == tuple(f"root_joint.{c}" for c in ("x", "y", "z", "thetaX", "thetaY", "thetaZ"))
+
+
+def test_joint_frames_axes_and_coordinate_order():
+    m = load_urdf(DATA / "branched_oblique.urdf")
+    assert [j.name for j in m.joints] == ["root_joint", "shoulder", "elbow", "slide", "left_hip", "left_knee"]
+    assert [b.name for b in m.bodies] == ["base", "upper", "fore", "slider", "left", "left_tip"]
+    assert m.D == 11
+    shoulder = m.joints[m.joint_index("shoulder")]
+    np.testing.assert_allclose(shoulder.type.params["axis"], np.array([1, 2, -0.5]) / np.sqrt(5.25), rtol=0, atol=EXACT)
+    np.testing.assert_allclose(shoulder.pose, lie.se3(rpy_to_rotation((0.1, 0.2, -0.3)), (0.1, 0.2, 0.3)),
+                               rtol=0, atol=EXACT)
+    assert m.joints[m.joint_index("slide")].type.name == "prismatic"
+    assert m.joints[m.joint_index("elbow")].type.name == "revolute"     # continuous
+    # The slide's parent is the 'tool' link, merged into 'fore': its joint frame chains through tool_mount.
+    X_upper = lie.se3(rpy_to_rotation((0.1, 0.2, -0.3)), (0.1, 0.2, 0.3))
+    X_fore = X_upper @ lie.se3(rpy_to_rotation((0.5, 0, 0.2)), (0, 0.3, 0))
+    X_tool = X_fore @ lie.se3(rpy_to_rotation((-0.3, 0.4, 0.9)), (0.01, 0.25, 0.03))
+    X_slider = X_tool @ lie.se3(rpy_to_rotation((0.2, -0.1, 0.4)), (0, 0.05, 0.04))
+    slide = m.joints[m.joint_index("slide")]
+    assert m.bodies[slide.parent].name == "fore"
+    np.testing.assert_allclose(slide.pose, X_slider, rtol=0, atol=EXACT)
+    np.testing.assert_allclose(m.bodies[m.body_index("fore")].link_pose, X_fore, rtol=0, atol=EXACT)
+
+
+def test_fixed_joints_merge_mass_com_and_inertia():
+    """The merged body moves like its parts welded together: its kinetic energy for any rigid twist is
+    the sum of the parts' ``m |v_c|^2 / 2 + w^T J w / 2``, each part in its own inertial frame."""
+    m = load_urdf(DATA / "merged_root.urdf")
+    assert [b.name for b in m.bodies] == ["footprint", "carriage", "hand"]
+    carriage = m.bodies[1]
+    assert carriage.mass == pytest.approx(1.6, rel=1e-15)
+    # Parts of the carriage cluster at q = 0: (mass, world inertial frame, inertia in it).
+    X_carriage = lie.se3(rpy_to_rotation((0, 0, 0.3)), (0, 0, 0.4)) @ lie.se3(p=(0.1, 0, 0.3))
+    X_plate = X_carriage @ lie.se3(rpy_to_rotation((0.7, 0, -0.2)), (0.05, 0.1, 0))
+    parts = [(1.0, X_carriage, np.diag([0.01, 0.012, 0.008])),
+             (0.6, X_plate @ lie.se3(rpy_to_rotation((0, 0.4, 0)), (0, 0.02, 0.01)),
+              np.array([[0.004, 0.0005, 0], [0.0005, 0.003, 0], [0, 0, 0.005]]))]
+    com = sum(mk * F[:3, 3] for mk, F, _ in parts) / 1.6
+    np.testing.assert_allclose(carriage.com_pose[:3, 3], com, rtol=0, atol=EXACT)
+    np.testing.assert_allclose(carriage.link_pose, X_carriage, rtol=0, atol=EXACT)
+    rng = np.random.default_rng(0)
+    kin = kinematics(m, np.zeros(m.D))
+    for _ in range(5):
+        v = rng.normal(size=m.D)                # base, lift and wrist all moving
+        V = body_twists(m, kin, v)[1]           # spatial twist of the carriage (world, about the origin)
+        vel, w = V[:3], V[3:]
+        expected = sum(0.5 * mk * np.sum((vel + np.cross(w, F[:3, 3])) ** 2)
+                       + 0.5 * (F[:3, :3].T @ w) @ Jk @ (F[:3, :3].T @ w) for mk, F, Jk in parts)
+        Vb = com_body_twists(m, kin, v)[1]
+        assert 0.5 * Vb @ m.h[1] @ Vb == pytest.approx(expected, rel=EXACT)
+    # A rigid twist of the whole base cluster: footprint (massless) + torso.
+    torso_F = lie.se3(rpy_to_rotation((0, 0, 0.3)), (0, 0, 0.4)) @ lie.se3(rpy_to_rotation((0.1, 0.2, 0.3)),
+                                                                           (0.02, 0.01, 0.1))
+    Jt = np.array([[0.20, 0.01, 0.005], [0.01, 0.25, -0.01], [0.005, -0.01, 0.15]])
+    np.testing.assert_allclose(m.bodies[0].com_pose, torso_F, rtol=0, atol=EXACT)   # one massive part: its frame
+    np.testing.assert_array_equal(m.bodies[0].inertia, Jt)
+
+
+def test_general_merge_inertia_parallel_axis():
+    """Two massive links welded with a rotated offset: inertia about the combined COM in the head's axes."""
+    src = _robot(_link("a", mass=2.0, inertia="0.2 0.01 0 0.3 0.02 0.25", xyz="0.1 0 0", rpy="0.2 0 0"),
+                 _joint("f", "a", "b", "fixed", xyz="0 0.5 0", rpy="0 0 0.6"),
+                 _link("b", mass=1.0, inertia="0.05 0 0.01 0.04 0 0.06", xyz="0 0.1 0.2", rpy="0 0.3 0"))
+    (body,) = load_urdf(src).bodies
+    Fa = lie.se3(rpy_to_rotation((0.2, 0, 0)), (0.1, 0, 0))
+    Fb = lie.se3(rpy_to_rotation((0, 0, 0.6)), (0, 0.5, 0)) @ lie.se3(rpy_to_rotation((0, 0.3, 0)), (0, 0.1, 0.2))
+    Ja = np.array([[0.2, 0.01, 0], [0.01, 0.3, 0.02], [0, 0.02, 0.25]])
+    Jb = np.array([[0.05, 0, 0.01], [0, 0.04, 0], [0.01, 0, 0.06]])
+    c = (2.0 * Fa[:3, 3] + 1.0 * Fb[:3, 3]) / 3.0
+    # Independent: second moments of the parts about c, world axes (head 'a' link frame = world here).
+    expected = np.zeros((3, 3))
+    for mk, F, Jk in ((2.0, Fa, Ja), (1.0, Fb, Jb)):
+        d = F[:3, 3] - c
+        expected += F[:3, :3] @ Jk @ F[:3, :3].T + mk * (np.eye(3) * (d @ d) - np.outer(d, d))
+    assert body.mass == 3.0
+    np.testing.assert_allclose(body.com_pose, lie.se3(p=c), rtol=0, atol=EXACT)
+    np.testing.assert_allclose(body.inertia, expected, rtol=0, atol=EXACT)
+
+
+def test_fixed_base_drops_the_root_cluster():
+    m = load_urdf(DATA / "merged_root.urdf", base="fixed")
+    assert [b.name for b in m.bodies] == ["carriage", "hand"]
+    assert m.parent.tolist() == [-1, 0] and m.D == 2
+    lift = m.joints[0]
+    np.testing.assert_allclose(lift.pose, lie.se3(rpy_to_rotation((0, 0, 0.3)), (0, 0, 0.4)) @ lie.se3(p=(0.1, 0, 0.3)),
+                               rtol=0, atol=EXACT)
+    np.testing.assert_array_equal(load_urdf(DATA / "merged_root.urdf", base="fixed", gravity=(0, 0, 0)).gravity, 0)
+
+
+def test_string_and_file_give_the_same_model():
+    path = DATA / "branched_oblique.urdf"
+    a, b = load_urdf(path), load_urdf(path.read_text())
+    q = np.random.default_rng(1).uniform(-1, 1, a.D)
+    np.testing.assert_array_equal(kinematics(a, q).g, kinematics(b, q).g)
+
+
+def test_joints_listed_before_their_parents():
+    """URDF order that is not topological: the model orders parents first (documented)."""
+    src = _robot(_link("base"), _link("a"), _link("b"), _joint("jb", "a", "b", axis="1 0 0"), _joint("ja", "base", "a"))
+    m = load_urdf(src, base="fixed")
+    assert [j.name for j in m.joints] == ["ja", "jb"]
+    assert m.parent.tolist() == [-1, 0]
+
+
+def test_massless_leaf_merged_and_dynamics_ignored():
+    src = _robot(_link("base"), _joint("j1", "base", "arm").replace("</joint>", '<dynamics damping="0.3" friction="1"/></joint>'),
+                 _link("arm"), _joint("f", "arm", "sensor", "fixed"), '<link name="sensor"/>')
+    m = load_urdf(src)
+    assert [b.name for b in m.bodies] == ["base", "arm"] and m.total_mass == 2.0
