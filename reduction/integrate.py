@@ -63,22 +63,20 @@ def state_outputs(model: MultibodyModel, q, v, centers):
             spatial_momentum(model, q, v, kin=kin))
 
 
-def recenter(model: MultibodyModel, q: np.ndarray, p: np.ndarray, centers: dict, joint: int, factor: int):
+def recenter_chart(model: MultibodyModel, q: np.ndarray, v: np.ndarray, centers: dict, joint: int, factor: int):
     """Move the centre of ``factor`` of ``joint`` to the current value; restart its angles at zero.
 
     The joint's twist in its own frame, ``T^Y theta_dot``, is the same before
-    and after (the pose does not change), which fixes the new rates; the new
-    momenta follow from the Legendre map.
+    and after (the pose does not change), which fixes the new rates.
+    Returns ``(q_new, v_new, centers_new)``.
     """
-    v = legendre_inverse(model, q, p, centers)
     ys, Ts = joint_values(model, q, centers)
     jt = model.joints[joint].type
     sl = model.coords(joint)
     start = sum(f.dim for f in jt.factors[:factor])
     fsl = slice(sl.start + start, sl.start + start + jt.factors[factor].dim)
-    exps = lie.se3_exp(q[fsl, None] * model.basis[fsl])
     c = centers.get((joint, factor), np.eye(4))
-    for e in exps:
+    for e in lie.se3_exp(q[fsl, None] * model.basis[fsl]):
         c = c @ e
     new_centers = dict(centers)
     new_centers[(joint, factor)] = c
@@ -87,7 +85,67 @@ def recenter(model: MultibodyModel, q: np.ndarray, p: np.ndarray, centers: dict,
     _, Ts_new = joint_values(model, q_new, new_centers)
     v_new = v.copy()
     v_new[sl] = np.linalg.lstsq(Ts_new[joint], Ts[joint] @ v[sl], rcond=None)[0]
+    return q_new, v_new, new_centers
+
+
+def recenter(model: MultibodyModel, q: np.ndarray, p: np.ndarray, centers: dict, joint: int, factor: int):
+    """:func:`recenter_chart` for a full-order state ``(q, p)``: momenta carried by the Legendre map."""
+    v = legendre_inverse(model, q, p, centers)
+    q_new, v_new, new_centers = recenter_chart(model, q, v, centers, joint, factor)
     return q_new, legendre(model, q_new, v_new, new_centers), new_centers
+
+
+def integrate_segments(rhs, z0, ts, events, on_event, snapshot, rtol: float = RTOL, atol: float = ATOL):
+    """DOP853 from ``z0`` over the grid ``ts``, restarting after every chart event.
+
+    ``events`` are functions ``f(t, z)`` whose downward zero crossing stops the
+    integration; ``on_event(k, t, z)`` re-charts (updating whatever state
+    ``rhs``, ``events`` and ``snapshot`` close over) and returns the new ``z``.
+    ``snapshot()`` is recorded with every sample: the chart in force there.
+    Returns the samples (len(ts), len(z)), the snapshots and the event log.
+    """
+    for ev in events:
+        ev.terminal, ev.direction = True, -1
+    out = np.empty((len(ts), len(z0)))
+    snaps = [None] * len(ts)
+    out[0], snaps[0] = z0, snapshot()
+    filled, t0, z = 1, ts[0], np.asarray(z0, float)
+    log = []
+    while filled < len(ts):
+        sol = solve_ivp(rhs, (t0, ts[-1]), z, method="DOP853", rtol=rtol, atol=atol, dense_output=True,
+                        events=events or None)
+        if sol.status == -1:
+            raise RuntimeError(f"reference integration failed at t = {sol.t[-1]:.6g}: {sol.message}")
+        t_end = sol.t[-1]
+        while filled < len(ts) and ts[filled] <= t_end + 1e-12:
+            out[filled] = sol.sol(ts[filled]) if ts[filled] < t_end else sol.y[:, -1]
+            snaps[filled] = snapshot()
+            filled += 1
+        if sol.status != 1:
+            break
+        hit = next(n for n, te in enumerate(sol.t_events) if len(te))
+        if t_end <= t0 and log and log[-1][1] == hit:
+            raise RuntimeError(f"chart event {hit} repeats at t = {t_end:.6g} without progress")
+        z = on_event(hit, t_end, sol.y[:, -1])
+        log.append((t_end, hit))
+        t0 = t_end
+    return out, snaps, log
+
+
+def euler_events(model: MultibodyModel, offset: int = 0, skip_joints=()):
+    """One event per Euler-chart factor: |cos(middle angle)| falls below RECHART_BELOW.
+
+    Returns ``(events, targets)`` with targets ``(joint, factor, coordinate index in z)``.
+    """
+    events, targets = [], []
+    for i, j in enumerate(model.joints):
+        if i in skip_joints:
+            continue
+        for k, _, sing in j.type.singular_coordinates:
+            a = offset + model.start[i] + sing
+            events.append(lambda t, z, a=a: abs(np.cos(z[a])) - RECHART_BELOW)
+            targets.append((i, k, a))
+    return events, targets
 
 
 def simulate_full(model: MultibodyModel, q0, v0, duration: float, sample_dt: float = 0.01,
@@ -97,53 +155,26 @@ def simulate_full(model: MultibodyModel, q0, v0, duration: float, sample_dt: flo
     ``tau(t, q, v)`` optionally returns generalised forces (the controlled runs of issue 7).
     """
     D = model.D
-    q, centers = np.asarray(q0, float).copy(), {}
-    p = legendre(model, q, v0)
+    state = {"centers": {}}
     ts = sample_times(duration, sample_dt)
-    out_q, out_p, out_c = np.empty((len(ts), D)), np.empty((len(ts), D)), [None] * len(ts)
     recharts = []
-    singular = [(i, k, model.start[i] + sing) for i, j in enumerate(model.joints)
-                for k, _, sing in j.type.singular_coordinates]
 
     def rhs(t, z):
-        v, pdot = hamilton_rhs(model, z[:D], z[D:], centers,
-                               None if tau is None else tau(t, z[:D], None))
+        c = state["centers"]
+        v, pdot = hamilton_rhs(model, z[:D], z[D:], c, None if tau is None else tau(t, z[:D], None))
         return np.concatenate([v, pdot])
 
-    events = []
-    for (i, k, a) in singular:
-        ev = (lambda t, z, a=a: abs(np.cos(z[a])) - RECHART_BELOW)
-        ev.terminal = True
-        ev.direction = -1
-        events.append(ev)
+    events, targets = euler_events(model)
 
-    t0, filled = 0.0, 0
-    while filled < len(ts):
-        z0 = np.concatenate([q, p])
-        if ts[filled] <= t0 + 1e-15 and filled == 0:
-            out_q[0], out_p[0], out_c[0] = q, p, dict(centers)
-            filled = 1
-            if filled == len(ts):
-                break
-        sol = solve_ivp(rhs, (t0, ts[-1]), z0, method="DOP853", rtol=rtol, atol=atol, dense_output=True,
-                        events=events or None)
-        if sol.status == -1:
-            raise RuntimeError(f"reference integration failed at t = {sol.t[-1]:.6g}: {sol.message}")
-        t_end = sol.t[-1]
-        while filled < len(ts) and ts[filled] <= t_end + 1e-12:
-            z = sol.sol(ts[filled]) if ts[filled] < t_end else sol.y[:, -1]
-            out_q[filled], out_p[filled], out_c[filled] = z[:D], z[D:], dict(centers)
-            filled += 1
-        if sol.status == 1:  # a chart event: re-centre and go on
-            hit = next(n for n, te in enumerate(sol.t_events) if len(te))
-            i, k, a = singular[hit]
-            q, p = sol.y[:D, -1], sol.y[D:, -1]
-            q, p, centers = recenter(model, q, p, centers, i, k)
-            recharts.append((t_end, model.joints[i].name, model.coordinate_names[a]))
-            t0 = t_end
-        else:
-            break
-    return finish_trajectory(model, ts, out_q, out_p, out_c, recharts)
+    def on_event(hit, t, z):
+        i, k, a = targets[hit]
+        q, p, state["centers"] = recenter(model, z[:D], z[D:], state["centers"], i, k)
+        recharts.append((t, model.joints[i].name, model.coordinate_names[a]))
+        return np.concatenate([q, p])
+
+    z0 = np.concatenate([np.asarray(q0, float), legendre(model, q0, v0)])
+    out, snaps, _ = integrate_segments(rhs, z0, ts, events, on_event, lambda: dict(state["centers"]), rtol, atol)
+    return finish_trajectory(model, ts, out[:, :D], out[:, D:], snaps, recharts)
 
 
 def finish_trajectory(model: MultibodyModel, ts, qs, ps, cs, recharts=()) -> Trajectory:

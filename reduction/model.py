@@ -324,20 +324,39 @@ def hamiltonian(model: MultibodyModel, q, p, centers: Centers | None = None) -> 
     return 0.5 * float(np.asarray(p, float) @ v) + potential(model, q, kin=kin)
 
 
+def _partial_velocities(model: MultibodyModel, kin: Kinematics, X: np.ndarray):
+    """For velocity columns X (D, n): body twists V (n, N, 6), subtree momenta Pi (n, N, 6), U_a (n, D, 6)."""
+    s = np.einsum("ia,an->nai", kin.S, X)                        # per-coordinate spatial twists
+    contrib = np.zeros((X.shape[1], model.N, 6))
+    np.add.at(contrib, (slice(None), model.joint_of_coord), s)
+    V = np.einsum("ij,njk->nik", model.Ph, contrib)
+    Pi = np.einsum("ji,njk->nik", model.Ph, np.einsum("iab,nib->nia", kin.I_s, V))
+    k = model.joint_of_coord
+    cums = np.cumsum(s, axis=1) - s                              # exclusive prefix sums over coordinates
+    within = cums - cums[:, model.start[k]]                      # ... restricted to the coordinate's joint
+    par = model.parent[k]
+    Vpar = np.where((par >= 0)[None, :, None], V[:, np.maximum(par, 0)], 0.0)
+    return V, Pi, Vpar + within
+
+
+def kinetic_gradient_bilinear(model: MultibodyModel, kin: Kinematics, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """``d/dq_a (x_n^T K(q) y_n)`` for column pairs of X, Y (D, n); returns (D, n).
+
+    Polarisation of the quadratic form below:
+    ``d(x^T K y)/dq_a = Pi_k(x) . [U_a(y), S_a] + Pi_k(y) . [U_a(x), S_a]``.
+    """
+    _, Pix, Ux = _partial_velocities(model, kin, X)
+    _, Piy, Uy = _partial_velocities(model, kin, Y)
+    k = model.joint_of_coord
+    St = kin.S.T[None]
+    return (np.einsum("nai,nai->an", Pix[:, k], lie.bracket(Uy, St))
+            + np.einsum("nai,nai->an", Piy[:, k], lie.bracket(Ux, St)))
+
+
 def kinetic_gradient(model: MultibodyModel, kin: Kinematics, v: np.ndarray) -> np.ndarray:
     """``dT/dq`` at fixed coordinate velocity: ``Pi_k . [U_a, S_a]`` (module docstring)."""
-    s = (kin.S * v).T                                   # (D, 6) per-coordinate spatial twists
-    contrib = np.zeros((model.N, 6))
-    np.add.at(contrib, model.joint_of_coord, s)
-    V = model.Ph @ contrib                              # body twists
-    Pi = model.Ph.T @ np.einsum("iab,ib->ia", kin.I_s, V)   # subtree momenta
-    k = model.joint_of_coord
-    cums = np.cumsum(s, axis=0) - s                     # exclusive prefix sums over all coordinates
-    within = cums - cums[model.start[k]]                # ... restricted to the coordinate's own joint
-    par = model.parent[k]
-    Vpar = np.where((par >= 0)[:, None], V[np.maximum(par, 0)], 0.0)
-    U = Vpar + within
-    return np.einsum("ai,ai->a", Pi[k], lie.bracket(U, kin.S.T))
+    _, Pi, U = _partial_velocities(model, kin, np.asarray(v, float)[:, None])
+    return np.einsum("ai,ai->a", Pi[0, model.joint_of_coord], lie.bracket(U[0], kin.S.T))
 
 
 def potential_gradient(model: MultibodyModel, kin: Kinematics) -> np.ndarray:

@@ -1,0 +1,319 @@
+"""Symplectic reduction at a momentum value mu (paper 001 §5, Thm 5.4; paper 002 §2.1, Thm 1).
+
+Coordinates.  The first joint's element is ``q_1 = h chi(q~_1)`` with h in
+G_mu and ``chi`` a section of Q_1 -> G_mu\\Q_1 (:func:`reduction.symmetry.section_chart`,
+a product of exponentials of a complement C~ of g_mu, right-multiplied by a
+centre c so that it can be re-centred); the shape is ``qbar`` (joints 2..N in
+their charts) with momenta ``pbar``.  Base velocities are written in the
+coefficients of the basis b of g = Lie(Q_1) (world frame).
+
+With ``Kbar`` the metric at ``q_1 = e`` in (left-trivialised base, shape)
+coordinates (Lemma 5.2), blocks ``K11, K1s, Kss``, the connection
+``A = K11^-1 K1s`` ((5.29)), ``m = Ad*_chi mu`` and ``nu = K11^-1 m``, the
+reduced Hamiltonian (5.36) / (2.6) takes the amended-potential form
+
+    H~(q~_1, qbar, pbar) = 1/2 pbar^T (Kss - K1s^T A)^-1 pbar + 1/2 m^T K11^-1 m + V,
+
+(the cross term of (5.36) vanishes because (0, pbar) annihilates vertical
+vectors and FL^-1 of (m, A^T m) is the vertical (nu, 0)).  The 2-form is
+``Omega_can - E_mu`` with ``E_mu = d(sigma* alpha_mu)``, sigma(q~) = (chi(q~_1), qbar):
+its coefficients Gamma_ij = d a_j / d q~_i - d a_i / d q~_j (DESIGN.md) are,
+with ``Z^s`` / ``Z^b`` the right / left-trivialised tangents of chi,
+
+    Gamma_(1i,1j) = <mu, [Z^s_i, Z^s_j]>          (Maurer-Cartan of chi; the KKS form on the orbit)
+    Gamma_(1i,sl) = <m, [Z^b_i, A_l]>
+    Gamma_(sk,sl) = beta_kl - beta_lk,  beta_kl = <m, dA_l/dqbar_k> = (nu, 0)^T (dK/dqbar_k) hl(e_l),
+
+and the equations (2.7) are  qbar' = dH~/dpbar;  Gamma_11 q~_1' = dH~/dq~_1 - Gamma_1s qbar';
+pbar' = -dH~/dqbar - Gamma_1s^T q~_1' - Gamma_ss^T qbar'.  Every derivative is exact: the
+shape derivatives of K come from :func:`reduction.model.kinetic_gradient_bilinear`, the
+q~_1 derivatives from ``d m / d q~_1j = ad*_{Z^b_j} m``.  Reconstruction (paper 002
+(3.18)) integrates ``q_1' = q_1 xi_b`` with the base body velocity ``xi_b = nu - A qbar'``,
+which is G-invariant and so computed at sigma(q~).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from . import lie
+from .integrate import (ATOL, RECHART_BELOW, RTOL, Trajectory, euler_events, integrate_segments, sample_times)
+from .model import (MultibodyModel, joint_values, kinematics, kinetic_gradient_bilinear, link_poses,
+                    metric_from_kinematics, potential, potential_gradient, spatial_momentum)
+from .symmetry import (check_gravity_invariant, complement, coords_in, first_joint_algebra, isotropy_algebra,
+                       section_chart, structure_constants)
+
+#: The section is re-centred when the smallest singular value of its KKS block
+#: Gamma_11 falls below this fraction of its value at the section's centre.
+SECTION_RECHART_BELOW = 0.3
+#: The reconstruction's exponential coordinates are re-centred beyond this norm.
+RECONSTRUCTION_RECENTER = 1.0
+
+
+@dataclass
+class ReducedTerms:
+    """Everything the reduced right-hand side computes at one point (for tests and reports)."""
+
+    H: float
+    K11: np.ndarray
+    K1s: np.ndarray
+    A: np.ndarray
+    Kbar: np.ndarray
+    m: np.ndarray
+    nu: np.ndarray
+    w: np.ndarray
+    dH1: np.ndarray
+    dHs: np.ndarray
+    G11: np.ndarray
+    G1s: np.ndarray
+    Gss: np.ndarray
+    xi_b: np.ndarray
+    qt1_dot: np.ndarray
+    pbar_dot: np.ndarray
+
+
+class ReducedSystem:
+    """The reduced Hamiltonian system of a model at momentum ``mu_g`` (coefficients of mu on g)."""
+
+    def __init__(self, model: MultibodyModel, mu_g: np.ndarray):
+        self.model = model
+        self.b = first_joint_algebra(model)
+        check_gravity_invariant(model, self.b)
+        self.k = self.b.shape[1]
+        self.mu = np.asarray(mu_g, float)
+        self.iso = isotropy_algebra(self.b, self.mu)
+        self.comp = complement(self.b, self.iso)
+        self.section = section_chart(self.b, self.comp)
+        self.n1 = self.comp.shape[1]
+        self.ns = model.D - self.k
+        self.c = structure_constants(self.b)
+        self.T1 = lie.Ad_inv(model.joints[0].pose) @ self.b     # joint-1 tangent for b-coordinate velocities
+        self.bpinv = np.linalg.pinv(self.b)
+        G0 = self._G11(np.zeros(self.n1))
+        self.G11_smin0 = np.linalg.svd(G0, compute_uv=False).min() if self.n1 else 1.0
+
+    # ------------------------------------------------------------------ Lie algebra in b-coordinates
+    def bracket(self, x, y):
+        return np.einsum("ija,i...,j...->a...", self.c, x, y)
+
+    def Ad_coords(self, g: np.ndarray) -> np.ndarray:
+        """Ad_g restricted to g, in b-coordinates (k, k)."""
+        return self.bpinv @ lie.Ad(g) @ self.b
+
+    def _section(self, qt1, center):
+        """chi = chi0(q~_1) c, its left-trivialised (Z^b) and right-trivialised (Z^s) tangents in b-coords."""
+        chi0, T = self.section.evaluate(np.asarray(qt1, float))
+        chi = chi0 @ center
+        zb = self.bpinv @ (lie.Ad_inv(center) @ T)
+        zs = self.bpinv @ (lie.Ad(chi0) @ T)
+        return chi, zb, zs
+
+    def _G11(self, qt1):
+        _, _, zs = self._section(qt1, np.eye(4))
+        return np.einsum("a,ija,ip,jq->pq", self.mu, self.c, zs, zs)
+
+    def section_quality(self, qt1) -> float:
+        if not self.n1:
+            return 1.0
+        return np.linalg.svd(self._G11(qt1), compute_uv=False).min() / self.G11_smin0
+
+    # ------------------------------------------------------------------ shape kinematics at q_1 = e
+    def shape_kinematics(self, qbar, centers=None, q1: np.ndarray | None = None):
+        """Kinematics with joint 1 at ``q1`` (world element; identity by default), base velocities in b-coords."""
+        model = self.model
+        q = np.concatenate([np.zeros(self.k), np.asarray(qbar, float)])
+        ys, Ts = joint_values(model, q, centers)
+        r0 = model.joints[0].pose
+        ys[0] = np.eye(4) if q1 is None else lie.se3_inv(r0) @ q1 @ r0
+        Ts[0] = self.T1
+        return kinematics(model, q, values=(ys, Ts))
+
+    # ------------------------------------------------------------------ the reduced vector field
+    def terms(self, qt1, qbar, pbar, centers=None, center=np.eye(4)) -> ReducedTerms:
+        k, model = self.k, self.model
+        kin = self.shape_kinematics(qbar, centers)
+        K = metric_from_kinematics(model, kin)
+        K11, K1s, Kss = K[:k, :k], K[:k, k:], K[k:, k:]
+        c11 = scipy.linalg.cho_factor(K11)
+        A = scipy.linalg.cho_solve(c11, K1s)
+        Kbar = Kss - K1s.T @ A
+        chi, zb, zs = self._section(qt1, center)
+        m = self.Ad_coords(chi).T @ self.mu
+        nu = scipy.linalg.cho_solve(c11, m)
+        try:
+            w = scipy.linalg.cho_solve(scipy.linalg.cho_factor(Kbar), pbar)
+        except np.linalg.LinAlgError:
+            model.check_chart(np.concatenate([np.zeros(k), qbar]))
+            raise ValueError("the reduced metric is not positive definite here") from None
+        H = 0.5 * pbar @ w + 0.5 * m @ nu + potential(model, None, kin=kin)
+        # shape derivatives of K through its bilinear form
+        ns = self.ns
+        Vh = np.concatenate([-A @ w, w])
+        Vn = np.concatenate([nu, np.zeros(ns)])
+        HL = np.concatenate([-A, np.eye(ns)], axis=0)                 # horizontal lifts of e_l
+        X = np.column_stack([Vh, Vn, np.repeat(Vn[:, None], ns, axis=1)])
+        Y = np.column_stack([Vh, Vn, HL])
+        bil = kinetic_gradient_bilinear(model, kin, X, Y)[k:]          # rows: shape coordinates
+        dHs = -0.5 * bil[:, 0] - 0.5 * bil[:, 1] + potential_gradient(model, kin)[k:]
+        beta = bil[:, 2:]
+        Gss = beta - beta.T
+        dH1 = m @ self.bracket(zb, nu[:, None] * np.ones((1, self.n1))) if self.n1 else np.zeros(0)
+        G11 = np.einsum("a,ija,ip,jq->pq", self.mu, self.c, zs, zs)
+        G1s = np.einsum("a,ija,ip,jq->pq", m, self.c, zb, A)
+        qt1_dot = np.linalg.solve(G11, dH1 - G1s @ w) if self.n1 else np.zeros(0)
+        pbar_dot = -dHs - G1s.T @ qt1_dot - Gss.T @ w
+        return ReducedTerms(H, K11, K1s, A, Kbar, m, nu, w, dH1, dHs, G11, G1s, Gss, nu - A @ w, qt1_dot, pbar_dot)
+
+    def reduced_metric(self, qt1, qbar, centers=None, center=np.eye(4)) -> np.ndarray:
+        """K~ of Theorem 5.4 in (q~_1, qbar) coordinates: K on the G_mu-horizontal lift of (q~_1', qbar').
+
+        In (G_mu body velocity, q~_1', qbar') coordinates at h = e the metric is
+        P^T K P with P mapping them to (base body velocity, shape); K~ is the
+        Schur complement that removes the G_mu directions.
+        """
+        k = self.k
+        kin = self.shape_kinematics(qbar, centers)
+        K = metric_from_kinematics(self.model, kin)
+        chi, zb, _ = self._section(qt1, center)
+        # base body velocity = Ad_chi^-1 (eta) + Z^b q~_1'  for eta in g_mu (right-translated)
+        P = np.zeros((self.model.D, self.iso.shape[1] + self.n1 + self.ns))
+        kmu = self.iso.shape[1]
+        P[:k, :kmu] = np.linalg.solve(self.Ad_coords(chi), self.iso)
+        P[:k, kmu:kmu + self.n1] = zb
+        P[k:, kmu + self.n1:] = np.eye(self.ns)
+        M = P.T @ K @ P
+        if kmu == 0:
+            return M
+        return M[kmu:, kmu:] - M[kmu:, :kmu] @ np.linalg.solve(M[:kmu, :kmu], M[:kmu, kmu:])
+
+    # ------------------------------------------------------------------ from and to the full state
+    def momentum_of(self, q, v) -> np.ndarray:
+        """mu_g = b^T Pi of a full state."""
+        return self.b.T @ spatial_momentum(self.model, q, v)
+
+
+def reduce_state(model: MultibodyModel, q, v):
+    """The reduced system at the state's own momentum, and its reduced initial state.
+
+    Returns ``(system, q1, qbar, pbar)``: the section is centred at the
+    current q_1 (so q~_1 = 0 and h = e there).
+    """
+    b = first_joint_algebra(model)
+    mu_g = b.T @ spatial_momentum(model, q, v)
+    sys = ReducedSystem(model, mu_g)
+    k = sys.k
+    ys, Ts = joint_values(model, q)
+    r0 = model.joints[0].pose
+    q1 = r0 @ ys[0] @ lie.se3_inv(r0)
+    qbar = np.asarray(q, float)[k:].copy()
+    kin = sys.shape_kinematics(qbar)
+    K = metric_from_kinematics(model, kin)
+    w = np.asarray(v, float)[k:]
+    A = np.linalg.solve(K[:k, :k], K[:k, k:])
+    pbar = (K[k:, k:] - K[:k, k:].T @ A) @ w
+    return sys, q1, qbar, pbar
+
+
+def simulate_reduced(model: MultibodyModel, q0, v0, duration: float, sample_dt: float = 0.01,
+                     rtol: float = RTOL, atol: float = ATOL) -> tuple[Trajectory, ReducedSystem, dict]:
+    """Reduce at the initial state's momentum, integrate (2.7), reconstruct every body's trajectory.
+
+    The state integrated is ``(q~_1, qbar, pbar, zeta)`` with ``q_1 = q1_ref exp(b zeta)``.
+    Re-centring: the section when its KKS block degenerates, each Euler chart
+    of the shape near its singular set, and the reconstruction coordinates
+    beyond RECONSTRUCTION_RECENTER.  Returns the trajectory (energy = H~,
+    momentum recomputed from the reconstructed full state), the system and a
+    record of the reduced series (H~, section quality, G_mu membership of h).
+    """
+    sys, q1_0, qbar0, pbar0 = reduce_state(model, q0, v0)
+    n1, ns, k = sys.n1, sys.ns, sys.k
+    st = {"center": q1_0.copy(), "centers": {}, "q1_ref": q1_0.copy()}
+    o_s, o_p, o_z = n1, n1 + ns, n1 + 2 * ns
+
+    def rhs(t, z):
+        tm = sys.terms(z[:n1], z[o_s:o_p], z[o_p:o_z], st["centers"], st["center"])
+        zeta = z[o_z:]
+        zeta_dot = sys.bpinv @ lie.se3_left_jacobian_inv(-(sys.b @ zeta)) @ (sys.b @ tm.xi_b)
+        return np.concatenate([tm.qt1_dot, tm.w, tm.pbar_dot, zeta_dot])
+
+    shape_events, targets = euler_events(model, offset=n1 - k, skip_joints=(0,))
+    events = list(shape_events)
+    events.append(lambda t, z: sys.section_quality(z[:n1]) - SECTION_RECHART_BELOW)
+    events.append(lambda t, z: RECONSTRUCTION_RECENTER - np.linalg.norm(z[o_z:]))
+    recharts = []
+
+    def on_event(hit, t, z):
+        z = z.copy()
+        if hit < len(targets):                       # an Euler chart of the shape
+            i, fac, a = targets[hit]
+            z[o_s:o_p], z[o_p:o_z], st["centers"] = _recenter_shape(sys, z[:n1], z[o_s:o_p], z[o_p:o_z],
+                                                                     st["centers"], st["center"], i, fac)
+            recharts.append((t, model.joints[i].name, model.coordinate_names[a - (n1 - k)]))
+        elif hit == len(targets):                    # the section
+            chi, _, _ = sys._section(z[:n1], st["center"])
+            st["center"] = chi
+            z[:n1] = 0.0
+            recharts.append((t, "section", "q~_1"))
+        else:                                        # reconstruction coordinates
+            st["q1_ref"] = st["q1_ref"] @ lie.se3_exp(sys.b @ z[o_z:])
+            z[o_z:] = 0.0
+        return z
+
+    def snapshot():
+        return {"centers": dict(st["centers"]), "center": st["center"].copy(), "q1_ref": st["q1_ref"].copy()}
+
+    ts = sample_times(duration, sample_dt)
+    z0 = np.concatenate([np.zeros(n1), qbar0, pbar0, np.zeros(k)])
+    out, snaps, _ = integrate_segments(rhs, z0, ts, events, on_event, snapshot, rtol, atol)
+    return _reconstruct(sys, ts, out, snaps, recharts)
+
+
+def _recenter_shape(sys: ReducedSystem, qt1, qbar, pbar, centers, center, joint, factor):
+    """Re-centre an Euler chart of a shape joint: same pose and shape velocity, new reduced momentum."""
+    from .integrate import recenter_chart
+    k = sys.k
+    w = sys.terms(qt1, qbar, pbar, centers, center).w
+    q_full = np.concatenate([np.zeros(k), qbar])
+    v_full = np.concatenate([np.zeros(k), w])
+    q_new, v_new, new_centers = recenter_chart(sys.model, q_full, v_full, centers, joint, factor)
+    kin = sys.shape_kinematics(q_new[k:], new_centers)
+    K = metric_from_kinematics(sys.model, kin)
+    A = np.linalg.solve(K[:k, :k], K[:k, k:])
+    Kbar = K[k:, k:] - K[:k, k:].T @ A
+    return q_new[k:], Kbar @ v_new[k:], new_centers
+
+
+def _reconstruct(sys: ReducedSystem, ts, out, snaps, recharts):
+    model = sys.model
+    n1, ns, k = sys.n1, sys.ns, sys.k
+    S, N = len(ts), model.N
+    com, quat, link = np.empty((S, N, 3)), np.empty((S, N, 4)), np.empty((S, N, 4, 4))
+    energy, mom = np.empty(S), np.empty((S, 6))
+    qs, vs = np.empty((S, model.D)), np.empty((S, model.D))
+    iso_residual = np.empty(S)
+    H_red = np.empty(S)
+    for s in range(S):
+        z, sn = out[s], snaps[s]
+        qt1, qbar, pbar, zeta = z[:n1], z[n1:n1 + ns], z[n1 + ns:n1 + 2 * ns], z[n1 + 2 * ns:]
+        tm = sys.terms(qt1, qbar, pbar, sn["centers"], sn["center"])
+        q1 = sn["q1_ref"] @ lie.se3_exp(sys.b @ zeta)
+        kin = sys.shape_kinematics(qbar, sn["centers"], q1)
+        L = link_poses(model, kin)
+        com[s], quat[s], link[s] = kin.g[:, :3, 3], lie.rotation_to_quaternion(L[:, :3, :3]), L
+        v = np.concatenate([tm.xi_b, tm.w])
+        K = metric_from_kinematics(model, kin)
+        energy[s] = 0.5 * v @ K @ v + potential(model, None, kin=kin)
+        mom[s] = spatial_momentum(model, None, v, kin=kin)
+        H_red[s] = tm.H
+        qs[s, :k], qs[s, k:] = np.nan, qbar
+        vs[s, :k], vs[s, k:] = tm.xi_b, tm.w
+        # h = q_1 chi(q~_1)^-1 must lie in G_mu: its log's component outside g_mu
+        chi, _, _ = sys._section(qt1, sn["center"])
+        eta = sys.bpinv @ lie.se3_log(q1 @ lie.se3_inv(chi))
+        P = sys.iso @ np.linalg.pinv(sys.iso) if sys.iso.shape[1] else np.zeros((k, k))
+        iso_residual[s] = np.linalg.norm(eta - P @ eta)
+    tr = Trajectory(np.asarray(ts), qs, vs, out[:, n1 + ns:n1 + 2 * ns], [sn["centers"] for sn in snaps],
+                    com, quat, link, energy, mom, list(recharts))
+    return tr, sys, {"H_reduced": H_red, "h_outside_G_mu": iso_residual, "reduced_state": out}
