@@ -148,7 +148,7 @@ class JointType:
             while pos > col_at[l]:
                 suffix = seq[pos] @ suffix
                 pos -= 1
-            T[:, l] = lie.Ad_inv(suffix) @ basis[l]
+            T[:, l] = lie.Ad_inv_apply(suffix, basis[l])
         y = suffix
         while pos >= 0:
             y = seq[pos] @ y

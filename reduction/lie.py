@@ -224,9 +224,13 @@ def _barfoot_Q(xi: np.ndarray) -> np.ndarray:
 def se3_exp(xi: np.ndarray) -> np.ndarray:
     """``exp(hat(v, w)) = [[exp(w^), J_l(w) v], [0, 1]]``; ``(..., 6) -> (..., 4, 4)``."""
     xi = np.asarray(xi, dtype=float)
+    A, B, C = _coefficients(np.linalg.norm(xi[..., 3:], axis=-1))
+    W = hat3(xi[..., 3:])
+    W2 = W @ W
     out = np.zeros(xi.shape[:-1] + (4, 4))
-    out[..., :3, :3] = so3_exp(xi[..., 3:])
-    out[..., :3, 3] = np.einsum("...ij,...j->...i", so3_left_jacobian(xi[..., 3:]), xi[..., :3])
+    out[..., :3, :3] = np.eye(3) + A[..., None, None] * W + B[..., None, None] * W2
+    J = np.eye(3) + B[..., None, None] * W + C[..., None, None] * W2
+    out[..., :3, 3] = np.einsum("...ij,...j->...i", J, xi[..., :3])
     out[..., 3, 3] = 1.0
     return out
 
@@ -272,11 +276,27 @@ def ad(xi: np.ndarray) -> np.ndarray:
     return out
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis (numpy's ``cross`` has a large per-call overhead on small arrays)."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
 def bracket(xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
     """Lie bracket ``[xi, eta] = (w1 x v2 - w2 x v1, w1 x w2)``, batched."""
     xi, eta = np.asarray(xi, dtype=float), np.asarray(eta, dtype=float)
     v1, w1, v2, w2 = xi[..., :3], xi[..., 3:], eta[..., :3], eta[..., 3:]
-    return np.concatenate([np.cross(w1, v2) - np.cross(w2, v1), np.cross(w1, w2)], axis=-1)
+    return np.concatenate([cross(w1, v2) - cross(w2, v1), cross(w1, w2)], axis=-1)
+
+
+def Ad_inv_apply(g: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """``Ad_{g^-1} xi = (R^T (v - p x w), R^T w)`` without forming a 6x6 matrix."""
+    R, p = g[..., :3, :3], g[..., :3, 3]
+    v, w = xi[..., :3], xi[..., 3:]
+    Rt = np.swapaxes(R, -1, -2)
+    return np.concatenate([np.einsum("...ij,...j->...i", Rt, v - cross(p, w)),
+                           np.einsum("...ij,...j->...i", Rt, w)], axis=-1)
 
 
 def coad_bracket(xi: np.ndarray, mu: np.ndarray) -> np.ndarray:

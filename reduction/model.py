@@ -165,7 +165,9 @@ class MultibodyModel:
         self.r_cm = np.stack([np.asarray(b.com_pose, float) for b in self.bodies]) if n else np.zeros((0, 4, 4))
         self.link_pose = np.stack([np.asarray(b.com_pose if b.link_pose is None else b.link_pose, float)
                                    for b in self.bodies]) if n else np.zeros((0, 4, 4))
-        self.Ad_r0 = np.stack([lie.Ad(j.pose) for j in self.joints]) if n else np.zeros((0, 6, 6))
+        self.r0 = np.stack([j.pose for j in self.joints]) if n else np.zeros((0, 4, 4))
+        self.r0_inv = lie.se3_inv(self.r0)
+        self.Ad_r0 = lie.Ad(self.r0)
         self.m_sub = Ph.T @ self.masses
         self.total_mass = float(self.masses.sum())
         self.coordinate_names = tuple(f"{j.name}.{c}" for j in self.joints for c in j.type.coordinates)
@@ -228,18 +230,15 @@ def kinematics(model: MultibodyModel, q: np.ndarray, centers: Centers | None = N
     ys, Ts = joint_values(model, q, centers) if values is None else values
     n = model.N
     X = np.empty((n, 4, 4))
-    S = np.empty((6, model.D))
-    T = np.empty((6, model.D))
-    for i, jnt in enumerate(model.joints):
-        r0 = jnt.pose
-        joint_world = r0 @ ys[i]                       # X_i r_{i,0} = X_parent r_{i,0} y_i
-        if jnt.parent >= 0:
-            joint_world = X[jnt.parent] @ joint_world
-        X[i] = joint_world @ lie.se3_inv(r0)
-        sl = model.coords(i)
-        if model.dof_of[i]:
-            S[:, sl] = lie.Ad(joint_world) @ Ts[i]
-            T[:, sl] = model.Ad_r0[i] @ Ts[i]
+    joint_world = np.empty((n, 4, 4))
+    for i, p in enumerate(model.parent):
+        jw = model.r0[i] @ ys[i]                       # X_i r_{i,0} = X_parent r_{i,0} y_i
+        joint_world[i] = jw if p < 0 else X[p] @ jw
+        X[i] = joint_world[i] @ model.r0_inv[i]
+    Tcat = np.concatenate(Ts, axis=1) if model.D else np.zeros((6, 0))
+    k = model.joint_of_coord
+    S = np.einsum("aij,ja->ia", lie.Ad(joint_world)[k], Tcat)
+    T = np.einsum("aij,ja->ia", model.Ad_r0[k], Tcat)
     g = X @ model.r_cm
     Adgi = lie.Ad_inv(g)
     I_s = np.swapaxes(Adgi, -1, -2) @ model.h @ Adgi
