@@ -1,0 +1,449 @@
+"""Drake adapter: a MultibodyPlant built through pydrake's API from the reference model.
+
+Frames (engines/convert.py): Drake body ``B_i`` carries the frame of its joint
+``J_i``.  A reference joint becomes one Drake joint (*native*) or a chain of
+Drake joints through massless bodies (*composed*); each link of the chain, a
+*segment*, moves a subset of the reference chart's coordinates, and the
+product of the segments' displacements is the joint's ``y_i(theta)`` exactly
+(the reference chart is a product of exponentials).  A segment's Drake joint
+has its frame F on the inboard body at ``P G`` and its frame M on the
+outboard body at ``G`` (``P`` the joint's placement in its parent for the
+first segment, identity after), so that ``X_FM = G^-1 y_s G``; ``G`` aligns
+the Drake joint's canonical axes with the segment's.
+
+Segment kinds and their state maps (``y_s = (R, p)``, ``w_s = (v, w)`` the
+segment's twist in its moving frame, linear first):
+
+* 1-d.o.f. (``RevoluteJoint``, ``PrismaticJoint``, ``ScrewJoint``), from one
+  row ``xi = (v, w)`` of the chart: axis ``w/|w|`` through ``p = w x v / |w|^2``
+  with pitch ``h = w.v / |w|^2`` metres per radian (Drake's ``screw_pitch`` is
+  per revolution: ``2 pi h``, same sign), or a translation along ``v``.  Drake
+  coordinate = ``|w| theta`` (or ``|v| theta``);
+* ``PlanarJoint`` (x, y, yaw) and ``UniversalJoint`` (orthogonal axes): the
+  coordinates are the reference's;
+* ``BallRpyJoint`` for an SO(3) Euler factor: angles from ``R`` (Drake's chart
+  ``R_z R_y R_x``, singular at pitch = +-pi/2, is not the reference's),
+  velocity ``w_FM_F = R w``;
+* ``QuaternionFloatingJoint`` for a free joint: ``(quaternion(R), p)``,
+  velocity ``(R w, R v)`` (angular first; ``R v`` is ``pdot``).
+
+``u_engine = B thetadot`` with ``B`` block-diagonal over the segments, so the
+mass matrix maps as ``B^T M B`` and generalised forces as
+``tau_engine = B^-T tau``.  Accelerations go back through the exact
+derivative of the map (no finite differences): with ``w_s = T_s thetadot``,
+``T_s thetaddot = wdot_s - Tdot_s thetadot`` and ``Tdot_s thetadot =
+sum_{l<m} thetadot_l thetadot_m [T_l, T_m]`` (Maurer-Cartan, reduction/joints.py).
+
+Everything not in the reference is off: gravity is ``model.gravity``, joints
+are built with zero damping and without limits, no actuators (generalised
+forces go through the applied-generalised-force port), no reflected inertia,
+no geometry.
+"""
+from __future__ import annotations
+
+import importlib.metadata
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import (BallRpyJoint, FixedOffsetFrame, PlanarJoint, PrismaticJoint,
+                                    QuaternionFloatingJoint, RevoluteJoint, RotationalInertia, ScrewJoint,
+                                    SpatialInertia, UniversalJoint, WeldJoint)
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+
+from engines import convert
+from engines.base import Integrator, JointSupport, Unsupported
+from reduction import lie
+from reduction.joints import JOINT_TYPES, JointType, Subgroup, chart_inverse, joint_type
+from reduction.model import MultibodyModel
+
+E6 = np.eye(6)
+I4 = np.eye(4)
+#: A twist row's pitch below this (metres per radian) is a revolute joint, not a screw.
+PITCH_ZERO = 1e-15
+#: Target accuracy of the error-controlled integrators (Drake's relative, weighted local error).
+ERROR_CONTROLLED_ACCURACY = 1e-8
+
+_DRAKE_CLASS = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint", "screw": "ScrewJoint",
+                "planar": "PlanarJoint", "universal": "UniversalJoint", "ball": "BallRpyJoint",
+                "free": "QuaternionFloatingJoint"}
+
+
+# --------------------------------------------------------------------------- segments
+
+@dataclass(frozen=True)
+class _Segment:
+    """One Drake joint of a reference joint (module docstring)."""
+
+    kind: str                       # key of _DRAKE_CLASS
+    cols: tuple[int, ...]           # which of the joint's own coordinates it moves
+    G: np.ndarray = field(default_factory=lambda: I4)
+    axis: np.ndarray | None = None  # 1-d.o.f. kinds
+    scale: float = 1.0              # Drake coordinate = scale * reference coordinate (1-d.o.f., exact kinds)
+    pitch: float = 0.0              # screw: metres per radian of the Drake angle
+    chart: JointType | None = None  # ball / free: the reference chart of these coordinates
+
+    @property
+    def exact(self) -> bool:
+        """Whether Drake's coordinates are (scaled) reference coordinates."""
+        return self.kind not in ("ball", "free")
+
+
+def _one_dof(col: int, xi: np.ndarray) -> _Segment:
+    v, w = xi[:3], xi[3:]
+    om = np.linalg.norm(w)
+    if om == 0.0:
+        s = np.linalg.norm(v)
+        return _Segment("prismatic", (col,), axis=v / s, scale=s)
+    h = float(w @ v) / om**2
+    G = lie.se3(p=np.cross(w, v) / om**2)
+    if abs(h) <= PITCH_ZERO:
+        return _Segment("revolute", (col,), G, axis=w / om, scale=om)
+    return _Segment("screw", (col,), G, axis=w / om, scale=om, pitch=h)
+
+
+def _is_euler(f: Subgroup) -> bool:
+    """An SO(3) factor: three rotations about orthonormal axes through the origin."""
+    if f.dim != 3 or np.any(f.basis[:, :3]):
+        return False
+    return np.allclose(f.basis[:, 3:] @ f.basis[:, 3:].T, np.eye(3), rtol=0, atol=1e-14)
+
+
+def _plan(jt: JointType) -> list[_Segment]:
+    """The chain of Drake joints that represents ``jt`` exactly (empty for a weld)."""
+    F = jt.factors
+    if jt.dof == 0:
+        return []
+    if len(F) == 2 and np.array_equal(F[0].basis, E6[:3]) and _is_euler(F[1]):
+        return [_Segment("free", tuple(range(6)), chart=jt)]
+    rows = jt.basis
+    if jt.dof == 2 and len(F) == 2 and not np.any(rows[:, :3]):
+        a1, a2 = rows[0, 3:] / np.linalg.norm(rows[0, 3:]), rows[1, 3:] / np.linalg.norm(rows[1, 3:])
+        if abs(a1 @ a2) < 1e-14 and np.allclose(np.linalg.norm(rows[:, 3:], axis=1), 1.0, rtol=0, atol=1e-15):
+            C = np.stack([a1, a2, np.cross(a1, a2)], axis=1)
+            return [_Segment("universal", (0, 1), lie.se3(R=C))]
+    segs: list[_Segment] = []
+    start = 0
+    for f in F:
+        b = f.basis
+        if _is_euler(f):
+            segs.append(_Segment("ball", tuple(range(start, start + 3)), chart=JointType("ball", (f,))))
+        elif f.dim == 3 and np.array_equal(b, E6[[0, 1, 5]]):
+            segs.append(_Segment("planar", (start, start + 1, start + 2)))
+        elif f.dim == 4 and np.array_equal(b, E6[[0, 1, 2, 5]]):
+            # exp(x E1) exp(y E2) exp(z E3) exp(yaw E6) = exp(z E3) * planar(x, y, yaw): E3 commutes with all.
+            segs.append(_one_dof(start + 2, b[2]))
+            segs.append(_Segment("planar", (start, start + 1, start + 3)))
+        else:
+            segs.extend(_one_dof(start + k, b[k]) for k in range(f.dim))
+        start += f.dim
+    return segs
+
+
+def _describe(segs: list[_Segment]) -> JointSupport:
+    if not segs:
+        return JointSupport("native", "WeldJoint")
+    notes = {"screw": "screw_pitch = 2 pi x pitch (m per revolution), same sign",
+             "ball": "angles mapped through R (Drake's RPY chart R_z R_y R_x is singular at pitch +-pi/2)",
+             "free": "(quaternion, p) and (w_F, pdot) mapped through (R, p)",
+             "universal": "axes aligned by a constant rotation"}
+    names = [_DRAKE_CLASS[s.kind] for s in segs]
+    extra = sorted({notes[s.kind] for s in segs if s.kind in notes})
+    tail = f" ({'; '.join(extra)})" if extra else ""
+    if len(segs) == 1:
+        return JointSupport("native", names[0] + tail)
+    return JointSupport("composed", " + ".join(names) + f" through {len(segs) - 1} massless "
+                        f"bod{'y' if len(segs) == 2 else 'ies'}" + tail)
+
+
+def _tangent_rate(T: np.ndarray, thd: np.ndarray) -> np.ndarray:
+    """``Tdot thetadot = sum_{l<m} thetadot_l thetadot_m [T_l, T_m]`` (Maurer-Cartan)."""
+    out = np.zeros(6)
+    for l in range(T.shape[1]):
+        for m in range(l + 1, T.shape[1]):
+            out += thd[l] * thd[m] * lie.bracket(T[:, l], T[:, m])
+    return out
+
+
+# --------------------------------------------------------------------------- adapter
+
+class DrakeAdapter:
+    name = "drake"
+
+    def version(self) -> str:
+        return importlib.metadata.version("drake")
+
+    def integrators(self) -> dict[str, Integrator]:
+        acc = f"error-controlled, target accuracy {ERROR_CONTROLLED_ACCURACY:g}, max step dt"
+        return {
+            "rk3": Integrator("rk3", 3, False, 1e-3, f"continuous plant, Drake runge_kutta3 ({acc})"),
+            "rk5": Integrator("rk5", 5, False, 1e-3, f"continuous plant, Drake runge_kutta5 ({acc})"),
+            "rk2-fixed": Integrator("rk2-fixed", 2, True, 1e-3,
+                                    "continuous plant, Drake runge_kutta2 (fixed step only: no error estimate)"),
+            "rk3-fixed": Integrator("rk3-fixed", 3, True, 1e-3, "continuous plant, Drake runge_kutta3, fixed step"),
+            "rk5-fixed": Integrator("rk5-fixed", 5, True, 1e-3, "continuous plant, Drake runge_kutta5, fixed step"),
+            "discrete": Integrator("discrete", 1, True, 1e-3,
+                                   "discrete plant (time_step = dt): semi-implicit Euler without contact"),
+        }
+
+    def default_configs(self) -> list[tuple[str, float]]:
+        return [("rk3", 1e-3), ("rk5-fixed", 1e-3), ("discrete", 1e-3)]
+
+    def joint_support(self) -> dict[str, JointSupport]:
+        return {name: _describe(_plan(joint_type(name))) for name in JOINT_TYPES}
+
+    def build(self, model: MultibodyModel, integrator: str, dt: float) -> "DrakeSimulation":
+        if integrator not in self.integrators():
+            raise ValueError(f"drake: unknown integrator {integrator!r}; known: {', '.join(self.integrators())}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"drake: step must be positive, got {dt}")
+        return DrakeSimulation(model, integrator, float(dt))
+
+
+_SCHEME = {"rk2": "runge_kutta2", "rk3": "runge_kutta3", "rk5": "runge_kutta5"}
+
+
+class DrakeSimulation:
+    """One MultibodyPlant of one reference model, stepping with one integrator."""
+
+    def __init__(self, model: MultibodyModel, integrator: str, dt: float):
+        self.model, self.integrator, self.dt = model, integrator, dt
+        self.place = convert.placements(model)
+        self.plans = [_plan(j.type) for j in model.joints]
+        discrete = integrator == "discrete"
+        plant = MultibodyPlant(time_step=dt if discrete else 0.0)
+        plant.mutable_gravity_field().set_gravity_vector(np.asarray(model.gravity, float))
+        self.bodies = []
+        self.seg_joints: list[list] = []
+        for i, (jnt, body, segs) in enumerate(zip(model.joints, model.bodies, self.plans)):
+            inboard = plant.world_body() if jnt.parent < 0 else self.bodies[jnt.parent]
+            P = self.place[i].joint_in_parent
+            drake_joints = []
+            if not segs:
+                child = plant.AddRigidBody(body.name, self._inertia(i))
+                plant.AddJoint(WeldJoint(jnt.name, inboard.body_frame(), child.body_frame(), RigidTransform(P)))
+            for k, s in enumerate(segs):
+                last = k == len(segs) - 1
+                child = plant.AddRigidBody(body.name if last else f"{body.name}__massless{k}",
+                                           self._inertia(i) if last else SpatialInertia.Zero())
+                tag = jnt.name if len(segs) == 1 else f"{jnt.name}__{k}"
+                F = plant.AddFrame(FixedOffsetFrame(f"{tag}__F", inboard.body_frame(), RigidTransform(P @ s.G)))
+                M = plant.AddFrame(FixedOffsetFrame(f"{tag}__M", child.body_frame(), RigidTransform(s.G)))
+                drake_joints.append(plant.AddJoint(self._joint(s, tag, F, M)))
+                inboard, P = child, I4
+            self.bodies.append(child)
+            self.seg_joints.append(drake_joints)
+        plant.Finalize()
+        self.plant = plant
+        self.nq, self.nv = plant.num_positions(), plant.num_velocities()
+        if self.nv != model.D:
+            raise RuntimeError(f"drake: plant has {self.nv} velocities for a model with {model.D} coordinates")
+        self.simulator = Simulator(plant)
+        self.context = self.simulator.get_mutable_context()
+        self.tau_port = plant.get_applied_generalized_force_input_port()
+        self._tau_e = np.zeros(self.nv)
+        self.tau_port.FixValue(self.context, self._tau_e)
+        if not discrete:
+            scheme, _, mode = integrator.partition("-")
+            integ = ResetIntegratorFromFlags(self.simulator, _SCHEME[scheme], dt)
+            if mode == "fixed":
+                integ.set_fixed_step_mode(True)
+            else:
+                integ.set_target_accuracy(ERROR_CONTROLLED_ACCURACY)
+        self.k = 0
+        self._ref: tuple[np.ndarray, np.ndarray] | None = None
+        self._guess: np.ndarray | None = None
+        self.set_state(np.zeros(model.D), np.zeros(model.D))
+
+    # ---------------------------------------------------------------- construction helpers
+    def _inertia(self, i: int) -> SpatialInertia:
+        b = self.model.bodies[i]
+        c = self.place[i].com_in_body
+        I = c[:3, :3] @ np.asarray(b.inertia, float) @ c[:3, :3].T
+        rot = RotationalInertia(I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2])
+        return SpatialInertia.MakeFromCentralInertia(b.mass, c[:3, 3], rot)
+
+    @staticmethod
+    def _joint(s: _Segment, name: str, F, M):
+        if s.kind == "revolute":
+            return RevoluteJoint(name, F, M, s.axis, 0.0)
+        if s.kind == "prismatic":
+            return PrismaticJoint(name, F, M, s.axis, damping=0.0)
+        if s.kind == "screw":
+            return ScrewJoint(name, F, M, s.axis, 2 * np.pi * s.pitch, 0.0)
+        if s.kind == "planar":
+            return PlanarJoint(name, F, M, np.zeros(3))
+        if s.kind == "universal":
+            return UniversalJoint(name, F, M, 0.0)
+        if s.kind == "ball":
+            return BallRpyJoint(name, F, M, 0.0)
+        if s.kind == "free":
+            return QuaternionFloatingJoint(name, F, M, 0.0, 0.0)
+        raise Unsupported(f"drake: no Drake joint for segment kind {s.kind!r}")
+
+    def _segments(self):
+        """(reference joint index, segment, Drake joint, absolute reference coordinate indices)."""
+        m = self.model
+        for i, segs in enumerate(self.plans):
+            for s, dj in zip(segs, self.seg_joints[i]):
+                yield i, s, dj, m.start[i] + np.array(s.cols, dtype=int)
+
+    # ---------------------------------------------------------------- state
+    def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
+        q, v = np.asarray(q, float), np.asarray(v, float)
+        if q.shape != (self.model.D,) or v.shape != (self.model.D,):
+            raise ValueError(f"drake: state must have {self.model.D} coordinates and velocities")
+        qe, ue = np.zeros(self.nq), np.zeros(self.nv)
+        for _, s, dj, c in self._segments():
+            pq, pv = dj.position_start(), dj.velocity_start()
+            if s.exact:
+                qe[pq:pq + len(c)] = s.scale * q[c]
+                ue[pv:pv + len(c)] = s.scale * v[c]
+                continue
+            y, T = s.chart.evaluate(q[c])
+            R, w = y[:3, :3], T @ v[c]
+            if s.kind == "ball":
+                qe[pq:pq + 3] = RollPitchYaw(RotationMatrix(R)).vector()
+                ue[pv:pv + 3] = R @ w[3:]
+            else:  # free
+                qe[pq:pq + 4] = lie.rotation_to_quaternion(R)
+                qe[pq + 4:pq + 7] = y[:3, 3]
+                ue[pv:pv + 3] = R @ w[3:]
+                ue[pv + 3:pv + 6] = R @ w[:3]
+        self.plant.SetPositionsAndVelocities(self.context, np.concatenate([qe, ue]))
+        self._ref = None          # the next get_state decodes the engine's state (an honest round trip)
+        self._guess = q.copy()
+        self.simulator.Initialize()
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._ref is None:
+            x = self.plant.GetPositionsAndVelocities(self.context)
+            qe, ue = x[:self.nq], x[self.nq:]
+            q, v = np.zeros(self.model.D), np.zeros(self.model.D)
+            for _, s, dj, c in self._segments():
+                pq, pv = dj.position_start(), dj.velocity_start()
+                if s.exact:
+                    q[c] = qe[pq:pq + len(c)] / s.scale
+                    v[c] = ue[pv:pv + len(c)] / s.scale
+                    continue
+                if s.kind == "ball":
+                    R = RollPitchYaw(qe[pq:pq + 3]).ToRotationMatrix().matrix()
+                    y = lie.se3(R=R)
+                    w = np.concatenate([np.zeros(3), R.T @ ue[pv:pv + 3]])
+                else:
+                    R = lie.quaternion_to_rotation(qe[pq:pq + 4])
+                    y = lie.se3(R=R, p=qe[pq + 4:pq + 7])
+                    w = np.concatenate([R.T @ ue[pv + 3:pv + 6], R.T @ ue[pv:pv + 3]])
+                q[c] = chart_inverse(s.chart, y, None if self._guess is None else self._guess[c])
+                _, T = s.chart.evaluate(q[c])
+                v[c] = np.linalg.lstsq(T, w, rcond=None)[0]
+            self._ref = (q, v)
+            self._guess = q.copy()
+        return self._ref[0].copy(), self._ref[1].copy()
+
+    def velocity_map(self) -> np.ndarray:
+        """``B`` with ``u_drake = B thetadot`` at the current state (rows in Drake's velocity order)."""
+        q, _ = self.get_state()
+        B = np.zeros((self.nv, self.model.D))
+        for _, s, dj, c in self._segments():
+            pv = dj.velocity_start()
+            if s.exact:
+                B[pv:pv + len(c), c] = s.scale * np.eye(len(c))
+                continue
+            y, T = s.chart.evaluate(q[c])
+            R = y[:3, :3]
+            if s.kind == "ball":
+                B[pv:pv + 3, c] = R @ T[3:]
+            else:
+                B[pv:pv + 3, c] = R @ T[3:]
+                B[pv + 3:pv + 6, c] = R @ T[:3]
+        return B
+
+    # ---------------------------------------------------------------- outputs
+    def _body_poses(self) -> np.ndarray:
+        return np.stack([self.plant.EvalBodyPoseInWorld(self.context, b).GetAsMatrix4() for b in self.bodies])
+
+    def link_poses(self) -> np.ndarray:
+        return np.stack([X @ p.link_in_body for X, p in zip(self._body_poses(), self.place)])
+
+    def com_positions(self) -> np.ndarray:
+        return np.stack([(X @ p.com_in_body)[:3, 3] for X, p in zip(self._body_poses(), self.place)])
+
+    def mass_matrix(self) -> np.ndarray:
+        B = self.velocity_map()
+        return B.T @ self.plant.CalcMassMatrix(self.context) @ B
+
+    def _engine_tau(self, tau) -> np.ndarray:
+        if tau is None:
+            return np.zeros(self.nv)
+        tau = np.asarray(tau, float)
+        if tau.shape != (self.model.D,):
+            raise ValueError(f"drake: tau must have {self.model.D} entries")
+        return np.linalg.solve(self.velocity_map().T, tau)
+
+    def _fix_tau(self, tau_e: np.ndarray) -> None:
+        if not np.array_equal(tau_e, self._tau_e):
+            self._tau_e = tau_e
+            self.tau_port.FixValue(self.context, tau_e)
+
+    def accelerations(self, tau=None) -> np.ndarray:
+        """Reference qddot from Drake's forward dynamics (continuous: the plant's time derivatives,
+        i.e. its articulated-body algorithm; discrete: ``M^-1 (tau + tau_g - C v)`` from Drake's terms)."""
+        q, v = self.get_state()
+        tau_e = self._engine_tau(tau)
+        saved = self._tau_e
+        self._fix_tau(tau_e)
+        try:
+            if self.integrator == "discrete":
+                M = self.plant.CalcMassMatrix(self.context)
+                rhs = tau_e + self.plant.CalcGravityGeneralizedForces(self.context) - self.plant.CalcBiasTerm(self.context)
+                udot = np.linalg.solve(M, rhs)
+            else:
+                xdot = self.plant.EvalTimeDerivatives(self.context).CopyToVector()
+                udot = xdot[self.nq:]
+        finally:
+            self._fix_tau(saved)
+        return self._reference_accelerations(q, v, udot)
+
+    def _reference_accelerations(self, q, v, udot) -> np.ndarray:
+        a = np.zeros(self.model.D)
+        for _, s, dj, c in self._segments():
+            pv = dj.velocity_start()
+            if s.exact:
+                a[c] = udot[pv:pv + len(c)] / s.scale
+                continue
+            y, T = s.chart.evaluate(q[c])
+            R = y[:3, :3]
+            w = T @ v[c]
+            if s.kind == "ball":
+                wdot = np.concatenate([np.zeros(3), R.T @ udot[pv:pv + 3]])
+            else:
+                wdot = np.concatenate([R.T @ udot[pv + 3:pv + 6] - np.cross(w[3:], w[:3]), R.T @ udot[pv:pv + 3]])
+            a[c] = np.linalg.lstsq(T, wdot - _tangent_rate(T, v[c]), rcond=None)[0]
+        return a
+
+    def energy(self) -> float:
+        return float(self.plant.CalcKineticEnergy(self.context) + self.plant.CalcPotentialEnergy(self.context))
+
+    def momentum(self) -> np.ndarray:
+        L = self.plant.CalcSpatialMomentumInWorldAboutPoint(self.context, np.zeros(3))
+        return np.concatenate([L.translational(), L.rotational()])
+
+    # ---------------------------------------------------------------- stepping
+    def step(self, tau=None) -> None:
+        self._fix_tau(self._engine_tau(tau))
+        self.k += 1
+        self.simulator.AdvanceTo(self.k * self.dt)
+        self._ref = None
+        x = self.plant.GetPositionsAndVelocities(self.context)
+        if not np.all(np.isfinite(x)):
+            raise FloatingPointError(f"drake ({self.integrator}, dt={self.dt:g}): non-finite state after step "
+                                     f"{self.k} (t = {self.k * self.dt:g})")
+
+    def close(self) -> None:
+        self.simulator = self.context = self.plant = None
+
+
+ADAPTER = DrakeAdapter()
