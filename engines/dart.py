@@ -1,0 +1,459 @@
+"""DART adapter: a dartpy Skeleton built through its API from the reference model.
+
+Frames (engines/convert.py): DART body node ``B_i`` carries the frame of its
+joint ``J_i``.  A reference joint becomes one DART joint (*native*) or a chain
+of DART joints through massless body nodes (*composed*); each link of the
+chain, a *segment*, moves a subset of the reference chart's coordinates, and
+the product of the segments' displacements is the joint's ``y_i(theta)``
+exactly (the chart is a product of exponentials).  A segment's DART joint
+has ``T_ParentBodyToJoint = P G`` and ``T_ChildBodyToJoint = G`` (``P`` the
+joint's placement in its parent for the first segment, identity after), so
+that its relative transform is ``G^-1 y_s G``.
+
+Segment kinds and state maps (``y_s = (R, p)``, ``w_s = (v, w)`` the
+segment's twist in its moving frame, linear first; DART twists are angular
+first):
+
+* 1-d.o.f. (``RevoluteJoint``, ``PrismaticJoint``, ``ScrewJoint``) from one
+  chart row ``xi = (v, w)``: axis ``w/|w|`` through ``w x v / |w|^2``, pitch
+  ``h = w.v / |w|^2`` metres per radian (DART's ``setPitch`` is per
+  revolution, measured: ``2 pi h``, same sign), or a translation along ``v``;
+  DART coordinate = ``|w| theta`` (or ``|v| theta``);
+* ``TranslationalJoint2D`` (arbitrary plane), ``TranslationalJoint``,
+  ``PlanarJoint`` (XY plane), ``UniversalJoint`` (any two axes): DART's
+  coordinates are the reference's;
+* ``BallJoint`` for an SO(3) Euler factor: rotation vector ``log R``, velocity
+  the child-frame angular velocity ``w``;
+* ``FreeJoint`` for a free joint: ``(log R, p)``, velocity ``(R w, R v)``
+  (angular first, both in the parent joint frame; ``R v = pdot``) — measured
+  on dartpy 6.20: ``getRelativeJacobian() = diag(R^T, R^T)``, and
+  ``integratePositions`` moves the origin by ``dt`` times the last three.
+
+``u_dart = B thetadot`` with ``B`` block-diagonal over segments: the mass
+matrix maps as ``B^T M B``, generalised forces as ``tau_dart = B^-T tau``,
+and accelerations back through the exact derivative of the map (Maurer-Cartan,
+see engines/drake.py, which uses the same construction).
+
+Everything not in the reference is off: gravity is ``model.gravity``
+(DART's default is -9.81 z), zero damping, springs and Coulomb friction, no
+limit enforcement, no shapes.  DART warns loudly about the zero-mass
+intermediate nodes; the warnings are silenced around those calls only (the
+conformance tests check that the composed chains reproduce the reference).
+"""
+from __future__ import annotations
+
+import contextlib
+import importlib.metadata
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import dartpy as dart
+
+from engines import convert
+from engines.base import Integrator, JointSupport
+from reduction import lie
+from reduction.joints import JOINT_TYPES, JointType, Subgroup, chart_inverse, joint_type
+from reduction.model import MultibodyModel
+
+E6 = np.eye(6)
+I4 = np.eye(4)
+#: A twist row's pitch below this (metres per radian) is a revolute joint, not a screw.
+PITCH_ZERO = 1e-15
+
+_DART_CLASS = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint", "screw": "ScrewJoint",
+               "planar": "PlanarJoint", "universal": "UniversalJoint", "ball": "BallJoint", "free": "FreeJoint",
+               "translational2": "TranslationalJoint2D", "translational3": "TranslationalJoint"}
+_CREATE = {"revolute": "createRevoluteJointAndBodyNodePair", "prismatic": "createPrismaticJointAndBodyNodePair",
+           "screw": "createScrewJointAndBodyNodePair", "planar": "createPlanarJointAndBodyNodePair",
+           "universal": "createUniversalJointAndBodyNodePair", "ball": "createBallJointAndBodyNodePair",
+           "free": "createFreeJointAndBodyNodePair", "translational2": "createTranslationalJoint2DAndBodyNodePair",
+           "translational3": "createTranslationalJointAndBodyNodePair", "weld": "createWeldJointAndBodyNodePair"}
+
+
+# --------------------------------------------------------------------------- segments
+
+@dataclass(frozen=True)
+class _Segment:
+    """One DART joint of a reference joint (module docstring)."""
+
+    kind: str                       # key of _DART_CLASS
+    cols: tuple[int, ...]           # which of the joint's own coordinates it moves
+    G: np.ndarray = field(default_factory=lambda: I4)
+    axes: tuple[np.ndarray, ...] = ()   # 1-d.o.f.: (axis,); universal: (axis1, axis2)
+    scale: float = 1.0              # DART coordinate = scale * reference coordinate (exact kinds)
+    pitch: float = 0.0              # screw: metres per radian of the DART angle
+    chart: JointType | None = None  # ball / free: the reference chart of these coordinates
+
+    @property
+    def exact(self) -> bool:
+        return self.kind not in ("ball", "free")
+
+
+def _one_dof(col: int, xi: np.ndarray) -> _Segment:
+    v, w = xi[:3], xi[3:]
+    om = np.linalg.norm(w)
+    if om == 0.0:
+        s = np.linalg.norm(v)
+        return _Segment("prismatic", (col,), axes=(v / s,), scale=s)
+    h = float(w @ v) / om**2
+    G = lie.se3(p=np.cross(w, v) / om**2)
+    if abs(h) <= PITCH_ZERO:
+        return _Segment("revolute", (col,), G, axes=(w / om,), scale=om)
+    return _Segment("screw", (col,), G, axes=(w / om,), scale=om, pitch=h)
+
+
+def _is_euler(f: Subgroup) -> bool:
+    if f.dim != 3 or np.any(f.basis[:, :3]):
+        return False
+    return np.allclose(f.basis[:, 3:] @ f.basis[:, 3:].T, np.eye(3), rtol=0, atol=1e-14)
+
+
+def _orthonormal_translations(rows: np.ndarray) -> bool:
+    return not np.any(rows[:, 3:]) and np.allclose(rows[:, :3] @ rows[:, :3].T, np.eye(len(rows)), rtol=0, atol=1e-14)
+
+
+def _plan(jt: JointType) -> list[_Segment]:
+    """The chain of DART joints that represents ``jt`` exactly (empty for a weld)."""
+    F = jt.factors
+    if jt.dof == 0:
+        return []
+    if len(F) == 2 and np.array_equal(F[0].basis, E6[:3]) and _is_euler(F[1]):
+        return [_Segment("free", tuple(range(6)), chart=jt)]
+    rows = jt.basis
+    if (jt.dof == 2 and len(F) == 2 and not np.any(rows[:, :3])
+            and np.allclose(np.linalg.norm(rows[:, 3:], axis=1), 1.0, rtol=0, atol=1e-15)
+            and np.linalg.norm(np.cross(rows[0, 3:], rows[1, 3:])) > 1e-6):
+        return [_Segment("universal", (0, 1), axes=(rows[0, 3:], rows[1, 3:]))]
+    segs: list[_Segment] = []
+    start = 0
+    for f in F:
+        b = f.basis
+        if _is_euler(f):
+            segs.append(_Segment("ball", tuple(range(start, start + 3)), chart=JointType("ball", (f,))))
+        elif f.dim == 3 and np.array_equal(b, E6[[0, 1, 5]]):
+            segs.append(_Segment("planar", (start, start + 1, start + 2)))
+        elif f.dim == 4 and np.array_equal(b, E6[[0, 1, 2, 5]]):
+            # exp(x E1) exp(y E2) exp(z E3) exp(yaw E6) = exp(z E3) * planar(x, y, yaw): E3 commutes with all.
+            segs.append(_one_dof(start + 2, b[2]))
+            segs.append(_Segment("planar", (start, start + 1, start + 3)))
+        else:
+            k = 0
+            while k < f.dim:
+                if k + 3 <= f.dim and _orthonormal_translations(b[k:k + 3]) and np.linalg.det(b[k:k + 3, :3]) > 0:
+                    C = b[k:k + 3, :3].T               # columns: the three translation directions
+                    segs.append(_Segment("translational3", tuple(range(start + k, start + k + 3)), lie.se3(R=C)))
+                    k += 3
+                elif k + 2 <= f.dim and _orthonormal_translations(b[k:k + 2]):
+                    # XY plane rotated onto (t1, t2): setArbitraryPlane is broken in dartpy 6.20 (module docstring).
+                    t1, t2 = b[k, :3], b[k + 1, :3]
+                    C = np.stack([t1, t2, np.cross(t1, t2)], axis=1)
+                    segs.append(_Segment("translational2", (start + k, start + k + 1), lie.se3(R=C)))
+                    k += 2
+                else:
+                    segs.append(_one_dof(start + k, b[k]))
+                    k += 1
+        start += f.dim
+    return segs
+
+
+def _describe(segs: list[_Segment]) -> JointSupport:
+    if not segs:
+        return JointSupport("native", "WeldJoint")
+    notes = {"screw": "setPitch = 2 pi x pitch (m per revolution), same sign",
+             "ball": "rotation vector log R, child-frame angular velocity",
+             "free": "(log R, p) and (w, pdot) in the parent joint frame, mapped through (R, p)"}
+    names = [_DART_CLASS[s.kind] for s in segs]
+    extra = sorted({notes[s.kind] for s in segs if s.kind in notes})
+    tail = f" ({'; '.join(extra)})" if extra else ""
+    if len(segs) == 1:
+        return JointSupport("native", names[0] + tail)
+    return JointSupport("composed", " + ".join(names) + f" through {len(segs) - 1} massless body "
+                        f"node{'' if len(segs) == 2 else 's'}" + tail)
+
+
+def _tangent_rate(T: np.ndarray, thd: np.ndarray) -> np.ndarray:
+    """``Tdot thetadot = sum_{l<m} thetadot_l thetadot_m [T_l, T_m]`` (Maurer-Cartan)."""
+    out = np.zeros(6)
+    for l in range(T.shape[1]):
+        for m in range(l + 1, T.shape[1]):
+            out += thd[l] * thd[m] * lie.bracket(T[:, l], T[:, m])
+    return out
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence DART's C++ warnings (written to fd 2) about the deliberately massless nodes."""
+    try:
+        fd = os.dup(2)
+    except OSError:  # no stderr to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(fd, 2)
+        os.close(fd)
+
+
+# --------------------------------------------------------------------------- adapter
+
+class DartAdapter:
+    name = "dart"
+
+    def version(self) -> str:
+        return importlib.metadata.version("dartpy")
+
+    def integrators(self) -> dict[str, Integrator]:
+        return {"semi-implicit-euler": Integrator(
+            "semi-implicit-euler", 1, True, 1e-3,
+            "World.step: v += dt a(q, v), then q advanced with the new v on the joint's group; "
+            "dartpy 6.20 exposes no other integrator")}
+
+    def default_configs(self) -> list[tuple[str, float]]:
+        return [("semi-implicit-euler", 1e-3)]
+
+    def joint_support(self) -> dict[str, JointSupport]:
+        return {name: _describe(_plan(joint_type(name))) for name in JOINT_TYPES}
+
+    def build(self, model: MultibodyModel, integrator: str, dt: float) -> "DartSimulation":
+        if integrator not in self.integrators():
+            raise ValueError(f"dart: unknown integrator {integrator!r}; known: {', '.join(self.integrators())}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dart: step must be positive, got {dt}")
+        return DartSimulation(model, integrator, float(dt))
+
+
+class DartSimulation:
+    """One DART world holding one skeleton of one reference model."""
+
+    def __init__(self, model: MultibodyModel, integrator: str, dt: float):
+        self.model, self.integrator, self.dt = model, integrator, dt
+        self.place = convert.placements(model)
+        self.plans = [_plan(j.type) for j in model.joints]
+        self.world = dart.simulation.World()
+        self.world.setGravity(np.asarray(model.gravity, float))
+        self.world.setTimeStep(dt)
+        skel = dart.dynamics.Skeleton(model.name)
+        self.nodes = []
+        self.seg_joints: list[list] = []
+        for i, (jnt, body, segs) in enumerate(zip(model.joints, model.bodies, self.plans)):
+            inboard = None if jnt.parent < 0 else self.nodes[jnt.parent]
+            P = self.place[i].joint_in_parent
+            djs = []
+            if not segs:
+                dj, node = getattr(skel, _CREATE["weld"])(inboard)
+                dj.setTransformFromParentBodyNode(dart.math.Isometry3(P))
+                dj.setName(jnt.name)
+            for k, s in enumerate(segs):
+                dj, node = getattr(skel, _CREATE[s.kind])(inboard)
+                dj.setTransformFromParentBodyNode(dart.math.Isometry3(P @ s.G))
+                dj.setTransformFromChildBodyNode(dart.math.Isometry3(s.G))
+                self._configure(dj, s)
+                dj.setName(jnt.name if len(segs) == 1 else f"{jnt.name}__{k}")
+                djs.append(dj)
+                if k < len(segs) - 1:
+                    node.setName(f"{body.name}__massless{k}")
+                    with _quiet_stderr():
+                        node.setInertia(dart.dynamics.Inertia(0.0, np.zeros(3), np.zeros((3, 3))))
+                inboard, P = node, I4
+            node.setName(body.name)
+            c = self.place[i].com_in_body
+            node.setInertia(dart.dynamics.Inertia(body.mass, c[:3, 3], c[:3, :3] @ np.asarray(body.inertia, float)
+                                                  @ c[:3, :3].T))
+            node.setGravityMode(True)
+            self.nodes.append(node)
+            self.seg_joints.append(djs)
+        self.world.addSkeleton(skel)
+        self.skel = skel
+        self.n = skel.getNumDofs()
+        if self.n != model.D:
+            raise RuntimeError(f"dart: skeleton has {self.n} d.o.f. for a model with {model.D} coordinates")
+        for i, node in enumerate(self.nodes):
+            if node.getName() != model.bodies[i].name:
+                raise RuntimeError(f"dart: body node {node.getName()!r} should be {model.bodies[i].name!r}")
+        self.k = 0
+        self._ref: tuple[np.ndarray, np.ndarray] | None = None
+        self._guess: np.ndarray | None = None
+        self.set_state(np.zeros(model.D), np.zeros(model.D))
+
+    @staticmethod
+    def _configure(dj, s: _Segment) -> None:
+        if s.kind in ("revolute", "prismatic", "screw"):
+            dj.setAxis(s.axes[0])
+        if s.kind == "screw":
+            dj.setPitch(2 * np.pi * s.pitch)
+        elif s.kind == "universal":
+            dj.setAxis1(s.axes[0])
+            dj.setAxis2(s.axes[1])
+        elif s.kind in ("translational2", "planar"):
+            dj.setXYPlane()
+        dj.setLimitEnforcement(False)
+        for d in range(dj.getNumDofs()):
+            dj.setDampingCoefficient(d, 0.0)
+            dj.setSpringStiffness(d, 0.0)
+            dj.setCoulombFriction(d, 0.0)
+            dj.setPositionLowerLimit(d, -np.inf)
+            dj.setPositionUpperLimit(d, np.inf)
+            dj.setVelocityLowerLimit(d, -np.inf)
+            dj.setVelocityUpperLimit(d, np.inf)
+            dj.setForceLowerLimit(d, -np.inf)
+            dj.setForceUpperLimit(d, np.inf)
+
+    def _segments(self):
+        """(segment, DART joint, its first d.o.f. index, absolute reference coordinates, rotation of its
+        T_ParentBodyToJoint)."""
+        m = self.model
+        for i, segs in enumerate(self.plans):
+            for s, dj in zip(segs, self.seg_joints[i]):
+                RP = dj.getTransformFromParentBodyNode().matrix()[:3, :3]
+                yield s, dj.getIndexInSkeleton(0), m.start[i] + np.array(s.cols, dtype=int), RP
+
+    # ---------------------------------------------------------------- state
+    def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
+        q, v = np.asarray(q, float), np.asarray(v, float)
+        if q.shape != (self.model.D,) or v.shape != (self.model.D,):
+            raise ValueError(f"dart: state must have {self.model.D} coordinates and velocities")
+        qe, ue = np.zeros(self.n), np.zeros(self.n)
+        for s, o, c, RP in self._segments():
+            if s.exact:
+                qe[o:o + len(c)] = s.scale * q[c]
+                ue[o:o + len(c)] = s.scale * v[c]
+                continue
+            y, T = s.chart.evaluate(q[c])
+            R, w = y[:3, :3], T @ v[c]
+            qe[o:o + 3] = lie.so3_log(R)
+            if s.kind == "ball":
+                ue[o:o + 3] = w[3:]
+            else:  # free
+                qe[o + 3:o + 6] = y[:3, 3]
+                ue[o:o + 3] = RP @ R @ w[3:]
+                ue[o + 3:o + 6] = RP @ R @ w[:3]
+        self.skel.setPositions(qe)
+        self.skel.setVelocities(ue)
+        self._ref = None          # the next get_state decodes the engine's state (an honest round trip)
+        self._guess = q.copy()
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._ref is None:
+            qe, ue = self.skel.getPositions(), self.skel.getVelocities()
+            q, v = np.zeros(self.model.D), np.zeros(self.model.D)
+            for s, o, c, RP in self._segments():
+                if s.exact:
+                    q[c] = qe[o:o + len(c)] / s.scale
+                    v[c] = ue[o:o + len(c)] / s.scale
+                    continue
+                R = lie.so3_exp(qe[o:o + 3])
+                if s.kind == "ball":
+                    y = lie.se3(R=R)
+                    w = np.concatenate([np.zeros(3), ue[o:o + 3]])
+                else:
+                    y = lie.se3(R=R, p=qe[o + 3:o + 6])
+                    Ru = RP @ R
+                    w = np.concatenate([Ru.T @ ue[o + 3:o + 6], Ru.T @ ue[o:o + 3]])
+                q[c] = chart_inverse(s.chart, y, None if self._guess is None else self._guess[c])
+                _, T = s.chart.evaluate(q[c])
+                v[c] = np.linalg.lstsq(T, w, rcond=None)[0]
+            self._ref = (q, v)
+            self._guess = q.copy()
+        return self._ref[0].copy(), self._ref[1].copy()
+
+    def velocity_map(self) -> np.ndarray:
+        """``B`` with ``u_dart = B thetadot`` at the current state (rows in DART's d.o.f. order)."""
+        q, _ = self.get_state()
+        B = np.zeros((self.n, self.model.D))
+        for s, o, c, RP in self._segments():
+            if s.exact:
+                B[o:o + len(c), c] = s.scale * np.eye(len(c))
+                continue
+            y, T = s.chart.evaluate(q[c])
+            R = y[:3, :3]
+            if s.kind == "ball":
+                B[o:o + 3, c] = T[3:]
+            else:
+                B[o:o + 3, c] = RP @ R @ T[3:]
+                B[o + 3:o + 6, c] = RP @ R @ T[:3]
+        return B
+
+    # ---------------------------------------------------------------- outputs
+    def _body_poses(self) -> np.ndarray:
+        return np.stack([n.getWorldTransform().matrix() for n in self.nodes])
+
+    def link_poses(self) -> np.ndarray:
+        return np.stack([X @ p.link_in_body for X, p in zip(self._body_poses(), self.place)])
+
+    def com_positions(self) -> np.ndarray:
+        return np.stack([n.getCOM() for n in self.nodes])
+
+    def mass_matrix(self) -> np.ndarray:
+        B = self.velocity_map()
+        return B.T @ self.skel.getMassMatrix() @ B
+
+    def _engine_tau(self, tau) -> np.ndarray:
+        if tau is None:
+            return np.zeros(self.n)
+        tau = np.asarray(tau, float)
+        if tau.shape != (self.model.D,):
+            raise ValueError(f"dart: tau must have {self.model.D} entries")
+        return np.linalg.solve(self.velocity_map().T, tau)
+
+    def accelerations(self, tau=None) -> np.ndarray:
+        """Reference qddot from DART's forward dynamics (``Skeleton.computeForwardDynamics``)."""
+        q, v = self.get_state()
+        self.skel.setForces(self._engine_tau(tau))
+        try:
+            self.skel.computeForwardDynamics()
+            udot = self.skel.getAccelerations()
+        finally:
+            self.skel.setForces(np.zeros(self.n))
+        a = np.zeros(self.model.D)
+        for s, o, c, RP in self._segments():
+            if s.exact:
+                a[c] = udot[o:o + len(c)] / s.scale
+                continue
+            y, T = s.chart.evaluate(q[c])
+            R = y[:3, :3]
+            w = T @ v[c]
+            if s.kind == "ball":
+                wdot = np.concatenate([np.zeros(3), udot[o:o + 3]])
+            else:
+                Ru = RP @ R
+                wdot = np.concatenate([Ru.T @ udot[o + 3:o + 6] - np.cross(w[3:], w[:3]), Ru.T @ udot[o:o + 3]])
+            a[c] = np.linalg.lstsq(T, wdot - _tangent_rate(T, v[c]), rcond=None)[0]
+        return a
+
+    def energy(self) -> float:
+        return float(self.skel.computeKineticEnergy() + self.skel.computePotentialEnergy())
+
+    def momentum(self) -> np.ndarray:
+        """Sum over body nodes of DART's own momenta (body coordinates, about the node origin), moved to
+        world coordinates about the world origin."""
+        P, L = np.zeros(3), np.zeros(3)
+        for n in self.nodes:          # the massless nodes carry no momentum
+            X = n.getWorldTransform().matrix()
+            R, p = X[:3, :3], X[:3, 3]
+            lin = R @ n.getLinearMomentum()
+            P += lin
+            L += R @ n.getAngularMomentum() + np.cross(p, lin)
+        return np.concatenate([P, L])
+
+    # ---------------------------------------------------------------- stepping
+    def step(self, tau=None) -> None:
+        self.skel.setForces(self._engine_tau(tau))
+        self.world.step()
+        self.k += 1
+        self._ref = None
+        if not (np.all(np.isfinite(self.skel.getPositions())) and np.all(np.isfinite(self.skel.getVelocities()))):
+            raise FloatingPointError(f"dart ({self.integrator}, dt={self.dt:g}): non-finite state after step "
+                                     f"{self.k} (t = {self.k * self.dt:g})")
+
+    def close(self) -> None:
+        if self.world is not None:
+            self.world.removeAllSkeletons()
+        self.world = self.skel = None
+
+
+ADAPTER = DartAdapter()
