@@ -94,6 +94,16 @@ def cmd_run(args) -> int:
     return EXIT_OK
 
 
+def cmd_report(args) -> int:
+    from reports.html import NotAResultFolder, render_report
+    try:
+        out = render_report(args.dir, args.output)
+    except NotAResultFolder as e:
+        raise BadInput(str(e)) from None
+    print(f"wrote {out}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="redham", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -105,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--dt", type=float)
     r.add_argument("--duration", type=float)
     r.add_argument("--out")
+    rep = sub.add_parser("report", help="render report.html from a result folder alone")
+    rep.add_argument("dir", help="result folder (holds summary.json)")
+    rep.add_argument("-o", "--output", help="output HTML file (default DIR/report.html)")
     return p
 
 
@@ -112,7 +125,7 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return {"list": cmd_list, "run": cmd_run}[args.command](args)
+        return {"list": cmd_list, "run": cmd_run, "report": cmd_report}[args.command](args)
     except BadInput as e:
         print(f"redham: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

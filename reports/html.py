@@ -1,0 +1,766 @@
+"""report.html from a result folder alone: run table, plots, joint support, versions, machine, command.
+
+The report reads only what DESIGN.md puts in a result folder:
+
+- ``summary.json`` (required): ``runs`` and, when present, ``scales``, ``model``, ``momentum``,
+  ``command``, ``convergence``, ``speed_accuracy``, ``joint_support``, ``versions``, ``machine``.
+- ``timeseries.parquet`` (optional): columns ``run``, ``t`` and any subset of :data:`SERIES`.
+  Each column is plotted when present and has a finite value; a missing one reads "not measured".
+
+Conventions of the plots: one colour per engine everywhere (:func:`engine_colour`), one line
+dash per run of the same engine, time in seconds, log axes for quantities that span decades.
+On a log axis a value at or below :data:`LOG_FLOOR` (exact zeros included) is drawn at the
+floor and the caption says how many were. Long series are thinned to at most
+:data:`MAX_POINTS` samples per trace, keeping each bucket's largest value so peaks survive.
+
+plotly.js is embedded once, inline, so the page opens offline; every figure is written with
+``include_plotlyjs=False``.
+"""
+from __future__ import annotations
+
+import html
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+LOG_FLOOR = 1e-17          # below double round-off of any relative figure: drawn at the floor
+MAX_POINTS = 2000          # per trace; enough for a screen-wide plot
+
+# Column -> (axis title with units, log axis?). The harness writes these names (DESIGN.md).
+SERIES: dict[str, tuple[str, bool]] = {
+    "energy_error_rel": ("|H(t) − H(0)| / S_E", True),
+    "momentum_linear_error_rel": ("|P(t) − P(0)| / S_P", True),
+    "momentum_angular_error_rel": ("|L_O(t) − L_O(0)| / S_L", True),
+    "com_error_m": ("COM error vs reference, max over bodies (m)", True),
+    "orientation_error_rad": ("orientation error vs reference, max over bodies (rad)", True),
+    "native_energy_error_rel": ("|H(t) − H(0)| / S_E", True),
+    "native_momentum_linear_error_rel": ("|P(t) − P(0)| / S_P", True),
+    "native_momentum_angular_error_rel": ("|L_O(t) − L_O(0)| / S_L", True),
+    "constraint_violation": ("constraint residual |A(q) q̇| (m/s)", True),
+    "tracking_error": ("output tracking error |y − y_d| (output units)", True),
+    "lyapunov": ("Lyapunov function V(t)", True),
+}
+SLIP_PREFIX = "slip_"      # slip_<wheel>: slip speed of that wheel's contact point (m/s), signed
+SLIP_TITLE = "slip speed at the contact point (m/s)"
+TIME_TITLE = "time t (s)"
+
+ENGINE_COLOURS = {
+    "reference-reduced": "#111111",
+    "reference-full": "#8c8c8c",
+    "drake": "#1f77b4",
+    "pybullet": "#ff7f0e",
+    "mujoco": "#2ca02c",
+    "dart": "#d62728",
+}
+_EXTRA_COLOURS = ["#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf", "#7f3c8d"]
+_DASHES = ["solid", "dash", "dot", "dashdot", "longdash", "longdashdot"]
+
+# Run-table metrics: key, header, unit. Optional ones show only when some run has a value.
+_METRICS = [
+    ("energy_drift_rel", "energy drift", "rel."),
+    ("momentum_linear_drift_rel", "linear momentum drift", "rel."),
+    ("momentum_angular_drift_rel", "angular momentum drift", "rel."),
+    ("com_error_max_m", "COM error max", "m"),
+    ("orientation_error_max_rad", "orientation error max", "rad"),
+    ("constraint_violation_max", "constraint violation max", ""),
+    ("tracking_error_final", "tracking error final", ""),
+    ("tracking_decay_rate", "tracking decay rate", "1/s"),
+    ("tracking_decay_rate_designed", "designed decay rate", "1/s"),
+    ("wall_time_s", "wall time", "s"),
+    ("realtime_factor", "realtime factor", "sim s / wall s"),
+]
+_ALWAYS = {"energy_drift_rel", "momentum_linear_drift_rel", "momentum_angular_drift_rel",
+           "com_error_max_m", "orientation_error_max_rad", "wall_time_s", "realtime_factor"}
+
+
+class NotAResultFolder(Exception):
+    """The folder has no readable summary.json with a runs list (``redham report`` exits 2)."""
+
+
+@dataclass
+class Result:
+    """A result folder as read from disk."""
+
+    path: Path
+    summary: dict
+    timeseries: pd.DataFrame | None = None
+    notes: list[str] = field(default_factory=list)    # problems met while reading optional files
+
+
+def load_result(result_dir) -> Result:
+    """Read summary.json (required) and timeseries.parquet (optional) of a result folder."""
+    d = Path(result_dir)
+    if not d.is_dir():
+        raise NotAResultFolder(f"{d} is not a result folder: no such directory")
+    sj = d / "summary.json"
+    if not sj.is_file():
+        raise NotAResultFolder(f"{d} is not a result folder: it has no summary.json")
+    try:
+        summary = json.loads(sj.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise NotAResultFolder(f"{sj} is unreadable: {str(e).splitlines()[0]}") from None
+    if not isinstance(summary, dict) or not isinstance(summary.get("runs"), list):
+        raise NotAResultFolder(f"{sj} is not a redham summary: it has no 'runs' list")
+    res = Result(d, summary)
+    ts = d / "timeseries.parquet"
+    if ts.is_file():
+        try:
+            df = pd.read_parquet(ts)
+            missing = {"run", "t"} - set(df.columns)
+            if missing:
+                res.notes.append(f"timeseries.parquet lacks column(s) {', '.join(sorted(missing))}; time series not shown")
+            else:
+                res.timeseries = df
+        except Exception as e:  # noqa: BLE001 - any unreadable optional file is a note, not a failure
+            res.notes.append(f"timeseries.parquet is unreadable ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})")
+    return res
+
+
+# ---------------------------------------------------------------------------------------------
+# small helpers
+
+def _e(x) -> str:
+    return html.escape("" if x is None else str(x))
+
+
+def _sci(x, digits: int = 2) -> str:
+    if x is None or isinstance(x, bool):
+        return "—"
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return _e(x)
+    if not np.isfinite(v):
+        return _e(str(v))
+    return f"{v:.{digits}e}"
+
+
+def _finite(x) -> float | None:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return None
+    return v if np.isfinite(v) else None
+
+
+class _Palette:
+    """One colour per engine, the same in every plot of a report."""
+
+    def __init__(self, engines):
+        self.map = dict(ENGINE_COLOURS)
+        extra = iter(_EXTRA_COLOURS * 10)
+        for e in engines:
+            if e not in self.map:
+                self.map[e] = next(extra)
+
+    def __call__(self, engine: str) -> str:
+        return self.map.get(engine, "#7f7f7f")
+
+
+def engine_colour(engine: str) -> str:
+    """The fixed colour of a known engine (others get one from a fallback palette per report)."""
+    return ENGINE_COLOURS.get(engine, "#7f7f7f")
+
+
+def _thin(t: np.ndarray, y: np.ndarray, n: int = MAX_POINTS, keep_max: bool = True):
+    """At most n points: bucket maxima of |y| (log plots) or a plain stride (signed series)."""
+    if len(t) <= n:
+        return t, y
+    if not keep_max:
+        idx = np.unique(np.linspace(0, len(t) - 1, n).astype(int))
+        return t[idx], y[idx]
+    edges = np.linspace(0, len(t), n + 1).astype(int)
+    idx = [a + int(np.nanargmax(y[a:b])) if np.isfinite(y[a:b]).any() else a
+           for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    idx = np.asarray(idx)
+    return t[idx], y[idx]
+
+
+# ---------------------------------------------------------------------------------------------
+# figures
+
+@dataclass
+class _Fig:
+    id: str
+    title: str
+    html: str              # plotly div (empty when not measured)
+    caption: str = ""
+
+
+def _base_layout(title: str, height: int = 420) -> dict:
+    return dict(title=dict(text=title, x=0.01, xanchor="left", font=dict(size=15)),
+                template="plotly_white", height=height, margin=dict(l=70, r=20, t=50, b=55),
+                legend=dict(font=dict(size=11), orientation="v", x=1.02, y=1, xanchor="left"),
+                hovermode="closest")
+
+
+def _fig_html(fig, div_id: str) -> str:
+    return fig.to_html(full_html=False, include_plotlyjs=False, div_id=div_id,
+                       config={"displaylogo": False, "responsive": True})
+
+
+class _Runs:
+    """Run id -> engine, line style, legend label; order as in summary.json."""
+
+    def __init__(self, summary: dict, extra_ids=()):
+        self.info: dict[str, dict] = {}
+        for r in summary.get("runs", []):
+            if isinstance(r, dict) and r.get("id") is not None:
+                self.info[str(r["id"])] = r
+        for rid in extra_ids:
+            self.info.setdefault(str(rid), {"id": str(rid), "engine": str(rid), "status": "ok"})
+        self.palette = _Palette([str(r.get("engine")) for r in self.info.values()])
+        self.dash: dict[str, str] = {}
+        seen: dict[str, int] = {}
+        for rid, r in self.info.items():
+            k = seen.get(str(r.get("engine")), 0)
+            self.dash[rid] = _DASHES[k % len(_DASHES)]
+            seen[str(r.get("engine"))] = k + 1
+
+    def engine(self, rid: str) -> str:
+        return str(self.info.get(rid, {}).get("engine", rid))
+
+    def colour(self, rid: str) -> str:
+        return self.palette(self.engine(rid))
+
+    def ordered(self, ids) -> list[str]:
+        ids = set(map(str, ids))
+        return [r for r in self.info if r in ids]
+
+
+def _series_traces(df, runs: _Runs, column: str, log: bool, row=None, col=None, fig=None,
+                   shown: set | None = None, dash_override: str | None = None, name_suffix: str = "",
+                   legend_key: str = "") -> tuple[int, int]:
+    """Add one trace per run of `column`; return (traces added, samples drawn at the floor)."""
+    import plotly.graph_objects as go
+    added = floored = 0
+    for rid in runs.ordered(df["run"].unique()):
+        sub = df[df["run"].astype(str) == rid]
+        if column not in sub:
+            continue
+        y = pd.to_numeric(sub[column], errors="coerce").to_numpy(dtype=float)
+        t = pd.to_numeric(sub["t"], errors="coerce").to_numpy(dtype=float)
+        ok = np.isfinite(y) & np.isfinite(t)
+        if not ok.any():
+            continue
+        t, y = t[ok], y[ok]
+        order = np.argsort(t, kind="stable")
+        t, y = t[order], y[order]
+        if log:
+            y = np.abs(y)
+            floored += int((y <= LOG_FLOOR).sum())
+            y = np.maximum(y, LOG_FLOOR)
+        t, y = _thin(t, y, keep_max=log)
+        key = rid + legend_key
+        show = shown is None or key not in shown
+        if shown is not None:
+            shown.add(key)
+        tr = go.Scatter(x=t, y=y, mode="lines", name=rid + name_suffix, legendgroup=key, showlegend=show,
+                        line=dict(color=runs.colour(rid), dash=dash_override or runs.dash[rid], width=1.8),
+                        hovertemplate=f"{_e(rid)}{_e(name_suffix)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>")
+        if row is None:
+            fig.add_trace(tr)
+        else:
+            fig.add_trace(tr, row=row, col=col)
+        added += 1
+    return added, floored
+
+
+def _floor_note(floored: int) -> str:
+    if not floored:
+        return ""
+    return (f"{floored} sample(s) at or below {LOG_FLOOR:.0e} (exact zeros included) are drawn at "
+            f"{LOG_FLOOR:.0e} so the log axis can show them.")
+
+
+def _has(df, col) -> bool:
+    return df is not None and col in df and pd.to_numeric(df[col], errors="coerce").notna().any()
+
+
+def _panel_figure(fig_id, title, df, runs, panels, log_default=True, height=420) -> _Fig | None:
+    """Side-by-side panels sharing the time axis; panels = [(column, subplot title, log)]."""
+    from plotly.subplots import make_subplots
+    panels = [p for p in panels if _has(df, p[0])]
+    if not panels:
+        return None
+    fig = make_subplots(rows=1, cols=len(panels), subplot_titles=[p[1] for p in panels],
+                        horizontal_spacing=0.1 if len(panels) > 1 else 0.0)
+    shown: set = set()
+    floored = 0
+    for k, (column, _, log) in enumerate(panels, start=1):
+        _, f = _series_traces(df, runs, column, log, row=1, col=k, fig=fig, shown=shown)
+        floored += f
+        fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
+        fig.update_yaxes(title_text=SERIES.get(column, (column, log))[0], type="log" if log else "linear",
+                         exponentformat="power", row=1, col=k)
+    fig.update_layout(**_base_layout(title, height))
+    return _Fig(fig_id, title, _fig_html(fig, fig_id), _floor_note(floored))
+
+
+def _native_figure(df, runs) -> _Fig | None:
+    """Engine-native against reference-computed conservation, per quantity, for runs with both."""
+    from plotly.subplots import make_subplots
+    quantities = [("energy_error_rel", "energy"), ("momentum_linear_error_rel", "linear momentum"),
+                  ("momentum_angular_error_rel", "angular momentum")]
+    quantities = [(q, n) for q, n in quantities if _has(df, "native_" + q)]
+    if not quantities:
+        return None
+    native_runs = set()
+    for q, _ in quantities:
+        native_runs |= set(df.loc[pd.to_numeric(df["native_" + q], errors="coerce").notna(), "run"].astype(str))
+    sub = df[df["run"].astype(str).isin(native_runs)]
+    fig = make_subplots(rows=1, cols=len(quantities), subplot_titles=[n for _, n in quantities],
+                        horizontal_spacing=0.08)
+    shown: set = set()
+    floored = 0
+    for k, (q, _) in enumerate(quantities, start=1):
+        if q in sub:
+            _, f = _series_traces(sub, runs, q, True, row=1, col=k, fig=fig, shown=shown,
+                                  dash_override="solid", name_suffix=" (reference-computed)", legend_key="|ref")
+            floored += f
+        _, f = _series_traces(sub, runs, "native_" + q, True, row=1, col=k, fig=fig, shown=shown,
+                              dash_override="dot", name_suffix=" (engine-native)", legend_key="|native")
+        floored += f
+        fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
+        fig.update_yaxes(title_text=SERIES[q][0], type="log", exponentformat="power", row=1, col=k)
+    title = "Engine-native vs reference-computed conservation"
+    fig.update_layout(**_base_layout(title, 440))
+    cap = ("Solid: energy and momentum computed by the reference from the engine's normalized state; "
+           "dotted: the engine's own API. Disagreement between them is a finding about the adapter. "
+           + _floor_note(floored))
+    return _Fig("fig-native", title, _fig_html(fig, "fig-native"), cap)
+
+
+def _slip_figure(df, runs) -> _Fig | None:
+    from plotly.subplots import make_subplots
+    cols = [c for c in (df.columns if df is not None else []) if str(c).startswith(SLIP_PREFIX) and _has(df, c)]
+    if not cols:
+        return None
+    fig = make_subplots(rows=1, cols=len(cols), subplot_titles=[c[len(SLIP_PREFIX):].replace("_", " ") for c in cols],
+                        horizontal_spacing=0.08, shared_yaxes=True)
+    shown: set = set()
+    for k, c in enumerate(cols, start=1):
+        _series_traces(df, runs, c, False, row=1, col=k, fig=fig, shown=shown)
+        fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
+    fig.update_yaxes(title_text=SLIP_TITLE, row=1, col=1)
+    title = "Wheel slip over time (per wheel)"
+    fig.update_layout(**_base_layout(title, 400))
+    return _Fig("fig-slip", title, _fig_html(fig, "fig-slip"), "Linear axis: slip is signed; zero is rolling without slipping.")
+
+
+def _axis_title_for_metric(metric: str) -> str:
+    unit = "m" if metric.endswith("_m") else "rad" if metric.endswith("_rad") else "relative" if metric.endswith("_rel") else ""
+    name = metric.replace("_max", " max").replace("_m", "").replace("_rad", "").replace("_rel", "").replace("_", " ")
+    return f"{name} ({unit})" if unit else name
+
+
+def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
+    import plotly.graph_objects as go
+    conv = summary.get("convergence")
+    if not isinstance(conv, list) or not conv:
+        return None
+    fig = go.Figure()
+    metrics_used = set()
+    floored = 0
+    marker_cycle = ["circle", "square", "diamond", "triangle-up", "x", "star"]
+    per_engine: dict[str, int] = {}
+    for c in conv:
+        if not isinstance(c, dict):
+            continue
+        dts = [_finite(x) for x in c.get("dts") or []]
+        errs = [_finite(x) for x in c.get("errors") or []]
+        pts = [(d, e) for d, e in zip(dts, errs) if d is not None and d > 0 and e is not None]
+        if not pts:
+            continue
+        metrics_used.add(str(c.get("metric", "com_error_max_m")))
+        d, e = map(np.asarray, zip(*pts))
+        floored += int((np.abs(e) <= LOG_FLOOR).sum())
+        e = np.maximum(np.abs(e), LOG_FLOOR)
+        engine = str(c.get("engine"))
+        k = per_engine.get(engine, 0)
+        per_engine[engine] = k + 1
+        p = _finite(c.get("fitted_order"))
+        nominal = c.get("nominal_order")
+        slope = f"slope {p:.2f}" if p is not None else "slope not measurable"
+        if nominal is not None:
+            slope += f", nominal {nominal}"
+        name = f"{engine} {c.get('integrator', '')}: {slope}"
+        fig.add_trace(go.Scatter(
+            x=d, y=e, mode="lines+markers", name=name,
+            line=dict(color=palette(engine), dash=_DASHES[k % len(_DASHES)], width=1.8),
+            marker=dict(symbol=marker_cycle[k % len(marker_cycle)], size=8, color=palette(engine)),
+            hovertemplate=f"{_e(engine)} {_e(c.get('integrator'))}<br>dt = %{{x:.3g}} s<br>error %{{y:.3e}}<extra></extra>"))
+    if not fig.data:
+        return None
+    metric = metrics_used.pop() if len(metrics_used) == 1 else "error"
+    fig.update_xaxes(title_text="step dt (s)", type="log", exponentformat="power")
+    fig.update_yaxes(title_text=_axis_title_for_metric(metric), type="log", exponentformat="power")
+    title = "Convergence: error vs step (log–log)"
+    fig.update_layout(**_base_layout(title, 460))
+    cap = ("Slope = fitted order of log(error) against log(dt), over steps whose errors lie well above the "
+           "reference's own error and below instability (DESIGN.md); see the table below for each fit's note. "
+           + _floor_note(floored))
+    return _Fig("fig-convergence", title, _fig_html(fig, "fig-convergence"), cap)
+
+
+def _speed_figure(summary, palette: _Palette) -> _Fig | None:
+    import plotly.graph_objects as go
+    sa = summary.get("speed_accuracy")
+    if not isinstance(sa, list) or not sa:
+        return None
+    groups: dict[tuple, list] = {}
+    for s in sa:
+        if not isinstance(s, dict):
+            continue
+        x, y = _finite(s.get("wall_time_per_sim_s")), _finite(s.get("com_error_max_m"))
+        if x is None or y is None or x <= 0:
+            continue
+        groups.setdefault((str(s.get("engine")), str(s.get("integrator"))), []).append((x, y, s.get("dt")))
+    if not groups:
+        return None
+    fig = go.Figure()
+    floored = 0
+    marker_cycle = ["circle", "square", "diamond", "triangle-up", "x", "star"]
+    per_engine: dict[str, int] = {}
+    for (engine, integ), pts in groups.items():
+        pts.sort(key=lambda p: p[0])
+        x = np.array([p[0] for p in pts])
+        y = np.abs(np.array([p[1] for p in pts]))
+        floored += int((y <= LOG_FLOOR).sum())
+        y = np.maximum(y, LOG_FLOOR)
+        k = per_engine.get(engine, 0)
+        per_engine[engine] = k + 1
+        fig.add_trace(go.Scatter(
+            x=x, y=y, mode="lines+markers", name=f"{engine} {integ}",
+            text=[f"dt = {_sci(p[2])} s" for p in pts],
+            line=dict(color=palette(engine), dash=_DASHES[k % len(_DASHES)], width=1.2),
+            marker=dict(symbol=marker_cycle[k % len(marker_cycle)], size=9, color=palette(engine)),
+            hovertemplate=f"{_e(engine)} {_e(integ)}<br>%{{text}}<br>wall %{{x:.3g}} s per sim s<br>COM error %{{y:.3e}} m<extra></extra>"))
+    fig.update_xaxes(title_text="wall time per simulated second (s/s)", type="log", exponentformat="power")
+    fig.update_yaxes(title_text="COM error max vs reference (m)", type="log", exponentformat="power")
+    title = "Speed vs accuracy (log–log; lower left is better)"
+    fig.update_layout(**_base_layout(title, 460))
+    return _Fig("fig-speed-accuracy", title, _fig_html(fig, "fig-speed-accuracy"),
+                "One point per (engine, integrator, dt); hover for the step. " + _floor_note(floored))
+
+
+def _timeseries_figures(df, runs) -> tuple[list[_Fig], list[str]]:
+    """All per-sample plots present in the timeseries; also the names of the ones not measured."""
+    figs: list[_Fig] = []
+    missing: list[str] = []
+
+    def add(f, name):
+        (figs.append(f) if f is not None else missing.append(name))
+
+    add(_panel_figure("fig-energy", "Relative energy error vs time", df, runs,
+                      [("energy_error_rel", "energy (reference-computed)", True)]), "energy error")
+    add(_panel_figure("fig-momentum", "Momentum error vs time", df, runs,
+                      [("momentum_linear_error_rel", "linear momentum", True),
+                       ("momentum_angular_error_rel", "angular momentum about the world origin", True)]),
+        "momentum error")
+    add(_panel_figure("fig-trajectory", "Trajectory error vs the reference", df, runs,
+                      [("com_error_m", "COM position", True), ("orientation_error_rad", "link orientation", True)]),
+        "COM and orientation error")
+    add(_native_figure(df, runs), "engine-native conservation")
+    add(_panel_figure("fig-constraint", "Nonholonomic constraint violation vs time", df, runs,
+                      [("constraint_violation", "constraint residual", True)]), "constraint violation")
+    add(_slip_figure(df, runs), "wheel slip")
+    add(_panel_figure("fig-tracking", "Output tracking", df, runs,
+                      [("tracking_error", "tracking error", True), ("lyapunov", "Lyapunov function", True)]),
+        "tracking error and Lyapunov function")
+    return figs, missing
+
+
+# ---------------------------------------------------------------------------------------------
+# tables
+
+def _badge(text: str, kind: str, title: str = "") -> str:
+    t = f' title="{_e(title)}"' if title else ""
+    return f'<span class="badge {kind}"{t}>{_e(text)}</span>'
+
+
+def _status_badge(status) -> str:
+    s = str(status)
+    return _badge(s, {"ok": "good", "unsupported": "neutral", "failed": "bad"}.get(s, "neutral"))
+
+
+def _budget_text(budget) -> str:
+    if not isinstance(budget, dict) or not budget:
+        return "no budget"
+    return "; ".join(f"{k} ≤ {_sci(v)}" for k, v in budget.items())
+
+
+def _budget_badge(run: dict) -> str:
+    wb = run.get("within_budget")
+    btext = _budget_text(run.get("budget"))
+    if wb is True:
+        return _badge("pass", "good", btext)
+    if wb is False:
+        return _badge("fail", "bad", btext)
+    return _badge("not assessed", "neutral", btext)
+
+
+def _run_table(summary: dict, palette: _Palette) -> str:
+    runs = [r for r in summary.get("runs", []) if isinstance(r, dict)]
+    if not runs:
+        return '<p class="missing">No runs recorded.</p>'
+    present = [m for m in _METRICS
+               if m[0] in _ALWAYS or any(_finite((r.get("metrics") or {}).get(m[0])) is not None for r in runs)]
+    head = ["run", "engine", "integrator", "dt (s)", "status", "within budget", "budget"] + \
+        [f"{h}<br><span class=unit>{_e(u)}</span>" if u else h for _, h, u in present]
+    ncol = len(head)
+    rows = []
+    for r in runs:
+        m = r.get("metrics") or {}
+        eng = str(r.get("engine"))
+        swatch = f'<span class="swatch" style="background:{palette(eng)}"></span>'
+        cells = [f'<td class="runid">{_e(r.get("id"))}</td>', f"<td>{swatch}{_e(eng)}</td>",
+                 f"<td>{_e(r.get('integrator') or '—')}</td>", f"<td class=num>{_sci(r.get('dt'))}</td>",
+                 f"<td>{_status_badge(r.get('status'))}</td>", f"<td>{_budget_badge(r)}</td>",
+                 f"<td class=small>{_e(_budget_text(r.get('budget')))}</td>"]
+        cells += [f"<td class=num>{_sci(m.get(k))}</td>" for k, _, _ in present]
+        status = str(r.get("status"))
+        rows.append(f'<tr class="run status-{_e(status)}" data-run="{_e(r.get("id"))}" data-status="{_e(status)}">'
+                    + "".join(cells) + "</tr>")
+        if r.get("reason") or status != "ok":
+            reason = r.get("reason") or "(no reason recorded)"
+            rows.append(f'<tr class="reason status-{_e(status)}" data-reason-for="{_e(r.get("id"))}">'
+                        f'<td colspan="{ncol}"><b>{_e(status)}</b> — {_e(reason)}</td></tr>')
+    return ('<div class="tablewrap"><table class="runs" id="run-table"><thead><tr>'
+            + "".join(f"<th>{h}</th>" for h in head) + "</tr></thead><tbody>" + "".join(rows)
+            + "</tbody></table></div>"
+            + '<p class="caption">Metrics as defined in DESIGN.md: drifts are maxima over samples relative to the '
+              'scales below; trajectory errors are maxima over bodies and samples against the reference; '
+              '— means the metric does not apply to the run or was not measured.</p>')
+
+
+def _verdict(summary: dict) -> str:
+    runs = [r for r in summary.get("runs", []) if isinstance(r, dict)]
+    count = lambda key, val: sum(1 for r in runs if r.get(key) == val)  # noqa: E731
+    parts = [f"{len(runs)} run(s)", f"{count('status', 'ok')} ok", f"{count('status', 'unsupported')} unsupported",
+             f"{count('status', 'failed')} failed", f"{count('within_budget', True)} within budget",
+             f"{count('within_budget', False)} outside budget"]
+    bad = count("status", "failed") + count("within_budget", False)
+    kind = "bad" if bad else "good"
+    return f'<p class="verdict {kind}">' + " · ".join(parts) + "</p>"
+
+
+def _kv_table(d: dict, cls="kv") -> str:
+    rows = "".join(f"<tr><th>{_e(k)}</th><td>{_e(v if not isinstance(v, (dict, list)) else json.dumps(v))}</td></tr>"
+                   for k, v in d.items())
+    return f'<table class="{cls}">{rows}</table>'
+
+
+def _joint_support(summary: dict, palette: _Palette) -> str:
+    js = summary.get("joint_support")
+    if not isinstance(js, dict) or not js:
+        return '<p class="missing">Joint support: not measured (summary.json has no joint_support section).</p>'
+    used = [j.get("type") for j in (summary.get("model") or {}).get("joints", []) if isinstance(j, dict)]
+    types = sorted({t for v in js.values() if isinstance(v, dict) for t in v},
+                   key=lambda t: (t not in used, t))
+    head = "".join(f'<th>{_e(t)}{"<sup title=used by this scenario>*</sup>" if t in used else ""}</th>' for t in types)
+    rows = []
+    for eng, sup in js.items():
+        sup = sup if isinstance(sup, dict) else {}
+        cells = []
+        for t in types:
+            v = sup.get(t)
+            if v is None:
+                cells.append('<td class="js-missing">not measured</td>')
+                continue
+            v = str(v)
+            kind = "native" if v == "native" else "composed" if v.startswith("composed") else "unsupported" \
+                if v.startswith("unsupported") else "other"
+            cells.append(f'<td class="js-{kind}">{_e(v)}</td>')
+        rows.append(f'<tr><th><span class="swatch" style="background:{palette(str(eng))}"></span>{_e(eng)}</th>'
+                    + "".join(cells) + "</tr>")
+    note = '<p class="caption">* joint type used by this scenario.</p>' if any(t in used for t in types) else ""
+    return (f'<div class="tablewrap"><table class="matrix" id="joint-support"><thead><tr><th>engine</th>{head}</tr>'
+            f'</thead><tbody>{"".join(rows)}</tbody></table></div>{note}')
+
+
+def _versions(summary: dict) -> str:
+    v = summary.get("versions")
+    if isinstance(v, dict) and v:
+        versions = dict(v)
+    else:
+        versions = {}
+    if "redham" not in versions and summary.get("redham_version"):
+        versions["redham"] = summary["redham_version"]
+    derived = False
+    for r in summary.get("runs", []):
+        if isinstance(r, dict) and r.get("engine") and r.get("engine") not in versions and r.get("engine_version"):
+            versions[r["engine"]] = r["engine_version"]
+            derived = True
+    if not versions:
+        return '<p class="missing">Versions: not recorded.</p>'
+    note = ('<p class="caption">Engine versions not in the versions section are taken from the runs.</p>'
+            if derived and isinstance(v, dict) and v else "")
+    return _kv_table(versions) + note
+
+
+def _machine(summary: dict) -> str:
+    m = summary.get("machine")
+    if not isinstance(m, dict) or not m:
+        return '<p class="missing">Machine: not recorded.</p>'
+    return _kv_table(m)
+
+
+def _convergence_table(summary: dict) -> str:
+    conv = summary.get("convergence")
+    if not isinstance(conv, list) or not conv:
+        return ""
+    rows = []
+    for c in conv:
+        if not isinstance(c, dict):
+            continue
+        p = _finite(c.get("fitted_order"))
+        rows.append(f"<tr><td>{_e(c.get('engine'))}</td><td>{_e(c.get('integrator'))}</td>"
+                    f"<td class=num>{', '.join(_sci(d, 1) for d in c.get('dts') or [])}</td>"
+                    f"<td class=num>{'not measurable' if p is None else f'{p:.2f}'}</td>"
+                    f"<td class=num>{_e(c.get('nominal_order', '—'))}</td><td>{_e(c.get('order_note') or '')}</td></tr>")
+    return ('<div class="tablewrap"><table class="runs" id="convergence-table"><thead><tr><th>engine</th>'
+            '<th>integrator</th><th>steps dt (s)</th><th>fitted order</th><th>nominal order</th><th>note</th>'
+            '</tr></thead><tbody>' + "".join(rows) + "</tbody></table></div>")
+
+
+def _header(summary: dict) -> str:
+    model = summary.get("model") or {}
+    mom = summary.get("momentum") or {}
+    sc = summary.get("scales") or {}
+    bits = []
+    if model:
+        joints = ", ".join(f"{j.get('name')} ({j.get('type')}, {j.get('dof')} dof)"
+                           for j in model.get("joints", []) if isinstance(j, dict))
+        bits.append(f"<tr><th>model</th><td>{_e(model.get('dof'))} dof; bodies {_e(', '.join(map(str, model.get('bodies', []))))}; "
+                    f"joints {_e(joints)}</td></tr>")
+    if mom.get("mu") is not None:
+        mu = ", ".join(_sci(x, 3) for x in mom["mu"])
+        iso = mom.get("isotropy_dim")
+        bits.append(f"<tr><th>momentum μ (linear, angular)</th><td class=num>[{mu}]"
+                    f"{'' if iso is None else f'; isotropy dimension {_e(iso)}'}</td></tr>")
+    if sc:
+        bits.append("<tr><th>scales</th><td class=num>"
+                    f"S_E = {_sci(sc.get('energy'), 3)} J; S_P = {_sci(sc.get('linear_momentum'), 3)} kg·m/s; "
+                    f"S_L = {_sci(sc.get('angular_momentum'), 3)} kg·m²/s</td></tr>")
+    return '<table class="kv">' + "".join(bits) + "</table>" if bits else ""
+
+
+_CSS = """
+body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,"DejaVu Sans",sans-serif;margin:0;color:#1b1b1b;background:#f6f7f9}
+main{max-width:1280px;margin:0 auto;padding:18px 28px 60px}
+h1{font-size:24px;margin:6px 0 2px} h2{font-size:19px;margin:30px 0 10px;border-bottom:1px solid #d9dce1;padding-bottom:4px}
+nav{font-size:13px;margin:6px 0 14px} nav a{margin-right:12px;color:#1f5fa8;text-decoration:none}
+.sub{color:#555;margin:0 0 8px;font-size:14px}
+table{border-collapse:collapse;font-size:13px;background:#fff}
+th,td{border:1px solid #dde0e5;padding:4px 7px;vertical-align:top;text-align:left}
+thead th{background:#eef1f5;font-weight:600;vertical-align:bottom}
+td.num{font-family:ui-monospace,"DejaVu Sans Mono",monospace;text-align:right;white-space:nowrap}
+td.runid{font-family:ui-monospace,"DejaVu Sans Mono",monospace;white-space:nowrap}
+td.small{font-size:11px;color:#444;max-width:200px}
+.unit{font-weight:400;color:#666;font-size:11px}
+.tablewrap{overflow-x:auto}
+table.kv th{background:#eef1f5;width:220px} table.kv td{font-family:ui-monospace,"DejaVu Sans Mono",monospace}
+tr.reason td{background:#fff8e6;color:#5a4300;font-size:13px;border-top:none}
+tr.reason.status-failed td{background:#fdecec;color:#7a1010}
+tr.run.status-unsupported td, tr.run.status-failed td{border-bottom:none}
+.badge{display:inline-block;padding:1px 8px;border-radius:9px;font-size:12px;font-weight:600;white-space:nowrap}
+.badge.good{background:#dff3e3;color:#17612a} .badge.bad{background:#fbdada;color:#8a1111}
+.badge.neutral{background:#eceef1;color:#444}
+.swatch{display:inline-block;width:11px;height:11px;border-radius:2px;margin-right:6px;vertical-align:-1px}
+.verdict{font-weight:600;padding:6px 10px;border-radius:4px;display:inline-block;margin:4px 0 10px}
+.verdict.good{background:#dff3e3;color:#17612a} .verdict.bad{background:#fbdada;color:#8a1111}
+.figure{background:#fff;border:1px solid #dde0e5;border-radius:4px;margin:14px 0;padding:6px 8px}
+.caption{font-size:12px;color:#555;margin:4px 2px 2px}
+.missing{color:#6b6b6b;font-style:italic}
+pre.cmd{background:#1f2430;color:#e6e6e6;padding:10px 12px;border-radius:4px;overflow-x:auto;font-size:13px}
+table.matrix td{font-size:12px;max-width:260px}
+td.js-native{background:#dff3e3} td.js-composed{background:#fff3d6} td.js-unsupported{background:#fbdada}
+td.js-missing{color:#888;font-style:italic}
+.notes{background:#fff8e6;border:1px solid #f0d9a0;padding:6px 10px;font-size:13px}
+"""
+
+
+def render_html(res: Result) -> str:
+    """The report page of a loaded result folder, as one self-contained HTML string."""
+    from plotly.offline import get_plotlyjs
+    s = res.summary
+    df = res.timeseries
+    runs = _Runs(s, extra_ids=[] if df is None else df["run"].astype(str).unique())
+    palette = runs.palette
+    for section in ("convergence", "speed_accuracy"):
+        for c in s.get(section) or []:
+            if isinstance(c, dict) and c.get("engine") is not None and str(c["engine"]) not in palette.map:
+                palette.map[str(c["engine"])] = _EXTRA_COLOURS[len(palette.map) % len(_EXTRA_COLOURS)]
+
+    if df is not None:
+        ts_figs, ts_missing = _timeseries_figures(df, runs)
+    else:
+        ts_figs, ts_missing = [], None
+    conv = _convergence_figure(s, palette)
+    speed = _speed_figure(s, palette)
+
+    def fig_block(f: _Fig) -> str:
+        cap = f'<p class="caption">{_e(f.caption)}</p>' if f.caption.strip() else ""
+        return f'<div class="figure" data-figure="{f.id}">{f.html}{cap}</div>'
+
+    title = f"redham report — {_e(s.get('scenario', res.path.name))}"
+    parts = [f"<h1>{title}</h1>",
+             f'<p class="sub">result folder <code>{_e(res.path.resolve().name)}</code>; redham '
+             f"{_e(s.get('redham_version', 'version not recorded'))}</p>",
+             '<nav><a href="#runs">Runs</a><a href="#timeseries">Time series</a><a href="#convergence">Convergence</a>'
+             '<a href="#speed">Speed vs accuracy</a><a href="#joints">Joint support</a>'
+             '<a href="#provenance">Versions, machine, command</a></nav>']
+    if res.notes:
+        parts.append('<div class="notes">' + "<br>".join(_e(n) for n in res.notes) + "</div>")
+    parts += [_header(s), '<h2 id="runs">Runs</h2>', _verdict(s), _run_table(s, palette),
+              '<h2 id="timeseries">Time series</h2>']
+    if ts_missing is None:
+        parts.append('<p class="missing">Time series: not measured (this folder has no usable timeseries.parquet).</p>')
+    else:
+        parts += [fig_block(f) for f in ts_figs]
+        if ts_missing:
+            parts.append('<p class="missing">Not measured in this result: ' + _e(", ".join(ts_missing)) + ".</p>")
+    parts.append('<h2 id="convergence">Convergence</h2>')
+    parts.append(fig_block(conv) + _convergence_table(s) if conv else
+                 '<p class="missing">Convergence: not measured (summary.json has no convergence section).</p>')
+    parts.append('<h2 id="speed">Speed vs accuracy</h2>')
+    parts.append(fig_block(speed) if speed else
+                 '<p class="missing">Speed vs accuracy: not measured (summary.json has no speed_accuracy section).</p>')
+    parts += ['<h2 id="joints">Joint support</h2>', _joint_support(s, palette),
+              '<h2 id="provenance">Versions, machine, command</h2>', "<h3>Versions</h3>", _versions(s),
+              "<h3>Machine</h3>", _machine(s), "<h3>Reproduce</h3>",
+              (f'<pre class="cmd" id="command">{_e(s["command"])}</pre>' if s.get("command")
+               else '<p class="missing">Command: not recorded.</p>')]
+    body = "\n".join(parts)
+    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+            f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{title}</title>"
+            f"<style>{_CSS}</style>\n<script type=\"text/javascript\">{get_plotlyjs()}</script>\n</head>"
+            f"<body><main>\n{body}\n</main></body></html>\n")
+
+
+def render_report(result_dir, out_path=None) -> Path:
+    """Render `result_dir`'s report.html (or `out_path`) from the folder alone; return the written path.
+
+    Raises :class:`NotAResultFolder` when the folder has no readable summary.json with a runs list.
+    """
+    res = load_result(result_dir)
+    out = Path(out_path) if out_path is not None else res.path / "report.html"
+    text = render_html(res)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return out
