@@ -19,15 +19,21 @@ first):
   ``h = w.v / |w|^2`` metres per radian (DART's ``setPitch`` is per
   revolution, measured: ``2 pi h``, same sign), or a translation along ``v``;
   DART coordinate = ``|w| theta`` (or ``|v| theta``);
-* ``TranslationalJoint2D`` (arbitrary plane), ``TranslationalJoint``,
-  ``PlanarJoint`` (XY plane), ``UniversalJoint`` (any two axes): DART's
-  coordinates are the reference's;
+* ``TranslationalJoint2D``, ``TranslationalJoint``, ``PlanarJoint`` (all on
+  their XY plane / axes, rotated onto the reference's by ``G``) and
+  ``UniversalJoint`` (any two axes): DART's coordinates are the reference's.
+  (``TranslationalJoint2D.setArbitraryPlane`` is not used: in dartpy 6.20 it
+  moves the transform onto the new plane but leaves the relative Jacobian on
+  XY, so mass matrix and dynamics disagree with the kinematics.);
 * ``BallJoint`` for an SO(3) Euler factor: rotation vector ``log R``, velocity
   the child-frame angular velocity ``w``;
-* ``FreeJoint`` for a free joint: ``(log R, p)``, velocity ``(R w, R v)``
-  (angular first, both in the parent joint frame; ``R v = pdot``) — measured
-  on dartpy 6.20: ``getRelativeJacobian() = diag(R^T, R^T)``, and
-  ``integratePositions`` moves the origin by ``dt`` times the last three.
+* ``FreeJoint`` for a free joint: ``(log R, p)`` of ``X_FM``, but velocity
+  ``(R_P R w, R_P R v)`` — angular first, both expressed in the *parent body*
+  frame, not in the joint frame F (``R_P`` is the rotation of
+  ``T_ParentBodyToJoint``; for a root joint that is the world).  Measured on
+  dartpy 6.20 and as in DART's FreeJoint.cpp: ``getRelativeJacobian() =
+  diag(T^T, T^T)`` with ``T`` the rotation of the whole parent-to-child
+  transform (with ``T_ChildBodyToJoint = I``, which this adapter uses).
 
 ``u_dart = B thetadot`` with ``B`` block-diagonal over segments: the mass
 matrix maps as ``B^T M B``, generalised forces as ``tau_dart = B^-T tau``,
@@ -163,7 +169,7 @@ def _describe(segs: list[_Segment]) -> JointSupport:
         return JointSupport("native", "WeldJoint")
     notes = {"screw": "setPitch = 2 pi x pitch (m per revolution), same sign",
              "ball": "rotation vector log R, child-frame angular velocity",
-             "free": "(log R, p) and (w, pdot) in the parent joint frame, mapped through (R, p)"}
+             "free": "(log R, p) of X_FM; velocity (w, v_origin) in the parent body frame"}
     names = [_DART_CLASS[s.kind] for s in segs]
     extra = sorted({notes[s.kind] for s in segs if s.kind in notes})
     tail = f" ({'; '.join(extra)})" if extra else ""
