@@ -25,7 +25,7 @@ import pytest
 from conftest import random_tree, rel_norm
 from engines.base import ENGINE_MODULES, EngineAdapter, EngineUnavailable, Integrator, Unsupported
 from reduction import joints as J
-from reduction.model import (hamilton_rhs, hamiltonian, kinematics, legendre, link_poses, metric,
+from reduction.model import (Joint, MultibodyModel, hamilton_rhs, hamiltonian, kinematics, legendre, link_poses, metric,
                              spatial_momentum)
 
 # ------------------------------------------------------------------ tolerances (each says why)
@@ -52,7 +52,10 @@ STEP_FORCE_RTOL = 1e-2
 N_MASS_STATES = 20
 N_ACCEL_STATES = 10
 ENGINES = sorted(ENGINE_MODULES)
-MODELS = ["spacecraft", "tree-free", "tree-fixed"]
+MODELS = ["spacecraft", "tree-free", "tree-fixed", "tree-params", "free-below-body"]
+#: Models that go beyond what joint_support() promises (non-default parameters; a free joint that is not
+#: the root): an engine may decline them with Unsupported, and is then skipped for them, with the reason.
+MAY_DECLINE = ("tree-params", "free-below-body")
 
 
 # ------------------------------------------------------------------ engines and models
@@ -82,17 +85,49 @@ def _supported(adapter: EngineAdapter) -> list[str]:
     return sorted(t for t, s in adapter.joint_support().items() if s.mode in ("native", "composed"))
 
 
+def _random_unit(rng: np.random.Generator) -> tuple[float, float, float]:
+    v = rng.normal(size=3)
+    return tuple(v / np.linalg.norm(v))
+
+
+def _random_params(t: str, rng: np.random.Generator) -> dict:
+    """Non-default parameters for the registered types that take them (others: defaults)."""
+    order = lambda: "".join(rng.permutation(list("XYZ")))  # noqa: E731
+    return {"revolute": lambda: {"axis": _random_unit(rng)}, "prismatic": lambda: {"axis": _random_unit(rng)},
+            "cylindrical": lambda: {"axis": _random_unit(rng)},
+            "helical": lambda: {"axis": _random_unit(rng), "pitch": float(rng.uniform(-0.3, 0.3))},
+            "prismatic2": lambda: {"normal": _random_unit(rng)}, "spherical": lambda: {"order": order()},
+            "free": lambda: {"order": order()}, "ball_bearing": lambda: {"order": order()},
+            "helical_planar": lambda: {"pitch": float(rng.uniform(-0.3, 0.3))},
+            "universal": lambda: {"axis1": _random_unit(rng), "axis2": _random_unit(rng)},
+            }.get(t, dict)()
+
+
 def _model(name: str, adapter: EngineAdapter):
-    """The §6 spacecraft, or a random tree of every joint type the engine represents, under gravity."""
+    """The §6 spacecraft, or a random tree of every joint type the engine represents, under gravity
+    (``tree-params``: with random axes, pitches, Euler orders and non-orthogonal universal axes;
+    ``free-below-body``: a free joint between two moving bodies)."""
     if name == "spacecraft":
         from scenarios.spacecraft import spacecraft_model
         return spacecraft_model()
-    types = [t for t in _supported(adapter) if t != "free"]
+    supported = _supported(adapter)
+    root = "free" if "free" in supported else "fixed"
+    types = [t for t in supported if t != "free"]
     gravity = (0.4, -1.1, -9.81)
+    if name == "free-below-body":
+        if "free" not in supported:
+            pytest.skip(f"{adapter.name} does not represent free joints")
+        return random_tree(np.random.default_rng(5), ["revolute", "free", "free"], root=root, gravity=gravity,
+                           name=name)
     if name == "tree-free":
-        root = "free" if "free" in _supported(adapter) else "fixed"
         return random_tree(np.random.default_rng(1), types, root=root, gravity=gravity, name=name)
-    return random_tree(np.random.default_rng(2), types, root="fixed", gravity=gravity, name=name)
+    if name == "tree-fixed":
+        return random_tree(np.random.default_rng(2), types, root="fixed", gravity=gravity, name=name)
+    rng = np.random.default_rng(4)
+    base = random_tree(rng, types, root=root, gravity=gravity, name=name)
+    joints = [Joint(j.name, J.joint_type(j.type.name, **_random_params(j.type.name, rng)), j.parent, j.child, j.pose)
+              for j in base.joints]
+    return MultibodyModel(list(base.bodies), joints, gravity=gravity, name=name)
 
 
 def _random_state(model, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -112,6 +147,10 @@ def build(adapter):
             sim = adapter.build(model, integrator, dt)
         except EngineUnavailable as e:
             pytest.skip(f"{adapter.name}: {e}")
+        except Unsupported as e:
+            if model.name not in MAY_DECLINE:   # the other models use only what joint_support() offers
+                raise
+            pytest.skip(f"{adapter.name} declines {model.name}: {e}")
         sims.append(sim)
         return sim
 
@@ -290,7 +329,7 @@ def test_conservation_smoke(adapter, build):
     sim = build(model, integ, dt)
     sim.set_state(sc.q0, sc.v0)
     n = int(round(sc.duration / dt))
-    every = max(1, int(round(0.01 / dt)))
+    every = max(1, int(round(0.05 / dt)))      # 40 samples: the reference-side decode costs ~10 ms each
 
     def ref_values():
         q, v = sim.get_state()
