@@ -148,7 +148,8 @@ def _describe(segs: list[_Segment]) -> JointSupport:
     notes = {"screw": "screw_pitch = 2 pi x pitch (m per revolution), same sign",
              "ball": "angles mapped through R (Drake's RPY chart R_z R_y R_x is singular at pitch +-pi/2)",
              "free": "(quaternion, p) and (w_F, pdot) mapped through (R, p)",
-             "universal": "axes aligned by a constant rotation"}
+             "universal": "orthogonal axes, aligned by a constant rotation; other axes become two "
+                          "RevoluteJoints through a massless body"}
     names = [_DRAKE_CLASS[s.kind] for s in segs]
     extra = sorted({notes[s.kind] for s in segs if s.kind in notes})
     tail = f" ({'; '.join(extra)})" if extra else ""
