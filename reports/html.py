@@ -60,19 +60,18 @@ ENGINE_COLOURS = {
 _EXTRA_COLOURS = ["#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf", "#7f3c8d"]
 _DASHES = ["solid", "dash", "dot", "dashdot", "longdash", "longdashdot"]
 
-# Run-table metrics: key, header, unit. Optional ones show only when some run has a value.
+# Run-table metrics: group, key, header, unit. Optional ones show only when some run has a value.
 _METRICS = [
-    ("energy_drift_rel", "energy drift", "rel."),
-    ("momentum_linear_drift_rel", "linear momentum drift", "rel."),
-    ("momentum_angular_drift_rel", "angular momentum drift", "rel."),
-    ("com_error_max_m", "COM error max", "m"),
-    ("orientation_error_max_rad", "orientation error max", "rad"),
-    ("constraint_violation_max", "constraint violation max", ""),
-    ("tracking_error_final", "tracking error final", ""),
-    ("tracking_decay_rate", "tracking decay rate", "1/s"),
-    ("tracking_decay_rate_designed", "designed decay rate", "1/s"),
-    ("wall_time_s", "wall time", "s"),
-    ("realtime_factor", "realtime factor", "sim s / wall s"),
+    ("max drift (relative)", "energy_drift_rel", "energy", "/ S_E"),
+    ("max drift (relative)", "momentum_linear_drift_rel", "linear", "/ S_P"),
+    ("max drift (relative)", "momentum_angular_drift_rel", "angular", "/ S_L"),
+    ("max error vs reference", "com_error_max_m", "COM", "m"),
+    ("max error vs reference", "orientation_error_max_rad", "orient.", "rad"),
+    ("constraints", "constraint_violation_max", "violation max", "m/s"),
+    ("tracking", "tracking_error_final", "error final", "output units"),
+    ("tracking", "tracking_decay_rate", "decay rate (designed)", "1/s"),
+    ("cost", "wall_time_s", "wall time", "s"),
+    ("cost", "realtime_factor", "realtime factor", "sim s / wall s"),
 ]
 _ALWAYS = {"energy_drift_rel", "momentum_linear_drift_rel", "momentum_angular_drift_rel",
            "com_error_max_m", "orientation_error_max_rad", "wall_time_s", "realtime_factor"}
@@ -138,6 +137,14 @@ def _sci(x, digits: int = 2) -> str:
     if not np.isfinite(v):
         return _e(str(v))
     return f"{v:.{digits}e}"
+
+
+_ORDER_ONE = {"wall_time_s", "realtime_factor", "tracking_decay_rate"}   # O(1) figures: 3 significant digits
+
+
+def _g3(x) -> str:
+    v = _finite(x)
+    return "—" if v is None else f"{v:.3g}"
 
 
 def _finite(x) -> float | None:
@@ -234,8 +241,8 @@ class _Runs:
 
 
 def _series_traces(df, runs: _Runs, column: str, log: bool, row=None, col=None, fig=None,
-                   shown: set | None = None, dash_override: str | None = None, name_suffix: str = "",
-                   legend_key: str = "") -> tuple[int, int]:
+                   shown: set | None = None, name_suffix: str = "", legend_key: str = "",
+                   markers: str | None = None, opacity: float = 1.0) -> tuple[int, int]:
     """Add one trace per run of `column`; return (traces added, samples drawn at the floor)."""
     import plotly.graph_objects as go
     added = floored = 0
@@ -261,8 +268,12 @@ def _series_traces(df, runs: _Runs, column: str, log: bool, row=None, col=None, 
         if shown is not None:
             shown.add(key)
         tr = go.Scatter(x=t, y=y, mode="lines", name=rid + name_suffix, legendgroup=key, showlegend=show,
-                        line=dict(color=runs.colour(rid), dash=dash_override or runs.dash[rid], width=1.8),
+                        line=dict(color=runs.colour(rid), dash=runs.dash[rid], width=1.8), opacity=opacity,
                         hovertemplate=f"{_e(rid)}{_e(name_suffix)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>")
+        if markers:     # about 20 markers along the line, whatever its length (size 0 hides the rest)
+            every = max(1, len(t) // 20)
+            tr.update(mode="lines+markers", marker=dict(symbol=markers, color=runs.colour(rid),
+                                                        size=[7 if i % every == 0 else 0 for i in range(len(t))]))
         if row is None:
             fig.add_trace(tr)
         else:
@@ -274,8 +285,8 @@ def _series_traces(df, runs: _Runs, column: str, log: bool, row=None, col=None, 
 def _floor_note(floored: int) -> str:
     if not floored:
         return ""
-    return (f"{floored} sample(s) at or below {LOG_FLOOR:.0e} (exact zeros included) are drawn at "
-            f"{LOG_FLOOR:.0e} so the log axis can show them.")
+    return (f"Log axis: {floored} value(s) at or below {LOG_FLOOR:.0e} (exact zeros included) are drawn at "
+            f"{LOG_FLOOR:.0e} so the axis can show them.")
 
 
 def _has(df, col) -> bool:
@@ -288,7 +299,7 @@ def _panel_figure(fig_id, title, df, runs, panels, log_default=True, height=420)
     panels = [p for p in panels if _has(df, p[0])]
     if not panels:
         return None
-    fig = make_subplots(rows=1, cols=len(panels), subplot_titles=[p[1] for p in panels],
+    fig = make_subplots(rows=1, cols=len(panels), subplot_titles=[p[1] for p in panels] if len(panels) > 1 else None,
                         horizontal_spacing=0.1 if len(panels) > 1 else 0.0)
     shown: set = set()
     floored = 0
@@ -321,17 +332,19 @@ def _native_figure(df, runs) -> _Fig | None:
     for k, (q, _) in enumerate(quantities, start=1):
         if q in sub:
             _, f = _series_traces(sub, runs, q, True, row=1, col=k, fig=fig, shown=shown,
-                                  dash_override="solid", name_suffix=" (reference-computed)", legend_key="|ref")
+                                  name_suffix=" (reference-computed)", legend_key="|ref")
             floored += f
         _, f = _series_traces(sub, runs, "native_" + q, True, row=1, col=k, fig=fig, shown=shown,
-                              dash_override="dot", name_suffix=" (engine-native)", legend_key="|native")
+                              name_suffix=" (engine-native)", legend_key="|native", markers="circle-open",
+                              opacity=0.75)
         floored += f
         fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
         fig.update_yaxes(title_text=SERIES[q][0], type="log", exponentformat="power", row=1, col=k)
     title = "Engine-native vs reference-computed conservation"
     fig.update_layout(**_base_layout(title, 440))
-    cap = ("Solid: energy and momentum computed by the reference from the engine's normalized state; "
-           "dotted: the engine's own API. Disagreement between them is a finding about the adapter. "
+    cap = ("Plain lines: energy and momentum computed by the reference from the engine's normalized state; "
+           "lines with open circles: the engine's own API (same colour and dash per run). Disagreement "
+           "between them is a finding about the adapter, not noise. "
            + _floor_note(floored))
     return _Fig("fig-native", title, _fig_html(fig, "fig-native"), cap)
 
@@ -347,16 +360,35 @@ def _slip_figure(df, runs) -> _Fig | None:
     for k, c in enumerate(cols, start=1):
         _series_traces(df, runs, c, False, row=1, col=k, fig=fig, shown=shown)
         fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
+    fig.update_yaxes(exponentformat="power")
     fig.update_yaxes(title_text=SLIP_TITLE, row=1, col=1)
     title = "Wheel slip over time (per wheel)"
     fig.update_layout(**_base_layout(title, 400))
     return _Fig("fig-slip", title, _fig_html(fig, "fig-slip"), "Linear axis: slip is signed; zero is rolling without slipping.")
 
 
+_METRIC_AXIS = {
+    "com_error_max_m": "COM error max vs reference (m)",
+    "orientation_error_max_rad": "orientation error max vs reference (rad)",
+    "energy_drift_rel": "energy drift max |H − H(0)| / S_E",
+    "momentum_linear_drift_rel": "linear momentum drift / S_P",
+    "momentum_angular_drift_rel": "angular momentum drift / S_L",
+}
+
+
 def _axis_title_for_metric(metric: str) -> str:
-    unit = "m" if metric.endswith("_m") else "rad" if metric.endswith("_rad") else "relative" if metric.endswith("_rel") else ""
-    name = metric.replace("_max", " max").replace("_m", "").replace("_rad", "").replace("_rel", "").replace("_", " ")
-    return f"{name} ({unit})" if unit else name
+    return _METRIC_AXIS.get(metric, metric.replace("_", " "))
+
+
+def _floored_markers(fig, x, y_raw, colour, name):
+    """Points at or below the floor get a down-triangle at the floor, so they do not pass for data."""
+    low = np.abs(y_raw) <= LOG_FLOOR
+    if low.any():
+        import plotly.graph_objects as go
+        fig.add_trace(go.Scatter(x=x[low], y=np.full(int(low.sum()), LOG_FLOOR), mode="markers", showlegend=False,
+                                 legendgroup=name, marker=dict(symbol="triangle-down-open", size=11, color=colour),
+                                 hovertemplate=f"{_e(name)}<br>at or below {LOG_FLOOR:.0e}<extra></extra>"))
+    return int(low.sum())
 
 
 def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
@@ -378,9 +410,8 @@ def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
         if not pts:
             continue
         metrics_used.add(str(c.get("metric", "com_error_max_m")))
-        d, e = map(np.asarray, zip(*pts))
-        floored += int((np.abs(e) <= LOG_FLOOR).sum())
-        e = np.maximum(np.abs(e), LOG_FLOOR)
+        d, e_raw = map(np.asarray, zip(*pts))
+        e = np.maximum(np.abs(e_raw), LOG_FLOOR)
         engine = str(c.get("engine"))
         k = per_engine.get(engine, 0)
         per_engine[engine] = k + 1
@@ -391,10 +422,11 @@ def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
             slope += f", nominal {nominal}"
         name = f"{engine} {c.get('integrator', '')}: {slope}"
         fig.add_trace(go.Scatter(
-            x=d, y=e, mode="lines+markers", name=name,
+            x=d, y=e, mode="lines+markers", name=name, legendgroup=name,
             line=dict(color=palette(engine), dash=_DASHES[k % len(_DASHES)], width=1.8),
             marker=dict(symbol=marker_cycle[k % len(marker_cycle)], size=8, color=palette(engine)),
             hovertemplate=f"{_e(engine)} {_e(c.get('integrator'))}<br>dt = %{{x:.3g}} s<br>error %{{y:.3e}}<extra></extra>"))
+        floored += _floored_markers(fig, d, e_raw, palette(engine), name)
     if not fig.data:
         return None
     metric = metrics_used.pop() if len(metrics_used) == 1 else "error"
@@ -404,7 +436,7 @@ def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
     fig.update_layout(**_base_layout(title, 460))
     cap = ("Slope = fitted order of log(error) against log(dt), over steps whose errors lie well above the "
            "reference's own error and below instability (DESIGN.md); see the table below for each fit's note. "
-           + _floor_note(floored))
+           + _floor_note(floored) + (" They are marked with open down-triangles." if floored else ""))
     return _Fig("fig-convergence", title, _fig_html(fig, "fig-convergence"), cap)
 
 
@@ -430,23 +462,24 @@ def _speed_figure(summary, palette: _Palette) -> _Fig | None:
     for (engine, integ), pts in groups.items():
         pts.sort(key=lambda p: p[0])
         x = np.array([p[0] for p in pts])
-        y = np.abs(np.array([p[1] for p in pts]))
-        floored += int((y <= LOG_FLOOR).sum())
-        y = np.maximum(y, LOG_FLOOR)
+        y_raw = np.array([p[1] for p in pts])
+        y = np.maximum(np.abs(y_raw), LOG_FLOOR)
         k = per_engine.get(engine, 0)
         per_engine[engine] = k + 1
         fig.add_trace(go.Scatter(
-            x=x, y=y, mode="lines+markers", name=f"{engine} {integ}",
+            x=x, y=y, mode="lines+markers", name=f"{engine} {integ}", legendgroup=f"{engine} {integ}",
             text=[f"dt = {_sci(p[2])} s" for p in pts],
             line=dict(color=palette(engine), dash=_DASHES[k % len(_DASHES)], width=1.2),
             marker=dict(symbol=marker_cycle[k % len(marker_cycle)], size=9, color=palette(engine)),
             hovertemplate=f"{_e(engine)} {_e(integ)}<br>%{{text}}<br>wall %{{x:.3g}} s per sim s<br>COM error %{{y:.3e}} m<extra></extra>"))
+        floored += _floored_markers(fig, x, y_raw, palette(engine), f"{engine} {integ}")
     fig.update_xaxes(title_text="wall time per simulated second (s/s)", type="log", exponentformat="power")
     fig.update_yaxes(title_text="COM error max vs reference (m)", type="log", exponentformat="power")
     title = "Speed vs accuracy (log–log; lower left is better)"
     fig.update_layout(**_base_layout(title, 460))
     return _Fig("fig-speed-accuracy", title, _fig_html(fig, "fig-speed-accuracy"),
-                "One point per (engine, integrator, dt); hover for the step. " + _floor_note(floored))
+                "One point per (engine, integrator, dt); hover for the step. " + _floor_note(floored)
+                + (" They are marked with open down-triangles." if floored else ""))
 
 
 def _timeseries_figures(df, runs) -> tuple[list[_Fig], list[str]]:
@@ -489,10 +522,15 @@ def _status_badge(status) -> str:
     return _badge(s, {"ok": "good", "unsupported": "neutral", "failed": "bad"}.get(s, "neutral"))
 
 
+_BUDGET_NAMES = {"com_error_max_m": "COM error (m)", "orientation_error_max_rad": "orient. error (rad)",
+                 "energy_drift_rel": "energy drift", "momentum_linear_drift_rel": "linear mom. drift",
+                 "momentum_angular_drift_rel": "angular mom. drift"}
+
+
 def _budget_text(budget) -> str:
     if not isinstance(budget, dict) or not budget:
         return "no budget"
-    return "; ".join(f"{k} ≤ {_sci(v)}" for k, v in budget.items())
+    return "; ".join(f"{_BUDGET_NAMES.get(k, k)} ≤ {_sci(v, 1)}" for k, v in budget.items())
 
 
 def _budget_badge(run: dict) -> str:
@@ -510,20 +548,32 @@ def _run_table(summary: dict, palette: _Palette) -> str:
     if not runs:
         return '<p class="missing">No runs recorded.</p>'
     present = [m for m in _METRICS
-               if m[0] in _ALWAYS or any(_finite((r.get("metrics") or {}).get(m[0])) is not None for r in runs)]
-    head = ["run", "engine", "integrator", "dt (s)", "status", "within budget", "budget"] + \
-        [f"{h}<br><span class=unit>{_e(u)}</span>" if u else h for _, h, u in present]
-    ncol = len(head)
+               if m[1] in _ALWAYS or any(_finite((r.get("metrics") or {}).get(m[1])) is not None for r in runs)]
+    fixed = ["run", "engine", "integrator", "dt<br><span class=unit>s</span>", "status", "within budget"]
+    groups: list[list] = []
+    for g, *_ in present:
+        if groups and groups[-1][0] == g:
+            groups[-1][1] += 1
+        else:
+            groups.append([g, 1])
+    head1 = "".join(f'<th rowspan="2">{h}</th>' for h in fixed) + \
+        "".join(f'<th colspan="{n}" class="group">{_e(g)}</th>' for g, n in groups)
+    head2 = "".join(f"<th>{_e(h)}<br><span class=unit>{_e(u)}</span></th>" for _, _, h, u in present)
+    ncol = len(fixed) + len(present)
     rows = []
     for r in runs:
         m = r.get("metrics") or {}
         eng = str(r.get("engine"))
         swatch = f'<span class="swatch" style="background:{palette(eng)}"></span>'
-        cells = [f'<td class="runid">{_e(r.get("id"))}</td>', f"<td>{swatch}{_e(eng)}</td>",
-                 f"<td>{_e(r.get('integrator') or '—')}</td>", f"<td class=num>{_sci(r.get('dt'))}</td>",
-                 f"<td>{_status_badge(r.get('status'))}</td>", f"<td>{_budget_badge(r)}</td>",
-                 f"<td class=small>{_e(_budget_text(r.get('budget')))}</td>"]
-        cells += [f"<td class=num>{_sci(m.get(k))}</td>" for k, _, _ in present]
+        cells = [f'<td class="runid">{_e(r.get("id"))}</td>', f'<td class="nowrap">{swatch}{_e(eng)}</td>',
+                 f"<td>{_e(r.get('integrator') or '—')}</td>", f"<td class=num>{_sci(r.get('dt'), 1)}</td>",
+                 f"<td>{_status_badge(r.get('status'))}</td>",
+                 f"<td>{_budget_badge(r)}<div class=small>{_e(_budget_text(r.get('budget')))}</div></td>"]
+        for _, k, _, _ in present:
+            v = _sci(m.get(k), 1) if k not in _ORDER_ONE else _g3(m.get(k))
+            if k == "tracking_decay_rate" and m.get("tracking_decay_rate_designed") is not None:
+                v += f" <span class=unit>({_g3(m.get('tracking_decay_rate_designed'))})</span>"
+            cells.append(f"<td class=num>{v}</td>")
         status = str(r.get("status"))
         rows.append(f'<tr class="run status-{_e(status)}" data-run="{_e(r.get("id"))}" data-status="{_e(status)}">'
                     + "".join(cells) + "</tr>")
@@ -531,12 +581,12 @@ def _run_table(summary: dict, palette: _Palette) -> str:
             reason = r.get("reason") or "(no reason recorded)"
             rows.append(f'<tr class="reason status-{_e(status)}" data-reason-for="{_e(r.get("id"))}">'
                         f'<td colspan="{ncol}"><b>{_e(status)}</b> — {_e(reason)}</td></tr>')
-    return ('<div class="tablewrap"><table class="runs" id="run-table"><thead><tr>'
-            + "".join(f"<th>{h}</th>" for h in head) + "</tr></thead><tbody>" + "".join(rows)
-            + "</tbody></table></div>"
+    return ('<div class="tablewrap"><table class="runs" id="run-table"><thead>'
+            f"<tr>{head1}</tr><tr>{head2}</tr></thead><tbody>" + "".join(rows) + "</tbody></table></div>"
             + '<p class="caption">Metrics as defined in DESIGN.md: drifts are maxima over samples relative to the '
-              'scales below; trajectory errors are maxima over bodies and samples against the reference; '
-              '— means the metric does not apply to the run or was not measured.</p>')
+              'scales S_E, S_P, S_L above; errors vs the reference are maxima over bodies and samples; '
+              '— means the metric does not apply to the run or was not measured. Hover a budget badge for its '
+              'tolerance.</p>')
 
 
 def _verdict(summary: dict) -> str:
@@ -653,16 +703,17 @@ def _header(summary: dict) -> str:
 
 _CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,"DejaVu Sans",sans-serif;margin:0;color:#1b1b1b;background:#f6f7f9}
-main{max-width:1280px;margin:0 auto;padding:18px 28px 60px}
+main{max-width:1560px;margin:0 auto;padding:16px 18px 60px}
 h1{font-size:24px;margin:6px 0 2px} h2{font-size:19px;margin:30px 0 10px;border-bottom:1px solid #d9dce1;padding-bottom:4px}
 nav{font-size:13px;margin:6px 0 14px} nav a{margin-right:12px;color:#1f5fa8;text-decoration:none}
 .sub{color:#555;margin:0 0 8px;font-size:14px}
-table{border-collapse:collapse;font-size:13px;background:#fff}
+table{border-collapse:collapse;font-size:12px;background:#fff}
 th,td{border:1px solid #dde0e5;padding:4px 7px;vertical-align:top;text-align:left}
-thead th{background:#eef1f5;font-weight:600;vertical-align:bottom}
+thead th{background:#eef1f5;font-weight:600;vertical-align:bottom} thead th.group{text-align:center;vertical-align:middle}
+table.runs th, table.runs td{padding:4px 5px}
 td.num{font-family:ui-monospace,"DejaVu Sans Mono",monospace;text-align:right;white-space:nowrap}
 td.runid{font-family:ui-monospace,"DejaVu Sans Mono",monospace;white-space:nowrap}
-td.small{font-size:11px;color:#444;max-width:200px}
+.small{font-size:11px;color:#444;max-width:130px;margin-top:2px} td.nowrap{white-space:nowrap}
 .unit{font-weight:400;color:#666;font-size:11px}
 .tablewrap{overflow-x:auto}
 table.kv th{background:#eef1f5;width:220px} table.kv td{font-family:ui-monospace,"DejaVu Sans Mono",monospace}

@@ -1,0 +1,242 @@
+"""reports/: report.html from a manufactured result folder, in plain HTML and in headless Chromium."""
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from reports.html import LOG_FLOOR, NotAResultFolder, render_report
+
+REPO = Path(__file__).resolve().parents[1]
+
+# Every figure the manufactured folder feeds (the report's stable div ids).
+ALL_FIGURES = ["fig-energy", "fig-momentum", "fig-trajectory", "fig-native", "fig-constraint", "fig-slip",
+               "fig-tracking", "fig-convergence", "fig-speed-accuracy"]
+
+UNSUPPORTED_REASON = ("pybullet has no unactuated spherical joint: its spherical joint is motorised "
+                      "and would inject torque at J2")
+FAILED_REASON = "DART's state went non-finite at t = 0.42 s (J2 Euler chart singular under its 'ode' integrator)"
+
+
+def _run(rid, engine, integrator, dt, status="ok", reason=None, within=None, budget=None, scale=1.0):
+    ok = status == "ok"
+    metrics = {} if not ok else {
+        "energy_drift_rel": 3e-9 * scale, "momentum_linear_drift_rel": 2e-15 * scale,
+        "momentum_angular_drift_rel": 4e-14 * scale,
+        "com_error_max_m": None if engine == "reference-reduced" else 5e-7 * scale,
+        "orientation_error_max_rad": None if engine == "reference-reduced" else 8e-7 * scale,
+        "wall_time_s": 0.8 * (1 + scale), "realtime_factor": 2.5 / (1 + scale),
+        "constraint_violation_max": 1e-10 * scale, "tracking_error_final": 2e-4 * scale,
+        "tracking_decay_rate": 1.9, "tracking_decay_rate_designed": 2.0}
+    return {"id": rid, "scenario": "fixture", "engine": engine, "engine_version": "x.y", "integrator": integrator,
+            "dt": dt, "budget": budget, "within_budget": within, "status": status, "reason": reason,
+            "metrics": metrics}
+
+
+def make_result_folder(d: Path, timeseries: bool = True, sections: bool = True) -> dict:
+    """Manufacture a realistic result folder: runs of every status, a timeseries, optional sections."""
+    d.mkdir(parents=True, exist_ok=True)
+    runs = [
+        _run("reference-reduced", "reference-reduced", "dop853", None, scale=1e-3),
+        _run("reference-full", "reference-full", "dop853", None, scale=2e-3),
+        _run("mujoco-rk4-0.001", "mujoco", "rk4", 1e-3, within=True, budget={"com_error_max_m": 1e-5}),
+        _run("mujoco-euler-0.001", "mujoco", "euler", 1e-3, within=False, budget={"com_error_max_m": 1e-5}, scale=300),
+        _run("drake-runge_kutta3-0.001", "drake", "runge_kutta3", 1e-3, within=True,
+             budget={"com_error_max_m": 1e-4}, scale=10),
+        _run("pybullet-default-0.001", "pybullet", "default", 1e-3, status="unsupported", reason=UNSUPPORTED_REASON),
+        _run("dart-ode-0.001", "dart", "ode", 1e-3, status="failed", reason=FAILED_REASON),
+    ]
+    summary = {
+        "redham_version": "0.1.0", "scenario": "fixture",
+        "command": "redham run fixture --engines all --duration 2 --out results/fixture",
+        "model": {"dof": 12, "bodies": ["B1", "B2", "B3", "B4", "B5"],
+                  "joints": [{"name": "J1", "type": "free", "dof": 6}, {"name": "J2", "type": "spherical", "dof": 3},
+                             {"name": "J3", "type": "revolute", "dof": 1}]},
+        "momentum": {"mu": [0.0, 5.0, 0.0, 20.0, 0.0, 0.0], "isotropy_dim": 2},
+        "scales": {"energy": 3.72, "linear_momentum": 62.1, "angular_momentum": 69.5},
+        "runs": runs,
+    }
+    if sections:
+        dts = [4e-3, 2e-3, 1e-3, 5e-4]
+        summary["convergence"] = [
+            {"engine": "mujoco", "integrator": "rk4", "dts": dts, "errors": [2.1 * h ** 4 for h in dts],
+             "fitted_order": 3.98, "order_note": "fitted over 4 steps", "nominal_order": 4},
+            {"engine": "mujoco", "integrator": "euler", "dts": dts, "errors": [0.9 * h for h in dts],
+             "fitted_order": 1.01, "order_note": "fitted over 4 steps", "nominal_order": 1},
+            {"engine": "drake", "integrator": "runge_kutta3", "dts": dts, "errors": [3e-12, 2e-12, 0.0, None],
+             "fitted_order": None, "order_note": "not measurable: errors at the reference's own error",
+             "nominal_order": 3},
+        ]
+        summary["speed_accuracy"] = [
+            {"engine": e, "integrator": i, "dt": h, "wall_time_per_sim_s": w * 1e-3 / h, "com_error_max_m": c * h ** p}
+            for e, i, w, c, p in [("mujoco", "rk4", 0.05, 2.0, 4), ("mujoco", "euler", 0.02, 0.9, 1),
+                                  ("drake", "runge_kutta3", 0.4, 5.0, 3)]
+            for h in dts]
+        summary["joint_support"] = {
+            "mujoco": {"free": "native", "spherical": "native", "revolute": "native", "universal": "composed: two hinges in one body"},
+            "drake": {"free": "native", "spherical": "native", "revolute": "native", "universal": "native"},
+            "pybullet": {"free": "native", "spherical": "unsupported: only a motorised spherical joint",
+                         "revolute": "native", "universal": "composed: two revolute joints through a massless link"},
+            "dart": {"free": "native", "spherical": "native", "revolute": "native"},
+        }
+        summary["versions"] = {"redham": "0.1.0", "mujoco": "4.0.1", "drake": "1.51.1", "pybullet": "3.2.7",
+                               "dart": "6.20.0"}
+        summary["machine"] = {"platform": "Linux-6.1-x86_64-with-glibc2.36", "cpu": "AMD EPYC 7B13",
+                              "cores": 2, "python": "3.11.2"}
+    (d / "summary.json").write_text(json.dumps(summary, indent=2))
+    if timeseries:
+        t = np.round(np.arange(0, 201) * 0.01, 10)
+        rng = np.random.default_rng(0)
+        frames = []
+        for r in runs:
+            if r["status"] != "ok":
+                continue
+            s = {"reference-reduced": 1e-3, "reference-full": 2e-3}.get(r["id"], 1.0)
+            s *= {"mujoco-euler-0.001": 300, "drake-runge_kutta3-0.001": 10}.get(r["id"], 1.0)
+            noise = 1 + 0.3 * rng.random(len(t))
+            f = {"run": r["id"], "t": t,
+                 "energy_error_rel": 1e-9 * s * t * noise,           # exact zero at t = 0: drawn at the floor
+                 "momentum_linear_error_rel": 1e-15 * s * noise,
+                 "momentum_angular_error_rel": 2e-14 * s * np.sqrt(t) * noise,
+                 "com_error_m": 2e-7 * s * t ** 2 * noise, "orientation_error_rad": 3e-7 * s * t ** 2 * noise,
+                 "constraint_violation": 1e-11 * s * noise,
+                 "slip_wheel_left": 1e-6 * s * np.sin(3 * t), "slip_wheel_right": -1e-6 * s * np.cos(2 * t),
+                 "tracking_error": 0.1 * np.exp(-2 * t) + 1e-8 * s, "lyapunov": 0.5 * np.exp(-4 * t) + 1e-12 * s}
+            if r["engine"] == "reference-reduced":
+                f["com_error_m"] = f["orientation_error_rad"] = np.full(len(t), np.nan)
+            native = r["engine"] in ("mujoco", "drake")
+            for q in ("energy_error_rel", "momentum_linear_error_rel", "momentum_angular_error_rel"):
+                f["native_" + q] = f[q] * 3.0 if native else np.full(len(t), np.nan)
+            frames.append(pd.DataFrame(f))
+        pd.concat(frames, ignore_index=True).to_parquet(d / "timeseries.parquet", index=False)
+    return summary
+
+
+@pytest.fixture
+def result_folder(tmp_path) -> Path:
+    d = tmp_path / "result"
+    make_result_folder(d)
+    return d
+
+
+def test_html_is_self_contained(result_folder):
+    from plotly.offline import get_plotlyjs
+    out = render_report(result_folder)
+    assert out == result_folder / "report.html"
+    text = out.read_text(encoding="utf-8")
+    assert text.count(get_plotlyjs()) == 1, "plotly.js must be inlined exactly once"
+    assert text.count("plotly.js v") == get_plotlyjs().count("plotly.js v")
+    assert not re.search(r"<script[^>]*\bsrc\s*=", text, re.I), "no script may be loaded from a file or URL"
+    assert not re.search(r"<link[^>]*\bhref\s*=\s*[\"']?\s*(https?:)?//", text, re.I), "no external stylesheet"
+    for fid in ALL_FIGURES:
+        assert f'id="{fid}"' in text, fid
+    assert "redham run fixture --engines all --duration 2 --out results/fixture" in text
+    assert "drawn at" in text and f"{LOG_FLOOR:.0e}" in text     # the zero at t = 0 is clipped, and said so
+
+
+def test_missing_sections_read_not_measured(tmp_path):
+    d = tmp_path / "bare"
+    make_result_folder(d, timeseries=False, sections=False)
+    text = render_report(d, tmp_path / "elsewhere" / "r.html").read_text(encoding="utf-8")
+    for what in ("Time series: not measured", "Convergence: not measured", "Speed vs accuracy: not measured",
+                 "Joint support: not measured", "Machine: not recorded"):
+        assert what in text, what
+    assert 'class="plotly-graph-div"' not in text
+    assert "mujoco" in text and "x.y" in text     # engine versions fall back to the runs' engine_version
+
+
+def test_not_a_result_folder_raises(tmp_path):
+    with pytest.raises(NotAResultFolder):
+        render_report(tmp_path)
+    (tmp_path / "summary.json").write_text("{not json")
+    with pytest.raises(NotAResultFolder):
+        render_report(tmp_path)
+    (tmp_path / "summary.json").write_text(json.dumps({"scenario": "x"}))
+    with pytest.raises(NotAResultFolder):
+        render_report(tmp_path)
+
+
+def _redham(*args):
+    return subprocess.run([sys.executable, "-m", "harness.cli", *args], cwd=REPO, capture_output=True, text=True,
+                          timeout=120)
+
+
+@pytest.mark.parametrize("kind", ["empty", "missing", "garbage"])
+def test_cli_report_exit_2_on_non_result(tmp_path, kind):
+    d = tmp_path / "d"
+    if kind != "missing":
+        d.mkdir()
+    if kind == "garbage":
+        (d / "summary.json").write_bytes(b"\x00\xff not json")
+    p = _redham("report", str(d))
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+    assert str(d) in lines[0]
+
+
+def test_cli_report_writes(result_folder, tmp_path):
+    p = _redham("report", str(result_folder))
+    assert p.returncode == 0, p.stderr
+    assert (result_folder / "report.html").stat().st_size > 1_000_000
+    out = tmp_path / "x" / "custom.html"
+    p = _redham("report", str(result_folder), "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    assert out.is_file()
+
+
+def _chromium() -> str | None:
+    for c in ("/usr/bin/chromium", "/usr/lib/chromium/chromium", shutil.which("chromium"),
+              shutil.which("chromium-browser")):
+        if c and Path(c).is_file():
+            return c
+    return None
+
+
+def test_report_in_headless_chromium(result_folder, tmp_path):
+    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+    exe = _chromium()
+    if exe is None:
+        pytest.skip("no Chromium found (/usr/bin/chromium; apt-get install chromium)")
+    summary = json.loads((result_folder / "summary.json").read_text())
+    out = render_report(result_folder)
+    console_errors, page_errors = [], []
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.on("console", lambda m: console_errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: page_errors.append(str(e)))
+            page.goto(out.as_uri(), wait_until="load")
+            page.wait_for_function(
+                "() => { const d = [...document.querySelectorAll('.plotly-graph-div')];"
+                " return d.length > 0 && d.every(x => x.querySelector('.main-svg')); }", timeout=60_000)
+            rendered = page.eval_on_selector_all(
+                ".plotly-graph-div", "ds => ds.filter(d => d.querySelector('.main-svg')).map(d => d.id)")
+            assert sorted(rendered) == sorted(ALL_FIGURES)
+            for fid in ALL_FIGURES:    # a trace was drawn in each figure, not only axes
+                assert page.locator(f"#{fid} .scatterlayer .trace").count() > 0, fid
+            for r in summary["runs"]:
+                row = page.locator(f'#run-table tr[data-run="{r["id"]}"]')
+                assert row.count() == 1, r["id"]
+                assert row.is_visible()
+                assert r["status"] in row.inner_text()
+                if r["status"] != "ok":
+                    reason = page.locator(f'#run-table tr[data-reason-for="{r["id"]}"]')
+                    assert reason.is_visible(), r["id"]
+                    assert r["reason"] in reason.inner_text()
+            shot = tmp_path / "report.png"
+            page.screenshot(path=str(shot), full_page=True)
+            print(f"screenshot: {shot}")
+        finally:
+            browser.close()
+    assert not page_errors, page_errors
+    assert not console_errors, console_errors
+    assert shot.stat().st_size > 10_000
