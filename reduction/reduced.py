@@ -50,6 +50,10 @@ from .symmetry import (check_gravity_invariant, complement, coords_in, first_joi
 SECTION_RECHART_BELOW = 0.3
 #: The reconstruction's exponential coordinates are re-centred beyond this norm.
 RECONSTRUCTION_RECENTER = 1.0
+#: A momentum component below this fraction of the state's momentum scale
+#: (sqrt(2 m_tot T), times the system's size for angular components) is round-off:
+#: forming mu from ~D products of O(1) terms leaves ~1e-15 of the scale.
+MOMENTUM_ROUNDOFF = 1e-12
 
 
 @dataclass
@@ -202,6 +206,14 @@ def reduce_state(model: MultibodyModel, q, v):
     """
     b = first_joint_algebra(model)
     mu_g = b.T @ spatial_momentum(model, q, v)
+    # Components at round-off level of the state's own momentum scale are zero: a momentum
+    # that is zero in exact arithmetic (e.g. mu = 0 by construction) arrives as ~1e-15.
+    kin = kinematics(model, q)
+    T = 0.5 * float(np.asarray(v) @ metric_from_kinematics(model, kin) @ np.asarray(v))
+    S_P = np.sqrt(2 * model.total_mass * max(T, 1e-300))
+    size = max(1.0, float(np.abs(kin.g[:, :3, 3]).max()))
+    scale = S_P * (np.linalg.norm(b[:3], axis=0) + size * np.linalg.norm(b[3:], axis=0))
+    mu_g = np.where(np.abs(mu_g) <= MOMENTUM_ROUNDOFF * scale, 0.0, mu_g)
     sys = ReducedSystem(model, mu_g)
     k = sys.k
     ys, Ts = joint_values(model, q)

@@ -38,4 +38,4 @@ def get_scenario(name: str) -> Scenario:
         raise ValueError(f"unknown scenario {name!r}; known scenarios: {', '.join(sorted(SCENARIOS))}") from None
 
 
-from . import spacecraft  # noqa: E402  (registers itself)
+from . import planar, spacecraft  # noqa: E402,F401  (each registers itself)

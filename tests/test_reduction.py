@@ -1,0 +1,139 @@
+"""Symplectic reduction: reduce, integrate, reconstruct, and compare with full-order integration.
+
+The decisive test (DESIGN.md): from the same initial state, the reduced
+equations (2.7) integrated and reconstructed must give every body's COM and
+orientation as the full-order Hamilton's equations (2.8) do.  Both are DOP853
+at rtol = atol = 1e-12; their measured disagreement over 5 s is ~1e-12 m, so
+the issue's bound of 1e-8 m / 1e-8 rad has four orders of margin.
+"""
+import numpy as np
+import pytest
+
+from harness.metrics import trajectory_errors
+from reduction import lie
+from reduction.integrate import simulate_full
+from reduction.model import kinematics, metric
+from reduction.reduced import ReducedSystem, reduce_state, simulate_reduced
+from reduction.symmetry import first_joint_algebra, isotropy_algebra
+from scenarios.planar import planar_space_robot
+from scenarios.spacecraft import spacecraft6dof
+
+from conftest import random_tree
+
+DURATION = 5.0            # the issue asks for >= 5 s
+COM_TOL = 1e-8            # m, issue 3 acceptance
+ANGLE_TOL = 1e-8          # rad, issue 3 acceptance
+CONSERVATION_TOL = 1e-10  # relative, issue 3 acceptance (DOP853 at 1e-12: measured ~1e-11)
+
+
+def _tree_case(root: str, seed: int):
+    def make():
+        rng = np.random.default_rng(seed)
+        m = random_tree(rng, ["revolute", "spherical", "prismatic", "universal"], root=root, name=f"{root}-root tree")
+        q0 = rng.uniform(-0.5, 0.5, m.D)
+        v0 = rng.normal(size=m.D) * 0.5
+        return m, q0, v0
+    return make
+
+
+def _scenario_case(factory, **kw):
+    def make():
+        sc = factory(**kw)
+        return sc.model, sc.q0, sc.v0
+    return make
+
+
+CASES = {
+    "spacecraft-mu=[0 mu1 0 mu2 0 0]": (_scenario_case(spacecraft6dof), 2),
+    "spacecraft-mu=0": (_scenario_case(spacecraft6dof, mu=np.zeros(6)), 6),
+    "spacecraft-generic-mu": (_scenario_case(spacecraft6dof, mu=np.array([1.5, 5.0, -2.0, 20.0, -3.0, 4.0])), 2),
+    "planar-SE(2)-angular-only": (_scenario_case(planar_space_robot, linear=(0.0, 0.0), angular=3.0), 3),
+    "planar-SE(2)-with-linear": (_scenario_case(planar_space_robot, linear=(2.0, -1.0), angular=3.0), 1),
+    "SO(3)-root": (_tree_case("spherical", 11), 1),
+    "cylindrical-root": (_tree_case("cylindrical", 12), 2),
+    "SE(2)xR-root": (_tree_case("planar_prismatic", 13), None),
+    "H_pxR^2-root": (_tree_case("helical_planar", 14), None),
+    "R^3-root": (_tree_case("prismatic3", 15), 3),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(CASES))
+def case(request):
+    make, iso_dim = CASES[request.param]
+    model, q0, v0 = make()
+    full = simulate_full(model, q0, v0, DURATION, sample_dt=0.05)
+    red, system, extra = simulate_reduced(model, q0, v0, DURATION, sample_dt=0.05)
+    return request.param, model, q0, v0, full, red, system, extra, iso_dim
+
+
+def test_reduced_reconstruction_equals_full_order(case):
+    name, model, q0, v0, full, red, system, extra, _ = case
+    com_err, ang_err = trajectory_errors(red.com, red.quat, full.com, full.quat)
+    print(f"{name}: max COM error {com_err.max():.3e} m, max orientation error {ang_err.max():.3e} rad, "
+          f"recharts {red.recharts}")
+    assert com_err.max() <= COM_TOL
+    assert ang_err.max() <= ANGLE_TOL
+
+
+def test_reduced_hamiltonian_and_momentum_are_conserved(case):
+    name, model, q0, v0, full, red, system, extra, _ = case
+    T_max = 0.5 * max(v @ metric(model, q, c) @ v for q, v, c in zip(full.q, full.v, full.centers))
+    S_E = max(abs(full.energy[0]), T_max)
+    S_P = np.sqrt(2 * model.total_mass * T_max)
+    H = extra["H_reduced"]
+    assert np.abs(H - H[0]).max() / S_E <= CONSERVATION_TOL
+    np.testing.assert_allclose(H[0], full.energy[0], rtol=1e-12)        # same Hamiltonian value
+    # The momentum map of the reconstructed state: mu on g is conserved (scaled by S_P; the
+    # angular components carry a length, so they are scaled by S_P times the system's size too).
+    mu_t = red.momentum @ system.b
+    mu0 = system.mu
+    size = max(1.0, np.abs(kinematics(model, q0).g[:, :3, 3]).max())
+    assert np.abs(mu_t - mu0).max() / (S_P * size) <= CONSERVATION_TOL
+    # h = q_1 chi(q~_1)^-1 stays in G_mu
+    assert extra["h_outside_G_mu"].max() <= 1e-9
+
+
+def test_isotropy_dimension(case):
+    name, model, q0, v0, full, red, system, extra, iso_dim = case
+    if iso_dim is not None:
+        assert system.iso.shape[1] == iso_dim
+
+
+def test_case_study_isotropy_is_the_papers():
+    """G_mu of §6 is spanned by E2 and (mu2/mu1) E1 + E5; the complement is {E1, E3, E4, E6}."""
+    mu1, mu2 = 5.0, 20.0
+    sc = spacecraft6dof(mu1, mu2)
+    sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
+    iso6 = sys_.b @ sys_.iso
+    want = np.stack([np.eye(6)[1], (mu2 / mu1) * np.eye(6)[0] + np.eye(6)[4]], axis=1)
+    # same span: projecting the paper's generators onto ours loses nothing
+    P = iso6 @ np.linalg.pinv(iso6)
+    np.testing.assert_allclose(P @ want, want, atol=1e-12)
+    comp6 = sys_.b @ sys_.comp
+    np.testing.assert_allclose(comp6, np.eye(6)[:, [0, 2, 3, 5]], atol=0)
+    assert sys_.section.coordinates == ("x", "z", "thX", "thZ")
+    assert sys_.n1 + sys_.ns == 10      # (x, z, thX, thZ, psiX, psiY, psiZ, psi1, psi2, psi3)
+
+
+def test_reduced_metric_is_positive_definite(rng):
+    sc = spacecraft6dof()
+    sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
+    for _ in range(5):
+        Kt = sys_.reduced_metric(rng.uniform(-0.5, 0.5, sys_.n1), qbar + rng.uniform(-0.5, 0.5, sys_.ns),
+                                 center=q1)
+        np.testing.assert_allclose(Kt, Kt.T, atol=1e-10)
+        assert np.linalg.eigvalsh(Kt).min() > 0
+
+
+def test_non_regular_momentum_is_refused():
+    """A linear momentum 1e-8 of the angular one sits between 'zero' and 'non-zero' for ad*."""
+    b = np.eye(6)
+    with pytest.raises(ValueError, match="non-regular"):
+        isotropy_algebra(b, np.array([0.0, 1e-8, 0.0, 1.0, 0.0, 0.0]))
+
+
+def test_gravity_breaking_the_symmetry_is_refused(spacecraft):
+    from reduction.model import MultibodyModel
+    m = MultibodyModel(list(spacecraft.bodies), list(spacecraft.joints), gravity=(0, 0, -9.81))
+    with pytest.raises(ValueError, match="breaks the symmetry"):
+        ReducedSystem(m, np.ones(6))
