@@ -95,7 +95,8 @@ def load_result(result_dir) -> Result:
     """Read summary.json (required) and timeseries.parquet (optional) of a result folder."""
     d = Path(result_dir)
     if not d.is_dir():
-        raise NotAResultFolder(f"{d} is not a result folder: no such directory")
+        why = "it is a file, not a directory" if d.exists() else "no such directory"
+        raise NotAResultFolder(f"{d} is not a result folder: {why}")
     sj = d / "summary.json"
     if not sj.is_file():
         raise NotAResultFolder(f"{d} is not a result folder: it has no summary.json")
@@ -381,7 +382,7 @@ def _axis_title_for_metric(metric: str) -> str:
 
 
 def _floored_markers(fig, x, y_raw, colour, name):
-    """Points at or below the floor get a down-triangle at the floor, so they do not pass for data."""
+    """Points at or below the floor: an open down-triangle at the floor (the line skips them)."""
     low = np.abs(y_raw) <= LOG_FLOOR
     if low.any():
         import plotly.graph_objects as go
@@ -411,7 +412,7 @@ def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
             continue
         metrics_used.add(str(c.get("metric", "com_error_max_m")))
         d, e_raw = map(np.asarray, zip(*pts))
-        e = np.maximum(np.abs(e_raw), LOG_FLOOR)
+        e = np.where(np.abs(e_raw) <= LOG_FLOOR, np.nan, np.abs(e_raw))    # floored: a triangle, no line
         engine = str(c.get("engine"))
         k = per_engine.get(engine, 0)
         per_engine[engine] = k + 1
@@ -463,7 +464,7 @@ def _speed_figure(summary, palette: _Palette) -> _Fig | None:
         pts.sort(key=lambda p: p[0])
         x = np.array([p[0] for p in pts])
         y_raw = np.array([p[1] for p in pts])
-        y = np.maximum(np.abs(y_raw), LOG_FLOOR)
+        y = np.where(np.abs(y_raw) <= LOG_FLOOR, np.nan, np.abs(y_raw))    # floored: a triangle, no line
         k = per_engine.get(engine, 0)
         per_engine[engine] = k + 1
         fig.add_trace(go.Scatter(
@@ -593,8 +594,11 @@ def _verdict(summary: dict) -> str:
     runs = [r for r in summary.get("runs", []) if isinstance(r, dict)]
     count = lambda key, val: sum(1 for r in runs if r.get(key) == val)  # noqa: E731
     parts = [f"{len(runs)} run(s)", f"{count('status', 'ok')} ok", f"{count('status', 'unsupported')} unsupported",
-             f"{count('status', 'failed')} failed", f"{count('within_budget', True)} within budget",
-             f"{count('within_budget', False)} outside budget"]
+             f"{count('status', 'failed')} failed"]
+    if count("within_budget", True) or count("within_budget", False):
+        parts += [f"{count('within_budget', True)} within budget", f"{count('within_budget', False)} outside budget"]
+    else:
+        parts.append("no run assessed against a budget")
     bad = count("status", "failed") + count("within_budget", False)
     kind = "bad" if bad else "good"
     return f'<p class="verdict {kind}">' + " · ".join(parts) + "</p>"
@@ -705,6 +709,7 @@ _CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,"DejaVu Sans",sans-serif;margin:0;color:#1b1b1b;background:#f6f7f9}
 main{max-width:1560px;margin:0 auto;padding:16px 18px 60px}
 h1{font-size:24px;margin:6px 0 2px} h2{font-size:19px;margin:30px 0 10px;border-bottom:1px solid #d9dce1;padding-bottom:4px}
+h3{font-size:14px;margin:16px 0 6px;color:#333}
 nav{font-size:13px;margin:6px 0 14px} nav a{margin-right:12px;color:#1f5fa8;text-decoration:none}
 .sub{color:#555;margin:0 0 8px;font-size:14px}
 table{border-collapse:collapse;font-size:12px;background:#fff}

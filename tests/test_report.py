@@ -240,3 +240,13 @@ def test_report_in_headless_chromium(result_folder, tmp_path):
     assert not page_errors, page_errors
     assert not console_errors, console_errors
     assert shot.stat().st_size > 10_000
+
+
+def test_thinning_keeps_peaks():
+    from reports.html import MAX_POINTS, _thin
+    t = np.linspace(0.0, 100.0, 50_001)
+    y = np.full_like(t, 1e-12)
+    y[31_337] = 1e-3
+    tt, yy = _thin(t, y)
+    assert len(tt) <= MAX_POINTS and yy.max() == 1e-3 and tt[np.argmax(yy)] == t[31_337]
+    assert tt[0] == 0.0
