@@ -10,42 +10,55 @@ PyBullet's own diagonalisation is the identity (checked at build).  A root
 free joint is PyBullet's floating base; any other root joint hangs from a
 massless, fixed ``world`` base link.  No collision or visual shapes; gravity is
 the model's; linear, angular and joint damping are 0 for the base and every
-link; every velocity motor is switched off (force 0, the multi-d.o.f. call for
-spherical joints); the joint-speed clamp is raised; revolute joints are
-``continuous`` and prismatic limits are empty (lower > upper), so no limit
-constraint exists.
+link; every motor is switched off (velocity motors with force 0; spherical
+joints' multi-d.o.f. position motor with zero gains and force); the joint-speed
+clamp is raised; revolute joints are ``continuous`` and prismatic limits are
+empty (lower > upper), so no limit constraint exists.
 
-PyBullet's conventions (3.2.7, measured; see the module's conformance notes):
+Joints.  A chart ``y(theta) = exp(theta_1 xi_1) ... exp(theta_d xi_d)`` becomes a
+chain of PyBullet joints, one per exponential (a slide a prismatic joint, a
+rotation about an axis through the joint origin a revolute joint, a whole
+Euler-angle SO(3) factor one spherical joint), through *massless* intermediate
+links with identity inertial frames; the body's own link is the last.
+PyBullet's Featherstone dynamics and ``calculateMassMatrix`` treat mass-0
+links that are not the base exactly (measured: mass matrix to 2e-16 and
+accelerations to 1e-13 for a universal joint; the conformance tests cover every
+composed type).  Screws (helical joints) have no PyBullet joint: unsupported.
+
+PyBullet's conventions (3.2.7, measured on this machine):
 
 * base pose and velocity are those of the base *inertial* frame: position and
   orientation of the COM principal frame, COM velocity and angular velocity in
   world (``getBaseVelocity``);
 * a spherical joint's quaternion and rate are expressed in the child's
   *inertial* frame: with ``Ib`` the inertial frame's rotation in the link
-  frame, ``Q = Ib^T R_y Ib`` and ``u = Ib^T omega`` (omega in the link frame);
+  frame, ``Q = Ib^T R Ib`` and ``u = Ib^T omega`` (omega in the link frame);
   its torque is the dual of that rate;
 * ``calculateMassMatrix`` orders the base first as ``[omega, v_COM]`` in the
   base inertial frame (angular first), then the joints in link order; it takes
   3 numbers per spherical joint and validates no length;
-* ``calculateMassMatrix`` is wrong as soon as a spherical joint's motion is
-  coupled to a moving parent (free base, or a joint above it): its inverse-
-  dynamics tree drops the joint's offset from the parent.  The forward dynamics
-  (Featherstone) are right.  For such models :meth:`mass_matrix` therefore
-  measures the inertia PyBullet actually simulates with, from the velocity
-  response of one step to unit generalised impulses, and says so in
-  ``mass_matrix_source``; ``calculate_mass_matrix_raw`` keeps the API's value;
-* PyBullet's URDF ``planar`` joint is not usable: it drops the child's COM
+* ``calculateMassMatrix`` is wrong for spherical joints: its inverse-dynamics
+  tree drops the joint's offset from its parent (a 1 kg ball 1 m from a free
+  base adds nothing to the base's yaw inertia).  The forward dynamics are right.
+  For models with a spherical joint :meth:`mass_matrix` therefore measures the
+  inertia PyBullet actually simulates with, from the velocity response of one
+  step to unit generalised impulses, and says so in ``mass_matrix_source``;
+  ``calculate_mass_matrix_raw`` keeps the API's value;
+* PyBullet's own URDF ``planar`` joint is not used: it drops the child's COM
   offset, exposes 2 of its 3 coordinates, ``computeDofCount`` returns -2 and
-  ``calculateMassMatrix`` does not implement it.  Unsupported.
+  ``calculateMassMatrix`` does not implement it.  Planar joints are composed;
 * the step is semi-implicit Euler and its velocity update is exactly linear in
-  the step: ``u+ = u + h a(q, u)`` in the API's velocity coordinates.
+  the step: ``u+ = u + h a(q, u)`` in the API's velocity coordinates (measured
+  to 1e-13 from h = 1e-6 to 1e-2).
 
-Velocities.  The API's velocity of joint i is ``u_i = E_i(y_i) w_i`` with
-``w_i`` the joint twist of engines/convert.py: ``E = [[R, -R c^], [0, R]]``
-for the base (R the body-frame rotation, c the COM in the body frame),
-``[0, Ib^T]`` for a spherical joint, the rate itself for revolute and
-prismatic joints.  Accelerations use ``udot = E wdot + Edot w`` and ``wdot = T
-thetaddot + Tdot thetadot`` (Maurer-Cartan, reduction/joints.py), exactly.
+Velocities.  PyBullet's velocity is ``u = B(theta) thetadot`` with ``B``
+block-diagonal: the scale of each revolute/prismatic twist, ``Ib^T T_f`` for a
+spherical joint (``T_f`` the Euler factor's body angular-velocity map), and
+``E T`` for the floating base, ``E = [[R, -R c^], [0, R]]`` (R the body frame's
+rotation, c the COM in the body frame) mapping the free joint's twist to
+(COM velocity, angular velocity) in world.  ``Bdot thetadot`` follows from the
+Maurer-Cartan structure of the charts (reduction/joints.py) and ``Edot``,
+exactly; :meth:`accelerations` maps the step's ``(u+ - u)/h`` through them.
 """
 from __future__ import annotations
 
@@ -55,14 +68,12 @@ import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 import pybullet
-import pybullet_data  # noqa: F401  (installed with pybullet; imported so a broken install shows here)
 
 from reduction import lie
 from reduction.joints import JOINT_TYPES, JointType, Subgroup, euler_angles, joint_type
-from reduction.model import MultibodyModel, joint_values
+from reduction.model import MultibodyModel
 
 from . import convert
 from .base import Integrator, JointSupport, Unsupported
@@ -73,12 +84,12 @@ _AXIS_TOL = 1e-12
 #: Joint-speed clamp PyBullet applies (default 100 rad/s); raised far beyond any scenario.
 _MAX_JOINT_VELOCITY = 1e10
 
-_WORLD = "__redham_world__"
-
-#: Step (s) of the probing steps behind accelerations() and the measured mass matrix.  PyBullet's
-#: velocity update is exactly linear in the step (u+ = u + h a(q, u), measured to 1e-13 from h = 1e-6
-#: to 1e-2), so a long probe only lowers the round-off of (u+ - u)/h; the state is restored after.
+#: Step (s) of the probing steps behind accelerations() and the measured mass matrix.  The velocity
+#: update is exactly linear in the step, so a long probe only lowers the round-off of (u+ - u)/h;
+#: positions move far during the probe, and the saved state is restored after it.
 _PROBE_STEP = 1.0
+
+_WORLD = "__redham_world__"
 
 _INTEGRATORS = {
     "euler": Integrator("euler", 1, True, 1e-3, "PyBullet's only scheme: semi-implicit Euler, fixed step "
@@ -108,13 +119,19 @@ class _Euler:
         name = f.name
         self.order = name[name.index("[") + 1:-1] if "[" in name else None
         if self.order is None or not np.allclose(self.axes, np.eye(3)[["XYZ".index(c) for c in self.order]]):
-            self.order = None
+            self.order = None   # not a canonical sequence: inverse by Newton from the guess only
 
     def tangent(self, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``R`` and ``T`` (3x3) with body angular velocity ``omega = T thetadot``."""
+        """``R`` and ``T`` (3x3) with body angular velocity ``omega = T thetadot``, column l = (R_{l+1}..R_3)^T a_l."""
         R1, R2, R3 = (_axis_rotation(a, t) for a, t in zip(self.axes, th))
         T = np.column_stack([(R2 @ R3).T @ self.axes[0], R3.T @ self.axes[1], self.axes[2]])
         return R1 @ R2 @ R3, T
+
+    @staticmethod
+    def rate(T: np.ndarray, thd: np.ndarray) -> np.ndarray:
+        """``Tdot thetadot = sum_{l<m} (T_l x T_m) thd_l thd_m`` (Maurer-Cartan, reduction/joints.py)."""
+        return (np.cross(T[:, 0], T[:, 1]) * thd[0] * thd[1] + np.cross(T[:, 0], T[:, 2]) * thd[0] * thd[2]
+                + np.cross(T[:, 1], T[:, 2]) * thd[1] * thd[2])
 
     def inverse(self, R: np.ndarray, guess: np.ndarray) -> np.ndarray:
         """Angles of ``R`` on the branch nearest ``guess`` (closed form, 2 pi unwrapping, Newton polish)."""
@@ -141,67 +158,89 @@ class _Euler:
         return th
 
 
-def _tangent_rate(T: np.ndarray, thetadot: np.ndarray) -> np.ndarray:
-    """``Tdot thetadot = sum_{l<m} [T_l, T_m] thetadot_l thetadot_m`` (Maurer-Cartan, reduction/joints.py)."""
-    out = np.zeros(6)
-    for l in range(T.shape[1] - 1):
-        if thetadot[l] != 0.0:
-            out += thetadot[l] * lie.bracket(T[:, l], T[:, l + 1:] @ thetadot[l + 1:])
-    return out
-
-
 def _is_euler_factor(f: Subgroup) -> bool:
     return f.singular_coordinate is not None and f.dim == 3 and np.allclose(f.basis[:, :3], 0.0)
 
 
-def classify(jt: JointType, root: bool) -> tuple[str, np.ndarray | None]:
-    """PyBullet's joint for ``jt``: (kind, axis); raises ``Unsupported`` with the reason."""
+def _is_free(jt: JointType) -> bool:
     fs = jt.factors
+    return len(fs) == 2 and fs[0].dim == 3 and np.allclose(fs[0].basis, np.eye(6)[:3]) and _is_euler_factor(fs[1])
+
+
+@dataclass
+class _El:
+    """One PyBullet joint carrying (part of) reference joint ``joint``: revolute, prismatic, spherical or base."""
+
+    kind: str
+    joint: int
+    coord: int                       # first reference coordinate it carries
+    axis: np.ndarray | None = None
+    scale: float = 1.0               # PyBullet coordinate = scale * theta (revolute, prismatic)
+    euler: _Euler | None = None      # spherical, base
+    child: str = ""                  # URDF name of the link it moves
+    Ib: np.ndarray = field(default_factory=lambda: np.eye(4))   # that link's inertial frame in its link frame
+    tree: int = 0
+    link: int = -1                   # PyBullet joint/link index (-1: the base)
+    u: slice = field(default_factory=lambda: slice(0, 0))        # its columns of the tree's velocity vector
+    nu: int = 0
+
+
+def decompose(jt: JointType, *, root: bool) -> list[tuple]:
+    """PyBullet joints reproducing ``jt``'s chart exactly: (kind, ncoord, axis, scale, euler) in chart order.
+
+    Raises ``Unsupported`` with the reason.
+    """
     if jt.dof == 0:
-        return "fixed", None
-    if len(fs) == 2 and fs[0].dim == 3 and np.allclose(fs[0].basis, np.eye(6)[:3]) and _is_euler_factor(fs[1]):
-        if root:
-            return "base", None
-        raise Unsupported(f"{jt.name} joint below another body: PyBullet's only 6-d.o.f. joint is the floating "
-                          "base, and composing it through massless links is not PyBullet's documented model")
-    if len(fs) == 1 and _is_euler_factor(fs[0]):
-        return "spherical", None
-    if jt.dof == 1:
-        v, w = jt.basis[0, :3], jt.basis[0, 3:]
-        nv, nw = np.linalg.norm(v), np.linalg.norm(w)
-        if nw < _AXIS_TOL:
-            if abs(nv - 1.0) > 1e-12:
-                raise Unsupported(f"{jt.name} joint: a non-unit slide twist has no URDF prismatic joint")
-            return "prismatic", v
-        if nv < _AXIS_TOL * nw:
-            if abs(nw - 1.0) > 1e-12:
-                raise Unsupported(f"{jt.name} joint: a non-unit rotation twist has no URDF revolute joint")
-            return "revolute", w
-        raise Unsupported(f"{jt.name} joint: twist {jt.basis[0].tolist()} is a screw or an off-origin axis; "
-                          "PyBullet has no helical joint")
-    if jt.name == "planar":
-        raise Unsupported("planar joint: PyBullet 3.2.7's URDF planar joint drops the child's COM offset, exposes "
-                          "2 of its 3 coordinates, computeDofCount returns -2 and calculateMassMatrix does not "
-                          "implement it; composing it through massless links is not PyBullet's documented model")
-    raise Unsupported(f"{jt.name} joint ({' x '.join(f.name for f in fs)}): no single PyBullet joint; a chain of "
-                      "massless intermediate links is refused (PyBullet treats mass 0 specially only for the "
-                      "base, and a tiny mass would approximate the model)")
+        return []
+    if _is_free(jt) and root:
+        return [("base", 6, None, 1.0, _Euler(jt.factors[1]))]
+    out = []
+    for f in jt.factors:
+        if _is_euler_factor(f):
+            out.append(("spherical", 3, None, 1.0, _Euler(f)))
+            continue
+        for xi in f.basis:
+            v, w = xi[:3], xi[3:]
+            nv, nw = np.linalg.norm(v), np.linalg.norm(w)
+            if nw < _AXIS_TOL:
+                out.append(("prismatic", 1, v / nv, nv, None))
+            elif nv < _AXIS_TOL * nw:
+                out.append(("revolute", 1, w / nw, nw, None))
+            elif abs(v @ w) < _AXIS_TOL * nv * nw:
+                raise Unsupported(f"{jt.name} joint: a rotation about an axis off the joint origin (twist "
+                                  f"{xi.tolist()}) is not composed for PyBullet")
+            else:
+                raise Unsupported(f"{jt.name} joint: its chart has a screw motion (twist {xi.tolist()}, pitch "
+                                  f"{v @ w / nw**2:.6g} m/rad); PyBullet has no helical joint")
+    return out
 
 
 def _support() -> dict[str, JointSupport]:
     out = {}
     for name in JOINT_TYPES:
+        jt = joint_type(name)
         try:
-            kind, _ = classify(joint_type(name), root=True)
+            els = decompose(jt, root=True)
         except Unsupported as e:
             out[name] = JointSupport("unsupported", str(e))
             continue
-        detail = {"fixed": "URDF fixed joint (a link of its own, not merged)",
-                  "base": "the floating base, on a root body only; below another body unsupported",
-                  "spherical": "URDF spherical joint (quaternion and rate in the child's inertial frame); "
-                               "calculateMassMatrix is wrong with it, the mass matrix is measured from the dynamics",
-                  "revolute": "URDF continuous joint", "prismatic": "URDF prismatic joint, limits empty"}[kind]
-        out[name] = JointSupport("native", detail)
+        kinds = [e[0] for e in els]
+        if not kinds:
+            out[name] = JointSupport("native", "URDF fixed joint (a link of its own, not merged)")
+        elif kinds == ["base"]:
+            out[name] = JointSupport("native", "the floating base on a root body; below another body composed as "
+                                               "3 prismatic joints then a spherical one through massless links")
+        elif kinds == ["spherical"]:
+            out[name] = JointSupport("native", "URDF spherical joint (quaternion and rate in the child's inertial "
+                                               "frame); calculateMassMatrix is wrong with it, so the mass matrix is "
+                                               "measured from the forward dynamics")
+        elif len(kinds) == 1:
+            out[name] = JointSupport("native", {"revolute": "URDF continuous joint",
+                                                "prismatic": "URDF prismatic joint with an empty limit range"}[kinds[0]])
+        else:
+            note = " (PyBullet's own planar joint is broken, see the module docstring)" if name == "planar" else ""
+            out[name] = JointSupport("composed", " then ".join(kinds) + " through massless intermediate links, "
+                                     "exact in PyBullet's Featherstone dynamics" + note)
     return out
 
 
@@ -223,6 +262,9 @@ def _origin(T: np.ndarray) -> str:
     return f'<origin xyz="{_f(x[0])} {_f(x[1])} {_f(x[2])}" rpy="{_f(r)} {_f(p)} {_f(y)}"/>'
 
 
+_MASSLESS = '<inertial><mass value="0"/><inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/></inertial>'
+
+
 def _xyzw(q_wxyz: np.ndarray) -> list[float]:
     return [float(q_wxyz[1]), float(q_wxyz[2]), float(q_wxyz[3]), float(q_wxyz[0])]
 
@@ -232,28 +274,13 @@ def _rot_xyzw(q) -> np.ndarray:
 
 
 @dataclass
-class _PbJoint:
-    """Reference joint i as PyBullet sees it."""
-
-    i: int
-    kind: str                   # base, fixed, revolute, prismatic, spherical
-    tree: int
-    link: int = -1              # PyBullet link index (-1: the base)
-    axis: np.ndarray | None = None
-    euler: _Euler | None = None
-    Ib: np.ndarray | None = None        # child's inertial (principal COM) frame in its body frame
-    u: slice = field(default_factory=lambda: slice(0, 0))   # columns in the tree's API velocity vector (= mass-matrix order)
-    nu: int = 0
-
-
-@dataclass
 class _Tree:
     bodies: list[int]
-    fixed_base: bool
+    fixed_base: bool = True
     bid: int = -1
     nu: int = 0
-    joints: list[_PbJoint] = field(default_factory=list)
-    links: list[int] = field(default_factory=list)      # PyBullet indices of the moving links
+    els: list[_El] = field(default_factory=list)
+    links: list[int] = field(default_factory=list)      # PyBullet indices of every moving joint
 
 
 # --------------------------------------------------------------------------- simulation
@@ -266,25 +293,35 @@ class PybulletSimulation:
         self.integrator = integrator
         self.dt = float(dt)
         self._place = convert.placements(model)
-        self._joints: list[_PbJoint] = []
         roots = [i for i, j in enumerate(model.joints) if j.parent < 0]
-        tree_of = np.empty(model.N, int)
+        self._tree_of = np.empty(model.N, int)
         for i, j in enumerate(model.joints):
-            tree_of[i] = roots.index(i) if j.parent < 0 else tree_of[j.parent]
-        self._trees = [_Tree([i for i in range(model.N) if tree_of[i] == t], False) for t in range(len(roots))]
-        for i, j in enumerate(model.joints):
-            kind, axis = classify(j.type, root=j.parent < 0)
-            ev, Q = np.linalg.eigh(np.asarray(model.bodies[i].inertia, float))
+            self._tree_of[i] = roots.index(i) if j.parent < 0 else self._tree_of[j.parent]
+        self._trees = [_Tree([i for i in range(model.N) if self._tree_of[i] == t]) for t in range(len(roots))]
+        # Principal COM frames, the chains of PyBullet joints per reference joint.
+        self._principal, self._Ib = [], []
+        for i, b in enumerate(model.bodies):
+            ev, Q = np.linalg.eigh(np.asarray(b.inertia, float))
             if np.linalg.det(Q) < 0:
                 Q[:, 0] *= -1.0
             Ib = self._place[i].com_in_body.copy()
             Ib[:3, :3] = Ib[:3, :3] @ Q
-            pj = _PbJoint(i, kind, int(tree_of[i]), axis=axis, Ib=Ib,
-                          euler=_Euler(j.type.factors[-1]) if kind in ("base", "spherical") else None)
-            self._joints.append(pj)
-            self._trees[pj.tree].joints.append(pj)
-        self._principal = [np.linalg.eigh(np.asarray(b.inertia, float))[0] for b in model.bodies]
-        self._spherical = any(pj.kind == "spherical" for pj in self._joints)
+            self._principal.append(ev)
+            self._Ib.append(Ib)
+        self._els: list[list[_El]] = []
+        for i, j in enumerate(model.joints):
+            spec = decompose(j.type, root=j.parent < 0)
+            els, c = [], int(model.start[i])
+            for k, (kind, n, axis, scale, euler) in enumerate(spec):
+                last = k == len(spec) - 1
+                els.append(_El(kind, i, c, axis, scale, euler,
+                               child=model.bodies[i].name if last else f"{model.bodies[i].name}__{j.name}__{k}",
+                               Ib=self._Ib[i] if last else np.eye(4), tree=int(self._tree_of[i])))
+                c += n
+            self._els.append(els)
+            self._trees[self._tree_of[i]].els.extend(els)
+        self._spherical = any(e.kind == "spherical" for els in self._els for e in els)
+        self._body_link = np.full(model.N, -1)
         self._dyn: list = [None] * model.N
         self.cid = pybullet.connect(pybullet.DIRECT)
         if self.cid < 0:
@@ -299,37 +336,42 @@ class PybulletSimulation:
         self.set_state(np.zeros(model.D), np.zeros(model.D))
 
     # ---------------------------------------------------------------- build
-    def _urdf(self, tree: _Tree) -> str:
+    def _urdf(self, t: int, tree: _Tree) -> str:
         model = self.model
-        lines = [f'<robot name="{model.name}_tree{self._trees.index(tree)}">']
-        root = tree.bodies[0]
-        tree.fixed_base = self._joints[root].kind != "base"
+        tree.fixed_base = not (self._els[tree.bodies[0]] and self._els[tree.bodies[0]][0].kind == "base")
+        lines = [f'<robot name="{model.name}_tree{t}">']
         if tree.fixed_base:
-            lines.append(f'<link name="{_WORLD}"><inertial><mass value="0"/>'
-                         '<inertia ixx="0" iyy="0" izz="0" ixy="0" ixz="0" iyz="0"/></inertial></link>')
-        for i in tree.bodies:
-            b, ev, I = model.bodies[i], self._principal[i], self._joints[i].Ib
-            lines.append(f'<link name="{b.name}"><inertial>{_origin(I)}<mass value="{_f(b.mass)}"/>'
+            lines.append(f'<link name="{_WORLD}">{_MASSLESS}</link>')
+        for i in tree.bodies:   # parents before children: URDF_MAINTAIN_LINK_ORDER keeps this order
+            for e in self._els[i][:-1]:
+                lines.append(f'<link name="{e.child}">{_MASSLESS}</link>')
+            b, ev = model.bodies[i], self._principal[i]
+            lines.append(f'<link name="{b.name}"><inertial>{_origin(self._Ib[i])}<mass value="{_f(b.mass)}"/>'
                          f'<inertia ixx="{_f(ev[0])}" iyy="{_f(ev[1])}" izz="{_f(ev[2])}" '
                          'ixy="0" ixz="0" iyz="0"/></inertial></link>')
         for i in tree.bodies:
-            pj, j = self._joints[i], model.joints[i]
-            if pj.kind == "base":
+            j, els = model.joints[i], self._els[i]
+            if els and els[0].kind == "base":
                 continue
             parent = _WORLD if j.parent < 0 else model.bodies[j.parent].name
-            urdf_type = {"revolute": "continuous", "prismatic": "prismatic", "spherical": "spherical",
-                         "fixed": "fixed"}[pj.kind]
-            extra = ""
-            if pj.kind == "spherical":
-                extra += '<axis xyz="0 0 1"/>'   # unused by PyBullet; present so urdfdom does not warn
-            if pj.axis is not None:
-                a = pj.axis
-                extra += f'<axis xyz="{_f(a[0])} {_f(a[1])} {_f(a[2])}"/>'
-            if pj.kind == "prismatic":
-                extra += '<limit lower="1" upper="-1" effort="0" velocity="0"/>'   # empty range: no limit
-            lines.append(f'<joint name="{j.name}" type="{urdf_type}"><parent link="{parent}"/>'
-                         f'<child link="{model.bodies[i].name}"/>{_origin(self._place[i].joint_in_parent)}'
-                         f'{extra}</joint>')
+            origin = _origin(self._place[i].joint_in_parent)
+            if not els:
+                lines.append(f'<joint name="{j.name}" type="fixed"><parent link="{parent}"/>'
+                             f'<child link="{model.bodies[i].name}"/>{origin}</joint>')
+                continue
+            for k, e in enumerate(els):
+                extra = ""
+                if e.kind == "spherical":
+                    extra = '<axis xyz="0 0 1"/>'   # unused by PyBullet; present so urdfdom does not warn
+                else:
+                    a = e.axis
+                    extra = f'<axis xyz="{_f(a[0])} {_f(a[1])} {_f(a[2])}"/>'
+                if e.kind == "prismatic":
+                    extra += '<limit lower="1" upper="-1" effort="0" velocity="0"/>'   # empty range: no limit
+                urdf_type = {"revolute": "continuous", "prismatic": "prismatic", "spherical": "spherical"}[e.kind]
+                lines.append(f'<joint name="{j.name}__{k}" type="{urdf_type}"><parent link="{parent}"/>'
+                             f'<child link="{e.child}"/>{origin if k == 0 else _origin(np.eye(4))}{extra}</joint>')
+                parent = e.child
         lines.append("</robot>")
         return "\n".join(lines)
 
@@ -340,8 +382,8 @@ class PybulletSimulation:
         pybullet.setTimeStep(self.dt, physicsClientId=c)
         pybullet.setPhysicsEngineParameter(numSubSteps=0, physicsClientId=c)
         flags = pybullet.URDF_USE_INERTIA_FROM_FILE | pybullet.URDF_MAINTAIN_LINK_ORDER
-        for tree in self._trees:
-            text = self._urdf(tree)
+        for t, tree in enumerate(self._trees):
+            text = self._urdf(t, tree)
             fd, path = tempfile.mkstemp(suffix=".urdf", prefix="redham_")
             try:
                 with os.fdopen(fd, "w") as fh:
@@ -356,37 +398,34 @@ class PybulletSimulation:
 
     def _index_tree(self, tree: _Tree) -> None:
         c, bid, model = self.cid, tree.bid, self.model
-        by_name = {}
+        by_child = {}
         for k in range(pybullet.getNumJoints(bid, physicsClientId=c)):
             info = pybullet.getJointInfo(bid, k, physicsClientId=c)
-            by_name[info[12].decode()] = (k, info[2], info[4])
+            by_child[info[12].decode()] = (k, info[2], info[4])
         off = 0 if tree.fixed_base else 6
-        for i in tree.bodies:
-            pj = self._joints[i]
-            if pj.kind == "base":
-                pj.link, pj.u, pj.nu = -1, slice(0, 6), 6
+        want = {"revolute": pybullet.JOINT_REVOLUTE, "prismatic": pybullet.JOINT_PRISMATIC,
+                "spherical": pybullet.JOINT_SPHERICAL}
+        for e in tree.els:
+            if e.kind == "base":
+                e.link, e.u, e.nu = -1, slice(0, 6), 6
                 continue
-            k, jtype, uidx = by_name[model.bodies[i].name]
-            want = {"revolute": pybullet.JOINT_REVOLUTE, "prismatic": pybullet.JOINT_PRISMATIC,
-                    "spherical": pybullet.JOINT_SPHERICAL, "fixed": pybullet.JOINT_FIXED}[pj.kind]
-            if jtype != want:
-                raise RuntimeError(f"PyBullet loaded joint {model.joints[i].name!r} as type {jtype}, not {want}")
-            pj.link = k
-            pj.nu = {"revolute": 1, "prismatic": 1, "spherical": 3, "fixed": 0}[pj.kind]
-            start = uidx - 6 + off
-            pj.u = slice(start, start + pj.nu)
-        tree.links = [self._joints[i].link for i in tree.bodies if self._joints[i].nu and self._joints[i].link >= 0]
-        tree.nu = off + sum(self._joints[i].nu for i in tree.bodies if self._joints[i].kind != "base")
-        # PyBullet must have kept the principal inertial frames and diagonals exactly.
+            k, jtype, uidx = by_child[e.child]
+            if jtype != want[e.kind]:
+                raise RuntimeError(f"PyBullet loaded the joint moving {e.child!r} as type {jtype}, not {e.kind}")
+            e.link, e.nu = k, (3 if e.kind == "spherical" else 1)
+            e.u = slice(uidx - 6 + off, uidx - 6 + off + e.nu)
+        tree.links = sorted(e.link for e in tree.els if e.link >= 0)
+        tree.nu = off + sum(e.nu for e in tree.els if e.kind != "base")
         for i in tree.bodies:
-            pj = self._joints[i]
-            info = pybullet.getDynamicsInfo(bid, pj.link, physicsClientId=c)
-            R = _rot_xyzw(info[4])
+            if not (self._els[i] and self._els[i][0].kind == "base"):
+                self._body_link[i] = by_child[model.bodies[i].name][0]
+            # PyBullet must have kept the principal inertial frame and diagonal exactly.
+            info = pybullet.getDynamicsInfo(bid, int(self._body_link[i]), physicsClientId=c)
             self._dyn[i] = (float(info[0]), np.array(info[2], float))   # PyBullet's own mass and inertia
+            R, Ib, ev = _rot_xyzw(info[4]), self._Ib[i], self._principal[i]
             if (abs(info[0] - model.bodies[i].mass) > 1e-12 * model.bodies[i].mass
-                    or np.abs(np.array(info[2]) - self._principal[i]).max() > 1e-12 * self._principal[i].max()
-                    or np.abs(np.array(info[3]) - pj.Ib[:3, 3]).max() > 1e-12
-                    or np.abs(R - pj.Ib[:3, :3]).max() > 1e-12):
+                    or np.abs(np.array(info[2]) - ev).max() > 1e-12 * ev.max()
+                    or np.abs(np.array(info[3]) - Ib[:3, 3]).max() > 1e-12 or np.abs(R - Ib[:3, :3]).max() > 1e-12):
                 raise RuntimeError(f"PyBullet changed the inertia of body {model.bodies[i].name!r} on loading")
 
     def _switch_off(self, tree: _Tree) -> None:
@@ -394,29 +433,20 @@ class PybulletSimulation:
         for k in range(-1, pybullet.getNumJoints(bid, physicsClientId=c)):
             pybullet.changeDynamics(bid, k, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
                                     maxJointVelocity=_MAX_JOINT_VELOCITY, physicsClientId=c)
-        for i in tree.bodies:
-            pj = self._joints[i]
-            if pj.kind in ("revolute", "prismatic"):
-                pybullet.setJointMotorControl2(bid, pj.link, pybullet.VELOCITY_CONTROL, targetVelocity=0.0,
+        for e in tree.els:
+            if e.kind in ("revolute", "prismatic"):
+                pybullet.setJointMotorControl2(bid, e.link, pybullet.VELOCITY_CONTROL, targetVelocity=0.0,
                                                force=0.0, physicsClientId=c)
-            elif pj.kind == "spherical":
-                pybullet.setJointMotorControlMultiDof(bid, pj.link, pybullet.POSITION_CONTROL,
+            elif e.kind == "spherical":   # PyBullet refuses VELOCITY_CONTROL for multi-d.o.f. joints
+                pybullet.setJointMotorControlMultiDof(bid, e.link, pybullet.POSITION_CONTROL,
                                                       targetPosition=[0.0, 0.0, 0.0, 1.0],
                                                       targetVelocity=[0.0, 0.0, 0.0], positionGain=0.0,
                                                       velocityGain=0.0, force=[0.0, 0.0, 0.0], physicsClientId=c)
 
     # ---------------------------------------------------------------- conventions
-    def _E(self, pj: _PbJoint, y: np.ndarray, w: np.ndarray | None = None):
-        """``u = E w`` (API velocity of joint i from its twist) and, with ``w``, ``Edot w``."""
-        if pj.kind in ("revolute", "prismatic"):
-            return (np.concatenate([pj.axis, np.zeros(3)]) if pj.kind == "prismatic"
-                    else np.concatenate([np.zeros(3), pj.axis]))[None, :], np.zeros(1)
-        if pj.kind == "spherical":
-            E = np.zeros((3, 6))
-            E[:, 3:] = pj.Ib[:3, :3].T
-            return E, np.zeros(3)
-        R = (self.model.joints[pj.i].pose @ y)[:3, :3]
-        c = pj.Ib[:3, 3]
+    def _base_E(self, e: _El, R: np.ndarray, w: np.ndarray | None = None):
+        """Base: (COM velocity, angular velocity) in world = E w, w the free joint's twist; with w, Edot w."""
+        c = e.Ib[:3, 3]
         E = np.zeros((6, 6))
         E[:3, :3] = R
         E[:3, 3:] = -R @ lie.hat3(c)
@@ -424,47 +454,43 @@ class PybulletSimulation:
         if w is None:
             return E, None
         vb, wb = w[:3], w[3:]
-        Edw = np.concatenate([R @ np.cross(wb, vb + np.cross(wb, c)), np.zeros(3)])
-        return E, Edw
+        return E, np.concatenate([R @ np.cross(wb, vb + np.cross(wb, c)), np.zeros(3)])
 
-    def _joint_q(self, pj: _PbJoint, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Joint i's displacement and tangent map ``T`` at reference q (fast closed forms)."""
-        sl = self.model.coords(pj.i)
-        th = q[sl]
-        if pj.kind == "fixed":
-            return np.eye(4), np.zeros((6, 0))
-        if pj.kind == "revolute":
-            return lie.se3(_axis_rotation(pj.axis, th[0])), np.concatenate([np.zeros(3), pj.axis])[:, None]
-        if pj.kind == "prismatic":
-            return lie.se3(p=pj.axis * th[0]), np.concatenate([pj.axis, np.zeros(3)])[:, None]
-        if pj.kind == "spherical":
-            R, Ta = pj.euler.tangent(th)
-            T = np.zeros((6, 3))
-            T[3:] = Ta
-            return lie.se3(R), T
-        R, Ta = pj.euler.tangent(th[3:])
+    def _base_chart(self, e: _El, th: np.ndarray):
+        """Free chart ``y = (R, p)``, p = (x, y, z): y and the twist map T (w = (R^T pdot, omega))."""
+        R, Ta = e.euler.tangent(th[3:])
         T = np.zeros((6, 6))
-        T[:3, :3] = R.T          # w = (R^T pdot, omega) for y = (R, p)
+        T[:3, :3] = R.T
         T[3:, 3:] = Ta
         return lie.se3(R, th[:3]), T
 
     def _maps(self, q: np.ndarray, v: np.ndarray | None = None):
-        """Per tree: ``B`` (API velocities = B thetadot) and, with v, ``Bdot thetadot`` = Edot w + E Tdot thetadot."""
+        """Per tree: ``B`` (PyBullet velocities = B thetadot) and, with v, ``Bdot thetadot``."""
         out = []
         for tree in self._trees:
             B = np.zeros((tree.nu, self.model.D))
             bdv = np.zeros(tree.nu)
-            for i in tree.bodies:
-                pj = self._joints[i]
-                if pj.nu == 0:
-                    continue
-                sl = self.model.coords(i)
-                y, T = self._joint_q(pj, q)
-                w = None if v is None else T @ v[sl]
-                E, Edw = self._E(pj, y, w)
-                B[pj.u, sl] = E @ T
-                if v is not None:
-                    bdv[pj.u] = Edw + E @ _tangent_rate(T, v[sl])
+            for e in tree.els:
+                c = e.coord
+                if e.kind in ("revolute", "prismatic"):
+                    B[e.u, c] = e.scale
+                elif e.kind == "spherical":
+                    _, T = e.euler.tangent(q[c:c + 3])
+                    B[e.u, c:c + 3] = e.Ib[:3, :3].T @ T
+                    if v is not None:
+                        bdv[e.u] = e.Ib[:3, :3].T @ e.euler.rate(T, v[c:c + 3])
+                else:
+                    y, T = self._base_chart(e, q[c:c + 6])
+                    R = (self.model.joints[e.joint].pose @ y)[:3, :3]
+                    w = None if v is None else T @ v[c:c + 6]
+                    E, Edw = self._base_E(e, R, w)
+                    B[e.u, c:c + 6] = E @ T
+                    if v is not None:
+                        Tdv = np.zeros(6)
+                        Tdv[3:] = e.euler.rate(T[3:, 3:], v[c + 3:c + 6])
+                        # d/dt of the translation column block R^T pdot: -omega x (R^T pdot)
+                        Tdv[:3] = -np.cross(w[3:], w[:3])
+                        bdv[e.u] = Edw + E @ Tdv
             out.append((B, bdv))
         return out
 
@@ -473,72 +499,77 @@ class PybulletSimulation:
 
     # ---------------------------------------------------------------- engine state
     def _read(self):
-        """The API state: per joint (position data, velocity u) and the concatenated u of every tree."""
+        """PyBullet's state: per element its position data, and per tree the velocity vector."""
         c = self.cid
         pos, us = {}, []
         for tree in self._trees:
             u = np.zeros(tree.nu)
-            for i in tree.bodies:
-                pj = self._joints[i]
-                if pj.kind == "base":
+            states = dict(zip(tree.links, pybullet.getJointStatesMultiDof(tree.bid, tree.links, physicsClientId=c)
+                              if tree.links else []))
+            for e in tree.els:
+                if e.kind == "base":
                     bp, bo = pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=c)
                     lv, av = pybullet.getBaseVelocity(tree.bid, physicsClientId=c)
-                    pos[i] = (np.array(bp), np.array(bo))
+                    pos[id(e)] = (np.array(bp), np.array(bo))
                     u[0:3], u[3:6] = lv, av
-                elif pj.kind in ("revolute", "prismatic"):
-                    s = pybullet.getJointState(tree.bid, pj.link, physicsClientId=c)
-                    pos[i] = s[0]
-                    u[pj.u] = s[1]
-                elif pj.kind == "spherical":
-                    s = pybullet.getJointStateMultiDof(tree.bid, pj.link, physicsClientId=c)
-                    pos[i] = np.array(s[0])
-                    u[pj.u] = s[1]
                 else:
-                    pos[i] = None
+                    s = states[e.link]
+                    pos[id(e)] = np.array(s[0], float)
+                    u[e.u] = s[1]
             us.append(u)
         return pos, us
 
     def _engine_joints(self, pos, us):
-        """Joint displacements ``y_i`` and twists ``w_i`` from the API state."""
-        ys, ws = [None] * self.model.N, [None] * self.model.N
-        for tree, u in zip(self._trees, us):
-            for i in tree.bodies:
-                pj = self._joints[i]
-                if pj.kind == "fixed":
-                    ys[i], ws[i] = np.eye(4), np.zeros(6)
-                elif pj.kind == "revolute":
-                    ys[i] = lie.se3(_axis_rotation(pj.axis, pos[i]))
-                    ws[i] = np.concatenate([np.zeros(3), pj.axis * u[pj.u][0]])
-                elif pj.kind == "prismatic":
-                    ys[i] = lie.se3(p=pj.axis * pos[i])
-                    ws[i] = np.concatenate([pj.axis * u[pj.u][0], np.zeros(3)])
-                elif pj.kind == "spherical":
-                    Ib = pj.Ib[:3, :3]
-                    ys[i] = lie.se3(Ib @ _rot_xyzw(pos[i]) @ Ib.T)
-                    ws[i] = np.concatenate([np.zeros(3), Ib @ u[pj.u]])
+        """Joint displacements ``y_i`` and twists ``w_i`` from PyBullet's state (its composition of the chain)."""
+        ys, ws = [], []
+        for i, els in enumerate(self._els):
+            u = us[self._tree_of[i]]
+            if els and els[0].kind == "base":
+                e = els[0]
+                bp, bo = pos[id(e)]
+                X = lie.se3(_rot_xyzw(bo), bp) @ lie.se3_inv(e.Ib)          # body frame in world
+                y = lie.se3_inv(self.model.joints[i].pose) @ X
+                E, _ = self._base_E(e, X[:3, :3])
+                ys.append(y)
+                ws.append(np.linalg.solve(E, u[e.u]))
+                continue
+            y, w = np.eye(4), np.zeros(6)
+            for e in els[::-1]:                                  # suffix products from the last joint back
+                if e.kind == "spherical":
+                    Ib = e.Ib[:3, :3]
+                    Ek = lie.se3(Ib @ _rot_xyzw(pos[id(e)]) @ Ib.T)
+                    xi_u = np.concatenate([np.zeros(3), Ib @ u[e.u]])
                 else:
-                    W = lie.se3(_rot_xyzw(pos[i][1]), pos[i][0])           # base inertial frame in world
-                    X = W @ lie.se3_inv(pj.Ib)                              # body frame in world
-                    ys[i] = lie.se3_inv(self.model.joints[i].pose) @ X
-                    E, _ = self._E(pj, ys[i])
-                    ws[i] = np.linalg.solve(E, u[pj.u])
+                    x = pos[id(e)][0]
+                    if e.kind == "revolute":
+                        Ek = lie.se3(_axis_rotation(e.axis, x))
+                        xi_u = np.concatenate([np.zeros(3), e.axis * u[e.u][0]])
+                    else:
+                        Ek = lie.se3(p=e.axis * x)
+                        xi_u = np.concatenate([e.axis * u[e.u][0], np.zeros(3)])
+                w = w + lie.Ad_inv(y) @ xi_u
+                y = Ek @ y
+            ys.append(y)
+            ws.append(w)
         return ys, ws
 
     def _q_fast(self, pos) -> np.ndarray:
-        """Reference coordinates from the API positions in closed form (for maps inside a step)."""
+        """Reference coordinates from PyBullet's positions in closed form (for the maps inside a step)."""
         q = self._q_last.copy()
-        for pj in self._joints:
-            sl = self.model.coords(pj.i)
-            if pj.kind in ("revolute", "prismatic"):
-                q[sl] = pos[pj.i]
-            elif pj.kind == "spherical":
-                Ib = pj.Ib[:3, :3]
-                q[sl] = pj.euler.inverse(Ib @ _rot_xyzw(pos[pj.i]) @ Ib.T, q[sl])
-            elif pj.kind == "base":
-                W = lie.se3(_rot_xyzw(pos[pj.i][1]), pos[pj.i][0])
-                y = lie.se3_inv(self.model.joints[pj.i].pose) @ W @ lie.se3_inv(pj.Ib)
-                q[sl.start:sl.start + 3] = y[:3, 3]
-                q[sl.start + 3:sl.stop] = pj.euler.inverse(y[:3, :3], q[sl.start + 3:sl.stop])
+        for els in self._els:
+            for e in els:
+                c = e.coord
+                if e.kind in ("revolute", "prismatic"):
+                    q[c] = pos[id(e)][0] / e.scale
+                elif e.kind == "spherical":
+                    Ib = e.Ib[:3, :3]
+                    q[c:c + 3] = e.euler.inverse(Ib @ _rot_xyzw(pos[id(e)]) @ Ib.T, q[c:c + 3])
+                else:
+                    bp, bo = pos[id(e)]
+                    y = (lie.se3_inv(self.model.joints[e.joint].pose) @ lie.se3(_rot_xyzw(bo), bp)
+                         @ lie.se3_inv(e.Ib))
+                    q[c:c + 3] = y[:3, 3]
+                    q[c + 3:c + 6] = e.euler.inverse(y[:3, :3], q[c + 3:c + 6])
         self._q_last = q
         return q
 
@@ -562,26 +593,25 @@ class PybulletSimulation:
         v = np.asarray(v, float)
         self.model.check_chart(q)
         c = self.cid
-        maps = self._maps(q)
-        for tree, (B, _) in zip(self._trees, maps):
+        for tree, (B, _) in zip(self._trees, self._maps(q)):
             u = B @ v
-            for i in tree.bodies:
-                pj = self._joints[i]
-                y, _ = self._joint_q(pj, q)
-                if pj.kind == "base":
-                    W = self.model.joints[i].pose @ y @ pj.Ib
+            for e in tree.els:
+                k = e.coord
+                if e.kind == "base":
+                    y, _ = self._base_chart(e, q[k:k + 6])
+                    W = self.model.joints[e.joint].pose @ y @ e.Ib
                     pybullet.resetBasePositionAndOrientation(tree.bid, W[:3, 3].tolist(),
                                                              _xyzw(lie.rotation_to_quaternion(W[:3, :3])),
                                                              physicsClientId=c)
                     pybullet.resetBaseVelocity(tree.bid, u[0:3].tolist(), u[3:6].tolist(), physicsClientId=c)
-                elif pj.kind in ("revolute", "prismatic"):
-                    pybullet.resetJointState(tree.bid, pj.link, float(q[self.model.coords(i)][0]),
-                                             float(u[pj.u][0]), physicsClientId=c)
-                elif pj.kind == "spherical":
-                    Ib = pj.Ib[:3, :3]
-                    Qj = Ib.T @ y[:3, :3] @ Ib
-                    pybullet.resetJointStateMultiDof(tree.bid, pj.link, _xyzw(lie.rotation_to_quaternion(Qj)),
-                                                     u[pj.u].tolist(), physicsClientId=c)
+                elif e.kind == "spherical":
+                    Ib = e.Ib[:3, :3]
+                    R, _ = e.euler.tangent(q[k:k + 3])
+                    pybullet.resetJointStateMultiDof(tree.bid, e.link, _xyzw(lie.rotation_to_quaternion(Ib.T @ R @ Ib)),
+                                                     u[e.u].tolist(), physicsClientId=c)
+                else:
+                    pybullet.resetJointState(tree.bid, e.link, float(e.scale * q[k]), float(u[e.u][0]),
+                                             physicsClientId=c)
         self._q_last = q
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -595,18 +625,17 @@ class PybulletSimulation:
         """Per body: (COM position, COM-frame quaternion xyzw, COM velocity, angular velocity), world."""
         c, out = self.cid, [None] * self.model.N
         for tree in self._trees:
-            links = [self._joints[i].link for i in tree.bodies if self._joints[i].link >= 0]
+            links = [int(self._body_link[i]) for i in tree.bodies if self._body_link[i] >= 0]
             states = dict(zip(links, pybullet.getLinkStates(tree.bid, links, computeLinkVelocity=1,
                                                             computeForwardKinematics=1, physicsClientId=c)
                               if links else []))
             for i in tree.bodies:
-                pj = self._joints[i]
-                if pj.link < 0:
+                if self._body_link[i] < 0:
                     bp, bo = pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=c)
                     lv, av = pybullet.getBaseVelocity(tree.bid, physicsClientId=c)
                     out[i] = (bp, bo, lv, av)
                 else:
-                    s = states[pj.link]
+                    s = states[int(self._body_link[i])]
                     out[i] = (s[0], s[1], s[6], s[7])
         return out
 
@@ -614,38 +643,35 @@ class PybulletSimulation:
         out = np.zeros((self.model.N, 4, 4))
         for i, (p, o, _, _) in enumerate(self._link_states()):
             W = lie.se3(_rot_xyzw(o), np.array(p))               # COM principal frame, world
-            out[i] = W @ lie.se3_inv(self._joints[i].Ib) @ self._link_in_body[i]
+            out[i] = W @ lie.se3_inv(self._Ib[i]) @ self._link_in_body[i]
         return out
 
     def com_positions(self) -> np.ndarray:
         return np.array([s[0] for s in self._link_states()], float)
 
     def _apply(self, q: np.ndarray, tau) -> None:
-        """Generalised forces in reference coordinates -> PyBullet's duals of its API velocities (one step)."""
+        """Generalised forces in reference coordinates -> duals of PyBullet's velocities, for one step."""
         if tau is None:
             return
         c = self.cid
-        tau = np.asarray(tau, float)
-        B = self._B(q)
-        f = np.linalg.lstsq(B.T, tau, rcond=None)[0]    # tau_ref = B^T f; B is square and invertible
+        f = np.linalg.solve(self._B(q).T, np.asarray(tau, float))     # tau_ref = B^T f
         r = 0
         for tree in self._trees:
             fu = f[r:r + tree.nu]
             r += tree.nu
-            for i in tree.bodies:
-                pj = self._joints[i]
-                if pj.kind == "base":
+            for e in tree.els:
+                if e.kind == "base":   # dual of (COM velocity, angular velocity) in world: force at the COM, torque
                     bp, _ = pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=c)
                     pybullet.applyExternalForce(tree.bid, -1, fu[0:3].tolist(), list(bp), pybullet.WORLD_FRAME,
                                                 physicsClientId=c)
                     pybullet.applyExternalTorque(tree.bid, -1, fu[3:6].tolist(), pybullet.WORLD_FRAME,
                                                  physicsClientId=c)
-                elif pj.kind in ("revolute", "prismatic"):
-                    pybullet.setJointMotorControl2(tree.bid, pj.link, pybullet.TORQUE_CONTROL,
-                                                   force=float(fu[pj.u][0]), physicsClientId=c)
-                elif pj.kind == "spherical":
-                    pybullet.setJointMotorControlMultiDof(tree.bid, pj.link, pybullet.TORQUE_CONTROL,
-                                                          force=fu[pj.u].tolist(), physicsClientId=c)
+                elif e.kind == "spherical":
+                    pybullet.setJointMotorControlMultiDof(tree.bid, e.link, pybullet.TORQUE_CONTROL,
+                                                          force=fu[e.u].tolist(), physicsClientId=c)
+                else:
+                    pybullet.setJointMotorControl2(tree.bid, e.link, pybullet.TORQUE_CONTROL,
+                                                   force=float(fu[e.u][0]), physicsClientId=c)
 
     def step(self, tau: np.ndarray | None = None) -> None:
         if tau is not None:
@@ -657,22 +683,23 @@ class PybulletSimulation:
             raise RuntimeError(f"PyBullet stepSimulation failed: {err}") from err
         self._check("stepSimulation")
 
-    def _probe(self, q: np.ndarray, fu_list, h: float):
-        """API velocity change per unit step of each generalised-force vector (restores the state)."""
+    def _probe(self, q: np.ndarray, taus, h: float) -> list[np.ndarray]:
+        """``(u+ - u)/h`` of one step of length h per generalised force in ``taus``; the state is restored."""
         c = self.cid
         sid = pybullet.saveState(physicsClientId=c)
         try:
             _, u0 = self._read()
             pybullet.setTimeStep(h, physicsClientId=c)
             out = []
-            for tau in fu_list:
+            for tau in taus:
                 pybullet.restoreState(sid, physicsClientId=c)
                 self._apply(q, tau)
                 pybullet.stepSimulation(physicsClientId=c)
                 _, u1 = self._read()
-                out.append(np.concatenate([(a - b) / h for a, b in zip(u1, u0)]))
-                if not np.isfinite(out[-1]).all():
+                a = np.concatenate([(x - y) / h for x, y in zip(u1, u0)])
+                if not np.isfinite(a).all():
                     raise FloatingPointError("PyBullet: non-finite velocities in a probing step")
+                out.append(a)
         finally:
             pybullet.setTimeStep(self.dt, physicsClientId=c)
             pybullet.restoreState(sid, physicsClientId=c)
@@ -680,75 +707,73 @@ class PybulletSimulation:
         return out
 
     def accelerations(self, tau: np.ndarray | None = None) -> np.ndarray:
-        """Reference ``thetaddot`` from one probing step: PyBullet's velocity update is ``u+ = u + h a``
-        exactly (semi-implicit Euler, measured linear in h), so ``a = (u+ - u)/h``; then
-        ``thetaddot = B^-1 (a - Bdot thetadot)``.  The state is restored afterwards."""
+        """Reference ``thetaddot = B^-1 (a - Bdot thetadot)``, ``a = (u+ - u)/h`` of one probing step.
+
+        PyBullet has no forward-dynamics call; its step's velocity update is exactly
+        ``u+ = u + h a(q, u)`` (semi-implicit Euler, measured linear in h), so one step of
+        length :data:`_PROBE_STEP` from the current state, restored afterwards, gives ``a``.
+        """
         pos, us = self._read()
         q = self._q_fast(pos)
-        B = self._B(q)
-        v = np.linalg.solve(B, np.concatenate(us))
-        bdv = np.concatenate([b for _, b in self._maps(q, v)])
+        v = np.linalg.solve(self._B(q), np.concatenate(us))
+        maps = self._maps(q, v)
+        B = np.concatenate([m[0] for m in maps])
+        bdv = np.concatenate([m[1] for m in maps])
         (a,) = self._probe(q, [tau], _PROBE_STEP)
         return np.linalg.solve(B, a - bdv)
 
     @property
     def mass_matrix_source(self) -> str:
-        return ("forward dynamics (unit generalised impulses through one step): calculateMassMatrix is wrong "
-                "with spherical joints in PyBullet 3.2.7" if self._spherical else "calculateMassMatrix")
+        return ("forward dynamics (velocity response of one step to unit generalised impulses): "
+                "calculateMassMatrix is wrong with spherical joints in PyBullet 3.2.7"
+                if self._spherical else "calculateMassMatrix")
 
     def calculate_mass_matrix_raw(self) -> list[np.ndarray]:
-        """PyBullet's ``calculateMassMatrix`` per tree, in its own coordinates (3 numbers per spherical joint)."""
+        """PyBullet's ``calculateMassMatrix`` per tree in its own coordinates (3 numbers per spherical joint)."""
         pos, _ = self._read()
         out = []
         for tree in self._trees:
             obj = []
-            for i in tree.bodies:
-                pj = self._joints[i]
-                if pj.kind in ("revolute", "prismatic"):
-                    obj.append(float(pos[i]))
-                elif pj.kind == "spherical":
-                    obj += list(map(float, pos[i][:3]))
+            for e in sorted((e for e in tree.els if e.link >= 0), key=lambda e: e.link):
+                obj += list(map(float, pos[id(e)][:3])) if e.kind == "spherical" else [float(pos[id(e)][0])]
             out.append(np.array(pybullet.calculateMassMatrix(tree.bid, obj, physicsClientId=self.cid))
                        if tree.nu else np.zeros((0, 0)))
         return out
 
     def mass_matrix(self) -> np.ndarray:
+        """PyBullet's mass matrix in reference coordinates, ``B^T M B``: ``calculateMassMatrix`` without
+        spherical joints; with them, ``M^-1`` measured column by column as the velocity change of one step
+        per unit generalised impulse (the step's velocity update is linear in the force)."""
         pos, _ = self._read()
         q = self._q_fast(pos)
+        B = self._B(q)
         if self._spherical:
-            # M^-1 e_k h = u+(e_k) - u+(0): the velocity update is linear in the applied force.
-            D = self.model.D
-            B = self._B(q)
-            fs = [np.zeros(D)] + [B.T @ e for e in np.eye(B.shape[0])]    # unit API forces, as tau_ref
-            res = self._probe(q, fs, _PROBE_STEP)
+            taus = [np.zeros(self.model.D)] + [B.T @ e for e in np.eye(B.shape[0])]   # unit PyBullet forces
+            res = self._probe(q, taus, _PROBE_STEP)
             Minv = np.column_stack([r - res[0] for r in res[1:]])
-            M = np.linalg.inv(0.5 * (Minv + Minv.T))
-            return B.T @ M @ B
-        Ms = self.calculate_mass_matrix_raw()
-        blocks = []
-        for tree, (B, _) in zip(self._trees, self._maps(q)):
+            return B.T @ np.linalg.inv(0.5 * (Minv + Minv.T)) @ B
+        K = np.zeros((self.model.D, self.model.D))
+        for tree, (Bt, _), M in zip(self._trees, self._maps(q), self.calculate_mass_matrix_raw()):
             if tree.nu == 0:
                 continue
             P = np.eye(tree.nu)
             if not tree.fixed_base:
-                pj = self._joints[tree.bodies[0]]
-                # mass-matrix base coordinates [omega_I, v_I] in the base inertial frame from the API's
-                # [v_COM_W, omega_W]: both are the inertial frame's twist, rotated by R_I^T and swapped.
-                bp, bo = pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=self.cid)
+                # calculateMassMatrix's base coordinates [omega, v_COM] in the base inertial frame, from
+                # PyBullet's (v_COM, omega) in world: rotate by R_I^T and swap.
+                _, bo = pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=self.cid)
                 RI = _rot_xyzw(bo)
                 P[:6, :6] = 0.0
                 P[0:3, 3:6] = RI.T
                 P[3:6, 0:3] = RI.T
-            blocks.append((B, P @ B, Ms[self._trees.index(tree)]))
-        return sum(Bm.T @ M @ Bm for _, Bm, M in blocks)
+            Bm = P @ Bt
+            K += Bm.T @ M @ Bm
+        return K
 
     def _energy_terms(self):
-        states = self._link_states()
         T = V = 0.0
-        P = np.zeros(3)
-        L = np.zeros(3)
+        P, L = np.zeros(3), np.zeros(3)
         g = self.model.gravity
-        for i, (p, o, lv, av) in enumerate(states):
+        for i, (p, o, lv, av) in enumerate(self._link_states()):
             m, Id = self._dyn[i]
             R = _rot_xyzw(o)
             p, lv, av = np.array(p), np.array(lv), np.array(av)
@@ -760,14 +785,14 @@ class PybulletSimulation:
         return T, V, P, L
 
     def energy(self) -> float:
-        """Sum over links of 1/2 m |v_COM|^2 + 1/2 w^T I w - m g.p_COM from getLinkState/getDynamicsInfo
-        (PyBullet has no energy API)."""
+        """Sum over bodies of 1/2 m |v_COM|^2 + 1/2 w^T I w - m g.p_COM from getLinkState and PyBullet's
+        masses and inertias (PyBullet has no energy API; massless links contribute nothing)."""
         T, V, _, _ = self._energy_terms()
         return T + V
 
     def momentum(self) -> np.ndarray:
-        """Sum over links of (m v_COM, p_COM x m v_COM + I w) about the world origin (getAngularMomentum is
-        not used: it omits terms)."""
+        """Sum over bodies of (m v_COM, p_COM x m v_COM + I w) about the world origin (getAngularMomentum
+        is not used: it omits terms)."""
         _, _, P, L = self._energy_terms()
         return np.concatenate([P, L])
 
@@ -784,10 +809,10 @@ class PybulletAdapter:
     name = "pybullet"
 
     def version(self) -> str:
-        from importlib.metadata import version
+        from importlib.metadata import PackageNotFoundError, version
         try:
             return version("pybullet")
-        except Exception:  # metadata missing: the API version is all PyBullet says about itself
+        except PackageNotFoundError:   # metadata missing: the API version is all PyBullet says about itself
             return f"api {pybullet.getAPIVersion()}"
 
     def integrators(self) -> dict[str, Integrator]:
