@@ -192,6 +192,59 @@ class ReducedSystem:
             return M
         return M[kmu:, kmu:] - M[kmu:, :kmu] @ np.linalg.solve(M[:kmu, :kmu], M[:kmu, kmu:])
 
+    def omega_matrix(self, tm: ReducedTerms) -> np.ndarray:
+        """[Omega~] of (2.7): [[G11, G1s, 0], [-G1s^T, Gss, -id], [0, id, 0]] on (q~_1, qbar, pbar).
+
+        The reduced vector field is ``[Omega~]^-1 (dH~/dq~_1, dH~/dqbar, dH~/dpbar)``.
+        """
+        n1, ns = self.n1, self.ns
+        O = np.zeros((n1 + 2 * ns, n1 + 2 * ns))
+        O[:n1, :n1], O[:n1, n1:n1 + ns] = tm.G11, tm.G1s
+        O[n1:n1 + ns, :n1], O[n1:n1 + ns, n1:n1 + ns] = -tm.G1s.T, tm.Gss
+        O[n1:n1 + ns, n1 + ns:] = -np.eye(ns)
+        O[n1 + ns:, n1:n1 + ns] = np.eye(ns)
+        return O
+
+    def upsilon(self, qt1, qbar, centers=None, center=np.eye(4)) -> np.ndarray:
+        """Upsilon of (2.5) (= E_mu of (5.37)) by its printed closed form, on (q~_1, qbar) pairs.
+
+        Upsilon_ij = F.(dA_j/dqbar_i - dA_i/dqbar_j - [A_i, A_j]) on shape pairs plus
+        mu.[H_i, H_j] on all pairs, with F = Ad*_chi mu, H = -A^mu + [T R_chi  Ad_chi A] and
+        A^mu the G_mu connection (5.32).  The derivative of A is formed explicitly,
+        ``dA = K11^-1 (dK1s - dK11 A)``, with dK from the exact bilinear gradient.
+        (The implementation of the equations uses the equivalent Gamma of DESIGN.md;
+        the tests check that both agree.)
+        """
+        k, ns, n1, model = self.k, self.ns, self.n1, self.model
+        kin = self.shape_kinematics(qbar, centers)
+        K = metric_from_kinematics(model, kin)
+        K11, K1s = K[:k, :k], K[:k, k:]
+        A = np.linalg.solve(K11, K1s)
+        chi, zb, zs = self._section(qt1, center)
+        F = self.Ad_coords(chi).T @ self.mu
+        # dK[a, b, s] = d K_ab / d qbar_s for base rows a
+        E = np.eye(model.D)
+        X = np.repeat(E[:, :k], model.D, axis=1)
+        Y = np.tile(E, (1, k))
+        dK = kinetic_gradient_bilinear(model, kin, X, Y)[k:].reshape(ns, k, model.D).transpose(1, 2, 0)
+        dA = np.linalg.solve(K11, (dK[:, k:, :] - np.einsum("abs,bl->als", dK[:, :k, :], A)).reshape(k, -1))
+        dA = dA.reshape(k, ns, ns)                          # dA[:, l, s] = d A_l / d qbar_s
+        brAA = self.bracket(A[:, :, None] * np.ones((1, 1, ns)), A[:, None, :] * np.ones((1, ns, 1)))
+        shape = np.einsum("a,ajk->kj", F, dA) - np.einsum("a,ajk->jk", F, dA) - np.einsum("a,ajk->jk", F, brAA)
+        # G_mu connection A^mu in (q~_1, qbar) directions, as g-coefficients of its g_mu part
+        kmu = self.iso.shape[1]
+        P = np.zeros((model.D, kmu + n1 + ns))
+        P[:k, :kmu] = np.linalg.solve(self.Ad_coords(chi), self.iso)
+        P[:k, kmu:kmu + n1] = zb
+        P[k:, kmu + n1:] = np.eye(ns)
+        M = P.T @ K @ P
+        Amu = np.linalg.solve(M[:kmu, :kmu], M[:kmu, kmu:]) if kmu else np.zeros((0, n1 + ns))
+        H = -self.iso @ Amu + np.concatenate([zs, self.Ad_coords(chi) @ A], axis=1)
+        nt = n1 + ns
+        U = np.einsum("a,ija,ip,jq->pq", self.mu, self.c, H, H)
+        U[n1:, n1:] += shape
+        return U
+
     # ------------------------------------------------------------------ from and to the full state
     def momentum_of(self, q, v) -> np.ndarray:
         """mu_g = b^T Pi of a full state."""

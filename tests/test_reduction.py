@@ -137,3 +137,101 @@ def test_gravity_breaking_the_symmetry_is_refused(spacecraft):
     m = MultibodyModel(list(spacecraft.bodies), list(spacecraft.joints), gravity=(0, 0, -9.81))
     with pytest.raises(ValueError, match="breaks the symmetry"):
         ReducedSystem(m, np.ones(6))
+
+
+# --------------------------------------------------------------------------- the printed closed forms
+
+@pytest.mark.parametrize("mu", [None, np.array([1.5, 5.0, -2.0, 20.0, -3.0, 4.0])])
+def test_upsilon_of_2_5_equals_the_exterior_derivative_form(mu, rng):
+    """Upsilon (2.5) / E_mu (5.37) by its printed closed form equals Gamma = d(sigma* alpha_mu)."""
+    sc = spacecraft6dof() if mu is None else spacecraft6dof(mu=mu)
+    sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
+    for _ in range(3):
+        qt1 = rng.uniform(-0.4, 0.4, sys_.n1)
+        qb = qbar + rng.uniform(-0.3, 0.3, sys_.ns)
+        tm = sys_.terms(qt1, qb, pbar, center=q1)
+        U = sys_.upsilon(qt1, qb, center=q1)
+        G = sys_.omega_matrix(tm)[:sys_.n1 + sys_.ns, :sys_.n1 + sys_.ns]
+        np.testing.assert_allclose(U, -U.T, atol=1e-12 * np.abs(U).max())
+        # float64 round-off through K^-1 and the bilinear gradient; entries are O(|mu| l)
+        np.testing.assert_allclose(U, G, atol=1e-9 * np.abs(G).max())
+
+
+def test_reduced_vector_field_is_omega_inverse_of_the_gradient(rng):
+    """(2.7): the vector field equals [Omega~]^-1 dH~, with dH~ by central differences of H~ (5.36)."""
+    sc = spacecraft6dof()
+    sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
+    qt1 = rng.uniform(-0.3, 0.3, sys_.n1)
+    z = np.concatenate([qt1, qbar, pbar])
+    n1, ns = sys_.n1, sys_.ns
+    Hf = lambda zz: sys_.terms(zz[:n1], zz[n1:n1 + ns], zz[n1 + ns:], center=q1).H  # noqa: E731
+    h = 1e-5
+    grad = np.array([(Hf(z + h * e) - Hf(z - h * e)) / (2 * h) for e in np.eye(len(z))])
+    tm = sys_.terms(qt1, qbar, pbar, center=q1)
+    zdot = np.linalg.solve(sys_.omega_matrix(tm), grad)
+    ours = np.concatenate([tm.qt1_dot, tm.w, tm.pbar_dot])
+    # central differences at h = 1e-5: truncation ~1e-10 |d3H|, round-off ~1e-16 |H| cond / h
+    np.testing.assert_allclose(ours, zdot, atol=1e-7 * np.abs(ours).max())
+
+
+def test_reduced_hamiltonian_equals_H_at_the_section(rng):
+    """DESIGN.md's independent form: H~(q~, pbar) = H(sigma(q~), p) with p = alpha_mu(sigma) + (0, pbar)."""
+    from reduction.model import kinematics as kin_, metric_from_kinematics
+    sc = spacecraft6dof()
+    sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
+    qt1 = rng.uniform(-0.3, 0.3, sys_.n1)
+    tm = sys_.terms(qt1, qbar, pbar, center=q1)
+    chi, _, _ = sys_._section(qt1, q1)
+    k = sys_.k
+    K = metric_from_kinematics(sc.model, sys_.shape_kinematics(qbar, None, chi))
+    # alpha_mu in (left-trivialised base, shape) coordinates at sigma: (m, A^T m); plus (0, pbar)
+    p = np.concatenate([tm.m, tm.A.T @ tm.m + pbar])
+    np.testing.assert_allclose(tm.H, 0.5 * p @ np.linalg.solve(K, p), rtol=1e-12)
+
+
+def test_case_study_Ad_transpose_mu_of_6_48(rng):
+    """Ad^T_(e_mu, q~_1) mu printed after (6.48), for chi = (R_X(thX) R_Z(thZ), (x, 0, z))."""
+    mu1, mu2 = 5.0, 20.0
+    sc = spacecraft6dof(mu1, mu2)
+    sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
+    x, z, tX, tZ = rng.uniform(-0.5, 0.5, 4)
+    chi, _, _ = sys_._section(np.array([x, z, tX, tZ]), np.eye(4))
+    R = lie.axis_rotation("X", tX) @ lie.axis_rotation("Z", tZ)
+    np.testing.assert_allclose(chi, lie.se3(R, [x, 0, z]), atol=1e-14)
+    printed = np.zeros((6, 6))
+    printed[:3, :3] = R.T
+    printed[3:, :3] = -R.T @ lie.hat3([x, 0, z])
+    printed[3:, 3:] = R.T
+    mu = np.array([0, mu1, 0, mu2, 0, 0])
+    np.testing.assert_allclose(lie.Ad(chi).T @ mu, printed @ mu, atol=1e-12)
+    np.testing.assert_allclose(sys_.b @ (sys_.Ad_coords(chi).T @ (sys_.b.T @ mu)), printed @ mu, atol=1e-12)
+
+
+def test_table2_by_computation():
+    """Cells the printed Table 2 states unambiguously; the SO(3) row is decided by computation.
+
+    The extraction shifted the SO(3) row's cells: the printed row reads
+    '-, -, SO(2), SO(3)'.  The momentum map of an SO(3) first joint is the
+    angular momentum about its centre only, so the isotropy is SO(2) whenever
+    mu_w != 0 and SO(3) when mu_w = 0: (SO(2), SO(2), SO(3), SO(3)).  For SE(2) x R
+    the footnote-b entry is R^2 for generic mu_v and SE(2) x R when mu_v is along
+    the rotation axis (checked separately below).
+    """
+    from reduction.symmetry import MOMENTUM_CLASSES as C, table2
+    t = {g: {c: v.split(" (")[0] for c, v in row.items()} for g, row in table2().items()}
+    printed = {
+        "SE(3)": ["SO(2)xR", "SE(2)xR", "SO(2)xR", "SE(3)"],
+        "SE(2)": ["R", "SE(2)", "R", "SE(2)"],
+        "H_pxR^2": ["R", "H_pxR^2", "R", "H_pxR^2"],
+        "SO(2)xR": ["SO(2)xR"] * 4,
+        "SO(2)": ["SO(2)"] * 4, "R": ["R"] * 4, "H_p": ["H_p"] * 4,
+        "R^3": ["R^3"] * 4, "R^2": ["R^2"] * 4,
+        "SE(2)xR": ["R^2", "SE(2)xR", "R^2", "SE(2)xR"],
+        "SO(3)": ["SO(2)", "SO(2)", "SO(3)", "SO(3)"],
+    }
+    for g, cells in printed.items():
+        assert [t[g][c] for c in C] == cells, g
+    from reduction import joints as J
+    b = J.planar_prismatic().basis.T
+    iso = isotropy_algebra(b, b.T @ np.array([0, 0, 2.0, 0, 0, 0]))   # mu_v along the rotation axis Z
+    assert iso.shape[1] == 4
