@@ -4,8 +4,9 @@ The report reads only what DESIGN.md puts in a result folder:
 
 - ``summary.json`` (required): ``runs`` and, when present, ``scales``, ``model``, ``momentum``,
   ``command``, ``convergence``, ``speed_accuracy``, ``joint_support``, ``versions``, ``machine``.
-- ``timeseries.parquet`` (optional): columns ``run``, ``t`` and any subset of :data:`SERIES`.
-  Each column is plotted when present and has a finite value; a missing one reads "not measured".
+- ``timeseries.parquet`` (optional): columns ``run``, ``t`` and any subset of :data:`SERIES` and
+  ``slip_<wheel>``. Each column is plotted when present and has a finite value; a missing one reads
+  "not measured"; a column of no known meaning is plotted under its own name.
 
 Conventions of the plots: one colour per engine everywhere (:func:`engine_colour`), one line
 dash per run of the same engine, time in seconds, log axes for quantities that span decades.
@@ -507,6 +508,21 @@ def _timeseries_figures(df, runs) -> tuple[list[_Fig], list[str]]:
     add(_panel_figure("fig-tracking", "Output tracking", df, runs,
                       [("tracking_error", "tracking error", True), ("lyapunov", "Lyapunov function", True)]),
         "tracking error and Lyapunov function")
+    # Columns this module has no name for are still shown, titled by the column, so nothing is dropped.
+    other = [c for c in df.columns if c not in SERIES and c not in ("run", "t")
+             and not str(c).startswith(SLIP_PREFIX) and _has(df, c)]
+    for k in range(0, len(other), 2):
+        panels = []
+        for c in other[k:k + 2]:
+            y = pd.to_numeric(df[c], errors="coerce").to_numpy(dtype=float)
+            y = y[np.isfinite(y)]
+            log = bool((y > 0).all() and y.max() > 100 * y.min())
+            panels.append((c, str(c), log))
+        f = _panel_figure(f"fig-other-{k // 2}", "Further per-sample quantities", df, runs, panels)
+        if f is not None:
+            f.caption = ("Columns of timeseries.parquet without a documented meaning, titled by their name; "
+                         "log axis where all values are positive and span over two decades. " + f.caption)
+            figs.append(f)
     return figs, missing
 
 
