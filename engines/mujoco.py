@@ -23,6 +23,15 @@ the reduced dynamics of a joint).  A free joint on a root body is MuJoCo's
 free joint; elsewhere (MuJoCo allows free joints only under the world) it is
 three slides and a ball.
 
+MuJoCo 4.0.1 specifics.  Joint ``damping`` and ``stiffness`` are polynomial
+coefficient vectors (a, b, c) in ``MjSpec``; ``mj_fullM`` takes ``(m, d, dst)``;
+free joints have an ``align`` attribute (set false: aligning would move the body
+frame to the inertial frame and change what ``qpos`` means); ``autoreset`` is
+disabled so that a divergence raises here instead of silently resetting the
+data; the energy flag is on for ``d.energy``.  Under the ``discrete`` integrator
+``qacc`` is the step map ``(v+ - v)/h``, so :meth:`MujocoSimulation.accelerations`
+evaluates ``mj_forward`` with a continuous-time integrator selected.
+
 Velocities.  MuJoCo's ``qvel`` is ``u = B(theta) thetadot`` with ``B``
 block-diagonal: the scale of each hinge/slide twist, the left-trivialised
 tangent ``T_f`` of each Euler factor (a ball's ``qvel`` is its angular velocity

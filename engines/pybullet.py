@@ -49,7 +49,16 @@ PyBullet's conventions (3.2.7, measured on this machine):
   ``calculateMassMatrix`` does not implement it.  Planar joints are composed;
 * the step is semi-implicit Euler and its velocity update is exactly linear in
   the step: ``u+ = u + h a(q, u)`` in the API's velocity coordinates (measured
-  to 1e-13 from h = 1e-6 to 1e-2).
+  to 1e-13 from h = 1e-6 to 1e-2);
+* the URDF importer silently zeroes an inertia tensor that fails its triangle
+  test (the reference accepts A + B >= C up to 1e-9 relative): the loaded
+  inertia is compared with the model's and such a body is ``Unsupported``;
+* ``URDF_MAINTAIN_LINK_ORDER`` keeps the declared link order even when a child
+  precedes its parent, which gives a multibody that silently ignores some joint
+  torques: links are declared parents first;
+* the inverse-dynamics trees behind ``calculateMassMatrix`` are cached by the
+  multibody's address, so a body loaded after ``removeBody`` can reuse a stale
+  tree: every Simulation has its own client and never removes bodies.
 
 Velocities.  PyBullet's velocity is ``u = B(theta) thetadot`` with ``B``
 block-diagonal: the scale of each revolute/prismatic twist, ``Ib^T T_f`` for a
@@ -426,7 +435,9 @@ class PybulletSimulation:
             if (abs(info[0] - model.bodies[i].mass) > 1e-12 * model.bodies[i].mass
                     or np.abs(np.array(info[2]) - ev).max() > 1e-12 * ev.max()
                     or np.abs(np.array(info[3]) - Ib[:3, 3]).max() > 1e-12 or np.abs(R - Ib[:3, :3]).max() > 1e-12):
-                raise RuntimeError(f"PyBullet changed the inertia of body {model.bodies[i].name!r} on loading")
+                raise Unsupported(f"PyBullet does not keep the inertia of body {model.bodies[i].name!r}: loaded "
+                                  f"mass {info[0]}, principal moments {list(info[2])} for {model.bodies[i].mass}, "
+                                  f"{ev.tolist()} (its URDF importer zeroes a tensor that fails its triangle test)")
 
     def _switch_off(self, tree: _Tree) -> None:
         c, bid = self.cid, tree.bid
