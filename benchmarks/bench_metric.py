@@ -7,7 +7,7 @@ links 0.3 m long along Z).  Each is built directly as a
 Pinocchio's API (FreeFlyer, Spherical, RX/RY — what its URDF parser makes of
 the same axes).
 
-Timed per call (``timeit``, min over repeats of the mean over an
+Timed per call (``timeit`` on CPU time, min over repeats of the mean over an
 auto-ranged number of calls): our ``metric`` and ``hamilton_rhs`` (the full-
 order RHS: kinematics, metric, Cholesky solve, exact gradients) against
 Pinocchio's ``crba``, ``aba`` and ``computeABADerivatives``; ratios
@@ -23,6 +23,7 @@ import cProfile
 import io
 import pstats
 import sys
+import time
 import timeit
 from pathlib import Path
 
@@ -109,7 +110,13 @@ def pinocchio_state(ref: MultibodyModel, pm, q: np.ndarray, v: np.ndarray):
 
 
 def per_call_us(fn, repeat: int) -> float:
-    t = timeit.Timer(fn)
+    """Microseconds per call: min over ``repeat`` runs of an auto-ranged number of calls.
+
+    The clock is this process's CPU time (``time.process_time``), not wall time, so other load on
+    the machine (a shared 2-core box) does not inflate the figures; every timed call is
+    single-threaded, so CPU time is the call's own cost.
+    """
+    t = timeit.Timer(fn, timer=time.process_time)
     number, _ = t.autorange()
     return min(t.repeat(repeat=repeat, number=number)) / number * 1e6
 
