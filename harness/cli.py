@@ -50,48 +50,66 @@ def cmd_list(args) -> int:
     return EXIT_OK
 
 
+def _configs(engine: str, integrator: str | None, dt: float | None) -> list[tuple[str, float]]:
+    """The (integrator, dt) pairs to run an engine with; BadInput for an integrator it lacks."""
+    from engines.base import EngineUnavailable, get_engine
+    try:
+        adapter = get_engine(engine)
+    except EngineUnavailable:
+        return [(integrator or "default", dt or 1e-3)]
+    if integrator is None:
+        configs = adapter.default_configs()
+        return [(i, dt or d) for i, d in configs]
+    if integrator not in adapter.integrators():
+        raise BadInput(f"engine {engine!r} has no integrator {integrator!r}; it offers "
+                       f"{', '.join(adapter.integrators())}")
+    return [(integrator, dt or adapter.integrators()[integrator].default_dt)]
+
+
 def cmd_run(args) -> int:
     from scenarios import get_scenario
-    from . import results
-    from .runner import run_metrics, run_reference_full, redham_version, scenario_scales
+    from .runner import execute
     try:
         sc = get_scenario(args.scenario)
     except ValueError as e:
         raise BadInput(str(e)) from None
-    engines = _engines_arg(args.engines, ["reference-full"])
+    if args.duration is not None and args.duration <= 0:
+        raise BadInput(f"--duration must be positive, got {args.duration}")
+    if args.dt is not None and args.dt <= 0:
+        raise BadInput(f"--dt must be positive, got {args.dt}")
+    engines = _engines_arg(args.engines or "all", [])
+    plan = [(e, c) for e in engines if not e.startswith("reference") for c in _configs(e, args.integrator, args.dt)]
     out = Path(args.out or f"results/{sc.name}")
-    runs = []
-    full, tr = run_reference_full(sc, args.duration)
-    runs.append(full)
-    truth = full
-    sc_scales = scenario_scales(sc, tr)
-    summary_runs = []
-    for r in runs:
-        m = run_metrics(r, truth, sc_scales)
-        summary_runs.append({"id": r.id, "scenario": sc.name, "engine": r.engine, "engine_version": r.engine_version,
-                             "integrator": r.integrator, "dt": r.dt, "budget": None, "within_budget": None,
-                             "status": r.status, "reason": r.reason, "metrics": m})
-    mu = tr.momentum[0]
-    summary = {"redham_version": redham_version(), "scenario": sc.name,
-               "command": "redham " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
-               "model": {"dof": sc.model.D, "bodies": [b.name for b in sc.model.bodies],
-                         "joints": [{"name": j.name, "type": j.type.name, "dof": j.type.dof} for j in sc.model.joints]},
-               "momentum": {"mu": mu, "isotropy_dim": None},
-               "scales": sc_scales, "runs": summary_runs}
-    results.write_json(out / "summary.json", summary)
-    frames = [results.trajectory_frame(r.id, r.t, [b.name for b in sc.model.bodies], r.com, r.quat)
-              for r in runs if r.status == "ok"]
-    results.write_parquet(out / "trajectories.parquet", pd.concat(frames, ignore_index=True))
-    print(f"{sc.name}: {sc.description}")
-    print(f"momentum mu (linear, angular) = {np.array2string(mu, precision=6)}")
-    print(f"energy H(0) = {tr.energy[0]:.12g} J")
-    for r in summary_runs:
-        m = r["metrics"]
-        print(f"  {r['id']:<24} {r['status']:<8} energy drift {m['energy_drift_rel']:.2e}  "
-              f"linear momentum drift {m['momentum_linear_drift_rel']:.2e}  "
-              f"angular momentum drift {m['momentum_angular_drift_rel']:.2e}  wall {m['wall_time_s']:.2f} s")
-    print(f"wrote {out}/summary.json and trajectories.parquet")
-    return EXIT_OK
+    command = "redham " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    summary = execute(sc, [e for e in engines if e.startswith("reference")], plan, out, command,
+                      duration=args.duration, workers=args.workers)
+    _print_summary(summary, out)
+    statuses = [(r["status"], r["within_budget"]) for r in summary["runs"]]
+    bad = any(s == "failed" or w is False for s, w in statuses)
+    return EXIT_OUT_OF_BUDGET if bad else EXIT_OK
+
+
+def _fmt(x) -> str:
+    return "-" if x is None else f"{x:.2e}"
+
+
+def _print_summary(summary: dict, out: Path) -> None:
+    print(f"{summary['scenario']}: mu (linear, angular) = "
+          f"{np.array2string(np.asarray(summary['momentum']['mu']), precision=6)}; "
+          f"isotropy dim {summary['momentum']['isotropy_dim']}")
+    print(f"  {'run':<34} {'status':<11} {'budget':<6} {'COM err (m)':>11} {'orient (rad)':>12} "
+          f"{'energy':>9} {'lin mom':>9} {'ang mom':>9} {'RTF':>7}")
+    for r in summary["runs"]:
+        m = r["metrics"] or {}
+        wb = {True: "pass", False: "FAIL", None: "-"}[r["within_budget"]]
+        print(f"  {r['id']:<34} {r['status']:<11} {wb:<6} {_fmt(m.get('com_error_max_m')):>11} "
+              f"{_fmt(m.get('orientation_error_max_rad')):>12} {_fmt(m.get('energy_drift_rel')):>9} "
+              f"{_fmt(m.get('momentum_linear_drift_rel')):>9} {_fmt(m.get('momentum_angular_drift_rel')):>9} "
+              f"{_fmt(m.get('realtime_factor')):>7}")
+        if r["reason"]:
+            print(f"      reason: {r['reason']}")
+    print(f"wrote {out}/summary.json, trajectories.parquet, timeseries.parquet" +
+          (", report.html" if (out / "report.html").exists() else ""))
 
 
 def cmd_report(args) -> int:
@@ -115,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--dt", type=float)
     r.add_argument("--duration", type=float)
     r.add_argument("--out")
+    r.add_argument("--workers", type=int, default=2, help="engine worker processes (default 2)")
     rep = sub.add_parser("report", help="render report.html from a result folder alone")
     rep.add_argument("dir", help="result folder (holds summary.json)")
     rep.add_argument("-o", "--output", help="output HTML file (default DIR/report.html)")

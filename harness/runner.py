@@ -90,3 +90,222 @@ def run_metrics(run: RunOutput, truth: RunOutput, sc_scales: dict) -> dict:
         run.series["com_error_m"], run.series["orientation_error_rad"] = ce, oe
     run.series.update(d)
     return out
+
+
+def run_reference_reduced(sc: Scenario, duration: float | None = None):
+    """The reduced reference, or an ``unsupported`` run with the reason (e.g. a fixed base)."""
+    from reduction.reduced import simulate_reduced
+    T = sc.duration if duration is None else duration
+    t0 = time.perf_counter()
+    try:
+        tr, system, extra = simulate_reduced(sc.model, sc.q0, sc.v0, T, sc.sample_dt)
+    except ValueError as e:
+        return RunOutput("reference-reduced", "reference-reduced", redham_version(), "dop853", None,
+                         status="unsupported", reason=str(e)), None, None
+    out = _from_trajectory("reference-reduced", "reference-reduced", "dop853", tr, time.perf_counter() - t0)
+    out.series["H_reduced"] = extra["H_reduced"]
+    return out, tr, system
+
+
+def run_id(engine: str, integrator: str | None, dt: float | None) -> str:
+    return engine if integrator is None or engine.startswith("reference") else f"{engine}-{integrator}-{dt:g}"
+
+
+def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: float) -> RunOutput:
+    """One engine run from the scenario's initial state, sampled on the scenario's grid.
+
+    Meant to execute inside a worker process (:mod:`harness.parallel`): an
+    engine exception, a NaN or an unrepresentable joint becomes the run's
+    status and reason.  Energy and momentum are computed twice, by the
+    reference from the engine's normalised state and natively by the engine.
+    """
+    from engines.base import EngineUnavailable, Unsupported, get_engine
+    from reduction.model import kinetic_energy, potential, spatial_momentum
+    from reduction import lie
+
+    rid = run_id(engine, integrator, dt)
+    try:
+        adapter = get_engine(engine)
+    except EngineUnavailable as e:
+        return RunOutput(rid, engine, "unavailable", integrator, dt, status="unsupported", reason=str(e))
+    version = adapter.version()
+    base = dict(id=rid, engine=engine, engine_version=version, integrator=integrator, dt=dt)
+    n_per = int(round(sc.sample_dt / dt))
+    if n_per < 1 or abs(n_per * dt - sc.sample_dt) > 1e-9 * sc.sample_dt:
+        return RunOutput(**base, status="failed", reason=f"step {dt:g} s does not divide the sample interval "
+                                                           f"{sc.sample_dt:g} s")
+    ts = sample_times(duration, sc.sample_dt)
+    model = sc.model
+    try:
+        sim = adapter.build(model, integrator, dt)
+    except Unsupported as e:
+        return RunOutput(**base, status="unsupported", reason=str(e))
+    S, N = len(ts), model.N
+    com, quat = np.empty((S, N, 3)), np.empty((S, N, 4))
+    energy, mom = np.empty(S), np.empty((S, 6))
+    nat_e, nat_m = np.full(S, np.nan), np.full((S, 6), np.nan)
+    wall = 0.0
+    try:
+        sim.set_state(sc.q0, sc.v0)
+        for s in range(S):
+            if s:
+                steps = int(round((ts[s] - ts[s - 1]) / dt))
+                t0 = time.perf_counter()
+                for _ in range(steps):
+                    sim.step()
+                wall += time.perf_counter() - t0
+            L = sim.link_poses()
+            com[s] = sim.com_positions()
+            quat[s] = lie.rotation_to_quaternion(L[:, :3, :3])
+            q, v = sim.get_state()
+            energy[s] = kinetic_energy(model, q, v) + potential(model, q)
+            mom[s] = spatial_momentum(model, q, v)
+            e_n, m_n = sim.energy(), sim.momentum()
+            if e_n is not None:
+                nat_e[s] = e_n
+            if m_n is not None:
+                nat_m[s] = m_n
+            if not (np.all(np.isfinite(com[s])) and np.isfinite(energy[s])):
+                raise FloatingPointError(f"non-finite state at t = {ts[s]:.6g} s")
+    except Exception as e:
+        return RunOutput(**base, status="failed", reason=f"{type(e).__name__} at t <= {ts[min(s, S - 1)]:.4g} s: {e}")
+    finally:
+        try:
+            sim.close()
+        except Exception:
+            pass
+    return RunOutput(**base, t=ts, com=com, quat=quat, energy=energy, momentum=mom,
+                     native_energy=None if np.isnan(nat_e).all() else nat_e,
+                     native_momentum=None if np.isnan(nat_m).all() else nat_m, wall_time_s=wall)
+
+
+# --------------------------------------------------------------------------- a whole scenario
+
+def _timeseries(run: RunOutput, sc_scales: dict) -> "pd.DataFrame":
+    import pandas as pd
+    cols = {"run": run.id, "t": run.t}
+    for k, v in run.series.items():
+        if isinstance(v, np.ndarray) and v.shape == run.t.shape:
+            cols[k] = v
+    if run.native_energy is not None:
+        cols["native_energy_error_rel"] = np.abs(run.native_energy - run.native_energy[0]) / sc_scales["energy"]
+    if run.native_momentum is not None:
+        nm = run.native_momentum
+        cols["native_momentum_linear_error_rel"] = np.linalg.norm(nm[:, :3] - nm[0, :3], axis=1) / sc_scales["linear_momentum"]
+        cols["native_momentum_angular_error_rel"] = np.linalg.norm(nm[:, 3:] - nm[0, 3:], axis=1) / sc_scales["angular_momentum"]
+    return pd.DataFrame(cols)
+
+
+def summary_entry(sc: Scenario, run: RunOutput, metrics_: dict, duration: float) -> dict:
+    from .budgets import budget_for, within
+    budget = budget_for(sc.name, run.engine, run.integrator, run.dt, duration) if run.status == "ok" else None
+    return {"id": run.id, "scenario": sc.name, "engine": run.engine, "engine_version": run.engine_version,
+            "integrator": run.integrator, "dt": run.dt, "budget": budget,
+            "within_budget": within(budget, metrics_) if run.status == "ok" else None,
+            "status": run.status, "reason": run.reason, "metrics": metrics_}
+
+
+def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str, float]]], out, command: str,
+            duration: float | None = None, workers: int = 2, render: bool = True) -> dict:
+    """Run the references and every planned engine configuration; write the result folder as runs finish.
+
+    Returns the summary (also written to ``out/summary.json``).  The folder's
+    files are rewritten atomically after every finished run, so an
+    interrupted run keeps everything that finished.
+    """
+    from pathlib import Path
+    import pandas as pd
+    from . import results
+    from .parallel import TaskFailure, run_tasks
+    out = Path(out)
+    T = sc.duration if duration is None else duration
+    full, tr_full = run_reference_full(sc, T)
+    reduced, tr_red, system = run_reference_reduced(sc, T)
+    truth = reduced if reduced.status == "ok" else full
+    sc_scales = scenario_scales(sc, tr_full)
+    runs: list[RunOutput] = []
+    for name, r in (("reference-reduced", reduced), ("reference-full", full)):
+        if name in references or not references:
+            runs.append(r)
+    entries: list[dict] = []
+
+    def head() -> dict:
+        mu = tr_full.momentum[0]
+        return {"redham_version": redham_version(), "scenario": sc.name, "command": command,
+                "description": sc.description, "duration": T, "sample_dt": sc.sample_dt,
+                "model": {"dof": sc.model.D, "bodies": [b.name for b in sc.model.bodies],
+                          "joints": [{"name": j.name, "type": j.type.name, "dof": j.type.dof}
+                                     for j in sc.model.joints]},
+                "momentum": {"mu": mu, "isotropy_dim": None if system is None else int(system.iso.shape[1]),
+                             "truth": truth.engine},
+                "scales": sc_scales, "versions": versions(), "machine": machine(),
+                "joint_support": joint_support_matrix()}
+
+    def write() -> dict:
+        summary = head()
+        summary["runs"] = entries
+        ok = [r for r in runs if r.status == "ok"]
+        bodies = [b.name for b in sc.model.bodies]
+        results.write_parquet(out / "trajectories.parquet", pd.concat(
+            [results.trajectory_frame(r.id, r.t, bodies, r.com, r.quat) for r in ok], ignore_index=True))
+        results.write_parquet(out / "timeseries.parquet",
+                              pd.concat([_timeseries(r, sc_scales) for r in ok], ignore_index=True))
+        results.write_json(out / "summary.json", summary)
+        return summary
+
+    for r in runs:
+        entries.append(summary_entry(sc, r, run_metrics(r, truth, sc_scales), T))
+    write()
+
+    tasks = [(engine_run, (sc, e, i, dt, T)) for e, (i, dt) in plan]
+    labels = [run_id(e, i, dt) for e, (i, dt) in plan]
+
+    def on_done(k: int, res) -> None:
+        if isinstance(res, TaskFailure):
+            e, (i, dt) = plan[k]
+            res = RunOutput(labels[k], e, "unknown", i, dt, status="failed", reason=res.reason)
+        runs.append(res)
+        entries.append(summary_entry(sc, res, run_metrics(res, truth, sc_scales), T))
+        write()
+
+    if tasks:
+        run_tasks(tasks, workers=workers, on_done=on_done, labels=labels)
+    summary = write()
+    if render:
+        try:
+            from reports.html import render_report
+            render_report(out)
+        except ImportError:
+            pass
+    return summary
+
+
+def versions() -> dict:
+    from engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+    out = {"redham": redham_version()}
+    for name in sorted(ENGINE_MODULES):
+        try:
+            out[name] = get_engine(name).version()
+        except EngineUnavailable as e:
+            out[name] = f"unavailable ({e})"
+    return out
+
+
+def joint_support_matrix() -> dict:
+    from engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+    out = {}
+    for name in sorted(ENGINE_MODULES):
+        try:
+            sup = get_engine(name).joint_support()
+        except EngineUnavailable as e:
+            out[name] = {"unavailable": str(e)}
+            continue
+        out[name] = {jt: (s.mode if not s.detail else f"{s.mode}: {s.detail}") for jt, s in sup.items()}
+    return out
+
+
+def machine() -> dict:
+    import os
+    import platform
+    return {"platform": platform.platform(), "cpu": platform.processor() or platform.machine(),
+            "python": platform.python_version(), "cores": os.cpu_count()}

@@ -1,0 +1,47 @@
+"""Tolerance budgets: committed data from measured convergence studies, never recomputed by the tests.
+
+``harness/budgets.json`` holds, per (scenario, engine, integrator), the constant
+C and order p fitted to the COM error against the reference, e = C dt^p, from
+a convergence study (``redham-budgets`` / ``benchmarks/convergence.py``), the
+safety factor applied, and when and how it was measured.  The bound a run is
+held to is ``safety * C * dt^p`` on ``com_error_max_m``.
+"""
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from pathlib import Path
+
+BUDGET_FILE = Path(__file__).with_name("budgets.json")
+
+
+@lru_cache(maxsize=1)
+def load_budgets() -> dict:
+    if not BUDGET_FILE.exists():
+        return {}
+    return json.loads(BUDGET_FILE.read_text())
+
+
+def budget_key(scenario: str, engine: str, integrator: str) -> str:
+    return f"{scenario}/{engine}/{integrator}"
+
+
+def budget_for(scenario: str, engine: str, integrator: str | None, dt: float | None, duration: float) -> dict | None:
+    """The committed budget of a run, or None when none was measured for it.
+
+    A budget applies to the horizon it was measured at or shorter (errors grow with time).
+    """
+    if integrator is None or dt is None:
+        return None
+    entry = load_budgets().get("budgets", {}).get(budget_key(scenario, engine, integrator))
+    if entry is None or duration > entry["duration"] + 1e-9:
+        return None
+    bound = entry["safety"] * entry["C"] * dt ** entry["p"]
+    return {"com_error_max_m": bound, "C": entry["C"], "p": entry["p"], "safety": entry["safety"],
+            "source": entry.get("source", "")}
+
+
+def within(budget: dict | None, metrics: dict) -> bool | None:
+    if budget is None or metrics.get("com_error_max_m") is None:
+        return None
+    return bool(metrics["com_error_max_m"] <= budget["com_error_max_m"])

@@ -1,0 +1,163 @@
+"""Run tasks in worker processes so that one engine's crash, hang or blow-up fails only its own run.
+
+Each worker is a separate (spawned) Python process that executes tasks one at
+a time.  A task that raises returns its exception as a result; a worker that
+dies (segfault, abort) or exceeds the timeout is killed, its task is reported
+as failed with the reason, and a fresh worker takes its place, so the rest of
+the sweep goes on.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable
+
+_CTX = mp.get_context("spawn")
+
+
+@dataclass
+class TaskFailure:
+    """What a task that did not return produced instead: the reason, in one sentence."""
+
+    reason: str
+
+
+def _worker(conn) -> None:
+    # Engines print warnings of their own; keep them out of the user's terminal.
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            return
+        if msg is None:
+            return
+        fn, args = msg
+        try:
+            conn.send(("ok", fn(*args)))
+        except BaseException as e:  # a task's exception is its result, not the worker's death
+            conn.send(("error", f"{type(e).__name__}: {e}".strip()[:2000] + "\n" + traceback.format_exc()[-4000:]))
+
+
+class _Worker:
+    def __init__(self):
+        self.conn, child = _CTX.Pipe()
+        self.proc = _CTX.Process(target=_worker, args=(child,), daemon=True)
+        self.proc.start()
+        child.close()
+        self.task = None
+        self.started = 0.0
+
+    def submit(self, index, fn, args):
+        self.task = index
+        self.started = time.monotonic()
+        self.conn.send((fn, args))
+
+    def kill(self):
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.proc.join(timeout=5)
+        self.conn.close()
+
+    def stop(self):
+        try:
+            self.conn.send(None)
+        except (BrokenPipeError, OSError):
+            pass
+        self.proc.join(timeout=5)
+        if self.proc.is_alive():
+            self.proc.kill()
+
+
+def _describe_exit(code: int | None) -> str:
+    if code is not None and code < 0:
+        import signal
+        try:
+            return f"the engine process died with signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"the engine process died with signal {-code}"
+    return f"the engine process exited with status {code}"
+
+
+def run_tasks(tasks: list[tuple[Callable, tuple]], workers: int = 2, timeout: float = 600.0,
+              on_done: Callable[[int, Any], None] | None = None, labels: list[str] | None = None,
+              progress: bool = True) -> list[Any]:
+    """Execute ``fn(*args)`` for every task in worker processes; returns results in task order.
+
+    A result is the function's return value, or a :class:`TaskFailure` whose
+    reason says what happened (the exception, the signal, the timeout).
+    ``on_done(index, result)`` is called as each task finishes (e.g. to write
+    the run atomically, so an interrupted sweep keeps every finished run).
+    """
+    results: list[Any] = [None] * len(tasks)
+    pending = list(range(len(tasks)))[::-1]
+    pool: list[_Worker] = []
+    done = 0
+    bar = _Progress(len(tasks), enabled=progress)
+    try:
+        while done < len(tasks):
+            while pending and len([w for w in pool if w.task is not None]) < workers:
+                w = next((w for w in pool if w.task is None), None)
+                if w is None:
+                    w = _Worker()
+                    pool.append(w)
+                i = pending.pop()
+                w.submit(i, *tasks[i])
+            busy = [w for w in pool if w.task is not None]
+            ready = mp.connection.wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.5)
+            now = time.monotonic()
+            for w in busy:
+                i, finished = w.task, None
+                if w.conn in ready or w.conn.poll():
+                    try:
+                        status, payload = w.conn.recv()
+                        finished = payload if status == "ok" else TaskFailure(payload.splitlines()[0])
+                        w.task = None
+                    except (EOFError, OSError):
+                        finished = TaskFailure(_describe_exit(w.proc.exitcode))
+                elif not w.proc.is_alive():
+                    finished = TaskFailure(_describe_exit(w.proc.exitcode))
+                elif now - w.started > timeout:
+                    finished = TaskFailure(f"timed out after {timeout:.0f} s")
+                if finished is None:
+                    continue
+                if w.task is not None:   # the worker is dead or hung: replace it
+                    w.kill()
+                    pool.remove(w)
+                results[i] = finished
+                done += 1
+                bar.update(labels[i] if labels else str(i))
+                if on_done:
+                    on_done(i, finished)
+    finally:
+        for w in pool:
+            w.stop()
+        bar.close()
+    return results
+
+
+class _Progress:
+    """A one-line progress bar on stderr (only on a terminal, unless REDHAM_PROGRESS=1)."""
+
+    def __init__(self, total: int, enabled: bool = True):
+        self.total, self.n = total, 0
+        self.enabled = enabled and (sys.stderr.isatty() or os.environ.get("REDHAM_PROGRESS") == "1")
+        self.t0 = time.monotonic()
+
+    def update(self, label: str):
+        self.n += 1
+        if self.enabled:
+            width = 30
+            fill = int(width * self.n / max(self.total, 1))
+            el = time.monotonic() - self.t0
+            sys.stderr.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {self.n}/{self.total} {el:6.1f}s  {label[:50]:<50}")
+            sys.stderr.flush()
+
+    def close(self):
+        if self.enabled and self.total:
+            sys.stderr.write("\n")
