@@ -112,6 +112,28 @@ def _print_summary(summary: dict, out: Path) -> None:
           (", report.html" if (out / "report.html").exists() else ""))
 
 
+def cmd_validate(args) -> int:
+    from scenarios.urdf_robot import urdf_scenario
+    from .runner import execute
+    if args.duration is not None and args.duration <= 0:
+        raise BadInput(f"--duration must be positive, got {args.duration}")
+    try:
+        sc = urdf_scenario(args.robot, base=args.base, joint_positions=args.joint_positions,
+                           joint_rates=args.joint_rates, base_twist=args.base_twist,
+                           duration=args.duration or 1.0, gravity=args.gravity)
+    except (ValueError, OSError) as e:
+        raise BadInput(str(e).splitlines()[0]) from None
+    engines = _engines_arg(args.engines or "all", [])
+    plan = [(e, c) for e in engines if not e.startswith("reference") for c in _configs(e, args.integrator, args.dt)]
+    out = Path(args.out or f"results/{sc.name.split(':', 1)[1]}")
+    command = "redham " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    summary = execute(sc, [e for e in engines if e.startswith("reference")], plan, out, command,
+                      workers=args.workers, fixed_base=args.base == "fixed")
+    _print_summary(summary, out)
+    bad = any(r["status"] == "failed" or r["within_budget"] is False for r in summary["runs"])
+    return EXIT_OUT_OF_BUDGET if bad else EXIT_OK
+
+
 def cmd_report(args) -> int:
     from reports.html import NotAResultFolder, render_report
     try:
@@ -134,6 +156,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=float)
     r.add_argument("--out")
     r.add_argument("--workers", type=int, default=2, help="engine worker processes (default 2)")
+    v = sub.add_parser("validate", help="validate a URDF robot on the engines against the reference")
+    v.add_argument("robot")
+    v.add_argument("--base", choices=["free", "fixed", "planar"], default="free")
+    v.add_argument("--joint-positions", type=float, nargs="+")
+    v.add_argument("--joint-rates", type=float, nargs="+")
+    v.add_argument("--base-twist", type=float, nargs=6, metavar=("VX", "VY", "VZ", "WX", "WY", "WZ"))
+    v.add_argument("--duration", type=float)
+    v.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"))
+    v.add_argument("--engines")
+    v.add_argument("--integrator")
+    v.add_argument("--dt", type=float)
+    v.add_argument("--out")
+    v.add_argument("--workers", type=int, default=2)
     rep = sub.add_parser("report", help="render report.html from a result folder alone")
     rep.add_argument("dir", help="result folder (holds summary.json)")
     rep.add_argument("-o", "--output", help="output HTML file (default DIR/report.html)")
@@ -144,7 +179,7 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return {"list": cmd_list, "run": cmd_run, "report": cmd_report}[args.command](args)
+        return {"list": cmd_list, "run": cmd_run, "validate": cmd_validate, "report": cmd_report}[args.command](args)
     except BadInput as e:
         print(f"redham: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -206,7 +206,7 @@ def summary_entry(sc: Scenario, run: RunOutput, metrics_: dict, duration: float)
 
 
 def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str, float]]], out, command: str,
-            duration: float | None = None, workers: int = 2, render: bool = True) -> dict:
+            duration: float | None = None, workers: int = 2, render: bool = True, fixed_base: bool = False) -> dict:
     """Run the references and every planned engine configuration; write the result folder as runs finish.
 
     Returns the summary (also written to ``out/summary.json``).  The folder's
@@ -220,7 +220,13 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
     out = Path(out)
     T = sc.duration if duration is None else duration
     full, tr_full = run_reference_full(sc, T)
-    reduced, tr_red, system = run_reference_reduced(sc, T)
+    if fixed_base:
+        reduced, tr_red, system = (RunOutput("reference-reduced", "reference-reduced", redham_version(), "dop853",
+                                             None, status="unsupported",
+                                             reason="a fixed base has no first-joint symmetry (DESIGN.md); "
+                                                    "reference-full is the truth"), None, None)
+    else:
+        reduced, tr_red, system = run_reference_reduced(sc, T)
     truth = reduced if reduced.status == "ok" else full
     sc_scales = scenario_scales(sc, tr_full)
     runs: list[RunOutput] = []

@@ -1,0 +1,45 @@
+"""A scenario made from a URDF and the `redham validate` initial-state convention (DESIGN.md).
+
+The base link frame starts at the world identity; ``base_twist`` is the base
+link's body twist (linear, then angular, in the base link frame);
+``joint_positions`` / ``joint_rates`` give one value per coordinate of each
+movable joint in the URDF's joint order.  A free base means zero gravity
+unless ``gravity`` says otherwise.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from reduction.model import joint_values
+from reduction.urdf import load_urdf
+
+from . import Scenario
+
+
+def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
+                  duration: float = 1.0, gravity=None, sample_dt: float = 0.01) -> Scenario:
+    """Raises ValueError with a one-line message for anything unusable (URDF, counts)."""
+    model = load_urdf(path, base=base, gravity=gravity)
+    nb = model.joints[0].type.dof if base == "free" else 0
+    n_joint = model.D - nb
+    jp = np.zeros(n_joint) if joint_positions is None else np.asarray(joint_positions, float)
+    jr = np.zeros(n_joint) if joint_rates is None else np.asarray(joint_rates, float)
+    for name, arr in (("--joint-positions", jp), ("--joint-rates", jr)):
+        if arr.shape != (n_joint,):
+            raise ValueError(f"{name} needs {n_joint} values (one per coordinate of each movable joint: "
+                             f"{', '.join(model.coordinate_names[nb:])}), got {arr.size}")
+    q0 = np.concatenate([np.zeros(nb), jp])
+    v0 = np.concatenate([np.zeros(nb), jr])
+    if base_twist is not None:
+        tw = np.asarray(base_twist, float)
+        if tw.shape != (6,):
+            raise ValueError(f"--base-twist needs 6 values (vx vy vz wx wy wz), got {tw.size}")
+        if base != "free":
+            raise ValueError("--base-twist applies to a free base only")
+        _, Ts = joint_values(model, q0)
+        v0[:nb] = np.linalg.solve(Ts[0], tw)           # the free joint's frame is the base link frame
+    name = Path(str(path)).stem
+    return Scenario(f"urdf:{name}", f"{path} on a {base} base", model, q0, v0, duration=duration,
+                    sample_dt=sample_dt, params={"urdf": str(path), "base": base})
