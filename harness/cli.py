@@ -32,21 +32,39 @@ def _engines_arg(text: str | None, default: list[str]) -> list[str]:
 
 
 def cmd_list(args) -> int:
-    from engines.base import available_engines
+    from engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
     from reduction.joints import JOINT_TYPES, joint_type
-    from scenarios import SCENARIOS
+    from scenarios import SCENARIOS, get_scenario
     print("scenarios:")
     for name in sorted(SCENARIOS):
-        print(f"  {name}")
+        print(f"  {name:<28} {get_scenario(name).description}")
     print("engines:")
-    print("  reference-reduced   reduced Hamiltonian equations (paper 001 Thm 5.4 / paper 002 Thm 1)")
-    print("  reference-full      Hamilton's equations in full order, DOP853 rtol=atol=1e-12")
-    for name, why in sorted(available_engines().items()):
-        print(f"  {name:<19} {'available' if why is None else 'unavailable: ' + why}")
-    print("joint types:")
-    for name in sorted(JOINT_TYPES):
-        jt = joint_type(name)
-        print(f"  {name:<17} dof {jt.dof}  {' x '.join(f.name for f in jt.factors) or '{e}'}")
+    print("  reference-reduced   reduced Hamiltonian equations (paper 001 Thm 5.4 / paper 002 Thm 1), DOP853 1e-12")
+    print("  reference-full      Hamilton's equations in full order (2.8), DOP853 rtol = atol = 1e-12")
+    supports = {}
+    for name in sorted(ENGINE_MODULES):
+        try:
+            ad = get_engine(name)
+        except EngineUnavailable as e:
+            print(f"  {name:<19} unavailable: {e}")
+            continue
+        defaults = ", ".join(f"{i}@{dt:g}" for i, dt in ad.default_configs())
+        print(f"  {name:<19} {ad.version()}; defaults {defaults}")
+        for i in ad.integrators().values():
+            print(f"      {i.name:<20} order {i.order}, {'fixed' if i.fixed_step else 'error-controlled'} step"
+                  f"{'; ' + i.note if i.note else ''}")
+        supports[name] = ad.joint_support()
+    print("joint types (native / composed / unsupported per engine):")
+    names = sorted(supports)
+    print(f"  {'type':<17} {'dof':>3}  {'factors':<22} " + " ".join(f"{n:<11}" for n in names))
+    for jt_name in sorted(JOINT_TYPES):
+        jt = joint_type(jt_name)
+        cells = " ".join(f"{supports[n][jt_name].mode if jt_name in supports[n] else '?':<11}" for n in names)
+        print(f"  {jt_name:<17} {jt.dof:>3}  {' x '.join(f.name for f in jt.factors) or '{e}':<22} {cells}")
+    for n in names:
+        for jt_name, s in sorted(supports[n].items()):
+            if s.mode == "unsupported":
+                print(f"  {n} {jt_name}: unsupported: {s.detail}")
     return EXIT_OK
 
 
