@@ -20,7 +20,11 @@ about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
   ``prismatic`` :func:`reduction.joints.prismatic`, about / along the
   normalised axis (a zero axis is refused); limits and ``<dynamics>``
   (damping, friction) are read by nobody: the reference is conservative.
-  ``floating``, ``planar`` and ``<mimic>`` are refused for now.
+  ``floating`` becomes a free joint (chart ``free_chart``) in the joint frame;
+  ``planar`` an SE(2) joint in the plane normal to its axis: its joint frame
+  is the URDF joint frame turned by the smallest rotation that takes Z onto
+  the axis (the child link frame stays the URDF one, ``Body.link_pose``).
+  ``<mimic>`` is refused.
 * ``fixed`` joints are merged: a link welded to its parent by a fixed joint
   joins its parent's *cluster*, and each cluster is one body, named after
   its head (the link its movable joint, or the free base, moves).  Merged
@@ -30,6 +34,13 @@ about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
   inertial frame exactly), otherwise a frame at the combined COM with the
   axes of the head's link frame, holding the parallel-axis sum of the
   members' inertias.  ``Body.link_pose`` is the head's link frame.
+* A root link named ``world`` of mass 0 is the inertial frame (the ROS
+  convention): it is ground whatever ``base`` says, and its children hang
+  from it by their own joints (a ``floating`` one gives a free base).
+* ``base='planar'``: the root link (cluster) moves on a planar (SE(2)) joint
+  named ``root_joint`` in the world XY plane (coordinates x, y, yaw), with
+  gravity along -Z by default, normal to the plane, so the first-joint
+  symmetry holds.
 * ``base='free'``: the root link (cluster) is mounted on a free joint named
   ``root_joint`` (:func:`reduction.joints.free` with chart ``free_chart``)
   whose joint frame is the root link frame at the world identity, so its
@@ -53,7 +64,8 @@ about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
   positive definite inertia obeying the triangle inequality.
 
 Gravity: ``gravity=None`` means none for a free base (a free-floating system,
-DESIGN.md) and (0, 0, -9.81) for a fixed base.
+DESIGN.md; also a ``floating`` joint from a ``world`` root) and (0, 0, -9.81)
+for a fixed or planar base.
 
 Every refusal is a ``ValueError`` whose message starts with the source (file
 name or ``<string>``) and names the link or joint.
@@ -72,10 +84,9 @@ from . import joints as J
 from . import lie
 from .model import Body, Joint, MultibodyModel, validate_inertia
 
-#: URDF joint types this importer maps, and those it knows but refuses for now.
-MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
-REFUSED_TYPES = ("floating", "planar")
-URDF_TYPES = MOVABLE_TYPES + ("fixed",) + REFUSED_TYPES
+#: URDF joint types this importer maps (every type of the URDF specification).
+MOVABLE_TYPES = ("revolute", "continuous", "prismatic", "floating", "planar")
+URDF_TYPES = MOVABLE_TYPES + ("fixed",)
 
 #: Name of the free joint that mounts the root link with ``base='free'``.
 FREE_JOINT_NAME = "root_joint"
@@ -179,9 +190,6 @@ def _read_joint(el: ET.Element, src: str) -> UrdfJoint:
         raise ValueError(f"{src}: {where} has no type")
     if jtype not in URDF_TYPES:
         raise ValueError(f"{src}: {where} has unknown type {jtype!r} (URDF types: {', '.join(URDF_TYPES)})")
-    if jtype in REFUSED_TYPES:
-        raise ValueError(f"{src}: {where}: type {jtype!r} is not supported yet "
-                         f"(supported: {', '.join(MOVABLE_TYPES)}, fixed)")
     if el.find("mimic") is not None:
         raise ValueError(f"{src}: {where}: <mimic> couples joints, which the reference does not support")
     links = []
@@ -193,7 +201,7 @@ def _read_joint(el: ET.Element, src: str) -> UrdfJoint:
     axis_el = el.find("axis")
     axis = _numbers(None if axis_el is None else axis_el.get("xyz"), 3, (1, 0, 0), f"{where} <axis xyz>", src)
     n = float(np.linalg.norm(axis))
-    if jtype in MOVABLE_TYPES:
+    if jtype in ("revolute", "continuous", "prismatic", "planar"):
         if n < 1e-12:
             raise ValueError(f"{src}: {where} has a zero axis {axis.tolist()}")
         axis = axis / n
@@ -325,8 +333,8 @@ def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str 
     or ``'fixed'`` (the root link welded to the world).  Raises ``ValueError``
     naming the problem for any input the reference cannot use.
     """
-    if base not in ("free", "fixed"):
-        raise ValueError(f"base must be 'free' or 'fixed', got {base!r}")
+    if base not in ("free", "fixed", "planar"):
+        raise ValueError(f"base must be 'free', 'fixed' or 'planar', got {base!r}")
     robot = read_urdf(path_or_string)
     src = robot.source
     root, order = _tree(robot)
@@ -342,16 +350,19 @@ def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str 
     bodies: list[Body] = []
     joints: list[Joint] = []
     index: dict[str, int] = {}
-    if base == "free":
+    world_root = root == "world" and robot.links[root].mass == 0.0
+    grounded = base == "fixed" or world_root
+    if not grounded:
         index[root] = 0
         bodies.append(_cluster_body(robot, root, members[root], world))
         names = {j.name for j in robot.joints}
-        free_name = FREE_JOINT_NAME
-        while free_name in names:
-            free_name += "_"
-        joints.append(Joint(free_name, J.free(free_chart), -1, 0, np.eye(4)))
+        base_name = FREE_JOINT_NAME
+        while base_name in names:
+            base_name += "_"
+        jt = J.free(free_chart) if base == "free" else J.planar()
+        joints.append(Joint(base_name, jt, -1, 0, np.eye(4)))
     movable = [j for j in robot.joints if j.type in MOVABLE_TYPES]   # document order
-    if not movable and base == "fixed":
+    if not movable and grounded:
         raise ValueError(f"{src}: nothing moves: the root link {root!r} is welded to the world and "
                          f"every joint is fixed")
     for j in movable:
@@ -359,9 +370,33 @@ def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str 
         bodies.append(_cluster_body(robot, j.child, members[j.child], world))
     for j in movable:
         parent_head = head_of[j.parent]
-        parent = -1 if (base == "fixed" and parent_head == root) else index[parent_head]
-        jt = J.prismatic(j.axis) if j.type == "prismatic" else J.revolute(j.axis)
-        joints.append(Joint(j.name, jt, parent, index[j.child], world[j.child]))
+        parent = -1 if (grounded and parent_head == root) else index[parent_head]
+        jt, pose = _joint_type(j, free_chart), world[j.child]
+        if j.type == "planar":
+            pose = pose @ lie.se3(R=_rotation_z_onto(j.axis))
+        joints.append(Joint(j.name, jt, parent, index[j.child], pose))
     if gravity is None:
-        gravity = (0.0, 0.0, 0.0) if base == "free" else DEFAULT_FIXED_BASE_GRAVITY
+        free_floating = (base == "free" and not world_root) or any(
+            j.type == "floating" and head_of[j.parent] == root for j in movable) and world_root
+        gravity = (0.0, 0.0, 0.0) if free_floating else DEFAULT_FIXED_BASE_GRAVITY
     return MultibodyModel(bodies, joints, gravity=gravity, name=robot.name)
+
+
+def _joint_type(j: UrdfJoint, free_chart: str) -> J.JointType:
+    if j.type == "prismatic":
+        return J.prismatic(j.axis)
+    if j.type == "floating":
+        return J.free(free_chart)
+    if j.type == "planar":
+        return J.planar()
+    return J.revolute(j.axis)
+
+
+def _rotation_z_onto(a: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking Z onto the unit vector ``a`` (a half turn about X for a = -Z)."""
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(z @ a)
+    if c < -1 + 1e-12:
+        return np.diag([1.0, -1.0, -1.0])
+    w = np.cross(z, a)
+    return np.eye(3) + lie.hat3(w) + lie.hat3(w) @ lie.hat3(w) / (1 + c)

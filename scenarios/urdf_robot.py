@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from reduction.model import joint_values
-from reduction.urdf import load_urdf
+from reduction.urdf import FREE_JOINT_NAME, load_urdf
 
 from . import Scenario
 
@@ -22,7 +22,8 @@ def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=No
                   duration: float = 1.0, gravity=None, sample_dt: float = 0.01) -> Scenario:
     """Raises ValueError with a one-line message for anything unusable (URDF, counts)."""
     model = load_urdf(path, base=base, gravity=gravity)
-    nb = model.joints[0].type.dof if base == "free" else 0
+    mounted = base in ("free", "planar") and model.joints[0].name.startswith(FREE_JOINT_NAME)
+    nb = model.joints[0].type.dof if mounted else 0
     n_joint = model.D - nb
     jp = np.zeros(n_joint) if joint_positions is None else np.asarray(joint_positions, float)
     jr = np.zeros(n_joint) if joint_rates is None else np.asarray(joint_rates, float)
@@ -36,10 +37,12 @@ def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=No
         tw = np.asarray(base_twist, float)
         if tw.shape != (6,):
             raise ValueError(f"--base-twist needs 6 values (vx vy vz wx wy wz), got {tw.size}")
-        if base != "free":
-            raise ValueError("--base-twist applies to a free base only")
-        _, Ts = joint_values(model, q0)
-        v0[:nb] = np.linalg.solve(Ts[0], tw)           # the free joint's frame is the base link frame
+        if not mounted:
+            raise ValueError("--base-twist applies to a free or planar base only")
+        _, Ts = joint_values(model, q0)                 # the base joint's frame is the base link frame
+        v0[:nb] = np.linalg.lstsq(Ts[0], tw, rcond=None)[0]
+        if np.abs(Ts[0] @ v0[:nb] - tw).max() > 1e-12 * max(1.0, np.abs(tw).max()):
+            raise ValueError("--base-twist leaves the planar base's plane: only vx, vy and wz may be non-zero")
     name = Path(str(path)).stem
     return Scenario(f"urdf:{name}", f"{path} on a {base} base", model, q0, v0, duration=duration,
                     sample_dt=sample_dt, params={"urdf": str(path), "base": base})

@@ -76,10 +76,8 @@ REFUSED = {
                                      ["link 'tip'", "not positive definite"]),
     "unknown joint type": (_robot(_link("base"), _joint("j1", "base", "arm", "hinge"), _link("arm")),
                            ["'j1'", "unknown type 'hinge'"]),
-    "floating joint": (_robot(_link("base"), _joint("j1", "base", "arm", "floating"), _link("arm")),
-                       ["'j1'", "'floating' is not supported"]),
-    "planar joint": (_robot(_link("base"), _joint("j1", "base", "arm", "planar"), _link("arm")),
-                     ["'j1'", "'planar' is not supported"]),
+    "planar joint with a zero axis": (_robot(_link("base"), _joint("j1", "base", "arm", "planar", axis="0 0 0"),
+                                             _link("arm")), ["'j1'", "zero axis"]),
     "zero axis": (_robot(_link("base"), _joint("j1", "base", "arm", axis="0 0 0"), _link("arm")),
                   ["'j1'", "zero axis"]),
     "axis with two numbers": (_robot(_link("base"), _joint("j1", "base", "arm", axis="0 1"), _link("arm")),
@@ -276,3 +274,37 @@ def test_massless_leaf_merged_and_dynamics_ignored():
                  _link("arm"), _joint("f", "arm", "sensor", "fixed"), '<link name="sensor"/>')
     m = load_urdf(src)
     assert [b.name for b in m.bodies] == ["base", "arm"] and m.total_mass == 2.0
+
+
+def test_floating_joint_under_a_world_link_is_the_free_base(rng):
+    """ROS convention: a massless root named 'world' is the ground; a floating joint gives the free base."""
+    from reduction.model import metric
+    arm = (_link("base", 2.0, "0.3 0.01 0 0.2 0.02 0.25", xyz="0.1 0 0"),
+           _joint("j1", "base", "arm", xyz="0 0.2 0", axis="1 0 0"), _link("arm"))
+    free = load_urdf(_robot(*arm), base="free")
+    world = load_urdf(_robot(_link("world", mass=0.0, inertia="0 0 0 0 0 0"),
+                             _joint("float", "world", "base", "floating"), *arm), base="free")
+    assert [j.type.name for j in world.joints] == ["free", "revolute"]
+    assert not np.any(world.gravity)
+    for _ in range(3):
+        q = rng.uniform(-1, 1, free.D)
+        np.testing.assert_allclose(metric(world, q), metric(free, q), atol=1e-14)
+
+
+def test_planar_joint_moves_in_the_plane_normal_to_its_axis(rng):
+    from reduction.model import kinematics
+    m = load_urdf(_robot(_link("base"), _joint("p", "base", "arm", "planar", xyz="0 0 1", axis="1 0 0"),
+                         _link("arm", xyz="0.2 0 0")), base="fixed")
+    assert m.joints[0].type.name == "planar"
+    q = np.array([0.3, -0.4, 0.7])
+    moved = kinematics(m, q).g[0, :3, 3] - kinematics(m, np.zeros(3)).g[0, :3, 3]
+    assert abs(moved[0]) < 1e-14          # no motion along the axis (the plane's normal)
+    assert np.linalg.norm(moved) > 0.1
+
+
+def test_planar_base_keeps_the_first_joint_symmetry():
+    from reduction.symmetry import check_gravity_invariant, first_joint_algebra
+    m = load_urdf(_robot(_link("base"), _joint("j1", "base", "arm"), _link("arm")), base="planar")
+    assert m.joints[0].type.name == "planar"
+    np.testing.assert_allclose(m.gravity, [0, 0, -9.81])
+    check_gravity_invariant(m, first_joint_algebra(m))      # gravity normal to the plane: no error
