@@ -197,6 +197,11 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        from reduction.plugins import load_plugins
+        try:
+            load_plugins()
+        except ValueError as e:
+            raise BadInput(str(e)) from None
         return {"list": cmd_list, "run": cmd_run, "validate": cmd_validate, "report": cmd_report}[args.command](args)
     except BadInput as e:
         print(f"redham: {e}", file=sys.stderr)

@@ -24,7 +24,9 @@ about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
   ``planar`` an SE(2) joint in the plane normal to its axis: its joint frame
   is the URDF joint frame turned by the smallest rotation that takes Z onto
   the axis (the child link frame stays the URDF one, ``Body.link_pose``).
-  ``<mimic>`` is refused.
+  ``<mimic>`` is refused.  A joint whose ``type`` is the name of a
+  registered redham joint type (``docs/joint_types.md``) becomes that type in
+  the URDF joint frame.
 * ``fixed`` joints are merged: a link welded to its parent by a fixed joint
   joins its parent's *cluster*, and each cluster is one body, named after
   its head (the link its movable joint, or the free base, moves).  Merged
@@ -188,8 +190,9 @@ def _read_joint(el: ET.Element, src: str) -> UrdfJoint:
     jtype = el.get("type")
     if jtype is None:
         raise ValueError(f"{src}: {where} has no type")
-    if jtype not in URDF_TYPES:
-        raise ValueError(f"{src}: {where} has unknown type {jtype!r} (URDF types: {', '.join(URDF_TYPES)})")
+    if jtype not in URDF_TYPES and jtype.lower() not in J.JOINT_TYPES:
+        raise ValueError(f"{src}: {where} has unknown type {jtype!r} (URDF types: {', '.join(URDF_TYPES)}; "
+                         f"registered redham joint types: {', '.join(sorted(J.JOINT_TYPES))})")
     if el.find("mimic") is not None:
         raise ValueError(f"{src}: {where}: <mimic> couples joints, which the reference does not support")
     links = []
@@ -361,7 +364,7 @@ def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str 
             base_name += "_"
         jt = J.free(free_chart) if base == "free" else J.planar()
         joints.append(Joint(base_name, jt, -1, 0, np.eye(4)))
-    movable = [j for j in robot.joints if j.type in MOVABLE_TYPES]   # document order
+    movable = [j for j in robot.joints if j.type != "fixed"]          # document order
     if not movable and grounded:
         raise ValueError(f"{src}: nothing moves: the root link {root!r} is welded to the world and "
                          f"every joint is fixed")
@@ -383,6 +386,8 @@ def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str 
 
 
 def _joint_type(j: UrdfJoint, free_chart: str) -> J.JointType:
+    if j.type not in URDF_TYPES:                 # a registered redham type (docs/joint_types.md)
+        return J.joint_type(j.type)
     if j.type == "prismatic":
         return J.prismatic(j.axis)
     if j.type == "floating":

@@ -1,12 +1,24 @@
 """Shared fixtures: the case-study system, randomized trees over the joint registry, tolerances."""
 from __future__ import annotations
 
+import os
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from reduction import joints as J
-from reduction import lie
-from reduction.model import Body, Joint, MultibodyModel
+# The worked example of docs/joint_types.md is registered like any user plugin, so every
+# registry-parametrised test below exercises it as well.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "docs" / "examples"))
+os.environ["REDHAM_PLUGINS"] = ",".join(filter(None, [os.environ.get("REDHAM_PLUGINS"), "skew_universal"]))
+from reduction.plugins import load_plugins  # noqa: E402
+
+load_plugins()
+
+from reduction import joints as J  # noqa: E402
+from reduction import lie  # noqa: E402
+from reduction.model import Body, Joint, MultibodyModel  # noqa: E402
 
 
 def random_inertia(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:

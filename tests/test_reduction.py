@@ -6,6 +6,8 @@ orientation as the full-order Hamilton's equations (2.8) do.  Both are DOP853
 at rtol = atol = 1e-12; their measured disagreement over 5 s is ~1e-12 m, so
 the issue's bound of 1e-8 m / 1e-8 rad has four orders of margin.
 """
+import zlib
+
 import numpy as np
 import pytest
 
@@ -235,3 +237,17 @@ def test_table2_by_computation():
     b = J.planar_prismatic().basis.T
     iso = isotropy_algebra(b, b.T @ np.array([0, 0, 2.0, 0, 0, 0]))   # mu_v along the rotation axis Z
     assert iso.shape[1] == 4
+
+
+@pytest.mark.parametrize("jtype", [t for t in sorted(__import__("reduction.joints").joints.JOINT_TYPES)
+                                   if t not in ("fixed", "free")])
+def test_every_registered_joint_type_reduces_exactly(jtype):
+    """Each registered type (built-in or a user's) as a shape joint of a free-floating tree."""
+    rng = np.random.default_rng(zlib.crc32(jtype.encode()))
+    model = random_tree(rng, [jtype, "revolute"], root="free", name=f"{jtype} tree")
+    q0 = rng.uniform(-0.5, 0.5, model.D)
+    v0 = rng.normal(size=model.D) * 0.5
+    full = simulate_full(model, q0, v0, 0.5, sample_dt=0.05)
+    red, _, _ = simulate_reduced(model, q0, v0, 0.5, sample_dt=0.05)
+    com_err, ang_err = trajectory_errors(red.com, red.quat, full.com, full.quat)
+    assert com_err.max() <= COM_TOL and ang_err.max() <= ANGLE_TOL
