@@ -162,6 +162,22 @@ def cmd_report(args) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args) -> int:
+    from .sweep import SweepInputError, sweep_command
+    try:
+        return sweep_command(args)
+    except SweepInputError as e:
+        raise BadInput(str(e)) from None
+
+
+def cmd_compare(args) -> int:
+    from .compare import CompareInputError, compare_command
+    try:
+        return compare_command(args)
+    except CompareInputError as e:
+        raise BadInput(str(e)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="redham", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -190,6 +206,25 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="render report.html from a result folder alone")
     rep.add_argument("dir", help="result folder (holds summary.json)")
     rep.add_argument("-o", "--output", help="output HTML file (default DIR/report.html)")
+    sw = sub.add_parser("sweep", help="expand a declarative SWEEP.toml into runs; skip finished ones (docs/sweeps.md)")
+    sw.add_argument("sweep", metavar="SWEEP.toml")
+    sw.add_argument("--executor", choices=["local", "dask"],
+                    help="local process pool (default), or a dask.distributed scheduler")
+    sw.add_argument("--scheduler", metavar="ADDRESS",
+                    help="dask scheduler address, e.g. tcp://host:8786 (implies --executor dask; "
+                         "without it dask starts a LocalCluster)")
+    sw.add_argument("--out", help="result folder (default results/sweep-<SWEEP stem>)")
+    sw.add_argument("--workers", type=int, help="local worker processes / LocalCluster workers (default: CPU count)")
+    sw.add_argument("--timeout", type=float, default=600.0,
+                    help="per-run timeout in seconds of the local executor (default 600)")
+    cp = sub.add_parser("compare", help="compare two result folders run by run; exit 1 on a regression")
+    cp.add_argument("baseline", metavar="BASELINE_DIR")
+    cp.add_argument("new", metavar="NEW_DIR")
+    cp.add_argument("-o", "--output", help="HTML diff report (default NEW_DIR/diff.html)")
+    cp.add_argument("--rtol", type=float, default=None,
+                    help="relative worsening of a metric counted as a regression (default 0.1)")
+    cp.add_argument("--atol", type=float, default=None,
+                    help="absolute worsening below which a change is round-off (default 1e-12)")
     return p
 
 
@@ -202,7 +237,8 @@ def main(argv=None) -> int:
             load_plugins()
         except ValueError as e:
             raise BadInput(str(e)) from None
-        return {"list": cmd_list, "run": cmd_run, "validate": cmd_validate, "report": cmd_report}[args.command](args)
+        return {"list": cmd_list, "run": cmd_run, "validate": cmd_validate, "report": cmd_report,
+                "sweep": cmd_sweep, "compare": cmd_compare}[args.command](args)
     except BadInput as e:
         print(f"redham: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
