@@ -39,3 +39,4 @@ def get_scenario(name: str) -> Scenario:
 
 
 from . import planar, spacecraft  # noqa: E402,F401  (each registers itself)
+from . import rover  # noqa: E402,F401  (registers itself)
