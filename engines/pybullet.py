@@ -260,9 +260,34 @@ def _f(x) -> str:
 
 
 def _rpy(R: np.ndarray) -> tuple[float, float, float]:
-    """URDF angles with ``R = R_z(yaw) R_y(pitch) R_x(roll)``."""
+    """URDF angles with ``R = R_z(yaw) R_y(pitch) R_x(roll)``.
+
+    At pitch = +-pi/2 only yaw - roll (or yaw + roll) is defined; roll is set
+    to 0 there and yaw = atan2(-R_01, R_11) (the general formula divides 0 by 0).
+    """
+    if abs(R[2, 0]) > 1.0 - 1e-12:
+        return 0.0, float(np.copysign(np.pi / 2, -R[2, 0])), float(np.arctan2(-R[0, 1], R[1, 1]))
     pitch = np.arcsin(np.clip(-R[2, 0], -1.0, 1.0))
     return float(np.arctan2(R[2, 1], R[2, 2])), float(pitch), float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def _principal_axes(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Principal moments and a right-handed principal frame as close to the identity as possible.
+
+    ``eigh`` orders the moments, which can rotate an already diagonal tensor by
+    a quarter turn (and its URDF rpy onto pitch = +-pi/2); permuting the axes
+    to the largest diagonal and making the diagonal positive keeps a diagonal
+    tensor's frame the identity.
+    """
+    ev, Q = np.linalg.eigh(np.asarray(J, float))
+    dominant = [int(np.argmax(np.abs(Q[:, k]))) for k in range(3)]   # the axis each eigenvector is nearest
+    if len(set(dominant)) == 3:
+        perm = np.argsort(dominant)
+        ev, Q = ev[perm], Q[:, perm]
+    Q = Q * np.where(np.diag(Q) < 0, -1.0, 1.0)
+    if np.linalg.det(Q) < 0:
+        Q[:, 0] *= -1.0
+    return ev, Q
 
 
 def _origin(T: np.ndarray) -> str:
@@ -310,9 +335,7 @@ class PybulletSimulation:
         # Principal COM frames, the chains of PyBullet joints per reference joint.
         self._principal, self._Ib = [], []
         for i, b in enumerate(model.bodies):
-            ev, Q = np.linalg.eigh(np.asarray(b.inertia, float))
-            if np.linalg.det(Q) < 0:
-                Q[:, 0] *= -1.0
+            ev, Q = _principal_axes(b.inertia)
             Ib = self._place[i].com_in_body.copy()
             Ib[:3, :3] = Ib[:3, :3] @ Q
             self._principal.append(ev)
