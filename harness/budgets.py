@@ -36,9 +36,15 @@ def budget_for(scenario: str, engine: str, integrator: str | None, dt: float | N
     entry = load_budgets().get("budgets", {}).get(budget_key(scenario, engine, integrator))
     if entry is None or duration > entry["duration"] + 1e-9:
         return None
-    bound = entry["safety"] * entry["C"] * dt ** entry["p"]
-    return {"com_error_max_m": bound, "C": entry["C"], "p": entry["p"], "safety": entry["safety"],
-            "source": entry.get("source", "")}
+    return {"com_error_max_m": entry["safety"] * entry["C"] * dt ** entry["p"]}
+
+
+def budget_provenance(scenario: str, engine: str, integrator: str | None) -> dict | None:
+    """Where a run's budget comes from: C, p, the safety factor and how it was measured."""
+    entry = load_budgets().get("budgets", {}).get(budget_key(scenario, engine, integrator or ""))
+    if entry is None:
+        return None
+    return {k: entry.get(k) for k in ("C", "p", "safety", "duration", "source")}
 
 
 def within(budget: dict | None, metrics: dict) -> bool | None:

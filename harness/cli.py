@@ -132,7 +132,7 @@ def _print_summary(summary: dict, out: Path) -> None:
 
 def cmd_validate(args) -> int:
     from scenarios.urdf_robot import urdf_scenario
-    from .runner import execute
+    from .validate import validate
     if args.duration is not None and args.duration <= 0:
         raise BadInput(f"--duration must be positive, got {args.duration}")
     try:
@@ -142,13 +142,20 @@ def cmd_validate(args) -> int:
     except (ValueError, OSError) as e:
         raise BadInput(str(e).splitlines()[0]) from None
     engines = _engines_arg(args.engines or "all", [])
-    plan = [(e, c) for e in engines if not e.startswith("reference") for c in _configs(e, args.integrator, args.dt)]
+    for e in engines:                       # unknown integrator names are input errors, before any run
+        if not e.startswith("reference"):
+            _configs(e, args.integrator, args.dt)
     out = Path(args.out or f"results/{sc.name.split(':', 1)[1]}")
     command = "redham " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    summary = execute(sc, [e for e in engines if e.startswith("reference")], plan, out, command,
-                      workers=args.workers, fixed_base=args.base == "fixed")
+    summary = validate(sc, engines, [e for e in engines if e.startswith("reference")],
+                       lambda e: _configs(e, args.integrator, args.dt), out, command, workers=args.workers,
+                       fixed_base=args.base == "fixed")
     _print_summary(summary, out)
+    print("verdicts:")
+    for e, v in summary["verdicts"].items():
+        print(f"  {e:<10} {v['verdict'].upper():<11} {v['line']}")
     bad = any(r["status"] == "failed" or r["within_budget"] is False for r in summary["runs"])
+    bad = bad or any(v["verdict"] == "fail" for v in summary["verdicts"].values())
     return EXIT_OUT_OF_BUDGET if bad else EXIT_OK
 
 

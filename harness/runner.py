@@ -197,10 +197,11 @@ def _timeseries(run: RunOutput, sc_scales: dict) -> "pd.DataFrame":
 
 
 def summary_entry(sc: Scenario, run: RunOutput, metrics_: dict, duration: float) -> dict:
-    from .budgets import budget_for, within
+    from .budgets import budget_for, budget_provenance, within
     budget = budget_for(sc.name, run.engine, run.integrator, run.dt, duration) if run.status == "ok" else None
     return {"id": run.id, "scenario": sc.name, "engine": run.engine, "engine_version": run.engine_version,
             "integrator": run.integrator, "dt": run.dt, "budget": budget,
+            "budget_source": budget_provenance(sc.name, run.engine, run.integrator) if budget else None,
             "within_budget": within(budget, metrics_) if run.status == "ok" else None,
             "status": run.status, "reason": run.reason, "metrics": metrics_}
 

@@ -617,7 +617,16 @@ def _verdict(summary: dict) -> str:
         parts.append("no run assessed against a budget")
     bad = count("status", "failed") + count("within_budget", False)
     kind = "bad" if bad else "good"
-    return f'<p class="verdict {kind}">' + " · ".join(parts) + "</p>"
+    out = f'<p class="verdict {kind}">' + " · ".join(parts) + "</p>"
+    verdicts = summary.get("verdicts")
+    if isinstance(verdicts, dict) and verdicts:
+        rows = []
+        for engine, v in verdicts.items():
+            word = str(v.get("verdict", "?"))
+            cls = {"pass": "good", "fail": "bad"}.get(word, "neutral")
+            rows.append(f"<li>{_badge(word, cls)} <b>{_e(engine)}</b>: {_e(v.get('line', ''))}</li>")
+        out += '<ul class="verdicts">' + "".join(rows) + "</ul>"
+    return out
 
 
 def _kv_table(d: dict, cls="kv") -> str:
