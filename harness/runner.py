@@ -51,11 +51,36 @@ def _from_trajectory(run_id: str, engine: str, integrator: str, tr: Trajectory, 
                      series={"recharts": len(tr.recharts)})
 
 
+def scenario_constraint(sc: Scenario):
+    """The nonholonomic constraint forms of a scenario (``params["constraint_forms"] = "module:function"``),
+    or None.  A pointer rather than the object keeps the scenario picklable for worker processes."""
+    ref = sc.params.get("constraint_forms")
+    if not ref:
+        return None
+    import importlib
+    mod, fn = ref.split(":")
+    return getattr(importlib.import_module(mod), fn)(D=sc.model.D)
+
+
+def _with_violation(out: RunOutput, tr) -> RunOutput:
+    viol = getattr(tr, "violation", None)
+    if viol is not None:
+        out.series["constraint_violation"] = np.asarray(viol)
+    return out
+
+
 def run_reference_full(sc: Scenario, duration: float | None = None) -> tuple[RunOutput, Trajectory]:
+    """Full-order Hamilton's equations (2.8), or with multipliers (3.14) for a nonholonomic scenario."""
     T = sc.duration if duration is None else duration
     t0 = time.perf_counter()
-    tr = simulate_full(sc.model, sc.q0, sc.v0, T, sc.sample_dt)
-    return _from_trajectory("reference-full", "reference-full", "dop853", tr, time.perf_counter() - t0), tr
+    constraint = scenario_constraint(sc)
+    if constraint is None:
+        tr = simulate_full(sc.model, sc.q0, sc.v0, T, sc.sample_dt)
+    else:
+        from reduction.constrained import simulate_constrained
+        tr = simulate_constrained(sc.model, constraint, sc.q0, sc.v0, T, sc.sample_dt)
+    out = _from_trajectory("reference-full", "reference-full", "dop853", tr, time.perf_counter() - t0)
+    return _with_violation(out, tr), tr
 
 
 def scenario_scales(sc: Scenario, tr: Trajectory) -> dict:
@@ -83,6 +108,8 @@ def run_metrics(run: RunOutput, truth: RunOutput, sc_scales: dict) -> dict:
            "com_error_max_m": None, "orientation_error_max_rad": None,
            "wall_time_s": run.wall_time_s,
            "realtime_factor": (float(run.t[-1] / run.wall_time_s) if run.wall_time_s else None)}
+    if "constraint_violation" in run.series:
+        out["constraint_violation_max"] = float(np.max(run.series["constraint_violation"]))
     if truth is not None and truth is not run:
         ce, oe = metrics.trajectory_errors(run.com, run.quat, truth.com, truth.quat)
         out["com_error_max_m"] = float(ce.max())
@@ -97,14 +124,19 @@ def run_reference_reduced(sc: Scenario, duration: float | None = None):
     from reduction.reduced import simulate_reduced
     T = sc.duration if duration is None else duration
     t0 = time.perf_counter()
+    constraint = scenario_constraint(sc)
     try:
-        tr, system, extra = simulate_reduced(sc.model, sc.q0, sc.v0, T, sc.sample_dt)
+        if constraint is None:
+            tr, system, extra = simulate_reduced(sc.model, sc.q0, sc.v0, T, sc.sample_dt)
+        else:                                   # Chaplygin reduction (paper 002 Thm 2)
+            from reduction.chaplygin import simulate_chaplygin
+            tr, system, extra = simulate_chaplygin(sc.model, constraint, sc.q0, sc.v0, T, sc.sample_dt)
     except ValueError as e:
         return RunOutput("reference-reduced", "reference-reduced", redham_version(), "dop853", None,
                          status="unsupported", reason=str(e)), None, None
     out = _from_trajectory("reference-reduced", "reference-reduced", "dop853", tr, time.perf_counter() - t0)
     out.series["H_reduced"] = extra["H_reduced"]
-    return out, tr, system
+    return _with_violation(out, tr), tr, system
 
 
 def run_id(engine: str, integrator: str | None, dt: float | None) -> str:
@@ -136,6 +168,10 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
                                                            f"{sc.sample_dt:g} s")
     ts = sample_times(duration, sc.sample_dt)
     model = sc.model
+    constraint = scenario_constraint(sc)
+    if constraint is not None and not getattr(adapter, "supports_rolling_contact", False):
+        return RunOutput(**base, status="unsupported", reason=f"{engine} has no ideal rolling constraint and its "
+                         "adapter has no wheel-ground contact model yet")
     try:
         sim = adapter.build(model, integrator, dt)
     except Unsupported as e:
@@ -243,7 +279,7 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
                 "model": {"dof": sc.model.D, "bodies": [b.name for b in sc.model.bodies],
                           "joints": [{"name": j.name, "type": j.type.name, "dof": j.type.dof}
                                      for j in sc.model.joints]},
-                "momentum": {"mu": mu, "isotropy_dim": None if system is None else int(system.iso.shape[1]),
+                "momentum": {"mu": mu, "isotropy_dim": int(system.iso.shape[1]) if hasattr(system, "iso") else None,
                              "truth": truth.engine},
                 "scales": sc_scales, "versions": versions(), "machine": machine(),
                 "joint_support": joint_support_matrix()}
