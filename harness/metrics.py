@@ -16,11 +16,21 @@ def scales(energy0: float, kinetic: np.ndarray, total_mass: float, I_C: np.ndarr
 
 
 def drift_series(energy: np.ndarray, momentum: np.ndarray, sc: dict) -> dict[str, np.ndarray]:
-    """Per-sample relative errors: |H(t) - H(0)| / S_E, |P(t) - P(0)| / S_P, |L(t) - L(0)| / S_L."""
-    dE = np.abs(energy - energy[0]) / sc["energy"]
-    dP = np.linalg.norm(momentum[:, :3] - momentum[0, :3], axis=1) / sc["linear_momentum"]
-    dL = np.linalg.norm(momentum[:, 3:] - momentum[0, 3:], axis=1) / sc["angular_momentum"]
-    return {"energy_error_rel": dE, "momentum_linear_error_rel": dP, "momentum_angular_error_rel": dL}
+    """Per-sample relative errors: |H(t) - H(0)| / S_E, |P(t) - P(0)| / S_P, |L(t) - L(0)| / S_L.
+
+    Only the conserved components count (``sc["conserved"]``: the generators of
+    the first-joint symmetry paired with the spatial momentum, e.g. all six for
+    a free base, (Px, Py, Lz) for a planar one); with none conserved (a fixed
+    base, nonholonomic constraints) the momentum drifts are absent.
+    """
+    out = {"energy_error_rel": np.abs(energy - energy[0]) / sc["energy"]}
+    cons = sc.get("conserved", {"linear": np.eye(6)[:3].tolist(), "angular": np.eye(6)[3:].tolist()})
+    for key, scale, name in (("linear", sc["linear_momentum"], "momentum_linear_error_rel"),
+                             ("angular", sc["angular_momentum"], "momentum_angular_error_rel")):
+        if cons.get(key):
+            P = momentum @ np.asarray(cons[key]).T
+            out[name] = np.linalg.norm(P - P[0], axis=1) / scale
+    return out
 
 
 def trajectory_errors(com: np.ndarray, quat: np.ndarray, com_ref: np.ndarray, quat_ref: np.ndarray):

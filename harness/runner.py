@@ -94,7 +94,25 @@ def scenario_scales(sc: Scenario, tr: Trajectory) -> dict:
     c = mc / m
     I_O = np.einsum("iab->ab", kin0.I_s)[3:, 3:]
     I_C = I_O - m * (np.dot(c, c) * np.eye(3) - np.outer(c, c))
-    return metrics.scales(tr.energy[0], kinetic, m, I_C)
+    out = metrics.scales(tr.energy[0], kinetic, m, I_C)
+    out["conserved"] = conserved_momentum(sc)
+    return out
+
+
+def conserved_momentum(sc: Scenario) -> dict:
+    """The momentum components conserved by the first-joint symmetry (generators of Lie(Q_1), world
+    frame, as 6-vectors to pair with the spatial momentum), split into pure translations and the rest."""
+    from reduction.symmetry import check_gravity_invariant, first_joint_algebra
+    if scenario_constraint(sc) is not None:
+        return {"linear": [], "angular": []}
+    try:
+        b = first_joint_algebra(sc.model)
+        check_gravity_invariant(sc.model, b)
+    except ValueError:
+        return {"linear": [], "angular": []}
+    lin = [c for c in b.T if not np.any(c[3:])]
+    ang = [c for c in b.T if np.any(c[3:])]
+    return {"linear": [c.tolist() for c in lin], "angular": [c.tolist() for c in ang]}
 
 
 def run_metrics(run: RunOutput, truth: RunOutput, sc_scales: dict) -> dict:
@@ -102,9 +120,10 @@ def run_metrics(run: RunOutput, truth: RunOutput, sc_scales: dict) -> dict:
     if run.status != "ok":
         return {}
     d = metrics.drift_series(run.energy, run.momentum, sc_scales)
-    out = {"energy_drift_rel": float(d["energy_error_rel"].max()),
-           "momentum_linear_drift_rel": float(d["momentum_linear_error_rel"].max()),
-           "momentum_angular_drift_rel": float(d["momentum_angular_error_rel"].max()),
+    peak = lambda k: float(d[k].max()) if k in d else None  # noqa: E731
+    out = {"energy_drift_rel": peak("energy_error_rel"),
+           "momentum_linear_drift_rel": peak("momentum_linear_error_rel"),
+           "momentum_angular_drift_rel": peak("momentum_angular_error_rel"),
            "com_error_max_m": None, "orientation_error_max_rad": None,
            "wall_time_s": run.wall_time_s,
            "realtime_factor": (float(run.t[-1] / run.wall_time_s) if run.wall_time_s else None)}
@@ -226,9 +245,11 @@ def _timeseries(run: RunOutput, sc_scales: dict) -> "pd.DataFrame":
     if run.native_energy is not None:
         cols["native_energy_error_rel"] = np.abs(run.native_energy - run.native_energy[0]) / sc_scales["energy"]
     if run.native_momentum is not None:
-        nm = run.native_momentum
-        cols["native_momentum_linear_error_rel"] = np.linalg.norm(nm[:, :3] - nm[0, :3], axis=1) / sc_scales["linear_momentum"]
-        cols["native_momentum_angular_error_rel"] = np.linalg.norm(nm[:, 3:] - nm[0, 3:], axis=1) / sc_scales["angular_momentum"]
+        nat = metrics.drift_series(run.native_energy if run.native_energy is not None else run.energy,
+                                   run.native_momentum, sc_scales)
+        for k in ("momentum_linear_error_rel", "momentum_angular_error_rel"):
+            if k in nat:
+                cols["native_" + k] = nat[k]
     return pd.DataFrame(cols)
 
 
