@@ -1,0 +1,847 @@
+"""``redham sweep``: a declarative TOML sweep expanded into runs keyed by content, on a local pool or Dask.
+
+The sweep file (read with :mod:`tomllib`; docs/sweeps.md has a full example)::
+
+    name = "nightly"                       # optional; default the file's stem
+    scenarios = ["spacecraft6dof"]         # registered scenarios (redham list)
+    engines = ["pybullet", "mujoco"]       # or "all"; the two references always run
+    integrators = ["euler", "rk4"]         # optional; each engine runs those it offers.  Or a table
+                                           #   {mujoco = ["rk4"], pybullet = "default"}; omitted: defaults
+    steps = [1e-3, 5e-4]                   # optional; omitted: each integrator's default step
+    durations = [0.2]                      # optional; omitted: each scenario's own duration
+    seeds = [0, 1, 2]                      # optional; 0 is the scenario's own initial state, n > 0 adds
+    perturbation = 0.05                    #   perturbation * N(0, 1) (numpy default_rng(n)) to every q0, v0
+
+    [[urdf]]                               # URDF robots, the redham validate initial-state convention
+    path = "robots/arm.urdf"               # relative to the sweep file
+    base = "free"                          # free | fixed | planar
+    joint_positions = [0.1, -0.2]          # optional: joint_rates, base_twist, gravity, duration, name
+
+Every run is identified by a content hash (:func:`run_key`) of the scenario
+name, the model (:func:`model_description`), the initial state, the sample
+interval, the engine and its version, the integrator, the step, the
+duration and the redham version.  Floats enter the hash at 12 significant
+digits with |x| < 1e-13 taken as 0, so round-off in how a model was built
+(say, an eigendecomposition on another machine) does not change a key.  The
+*match key* is the same hash without the two versions; ``redham compare``
+lines runs up by it, so an engine upgrade meets its own baseline.
+
+The result folder::
+
+    DIR/runs/<key>.json            one per run, written last: the run's summary entry (its commit mark)
+    DIR/runs/<key>.traj.parquet    its trajectory, written before the json (runs with status ok)
+    DIR/runs/<key>.ts.parquet      its time series
+    DIR/summary.json, trajectories.parquet, timeseries.parquet, report.html
+                                   rebuilt from runs/ for the runs of this sweep, in sweep order
+
+Each file is written atomically (:mod:`harness.results`), so a run is either
+whole or absent, and several processes (pool workers, Dask workers reporting
+to one client, several clients sharing a folder) can add runs to one folder
+without losing any.  A rerun of the sweep skips every run whose json is
+there; an interrupted sweep therefore resumes.  Reference runs (both
+references of a scenario instance run as one task) are cached the same way,
+keyed with the redham version as their engine version.
+
+What is kept: a run that ended ``ok``, ``unsupported``, or ``failed`` inside
+the engine (an exception, a non-finite state: a result of that
+configuration).  What the next sweep retries: a failure of the execution
+machinery (a worker that died or timed out, a lost Dask worker, a worker whose
+engine or redham version differs from the client's).  Such a run is in the
+summary as ``failed`` with that reason until a sweep completes it.
+
+Executors: ``local`` is :func:`harness.parallel.run_tasks` (crash isolation,
+a per-run timeout); ``dask`` submits the same task functions to a
+``dask.distributed`` scheduler (or a LocalCluster it starts).  Results come
+back to the client, which computes the metrics and writes every file, so
+workers need no shared filesystem.  Metrics are computed on the client from
+the stored reference trajectory either way, so both executors give the same
+numbers.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+import tomllib
+import uuid
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from scenarios import Scenario
+
+SCHEMA = 1
+TIMING_KEYS = ("wall_time_s", "realtime_factor")
+DEFAULT_PERTURBATION = 0.05
+REFERENCE_INTEGRATOR = "dop853"
+_SIG_DIGITS = 12
+_ZERO = 1e-13
+_TOP_KEYS = {"name", "scenarios", "urdf", "engines", "integrators", "steps", "durations", "seeds", "perturbation"}
+_URDF_KEYS = {"path", "name", "base", "joint_positions", "joint_rates", "base_twist", "gravity", "duration"}
+
+
+class SweepInputError(ValueError):
+    """A sweep file or option that cannot be used; ``str(e)`` is one line (``redham sweep`` exits 2)."""
+
+
+# --------------------------------------------------------------------------- content hashes
+
+def _canon(x):
+    """JSON-ready form with floats as fixed-precision strings (see the module docstring)."""
+    if isinstance(x, dict):
+        return {str(k): _canon(v) for k, v in sorted(x.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(x, (list, tuple)):
+        return [_canon(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _canon(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        v = float(x)
+        if not math.isfinite(v):
+            return repr(v)
+        return "0" if abs(v) < _ZERO else format(v, f".{_SIG_DIGITS}g")
+    if x is None or isinstance(x, str):
+        return x
+    return repr(x)
+
+
+def content_hash(obj) -> str:
+    """SHA-256 (first 24 hex digits) of the canonical JSON of ``obj``."""
+    text = json.dumps(_canon(obj), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def model_description(model) -> dict:
+    """Everything of a MultibodyModel that its dynamics depend on, plus its body and joint names."""
+    return {
+        "gravity": model.gravity,
+        "bodies": [{"name": b.name, "mass": b.mass, "inertia": np.asarray(b.inertia, float),
+                    "com_pose": np.asarray(b.com_pose, float),
+                    "link_pose": None if b.link_pose is None else np.asarray(b.link_pose, float)}
+                   for b in model.bodies],
+        "joints": [{"name": j.name, "type": j.type.name, "factors": [f.name for f in j.type.factors],
+                    "basis": j.type.basis, "params": j.type.params, "parent": int(j.parent),
+                    "child": int(j.child), "pose": np.asarray(j.pose, float)} for j in model.joints],
+    }
+
+
+def key_fields(sc: Scenario, duration: float, engine: str, integrator: str | None, dt: float | None,
+               model_hash: str | None = None) -> dict:
+    """The version-free identity of a run: what ``redham compare`` matches on."""
+    return {"schema": SCHEMA, "scenario": sc.name,
+            "model": model_hash or content_hash(model_description(sc.model)),
+            "q0": np.asarray(sc.q0, float), "v0": np.asarray(sc.v0, float), "sample_dt": sc.sample_dt,
+            "engine": engine, "integrator": integrator, "dt": dt, "duration": duration}
+
+
+def run_key(fields: dict, engine_version: str, redham_version: str) -> tuple[str, str]:
+    """(key, match_key): the content hash with and without the engine and redham versions."""
+    return (content_hash({**fields, "engine_version": engine_version, "redham_version": redham_version}),
+            content_hash(fields))
+
+
+# --------------------------------------------------------------------------- the plan
+
+@dataclass
+class Case:
+    """One scenario instance: a model, an initial state (seed) and a duration."""
+
+    label: str
+    scenario: Scenario
+    seed: int
+    duration: float
+    fixed_base: bool
+    model_hash: str
+
+
+@dataclass
+class RunSpec:
+    """One run of the plan; for ``reference-full`` and ``reference-reduced`` one task makes both."""
+
+    case: Case
+    engine: str
+    engine_version: str
+    engine_module: str | None
+    integrator: str | None
+    dt: float | None
+    key: str
+    match_key: str
+    label: str
+
+    @property
+    def reference(self) -> bool:
+        return self.engine.startswith("reference")
+
+
+@dataclass
+class Plan:
+    name: str
+    path: Path
+    text: str
+    cases: list[Case]
+    runs: list[RunSpec]                 # per case: reference-reduced, reference-full, then the engine runs
+    redham_version: str
+
+    def references(self, case: Case) -> tuple[RunSpec, RunSpec]:
+        red, full = (r for r in self.runs if r.case is case and r.reference)
+        return red, full
+
+
+def _numbers(d: dict, key: str, default, positive: bool = True, integer: bool = False) -> list | None:
+    if key not in d:
+        return default
+    v = d[key]
+    items = v if isinstance(v, list) else [v]
+    kind = "integers" if integer else "numbers"
+    ok = all(isinstance(x, int) and not isinstance(x, bool) if integer else
+             isinstance(x, (int, float)) and not isinstance(x, bool) for x in items)
+    if not ok or not items:
+        raise SweepInputError(f"`{key}` must be a non-empty list of {kind}, got {v!r}")
+    for x in items:
+        if integer and x < 0:
+            raise SweepInputError(f"`{key}` must be non-negative, got {x}")
+        if not integer and (not math.isfinite(x) or (positive and x <= 0)):
+            raise SweepInputError(f"`{key}` must be positive and finite, got {x}")
+    out = [int(x) if integer else float(x) for x in items]
+    return list(dict.fromkeys(out))
+
+
+def _vector(t: dict, key: str, where: str):
+    if key not in t:
+        return None
+    v = t[key]
+    if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        raise SweepInputError(f"{where}: `{key}` must be a list of numbers, got {v!r}")
+    return [float(x) for x in v]
+
+
+def _seeded(sc: Scenario, seed: int, amplitude: float) -> Scenario:
+    if seed == 0:
+        return sc
+    if sc.params.get("constraint_forms"):
+        raise SweepInputError(f"seeds > 0 perturb the initial velocity, which would violate the constraints of "
+                              f"scenario {sc.name!r}; use seeds = [0] for it")
+    rng = np.random.default_rng(seed)
+    q0 = np.asarray(sc.q0, float) + amplitude * rng.standard_normal(sc.model.D)
+    v0 = np.asarray(sc.v0, float) + amplitude * rng.standard_normal(sc.model.D)
+    try:
+        sc.model.check_chart(q0)
+    except ValueError as e:
+        raise SweepInputError(f"seed {seed} puts scenario {sc.name!r} on a chart singularity: "
+                              f"{str(e).splitlines()[0]}") from None
+    return replace(sc, q0=q0, v0=v0, params={**sc.params, "seed": seed, "perturbation": amplitude})
+
+
+def _sources(doc: dict, base_dir: Path) -> list[tuple[str, Scenario, bool, float | None]]:
+    """(label stem, scenario, fixed base?, the source's own duration or None) per scenario and URDF."""
+    from scenarios import get_scenario
+    out = []
+    names = doc.get("scenarios", [])
+    if isinstance(names, str):
+        names = [names]
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise SweepInputError(f"`scenarios` must be a list of scenario names, got {names!r}")
+    for n in names:
+        try:
+            sc = get_scenario(n)
+        except ValueError as e:
+            raise SweepInputError(str(e)) from None
+        out.append((sc.name, sc, False, None))
+    urdfs = doc.get("urdf", [])
+    if isinstance(urdfs, dict):
+        urdfs = [urdfs]
+    if not isinstance(urdfs, list) or not all(isinstance(u, dict) for u in urdfs):
+        raise SweepInputError("`urdf` must be an array of tables ([[urdf]] with a `path`)")
+    from scenarios.urdf_robot import urdf_scenario
+    for k, u in enumerate(urdfs):
+        where = f"urdf #{k + 1}"
+        unknown = set(u) - _URDF_KEYS
+        if unknown:
+            raise SweepInputError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}; "
+                                  f"known: {', '.join(sorted(_URDF_KEYS))}")
+        if not isinstance(u.get("path"), str):
+            raise SweepInputError(f"{where}: needs `path`, the URDF file (relative to the sweep file)")
+        path = (base_dir / u["path"]).resolve() if not Path(u["path"]).is_absolute() else Path(u["path"])
+        base = u.get("base", "free")
+        if base not in ("free", "fixed", "planar"):
+            raise SweepInputError(f"{where}: `base` must be free, fixed or planar, got {base!r}")
+        own = _numbers(u, "duration", None)
+        try:
+            sc = urdf_scenario(path, base=base, joint_positions=_vector(u, "joint_positions", where),
+                               joint_rates=_vector(u, "joint_rates", where),
+                               base_twist=_vector(u, "base_twist", where),
+                               duration=own[0] if own else 1.0, gravity=_vector(u, "gravity", where))
+        except (ValueError, OSError) as e:
+            raise SweepInputError(f"{where} ({u['path']}): {str(e).splitlines()[0]}") from None
+        label = u.get("name", sc.name)
+        if not isinstance(label, str) or not label or "/" in label:
+            raise SweepInputError(f"{where}: `name` must be a non-empty string without '/', got {label!r}")
+        out.append((label, sc, base == "fixed", sc.duration))
+    if not out:
+        raise SweepInputError("the sweep names no `scenarios` and no [[urdf]]: nothing to run")
+    return out
+
+
+def _engines(doc: dict) -> list[str]:
+    from engines.base import ENGINE_MODULES
+    from .runner import REFERENCE_ENGINES
+    v = doc.get("engines", "all")
+    if isinstance(v, str):
+        v = [v]
+    if not isinstance(v, list) or not all(isinstance(e, str) for e in v) or not v:
+        raise SweepInputError(f"`engines` must be a list of engine names or \"all\", got {doc.get('engines')!r}")
+    names = [e.strip().lower() for e in v]
+    if names == ["all"]:
+        return sorted(ENGINE_MODULES)
+    known = set(ENGINE_MODULES) | set(REFERENCE_ENGINES)
+    for n in names:
+        if n not in known:
+            raise SweepInputError(f"unknown engine {n!r}; known engines: {', '.join(sorted(known))}")
+    return list(dict.fromkeys(n for n in names if n not in REFERENCE_ENGINES))
+
+
+def _configs(engines: list[str], doc: dict, steps: list[float] | None) -> dict[str, tuple[str, str | None, list]]:
+    """engine -> (version, module, [(integrator, dt)]); an unavailable engine keeps its runs (unsupported)."""
+    from engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+    spec = doc.get("integrators")
+    table = isinstance(spec, dict)
+    if table:
+        for e in spec:
+            if e.lower() not in engines:
+                raise SweepInputError(f"`integrators` names engine {e!r}, which the sweep does not run "
+                                      f"(engines: {', '.join(engines)})")
+        spec = {e.lower(): v for e, v in spec.items()}
+
+    def as_list(v, where):
+        if v is None or v == "default":
+            return None
+        v = [v] if isinstance(v, str) else v
+        if not isinstance(v, list) or not v or not all(isinstance(i, str) for i in v):
+            raise SweepInputError(f"{where} must be a list of integrator names or \"default\", got {v!r}")
+        return [i.lower() for i in v]
+
+    flat = None if table else as_list(spec, "`integrators`")
+    out, offered_anywhere = {}, set()
+    for e in engines:
+        wanted = as_list(spec.get(e), f"`integrators.{e}`") if table else flat
+        try:
+            ad = get_engine(e)
+        except EngineUnavailable:
+            out[e] = ("unavailable", ENGINE_MODULES[e],
+                      [(i, dt) for i in (wanted or ["default"]) for dt in (steps or [1e-3])])
+            offered_anywhere |= set(wanted or [])
+            continue
+        offered = ad.integrators()
+        if wanted is None:
+            cfg = [(i, dt) for i, d in ad.default_configs() for dt in (steps or [d])]
+        else:
+            have = [i for i in wanted if i in offered]
+            missing = [i for i in wanted if i not in offered]
+            offered_anywhere |= set(have)
+            if table and missing:
+                raise SweepInputError(f"engine {e!r} has no integrator {missing[0]!r}; it offers {', '.join(offered)}")
+            if not have:
+                raise SweepInputError(f"engine {e!r} offers none of the integrators {', '.join(wanted)} (it offers "
+                                      f"{', '.join(offered)}); give them per engine: integrators = {{{e} = [...]}}")
+            cfg = [(i, dt) for i in have for dt in (steps or [offered[i].default_dt])]
+        out[e] = (ad.version(), ENGINE_MODULES[e], list(dict.fromkeys(cfg)))
+    if flat is not None:
+        for i in flat:
+            if i not in offered_anywhere:
+                raise SweepInputError(f"no engine of the sweep offers integrator {i!r}")
+    return out
+
+
+def load_sweep(path) -> Plan:
+    """Read and expand a sweep file; :class:`SweepInputError` with one line for anything unusable."""
+    from .runner import redham_version, run_id
+    p = Path(path)
+    if not p.is_file():
+        raise SweepInputError(f"{p}: no such file" if not p.exists() else f"{p} is not a file")
+    try:
+        text = p.read_text()
+        doc = tomllib.loads(text)
+    except (OSError, UnicodeDecodeError) as e:
+        raise SweepInputError(f"{p}: unreadable: {e}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise SweepInputError(f"{p}: not valid TOML: {str(e).splitlines()[0]}") from None
+    unknown = set(doc) - _TOP_KEYS
+    if unknown:
+        raise SweepInputError(f"{p}: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(_TOP_KEYS))}")
+    name = doc.get("name", p.stem)
+    if not isinstance(name, str) or not name:
+        raise SweepInputError(f"`name` must be a non-empty string, got {name!r}")
+    try:
+        sources = _sources(doc, p.parent)
+        engines = _engines(doc)
+        steps = _numbers(doc, "steps", None)
+        durations = _numbers(doc, "durations", None)
+        seeds = _numbers(doc, "seeds", [0], integer=True)
+        amp = _numbers(doc, "perturbation", [DEFAULT_PERTURBATION], positive=False)
+        if len(amp) != 1 or amp[0] < 0:
+            raise SweepInputError(f"`perturbation` must be one non-negative number, got {doc['perturbation']!r}")
+        configs = _configs(engines, doc, steps)
+    except SweepInputError as e:
+        raise SweepInputError(f"{p}: {e}") from None
+    rv = redham_version()
+    cases, runs, labels = [], [], {}
+    for stem, sc0, fixed, own in sources:
+        for T in (durations or [own or sc0.duration]):
+            for seed in seeds:
+                try:
+                    sc = _seeded(sc0, seed, amp[0])
+                except SweepInputError as e:
+                    raise SweepInputError(f"{p}: {e}") from None
+                label = f"{stem}{f'~s{seed}' if seed else ''}@{T:g}s"
+                mh = content_hash(model_description(sc.model))
+                case = Case(label, sc, seed, T, fixed, mh)
+                ref_fields = key_fields(sc, T, "reference-reduced", REFERENCE_INTEGRATOR, None, mh)
+                ident = content_hash(ref_fields)
+                if label in labels:
+                    if labels[label] == ident:
+                        continue        # the same scenario instance listed twice
+                    raise SweepInputError(f"{p}: two different scenario instances are both labelled {label!r}; "
+                                          "give the [[urdf]] entries distinct `name`s")
+                labels[label] = ident
+                cases.append(case)
+                for ref in ("reference-reduced", "reference-full"):
+                    f = key_fields(sc, T, ref, REFERENCE_INTEGRATOR, None, mh)
+                    k, mk = run_key(f, rv, rv)
+                    runs.append(RunSpec(case, ref, rv, None, REFERENCE_INTEGRATOR, None, k, mk, f"{label}/{ref}"))
+                for e, (version, module, cfg) in configs.items():
+                    for integ, dt in cfg:
+                        n = round(sc.sample_dt / dt)
+                        if n < 1 or abs(n * dt - sc.sample_dt) > 1e-9 * sc.sample_dt:
+                            raise SweepInputError(f"{p}: step {dt:g} s ({e} {integ}) does not divide the sample "
+                                                  f"interval {sc.sample_dt:g} s of {label}")
+                        f = key_fields(sc, T, e, integ, dt, mh)
+                        k, mk = run_key(f, version, rv)
+                        runs.append(RunSpec(case, e, version, module, integ, dt, k, mk,
+                                            f"{label}/{run_id(e, integ, dt)}"))
+    return Plan(name, p, text, cases, runs, rv)
+
+
+# --------------------------------------------------------------------------- tasks (run in workers)
+
+def references_task(sc: Scenario, duration: float, fixed_base: bool) -> dict:
+    """Both references of one scenario instance, the DESIGN.md scales and the momentum at t = 0."""
+    from .runner import RunOutput, redham_version, run_reference_full, run_reference_reduced, scenario_scales
+    full, tr_full = run_reference_full(sc, duration)
+    if fixed_base:
+        reduced, system = RunOutput("reference-reduced", "reference-reduced", redham_version(), REFERENCE_INTEGRATOR,
+                                    None, status="unsupported",
+                                    reason="a fixed base has no first-joint symmetry (DESIGN.md); "
+                                           "reference-full is the truth"), None
+    else:
+        reduced, _, system = run_reference_reduced(sc, duration)
+    return {"reduced": reduced, "full": full, "scales": scenario_scales(sc, tr_full),
+            "mu": np.asarray(tr_full.momentum[0], float),
+            "isotropy_dim": None if system is None else int(system.iso.shape[1]),
+            "redham_version": redham_version()}
+
+
+def engine_task(sc: Scenario, engine: str, module: str | None, integrator: str, dt: float, duration: float) -> dict:
+    """One engine run; ``module`` is the client's registry entry for the engine (so a plugin engine
+    registered with :func:`engines.base.register_engine` on the client runs on every worker)."""
+    from engines.base import ENGINE_MODULES, register_engine
+    from .runner import engine_run, redham_version
+    if module is not None and ENGINE_MODULES.get(engine) != module:
+        register_engine(engine, module)
+    return {"run": engine_run(sc, engine, integrator, dt, duration), "redham_version": redham_version()}
+
+
+# --------------------------------------------------------------------------- the run store
+
+class RunStore:
+    """``DIR/runs/<key>.{json,traj.parquet,ts.parquet}``: a run is there iff its json is (written last)."""
+
+    def __init__(self, out: Path):
+        self.dir = Path(out) / "runs"
+        self.records: dict[str, dict] = {}
+
+    def _json(self, key: str) -> Path:
+        return self.dir / f"{key}.json"
+
+    def traj_path(self, key: str) -> Path:
+        return self.dir / f"{key}.traj.parquet"
+
+    def ts_path(self, key: str) -> Path:
+        return self.dir / f"{key}.ts.parquet"
+
+    def load(self, key: str) -> dict | None:
+        """The stored record of a run, or None if absent, unreadable or incomplete."""
+        if key in self.records:
+            return self.records[key]
+        try:
+            rec = json.loads(self._json(key).read_text())
+        except (OSError, ValueError):
+            return None
+        if not isinstance(rec, dict) or rec.get("schema") != SCHEMA or rec.get("key") != key:
+            return None
+        if rec["entry"]["status"] == "ok" and not (self.traj_path(key).is_file() and self.ts_path(key).is_file()):
+            return None
+        self.records[key] = rec
+        return rec
+
+    def done(self, key: str) -> bool:
+        """Finished for good (a rerun skips it); a machinery failure is stored but not done."""
+        rec = self.load(key)
+        return rec is not None and bool(rec.get("final"))
+
+    def write(self, rec: dict, traj=None, ts=None) -> None:
+        from . import results
+        key = rec["key"]
+        if traj is not None:
+            results.write_parquet(self.traj_path(key), traj)
+        if ts is not None:
+            results.write_parquet(self.ts_path(key), ts)
+        results.write_json(self._json(key), rec)
+        self.records[key] = json.loads(json.dumps(results._jsonable(rec)))
+
+    def trajectory(self, key: str, n_bodies: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t, com (S, N, 3), quat (S, N, 4)) of a stored run (rows are sample-major, bodies in model order)."""
+        import pandas as pd
+        df = pd.read_parquet(self.traj_path(key))
+        S = len(df) // n_bodies
+        t = df["t"].to_numpy()[::n_bodies]
+        com = df[["com_x", "com_y", "com_z"]].to_numpy().reshape(S, n_bodies, 3)
+        quat = df[["qw", "qx", "qy", "qz"]].to_numpy().reshape(S, n_bodies, 4)
+        return t, com, quat
+
+
+# --------------------------------------------------------------------------- executors
+
+@dataclass
+class _Failure:
+    """A task the execution machinery lost (retried by the next sweep)."""
+
+    reason: str
+
+
+def _local_executor(tasks, labels, keys, on_done, workers: int, timeout: float, progress: bool) -> None:
+    from .parallel import TaskFailure, run_tasks
+
+    def done(k, res):
+        on_done(k, _Failure(res.reason) if isinstance(res, TaskFailure) else res)
+    run_tasks(tasks, workers=workers, timeout=timeout, on_done=done, labels=labels, progress=progress)
+
+
+def _dask_executor(tasks, labels, keys, on_done, scheduler: str | None, workers: int, progress: bool,
+                   priorities: list[int]) -> None:
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise SweepInputError("--executor dask needs dask.distributed: pip install 'redham[dask]'") from None
+    from .parallel import _Progress
+    cluster = None
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as e:
+            raise SweepInputError(f"cannot reach the dask scheduler at {scheduler}: "
+                                  f"{str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+    else:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None)
+        client = Client(cluster)
+    bar = _Progress(len(tasks), enabled=progress)
+    nonce = uuid.uuid4().hex[:8]     # a resubmitted key must not meet the scheduler's memory of an old failure
+    try:
+        futures = {}
+        for k, ((fn, args), key, prio) in enumerate(zip(tasks, keys, priorities)):
+            futures[client.submit(fn, *args, key=f"redham-{key}-{nonce}", priority=prio, pure=False)] = k
+        for fut in as_completed(list(futures)):
+            k = futures[fut]
+            try:
+                res = fut.result()
+            except Exception as e:   # noqa: BLE001 - KilledWorker, a lost connection, a task exception
+                msg = str(e).splitlines()[0] if str(e) else ""
+                res = _Failure(f"dask: {type(e).__name__}: {msg}".strip().rstrip(":"))
+            fut.release()
+            bar.update(labels[k])
+            on_done(k, res)
+    finally:
+        bar.close()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+# --------------------------------------------------------------------------- the sweep
+
+@dataclass
+class SweepResult:
+    summary: dict
+    out: Path
+    executed: int                 # tasks run by this invocation (one task makes both references of a case)
+    skipped: int                  # runs found finished in the folder
+    exit_code: int = 0
+    plan: Plan | None = field(default=None, repr=False)
+
+
+def _entry(spec: RunSpec, run, metrics: dict) -> dict:
+    from .runner import summary_entry
+    e = summary_entry(spec.case.scenario, run, metrics, spec.case.duration)
+    e.update(id=spec.label, case=spec.case.label, seed=spec.case.seed, duration=spec.case.duration,
+             sample_dt=spec.case.scenario.sample_dt, key=spec.key, match_key=spec.match_key,
+             redham_version=None)
+    return e
+
+
+def _record(spec: RunSpec, entry: dict, final: bool, redham_version: str, extra: dict | None = None) -> dict:
+    entry["redham_version"] = redham_version
+    rec = {"schema": SCHEMA, "key": spec.key, "match_key": spec.match_key, "label": spec.label,
+           "case": spec.case.label, "final": final, "entry": entry}
+    if extra:
+        rec.update(extra)
+    return rec
+
+
+def _failed_run(spec: RunSpec, reason: str):
+    from .runner import RunOutput, run_id
+    return RunOutput(run_id(spec.engine, spec.integrator, spec.dt), spec.engine, spec.engine_version,
+                     spec.integrator, spec.dt, status="failed", reason=reason)
+
+
+def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, workers: int | None = None,
+              timeout: float = 600.0, command: str | None = None, progress: bool = True,
+              render: bool = True) -> SweepResult:
+    """Run every unfinished run of the sweep file ``path`` into the folder ``out``; rebuild its summary."""
+    from . import results
+    from .runner import _timeseries, run_metrics
+    plan = load_sweep(path)
+    if executor not in ("local", "dask"):
+        raise SweepInputError(f"unknown executor {executor!r}; use local or dask")
+    workers = workers or os.cpu_count() or 1
+    if workers < 1:
+        raise SweepInputError(f"--workers must be at least 1, got {workers}")
+    out = Path(out)
+    store = RunStore(out)
+    rv = plan.redham_version
+    truths: dict[str, tuple] = {}          # case label -> (truth RunOutput, scales)
+    held: dict[str, list] = {}             # case label -> engine results waiting for their references
+    lost_refs: dict[str, str] = {}         # case label -> why its references are missing
+
+    def load_truth(case: Case) -> bool:
+        from .runner import RunOutput
+        red, full = plan.references(case)
+        rr, rf = store.load(red.key), store.load(full.key)
+        if rr is None or rf is None or not rf.get("final"):
+            return False
+        spec, rec = (red, rr) if rr["entry"]["status"] == "ok" else (full, rf)
+        t, com, quat = store.trajectory(spec.key, case.scenario.model.N)
+        truths[case.label] = (RunOutput(spec.label, spec.engine, rv, REFERENCE_INTEGRATOR, None, t=t, com=com,
+                                        quat=quat), rf["case_info"]["scales"])
+        return True
+
+    def finish_engine(spec: RunSpec, res) -> None:
+        case = spec.case
+        if isinstance(res, _Failure):
+            run, final = _failed_run(spec, f"{res.reason} (not kept: the next sweep retries it)"), False
+        else:
+            run, final = res["run"], True
+            why = None
+            if res["redham_version"] != rv:
+                why = f"the worker runs redham {res['redham_version']}, the client {rv}"
+            elif run.engine_version != spec.engine_version:
+                why = f"the worker's {spec.engine} is {run.engine_version}, the client's {spec.engine_version}"
+            if why:
+                run, final = _failed_run(spec, f"{why} (not kept: the next sweep retries it)"), False
+        if case.label in lost_refs:
+            run = _failed_run(spec, f"no reference to measure it against: {lost_refs[case.label]} "
+                                    "(not kept: the next sweep retries it)")
+            final = False
+        run.id = spec.label
+        if run.status == "ok":
+            truth, scales = truths[case.label]
+            m = run_metrics(run, truth, scales)
+            bodies = [b.name for b in case.scenario.model.bodies]
+            store.write(_record(spec, _entry(spec, run, m), final, rv),
+                        results.trajectory_frame(spec.label, run.t, bodies, run.com, run.quat),
+                        _timeseries(run, scales))
+        else:
+            store.write(_record(spec, _entry(spec, run, {}), final, rv))
+
+    def finish_references(case: Case, res) -> None:
+        red, full = plan.references(case)
+        if isinstance(res, _Failure):
+            lost_refs[case.label] = res.reason
+            for spec in (red, full):
+                r = _failed_run(spec, f"{res.reason} (not kept: the next sweep retries it)")
+                r.id = spec.label
+                store.write(_record(spec, _entry(spec, r, {}), False, rv))
+        else:
+            runs = {"reference-reduced": res["reduced"], "reference-full": res["full"]}
+            truth = runs["reference-reduced"] if runs["reference-reduced"].status == "ok" else runs["reference-full"]
+            info = {"case_info": {
+                "model": {"dof": case.scenario.model.D, "bodies": [b.name for b in case.scenario.model.bodies],
+                          "joints": [{"name": j.name, "type": j.type.name, "dof": j.type.dof}
+                                     for j in case.scenario.model.joints]},
+                "momentum": {"mu": res["mu"], "isotropy_dim": res["isotropy_dim"], "truth": truth.engine},
+                "scales": res["scales"]}}
+            bodies = [b.name for b in case.scenario.model.bodies]
+            # reference-full last: its json completes the pair (load_truth needs both)
+            for spec in (red, full):
+                r = runs[spec.engine]
+                m = run_metrics(r, truth, res["scales"])
+                r.id = spec.label
+                if r.status == "ok":
+                    store.write(_record(spec, _entry(spec, r, m), True, rv, info),
+                                results.trajectory_frame(spec.label, r.t, bodies, r.com, r.quat),
+                                _timeseries(r, res["scales"]))
+                else:
+                    store.write(_record(spec, _entry(spec, r, m), True, rv, info))
+            load_truth(case)
+        for spec, res_e in held.pop(case.label, []):
+            finish_engine(spec, res_e)
+
+    # What is left to do.
+    tasks, labels, keys, kinds, prios = [], [], [], [], []
+    skipped = 0
+    for case in plan.cases:
+        red, full = plan.references(case)
+        if store.done(red.key) and store.done(full.key) and load_truth(case):
+            skipped += 2
+        else:
+            tasks.append((references_task, (case.scenario, case.duration, case.fixed_base)))
+            labels.append(f"{case.label}/references")
+            keys.append(f"{red.key}-refs")
+            kinds.append(("refs", case))
+            prios.append(10)
+    for spec in plan.runs:
+        if spec.reference:
+            continue
+        if store.done(spec.key):
+            skipped += 1
+            continue
+        tasks.append((engine_task, (spec.case.scenario, spec.engine, spec.engine_module, spec.integrator,
+                                    spec.dt, spec.case.duration)))
+        labels.append(spec.label)
+        keys.append(spec.key)
+        kinds.append(("run", spec))
+        prios.append(0)
+
+    last_write = [0.0]
+
+    def on_done(k: int, res) -> None:
+        kind, obj = kinds[k]
+        if kind == "refs":
+            finish_references(obj, res)
+        elif obj.case.label in truths or obj.case.label in lost_refs:
+            finish_engine(obj, res)
+        else:
+            held.setdefault(obj.case.label, []).append((obj, res))
+        if time.monotonic() - last_write[0] > 2.0:      # a summary in progress, at most every 2 s
+            _write_summary(plan, store, out, command, executor, final=False)
+            last_write[0] = time.monotonic()
+
+    if tasks:
+        out.mkdir(parents=True, exist_ok=True)
+        if executor == "local":
+            _local_executor(tasks, labels, keys, on_done, workers, timeout, progress)
+        else:
+            _dask_executor(tasks, labels, keys, on_done, scheduler, workers, progress, prios)
+    for label, pending in list(held.items()):     # references never came back (should not happen)
+        lost_refs[label] = "its references did not finish"
+        for spec, res in pending:
+            finish_engine(spec, res)
+    summary = _write_summary(plan, store, out, command, executor, final=True)
+    if render:
+        from reports.html import render_report
+        render_report(out)
+    bad = any(r["status"] == "failed" or r["within_budget"] is False for r in summary["runs"])
+    return SweepResult(summary, out, len(tasks), skipped, 1 if bad else 0, plan)
+
+
+def _write_summary(plan: Plan, store: RunStore, out: Path, command: str | None, executor: str, final: bool) -> dict:
+    """summary.json from runs/ for this sweep's runs (and, when final, the aggregated parquet files)."""
+    import pandas as pd
+    from . import results
+    from .runner import joint_support_matrix, machine, versions
+    entries, cases, ok_keys = [], [], []
+    for case in plan.cases:
+        red, full = plan.references(case)
+        rf = store.load(full.key)
+        info = rf.get("case_info", {}) if rf else {}
+        cases.append({"case": case.label, "scenario": case.scenario.name, "seed": case.seed,
+                      "duration": case.duration, "sample_dt": case.scenario.sample_dt, "model_hash": case.model_hash,
+                      **info})
+    for spec in plan.runs:
+        rec = store.load(spec.key)
+        if rec is None:
+            if not final:
+                continue
+            r = _failed_run(spec, "no result: the sweep ended before this run finished")
+            r.id = spec.label
+            entries.append(_record(spec, _entry(spec, r, {}), False, plan.redham_version)["entry"])
+            continue
+        entries.append(rec["entry"])
+        if rec["entry"]["status"] == "ok":
+            ok_keys.append(spec.key)
+    scen = sorted({c.scenario.name for c in plan.cases})
+    summary = {"redham_version": plan.redham_version,
+               "scenario": scen[0] if len(scen) == 1 else f"sweep:{plan.name}",
+               "command": command or f"redham sweep {plan.path}",
+               "description": f"sweep {plan.name}: {len(plan.cases)} scenario instance(s), {len(plan.runs)} run(s)",
+               "sweep": {"name": plan.name, "file": str(plan.path), "sha256": hashlib.sha256(plan.text.encode()).hexdigest(),
+                         "executor": executor},
+               "complete": len(entries) == len(plan.runs) and all(store.done(s.key) for s in plan.runs)}
+    if len(cases) == 1:        # the report header of a single-scenario result
+        summary.update(duration=cases[0]["duration"], sample_dt=cases[0]["sample_dt"],
+                       **{k: cases[0][k] for k in ("model", "momentum", "scales") if k in cases[0]})
+    summary.update(cases=cases, versions=versions(), machine=machine(), joint_support=joint_support_matrix(),
+                   runs=entries)
+    if final:
+        traj = [pd.read_parquet(store.traj_path(k)) for k in ok_keys]
+        ts = [pd.read_parquet(store.ts_path(k)) for k in ok_keys]
+        if traj:
+            results.write_parquet(out / "trajectories.parquet", pd.concat(traj, ignore_index=True))
+            results.write_parquet(out / "timeseries.parquet", pd.concat(ts, ignore_index=True))
+    results.write_json(out / "summary.json", summary)
+    return summary
+
+
+# --------------------------------------------------------------------------- command line
+
+def _fmt(x) -> str:
+    return "-" if x is None else f"{x:.2e}"
+
+
+def sweep_command(args) -> int:
+    """``redham sweep`` (harness.cli): run, print one line per run, return the DESIGN.md exit status."""
+    import shlex
+    import sys
+    executor = args.executor or ("dask" if args.scheduler else "local")
+    if executor == "local" and args.scheduler:
+        raise SweepInputError("--scheduler needs --executor dask")
+    if args.workers is not None and args.workers < 1:
+        raise SweepInputError(f"--workers must be at least 1, got {args.workers}")
+    if not (args.timeout > 0):
+        raise SweepInputError(f"--timeout must be positive, got {args.timeout}")
+    out = Path(args.out or f"results/sweep-{Path(args.sweep).stem}")
+    command = "redham " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    t0 = time.monotonic()
+    res = run_sweep(args.sweep, out, executor=executor, scheduler=args.scheduler, workers=args.workers,
+                    timeout=args.timeout, command=command)
+    s = res.summary
+    print(f"sweep {s['sweep']['name']}: {len(s['runs'])} run(s) in {len(s['cases'])} scenario instance(s); "
+          f"{res.executed} task(s) executed, {res.skipped} run(s) already in {out}/runs "
+          f"({time.monotonic() - t0:.1f} s, executor {executor})")
+    print(f"  {'run':<52} {'status':<11} {'budget':<6} {'COM err (m)':>11} {'energy':>9} {'lin mom':>9} "
+          f"{'ang mom':>9}")
+    for r in s["runs"]:
+        m = r["metrics"] or {}
+        wb = {True: "pass", False: "FAIL", None: "-"}[r["within_budget"]]
+        print(f"  {r['id']:<52} {r['status']:<11} {wb:<6} {_fmt(m.get('com_error_max_m')):>11} "
+              f"{_fmt(m.get('energy_drift_rel')):>9} {_fmt(m.get('momentum_linear_drift_rel')):>9} "
+              f"{_fmt(m.get('momentum_angular_drift_rel')):>9}")
+        if r["reason"] and r["status"] == "failed":
+            print(f"      reason: {r['reason']}")
+    print(f"wrote {out}/summary.json, trajectories.parquet, timeseries.parquet, report.html")
+    return res.exit_code
