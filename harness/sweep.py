@@ -442,7 +442,7 @@ def references_task(sc: Scenario, duration: float, fixed_base: bool) -> dict:
         reduced, _, system = run_reference_reduced(sc, duration)
     return {"reduced": reduced, "full": full, "scales": scenario_scales(sc, tr_full),
             "mu": np.asarray(tr_full.momentum[0], float),
-            "isotropy_dim": None if system is None else int(system.iso.shape[1]),
+            "isotropy_dim": int(system.iso.shape[1]) if hasattr(system, "iso") else None,
             "redham_version": redham_version()}
 
 

@@ -769,7 +769,6 @@ td.js-missing{color:#888;font-style:italic}
 
 def render_html(res: Result) -> str:
     """The report page of a loaded result folder, as one self-contained HTML string."""
-    from plotly.offline import get_plotlyjs
     s = res.summary
     df = res.timeseries
     runs = _Runs(s, extra_ids=[] if df is None else df["run"].astype(str).unique())
@@ -818,7 +817,15 @@ def render_html(res: Result) -> str:
               "<h3>Machine</h3>", _machine(s), "<h3>Reproduce</h3>",
               (f'<pre class="cmd" id="command">{_e(s["command"])}</pre>' if s.get("command")
                else '<p class="missing">Command: not recorded.</p>')]
-    body = "\n".join(parts)
+    return page(title, "\n".join(parts))
+
+
+def page(title: str, body: str) -> str:
+    """A self-contained HTML document: this module's styles and plotly.js inlined once, ``body`` in <main>.
+
+    ``title`` is inserted as HTML (escape it first); ``redham compare``'s diff report uses it too.
+    """
+    from plotly.offline import get_plotlyjs
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{title}</title>"
             f"<style>{_CSS}</style>\n<script type=\"text/javascript\">{get_plotlyjs()}</script>\n</head>"
