@@ -220,7 +220,7 @@ def text_report(c: Comparison) -> list[str]:
              f"rtol {c.rtol:g}, atol {c.atol:g}"]
     vs = []
     for e, (b, n) in c.versions.items():
-        vb, vn = ", ".join(b) or "-", ", ".join(n) or "-"
+        vb, vn = ", ".join(b) or "(none)", ", ".join(n) or "(none)"
         vs.append(f"{e} {vb}" if vb == vn else f"{e} {vb} -> {vn}")
     lines.append("versions: " + "; ".join(vs))
     for label, regression in (("REGRESSION", True), ("changed", False)):
