@@ -1,17 +1,17 @@
 """Shared fixtures: the case-study system, randomized trees over the joint registry, tolerances."""
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-# The worked example of docs/joint_types.md is registered like any user plugin, so every
-# registry-parametrised test below exercises it as well.
+# The worked example of docs/joint_types.md registers itself on import, as a user's plugin module
+# does, so every registry-parametrised test below exercises it too; plugins the user names in
+# REDHAM_PLUGINS or declares as entry points are loaded as the command line loads them.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "docs" / "examples"))
-os.environ["REDHAM_PLUGINS"] = ",".join(filter(None, [os.environ.get("REDHAM_PLUGINS"), "skew_universal"]))
+import skew_universal  # noqa: E402,F401
 from reduction.plugins import load_plugins  # noqa: E402
 
 load_plugins()
