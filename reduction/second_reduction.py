@@ -80,7 +80,33 @@ subgroups; K and V are invariant under N (the AP2 conditions with the
 potential, at random samples); E_mu is basic, ``i_zeta E_mu = 0`` (the eta
 rows and columns of the first-reduced Gamma vanish), which with dE_mu = 0 and
 the invariance gives ``L_zeta E_mu = 0``.  Under these, the N momentum map of
-the first-reduced system is ``theta = Ad*_{n^-1} pi``, pi the eta-part of pbar.
+the first-reduced system is ``theta = Ad*_{n^-1} pi``, pi the eta-part of pbar;
+the full system's N momentum is ``Ad*_{n^-1} (pi + (A^T m)_N)``, which differs
+from it by the constant ``<mu, A zeta>`` (zero when the generators of N carry
+no G-momentum, as for the mast and the elevator; mu m_sub/m_tot for the gantry).
+
+Where this differs from, or makes precise, the printed text (derived, then checked numerically):
+
+* AP1's ``G_1 x ... x G_N`` does not act as a direct product: its element p_i
+  moves the subtree of joint i by p_i in the world, i.e. ``q_i -> X^-1 p_i X q_i``,
+  which commutes with G_1 only where p_i centralises Q_1.  G_i is normalised by
+  Q_1 (the group generated is a semidirect product), and it descends to the first-
+  reduced space as the left translation that §5.2 assumes only in the Prop. 5.6
+  case.  The disc-cart shows the gap: AP1 gives all of SE(2), AP2 only SO(2).
+* (5.43) sums over i = 2..N for a chain; on a tree the sum runs over the
+  subtree of the joint (bodies elsewhere do not move).
+* §5.2 builds the locked inertia with the Legendre map of K~ (the metric of
+  Q/G_mu), while on ``[T pi V]^0`` the kinetic part of H~ is ``1/2 pbar^T Kbar^-1 pbar``.
+  They agree on N because E_mu is basic: ``<m, [Z^b_i, A zeta]> = 0`` for the
+  complement (and for g_mu automatically) puts A zeta in the isotropy algebra of
+  m, so the G-horizontal lift of zeta is G_mu-horizontal too (checked on an
+  SE(2) x R base with a vertical mast, where A zeta != 0 lies in g_mu).
+* E_mu being basic is a real restriction: for the paper's own examples with
+  rotations about a shared axis (a cart on a rotating disc; "a planar cart with a
+  rotary joint orthogonal to it" read as a rotor with its COM on the axis) it
+  holds only at mu = 0, since the N motion carries G-momentum that depends on
+  the shape.  The reduction refuses such systems instead of using pbar . zeta,
+  which is not conserved there.
 """
 from __future__ import annotations
 
@@ -401,8 +427,8 @@ def format_symmetries(model: MultibodyModel, found: dict[int, dict[str, Symmetry
 class SecondSymmetry:
     """N ⊂ Q_j acting by left translation on joint j, with joint j re-charted as ``y_j = n s(c)``.
 
-    ``n_basis`` (6, n_N) are twists of joint j's frame (Lie(Y_j)); the default is
-    all of Lie(Y_j).  Refuses unless K and V are N-invariant (AP2 with the
+    ``n_basis`` (6, n_N) are twists of joint j's frame (Lie(Y_j)), e.g. a detected
+    algebra's :meth:`SymmetryAlgebra.in_joint_frame`; the default is all of Lie(Y_j).  Refuses unless K and V are N-invariant (AP2 with the
     potential, at random samples).
     """
 

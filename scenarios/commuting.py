@@ -28,6 +28,12 @@ directly.
   joint is re-charted as n s(c), c its position).  E_mu is basic only at
   mu = 0: spinning the cart about the axis carries angular momentum that
   depends on where the cart is, so at mu != 0 the reduction is refused.
+* :func:`gantry` - a cart on a rail along X, a trolley on it moving in the
+  horizontal plane (prismatic R^2) and a two-link pendulum, gravity along -Z:
+  G = R, N = R^2, both abelian.  Moving the trolley along the rail does
+  carry rail momentum (A zeta = m_sub / m_tot != 0), but a constant one, so E_mu
+  is still basic and the first-reduced N momentum differs from the full
+  system's by the constant <mu, A zeta>.
 """
 from __future__ import annotations
 
@@ -139,3 +145,26 @@ def disc_cart(mu: float = 0.0) -> Scenario:
                     np.concatenate([[vb], shape_rates]), duration=5.0,
                     params={"mu": mu, "second_symmetry_joint": "cart_planar",
                             "second_symmetry_generator": [0, 0, 0, 0, 0, 1]})
+
+
+def gantry_model() -> MultibodyModel:
+    bodies = [
+        Body("rail_cart", 15.0, _inertia([0.5, 0.7, 0.9], [0.0, 0.0, 0.2]), _at(0.0, 0.0, 0.0)),
+        Body("trolley", 4.0, _inertia([0.05, 0.06, 0.08], [0.1, 0.0, 0.0]), _at(0.10, 0.05, 0.0)),
+        Body("upper", 2.0, _inertia([0.04, 0.045, 0.005], [0.1, 0.0, 0.2]), _at(0.12, 0.07, -0.30)),
+        Body("hook", 1.0, _inertia([0.01, 0.002, 0.011], [0.2, -0.1, 0.1]), _at(0.10, 0.25, -0.62)),
+    ]
+    joints = [
+        Joint("rail", J.prismatic((1, 0, 0)), -1, 0, np.eye(4)),
+        Joint("trolley_xy", J.prismatic2((0, 0, 1)), 0, 1, _at(0.0, 0.0, -0.05)),
+        Joint("hinge1", J.revolute((0.1, 1.0, 0.0)), 1, 2, _at(0.10, 0.05, -0.05)),
+        Joint("hinge2", J.revolute((1.0, 0.0, 0.2)), 2, 3, _at(0.12, 0.08, -0.60)),
+    ]
+    return MultibodyModel(bodies, joints, gravity=(0.0, 0.0, -9.81), name="gantry")
+
+
+def gantry() -> Scenario:
+    model = gantry_model()
+    return Scenario("gantry", "rail cart, planar trolley, two-link pendulum, gravity along -Z; N = the trolley's R^2",
+                    model, np.array([0.1, 0.2, -0.1, 0.4, -0.3]), np.array([0.5, -0.3, 0.4, 0.6, -0.5]),
+                    duration=5.0, params={"second_symmetry_joint": "trolley_xy"})

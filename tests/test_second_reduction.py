@@ -20,7 +20,7 @@ from reduction.model import Body, Joint, MultibodyModel, kinematics, kinetic_ene
 from reduction.reduced import ReducedSystem, reduce_state
 from reduction.second_reduction import (SecondSymmetry, ap1_algebra, ap2_algebra, detect_symmetries,
                                         reduce_twice, right_action_algebra, simulate_twice_reduced)
-from scenarios.commuting import disc_cart, elevator_robot, mast_model, mast_robot
+from scenarios.commuting import disc_cart, elevator_robot, gantry, mast_model, mast_robot
 from scenarios.planar import planar_space_robot
 from scenarios.spacecraft import spacecraft6dof
 
@@ -99,6 +99,7 @@ def test_detection_on_the_commuting_systems(factory):
             "disc-cart": lie.Ad(sc.model.joints[j].pose) @ DISC_N}[sc.model.name]
     assert _same_span(n_world, want)
     assert found[j]["AP2+V"].name == {"mast-robot": "R", "elevator-robot": "SE(2)", "disc-cart": "SO(2)"}[sc.model.name]
+    SecondSymmetry(sc.model, j, found[j]["AP2+V"].in_joint_frame(sc.model))   # the detected N is usable as is
 
 
 @pytest.mark.parametrize("factory", [planar_space_robot, spacecraft6dof], ids=lambda f: f.__name__)
@@ -429,3 +430,51 @@ def test_shape_euler_chart_is_recentred():
     assert com_err.max() <= COM_TOL and ang_err.max() <= ANGLE_TOL
     H = extra["H_hat"]
     assert np.abs(H - H[0]).max() / abs(H[0]) <= CONSERVATION_TOL
+
+
+def test_gantry_momentum_maps_differ_by_the_constant_shift():
+    """Basic E_mu with non-horizontal generators: theta(full) = theta(first-reduced) + Ad*_{n^-1} (A^T m)_N.
+
+    For the gantry A zeta = m_sub / m_tot along the rail, so the rail component of the
+    trolley's momentum is shifted by mu m_sub / m_tot; both are conserved and the
+    reconstruction (1 s, the pendulum makes longer runs costly) matches full order.
+    """
+    sc = gantry()
+    full = simulate_full(sc.model, sc.q0, sc.v0, 1.0, sample_dt=0.05)
+    red, system, extra = simulate_twice_reduced(sc.model, sc.q0, sc.v0, 1.0, "trolley_xy", sample_dt=0.05)
+    com_err, ang_err = trajectory_errors(red.com, red.quat, full.com, full.quat)
+    assert com_err.max() <= COM_TOL and ang_err.max() <= ANGLE_TOL
+    m_sub = sc.model.masses[1:].sum()
+    rail = np.argmax(np.abs(system.sym.bN[0]))                              # the N generator along X
+    shift = np.zeros(2)
+    shift[rail] = system.mu[0] * m_sub / sc.model.total_mass * np.sign(system.sym.bN[0, rail])
+    np.testing.assert_allclose(extra["theta_full"], np.tile(system.theta + shift, (len(red.t), 1)),
+                               atol=CONSERVATION_TOL * np.abs(system.theta + shift).max())
+    assert abs(shift[rail]) > 1.0                                           # the shift is not negligible
+
+
+def test_paper_K_tilde_and_Kbar_agree_on_a_basic_N():
+    """§5.2's locked inertia uses K~ (the metric of Q/G_mu); the amended H^ needs Kbar.  Where E_mu is basic
+    they agree on N even when the N generators carry G-momentum: on an SE(2) x R base with a vertical
+    mast, A zeta != 0 (the momentum maps differ) but lies in g_mu, so K~_NN = Kbar_NN.  And the
+    reduction reproduces full order there (1 s: G_mu = R^2, two orbit coordinates)."""
+    base = mast_model()
+    joints = list(base.joints)
+    joints[0] = Joint("base", J.planar_prismatic(), -1, 0, np.eye(4))
+    m = MultibodyModel(list(base.bodies), joints, gravity=(0, 0, 0), name="se2xr-mast")
+    sc = mast_robot()
+    q0 = np.concatenate([sc.q0[:2], [0.02], sc.q0[2:]])
+    v0 = np.concatenate([sc.v0[:2], [0.4], sc.v0[2:]])
+    system, state = reduce_twice(m, q0, v0, "mast_slide")
+    assert system.n1 == 2 and system.sys1.iso.shape[1] == 2
+    tm1 = system.sys1.terms(np.zeros(2), state["qbar2"], state["pbar2"], center=state["q1"])
+    Kt = system.sys1.reduced_metric(np.zeros(2), state["qbar2"], center=state["q1"])
+    iJ = system.idxJ
+    assert np.abs(tm1.A[:, iJ]).max() > 0.1                                 # generators carry G-momentum
+    np.testing.assert_allclose(Kt[np.ix_(2 + iJ, 2 + iJ)], tm1.Kbar[np.ix_(iJ, iJ)], rtol=ROUNDOFF)
+    full = simulate_full(m, q0, v0, 1.0, sample_dt=0.05)
+    red, _, extra = simulate_twice_reduced(m, q0, v0, 1.0, "mast_slide", sample_dt=0.05)
+    com_err, ang_err = trajectory_errors(red.com, red.quat, full.com, full.quat)
+    assert com_err.max() <= COM_TOL and ang_err.max() <= ANGLE_TOL
+    assert abs(extra["theta_full"][0, 0] - system.theta[0]) > 1.0           # the constant shift <mu, A zeta>
+    assert np.abs(extra["theta_full"] - extra["theta_full"][0]).max() <= CONSERVATION_TOL * abs(system.theta[0])
