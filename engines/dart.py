@@ -8,7 +8,9 @@ the product of the segments' displacements is the joint's ``y_i(theta)``
 exactly (the chart is a product of exponentials).  A segment's DART joint
 has ``T_ParentBodyToJoint = P G`` and ``T_ChildBodyToJoint = G`` (``P`` the
 joint's placement in its parent for the first segment, identity after), so
-that its relative transform is ``G^-1 y_s G``.
+that its relative transform is ``G^-1 y_s G``.  engines/charts.py plans the
+chain; universal joints, the translational joints and the DART classes and
+notes are decided here.
 
 Segment kinds and state maps (``y_s = (R, p)``, ``w_s = (v, w)`` the
 segment's twist in its moving frame, linear first; DART twists are angular
@@ -37,8 +39,9 @@ first):
 
 ``u_dart = B thetadot`` with ``B`` block-diagonal over segments: the mass
 matrix maps as ``B^T M B``, generalised forces as ``tau_dart = B^-T tau``,
-and accelerations back through the exact derivative of the map (Maurer-Cartan,
-see engines/drake.py, which uses the same construction).
+and accelerations back through the exact derivative of the map (Maurer-Cartan;
+the loops are engines/charts.py's, shared with engines/drake.py, the ball and
+free conventions above this adapter's ``_Codec``).
 
 Everything not in the reference is off: gravity is ``model.gravity``
 (DART's default is -9.81 z), zero damping, springs and Coulomb friction, no
@@ -51,26 +54,23 @@ from __future__ import annotations
 import contextlib
 import importlib.metadata
 import os
-from dataclasses import dataclass, field
 
 import numpy as np
 
 import dartpy as dart
 
-from engines import convert
+from engines import charts, convert
 from engines.base import Integrator, JointSupport
 from reduction import lie
-from reduction.joints import JOINT_TYPES, JointType, Subgroup, chart_inverse, joint_type
+from reduction.joints import JointType
 from reduction.model import MultibodyModel
 
-E6 = np.eye(6)
 I4 = np.eye(4)
-#: A twist row's pitch below this (metres per radian) is a revolute joint, not a screw.
-PITCH_ZERO = 1e-15
 
+#: Segment kind (engines/charts.py, plus DART's translational ones) -> DART joint class.
 _DART_CLASS = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint", "screw": "ScrewJoint",
                "planar": "PlanarJoint", "universal": "UniversalJoint", "ball": "BallJoint", "free": "FreeJoint",
-               "translational2": "TranslationalJoint2D", "translational3": "TranslationalJoint"}
+               "translational2": "TranslationalJoint2D", "translational3": "TranslationalJoint", "weld": "WeldJoint"}
 _CREATE = {"revolute": "createRevoluteJointAndBodyNodePair", "prismatic": "createPrismaticJointAndBodyNodePair",
            "screw": "createScrewJointAndBodyNodePair", "planar": "createPlanarJointAndBodyNodePair",
            "universal": "createUniversalJointAndBodyNodePair", "ball": "createBallJointAndBodyNodePair",
@@ -80,112 +80,91 @@ _CREATE = {"revolute": "createRevoluteJointAndBodyNodePair", "prismatic": "creat
 
 # --------------------------------------------------------------------------- segments
 
-@dataclass(frozen=True)
-class _Segment:
-    """One DART joint of a reference joint (module docstring)."""
-
-    kind: str                       # key of _DART_CLASS
-    cols: tuple[int, ...]           # which of the joint's own coordinates it moves
-    G: np.ndarray = field(default_factory=lambda: I4)
-    axes: tuple[np.ndarray, ...] = ()   # 1-d.o.f.: (axis,); universal: (axis1, axis2)
-    scale: float = 1.0              # DART coordinate = scale * reference coordinate (exact kinds)
-    pitch: float = 0.0              # screw: metres per radian of the DART angle
-    chart: JointType | None = None  # ball / free: the reference chart of these coordinates
-
-    @property
-    def exact(self) -> bool:
-        return self.kind not in ("ball", "free")
-
-
-def _one_dof(col: int, xi: np.ndarray) -> _Segment:
-    v, w = xi[:3], xi[3:]
-    om = np.linalg.norm(w)
-    if om == 0.0:
-        s = np.linalg.norm(v)
-        return _Segment("prismatic", (col,), axes=(v / s,), scale=s)
-    h = float(w @ v) / om**2
-    G = lie.se3(p=np.cross(w, v) / om**2)
-    if abs(h) <= PITCH_ZERO:
-        return _Segment("revolute", (col,), G, axes=(w / om,), scale=om)
-    return _Segment("screw", (col,), G, axes=(w / om,), scale=om, pitch=h)
-
-
-def _is_euler(f: Subgroup) -> bool:
-    if f.dim != 3 or np.any(f.basis[:, :3]):
-        return False
-    return np.allclose(f.basis[:, 3:] @ f.basis[:, 3:].T, np.eye(3), rtol=0, atol=1e-14)
+def _universal(rows: np.ndarray) -> charts.Segment | None:
+    """Any two non-parallel unit axes: one UniversalJoint with those axes."""
+    if (np.allclose(np.linalg.norm(rows[:, 3:], axis=1), 1.0, rtol=0, atol=1e-15)
+            and np.linalg.norm(np.cross(rows[0, 3:], rows[1, 3:])) > 1e-6):
+        return charts.Segment("universal", (0, 1), axes=(rows[0, 3:], rows[1, 3:]))
+    return None
 
 
 def _orthonormal_translations(rows: np.ndarray) -> bool:
     return not np.any(rows[:, 3:]) and np.allclose(rows[:, :3] @ rows[:, :3].T, np.eye(len(rows)), rtol=0, atol=1e-14)
 
 
-def _plan(jt: JointType) -> list[_Segment]:
-    """The chain of DART joints that represents ``jt`` exactly (empty for a weld)."""
-    F = jt.factors
-    if jt.dof == 0:
-        return []
-    if len(F) == 2 and np.array_equal(F[0].basis, E6[:3]) and _is_euler(F[1]):
-        return [_Segment("free", tuple(range(6)), chart=jt)]
-    rows = jt.basis
-    if (jt.dof == 2 and len(F) == 2 and not np.any(rows[:, :3])
-            and np.allclose(np.linalg.norm(rows[:, 3:], axis=1), 1.0, rtol=0, atol=1e-15)
-            and np.linalg.norm(np.cross(rows[0, 3:], rows[1, 3:])) > 1e-6):
-        return [_Segment("universal", (0, 1), axes=(rows[0, 3:], rows[1, 3:]))]
-    segs: list[_Segment] = []
-    start = 0
-    for f in F:
-        b = f.basis
-        if _is_euler(f):
-            segs.append(_Segment("ball", tuple(range(start, start + 3)), chart=JointType("ball", (f,))))
-        elif f.dim == 3 and np.array_equal(b, E6[[0, 1, 5]]):
-            segs.append(_Segment("planar", (start, start + 1, start + 2)))
-        elif f.dim == 4 and np.array_equal(b, E6[[0, 1, 2, 5]]):
-            # exp(x E1) exp(y E2) exp(z E3) exp(yaw E6) = exp(z E3) * planar(x, y, yaw): E3 commutes with all.
-            segs.append(_one_dof(start + 2, b[2]))
-            segs.append(_Segment("planar", (start, start + 1, start + 3)))
+def _split(b: np.ndarray, start: int) -> list[charts.Segment]:
+    """A factor's rows: right-handed orthonormal translation triples and orthonormal pairs as one
+    TranslationalJoint / TranslationalJoint2D, every other row its own 1-d.o.f. joint."""
+    segs: list[charts.Segment] = []
+    k, dim = 0, b.shape[0]
+    while k < dim:
+        if k + 3 <= dim and _orthonormal_translations(b[k:k + 3]) and np.linalg.det(b[k:k + 3, :3]) > 0:
+            C = b[k:k + 3, :3].T               # columns: the three translation directions
+            segs.append(charts.Segment("translational3", tuple(range(start + k, start + k + 3)), lie.se3(R=C)))
+            k += 3
+        elif k + 2 <= dim and _orthonormal_translations(b[k:k + 2]):
+            # XY plane rotated onto (t1, t2): setArbitraryPlane is broken in dartpy 6.20 (module docstring).
+            t1, t2 = b[k, :3], b[k + 1, :3]
+            C = np.stack([t1, t2, np.cross(t1, t2)], axis=1)
+            segs.append(charts.Segment("translational2", (start + k, start + k + 1), lie.se3(R=C)))
+            k += 2
         else:
-            k = 0
-            while k < f.dim:
-                if k + 3 <= f.dim and _orthonormal_translations(b[k:k + 3]) and np.linalg.det(b[k:k + 3, :3]) > 0:
-                    C = b[k:k + 3, :3].T               # columns: the three translation directions
-                    segs.append(_Segment("translational3", tuple(range(start + k, start + k + 3)), lie.se3(R=C)))
-                    k += 3
-                elif k + 2 <= f.dim and _orthonormal_translations(b[k:k + 2]):
-                    # XY plane rotated onto (t1, t2): setArbitraryPlane is broken in dartpy 6.20 (module docstring).
-                    t1, t2 = b[k, :3], b[k + 1, :3]
-                    C = np.stack([t1, t2, np.cross(t1, t2)], axis=1)
-                    segs.append(_Segment("translational2", (start + k, start + k + 1), lie.se3(R=C)))
-                    k += 2
-                else:
-                    segs.append(_one_dof(start + k, b[k]))
-                    k += 1
-        start += f.dim
+            segs.append(charts.one_dof(start + k, b[k]))
+            k += 1
     return segs
 
 
-def _describe(segs: list[_Segment]) -> JointSupport:
-    if not segs:
-        return JointSupport("native", "WeldJoint")
-    notes = {"screw": "setPitch = 2 pi x pitch (m per revolution), same sign",
-             "ball": "rotation vector log R, child-frame angular velocity",
-             "free": "(log R, p) of X_FM; velocity (w, v_origin) in the parent body frame"}
-    names = [_DART_CLASS[s.kind] for s in segs]
-    extra = sorted({notes[s.kind] for s in segs if s.kind in notes})
-    tail = f" ({'; '.join(extra)})" if extra else ""
-    if len(segs) == 1:
-        return JointSupport("native", names[0] + tail)
-    return JointSupport("composed", " + ".join(names) + f" through {len(segs) - 1} massless body "
-                        f"node{'' if len(segs) == 2 else 's'}" + tail)
+def _plan(jt: JointType) -> list[charts.Segment]:
+    """The chain of DART joints that represents ``jt`` exactly (empty for a weld)."""
+    return charts.plan(jt, universal=_universal, split=_split)
 
 
-def _tangent_rate(T: np.ndarray, thd: np.ndarray) -> np.ndarray:
-    """``Tdot thetadot = sum_{l<m} thetadot_l thetadot_m [T_l, T_m]`` (Maurer-Cartan)."""
-    out = np.zeros(6)
-    for l in range(T.shape[1]):
-        for m in range(l + 1, T.shape[1]):
-            out += thd[l] * thd[m] * lie.bracket(T[:, l], T[:, m])
-    return out
+_NOTES = {"screw": "setPitch = 2 pi x pitch (m per revolution), same sign",
+          "ball": "rotation vector log R, child-frame angular velocity",
+          "free": "(log R, p) of X_FM; velocity (w, v_origin) in the parent body frame"}
+
+
+def _describe(segs: list[charts.Segment]) -> JointSupport:
+    return charts.describe(segs, _DART_CLASS, _NOTES, ("body node", "body nodes"))
+
+
+class _Codec:
+    """DART's ball and free segments (module docstring): positions ``log R`` (and ``p``); a ball's velocity
+    is the child-frame ``w``, a free joint's ``(R_P R w, R_P R v)`` with ``R_P = sl.ctx``, the rotation of
+    its ``T_ParentBodyToJoint``."""
+
+    @staticmethod
+    def to_engine(sl, y, w):
+        R = y[:3, :3]
+        if sl.seg.kind == "ball":
+            return lie.so3_log(R), w[3:]
+        RP = sl.ctx
+        return np.concatenate([lie.so3_log(R), y[:3, 3]]), np.concatenate([RP @ R @ w[3:], RP @ R @ w[:3]])
+
+    @staticmethod
+    def from_engine(sl, qe, ue):
+        R = lie.so3_exp(qe[:3])
+        if sl.seg.kind == "ball":
+            return lie.se3(R=R), np.concatenate([np.zeros(3), ue[:3]])
+        Ru = sl.ctx @ R
+        return lie.se3(R=R, p=qe[3:6]), np.concatenate([Ru.T @ ue[3:6], Ru.T @ ue[:3]])
+
+    @staticmethod
+    def velocity_rows(sl, R, T):
+        if sl.seg.kind == "ball":
+            return T[3:]
+        RP = sl.ctx
+        return np.concatenate([RP @ R @ T[3:], RP @ R @ T[:3]])
+
+    @staticmethod
+    def twist_rate(sl, R, w, udot):
+        if sl.seg.kind == "ball":
+            return np.concatenate([np.zeros(3), udot[:3]])
+        Ru = sl.ctx @ R
+        return np.concatenate([Ru.T @ udot[3:6] - np.cross(w[3:], w[:3]), Ru.T @ udot[:3]])
+
+
+_CODEC = _Codec()
 
 
 @contextlib.contextmanager
@@ -223,7 +202,7 @@ class DartAdapter:
         return [("semi-implicit-euler", 1e-3)]
 
     def joint_support(self) -> dict[str, JointSupport]:
-        return {name: _describe(_plan(joint_type(name))) for name in JOINT_TYPES}
+        return charts.support_table(lambda name, jt: _describe(_plan(jt)))
 
     def build(self, model: MultibodyModel, integrator: str, dt: float) -> "DartSimulation":
         if integrator not in self.integrators():
@@ -275,6 +254,12 @@ class DartSimulation:
             self.seg_joints.append(djs)
         self.world.addSkeleton(skel)
         self.skel = skel
+        self.slots = []
+        for i, segs in enumerate(self.plans):
+            for s, dj in zip(segs, self.seg_joints[i]):
+                o = dj.getIndexInSkeleton(0)
+                self.slots.append(charts.Slot(s, o, o, model.start[i] + np.array(s.cols, dtype=int),
+                                              dj.getTransformFromParentBodyNode().matrix()[:3, :3]))
         self.n = skel.getNumDofs()
         if self.n != model.D:
             raise RuntimeError(f"dart: skeleton has {self.n} d.o.f. for a model with {model.D} coordinates")
@@ -287,7 +272,7 @@ class DartSimulation:
         self.set_state(np.zeros(model.D), np.zeros(model.D))
 
     @staticmethod
-    def _configure(dj, s: _Segment) -> None:
+    def _configure(dj, s: charts.Segment) -> None:
         if s.kind in ("revolute", "prismatic", "screw"):
             dj.setAxis(s.axes[0])
         if s.kind == "screw":
@@ -309,35 +294,12 @@ class DartSimulation:
             dj.setForceLowerLimit(d, -np.inf)
             dj.setForceUpperLimit(d, np.inf)
 
-    def _segments(self):
-        """(segment, DART joint, its first d.o.f. index, absolute reference coordinates, rotation of its
-        T_ParentBodyToJoint)."""
-        m = self.model
-        for i, segs in enumerate(self.plans):
-            for s, dj in zip(segs, self.seg_joints[i]):
-                RP = dj.getTransformFromParentBodyNode().matrix()[:3, :3]
-                yield s, dj.getIndexInSkeleton(0), m.start[i] + np.array(s.cols, dtype=int), RP
-
     # ---------------------------------------------------------------- state
     def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
         q, v = np.asarray(q, float), np.asarray(v, float)
         if q.shape != (self.model.D,) or v.shape != (self.model.D,):
             raise ValueError(f"dart: state must have {self.model.D} coordinates and velocities")
-        qe, ue = np.zeros(self.n), np.zeros(self.n)
-        for s, o, c, RP in self._segments():
-            if s.exact:
-                qe[o:o + len(c)] = s.scale * q[c]
-                ue[o:o + len(c)] = s.scale * v[c]
-                continue
-            y, T = s.chart.evaluate(q[c])
-            R, w = y[:3, :3], T @ v[c]
-            qe[o:o + 3] = lie.so3_log(R)
-            if s.kind == "ball":
-                ue[o:o + 3] = w[3:]
-            else:  # free
-                qe[o + 3:o + 6] = y[:3, 3]
-                ue[o:o + 3] = RP @ R @ w[3:]
-                ue[o + 3:o + 6] = RP @ R @ w[:3]
+        qe, ue = charts.engine_state(self.slots, _CODEC, q, v, self.n, self.n)
         self.skel.setPositions(qe)
         self.skel.setVelocities(ue)
         self._ref = None          # the next get_state decodes the engine's state (an honest round trip)
@@ -345,24 +307,8 @@ class DartSimulation:
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
         if self._ref is None:
-            qe, ue = self.skel.getPositions(), self.skel.getVelocities()
-            q, v = np.zeros(self.model.D), np.zeros(self.model.D)
-            for s, o, c, RP in self._segments():
-                if s.exact:
-                    q[c] = qe[o:o + len(c)] / s.scale
-                    v[c] = ue[o:o + len(c)] / s.scale
-                    continue
-                R = lie.so3_exp(qe[o:o + 3])
-                if s.kind == "ball":
-                    y = lie.se3(R=R)
-                    w = np.concatenate([np.zeros(3), ue[o:o + 3]])
-                else:
-                    y = lie.se3(R=R, p=qe[o + 3:o + 6])
-                    Ru = RP @ R
-                    w = np.concatenate([Ru.T @ ue[o + 3:o + 6], Ru.T @ ue[o:o + 3]])
-                q[c] = chart_inverse(s.chart, y, None if self._guess is None else self._guess[c])
-                _, T = s.chart.evaluate(q[c])
-                v[c] = np.linalg.lstsq(T, w, rcond=None)[0]
+            q, v = charts.reference_state(self.slots, _CODEC, self.skel.getPositions(), self.skel.getVelocities(),
+                                          self.model.D, self._guess)
             self._ref = (q, v)
             self._guess = q.copy()
         return self._ref[0].copy(), self._ref[1].copy()
@@ -370,19 +316,7 @@ class DartSimulation:
     def velocity_map(self) -> np.ndarray:
         """``B`` with ``u_dart = B thetadot`` at the current state (rows in DART's d.o.f. order)."""
         q, _ = self.get_state()
-        B = np.zeros((self.n, self.model.D))
-        for s, o, c, RP in self._segments():
-            if s.exact:
-                B[o:o + len(c), c] = s.scale * np.eye(len(c))
-                continue
-            y, T = s.chart.evaluate(q[c])
-            R = y[:3, :3]
-            if s.kind == "ball":
-                B[o:o + 3, c] = T[3:]
-            else:
-                B[o:o + 3, c] = RP @ R @ T[3:]
-                B[o + 3:o + 6, c] = RP @ R @ T[:3]
-        return B
+        return charts.velocity_map(self.slots, _CODEC, q, self.n, self.model.D)
 
     # ---------------------------------------------------------------- outputs
     def _body_poses(self) -> np.ndarray:
@@ -415,21 +349,7 @@ class DartSimulation:
             udot = self.skel.getAccelerations()
         finally:
             self.skel.setForces(np.zeros(self.n))
-        a = np.zeros(self.model.D)
-        for s, o, c, RP in self._segments():
-            if s.exact:
-                a[c] = udot[o:o + len(c)] / s.scale
-                continue
-            y, T = s.chart.evaluate(q[c])
-            R = y[:3, :3]
-            w = T @ v[c]
-            if s.kind == "ball":
-                wdot = np.concatenate([np.zeros(3), udot[o:o + 3]])
-            else:
-                Ru = RP @ R
-                wdot = np.concatenate([Ru.T @ udot[o + 3:o + 6] - np.cross(w[3:], w[:3]), Ru.T @ udot[o:o + 3]])
-            a[c] = np.linalg.lstsq(T, wdot - _tangent_rate(T, v[c]), rcond=None)[0]
-        return a
+        return charts.reference_accelerations(self.slots, _CODEC, q, v, udot, self.model.D)
 
     def energy(self) -> float:
         return float(self.skel.computeKineticEnergy() + self.skel.computePotentialEnergy())

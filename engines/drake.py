@@ -5,7 +5,9 @@ Frames (engines/convert.py): Drake body ``B_i`` carries the frame of its joint
 Drake joints through massless bodies (*composed*); each link of the chain, a
 *segment*, moves a subset of the reference chart's coordinates, and the
 product of the segments' displacements is the joint's ``y_i(theta)`` exactly
-(the reference chart is a product of exponentials).  A segment's Drake joint
+(the reference chart is a product of exponentials).  engines/charts.py plans
+the chain; the universal joint and the Drake classes and notes are decided
+here.  A segment's Drake joint
 has its frame F on the inboard body at ``P G`` and its frame M on the
 outboard body at ``G`` (``P`` the joint's placement in its parent for the
 first segment, identity after), so that ``X_FM = G^-1 y_s G``; ``G`` aligns
@@ -33,6 +35,8 @@ mass matrix maps as ``B^T M B`` and generalised forces as
 derivative of the map (no finite differences): with ``w_s = T_s thetadot``,
 ``T_s thetaddot = wdot_s - Tdot_s thetadot`` and ``Tdot_s thetadot =
 sum_{l<m} thetadot_l thetadot_m [T_l, T_m]`` (Maurer-Cartan, reduction/joints.py).
+The loops over segments are engines/charts.py's; the ball and free conventions
+above are this adapter's ``_Codec``.
 
 Everything not in the reference is off: gravity is ``model.gravity``, joints
 are built with zero damping and without limits, no actuators (generalised
@@ -42,7 +46,6 @@ no geometry.
 from __future__ import annotations
 
 import importlib.metadata
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -53,119 +56,82 @@ from pydrake.multibody.tree import (BallRpyJoint, FixedOffsetFrame, PlanarJoint,
                                     SpatialInertia, UniversalJoint, WeldJoint)
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
-from engines import convert
+from engines import charts, convert
 from engines.base import Integrator, JointSupport, Unsupported
 from reduction import lie
-from reduction.joints import JOINT_TYPES, JointType, Subgroup, chart_inverse, joint_type
+from reduction.joints import JointType
 from reduction.model import MultibodyModel
 
-E6 = np.eye(6)
 I4 = np.eye(4)
-#: A twist row's pitch below this (metres per radian) is a revolute joint, not a screw.
-PITCH_ZERO = 1e-15
 #: Target accuracy of the error-controlled integrators (Drake's relative, weighted local error).
 ERROR_CONTROLLED_ACCURACY = 1e-8
 
+#: Segment kind (engines/charts.py) -> Drake joint class.
 _DRAKE_CLASS = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint", "screw": "ScrewJoint",
                 "planar": "PlanarJoint", "universal": "UniversalJoint", "ball": "BallRpyJoint",
-                "free": "QuaternionFloatingJoint"}
+                "free": "QuaternionFloatingJoint", "weld": "WeldJoint"}
 
 
 # --------------------------------------------------------------------------- segments
 
-@dataclass(frozen=True)
-class _Segment:
-    """One Drake joint of a reference joint (module docstring)."""
-
-    kind: str                       # key of _DRAKE_CLASS
-    cols: tuple[int, ...]           # which of the joint's own coordinates it moves
-    G: np.ndarray = field(default_factory=lambda: I4)
-    axis: np.ndarray | None = None  # 1-d.o.f. kinds
-    scale: float = 1.0              # Drake coordinate = scale * reference coordinate (1-d.o.f., exact kinds)
-    pitch: float = 0.0              # screw: metres per radian of the Drake angle
-    chart: JointType | None = None  # ball / free: the reference chart of these coordinates
-
-    @property
-    def exact(self) -> bool:
-        """Whether Drake's coordinates are (scaled) reference coordinates."""
-        return self.kind not in ("ball", "free")
+def _universal(rows: np.ndarray) -> charts.Segment | None:
+    """Orthogonal unit axes: one UniversalJoint, its canonical axes turned onto them; others are composed."""
+    a1, a2 = rows[0, 3:] / np.linalg.norm(rows[0, 3:]), rows[1, 3:] / np.linalg.norm(rows[1, 3:])
+    if abs(a1 @ a2) < 1e-14 and np.allclose(np.linalg.norm(rows[:, 3:], axis=1), 1.0, rtol=0, atol=1e-15):
+        C = np.stack([a1, a2, np.cross(a1, a2)], axis=1)
+        return charts.Segment("universal", (0, 1), lie.se3(R=C))
+    return None
 
 
-def _one_dof(col: int, xi: np.ndarray) -> _Segment:
-    v, w = xi[:3], xi[3:]
-    om = np.linalg.norm(w)
-    if om == 0.0:
-        s = np.linalg.norm(v)
-        return _Segment("prismatic", (col,), axis=v / s, scale=s)
-    h = float(w @ v) / om**2
-    G = lie.se3(p=np.cross(w, v) / om**2)
-    if abs(h) <= PITCH_ZERO:
-        return _Segment("revolute", (col,), G, axis=w / om, scale=om)
-    return _Segment("screw", (col,), G, axis=w / om, scale=om, pitch=h)
-
-
-def _is_euler(f: Subgroup) -> bool:
-    """An SO(3) factor: three rotations about orthonormal axes through the origin."""
-    if f.dim != 3 or np.any(f.basis[:, :3]):
-        return False
-    return np.allclose(f.basis[:, 3:] @ f.basis[:, 3:].T, np.eye(3), rtol=0, atol=1e-14)
-
-
-def _plan(jt: JointType) -> list[_Segment]:
+def _plan(jt: JointType) -> list[charts.Segment]:
     """The chain of Drake joints that represents ``jt`` exactly (empty for a weld)."""
-    F = jt.factors
-    if jt.dof == 0:
-        return []
-    if len(F) == 2 and np.array_equal(F[0].basis, E6[:3]) and _is_euler(F[1]):
-        return [_Segment("free", tuple(range(6)), chart=jt)]
-    rows = jt.basis
-    if jt.dof == 2 and len(F) == 2 and not np.any(rows[:, :3]):
-        a1, a2 = rows[0, 3:] / np.linalg.norm(rows[0, 3:]), rows[1, 3:] / np.linalg.norm(rows[1, 3:])
-        if abs(a1 @ a2) < 1e-14 and np.allclose(np.linalg.norm(rows[:, 3:], axis=1), 1.0, rtol=0, atol=1e-15):
-            C = np.stack([a1, a2, np.cross(a1, a2)], axis=1)
-            return [_Segment("universal", (0, 1), lie.se3(R=C))]
-    segs: list[_Segment] = []
-    start = 0
-    for f in F:
-        b = f.basis
-        if _is_euler(f):
-            segs.append(_Segment("ball", tuple(range(start, start + 3)), chart=JointType("ball", (f,))))
-        elif f.dim == 3 and np.array_equal(b, E6[[0, 1, 5]]):
-            segs.append(_Segment("planar", (start, start + 1, start + 2)))
-        elif f.dim == 4 and np.array_equal(b, E6[[0, 1, 2, 5]]):
-            # exp(x E1) exp(y E2) exp(z E3) exp(yaw E6) = exp(z E3) * planar(x, y, yaw): E3 commutes with all.
-            segs.append(_one_dof(start + 2, b[2]))
-            segs.append(_Segment("planar", (start, start + 1, start + 3)))
-        else:
-            segs.extend(_one_dof(start + k, b[k]) for k in range(f.dim))
-        start += f.dim
-    return segs
+    return charts.plan(jt, universal=_universal)
 
 
-def _describe(segs: list[_Segment]) -> JointSupport:
-    if not segs:
-        return JointSupport("native", "WeldJoint")
-    notes = {"screw": "screw_pitch = 2 pi x pitch (m per revolution), same sign",
-             "ball": "angles mapped through R (Drake's RPY chart R_z R_y R_x is singular at pitch +-pi/2)",
-             "free": "(quaternion, p) and (w_F, pdot) mapped through (R, p)",
-             "universal": "orthogonal axes, aligned by a constant rotation; other axes become two "
-                          "RevoluteJoints through a massless body"}
-    names = [_DRAKE_CLASS[s.kind] for s in segs]
-    extra = sorted({notes[s.kind] for s in segs if s.kind in notes})
-    tail = f" ({'; '.join(extra)})" if extra else ""
-    if len(segs) == 1:
-        return JointSupport("native", names[0] + tail)
-    return JointSupport("composed", " + ".join(names) + f" through {len(segs) - 1} massless "
-                        f"bod{'y' if len(segs) == 2 else 'ies'}" + tail)
+_NOTES = {"screw": "screw_pitch = 2 pi x pitch (m per revolution), same sign",
+          "ball": "angles mapped through R (Drake's RPY chart R_z R_y R_x is singular at pitch +-pi/2)",
+          "free": "(quaternion, p) and (w_F, pdot) mapped through (R, p)",
+          "universal": "orthogonal axes, aligned by a constant rotation; other axes become two "
+                       "RevoluteJoints through a massless body"}
 
 
-def _tangent_rate(T: np.ndarray, thd: np.ndarray) -> np.ndarray:
-    """``Tdot thetadot = sum_{l<m} thetadot_l thetadot_m [T_l, T_m]`` (Maurer-Cartan)."""
-    out = np.zeros(6)
-    for l in range(T.shape[1]):
-        for m in range(l + 1, T.shape[1]):
-            out += thd[l] * thd[m] * lie.bracket(T[:, l], T[:, m])
-    return out
+def _describe(segs: list[charts.Segment]) -> JointSupport:
+    return charts.describe(segs, _DRAKE_CLASS, _NOTES, ("body", "bodies"))
+
+
+class _Codec:
+    """Drake's ball and free segments (module docstring): ``BallRpyJoint`` angles from ``R`` and
+    ``w_FM_F = R w``; ``QuaternionFloatingJoint`` ``(quaternion(R), p)`` and ``(R w, R v)``."""
+
+    @staticmethod
+    def to_engine(sl, y, w):
+        R = y[:3, :3]
+        if sl.seg.kind == "ball":
+            return RollPitchYaw(RotationMatrix(R)).vector(), R @ w[3:]
+        return np.concatenate([lie.rotation_to_quaternion(R), y[:3, 3]]), np.concatenate([R @ w[3:], R @ w[:3]])
+
+    @staticmethod
+    def from_engine(sl, qe, ue):
+        if sl.seg.kind == "ball":
+            R = RollPitchYaw(qe[:3]).ToRotationMatrix().matrix()
+            return lie.se3(R=R), np.concatenate([np.zeros(3), R.T @ ue[:3]])
+        R = lie.quaternion_to_rotation(qe[:4])
+        return lie.se3(R=R, p=qe[4:7]), np.concatenate([R.T @ ue[3:6], R.T @ ue[:3]])
+
+    @staticmethod
+    def velocity_rows(sl, R, T):
+        if sl.seg.kind == "ball":
+            return R @ T[3:]
+        return np.concatenate([R @ T[3:], R @ T[:3]])
+
+    @staticmethod
+    def twist_rate(sl, R, w, udot):
+        if sl.seg.kind == "ball":
+            return np.concatenate([np.zeros(3), R.T @ udot[:3]])
+        return np.concatenate([R.T @ udot[3:6] - np.cross(w[3:], w[:3]), R.T @ udot[:3]])
+
+
+_CODEC = _Codec()
 
 
 # --------------------------------------------------------------------------- adapter
@@ -193,7 +159,7 @@ class DrakeAdapter:
         return [("rk3", 1e-3), ("rk5-fixed", 1e-3), ("discrete", 1e-3)]
 
     def joint_support(self) -> dict[str, JointSupport]:
-        return {name: _describe(_plan(joint_type(name))) for name in JOINT_TYPES}
+        return charts.support_table(lambda name, jt: _describe(_plan(jt)))
 
     def build(self, model: MultibodyModel, integrator: str, dt: float) -> "DrakeSimulation":
         if integrator not in self.integrators():
@@ -238,6 +204,9 @@ class DrakeSimulation:
             self.seg_joints.append(drake_joints)
         plant.Finalize()
         self.plant = plant
+        self.slots = [charts.Slot(s, dj.position_start(), dj.velocity_start(),
+                                  model.start[i] + np.array(s.cols, dtype=int))
+                      for i, segs in enumerate(self.plans) for s, dj in zip(segs, self.seg_joints[i])]
         self.nq, self.nv = plant.num_positions(), plant.num_velocities()
         if self.nv != model.D:
             raise RuntimeError(f"drake: plant has {self.nv} velocities for a model with {model.D} coordinates")
@@ -267,7 +236,7 @@ class DrakeSimulation:
         return SpatialInertia.MakeFromCentralInertia(b.mass, c[:3, 3], rot)
 
     @staticmethod
-    def _joint(s: _Segment, name: str, F, M):
+    def _joint(s: charts.Segment, name: str, F, M):
         if s.kind == "revolute":
             return RevoluteJoint(name, F, M, s.axis, 0.0)
         if s.kind == "prismatic":
@@ -284,35 +253,12 @@ class DrakeSimulation:
             return QuaternionFloatingJoint(name, F, M, 0.0, 0.0)
         raise Unsupported(f"drake: no Drake joint for segment kind {s.kind!r}")
 
-    def _segments(self):
-        """(reference joint index, segment, Drake joint, absolute reference coordinate indices)."""
-        m = self.model
-        for i, segs in enumerate(self.plans):
-            for s, dj in zip(segs, self.seg_joints[i]):
-                yield i, s, dj, m.start[i] + np.array(s.cols, dtype=int)
-
     # ---------------------------------------------------------------- state
     def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
         q, v = np.asarray(q, float), np.asarray(v, float)
         if q.shape != (self.model.D,) or v.shape != (self.model.D,):
             raise ValueError(f"drake: state must have {self.model.D} coordinates and velocities")
-        qe, ue = np.zeros(self.nq), np.zeros(self.nv)
-        for _, s, dj, c in self._segments():
-            pq, pv = dj.position_start(), dj.velocity_start()
-            if s.exact:
-                qe[pq:pq + len(c)] = s.scale * q[c]
-                ue[pv:pv + len(c)] = s.scale * v[c]
-                continue
-            y, T = s.chart.evaluate(q[c])
-            R, w = y[:3, :3], T @ v[c]
-            if s.kind == "ball":
-                qe[pq:pq + 3] = RollPitchYaw(RotationMatrix(R)).vector()
-                ue[pv:pv + 3] = R @ w[3:]
-            else:  # free
-                qe[pq:pq + 4] = lie.rotation_to_quaternion(R)
-                qe[pq + 4:pq + 7] = y[:3, 3]
-                ue[pv:pv + 3] = R @ w[3:]
-                ue[pv + 3:pv + 6] = R @ w[:3]
+        qe, ue = charts.engine_state(self.slots, _CODEC, q, v, self.nq, self.nv)
         self.plant.SetPositionsAndVelocities(self.context, np.concatenate([qe, ue]))
         self._ref = None          # the next get_state decodes the engine's state (an honest round trip)
         self._guess = q.copy()
@@ -321,25 +267,7 @@ class DrakeSimulation:
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
         if self._ref is None:
             x = self.plant.GetPositionsAndVelocities(self.context)
-            qe, ue = x[:self.nq], x[self.nq:]
-            q, v = np.zeros(self.model.D), np.zeros(self.model.D)
-            for _, s, dj, c in self._segments():
-                pq, pv = dj.position_start(), dj.velocity_start()
-                if s.exact:
-                    q[c] = qe[pq:pq + len(c)] / s.scale
-                    v[c] = ue[pv:pv + len(c)] / s.scale
-                    continue
-                if s.kind == "ball":
-                    R = RollPitchYaw(qe[pq:pq + 3]).ToRotationMatrix().matrix()
-                    y = lie.se3(R=R)
-                    w = np.concatenate([np.zeros(3), R.T @ ue[pv:pv + 3]])
-                else:
-                    R = lie.quaternion_to_rotation(qe[pq:pq + 4])
-                    y = lie.se3(R=R, p=qe[pq + 4:pq + 7])
-                    w = np.concatenate([R.T @ ue[pv + 3:pv + 6], R.T @ ue[pv:pv + 3]])
-                q[c] = chart_inverse(s.chart, y, None if self._guess is None else self._guess[c])
-                _, T = s.chart.evaluate(q[c])
-                v[c] = np.linalg.lstsq(T, w, rcond=None)[0]
+            q, v = charts.reference_state(self.slots, _CODEC, x[:self.nq], x[self.nq:], self.model.D, self._guess)
             self._ref = (q, v)
             self._guess = q.copy()
         return self._ref[0].copy(), self._ref[1].copy()
@@ -347,20 +275,7 @@ class DrakeSimulation:
     def velocity_map(self) -> np.ndarray:
         """``B`` with ``u_drake = B thetadot`` at the current state (rows in Drake's velocity order)."""
         q, _ = self.get_state()
-        B = np.zeros((self.nv, self.model.D))
-        for _, s, dj, c in self._segments():
-            pv = dj.velocity_start()
-            if s.exact:
-                B[pv:pv + len(c), c] = s.scale * np.eye(len(c))
-                continue
-            y, T = s.chart.evaluate(q[c])
-            R = y[:3, :3]
-            if s.kind == "ball":
-                B[pv:pv + 3, c] = R @ T[3:]
-            else:
-                B[pv:pv + 3, c] = R @ T[3:]
-                B[pv + 3:pv + 6, c] = R @ T[:3]
-        return B
+        return charts.velocity_map(self.slots, _CODEC, q, self.nv, self.model.D)
 
     # ---------------------------------------------------------------- outputs
     def _body_poses(self) -> np.ndarray:
@@ -406,24 +321,7 @@ class DrakeSimulation:
                 udot = xdot[self.nq:]
         finally:
             self._fix_tau(saved)
-        return self._reference_accelerations(q, v, udot)
-
-    def _reference_accelerations(self, q, v, udot) -> np.ndarray:
-        a = np.zeros(self.model.D)
-        for _, s, dj, c in self._segments():
-            pv = dj.velocity_start()
-            if s.exact:
-                a[c] = udot[pv:pv + len(c)] / s.scale
-                continue
-            y, T = s.chart.evaluate(q[c])
-            R = y[:3, :3]
-            w = T @ v[c]
-            if s.kind == "ball":
-                wdot = np.concatenate([np.zeros(3), R.T @ udot[pv:pv + 3]])
-            else:
-                wdot = np.concatenate([R.T @ udot[pv + 3:pv + 6] - np.cross(w[3:], w[:3]), R.T @ udot[pv:pv + 3]])
-            a[c] = np.linalg.lstsq(T, wdot - _tangent_rate(T, v[c]), rcond=None)[0]
-        return a
+        return charts.reference_accelerations(self.slots, _CODEC, q, v, udot, self.model.D)
 
     def energy(self) -> float:
         return float(self.plant.CalcKineticEnergy(self.context) + self.plant.CalcPotentialEnergy(self.context))

@@ -1,0 +1,262 @@
+"""Reference charts split into engine joints, shared by the adapters (pure functions of joint types).
+
+Every reference chart is a product of exponentials (reduction/joints.py), so a
+joint is represented exactly by a chain of engine joints, each moving a subset
+of its coordinates.  This module holds what the adapters share about that
+split; which engine class a piece becomes, and what the engine's notes say,
+stay in each adapter.
+
+Segments (Drake, DART: engines with native planar, universal, ball and free
+joints).  A :class:`Segment` is one engine joint of a reference joint: a kind
+(``revolute``, ``prismatic``, ``screw``, ``planar``, ``universal``, ``ball``,
+``free`` or an adapter's own), the chart columns it moves, the constant frame
+``G`` aligning the engine joint's canonical axes with the segment's, and for
+``ball`` / ``free`` the reference chart its engine coordinates are decoded
+through.  :func:`plan` makes the decisions the two adapters share and asks
+each for its own (universal joints, other factors).  The state maps
+(:func:`engine_state`, :func:`reference_state`, :func:`velocity_map`,
+:func:`reference_accelerations`) run over the segments' :class:`Slot` in the
+engine's vectors: exact segments are scaled reference coordinates, ball and
+free segments go through the adapter's :class:`Codec` and the reference chart.
+
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from engines.base import JointSupport, Unsupported
+from reduction import lie
+from reduction.joints import JOINT_TYPES, JointType, Subgroup, chart_inverse, joint_type
+
+E6 = np.eye(6)
+I4 = np.eye(4)
+#: A twist row's pitch below this (metres per radian) is a revolute joint, not a screw.
+PITCH_ZERO = 1e-15
+
+
+# --------------------------------------------------------------------------- joint support
+
+def support_table(describe: Callable[[str, JointType], JointSupport]) -> dict[str, JointSupport]:
+    """``describe(name, jt)`` for every registered joint type (default parameters), in registry order;
+    a type whose description raises ``Unsupported`` is ``unsupported`` with that message as the reason."""
+    out = {}
+    for name in JOINT_TYPES:
+        try:
+            out[name] = describe(name, joint_type(name))
+        except Unsupported as e:
+            out[name] = JointSupport("unsupported", str(e))
+    return out
+
+
+# --------------------------------------------------------------------------- Maurer-Cartan
+
+def tangent_rate(T: np.ndarray, thd: np.ndarray) -> np.ndarray:
+    """``Tdot thetadot = sum_{l<m} thetadot_l thetadot_m [T_l, T_m]`` (Maurer-Cartan, reduction/joints.py),
+    ``T`` a chart's (6, d) tangent map."""
+    out = np.zeros(6)
+    for l in range(T.shape[1]):
+        for m in range(l + 1, T.shape[1]):
+            out += thd[l] * thd[m] * lie.bracket(T[:, l], T[:, m])
+    return out
+
+
+# --------------------------------------------------------------------------- segments
+
+@dataclass(frozen=True)
+class Segment:
+    """One engine joint of a reference joint (module docstring)."""
+
+    kind: str                       # revolute, prismatic, screw, planar, universal, ball, free, or the adapter's
+    cols: tuple[int, ...]           # which of the joint's own coordinates it moves
+    G: np.ndarray = field(default_factory=lambda: I4)
+    axes: tuple[np.ndarray, ...] = ()   # 1-d.o.f.: (axis,); an adapter's universal may carry (axis1, axis2)
+    scale: float = 1.0              # engine coordinate = scale * reference coordinate (exact kinds)
+    pitch: float = 0.0              # screw: metres per radian of the engine angle
+    chart: JointType | None = None  # ball / free: the reference chart of these coordinates
+
+    @property
+    def exact(self) -> bool:
+        """Whether the engine's coordinates are (scaled) reference coordinates."""
+        return self.kind not in ("ball", "free")
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The axis of a 1-d.o.f. segment."""
+        return self.axes[0]
+
+
+def one_dof(col: int, xi: np.ndarray) -> Segment:
+    """The segment of one chart row ``xi = (v, w)``: a translation along ``v`` (scale ``|v|``), or a rotation
+    about ``w/|w|`` through ``w x v / |w|^2`` (scale ``|w|``) with pitch ``w.v / |w|^2`` (a screw above
+    :data:`PITCH_ZERO`)."""
+    v, w = xi[:3], xi[3:]
+    om = np.linalg.norm(w)
+    if om == 0.0:
+        s = np.linalg.norm(v)
+        return Segment("prismatic", (col,), axes=(v / s,), scale=s)
+    h = float(w @ v) / om**2
+    G = lie.se3(p=np.cross(w, v) / om**2)
+    if abs(h) <= PITCH_ZERO:
+        return Segment("revolute", (col,), G, axes=(w / om,), scale=om)
+    return Segment("screw", (col,), G, axes=(w / om,), scale=om, pitch=h)
+
+
+def one_dof_each(basis: np.ndarray, start: int) -> list[Segment]:
+    """A factor as one 1-d.o.f. segment per row (its chart coordinates from ``start``)."""
+    return [one_dof(start + k, basis[k]) for k in range(basis.shape[0])]
+
+
+def spans_so3(f: Subgroup) -> bool:
+    """An SO(3) factor: three rotations about orthonormal axes through the origin."""
+    if f.dim != 3 or np.any(f.basis[:, :3]):
+        return False
+    return np.allclose(f.basis[:, 3:] @ f.basis[:, 3:].T, np.eye(3), rtol=0, atol=1e-14)
+
+
+def plan(jt: JointType, *, universal: Callable[[np.ndarray], Segment | None],
+         split: Callable[[np.ndarray, int], list[Segment]] = one_dof_each) -> list[Segment]:
+    """The chain of segments that represents ``jt`` exactly (empty for a weld).
+
+    Shared: R^3 then an SO(3) factor is one ``free`` segment; an SO(3) factor a
+    ``ball``; SE(2) a ``planar``; SE(2) x R a prismatic along z then a planar.
+    The adapter's: ``universal(rows)`` for two rotations through the origin
+    (the whole joint as one segment, or None to compose it), and
+    ``split(basis, start)`` for every other factor.
+    """
+    F = jt.factors
+    if jt.dof == 0:
+        return []
+    if len(F) == 2 and np.array_equal(F[0].basis, E6[:3]) and spans_so3(F[1]):
+        return [Segment("free", tuple(range(6)), chart=jt)]
+    rows = jt.basis
+    if jt.dof == 2 and len(F) == 2 and not np.any(rows[:, :3]):
+        seg = universal(rows)
+        if seg is not None:
+            return [seg]
+    segs: list[Segment] = []
+    start = 0
+    for f in F:
+        b = f.basis
+        if spans_so3(f):
+            segs.append(Segment("ball", tuple(range(start, start + 3)), chart=JointType("ball", (f,))))
+        elif f.dim == 3 and np.array_equal(b, E6[[0, 1, 5]]):
+            segs.append(Segment("planar", (start, start + 1, start + 2)))
+        elif f.dim == 4 and np.array_equal(b, E6[[0, 1, 2, 5]]):
+            # exp(x E1) exp(y E2) exp(z E3) exp(yaw E6) = exp(z E3) * planar(x, y, yaw): E3 commutes with all.
+            segs.append(one_dof(start + 2, b[2]))
+            segs.append(Segment("planar", (start, start + 1, start + 3)))
+        else:
+            segs.extend(split(b, start))
+        start += f.dim
+    return segs
+
+
+def describe(segs: list[Segment], classes: dict[str, str], notes: dict[str, str],
+             massless: tuple[str, str]) -> JointSupport:
+    """``native`` (one engine joint, ``classes["weld"]`` without d.o.f.) or ``composed`` (the chain through
+    ``massless`` intermediate bodies, singular and plural), with the notes of the kinds it uses."""
+    if not segs:
+        return JointSupport("native", classes["weld"])
+    names = [classes[s.kind] for s in segs]
+    extra = sorted({notes[s.kind] for s in segs if s.kind in notes})
+    tail = f" ({'; '.join(extra)})" if extra else ""
+    if len(segs) == 1:
+        return JointSupport("native", names[0] + tail)
+    return JointSupport("composed", " + ".join(names) + f" through {len(segs) - 1} massless "
+                        f"{massless[0] if len(segs) == 2 else massless[1]}" + tail)
+
+
+# --------------------------------------------------------------------------- segment states
+
+@dataclass(frozen=True)
+class Slot:
+    """A segment's place in the engine's state vectors: its first position and velocity index, the
+    (absolute) reference coordinates it carries, and whatever constant the adapter's codec needs."""
+
+    seg: Segment
+    pq: int
+    pv: int
+    cols: np.ndarray
+    ctx: object = None
+
+
+class Codec(Protocol):
+    """An adapter's ball and free segments, the kinds whose engine coordinates are not the reference's.
+
+    ``y``, ``w``: the segment's displacement and twist in its moving frame (linear first); ``R`` the
+    rotation of ``y``; ``T`` the chart's tangent map; ``qe``, ``ue``, ``udot``: the engine's vectors from
+    the segment's own first position / velocity on.
+    """
+
+    def to_engine(self, sl: Slot, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def from_engine(self, sl: Slot, qe: np.ndarray, ue: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def velocity_rows(self, sl: Slot, R: np.ndarray, T: np.ndarray) -> np.ndarray: ...   # u_s = rows thetadot
+    def twist_rate(self, sl: Slot, R: np.ndarray, w: np.ndarray, udot: np.ndarray) -> np.ndarray: ...  # wdot
+
+
+def engine_state(slots: list[Slot], codec: Codec, q: np.ndarray, v: np.ndarray,
+                 nq: int, nv: int) -> tuple[np.ndarray, np.ndarray]:
+    """The engine's positions and velocities of reference ``(q, v)``."""
+    qe, ue = np.zeros(nq), np.zeros(nv)
+    for sl in slots:
+        s, c = sl.seg, sl.cols
+        if s.exact:
+            qe[sl.pq:sl.pq + len(c)] = s.scale * q[c]
+            ue[sl.pv:sl.pv + len(c)] = s.scale * v[c]
+            continue
+        y, T = s.chart.evaluate(q[c])
+        pe, ve = codec.to_engine(sl, y, T @ v[c])
+        qe[sl.pq:sl.pq + len(pe)] = pe
+        ue[sl.pv:sl.pv + len(ve)] = ve
+    return qe, ue
+
+
+def reference_state(slots: list[Slot], codec: Codec, qe: np.ndarray, ue: np.ndarray, D: int,
+                    guess: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Reference ``(q, v)`` of the engine's state; ``guess`` (the previous q) keeps the angles on a
+    continuous branch (``chart_inverse``), velocities by least squares on the chart's tangent map."""
+    q, v = np.zeros(D), np.zeros(D)
+    for sl in slots:
+        s, c = sl.seg, sl.cols
+        if s.exact:
+            q[c] = qe[sl.pq:sl.pq + len(c)] / s.scale
+            v[c] = ue[sl.pv:sl.pv + len(c)] / s.scale
+            continue
+        y, w = codec.from_engine(sl, qe[sl.pq:], ue[sl.pv:])
+        q[c] = chart_inverse(s.chart, y, None if guess is None else guess[c])
+        _, T = s.chart.evaluate(q[c])
+        v[c] = np.linalg.lstsq(T, w, rcond=None)[0]
+    return q, v
+
+
+def velocity_map(slots: list[Slot], codec: Codec, q: np.ndarray, nv: int, D: int) -> np.ndarray:
+    """``B`` with ``u_engine = B thetadot`` at ``q``, block-diagonal over the segments."""
+    B = np.zeros((nv, D))
+    for sl in slots:
+        s, c = sl.seg, sl.cols
+        if s.exact:
+            B[sl.pv:sl.pv + len(c), c] = s.scale * np.eye(len(c))
+            continue
+        y, T = s.chart.evaluate(q[c])
+        rows = codec.velocity_rows(sl, y[:3, :3], T)
+        B[sl.pv:sl.pv + len(rows), c] = rows
+    return B
+
+
+def reference_accelerations(slots: list[Slot], codec: Codec, q: np.ndarray, v: np.ndarray,
+                            udot: np.ndarray, D: int) -> np.ndarray:
+    """Reference ``thetaddot`` from the engine's ``udot``, through the exact derivative of the map:
+    ``T thetaddot = wdot - Tdot thetadot`` per segment (:func:`tangent_rate`)."""
+    a = np.zeros(D)
+    for sl in slots:
+        s, c = sl.seg, sl.cols
+        if s.exact:
+            a[c] = udot[sl.pv:sl.pv + len(c)] / s.scale
+            continue
+        y, T = s.chart.evaluate(q[c])
+        wdot = codec.twist_rate(sl, y[:3, :3], T @ v[c], udot[sl.pv:])
+        a[c] = np.linalg.lstsq(T, wdot - tangent_rate(T, v[c]), rcond=None)[0]
+    return a
