@@ -67,6 +67,7 @@ import time
 import tomllib
 import uuid
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -138,6 +139,30 @@ def key_fields(sc: Scenario, duration: float, engine: str, integrator: str | Non
             "model": model_hash or content_hash(model_description(sc.model)),
             "q0": np.asarray(sc.q0, float), "v0": np.asarray(sc.v0, float), "sample_dt": sc.sample_dt,
             "engine": engine, "integrator": integrator, "dt": dt, "duration": duration}
+
+
+@lru_cache(maxsize=1)
+def code_version() -> str:
+    """redham's version plus a fingerprint of the source that results depend on.
+
+    The package version alone does not change when the reference, an adapter
+    or a scenario does, so a cached run would outlive the code that made it.
+    The fingerprint hashes every file of reduction/, engines/ and scenarios/
+    and harness/runner.py and metrics.py (the metrics); ``redham compare``
+    matches without it, so baselines are unaffected.
+    """
+    import engines
+    import reduction
+    import scenarios
+    from .runner import redham_version
+    h = hashlib.sha256()
+    for root in (Path(reduction.__file__).parent, Path(engines.__file__).parent, Path(scenarios.__file__).parent):
+        for f in sorted(root.rglob("*")):
+            if f.is_file() and "__pycache__" not in f.parts and f.suffix != ".pyc":
+                h.update(f"{root.name}/{f.relative_to(root).as_posix()}".encode() + b"\0" + f.read_bytes())
+    for name in ("runner.py", "metrics.py"):
+        h.update(f"harness/{name}".encode() + b"\0" + Path(__file__).with_name(name).read_bytes())
+    return f"{redham_version()}+src.{h.hexdigest()[:12]}"
 
 
 def run_key(fields: dict, engine_version: str, redham_version: str) -> tuple[str, str]:
@@ -360,7 +385,7 @@ def _configs(engines: list[str], doc: dict, steps: list[float] | None) -> dict[s
 
 def load_sweep(path) -> Plan:
     """Read and expand a sweep file; :class:`SweepInputError` with one line for anything unusable."""
-    from .runner import redham_version, run_id
+    from .runner import run_id
     p = Path(path)
     if not p.is_file():
         raise SweepInputError(f"{p}: no such file" if not p.exists() else f"{p} is not a file")
@@ -389,7 +414,7 @@ def load_sweep(path) -> Plan:
         configs = _configs(engines, doc, steps)
     except SweepInputError as e:
         raise SweepInputError(f"{p}: {e}") from None
-    rv = redham_version()
+    rv = code_version()
     cases, runs, labels = [], [], {}
     for stem, sc0, fixed, own in sources:
         for T in (durations or [own or sc0.duration]):
@@ -443,17 +468,17 @@ def references_task(sc: Scenario, duration: float, fixed_base: bool) -> dict:
     return {"reduced": reduced, "full": full, "scales": scenario_scales(sc, tr_full),
             "mu": np.asarray(tr_full.momentum[0], float),
             "isotropy_dim": int(system.iso.shape[1]) if hasattr(system, "iso") else None,
-            "redham_version": redham_version()}
+            "redham_version": code_version()}
 
 
 def engine_task(sc: Scenario, engine: str, module: str | None, integrator: str, dt: float, duration: float) -> dict:
     """One engine run; ``module`` is the client's registry entry for the engine (so a plugin engine
     registered with :func:`engines.base.register_engine` on the client runs on every worker)."""
     from engines.base import ENGINE_MODULES, register_engine
-    from .runner import engine_run, redham_version
+    from .runner import engine_run
     if module is not None and ENGINE_MODULES.get(engine) != module:
         register_engine(engine, module)
-    return {"run": engine_run(sc, engine, integrator, dt, duration), "redham_version": redham_version()}
+    return {"run": engine_run(sc, engine, integrator, dt, duration), "redham_version": code_version()}
 
 
 # --------------------------------------------------------------------------- the run store
@@ -759,6 +784,16 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
     return SweepResult(summary, out, len(tasks), skipped, 1 if bad else 0, plan)
 
 
+def _rebudget(spec: RunSpec, stored: dict) -> dict:
+    """A stored entry in the current summary_entry form, budget and verdict from the budgets of now
+    (a budget is committed data that may change after the run was cached; the metrics do not)."""
+    from .runner import RunOutput, summary_entry
+    run = RunOutput(stored["id"], stored["engine"], stored["engine_version"], stored["integrator"], stored["dt"],
+                    status=stored["status"], reason=stored["reason"])
+    fresh = summary_entry(spec.case.scenario, run, stored["metrics"], spec.case.duration)
+    return {**stored, **fresh, "metrics": stored["metrics"]}
+
+
 def _write_summary(plan: Plan, store: RunStore, out: Path, command: str | None, executor: str, final: bool) -> dict:
     """summary.json from runs/ for this sweep's runs (and, when final, the aggregated parquet files)."""
     import pandas as pd
@@ -781,11 +816,12 @@ def _write_summary(plan: Plan, store: RunStore, out: Path, command: str | None, 
             r.id = spec.label
             entries.append(_record(spec, _entry(spec, r, {}), False, plan.redham_version)["entry"])
             continue
-        entries.append(rec["entry"])
+        entries.append(_rebudget(spec, rec["entry"]))
         if rec["entry"]["status"] == "ok":
             ok_keys.append(spec.key)
     scen = sorted({c.scenario.name for c in plan.cases})
-    summary = {"redham_version": plan.redham_version,
+    from .runner import redham_version
+    summary = {"redham_version": redham_version(), "redham_source": plan.redham_version,
                "scenario": scen[0] if len(scen) == 1 else f"sweep:{plan.name}",
                "command": command or f"redham sweep {plan.path}",
                "description": f"sweep {plan.name}: {len(plan.cases)} scenario instance(s), {len(plan.runs)} run(s)",

@@ -21,7 +21,8 @@ from pathlib import Path
 import pytest
 
 from harness import cli
-from harness.sweep import TIMING_KEYS, SweepInputError, load_sweep, run_key, run_sweep
+from harness.runner import redham_version
+from harness.sweep import TIMING_KEYS, load_sweep, run_key, run_sweep
 
 TESTS = Path(__file__).resolve().parent
 HARD_TIMEOUT_S = 240          # per test; a hung executor dumps its stacks and ends the session
@@ -99,10 +100,12 @@ def test_expansion_and_keys(tmp_path):
     # the match key is the key without the two versions
     from harness.sweep import key_fields
     f = key_fields(plan.cases[0].scenario, 0.2, "pybullet", "euler", 1e-3)
-    k1, m1 = run_key(f, "3.2.7", "0.1.0")
-    k2, m2 = run_key(f, "3.2.8", "0.1.0")
-    k3, m3 = run_key(f, "3.2.7", "0.2.0")
+    k1, m1 = run_key(f, plan.runs[2].engine_version, plan.redham_version)
+    k2, m2 = run_key(f, "3.2.8", plan.redham_version)
+    k3, m3 = run_key(f, plan.runs[2].engine_version, "0.2.0")
     assert m1 == m2 == m3 == plan.runs[2].match_key and len({k1, k2, k3}) == 3 and k1 == plan.runs[2].key
+    # the redham part of the key fingerprints the source the results depend on
+    assert plan.redham_version.startswith(redham_version() + "+src.")
 
 
 @pytest.mark.parametrize("text, fragment", [
