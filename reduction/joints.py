@@ -26,6 +26,7 @@ for exact derivatives.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Callable
 
 import numpy as np
@@ -33,6 +34,7 @@ import numpy as np
 from . import lie
 
 E = np.eye(6)  # E[k] is the basis twist E_{k+1} of paper 001 §6 (linear first)
+_EYE4 = np.eye(4)
 
 
 def _unit(v) -> np.ndarray:
@@ -86,26 +88,33 @@ class JointType:
     factors: tuple[Subgroup, ...]
     params: dict = field(default_factory=dict)
 
-    @property
+    # The derived quantities below are cached on the (frozen, immutable) instance: the
+    # multibody model reads them on every evaluation.  Arrays are returned read-only.
+    @cached_property
     def dof(self) -> int:
         return sum(f.dim for f in self.factors)
 
-    @property
+    @cached_property
     def basis(self) -> np.ndarray:
         """Concatenated basis ``(dof, 6)`` of all factors, in chart order."""
-        if not self.factors:
-            return np.zeros((0, 6))
-        return np.concatenate([f.basis for f in self.factors], axis=0)
+        basis = np.concatenate([f.basis for f in self.factors], axis=0) if self.factors else np.zeros((0, 6))
+        basis.setflags(write=False)
+        return basis
 
-    @property
+    @cached_property
+    def exponentials(self) -> lie.OneParameterExps:
+        """``theta -> exp(theta_l xi_l)`` (dof, 4, 4) of the basis rows, in closed form."""
+        return lie.OneParameterExps(self.basis)
+
+    @cached_property
     def coordinates(self) -> tuple[str, ...]:
         return tuple(c for f in self.factors for c in f.coordinates)
 
-    @property
+    @cached_property
     def is_subgroup(self) -> bool:
         return algebra_is_closed(self.basis)
 
-    @property
+    @cached_property
     def singular_coordinates(self) -> tuple[tuple[int, int, int], ...]:
         """``(factor index, first coordinate of the factor, singular coordinate)`` per singular factor."""
         out, start = [], 0
@@ -121,39 +130,34 @@ class JointType:
 
         ``centers`` maps a factor index to its constant centre element;
         ``exps`` may pass precomputed ``exp(theta_l xi_l)`` (dof, 4, 4).
+
+        With the chart written as a sequence ``g_0 g_1 ... g_{n-1}`` of group
+        elements (each factor's centre, if any, then its exponentials), the
+        suffix products ``P_k = g_k ... g_{n-1}`` give ``y = P_0`` and column l
+        ``T[:, l] = Ad_{P_{k+1}^-1} xi_l`` where ``g_k = exp(theta_l xi_l)``.
         """
         basis = self.basis
-        d = basis.shape[0]
-        if d == 0:
+        if basis.shape[0] == 0:
             return np.eye(4), np.zeros((6, 0))
         if exps is None:
-            exps = lie.se3_exp(np.asarray(theta, float)[:, None] * basis)
-        # Sequence of group elements: (optional centre, exps of the factor) per factor.
+            exps = self.exponentials(theta)
         seq: list[np.ndarray] = []
-        col_at: list[int] = []
+        after: list[int] = []            # per coordinate: index in seq of the element after its exp
         l = 0
         for k, f in enumerate(self.factors):
             if centers and k in centers:
                 seq.append(centers[k])
             for _ in range(f.dim):
-                col_at.append(len(seq))
                 seq.append(exps[l])
+                after.append(len(seq))
                 l += 1
         if len(seq) == 1:
             return seq[0], basis.T.copy()
-        T = np.empty((6, d))
-        suffix = np.eye(4)
-        pos = len(seq) - 1
-        for l in range(d - 1, -1, -1):
-            while pos > col_at[l]:
-                suffix = seq[pos] @ suffix
-                pos -= 1
-            T[:, l] = lie.Ad_inv_apply(suffix, basis[l])
-        y = suffix
-        while pos >= 0:
-            y = seq[pos] @ y
-            pos -= 1
-        return y, T
+        suffix = [_EYE4, seq[-1]]
+        for g in reversed(seq[:-1]):
+            suffix.append(g.dot(suffix[-1]))
+        suffix = np.array(suffix[::-1])  # suffix[k] = P_k, suffix[n] = I
+        return suffix[0], lie.Ad_inv_apply(suffix[after], basis).T
 
     def chart_quality(self, theta: np.ndarray) -> dict[int, float]:
         """For each factor whose chart can be singular: ``|cos|`` of its singular angle.

@@ -235,6 +235,60 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
     return out
 
 
+_EYE4 = np.eye(4)
+
+
+class OneParameterExps:
+    """``exp(t_k xi_k)`` of fixed twists ``xi_k = (v_k, w_k)`` (rows of ``(n, 6)``) for varying ``t``.
+
+    A joint chart's factors are one-parameter subgroups whose generators are
+    fixed, so everything but the angle is precomputed.  With ``s = |w|``,
+    ``K = (w / s)^`` and ``phi = s t`` (Rodrigues, and ``J_l(t w) t v`` for the
+    translation, see :func:`se3_exp`):
+
+        R = I + sin(phi) K + (1 - cos phi) K^2,
+        p = t v + (1 - cos phi) K v / s + (phi - sin phi) K^2 v / s,
+
+    and for a translation (``w = 0``) ``R = I, p = t v``, which is the same with
+    ``K = 0``.  This holds for every generator (a screw along its own axis has
+    ``K v = 0``, a rotation about an axis off the origin does not) and every t:
+    the 1/s is absorbed into the precomputed vectors, so there is no 0/0 and
+    no small-angle branch.  ``1 - cos phi`` is evaluated as ``2 sin^2(phi/2)``,
+    which keeps its relative precision at small phi; ``phi - sin phi`` loses
+    relative precision there but enters multiplied by ``K^2 v / s``, so its
+    absolute error stays at round-off of ``p``.
+    """
+
+    def __init__(self, xi: np.ndarray):
+        xi = np.asarray(xi, dtype=float).reshape(-1, 6)
+        v, w = xi[:, :3], xi[:, 3:]
+        s = np.linalg.norm(w, axis=1)
+        inv_s = np.divide(1.0, s, out=np.zeros_like(s), where=s > 0)
+        K = hat3(w * inv_s[:, None])
+        K2 = K @ K
+        # table[:, j] is the 4x4 matrix multiplying the j-th coefficient (sin phi, 1 - cos phi, t, phi - sin phi)
+        table = np.zeros((len(xi), 4, 4, 4))
+        table[:, 0, :3, :3] = K
+        table[:, 1, :3, :3] = K2
+        table[:, 1, :3, 3] = np.einsum("nij,nj->ni", K, v) * inv_s[:, None]
+        table[:, 2, :3, 3] = v
+        table[:, 3, :3, 3] = np.einsum("nij,nj->ni", K2, v) * inv_s[:, None]
+        self.rate = s
+        self._table = table.reshape(len(xi), 4, 16)
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        """``exp(t_k xi_k)`` for ``t`` of shape ``(n,)``; returns ``(n, 4, 4)``."""
+        t = np.asarray(t, dtype=float)
+        phi = self.rate * t
+        sin_phi = np.sin(phi)
+        coeff = np.empty((len(t), 1, 4))
+        coeff[:, 0, 0] = sin_phi
+        coeff[:, 0, 1] = 2 * np.sin(0.5 * phi) ** 2
+        coeff[:, 0, 2] = t
+        coeff[:, 0, 3] = phi - sin_phi
+        return (coeff @ self._table).reshape(len(t), 4, 4) + _EYE4
+
+
 def se3_log(g: np.ndarray) -> np.ndarray:
     """Twist ``(v, w)`` with ``exp = g`` and ``|w| <= pi``: ``w = log R``, ``v = J_l(w)^-1 p``."""
     g = np.asarray(g, dtype=float)
@@ -276,27 +330,47 @@ def ad(xi: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Index permutations (1, 2, 0) and (2, 0, 1): ``(a x b)_i = a_{i+1} b_{i+2} - a_{i+2} b_{i+1}`` (indices mod 3).
+_NEXT, _PREV = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a x b`` over the last axis (numpy's ``cross`` has a large per-call overhead on small arrays)."""
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+    return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
+
+
+# [xi, eta] = (w1 x v2 + v1 x w2, w1 x w2) is three cross products of 3-vectors taken from xi = (v1, w1)
+# and eta = (v2, w2); these indices pick (a_{i+1}, a_{i+2}) and (b_{i+1}, b_{i+2}) of all three pairs at once.
+_BR_LEFT = np.array([3, 4, 5, 0, 1, 2, 3, 4, 5])     # (w1, v1, w1) in xi
+_BR_RIGHT = np.array([0, 1, 2, 3, 4, 5, 3, 4, 5])    # (v2, w2, w2) in eta
+_BR_L1, _BR_L2 = (_BR_LEFT.reshape(3, 3)[:, perm].ravel() for perm in (_NEXT, _PREV))
+_BR_R1, _BR_R2 = (_BR_RIGHT.reshape(3, 3)[:, perm].ravel() for perm in (_NEXT, _PREV))
 
 
 def bracket(xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
     """Lie bracket ``[xi, eta] = (w1 x v2 - w2 x v1, w1 x w2)``, batched."""
     xi, eta = np.asarray(xi, dtype=float), np.asarray(eta, dtype=float)
-    v1, w1, v2, w2 = xi[..., :3], xi[..., 3:], eta[..., :3], eta[..., 3:]
-    return np.concatenate([cross(w1, v2) - cross(w2, v1), cross(w1, w2)], axis=-1)
+    c = xi[..., _BR_L1] * eta[..., _BR_R2] - xi[..., _BR_L2] * eta[..., _BR_R1]   # (w1 x v2, v1 x w2, w1 x w2)
+    return np.concatenate([c[..., 0:3] + c[..., 3:6], c[..., 6:9]], axis=-1)
+
+
+def Ad_apply(g: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """``Ad_g xi = (R v + p x R w, R w)`` without forming a 6x6 matrix; batched over g and xi."""
+    xi = np.asarray(xi, dtype=float)
+    R, p = g[..., :3, :3], g[..., :3, 3]
+    Ru = xi.reshape(xi.shape[:-1] + (2, 3)) @ np.swapaxes(R, -1, -2)   # rows (R v, R w)
+    Rw = Ru[..., 1, :]
+    return np.concatenate([Ru[..., 0, :] + cross(p, Rw), Rw], axis=-1)
 
 
 def Ad_inv_apply(g: np.ndarray, xi: np.ndarray) -> np.ndarray:
-    """``Ad_{g^-1} xi = (R^T (v - p x w), R^T w)`` without forming a 6x6 matrix."""
+    """``Ad_{g^-1} xi = (R^T (v - p x w), R^T w)`` without forming a 6x6 matrix; batched over g and xi."""
+    xi = np.asarray(xi, dtype=float)
     R, p = g[..., :3, :3], g[..., :3, 3]
     v, w = xi[..., :3], xi[..., 3:]
-    Rt = np.swapaxes(R, -1, -2)
-    return np.concatenate([np.einsum("...ij,...j->...i", Rt, v - cross(p, w)),
-                           np.einsum("...ij,...j->...i", Rt, w)], axis=-1)
+    u = np.concatenate([v - cross(p, w), w], axis=-1)
+    Rtu = u.reshape(u.shape[:-1] + (2, 3)) @ R                          # rows (R^T (v - p x w), R^T w)
+    return Rtu.reshape(Rtu.shape[:-2] + (6,))
 
 
 def coad_bracket(xi: np.ndarray, mu: np.ndarray) -> np.ndarray:

@@ -148,6 +148,7 @@ class MultibodyModel:
         self.D = int(sum(dofs))
         self.joint_of_coord = np.repeat(np.arange(n), dofs)
         self.basis = (np.concatenate([j.type.basis for j in self.joints], axis=0) if self.D else np.zeros((0, 6)))
+        self.exponentials = lie.OneParameterExps(self.basis)       # q -> exp(q_a xi_a) per coordinate
         # Ph (Corollary 3.2): Ph[i, j] = 1 if the path from B_0 to B_{i} crosses J_{j}.
         Ph = np.zeros((n, n))
         for i in range(n):
@@ -213,7 +214,7 @@ Centers = dict  # {(joint index, factor index): 4x4 centre element of that facto
 def joint_values(model: MultibodyModel, q: np.ndarray, centers: Centers | None = None):
     """Per joint, ``y_i(theta_i)`` in the joint frame and its tangent map ``T^Y_i`` (6, d_i)."""
     q = np.asarray(q, float)
-    exps = lie.se3_exp(q[:, None] * model.basis) if model.D else np.zeros((0, 4, 4))
+    exps = model.exponentials(q)
     ys, Ts = [], []
     for i, j in enumerate(model.joints):
         sl = model.coords(i)
