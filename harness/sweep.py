@@ -20,7 +20,8 @@ The sweep file (read with :mod:`tomllib`; docs/sweeps.md has a full example)::
 Every run is identified by a content hash (:func:`run_key`) of the scenario
 name, the model (:func:`model_description`), the initial state, the sample
 interval, the engine and its version, the integrator, the step, the
-duration and the redham version.  Floats enter the hash at 12 significant
+duration and the redham version with a fingerprint of its source
+(:func:`code_version`).  Floats enter the hash at 12 significant
 digits with |x| < 1e-13 taken as 0, so round-off in how a model was built
 (say, an eigendecomposition on another machine) does not change a key.  The
 *match key* is the same hash without the two versions; ``redham compare``
@@ -38,7 +39,9 @@ Each file is written atomically (:mod:`harness.results`), so a run is either
 whole or absent, and several processes (pool workers, Dask workers reporting
 to one client, several clients sharing a folder) can add runs to one folder
 without losing any.  A rerun of the sweep skips every run whose json is
-there; an interrupted sweep therefore resumes.  Reference runs (both
+there; an interrupted sweep therefore resumes.  The summary takes each
+run's metrics from its json and its budget and verdict from the budgets of
+the day (committed data that may change after a run was cached).  Reference runs (both
 references of a scenario instance run as one task) are cached the same way,
 keyed with the redham version as their engine version.
 
