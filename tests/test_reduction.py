@@ -251,3 +251,20 @@ def test_every_registered_joint_type_reduces_exactly(jtype):
     red, _, _ = simulate_reduced(model, q0, v0, 0.5, sample_dt=0.05)
     com_err, ang_err = trajectory_errors(red.com, red.quat, full.com, full.quat)
     assert com_err.max() <= COM_TOL and ang_err.max() <= ANGLE_TOL
+
+
+def test_section_recentring_keeps_the_reduced_run_exact():
+    """An SO(3) first joint: G_mu = SO(2) and the section charts the coadjoint orbit, a sphere, which
+    no single chart covers, so this tumbling run re-centres it (three times in 2 s at the default
+    threshold); the run must still equal full order."""
+    rng = np.random.default_rng(21)
+    model = random_tree(rng, ["revolute", "prismatic"], root="spherical", name="tumbling SO(3) root")
+    q0 = rng.uniform(-0.3, 0.3, model.D)
+    v0 = np.concatenate([[3.0, -2.0, 2.5], rng.normal(size=model.D - 3)])
+    full = simulate_full(model, q0, v0, 2.0, sample_dt=0.05)
+    red, system, _ = simulate_reduced(model, q0, v0, 2.0, sample_dt=0.05)
+    assert system.iso.shape[1] == 1
+    n_section = sum(1 for _, joint, _ in red.recharts if joint == "section")
+    assert n_section >= 2, red.recharts
+    com_err, ang_err = trajectory_errors(red.com, red.quat, full.com, full.quat)
+    assert com_err.max() <= COM_TOL and ang_err.max() <= ANGLE_TOL
