@@ -20,8 +20,7 @@ The sweep file (read with :mod:`tomllib`; docs/sweeps.md has a full example)::
 Every run is identified by a content hash (:func:`run_key`) of the scenario
 name, the model (:func:`model_description`), the initial state, the sample
 interval, the engine and its version, the integrator, the step, the
-duration and the redham version with a fingerprint of its source
-(:func:`code_version`).  Floats enter the hash at 12 significant
+duration and the redham version.  Floats enter the hash at 12 significant
 digits with |x| < 1e-13 taken as 0, so round-off in how a model was built
 (say, an eigendecomposition on another machine) does not change a key.  The
 *match key* is the same hash without the two versions; ``redham compare``
@@ -39,7 +38,11 @@ Each file is written atomically (:mod:`harness.results`), so a run is either
 whole or absent, and several processes (pool workers, Dask workers reporting
 to one client, several clients sharing a folder) can add runs to one folder
 without losing any.  A rerun of the sweep skips every run whose json is
-there; an interrupted sweep therefore resumes.  The summary takes each
+there; an interrupted sweep therefore resumes.  The package version does
+not change with every edit, so each run also records the fingerprint of the
+source that made it (:func:`source_fingerprint`), and a sweep says how many
+of the runs it skipped were made by other source than the current one (use
+a fresh folder, or bump the version, to redo them).  The summary takes each
 run's metrics from its json and its budget and verdict from the budgets of
 the day (committed data that may change after a run was cached).  Reference runs (both
 references of a scenario instance run as one task) are cached the same way,
@@ -70,7 +73,6 @@ import time
 import tomllib
 import uuid
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -144,15 +146,12 @@ def key_fields(sc: Scenario, duration: float, engine: str, integrator: str | Non
             "engine": engine, "integrator": integrator, "dt": dt, "duration": duration}
 
 
-@lru_cache(maxsize=1)
-def code_version() -> str:
-    """redham's version plus a fingerprint of the source that results depend on.
+def source_fingerprint() -> str:
+    """redham's version plus a hash of the source that results depend on: every file of reduction/,
+    engines/ and scenarios/, and harness/runner.py and metrics.py (the metrics).
 
-    The package version alone does not change when the reference, an adapter
-    or a scenario does, so a cached run would outlive the code that made it.
-    The fingerprint hashes every file of reduction/, engines/ and scenarios/
-    and harness/runner.py and metrics.py (the metrics); ``redham compare``
-    matches without it, so baselines are unaffected.
+    Provenance, not part of the key: a key with it would make every edit anywhere in those
+    folders redo a whole sweep, and race with edits made while a sweep runs.
     """
     import engines
     import reduction
@@ -417,7 +416,8 @@ def load_sweep(path) -> Plan:
         configs = _configs(engines, doc, steps)
     except SweepInputError as e:
         raise SweepInputError(f"{p}: {e}") from None
-    rv = code_version()
+    from .runner import redham_version
+    rv = redham_version()
     cases, runs, labels = [], [], {}
     for stem, sc0, fixed, own in sources:
         for T in (durations or [own or sc0.duration]):
@@ -471,17 +471,18 @@ def references_task(sc: Scenario, duration: float, fixed_base: bool) -> dict:
     return {"reduced": reduced, "full": full, "scales": scenario_scales(sc, tr_full),
             "mu": np.asarray(tr_full.momentum[0], float),
             "isotropy_dim": int(system.iso.shape[1]) if hasattr(system, "iso") else None,
-            "redham_version": code_version()}
+            "redham_version": redham_version(), "redham_source": source_fingerprint()}
 
 
 def engine_task(sc: Scenario, engine: str, module: str | None, integrator: str, dt: float, duration: float) -> dict:
     """One engine run; ``module`` is the client's registry entry for the engine (so a plugin engine
     registered with :func:`engines.base.register_engine` on the client runs on every worker)."""
     from engines.base import ENGINE_MODULES, register_engine
-    from .runner import engine_run
+    from .runner import engine_run, redham_version
     if module is not None and ENGINE_MODULES.get(engine) != module:
         register_engine(engine, module)
-    return {"run": engine_run(sc, engine, integrator, dt, duration), "redham_version": code_version()}
+    return {"run": engine_run(sc, engine, integrator, dt, duration), "redham_version": redham_version(),
+            "redham_source": source_fingerprint()}
 
 
 # --------------------------------------------------------------------------- the run store
@@ -609,6 +610,7 @@ class SweepResult:
     out: Path
     executed: int                 # tasks run by this invocation (one task makes both references of a case)
     skipped: int                  # runs found finished in the folder
+    stale: int                    # ... of which made by other source than the current (source_fingerprint)
     exit_code: int = 0
     plan: Plan | None = field(default=None, repr=False)
 
@@ -670,6 +672,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
 
     def finish_engine(spec: RunSpec, res) -> None:
         case = spec.case
+        src = {"redham_source": None if isinstance(res, _Failure) else res["redham_source"]}
         if isinstance(res, _Failure):
             run, final = _failed_run(spec, f"{res.reason} (not kept: the next sweep retries it)"), False
         else:
@@ -690,11 +693,11 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
             truth, scales = truths[case.label]
             m = run_metrics(run, truth, scales)
             bodies = [b.name for b in case.scenario.model.bodies]
-            store.write(_record(spec, _entry(spec, run, m), final, rv),
+            store.write(_record(spec, _entry(spec, run, m), final, rv, src),
                         results.trajectory_frame(spec.label, run.t, bodies, run.com, run.quat),
                         _timeseries(run, scales))
         else:
-            store.write(_record(spec, _entry(spec, run, {}), final, rv))
+            store.write(_record(spec, _entry(spec, run, {}), final, rv, src))
 
     def finish_references(case: Case, res) -> None:
         red, full = plan.references(case)
@@ -712,7 +715,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
                           "joints": [{"name": j.name, "type": j.type.name, "dof": j.type.dof}
                                      for j in case.scenario.model.joints]},
                 "momentum": {"mu": res["mu"], "isotropy_dim": res["isotropy_dim"], "truth": truth.engine},
-                "scales": res["scales"]}}
+                "scales": res["scales"]}, "redham_source": res["redham_source"]}
             bodies = [b.name for b in case.scenario.model.bodies]
             # reference-full last: its json completes the pair (load_truth needs both)
             for spec in (red, full):
@@ -731,11 +734,17 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
 
     # What is left to do.
     tasks, labels, keys, kinds, prios = [], [], [], [], []
-    skipped = 0
+    skipped, stale, source = 0, 0, source_fingerprint()
+
+    def skip(*specs) -> None:
+        nonlocal skipped, stale
+        skipped += len(specs)
+        stale += sum(store.load(s.key).get("redham_source") != source for s in specs)
+
     for case in plan.cases:
         red, full = plan.references(case)
         if store.done(red.key) and store.done(full.key) and load_truth(case):
-            skipped += 2
+            skip(red, full)
         else:
             tasks.append((references_task, (case.scenario, case.duration, case.fixed_base)))
             labels.append(f"{case.label}/references")
@@ -746,7 +755,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
         if spec.reference:
             continue
         if store.done(spec.key):
-            skipped += 1
+            skip(spec)
             continue
         tasks.append((engine_task, (spec.case.scenario, spec.engine, spec.engine_module, spec.integrator,
                                     spec.dt, spec.case.duration)))
@@ -769,8 +778,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
             _write_summary(plan, store, out, command, executor, final=False)
             last_write[0] = time.monotonic()
 
-    if tasks:
-        out.mkdir(parents=True, exist_ok=True)
+    if tasks:              # (files create their folders: an unreachable scheduler leaves no empty one)
         if executor == "local":
             _local_executor(tasks, labels, keys, on_done, workers, timeout, progress)
         else:
@@ -784,7 +792,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
         from reports.html import render_report
         render_report(out)
     bad = any(r["status"] == "failed" or r["within_budget"] is False for r in summary["runs"])
-    return SweepResult(summary, out, len(tasks), skipped, 1 if bad else 0, plan)
+    return SweepResult(summary, out, len(tasks), skipped, stale, 1 if bad else 0, plan)
 
 
 def _rebudget(spec: RunSpec, stored: dict) -> dict:
@@ -824,7 +832,7 @@ def _write_summary(plan: Plan, store: RunStore, out: Path, command: str | None, 
             ok_keys.append(spec.key)
     scen = sorted({c.scenario.name for c in plan.cases})
     from .runner import redham_version
-    summary = {"redham_version": redham_version(), "redham_source": plan.redham_version,
+    summary = {"redham_version": redham_version(), "redham_source": source_fingerprint(),
                "scenario": scen[0] if len(scen) == 1 else f"sweep:{plan.name}",
                "command": command or f"redham sweep {plan.path}",
                "description": f"sweep {plan.name}: {len(plan.cases)} scenario instance(s), {len(plan.runs)} run(s)",
@@ -872,6 +880,9 @@ def sweep_command(args) -> int:
     print(f"sweep {s['sweep']['name']}: {len(s['runs'])} run(s) in {len(s['cases'])} scenario instance(s); "
           f"{res.executed} task(s) executed, {res.skipped} run(s) already in {out}/runs "
           f"({time.monotonic() - t0:.1f} s, executor {executor})")
+    if res.stale:
+        print(f"  note: {res.stale} of the runs already there were made by other redham source than the "
+              f"current {s['redham_source']}; a fresh --out redoes them")
     print(f"  {'run':<52} {'status':<11} {'budget':<6} {'COM err (m)':>11} {'energy':>9} {'lin mom':>9} "
           f"{'ang mom':>9}")
     for r in s["runs"]:

@@ -104,8 +104,7 @@ def test_expansion_and_keys(tmp_path):
     k2, m2 = run_key(f, "3.2.8", plan.redham_version)
     k3, m3 = run_key(f, plan.runs[2].engine_version, "0.2.0")
     assert m1 == m2 == m3 == plan.runs[2].match_key and len({k1, k2, k3}) == 3 and k1 == plan.runs[2].key
-    # the redham part of the key fingerprints the source the results depend on
-    assert plan.redham_version.startswith(redham_version() + "+src.")
+    assert plan.redham_version == redham_version()
 
 
 @pytest.mark.parametrize("text, fragment", [
