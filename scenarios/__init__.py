@@ -40,3 +40,6 @@ def get_scenario(name: str) -> Scenario:
 
 from . import planar, spacecraft  # noqa: E402,F401  (each registers itself)
 from . import rover  # noqa: E402,F401  (registers itself)
+from . import free_body  # noqa: E402,F401  (registers itself)
+from . import joint_zoo  # noqa: E402,F401  (registers itself)
+from . import kuka_free  # noqa: E402,F401  (registers itself)
