@@ -768,12 +768,19 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
 
     def on_done(k: int, res) -> None:
         kind, obj = kinds[k]
-        if kind == "refs":
-            finish_references(obj, res)
-        elif obj.case.label in truths or obj.case.label in lost_refs:
-            finish_engine(obj, res)
-        else:
-            held.setdefault(obj.case.label, []).append((obj, res))
+        try:
+            if kind == "refs":
+                finish_references(obj, res)
+            elif obj.case.label in truths or obj.case.label in lost_refs:
+                finish_engine(obj, res)
+            else:
+                held.setdefault(obj.case.label, []).append((obj, res))
+        except Exception as e:   # noqa: BLE001 - a harness bug on one result must not end a long sweep
+            why = _Failure(f"harness error on its result: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+            if kind == "refs":
+                finish_references(obj, why)
+            else:
+                finish_engine(obj, why)
         if time.monotonic() - last_write[0] > 2.0:      # a summary in progress, at most every 2 s
             _write_summary(plan, store, out, command, executor, final=False)
             last_write[0] = time.monotonic()
