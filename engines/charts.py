@@ -19,6 +19,17 @@ each for its own (universal joints, other factors).  The state maps
 engine's vectors: exact segments are scaled reference coordinates, ball and
 free segments go through the adapter's :class:`Codec` and the reference chart.
 
+Euler factors (MuJoCo, PyBullet: one engine joint per exponential, a ball for
+a whole Euler factor).  :class:`EulerChart` is the chart of one SO(3) Euler
+factor in scalar closed forms.  The reference's kernels
+(``JointType.evaluate``, ``chart_inverse``, ``lie.so3_exp`` / ``so3_log``) are
+batched and cost several times more per call, too much inside a step; this
+reuses ``euler_angles`` for the closed-form inverse, :func:`tangent_rate` for
+the rate and ``lie.cross`` (same bits as ``np.cross``, less overhead).
+
+The two families detect an SO(3) factor differently (:func:`spans_so3`: by
+geometry; :func:`is_euler_factor`: a flagged Euler chart); both agree on every
+registered joint type, and each is kept as its adapters had it.
 """
 from __future__ import annotations
 
@@ -29,7 +40,7 @@ import numpy as np
 
 from engines.base import JointSupport, Unsupported
 from reduction import lie
-from reduction.joints import JOINT_TYPES, JointType, Subgroup, chart_inverse, joint_type
+from reduction.joints import JOINT_TYPES, JointType, Subgroup, chart_inverse, euler_angles, joint_type
 
 E6 = np.eye(6)
 I4 = np.eye(4)
@@ -54,13 +65,85 @@ def support_table(describe: Callable[[str, JointType], JointSupport]) -> dict[st
 # --------------------------------------------------------------------------- Maurer-Cartan
 
 def tangent_rate(T: np.ndarray, thd: np.ndarray) -> np.ndarray:
-    """``Tdot thetadot = sum_{l<m} thetadot_l thetadot_m [T_l, T_m]`` (Maurer-Cartan, reduction/joints.py),
-    ``T`` a chart's (6, d) tangent map."""
-    out = np.zeros(6)
+    """``Tdot thetadot = sum_{l<m} thetadot_l thetadot_m [T_l, T_m]`` (Maurer-Cartan, reduction/joints.py).
+
+    ``T`` is a chart's tangent map: (6, d) twists, or (3, d) angular velocities
+    of an SO(3) chart, whose bracket is the cross product.
+    """
+    product = lie.cross if T.shape[0] == 3 else lie.bracket
+    out = np.zeros(T.shape[0])
     for l in range(T.shape[1]):
         for m in range(l + 1, T.shape[1]):
-            out += thd[l] * thd[m] * lie.bracket(T[:, l], T[:, m])
+            out += thd[l] * thd[m] * product(T[:, l], T[:, m])
     return out
+
+
+# --------------------------------------------------------------------------- Euler factors
+
+def axis_rotation(a: np.ndarray, t: float) -> np.ndarray:
+    """Rodrigues' rotation about the unit axis ``a`` by ``t`` (scalar arithmetic, no batching)."""
+    c, s = np.cos(t), np.sin(t)
+    x, y, z = a
+    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return c * np.eye(3) + s * K + (1.0 - c) * np.outer(a, a)
+
+
+def is_euler_factor(f: Subgroup) -> bool:
+    """A factor flagged as an Euler-angle chart (it has a singular coordinate) of three pure rotations."""
+    return f.singular_coordinate is not None and f.dim == 3 and np.allclose(f.basis[:, :3], 0.0)
+
+
+def is_free_euler(jt: JointType) -> bool:
+    """R^3 (the canonical translations) then an Euler factor: a free joint."""
+    fs = jt.factors
+    return len(fs) == 2 and fs[0].dim == 3 and np.allclose(fs[0].basis, np.eye(6)[:3]) and is_euler_factor(fs[1])
+
+
+class EulerChart:
+    """An Euler-angle SO(3) factor ``R = R_{a1}(t1) R_{a2}(t2) R_{a3}(t3)`` (axes in the moving frame).
+
+    The chart of reduction/joints.py in scalar closed forms (module docstring).
+    """
+
+    def __init__(self, f: Subgroup):
+        self.axes = np.array(f.basis[:, 3:], float)
+        name = f.name
+        self.order = name[name.index("[") + 1:-1] if "[" in name else None
+        if self.order is None or not np.allclose(self.axes, np.eye(3)[["XYZ".index(c) for c in self.order]]):
+            self.order = None   # not a canonical sequence: inverse by Newton from the guess only
+
+    def tangent(self, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``R`` and ``T`` (3x3) with body angular velocity ``omega = T thetadot``, column l = (R_{l+1}..R_3)^T a_l."""
+        R1, R2, R3 = (axis_rotation(a, t) for a, t in zip(self.axes, th))
+        T = np.column_stack([(R2 @ R3).T @ self.axes[0], R3.T @ self.axes[1], self.axes[2]])
+        return R1 @ R2 @ R3, T
+
+    #: ``Tdot thetadot`` of ``T`` from :meth:`tangent` (Maurer-Cartan).
+    rate = staticmethod(tangent_rate)
+
+    def inverse(self, R: np.ndarray, guess: np.ndarray) -> np.ndarray:
+        """Angles of ``R`` on the branch nearest ``guess`` (closed form, 2 pi unwrapping, Newton polish)."""
+        guess = np.asarray(guess, float)
+        th = guess.copy()
+        if self.order is not None:
+            a, b, c = euler_angles(R, self.order)
+            best = None
+            for cand in (np.array([a, b, c]), np.array([a + np.pi, np.pi - b, c + np.pi])):
+                cand = cand + 2 * np.pi * np.round((guess - cand) / (2 * np.pi))
+                if best is None or np.abs(cand - guess).max() < np.abs(best - guess).max():
+                    best = cand
+            th = best
+        for _ in range(20):
+            Rt, T = self.tangent(th)
+            E = Rt.T @ R
+            s = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+            ns = np.linalg.norm(s)
+            ang = np.arctan2(ns, 0.5 * (np.trace(E) - 1.0))
+            r = s * (ang / ns) if ns > 1e-300 else s
+            if np.linalg.norm(r) < 1e-15:
+                break
+            th = th + np.linalg.solve(T, r)
+        return th
 
 
 # --------------------------------------------------------------------------- segments

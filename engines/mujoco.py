@@ -49,10 +49,10 @@ import numpy as np
 import mujoco
 
 from reduction import lie
-from reduction.joints import JOINT_TYPES, JointType, Subgroup, euler_angles, joint_type
+from reduction.joints import JointType, Subgroup
 from reduction.model import MultibodyModel
 
-from . import convert
+from . import charts, convert
 from .base import Integrator, JointSupport, Unsupported
 
 #: Relative size below which a twist component counts as zero when classifying
@@ -80,71 +80,7 @@ _INTEGRATORS = {
 _WARNING_NAMES = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_INERTIA")
 _WARNINGS = np.array([int(getattr(mujoco.mjtWarning, n)) for n in _WARNING_NAMES])
 
-# --------------------------------------------------------------------------- chart helpers
-
-def _axis_rotation(a: np.ndarray, t: float) -> np.ndarray:
-    """Rodrigues' rotation about the unit axis ``a`` by ``t`` (scalar arithmetic, no batching)."""
-    c, s = np.cos(t), np.sin(t)
-    x, y, z = a
-    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return c * np.eye(3) + s * K + (1.0 - c) * np.outer(a, a)
-
-
-class _Euler:
-    """An Euler-angle SO(3) factor ``R = R_{a1}(t1) R_{a2}(t2) R_{a3}(t3)`` (axes in the moving frame).
-
-    The same chart as reduction/joints.py evaluates, in scalar closed forms (the
-    batched kernels there cost tens of microseconds per call, too much per step).
-    """
-
-    def __init__(self, f: Subgroup):
-        self.axes = np.array(f.basis[:, 3:], float)
-        name = f.name
-        self.order = name[name.index("[") + 1:-1] if "[" in name else None
-        if self.order is None or not np.allclose(self.axes, np.eye(3)[["XYZ".index(c) for c in self.order]]):
-            self.order = None   # not a canonical sequence: inverse by Newton from the guess only
-
-    def tangent(self, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``R`` and the body angular-velocity map ``T`` (3x3): ``omega = T thetadot``, column l = (R_{l+1}..R_3)^T a_l."""
-        R1, R2, R3 = (_axis_rotation(a, t) for a, t in zip(self.axes, th))
-        T = np.column_stack([(R2 @ R3).T @ self.axes[0], R3.T @ self.axes[1], self.axes[2]])
-        return R1 @ R2 @ R3, T
-
-    @staticmethod
-    def rate(T: np.ndarray, thd: np.ndarray) -> np.ndarray:
-        """``Tdot thetadot = sum_{l<m} (T_l x T_m) thd_l thd_m`` (Maurer-Cartan, reduction/joints.py)."""
-        return (np.cross(T[:, 0], T[:, 1]) * thd[0] * thd[1] + np.cross(T[:, 0], T[:, 2]) * thd[0] * thd[2]
-                + np.cross(T[:, 1], T[:, 2]) * thd[1] * thd[2])
-
-    def inverse(self, R: np.ndarray, guess: np.ndarray) -> np.ndarray:
-        """Angles of ``R`` on the branch nearest ``guess`` (closed form, 2 pi unwrapping, Newton polish)."""
-        guess = np.asarray(guess, float)
-        if self.order is not None:
-            a, b, c = euler_angles(R, self.order)
-            best = None
-            for cand in (np.array([a, b, c]), np.array([a + np.pi, np.pi - b, c + np.pi])):
-                cand = cand + 2 * np.pi * np.round((guess - cand) / (2 * np.pi))
-                if best is None or np.abs(cand - guess).max() < np.abs(best - guess).max():
-                    best = cand
-            th = best
-        else:
-            th = guess.copy()
-        for _ in range(20):
-            Rt, T = self.tangent(th)
-            E = Rt.T @ R
-            s = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
-            ns = np.linalg.norm(s)
-            ang = np.arctan2(ns, 0.5 * (np.trace(E) - 1.0))
-            r = s * (ang / ns) if ns > 1e-300 else s
-            if np.linalg.norm(r) < 1e-15:
-                break
-            th = th + np.linalg.solve(T, r)
-        return th
-
-
-def _is_euler_factor(f: Subgroup) -> bool:
-    return f.singular_coordinate is not None and f.dim == 3 and np.allclose(f.basis[:, :3], 0.0)
-
+# --------------------------------------------------------------------------- joints
 
 @dataclass
 class _Element:
@@ -157,7 +93,7 @@ class _Element:
     pos: np.ndarray | None = None
     scale: float = 1.0          # qpos = scale * theta for hinge/slide
     factor: Subgroup | None = None
-    euler: _Euler | None = None
+    euler: charts.EulerChart | None = None
     name: str = ""
     qadr: int = -1
     dadr: int = -1
@@ -172,14 +108,13 @@ class _Element:
 def decompose(jt: JointType, *, root: bool, first_coord: int = 0) -> list[_Element]:
     """MuJoCo joints reproducing ``jt``'s chart exactly, in order; raises ``Unsupported`` if none does."""
     fs = jt.factors
-    if (root and len(fs) == 2 and fs[0].dim == 3 and np.allclose(fs[0].basis, np.eye(6)[:3])
-            and _is_euler_factor(fs[1])):
-        return [_Element("free", first_coord, 6, factor=fs[1], euler=_Euler(fs[1]))]
+    if root and charts.is_free_euler(jt):
+        return [_Element("free", first_coord, 6, factor=fs[1], euler=charts.EulerChart(fs[1]))]
     out: list[_Element] = []
     c = first_coord
     for f in jt.factors:
-        if _is_euler_factor(f):
-            out.append(_Element("ball", c, 3, factor=f, euler=_Euler(f)))
+        if charts.is_euler_factor(f):
+            out.append(_Element("ball", c, 3, factor=f, euler=charts.EulerChart(f)))
             c += 3
             continue
         for xi in f.basis:
@@ -198,27 +133,18 @@ def decompose(jt: JointType, *, root: bool, first_coord: int = 0) -> list[_Eleme
     return out
 
 
-def _support() -> dict[str, JointSupport]:
-    out = {}
-    for name in JOINT_TYPES:
-        jt = joint_type(name)
-        try:
-            els = decompose(jt, root=True)
-        except Unsupported as e:
-            out[name] = JointSupport("unsupported", str(e))
-            continue
-        if not els:
-            out[name] = JointSupport("native", "a body without joints (welded to its parent)")
-        elif len(els) == 1 and els[0].kind == "free":
-            out[name] = JointSupport("native", "free joint on a root body; elsewhere composed in one body as "
-                                               "3 slides then a ball (MuJoCo allows free joints only under the world)")
-        elif len(els) == 1:
-            out[name] = JointSupport("native", els[0].kind)
-        else:
-            out[name] = JointSupport("composed", "one body with joints " + " then ".join(e.kind for e in els)
-                                     + " (successive transforms about the moving body frame = the chart's "
-                                       "product of exponentials, exactly)")
-    return out
+def _describe(name: str, jt: JointType) -> JointSupport:
+    els = decompose(jt, root=True)
+    if not els:
+        return JointSupport("native", "a body without joints (welded to its parent)")
+    if len(els) == 1 and els[0].kind == "free":
+        return JointSupport("native", "free joint on a root body; elsewhere composed in one body as "
+                                      "3 slides then a ball (MuJoCo allows free joints only under the world)")
+    if len(els) == 1:
+        return JointSupport("native", els[0].kind)
+    return JointSupport("composed", "one body with joints " + " then ".join(e.kind for e in els)
+                        + " (successive transforms about the moving body frame = the chart's "
+                          "product of exponentials, exactly)")
 
 
 # --------------------------------------------------------------------------- simulation
@@ -528,7 +454,7 @@ class MujocoAdapter:
         return [("euler", 1e-3), ("implicitfast", 1e-3), ("rk4", 1e-3)]
 
     def joint_support(self) -> dict[str, JointSupport]:
-        return _support()
+        return charts.support_table(_describe)
 
     def build(self, model: MultibodyModel, integrator: str, dt: float) -> MujocoSimulation:
         key = integrator.lower()

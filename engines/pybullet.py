@@ -81,10 +81,10 @@ import numpy as np
 import pybullet
 
 from reduction import lie
-from reduction.joints import JOINT_TYPES, JointType, Subgroup, euler_angles, joint_type
+from reduction.joints import JointType
 from reduction.model import MultibodyModel
 
-from . import convert
+from . import charts, convert
 from .base import Integrator, JointSupport, Unsupported
 
 #: Relative size below which a twist component counts as zero when classifying a joint.
@@ -106,75 +106,7 @@ _INTEGRATORS = {
 }
 
 
-# --------------------------------------------------------------------------- chart helpers
-
-def _axis_rotation(a: np.ndarray, t: float) -> np.ndarray:
-    """Rodrigues' rotation about the unit axis ``a`` by ``t`` (scalar arithmetic, no batching)."""
-    c, s = np.cos(t), np.sin(t)
-    x, y, z = a
-    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return c * np.eye(3) + s * K + (1.0 - c) * np.outer(a, a)
-
-
-class _Euler:
-    """An Euler-angle SO(3) factor ``R = R_{a1}(t1) R_{a2}(t2) R_{a3}(t3)`` (axes in the moving frame).
-
-    The chart of reduction/joints.py in scalar closed forms (its batched kernels are
-    too slow to call per step).
-    """
-
-    def __init__(self, f: Subgroup):
-        self.axes = np.array(f.basis[:, 3:], float)
-        name = f.name
-        self.order = name[name.index("[") + 1:-1] if "[" in name else None
-        if self.order is None or not np.allclose(self.axes, np.eye(3)[["XYZ".index(c) for c in self.order]]):
-            self.order = None   # not a canonical sequence: inverse by Newton from the guess only
-
-    def tangent(self, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``R`` and ``T`` (3x3) with body angular velocity ``omega = T thetadot``, column l = (R_{l+1}..R_3)^T a_l."""
-        R1, R2, R3 = (_axis_rotation(a, t) for a, t in zip(self.axes, th))
-        T = np.column_stack([(R2 @ R3).T @ self.axes[0], R3.T @ self.axes[1], self.axes[2]])
-        return R1 @ R2 @ R3, T
-
-    @staticmethod
-    def rate(T: np.ndarray, thd: np.ndarray) -> np.ndarray:
-        """``Tdot thetadot = sum_{l<m} (T_l x T_m) thd_l thd_m`` (Maurer-Cartan, reduction/joints.py)."""
-        return (np.cross(T[:, 0], T[:, 1]) * thd[0] * thd[1] + np.cross(T[:, 0], T[:, 2]) * thd[0] * thd[2]
-                + np.cross(T[:, 1], T[:, 2]) * thd[1] * thd[2])
-
-    def inverse(self, R: np.ndarray, guess: np.ndarray) -> np.ndarray:
-        """Angles of ``R`` on the branch nearest ``guess`` (closed form, 2 pi unwrapping, Newton polish)."""
-        guess = np.asarray(guess, float)
-        th = guess.copy()
-        if self.order is not None:
-            a, b, c = euler_angles(R, self.order)
-            best = None
-            for cand in (np.array([a, b, c]), np.array([a + np.pi, np.pi - b, c + np.pi])):
-                cand = cand + 2 * np.pi * np.round((guess - cand) / (2 * np.pi))
-                if best is None or np.abs(cand - guess).max() < np.abs(best - guess).max():
-                    best = cand
-            th = best
-        for _ in range(20):
-            Rt, T = self.tangent(th)
-            E = Rt.T @ R
-            s = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
-            ns = np.linalg.norm(s)
-            ang = np.arctan2(ns, 0.5 * (np.trace(E) - 1.0))
-            r = s * (ang / ns) if ns > 1e-300 else s
-            if np.linalg.norm(r) < 1e-15:
-                break
-            th = th + np.linalg.solve(T, r)
-        return th
-
-
-def _is_euler_factor(f: Subgroup) -> bool:
-    return f.singular_coordinate is not None and f.dim == 3 and np.allclose(f.basis[:, :3], 0.0)
-
-
-def _is_free(jt: JointType) -> bool:
-    fs = jt.factors
-    return len(fs) == 2 and fs[0].dim == 3 and np.allclose(fs[0].basis, np.eye(6)[:3]) and _is_euler_factor(fs[1])
-
+# --------------------------------------------------------------------------- joints
 
 @dataclass
 class _El:
@@ -185,7 +117,7 @@ class _El:
     coord: int                       # first reference coordinate it carries
     axis: np.ndarray | None = None
     scale: float = 1.0               # PyBullet coordinate = scale * theta (revolute, prismatic)
-    euler: _Euler | None = None      # spherical, base
+    euler: charts.EulerChart | None = None   # spherical, base
     child: str = ""                  # URDF name of the link it moves
     Ib: np.ndarray = field(default_factory=lambda: np.eye(4))   # that link's inertial frame in its link frame
     tree: int = 0
@@ -201,12 +133,12 @@ def decompose(jt: JointType, *, root: bool) -> list[tuple]:
     """
     if jt.dof == 0:
         return []
-    if _is_free(jt) and root:
-        return [("base", 6, None, 1.0, _Euler(jt.factors[1]))]
+    if charts.is_free_euler(jt) and root:
+        return [("base", 6, None, 1.0, charts.EulerChart(jt.factors[1]))]
     out = []
     for f in jt.factors:
-        if _is_euler_factor(f):
-            out.append(("spherical", 3, None, 1.0, _Euler(f)))
+        if charts.is_euler_factor(f):
+            out.append(("spherical", 3, None, 1.0, charts.EulerChart(f)))
             continue
         for xi in f.basis:
             v, w = xi[:3], xi[3:]
@@ -224,33 +156,23 @@ def decompose(jt: JointType, *, root: bool) -> list[tuple]:
     return out
 
 
-def _support() -> dict[str, JointSupport]:
-    out = {}
-    for name in JOINT_TYPES:
-        jt = joint_type(name)
-        try:
-            els = decompose(jt, root=True)
-        except Unsupported as e:
-            out[name] = JointSupport("unsupported", str(e))
-            continue
-        kinds = [e[0] for e in els]
-        if not kinds:
-            out[name] = JointSupport("native", "URDF fixed joint (a link of its own, not merged)")
-        elif kinds == ["base"]:
-            out[name] = JointSupport("native", "the floating base on a root body; below another body composed as "
-                                               "3 prismatic joints then a spherical one through massless links")
-        elif kinds == ["spherical"]:
-            out[name] = JointSupport("native", "URDF spherical joint (quaternion and rate in the child's inertial "
-                                               "frame); calculateMassMatrix is wrong with it, so the mass matrix is "
-                                               "measured from the forward dynamics")
-        elif len(kinds) == 1:
-            out[name] = JointSupport("native", {"revolute": "URDF continuous joint",
-                                                "prismatic": "URDF prismatic joint with an empty limit range"}[kinds[0]])
-        else:
-            note = " (PyBullet's own planar joint is broken, see the module docstring)" if name == "planar" else ""
-            out[name] = JointSupport("composed", " then ".join(kinds) + " through massless intermediate links, "
-                                     "exact in PyBullet's Featherstone dynamics" + note)
-    return out
+def _describe(name: str, jt: JointType) -> JointSupport:
+    kinds = [e[0] for e in decompose(jt, root=True)]
+    if not kinds:
+        return JointSupport("native", "URDF fixed joint (a link of its own, not merged)")
+    if kinds == ["base"]:
+        return JointSupport("native", "the floating base on a root body; below another body composed as "
+                                      "3 prismatic joints then a spherical one through massless links")
+    if kinds == ["spherical"]:
+        return JointSupport("native", "URDF spherical joint (quaternion and rate in the child's inertial "
+                                      "frame); calculateMassMatrix is wrong with it, so the mass matrix is "
+                                      "measured from the forward dynamics")
+    if len(kinds) == 1:
+        return JointSupport("native", {"revolute": "URDF continuous joint",
+                                       "prismatic": "URDF prismatic joint with an empty limit range"}[kinds[0]])
+    note = " (PyBullet's own planar joint is broken, see the module docstring)" if name == "planar" else ""
+    return JointSupport("composed", " then ".join(kinds) + " through massless intermediate links, "
+                        "exact in PyBullet's Featherstone dynamics" + note)
 
 
 # --------------------------------------------------------------------------- URDF
@@ -576,7 +498,7 @@ class PybulletSimulation:
                 else:
                     x = pos[id(e)][0]
                     if e.kind == "revolute":
-                        Ek = lie.se3(_axis_rotation(e.axis, x))
+                        Ek = lie.se3(charts.axis_rotation(e.axis, x))
                         xi_u = np.concatenate([np.zeros(3), e.axis * u[e.u][0]])
                     else:
                         Ek = lie.se3(p=e.axis * x)
@@ -856,7 +778,7 @@ class PybulletAdapter:
         return [("euler", 1e-3)]
 
     def joint_support(self) -> dict[str, JointSupport]:
-        return _support()
+        return charts.support_table(_describe)
 
     def build(self, model: MultibodyModel, integrator: str, dt: float) -> PybulletSimulation:
         key = integrator.lower()
