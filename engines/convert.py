@@ -47,6 +47,21 @@ def joint_twists(model: MultibodyModel, q: np.ndarray, v: np.ndarray) -> tuple[l
     return ys, [Ts[i] @ v[model.coords(i)] for i in range(model.N)]
 
 
+def chain_motion(links) -> tuple[np.ndarray, np.ndarray]:
+    """A joint's ``y_i`` and ``w_i`` from the chain of engine joints that composes it.
+
+    ``links``: per engine joint, in chain order, its displacement ``E_k`` (4x4)
+    and its twist ``xi_k u_k`` in its own moving frame.  Then
+    ``y = E_1 ... E_n`` and ``w = sum_k Ad_{(E_{k+1} ... E_n)^-1} xi_k u_k``,
+    accumulated as suffix products from the last joint back.
+    """
+    y, w = np.eye(4), np.zeros(6)
+    for E, xi_u in reversed(links):
+        w = w + lie.Ad_inv(y) @ xi_u
+        y = E @ y
+    return y, w
+
+
 def coordinates_from_joint_poses(model: MultibodyModel, ys: list[np.ndarray], ws: list[np.ndarray],
                                  guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Inverse of :func:`joint_twists`: reference ``(q, v)`` from joint displacements and twists.

@@ -267,23 +267,15 @@ class MujocoSimulation:
             y = lie.se3_inv(self.model.joints[i].pose) @ X
             u = qvel[e.dadr:e.dadr + 6]
             return y, np.concatenate([X[:3, :3].T @ u[:3], u[3:]])
-        Es, xis, us = [], [], []
+        links = []
         for e in els:
             if e.kind == "ball":
-                Es.append(lie.se3(lie.quaternion_to_rotation(qpos[e.qadr:e.qadr + 4])))
-                xis.append(np.eye(6)[:, 3:])
-                us.append(qvel[e.dadr:e.dadr + 3])
+                links.append((lie.se3(lie.quaternion_to_rotation(qpos[e.qadr:e.qadr + 4])),
+                              np.eye(6)[:, 3:] @ qvel[e.dadr:e.dadr + 3]))
             else:
                 xi = e.twist()
-                Es.append(lie.se3_exp(qpos[e.qadr] * xi))
-                xis.append(xi[:, None])
-                us.append(qvel[e.dadr:e.dadr + 1])
-        y = np.eye(4)
-        w = np.zeros(6)
-        for E, xi, u in zip(Es[::-1], xis[::-1], us[::-1]):   # suffix products from the last joint back
-            w += lie.Ad_inv(y) @ (xi @ u)
-            y = E @ y
-        return y, w
+                links.append((lie.se3_exp(qpos[e.qadr] * xi), xi[:, None] @ qvel[e.dadr:e.dadr + 1]))
+        return convert.chain_motion(links)
 
     def _forward(self) -> None:
         if not self._fresh:

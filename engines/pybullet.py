@@ -489,22 +489,20 @@ class PybulletSimulation:
                 ys.append(y)
                 ws.append(np.linalg.solve(E, u[e.u]))
                 continue
-            y, w = np.eye(4), np.zeros(6)
-            for e in els[::-1]:                                  # suffix products from the last joint back
+            links = []
+            for e in els:
                 if e.kind == "spherical":
                     Ib = e.Ib[:3, :3]
-                    Ek = lie.se3(Ib @ _rot_xyzw(pos[id(e)]) @ Ib.T)
-                    xi_u = np.concatenate([np.zeros(3), Ib @ u[e.u]])
+                    links.append((lie.se3(Ib @ _rot_xyzw(pos[id(e)]) @ Ib.T),
+                                  np.concatenate([np.zeros(3), Ib @ u[e.u]])))
                 else:
                     x = pos[id(e)][0]
                     if e.kind == "revolute":
-                        Ek = lie.se3(charts.axis_rotation(e.axis, x))
-                        xi_u = np.concatenate([np.zeros(3), e.axis * u[e.u][0]])
+                        links.append((lie.se3(charts.axis_rotation(e.axis, x)),
+                                      np.concatenate([np.zeros(3), e.axis * u[e.u][0]])))
                     else:
-                        Ek = lie.se3(p=e.axis * x)
-                        xi_u = np.concatenate([e.axis * u[e.u][0], np.zeros(3)])
-                w = w + lie.Ad_inv(y) @ xi_u
-                y = Ek @ y
+                        links.append((lie.se3(p=e.axis * x), np.concatenate([e.axis * u[e.u][0], np.zeros(3)])))
+            y, w = convert.chain_motion(links)
             ys.append(y)
             ws.append(w)
         return ys, ws
