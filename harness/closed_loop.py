@@ -1,0 +1,285 @@
+"""Closed-loop runs of controlled scenarios (paper 002 Theorem 3): the reference loops and the engines' sampled loop.
+
+* ``reference-reduced``: the reduced equations with the control evaluated continuously inside the
+  right-hand side (:func:`reduction.control_sim.simulate_tracking`), reconstructed.
+* ``reference-full``: the full-order equations (2.8) / (3.14) with ``tau = U u``, the controller
+  reading the full state through the reduction map (:func:`reduction.control_sim.simulate_tracking_full`).
+* an engine (:func:`closed_loop_run`): a fixed control rate with zero-order hold -- engine state
+  -> ``get_state`` -> reduced state (:meth:`plant.reduce`, at the scenario's momentum) -> control
+  -> generalised forces ``U u`` -> ``step(tau)`` for ``control_dt / dt`` steps.  The controller
+  sees only what the adapter reads; the desired trajectory is the reference motion integrated by
+  the reference (dense output), sampled at the control instants.
+
+Definitions (summary.json metrics and timeseries columns):
+
+* ``tracking_error``: ``|r - gamma|`` (m) for a position output; for an output with an SE(3) or
+  SO(3) factor ``sqrt(2 E_r)`` with E_r of (4.22) under the report metric ``diag(1, 1, 1, L^2,
+  L^2, L^2)`` (L = the setup's ``report_length``, 1 m), i.e. ``sqrt(|rho|^2 + L^2 |phi|^2)`` for
+  exp^-1(r^-1 gamma) = (rho, phi) -- metres, a radian counted as L metres.
+* ``lyapunov``: V_L of (6.46) with the controller's K_P and I (identity).
+* ``tracking_error_final``: the last sample.
+* ``tracking_decay_rate``: minus the least-squares slope of log(tracking_error) against t over the
+  window [t0, T] with ``t0 = 4 / min_channels(|s_fast| - |s_slow|)`` (every channel's fast mode
+  has decayed by e^-4 relative to its slow mode) and T the run's end, skipping samples below
+  ERROR_FLOOR; ``tracking_decay_rate_designed`` is the slowest real part of the designed roots.
+* ``energy_drift_rel`` is null (the inputs do work); momentum drifts apply (the inputs are internal
+  forces, CON2), and for the rover the ground's constraint forces change the momentum anyway.
+"""
+from __future__ import annotations
+
+import time
+from functools import lru_cache
+
+import numpy as np
+
+from reduction import lie
+from reduction.control_sim import (DesiredTrajectory, TrackingRun, report_metric, simulate_tracking,
+                                   simulate_tracking_full, tracking_error)
+
+from .runner import RunOutput, redham_version, run_id, scenario_constraint
+
+#: Samples of the tracking error below this (m) are left out of the rate fit: they are at the
+#: level of the reference's own integration error (DOP853 at rtol = atol = 1e-10 on states O(1)).
+ERROR_FLOOR = 1e-9
+#: Reference tolerances of the closed loops (DOP853): 1e-10 keeps V_L + dissipation constant to
+#: ~1e-10 relative (measured) at a fraction of the cost of 1e-12.
+CLOSED_LOOP_RTOL = 1e-10
+
+
+def decay_rate(t: np.ndarray, err: np.ndarray, window: tuple) -> float | None:
+    """Minus the slope of log(err) on [window[0], window[1] or the end] (samples >= ERROR_FLOOR)."""
+    t, err = np.asarray(t, float), np.asarray(err, float)
+    t1 = t[-1] if window[1] is None else window[1]
+    m = (t >= window[0] - 1e-12) & (t <= t1 + 1e-12) & (err >= ERROR_FLOOR) & np.isfinite(err)
+    if m.sum() < 5:
+        return None
+    slope = np.polyfit(t[m], np.log(err[m]), 1)[0]
+    return float(-slope)
+
+
+def tracking_metrics(run: TrackingRun, setup) -> dict:
+    return {"tracking_error_final": float(run.tracking_error[-1]),
+            "tracking_decay_rate": decay_rate(run.t, run.tracking_error, setup.fit_window),
+            "tracking_decay_rate_designed": float(setup.designed_rate),
+            "tracking_fit_window_s": [float(setup.fit_window[0]), None if setup.fit_window[1] is None
+                                      else float(setup.fit_window[1])]}
+
+
+def _series(run: TrackingRun) -> dict:
+    out = {"tracking_error": run.tracking_error, "lyapunov": run.lyapunov}
+    if np.all(np.isfinite(run.dissipation)):
+        out["dissipation"] = run.dissipation
+    for k in range(run.inputs.shape[1]):
+        out[f"input_{k}"] = run.inputs[:, k]
+    return out
+
+
+def _output(rid, engine, integrator, dt, run: TrackingRun, setup, wall, extra=None) -> RunOutput:
+    out = RunOutput(rid, engine, redham_version(), integrator, dt, t=run.t, com=run.com, quat=run.quat,
+                    energy=run.energy, momentum=run.momentum, wall_time_s=wall, series=_series(run))
+    out.series["_tracking_metrics"] = {**tracking_metrics(run, setup), **(extra or {})}
+    return out
+
+
+def reference_closed_loop(sc, duration: float | None = None, kind: str = "reduced"):
+    """``reference-reduced`` or ``reference-full`` closed loop of a controlled scenario: (RunOutput, run, trajectory)."""
+    from scenarios.tracking import tracking_setup
+    setup = tracking_setup(sc)
+    T = sc.duration if duration is None else duration
+    args = (setup.plant, setup.controller, sc.q0, sc.v0, setup.qd0, setup.vd0, setup.u_d, T, sc.sample_dt)
+    t0 = time.perf_counter()
+    if kind == "reduced":
+        run = simulate_tracking(*args, rtol=CLOSED_LOOP_RTOL, atol=CLOSED_LOOP_RTOL, report_length=setup.report_length)
+        tr = None
+    else:
+        run, tr = simulate_tracking_full(*args, constraint=scenario_constraint(sc), rtol=CLOSED_LOOP_RTOL,
+                                         atol=CLOSED_LOOP_RTOL, report_length=setup.report_length)
+    name = f"reference-{kind}"
+    return _output(name, name, "dop853", None, run, setup, time.perf_counter() - t0), run, tr
+
+
+@lru_cache(maxsize=4)
+def _desired(scenario_name: str, ref: str, duration: float) -> DesiredTrajectory:
+    from scenarios.tracking import _setup_from
+    setup = _setup_from(ref)
+    return DesiredTrajectory(setup.plant, setup.qd0, setup.vd0, setup.u_d, duration,
+                             rtol=CLOSED_LOOP_RTOL, atol=CLOSED_LOOP_RTOL)
+
+
+def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float,
+                    control_dt: float | None = None) -> RunOutput:
+    """One engine's closed loop at a fixed control rate with zero-order hold (module docstring).
+
+    Meant to run inside a worker process: an engine exception, a NaN, a singular decoupling
+    matrix or an unrepresentable joint becomes the run's status and reason.  ``wall_time_s`` is
+    the engine's stepping only; the controller's time is reported as ``control_wall_time_s``.
+    """
+    from engines.base import EngineUnavailable, Unsupported, get_engine
+    from reduction.model import kinetic_energy, potential, spatial_momentum
+    from reduction.integrate import sample_times
+    from scenarios.tracking import tracking_setup
+
+    setup = tracking_setup(sc)
+    control_dt = setup.control_dt if control_dt is None else control_dt
+    rid = run_id(engine, integrator, dt)
+    try:
+        adapter = get_engine(engine)
+    except EngineUnavailable as e:
+        return RunOutput(rid, engine, "unavailable", integrator, dt, status="unsupported", reason=str(e))
+    base = dict(id=rid, engine=engine, engine_version=adapter.version(), integrator=integrator, dt=dt)
+    n_samp, n_ctrl = int(round(sc.sample_dt / dt)), int(round(control_dt / dt))
+    if n_samp < 1 or abs(n_samp * dt - sc.sample_dt) > 1e-9 * sc.sample_dt:
+        return RunOutput(**base, status="failed", reason=f"step {dt:g} s does not divide the sample interval "
+                                                           f"{sc.sample_dt:g} s")
+    if n_ctrl < 1 or abs(n_ctrl * dt - control_dt) > 1e-9 * control_dt:
+        return RunOutput(**base, status="failed", reason=f"step {dt:g} s does not divide the control period "
+                                                           f"{control_dt:g} s")
+    if scenario_constraint(sc) is not None and not getattr(adapter, "supports_rolling_contact", False):
+        return RunOutput(**base, status="unsupported", reason=f"{engine} has no ideal rolling constraint and its "
+                         "adapter has no wheel-ground contact model yet")
+    model, plant, ctl = sc.model, setup.plant, setup.controller
+    try:
+        sim = adapter.build(model, integrator, dt)
+    except Unsupported as e:
+        return RunOutput(**base, status="unsupported", reason=str(e))
+    ts = sample_times(duration, sc.sample_dt)
+    S, N = len(ts), model.N
+    sample_step = np.rint(ts / dt).astype(int)
+    n_steps = int(sample_step[-1])
+    W = report_metric(plant.out, setup.report_length)
+    com, quat, energy, mom = np.empty((S, N, 3)), np.empty((S, N, 4)), np.empty(S), np.empty((S, 6))
+    err, V, us = np.empty(S), np.empty(S), np.empty((S, plant.U.shape[1]))
+    zs, ves = np.empty((S, plant.out.dim)), np.empty((S, plant.out.dim))
+    wall = wall_ctl = 0.0
+    s, tau, u = 0, None, None
+    try:
+        desired = _desired(sc.name, sc.params["tracking"], float(duration))
+        sim.set_state(sc.q0, sc.v0)
+        for n in range(n_steps + 1):
+            t = n * dt
+            sample = s < S and n == sample_step[s]
+            if n % n_ctrl == 0 or sample:
+                t0 = time.perf_counter()
+                q, v = sim.get_state()
+                z, ch = plant.reduce(q, v)
+                io = plant.io(z, ch)
+                gamma, xi_g, dxi_g, _ = desired.at(t)
+                if n % n_ctrl == 0:
+                    u = ctl.inputs(io, gamma, xi_g, dxi_g)
+                    tau = plant.U @ u
+                wall_ctl += time.perf_counter() - t0
+            if sample:
+                L = sim.link_poses()
+                com[s], quat[s] = sim.com_positions(), lie.rotation_to_quaternion(L[:, :3, :3])
+                energy[s] = kinetic_energy(model, q, v) + potential(model, q)
+                mom[s] = spatial_momentum(model, q, v)
+                _, zs[s] = ctl.error(io.r, gamma)
+                err[s] = tracking_error(plant.out, zs[s], W)
+                ves[s] = ctl.velocity_error(io.r, io.xi, gamma, xi_g)
+                V[s] = ctl.lyapunov(io.r, io.xi, gamma, xi_g)
+                us[s] = u
+                if not (np.all(np.isfinite(com[s])) and np.isfinite(err[s])):
+                    raise FloatingPointError(f"non-finite state at t = {t:.6g} s")
+                s += 1
+            if n < n_steps:
+                t0 = time.perf_counter()
+                sim.step(tau)
+                wall += time.perf_counter() - t0
+    except Exception as e:
+        return RunOutput(**base, status="failed", reason=f"{type(e).__name__} at t <= {n * dt:.4g} s: {e}")
+    finally:
+        try:
+            sim.close()
+        except Exception:
+            pass
+    run = TrackingRun(ts, err, V, np.full(S, np.nan), us, zs, ves, com, quat, energy, mom)
+    out = _output(rid, engine, integrator, dt, run, setup, wall,
+                  {"control_dt_s": float(control_dt), "control_wall_time_s": float(wall_ctl)})
+    out.engine_version = base["engine_version"]
+    return out
+
+
+# --------------------------------------------------------------------------- a whole controlled scenario
+
+def controlled_metrics(run: RunOutput, truth: RunOutput | None, sc_scales: dict) -> dict:
+    """runner.run_metrics with the energy drift null (inputs do work) plus the tracking metrics."""
+    from .runner import run_metrics
+    extra = run.series.pop("_tracking_metrics", None)
+    out = run_metrics(run, truth, sc_scales)
+    if run.status == "ok":
+        out["energy_drift_rel"] = None
+        run.series.pop("energy_error_rel", None)
+        out.update(extra or {})
+    return out
+
+
+def execute_controlled(sc, references: list[str], plan, out, command: str, duration: float | None = None,
+                       workers: int = 2, render: bool = True, control_dt: float | None = None) -> dict:
+    """:func:`harness.runner.execute` for a controlled scenario: closed-loop references and engine loops."""
+    from pathlib import Path
+    import pandas as pd
+    from . import results
+    from .parallel import TaskFailure, run_tasks
+    from .runner import (_timeseries, joint_support_matrix, machine, scenario_scales, summary_entry, versions)
+    from scenarios.tracking import tracking_setup
+    out = Path(out)
+    T = sc.duration if duration is None else duration
+    setup = tracking_setup(sc)
+    full, _, tr_full = reference_closed_loop(sc, T, "full")
+    reduced, _, _ = reference_closed_loop(sc, T, "reduced")
+    truth = reduced
+    sc_scales = scenario_scales(sc, tr_full)
+    runs = [r for name, r in (("reference-reduced", reduced), ("reference-full", full))
+            if name in references or not references]
+    entries: list[dict] = []
+
+    def write() -> dict:
+        summary = {"redham_version": redham_version(), "scenario": sc.name, "command": command,
+                   "description": sc.description, "duration": T, "sample_dt": sc.sample_dt,
+                   "model": {"dof": sc.model.D, "bodies": [b.name for b in sc.model.bodies],
+                             "joints": [{"name": j.name, "type": j.type.name, "dof": j.type.dof}
+                                        for j in sc.model.joints]},
+                   "momentum": {"mu": tr_full.momentum[0], "truth": truth.engine,
+                                "isotropy_dim": (int(setup.plant.sys.iso.shape[1])
+                                                 if setup.plant.kind == "holonomic" else None)},
+                   "control": {"output": setup.notes.get("output"), "inputs": setup.notes.get("inputs"),
+                               "roots": setup.roots.tolist(), "designed_rate": setup.designed_rate,
+                               "K_P": np.diag(setup.controller.K_P).tolist(),
+                               "K_D": np.diag(setup.controller.K_D).tolist(),
+                               "control_dt": setup.control_dt if control_dt is None else control_dt,
+                               "fit_window_s": list(setup.fit_window), "report_length_m": setup.report_length},
+                   "scales": sc_scales, "versions": versions(), "machine": machine(),
+                   "joint_support": joint_support_matrix(), "runs": entries}
+        ok = [r for r in runs if r.status == "ok"]
+        bodies = [b.name for b in sc.model.bodies]
+        results.write_parquet(out / "trajectories.parquet", pd.concat(
+            [results.trajectory_frame(r.id, r.t, bodies, r.com, r.quat) for r in ok], ignore_index=True))
+        results.write_parquet(out / "timeseries.parquet",
+                              pd.concat([_timeseries(r, sc_scales) for r in ok], ignore_index=True))
+        results.write_json(out / "summary.json", summary)
+        return summary
+
+    for r in runs:
+        entries.append(summary_entry(sc, r, controlled_metrics(r, truth, sc_scales), T))
+    write()
+    tasks = [(closed_loop_run, (sc, e, i, dt, T, control_dt)) for e, (i, dt) in plan]
+    labels = [run_id(e, i, dt) for e, (i, dt) in plan]
+
+    def on_done(k: int, res) -> None:
+        if isinstance(res, TaskFailure):
+            e, (i, dt) = plan[k]
+            res = RunOutput(labels[k], e, "unknown", i, dt, status="failed", reason=res.reason)
+        runs.append(res)
+        entries.append(summary_entry(sc, res, controlled_metrics(res, truth, sc_scales), T))
+        write()
+
+    if tasks:
+        run_tasks(tasks, workers=workers, on_done=on_done, labels=labels)
+    summary = write()
+    if render:
+        try:
+            from reports.html import render_report
+            render_report(out)
+        except ImportError:
+            pass
+    return summary
