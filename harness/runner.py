@@ -271,6 +271,9 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
     files are rewritten atomically after every finished run, so an
     interrupted run keeps everything that finished.
     """
+    if sc.params.get("tracking"):      # a controlled scenario (paper 002 Thm 3): closed loops, harness/closed_loop.py
+        from .closed_loop import execute_controlled
+        return execute_controlled(sc, references, plan, out, command, duration, workers, render)
     from pathlib import Path
     import pandas as pd
     from . import results
