@@ -100,7 +100,7 @@ def cmd_run(args) -> int:
     out = Path(args.out or f"results/{sc.name}")
     command = "redham " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     summary = execute(sc, [e for e in engines if e.startswith("reference")], plan, out, command,
-                      duration=args.duration, workers=args.workers)
+                      duration=args.duration, workers=args.workers, convergence=args.convergence)
     _print_summary(summary, out)
     statuses = [(r["status"], r["within_budget"]) for r in summary["runs"]]
     bad = any(s == "failed" or w is False for s, w in statuses)
@@ -197,6 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=float)
     r.add_argument("--out")
     r.add_argument("--workers", type=int, default=2, help="engine worker processes (default 2)")
+    r.add_argument("--convergence", action="store_true",
+                   help="also run a step sweep per engine/integrator: convergence and speed_accuracy in summary.json")
     v = sub.add_parser("validate", help="validate a URDF robot on the engines against the reference")
     v.add_argument("robot")
     v.add_argument("--base", choices=["free", "fixed", "planar"], default="free")

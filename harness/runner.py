@@ -264,12 +264,15 @@ def summary_entry(sc: Scenario, run: RunOutput, metrics_: dict, duration: float)
 
 
 def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str, float]]], out, command: str,
-            duration: float | None = None, workers: int = 2, render: bool = True, fixed_base: bool = False) -> dict:
+            duration: float | None = None, workers: int = 2, render: bool = True, fixed_base: bool = False,
+            convergence: bool = False) -> dict:
     """Run the references and every planned engine configuration; write the result folder as runs finish.
 
     Returns the summary (also written to ``out/summary.json``).  The folder's
     files are rewritten atomically after every finished run, so an
-    interrupted run keeps everything that finished.
+    interrupted run keeps everything that finished.  ``convergence`` adds a
+    convergence study of every planned (engine, integrator) and the
+    ``convergence`` and ``speed_accuracy`` sections (:mod:`harness.convergence`).
     """
     if sc.params.get("tracking"):      # a controlled scenario (paper 002 Thm 3): closed loops, harness/closed_loop.py
         from .closed_loop import execute_controlled
@@ -295,6 +298,7 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
         if name in references or not references:
             runs.append(r)
     entries: list[dict] = []
+    extra: dict = {}
 
     def head() -> dict:
         mu = tr_full.momentum[0]
@@ -311,6 +315,7 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
     def write() -> dict:
         summary = head()
         summary["runs"] = entries
+        summary.update(extra)
         ok = [r for r in runs if r.status == "ok"]
         bodies = [b.name for b in sc.model.bodies]
         results.write_parquet(out / "trajectories.parquet", pd.concat(
@@ -337,6 +342,10 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
 
     if tasks:
         run_tasks(tasks, workers=workers, on_done=on_done, labels=labels)
+    if convergence and plan:
+        from .convergence import result_sections, system_size
+        extra.update(result_sections(sc, sorted({(e, i) for e, (i, _) in plan}), T, truth, full, sc_scales,
+                                     system_size(sc, tr_full, sc_scales), workers=workers))
     summary = write()
     if render:
         try:
