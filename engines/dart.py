@@ -51,9 +51,7 @@ conformance tests check that the composed chains reproduce the reference).
 """
 from __future__ import annotations
 
-import contextlib
 import importlib.metadata
-import os
 
 import numpy as np
 
@@ -61,6 +59,7 @@ import dartpy as dart
 
 from engines import charts, convert
 from engines.base import Integrator, JointSupport
+from engines.quiet import silenced
 from reduction import lie
 from reduction.joints import JointType
 from reduction.model import MultibodyModel
@@ -167,23 +166,6 @@ class _Codec:
 _CODEC = _Codec()
 
 
-@contextlib.contextmanager
-def _quiet_stderr():
-    """Silence DART's C++ warnings (written to fd 2) about the deliberately massless nodes."""
-    try:
-        fd = os.dup(2)
-    except OSError:  # no stderr to silence
-        yield
-        return
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 2)
-            yield
-    finally:
-        os.dup2(fd, 2)
-        os.close(fd)
-
-
 # --------------------------------------------------------------------------- adapter
 
 class DartAdapter:
@@ -242,7 +224,7 @@ class DartSimulation:
                 djs.append(dj)
                 if k < len(segs) - 1:
                     node.setName(f"{body.name}__massless{k}")
-                    with _quiet_stderr():
+                    with silenced(2):   # DART's C++ warnings about the deliberately massless node
                         node.setInertia(dart.dynamics.Inertia(0.0, np.zeros(3), np.zeros((3, 3))))
                 inboard, P = node, I4
             node.setName(body.name)

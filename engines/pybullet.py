@@ -59,6 +59,8 @@ PyBullet's conventions (3.2.7, measured on this machine):
 * the inverse-dynamics trees behind ``calculateMassMatrix`` are cached by the
   multibody's address, so a body loaded after ``removeBody`` can reuse a stale
   tree: every Simulation has its own client and never removes bodies.
+* the C extension writes ``pybullet build time: ...`` to stderr (fd 2, not
+  stdout) at import: that line is dropped (engines/quiet.py).
 
 Velocities.  PyBullet's velocity is ``u = B(theta) thetadot`` with ``B``
 block-diagonal: the scale of each revolute/prismatic twist, ``Ib^T T_f`` for a
@@ -78,7 +80,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-import pybullet
+from .quiet import silenced
+
+# PyBullet's C extension announces itself at import ("pybullet build time: ...", to stderr in 3.2.7):
+# that line is dropped, anything else it writes goes through, and the descriptors are restored either way.
+with silenced(1, 2, drop=b"pybullet build time:"):
+    import pybullet
 
 from reduction import lie
 from reduction.joints import JointType
