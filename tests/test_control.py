@@ -393,3 +393,46 @@ def test_full_order_closed_loop_equals_the_reduced_one(which, sc_setup, rover_se
                                      rtol=CLOSED_LOOP_RTOL, atol=CLOSED_LOOP_RTOL)
     assert np.abs(red.com - full.com).max() < 1e-9
     assert np.abs(red.tracking_error - full.tracking_error).max() < 1e-9
+
+
+# --------------------------------------------------------------------------- closed loops (engines)
+
+def _crosscheck_data():
+    import json
+    from pathlib import Path
+    return json.loads((Path(__file__).parent / "data" / "tracking_crosscheck.json").read_text())
+
+
+#: Budgets of the engine loops, as multiples of the committed measurement
+#: (tests/data/tracking_crosscheck.json, benchmarks/tracking_crosscheck.py): the runs are
+#: deterministic, so the margins only absorb engine-version and platform round-off; at a 100 Hz
+#: zero-order hold the final error (~5e-4 m, a floor set by the hold: the reference's is 6e-5)
+#: and the fitted rate (~2.3-2.4 /s of the designed 4 /s) are the loop's, not the engine's.
+FINAL_ERROR_FACTOR = 1.5
+RATE_REL_TOL = 0.15
+
+
+@pytest.mark.crosscheck
+@pytest.mark.parametrize("engine", ["drake", "mujoco", "dart", "pybullet"])
+def test_engine_closed_loop(engine):
+    """Each engine closes the loop on spacecraft6dof-tracking (first default configuration, 2 s, 100 Hz
+    zero-order hold): the error falls by >= 100x and the final error and rate are within their budgets."""
+    from engines.base import EngineUnavailable, get_engine
+    from harness.closed_loop import closed_loop_run
+    from scenarios import get_scenario
+    try:
+        adapter = get_engine(engine)
+    except EngineUnavailable as e:
+        pytest.skip(str(e))
+    data = _crosscheck_data()
+    integ, dt = adapter.default_configs()[0]
+    sc = get_scenario(data["scenario"])
+    r = closed_loop_run(sc, engine, integ, dt, data["duration_s"], data["control_dt_s"])
+    assert r.status == "ok", r.reason
+    m = r.series["_tracking_metrics"]
+    ref = data["runs"][r.id]
+    err = r.series["tracking_error"]
+    assert m["tracking_error_final"] <= err[0] / 100
+    assert m["tracking_error_final"] <= FINAL_ERROR_FACTOR * ref["tracking_error_final"], (m, ref)
+    assert abs(m["tracking_decay_rate"] - ref["tracking_decay_rate"]) <= RATE_REL_TOL * ref["tracking_decay_rate"]
+    assert m["tracking_decay_rate_designed"] == ref["tracking_decay_rate_designed"]
