@@ -71,6 +71,8 @@ def _series(run: TrackingRun) -> dict:
         out["dissipation"] = run.dissipation
     for k in range(run.inputs.shape[1]):
         out[f"input_{k}"] = run.inputs[:, k]
+    if run.violation is not None:
+        out["constraint_violation"] = run.violation
     return out
 
 

@@ -110,6 +110,7 @@ class FullState:
     link: np.ndarray
     energy: float
     momentum: np.ndarray
+    violation: float = float("nan")      # max_a |omega_a(qdot)| (constrained plants)
 
 
 # --------------------------------------------------------------------------- the holonomic plant
@@ -292,7 +293,8 @@ class ChaplyginPlant:
         K = metric_from_kinematics(model, kin)
         return FullState(kin.g[:, :3, 3].copy(), link_poses(model, kin),
                          0.5 * float(v @ K @ v) + potential(model, None, kin=kin),
-                         spatial_momentum(model, None, v, kin=kin))
+                         spatial_momentum(model, None, v, kin=kin),
+                         float(np.max(np.abs(self.sys.constraint.violation(q, v)))))
 
 
 # --------------------------------------------------------------------------- the reference closed loop
@@ -315,6 +317,7 @@ class TrackingRun:
     desired_inputs: np.ndarray | None = None
     recharts: list = field(default_factory=list)
     conditioning: np.ndarray | None = None  # sigma_min / sigma_max of B: (S, 2) controlled, desired
+    violation: np.ndarray | None = None     # max_a |omega_a(qdot)| per sample (constrained plants)
 
 
 def report_metric(out: OutputGroup, length: float = 1.0) -> np.ndarray:
@@ -381,7 +384,8 @@ def simulate_tracking(plant, ctl: TrackingController, q0, v0, qd0, vd0, u_d, dur
     S = len(ts)
     res = dict(err=np.empty(S), V=np.empty(S), u=np.empty((S, plant.U.shape[1])), ud=np.empty((S, plant.U.shape[1])),
                z=np.empty((S, plant.out.dim)), ve=np.empty((S, plant.out.dim)), com=np.empty((S, plant.model.N, 3)),
-               quat=np.empty((S, plant.model.N, 4)), E=np.empty(S), P=np.empty((S, 6)), c=np.empty((S, 2)))
+               quat=np.empty((S, plant.model.N, 4)), E=np.empty(S), P=np.empty((S, 6)), c=np.empty((S, 2)),
+               w=np.empty(S))
     for s in range(S):
         st["c"], st["d"] = snaps[s]
         ioc, iod, ud, dxi_g, u = parts(ts[s], out[s])
@@ -395,9 +399,10 @@ def simulate_tracking(plant, ctl: TrackingController, q0, v0, qd0, vd0, u_d, dur
             res["c"][s, col] = sv[-1] / sv[0]
         fs = plant.full_state(out[s, :n], st["c"], ioc)
         res["com"][s], res["quat"][s] = fs.com, lie.rotation_to_quaternion(fs.link[:, :3, :3])
-        res["E"][s], res["P"][s] = fs.energy, fs.momentum
+        res["E"][s], res["P"][s], res["w"][s] = fs.energy, fs.momentum, fs.violation
     return TrackingRun(ts, res["err"], res["V"], out[:, -1], res["u"], res["z"], res["ve"], res["com"], res["quat"],
-                       res["E"], res["P"], res["ud"], recharts, res["c"])
+                       res["E"], res["P"], res["ud"], recharts, res["c"],
+                       None if plant.kind == "holonomic" else res["w"])
 
 
 # --------------------------------------------------------------------------- the desired trajectory for engines
@@ -508,5 +513,8 @@ def simulate_tracking_full(plant, ctl: TrackingController, q0, v0, qd0, vd0, u_d
         ves[s] = ctl.velocity_error(ioc.r, ioc.xi, iod.r, iod.xi)
         V[s] = ctl.lyapunov(ioc.r, ioc.xi, iod.r, iod.xi)
         us[s], uds[s] = u, ud
-    run = TrackingRun(ts, err, V, out[:, -1], us, zs, ves, tr.com, tr.quat, tr.energy, tr.momentum, uds, list(tr.recharts))
+    viol = (None if constraint is None else
+            np.array([np.max(np.abs(constraint.violation(q, v))) for q, v in zip(tr.q, tr.v)]))
+    run = TrackingRun(ts, err, V, out[:, -1], us, zs, ves, tr.com, tr.quat, tr.energy, tr.momentum, uds,
+                      list(tr.recharts), violation=viol)
     return run, tr

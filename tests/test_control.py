@@ -377,6 +377,7 @@ def test_rover_error_matches_the_analytic_solution(rover_setup):
     rate = decay_rate(run.t, run.tracking_error, setup.fit_window)
     assert abs(rate - setup.designed_rate) <= 0.1 * setup.designed_rate
     assert np.all(np.diff(run.lyapunov) <= 1e-12 * run.lyapunov[0])
+    assert run.violation.max() < 1e-12          # the reconstruction rolls without slipping (3.19)
 
 
 @pytest.mark.parametrize("which", ["spacecraft", "rover"])
@@ -393,6 +394,8 @@ def test_full_order_closed_loop_equals_the_reduced_one(which, sc_setup, rover_se
                                      rtol=CLOSED_LOOP_RTOL, atol=CLOSED_LOOP_RTOL)
     assert np.abs(red.com - full.com).max() < 1e-9
     assert np.abs(red.tracking_error - full.tracking_error).max() < 1e-9
+    if full.violation is not None:              # (3.14) with multipliers keeps the constraints to ~1e-13
+        assert full.violation.max() < 1e-10
 
 
 # --------------------------------------------------------------------------- closed loops (engines)
