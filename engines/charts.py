@@ -16,8 +16,10 @@ through.  :func:`plan` makes the decisions the two adapters share and asks
 each for its own (universal joints, other factors).  The state maps
 (:func:`engine_state`, :func:`reference_state`, :func:`velocity_map`,
 :func:`reference_accelerations`) run over the segments' :class:`Slot` in the
-engine's vectors: exact segments are scaled reference coordinates, ball and
-free segments go through the adapter's :class:`Codec` and the reference chart.
+engine's vectors: exact segments are scaled reference coordinates; a ball or
+free segment's positions are the adapter's (:class:`Codec`), decoded through
+the reference chart, and its velocities are its twist in a frame the adapter
+names, angular first.
 
 Euler factors (MuJoCo, PyBullet: one engine joint per exponential, a ball for
 a whole Euler factor).  :class:`EulerChart` is the chart of one SO(3) Euler
@@ -269,15 +271,33 @@ class Slot:
 class Codec(Protocol):
     """An adapter's ball and free segments, the kinds whose engine coordinates are not the reference's.
 
-    ``y``, ``w``: the segment's displacement and twist in its moving frame (linear first); ``R`` the
-    rotation of ``y``; ``T`` the chart's tangent map; ``qe``, ``ue``, ``udot``: the engine's vectors from
-    the segment's own first position / velocity on.
+    Positions: ``positions(sl, y)`` are the engine's of the segment's displacement ``y``, and
+    ``displacement(sl, qe)`` is their inverse as ``(R, p)`` (``p`` None for a ball; ``qe`` from the
+    segment's first position on).
+    Velocities: with ``Q = velocity_frame(sl, R)`` (``R`` the rotation of ``y``), the engine's are
+    ``Q omega`` for a ball and ``(Q omega, Q v)`` for a free segment, ``w = (v, omega)`` its twist in
+    its moving frame.  ``Q`` is ``C R`` with a constant ``C`` of the slot (a ball may also take a
+    constant ``Q``): :func:`reference_accelerations` relies on ``Qdot = Q omega^``.
     """
 
-    def to_engine(self, sl: Slot, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
-    def from_engine(self, sl: Slot, qe: np.ndarray, ue: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
-    def velocity_rows(self, sl: Slot, R: np.ndarray, T: np.ndarray) -> np.ndarray: ...   # u_s = rows thetadot
-    def twist_rate(self, sl: Slot, R: np.ndarray, w: np.ndarray, udot: np.ndarray) -> np.ndarray: ...  # wdot
+    def positions(self, sl: Slot, y: np.ndarray) -> np.ndarray: ...
+    def displacement(self, sl: Slot, qe: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]: ...
+    def velocity_frame(self, sl: Slot, R: np.ndarray) -> np.ndarray: ...
+
+
+def _engine_velocity(kind: str, Q: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The engine's velocities of a segment's twist ``w = (v, omega)`` (or of the columns of its tangent
+    map): ``Q omega`` (ball), ``(Q omega, Q v)`` (free)."""
+    if kind == "ball":
+        return Q @ w[3:]
+    return np.concatenate([Q @ w[3:], Q @ w[:3]])
+
+
+def _segment_twist(kind: str, Q: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`_engine_velocity` (``u`` from the segment's first velocity on)."""
+    if kind == "ball":
+        return np.concatenate([np.zeros(3), Q.T @ u[:3]])
+    return np.concatenate([Q.T @ u[3:6], Q.T @ u[:3]])
 
 
 def engine_state(slots: list[Slot], codec: Codec, q: np.ndarray, v: np.ndarray,
@@ -291,7 +311,8 @@ def engine_state(slots: list[Slot], codec: Codec, q: np.ndarray, v: np.ndarray,
             ue[sl.pv:sl.pv + len(c)] = s.scale * v[c]
             continue
         y, T = s.chart.evaluate(q[c])
-        pe, ve = codec.to_engine(sl, y, T @ v[c])
+        pe = codec.positions(sl, y)
+        ve = _engine_velocity(s.kind, codec.velocity_frame(sl, y[:3, :3]), T @ v[c])
         qe[sl.pq:sl.pq + len(pe)] = pe
         ue[sl.pv:sl.pv + len(ve)] = ve
     return qe, ue
@@ -308,7 +329,9 @@ def reference_state(slots: list[Slot], codec: Codec, qe: np.ndarray, ue: np.ndar
             q[c] = qe[sl.pq:sl.pq + len(c)] / s.scale
             v[c] = ue[sl.pv:sl.pv + len(c)] / s.scale
             continue
-        y, w = codec.from_engine(sl, qe[sl.pq:], ue[sl.pv:])
+        R, p = codec.displacement(sl, qe[sl.pq:])
+        y = lie.se3(R=R, p=p)
+        w = _segment_twist(s.kind, codec.velocity_frame(sl, R), ue[sl.pv:])
         q[c] = chart_inverse(s.chart, y, None if guess is None else guess[c])
         _, T = s.chart.evaluate(q[c])
         v[c] = np.linalg.lstsq(T, w, rcond=None)[0]
@@ -324,7 +347,7 @@ def velocity_map(slots: list[Slot], codec: Codec, q: np.ndarray, nv: int, D: int
             B[sl.pv:sl.pv + len(c), c] = s.scale * np.eye(len(c))
             continue
         y, T = s.chart.evaluate(q[c])
-        rows = codec.velocity_rows(sl, y[:3, :3], T)
+        rows = _engine_velocity(s.kind, codec.velocity_frame(sl, y[:3, :3]), T)
         B[sl.pv:sl.pv + len(rows), c] = rows
     return B
 
@@ -332,7 +355,9 @@ def velocity_map(slots: list[Slot], codec: Codec, q: np.ndarray, nv: int, D: int
 def reference_accelerations(slots: list[Slot], codec: Codec, q: np.ndarray, v: np.ndarray,
                             udot: np.ndarray, D: int) -> np.ndarray:
     """Reference ``thetaddot`` from the engine's ``udot``, through the exact derivative of the map:
-    ``T thetaddot = wdot - Tdot thetadot`` per segment (:func:`tangent_rate`)."""
+    ``T thetaddot = wdot - Tdot thetadot`` per segment (:func:`tangent_rate`), where for a free segment
+    ``vdot = Q^T udot_v - omega x v`` since ``Qdot = Q omega^`` (for a ball the same term is
+    ``omega x omega = 0``)."""
     a = np.zeros(D)
     for sl in slots:
         s, c = sl.seg, sl.cols
@@ -340,6 +365,9 @@ def reference_accelerations(slots: list[Slot], codec: Codec, q: np.ndarray, v: n
             a[c] = udot[sl.pv:sl.pv + len(c)] / s.scale
             continue
         y, T = s.chart.evaluate(q[c])
-        wdot = codec.twist_rate(sl, y[:3, :3], T @ v[c], udot[sl.pv:])
+        w = T @ v[c]
+        wdot = _segment_twist(s.kind, codec.velocity_frame(sl, y[:3, :3]), udot[sl.pv:])
+        if s.kind == "free":
+            wdot[:3] -= np.cross(w[3:], w[:3])
         a[c] = np.linalg.lstsq(T, wdot - tangent_rate(T, v[c]), rcond=None)[0]
     return a

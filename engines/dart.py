@@ -65,6 +65,7 @@ from reduction.joints import JointType
 from reduction.model import MultibodyModel
 
 I4 = np.eye(4)
+_I3 = np.eye(3)
 
 #: Segment kind (engines/charts.py, plus DART's translational ones) -> DART joint class.
 _DART_CLASS = {"revolute": "RevoluteJoint", "prismatic": "PrismaticJoint", "screw": "ScrewJoint",
@@ -133,34 +134,18 @@ class _Codec:
     its ``T_ParentBodyToJoint``."""
 
     @staticmethod
-    def to_engine(sl, y, w):
-        R = y[:3, :3]
+    def positions(sl, y):
         if sl.seg.kind == "ball":
-            return lie.so3_log(R), w[3:]
-        RP = sl.ctx
-        return np.concatenate([lie.so3_log(R), y[:3, 3]]), np.concatenate([RP @ R @ w[3:], RP @ R @ w[:3]])
+            return lie.so3_log(y[:3, :3])
+        return np.concatenate([lie.so3_log(y[:3, :3]), y[:3, 3]])
 
     @staticmethod
-    def from_engine(sl, qe, ue):
-        R = lie.so3_exp(qe[:3])
-        if sl.seg.kind == "ball":
-            return lie.se3(R=R), np.concatenate([np.zeros(3), ue[:3]])
-        Ru = sl.ctx @ R
-        return lie.se3(R=R, p=qe[3:6]), np.concatenate([Ru.T @ ue[3:6], Ru.T @ ue[:3]])
+    def displacement(sl, qe):
+        return lie.so3_exp(qe[:3]), (None if sl.seg.kind == "ball" else qe[3:6])
 
     @staticmethod
-    def velocity_rows(sl, R, T):
-        if sl.seg.kind == "ball":
-            return T[3:]
-        RP = sl.ctx
-        return np.concatenate([RP @ R @ T[3:], RP @ R @ T[:3]])
-
-    @staticmethod
-    def twist_rate(sl, R, w, udot):
-        if sl.seg.kind == "ball":
-            return np.concatenate([np.zeros(3), udot[:3]])
-        Ru = sl.ctx @ R
-        return np.concatenate([Ru.T @ udot[3:6] - np.cross(w[3:], w[:3]), Ru.T @ udot[:3]])
+    def velocity_frame(sl, R):
+        return _I3 if sl.seg.kind == "ball" else sl.ctx @ R
 
 
 _CODEC = _Codec()

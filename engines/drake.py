@@ -100,35 +100,25 @@ def _describe(segs: list[charts.Segment]) -> JointSupport:
 
 
 class _Codec:
-    """Drake's ball and free segments (module docstring): ``BallRpyJoint`` angles from ``R`` and
-    ``w_FM_F = R w``; ``QuaternionFloatingJoint`` ``(quaternion(R), p)`` and ``(R w, R v)``."""
+    """Drake's ball and free segments (module docstring): ``BallRpyJoint`` angles from ``R``,
+    ``QuaternionFloatingJoint`` ``(quaternion(R), p)``; velocities in F, ``(R w[, R v])``."""
 
     @staticmethod
-    def to_engine(sl, y, w):
+    def positions(sl, y):
         R = y[:3, :3]
         if sl.seg.kind == "ball":
-            return RollPitchYaw(RotationMatrix(R)).vector(), R @ w[3:]
-        return np.concatenate([lie.rotation_to_quaternion(R), y[:3, 3]]), np.concatenate([R @ w[3:], R @ w[:3]])
+            return RollPitchYaw(RotationMatrix(R)).vector()
+        return np.concatenate([lie.rotation_to_quaternion(R), y[:3, 3]])
 
     @staticmethod
-    def from_engine(sl, qe, ue):
+    def displacement(sl, qe):
         if sl.seg.kind == "ball":
-            R = RollPitchYaw(qe[:3]).ToRotationMatrix().matrix()
-            return lie.se3(R=R), np.concatenate([np.zeros(3), R.T @ ue[:3]])
-        R = lie.quaternion_to_rotation(qe[:4])
-        return lie.se3(R=R, p=qe[4:7]), np.concatenate([R.T @ ue[3:6], R.T @ ue[:3]])
+            return RollPitchYaw(qe[:3]).ToRotationMatrix().matrix(), None
+        return lie.quaternion_to_rotation(qe[:4]), qe[4:7]
 
     @staticmethod
-    def velocity_rows(sl, R, T):
-        if sl.seg.kind == "ball":
-            return R @ T[3:]
-        return np.concatenate([R @ T[3:], R @ T[:3]])
-
-    @staticmethod
-    def twist_rate(sl, R, w, udot):
-        if sl.seg.kind == "ball":
-            return np.concatenate([np.zeros(3), R.T @ udot[:3]])
-        return np.concatenate([R.T @ udot[3:6] - np.cross(w[3:], w[:3]), R.T @ udot[:3]])
+    def velocity_frame(sl, R):
+        return R
 
 
 _CODEC = _Codec()
