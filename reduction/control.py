@@ -69,7 +69,7 @@ import numpy as np
 import scipy.linalg
 
 from . import lie
-from .model import MultibodyModel, Kinematics, body_twists, kinetic_gradient_bilinear
+from .model import MultibodyModel, Kinematics, body_twists, kinematics, kinetic_gradient_bilinear
 
 #: Decoupling matrices whose reciprocal condition number falls below this are refused: the
 #: configuration is at (or numerically at) a singularity of j_q (Remark 6), where (5.40) has no
@@ -406,7 +406,7 @@ def _Kdot_products(model, kin0, rate_rows: slice, rate: np.ndarray, ys: list[np.
     D = model.D
     X = np.tile(np.eye(D), (1, len(ys)))
     Y = np.concatenate([np.repeat(y[:, None], D, axis=1) for y in ys], axis=1)
-    G = kinetic_gradient_bilinear(model, kin0, X, Y)[rate_rows]   # G[a, c] = d (K y)_i / d q_a
+    G = kinetic_gradient_bilinear(model, kin0, X, Y)[rate_rows]   # G[a, n D + i] = d (K y_n)_i / d q_a
     Gr = rate @ G
     return [Gr[n * D:(n + 1) * D] for n in range(len(ys))]
 
@@ -454,7 +454,7 @@ def chaplygin_io(csys, out: OutputGroup, thG, qhat, phat, U_red) -> IOForm:
     """
     model, k, n = csys.model, csys.k, csys.n
     tm = csys.terms(qhat, phat)
-    kin0 = model_kinematics(model, csys.lift(qhat))
+    kin0 = kinematics(model, csys.lift(qhat))
     A, qd = tm.A, tm.qdot
     C = np.vstack([-A, np.eye(n)])
     FL_inv = np.linalg.inv(tm.FL)
@@ -472,11 +472,6 @@ def chaplygin_io(csys, out: OutputGroup, thG, qhat, phat, U_red) -> IOForm:
     r0 = model.joints[0].pose
     ok = output_kinematics(out, kin0, tau, k, r0 @ g @ lie.se3_inv(r0))
     return IOForm(ok.r, ok.xi, ok.j, tau, dtau_dp, dtau_dq_qdot, qd, tm.pdot, ok.bias, np.asarray(U_red, float), tm)
-
-
-def model_kinematics(model, q):
-    from .model import kinematics
-    return kinematics(model, q)
 
 
 # --------------------------------------------------------------------------- inputs and the CON checks

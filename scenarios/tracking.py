@@ -30,7 +30,7 @@ masses, inertias, joint types (free base, spherical shoulder, three revolute joi
 momentum, and re-arranges the last two revolute joints into a serial wrist: J4 about Z at the
 end of the forearm B3, J5 about X at the end of B4 (each link 2 l4 = 2 l5 = 0.4 m long, COM at
 its middle).  The end-effector is B5's COM frame, a 6-joint path with well-conditioned inputs
-(sigma_min / sigma_max ~ 1/150 along the trajectory).
+(sigma_min / sigma_max >= 5.9e-3 measured along the 2 s reference motion and closed loop).
 """
 from __future__ import annotations
 
