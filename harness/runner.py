@@ -62,6 +62,16 @@ def scenario_constraint(sc: Scenario):
     return getattr(importlib.import_module(mod), fn)(D=sc.model.D)
 
 
+def scenario_contact(sc: Scenario) -> dict | None:
+    """The wheel-ground contact description of a scenario (``params["contact"] = "module:function"``), or None."""
+    ref = sc.params.get("contact")
+    if not ref:
+        return None
+    import importlib
+    mod, fn = ref.split(":")
+    return getattr(importlib.import_module(mod), fn)()
+
+
 def _with_violation(out: RunOutput, tr) -> RunOutput:
     viol = getattr(tr, "violation", None)
     if viol is not None:
@@ -191,11 +201,13 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
     if constraint is not None and not getattr(adapter, "supports_rolling_contact", False):
         return RunOutput(**base, status="unsupported", reason=f"{engine} has no ideal rolling constraint and its "
                          "adapter has no wheel-ground contact model yet")
+    contact = scenario_contact(sc) if constraint is not None else None
     try:
-        sim = adapter.build(model, integrator, dt)
+        sim = adapter.build(model, integrator, dt, **({} if contact is None else {"contact": contact}))
     except Unsupported as e:
         return RunOutput(**base, status="unsupported", reason=str(e))
     S, N = len(ts), model.N
+    slip = np.full((S, constraint.count(model.D)), np.nan) if constraint is not None else None
     com, quat = np.empty((S, N, 3)), np.empty((S, N, 4))
     energy, mom = np.empty(S), np.empty((S, 6))
     nat_e, nat_m = np.full(S, np.nan), np.full((S, 6), np.nan)
@@ -215,6 +227,8 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
             q, v = sim.get_state()
             energy[s] = kinetic_energy(model, q, v) + potential(model, q)
             mom[s] = spatial_momentum(model, q, v)
+            if slip is not None:
+                slip[s] = constraint.violation(q, v)
             e_n, m_n = sim.energy(), sim.momentum()
             if e_n is not None:
                 nat_e[s] = e_n
@@ -229,9 +243,15 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
             sim.close()
         except Exception:
             pass
-    return RunOutput(**base, t=ts, com=com, quat=quat, energy=energy, momentum=mom,
-                     native_energy=None if np.isnan(nat_e).all() else nat_e,
-                     native_momentum=None if np.isnan(nat_m).all() else nat_m, wall_time_s=wall)
+    out = RunOutput(**base, t=ts, com=com, quat=quat, energy=energy, momentum=mom,
+                    native_energy=None if np.isnan(nat_e).all() else nat_e,
+                    native_momentum=None if np.isnan(nat_m).all() else nat_m, wall_time_s=wall)
+    if slip is not None:                # omega_a(qdot) from the engine's state: per-wheel slip and its max
+        for col, a in (contact or {}).get("slip_series", {}).items():
+            out.series[col] = slip[:, a]
+        out.series["constraint_violation"] = np.abs(slip).max(axis=1)
+        out.reason = getattr(sim, "contact_note", None)
+    return out
 
 
 # --------------------------------------------------------------------------- a whole scenario

@@ -167,13 +167,54 @@ def paper_potential(q, p: dict = PARAMS) -> float:
     return p["g"] * (p["l4"] * p["m6"] * np.sin(f2 + f3) + p["l3"] * (p["m5"] / 2 + p["m6"]) * np.sin(f2))
 
 
+#: Friction coefficient of the wheel-ground contact of the engine runs (rubber on concrete is ~1; high so
+#: that sliding friction never limits the rolling: the needed tangential forces are < 10 % of mu f_n).
+CONTACT_FRICTION = 1.5
+
+
+def rover_contact(p: dict = PARAMS) -> dict:
+    """The wheel-ground contact an engine realises the §7 constraints with (a plain, picklable dict).
+
+    The reference model is kept: the base stays on its planar joint at the axle height z = 0 (it plays
+    the frictionless caster: it holds the base up and upright without any friction), the wheels on their
+    revolute joints, and the ground is the plane z = -b that the wheels' lowest points touch.  Each wheel's
+    collision geometry is a sphere of radius b at its centre (a point contact at the bottom of the wheel,
+    the paper's rolling contact; a cylinder's line contact across the 4 cm width would add a spin torque
+    the ideal constraint does not have), friction ``mu`` (sliding only: rolling and spinning friction 0).
+
+    The normal load: the planar joint fixes the wheels' height, so the weight goes into that joint and
+    the contact normal's Jacobian is zero (no coordinate moves a wheel vertically).  Weight therefore
+    presses on nothing; the normal force must come from the contact model's compliance, i.e. from a
+    penetration preload.  ``normal_load_N`` (half the whole rover's weight per wheel, what a free rover
+    resting on its two wheels would put on each) is what an adapter sets that preload to (each adapter
+    says how: a lifted plane, a calibrated depth); slip then depends on each engine's tangential
+    compliance and regularisation, which is what the engine runs measure.
+    """
+    b = p["b"]
+    m_tot = sum(p[f"m{i}"] for i in range(1, 7))
+    return {
+        "ground_z": -b, "ground_normal": [0.0, 0.0, 1.0], "friction": CONTACT_FRICTION,
+        "normal_load_N": 0.5 * m_tot * p["g"],
+        "wheels": [{"body": "B2", "side": "left", "radius": b, "width": p["wheel_width"], "shape": "sphere",
+                    "center": "com"},
+                   {"body": "B3", "side": "right", "radius": b, "width": p["wheel_width"], "shape": "sphere",
+                    "center": "com"}],
+        # per-sample slip columns: omega_a(qdot) of rover_constraints(), signed, m/s
+        "slip_series": {"slip_lateral": 0, "slip_wheel_left": 1, "slip_wheel_right": 2},
+        "note": ("base on its planar joint at the axle height (no caster needed); wheels are spheres of radius "
+                 "b on the plane z = -b, sliding friction mu only; the weight is carried by the planar joint, "
+                 "so each wheel's normal force is a penetration preload of m_tot g / 2"),
+    }
+
+
 def rover(duration: float = 5.0) -> Scenario:
     """seed-002 §7: the rover turning while its arm swings under gravity, no inputs (5 s)."""
     model = rover_model()
     q0, v0 = rover_state()
     return Scenario("rover", "paper 002 §7: two-wheeled differential rover with a 3-d.o.f. arm, rolling "
                     "without slipping (Chaplygin, G = SE(2))", model, q0, v0, duration=duration,
-                    params={**PARAMS, "constraint_forms": "scenarios.rover:rover_constraints", "symmetry": "SE(2)"})
+                    params={**PARAMS, "constraint_forms": "scenarios.rover:rover_constraints", "symmetry": "SE(2)",
+                            "contact": "scenarios.rover:rover_contact"})
 
 
 register_scenario("rover", rover)
