@@ -36,7 +36,7 @@ from reduction import lie
 from reduction.control_sim import (DesiredTrajectory, TrackingRun, report_metric, simulate_tracking,
                                    simulate_tracking_full, tracking_error)
 
-from .runner import RunOutput, redham_version, run_id, scenario_constraint
+from .runner import RunOutput, redham_version, run_id, scenario_constraint, scenario_contact
 
 #: Samples of the tracking error below this (m) are left out of the rate fit: they are at the
 #: level of the reference's own integration error (DOP853 at rtol = atol = 1e-10 on states O(1)).
@@ -136,12 +136,14 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
     if n_ctrl < 1 or abs(n_ctrl * dt - control_dt) > 1e-9 * control_dt:
         return RunOutput(**base, status="failed", reason=f"step {dt:g} s does not divide the control period "
                                                            f"{control_dt:g} s")
-    if scenario_constraint(sc) is not None and not getattr(adapter, "supports_rolling_contact", False):
+    constraint = scenario_constraint(sc)
+    if constraint is not None and not getattr(adapter, "supports_rolling_contact", False):
         return RunOutput(**base, status="unsupported", reason=f"{engine} has no ideal rolling constraint and its "
                          "adapter has no wheel-ground contact model yet")
+    contact = scenario_contact(sc) if constraint is not None else None
     model, plant, ctl = sc.model, setup.plant, setup.controller
     try:
-        sim = adapter.build(model, integrator, dt)
+        sim = adapter.build(model, integrator, dt, **({} if contact is None else {"contact": contact}))
     except Unsupported as e:
         return RunOutput(**base, status="unsupported", reason=str(e))
     ts = sample_times(duration, sc.sample_dt)
@@ -151,6 +153,7 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
     W = report_metric(plant.out, setup.report_length)
     com, quat, energy, mom = np.empty((S, N, 3)), np.empty((S, N, 4)), np.empty(S), np.empty((S, 6))
     err, V, us = np.empty(S), np.empty(S), np.empty((S, plant.U.shape[1]))
+    slip = np.full((S, constraint.count(model.D)), np.nan) if constraint is not None else None
     zs, ves = np.empty((S, plant.out.dim)), np.empty((S, plant.out.dim))
     wall = wall_ctl = 0.0
     s, tau, u = 0, None, None
@@ -175,6 +178,8 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
                 com[s], quat[s] = sim.com_positions(), lie.rotation_to_quaternion(L[:, :3, :3])
                 energy[s] = kinetic_energy(model, q, v) + potential(model, q)
                 mom[s] = spatial_momentum(model, q, v)
+                if slip is not None:
+                    slip[s] = constraint.violation(q, v)
                 _, zs[s] = ctl.error(io.r, gamma)
                 err[s] = tracking_error(plant.out, zs[s], W)
                 ves[s] = ctl.velocity_error(io.r, io.xi, gamma, xi_g)
@@ -194,10 +199,14 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
             sim.close()
         except Exception:
             pass
-    run = TrackingRun(ts, err, V, np.full(S, np.nan), us, zs, ves, com, quat, energy, mom)
+    run = TrackingRun(ts, err, V, np.full(S, np.nan), us, zs, ves, com, quat, energy, mom,
+                      violation=None if slip is None else np.abs(slip).max(axis=1))
     out = _output(rid, engine, integrator, dt, run, setup, wall,
                   {"control_dt_s": float(control_dt), "control_wall_time_s": float(wall_ctl)})
-    out.engine_version = base["engine_version"]
+    if slip is not None:                # omega_a(qdot) from the engine's state, as harness.runner.engine_run
+        for col, a in (contact or {}).get("slip_series", {}).items():
+            out.series[col] = slip[:, a]
+        out.reason = getattr(sim, "contact_note", None)
     return out
 
 

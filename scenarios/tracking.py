@@ -238,6 +238,7 @@ def rover_tracking() -> Scenario:
                     model, q0, v0, duration=s["duration"],
                     params={"tracking": "scenarios.tracking:rover_tracking_setup",
                             "constraint_forms": "scenarios.rover:rover_constraints", "symmetry": "SE(2)",
+                            "contact": "scenarios.rover:rover_contact",
                             **{k: v for k, v in s.items()}})
 
 
