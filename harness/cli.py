@@ -124,6 +124,10 @@ def _print_summary(summary: dict, out: Path) -> None:
               f"{_fmt(m.get('orientation_error_max_rad')):>12} {_fmt(m.get('energy_drift_rel')):>9} "
               f"{_fmt(m.get('momentum_linear_drift_rel')):>9} {_fmt(m.get('momentum_angular_drift_rel')):>9} "
               f"{_fmt(m.get('realtime_factor')):>7}")
+        extra = [(k, m.get(k)) for k in ("constraint_violation_max", "tracking_error_final", "tracking_decay_rate",
+                                         "tracking_decay_rate_designed") if m.get(k) is not None]
+        if extra:
+            print("      " + ", ".join(f"{k} {v:.3g}" for k, v in extra))
         if r["reason"]:
             print(f"      reason: {r['reason']}")
     print(f"wrote {out}/summary.json, trajectories.parquet, timeseries.parquet" +
