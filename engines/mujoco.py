@@ -3,7 +3,10 @@
 Engine model.  Body B_i is a MuJoCo body whose frame is J_i's joint frame
 (engines/convert.py); its inertial frame is the COM frame turned to the
 principal axes of ``J_i`` (numpy's ``eigh``, so MuJoCo receives a diagonal
-inertia and does no diagonalisation of its own).  No geoms, no contacts;
+inertia and does no diagonalisation of its own).  No geoms, no contacts
+(except for a nonholonomic scenario's wheel-ground contact, ``build(...,
+contact=...)``: a sphere geom per wheel on a ground plane, preloaded, see
+engines/contact.py);
 gravity is the model's; damping, armature, frictionloss and springs are 0 and
 no joint is limited; inertia is never taken from geoms, ``balanceinertia`` is
 off (a body MuJoCo rejects, e.g. for A + B < C, is ``Unsupported`` with
@@ -152,8 +155,9 @@ def _describe(name: str, jt: JointType) -> JointSupport:
 class MujocoSimulation:
     """One ``MjModel``/``MjData`` pair of a reference model; every quantity in reference coordinates."""
 
-    def __init__(self, model: MultibodyModel, integrator: str, dt: float):
+    def __init__(self, model: MultibodyModel, integrator: str, dt: float, contact: dict | None = None):
         self.model = model
+        self.contact = contact              # wheel-ground contact (engines/contact.py), None: no geoms
         self.integrator = integrator
         self.dt = float(dt)
         self._place = convert.placements(model)
@@ -230,6 +234,9 @@ class MujocoSimulation:
                 mj.frictionloss = 0.0
                 mj.stiffness = np.zeros(3)
             bodies.append(mb)
+        if self.contact is not None:
+            from .contact import mujoco_add_contact
+            mujoco_add_contact(self, spec, bodies)
         try:
             return spec.compile()
         except Exception as err:  # MuJoCo's compiler rejects the model: say which body and why
@@ -448,13 +455,21 @@ class MujocoAdapter:
     def joint_support(self) -> dict[str, JointSupport]:
         return charts.support_table(_describe)
 
-    def build(self, model: MultibodyModel, integrator: str, dt: float) -> MujocoSimulation:
+    #: wheel-ground contact for nonholonomic scenarios (engines/contact.py: spheres on a plane, preloaded)
+    supports_rolling_contact = True
+
+    def build(self, model: MultibodyModel, integrator: str, dt: float,
+              contact: dict | None = None) -> MujocoSimulation:
         key = integrator.lower()
         if key not in _INTEGRATORS:
             raise ValueError(f"unknown MuJoCo integrator {integrator!r}; known: {', '.join(_INTEGRATORS)}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"MuJoCo needs a positive fixed step, got dt = {dt}")
-        return MujocoSimulation(model, key, dt)
+        sim = MujocoSimulation(model, key, dt, contact)
+        if contact is not None:
+            from .contact import mujoco_calibrate
+            mujoco_calibrate(sim)
+        return sim
 
 
 ADAPTER = MujocoAdapter()
