@@ -116,3 +116,68 @@ def mujoco_calibrate(sim, delta0: float = 1e-4) -> None:
         f"{MUJOCO_SOLIMP[1]:g}, noslip iterations {MUJOCO_NOSLIP_ITERATIONS}; the planar joint carries the weight, "
         f"so the normal force is a preload: plane lifted {delta * 1e3:.4g} mm into the wheels, "
         f"normal force {', '.join(f'{x:.4g}' for x in f)} N (target m_tot g / 2 = {c['normal_load_N']:.4g} N)")
+
+
+# --------------------------------------------------------------------------- PyBullet
+
+#: PyBullet contact stiffness (N/m) and damping (N s/m) of the wheels (``changeDynamics``), which turn
+#: the wheel-ground contact into Bullet's soft contact (ERP = h k / (h k + d), CFM = 1 / (h k + d)); with
+#: the normal Jacobian zero, the normal force is k x (depth - contactSlop) whatever the step.  Without
+#: them (Bullet's rigid contact) the normal impulse of a zero-Jacobian row is 0 and there is no friction.
+#: Measured on the rover (5 s, dt 1e-3): k = 1e5 .. 1e8 and d = 0 .. 1e4, 200 or 1000 solver iterations
+#: give the same slip to 1e-15 (friction rows are rigid velocity constraints; only the normal is soft).
+PYBULLET_STIFFNESS = 1e8
+PYBULLET_DAMPING = 1e4
+PYBULLET_SOLVER_ITERATIONS = 200
+
+
+def pybullet_collision(sim, i: int) -> str:
+    """The URDF ``<collision>`` of body i: a sphere of radius b at the wheel centre, or nothing."""
+    for w in sim.contact["wheels"]:
+        if w["body"] == sim.model.bodies[i].name:
+            p = sim._place[i].com_in_body[:3, 3]
+            return (f'<collision><origin xyz="{p[0]!r} {p[1]!r} {p[2]!r}" rpy="0 0 0"/>'
+                    f'<geometry><sphere radius="{float(w["radius"])!r}"/></geometry></collision>')
+    return ""
+
+
+def _pybullet_wheel_links(sim):
+    out = []
+    for w in sim.contact["wheels"]:
+        i = sim.model.body_index(w["body"])
+        out.append((sim._trees[sim._tree_of[i]].bid, int(sim._body_link[i])))
+    return out
+
+
+def pybullet_add_ground(sim) -> None:
+    """A static ground plane lifted by the preload depth, the wheels' friction and soft-contact parameters."""
+    import pybullet
+    c, con = sim.cid, sim.contact
+    mu, k, d = float(con["friction"]), PYBULLET_STIFFNESS, PYBULLET_DAMPING
+    delta = float(con["normal_load_N"]) / k
+    shape = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=c)
+    sim.ground = pybullet.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
+                                          basePosition=[0.0, 0.0, float(con["ground_z"]) + delta],
+                                          physicsClientId=c)
+    # Bullet multiplies the two bodies' friction coefficients: the plane's 1 leaves the wheels' mu
+    pybullet.changeDynamics(sim.ground, -1, lateralFriction=1.0, rollingFriction=0.0, spinningFriction=0.0,
+                            restitution=0.0, physicsClientId=c)
+    for bid, link in _pybullet_wheel_links(sim):
+        pybullet.changeDynamics(bid, link, lateralFriction=mu, rollingFriction=0.0, spinningFriction=0.0,
+                                restitution=0.0, contactStiffness=k, contactDamping=d, physicsClientId=c)
+    # contactSlop (default 1e-5 m) is subtracted from the depth: 0, so the preload is k x depth exactly
+    pybullet.setPhysicsEngineParameter(numSolverIterations=PYBULLET_SOLVER_ITERATIONS, contactSlop=0.0,
+                                       physicsClientId=c)
+    sim.contact_depth_m = delta
+    sim.contact_note = (
+        f"wheel-ground contact (engines/contact.py): collision spheres r = b on a static plane, lateral friction "
+        f"mu = {mu:g}, rolling and spinning friction 0, soft contact k = {k:g} N/m, d = {d:g} N s/m, "
+        f"{PYBULLET_SOLVER_ITERATIONS} solver iterations; the planar joint carries the weight, so the normal "
+        f"force is a preload: plane lifted {delta * 1e3:.4g} mm into the wheels, k x depth = "
+        f"{con['normal_load_N']:.4g} N per wheel (m_tot g / 2)")
+
+
+def pybullet_normal_forces(sim) -> np.ndarray:
+    """Normal force (N) of every wheel-ground contact point of the last step."""
+    import pybullet
+    return np.array([p[9] for p in pybullet.getContactPoints(bodyA=sim.ground, physicsClientId=sim.cid)])

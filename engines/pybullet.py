@@ -8,7 +8,10 @@ PyBullet multibody loaded from a generated URDF with
 principal axes of ``J_i`` (numpy's ``eigh``), with a diagonal tensor, so
 PyBullet's own diagonalisation is the identity (checked at build).  A root
 free joint is PyBullet's floating base; any other root joint hangs from a
-massless, fixed ``world`` base link.  No collision or visual shapes; gravity is
+massless, fixed ``world`` base link.  No collision or visual shapes (except for
+a nonholonomic scenario's wheel-ground contact, ``build(..., contact=...)``: a
+collision sphere per wheel and a ground plane, preloaded, engines/contact.py);
+gravity is
 the model's; linear, angular and joint damping are 0 for the base and every
 link; every motor is switched off (velocity motors with force 0; spherical
 joints' multi-d.o.f. position motor with zero gains and force); the joint-speed
@@ -251,8 +254,9 @@ class _Tree:
 class PybulletSimulation:
     """One private DIRECT client holding one multibody per tree of the model."""
 
-    def __init__(self, model: MultibodyModel, integrator: str, dt: float):
+    def __init__(self, model: MultibodyModel, integrator: str, dt: float, contact: dict | None = None):
         self.model = model
+        self.contact = contact              # wheel-ground contact (engines/contact.py), None: no shapes
         self.integrator = integrator
         self.dt = float(dt)
         self._place = convert.placements(model)
@@ -309,7 +313,7 @@ class PybulletSimulation:
             b, ev = model.bodies[i], self._principal[i]
             lines.append(f'<link name="{b.name}"><inertial>{_origin(self._Ib[i])}<mass value="{_f(b.mass)}"/>'
                          f'<inertia ixx="{_f(ev[0])}" iyy="{_f(ev[1])}" izz="{_f(ev[2])}" '
-                         'ixy="0" ixz="0" iyz="0"/></inertial></link>')
+                         'ixy="0" ixz="0" iyz="0"/></inertial>' + self._collision(i) + '</link>')
         for i in tree.bodies:
             j, els = model.joints[i], self._els[i]
             if els and els[0].kind == "base":
@@ -336,6 +340,13 @@ class PybulletSimulation:
         lines.append("</robot>")
         return "\n".join(lines)
 
+    def _collision(self, i: int) -> str:
+        """A wheel's collision sphere (engines/contact.py) for a contact scenario, else nothing."""
+        if self.contact is None:
+            return ""
+        from .contact import pybullet_collision
+        return pybullet_collision(self, i)
+
     def _setup(self) -> None:
         c = self.cid
         pybullet.resetSimulation(physicsClientId=c)
@@ -356,6 +367,9 @@ class PybulletSimulation:
                 raise RuntimeError(f"PyBullet could not load the generated URDF of {self.model.name!r}")
             self._index_tree(tree)
             self._switch_off(tree)
+        if self.contact is not None:
+            from .contact import pybullet_add_ground
+            pybullet_add_ground(self)
 
     def _index_tree(self, tree: _Tree) -> None:
         c, bid, model = self.cid, tree.bid, self.model
@@ -785,13 +799,17 @@ class PybulletAdapter:
     def joint_support(self) -> dict[str, JointSupport]:
         return charts.support_table(_describe)
 
-    def build(self, model: MultibodyModel, integrator: str, dt: float) -> PybulletSimulation:
+    #: wheel-ground contact for nonholonomic scenarios (engines/contact.py: spheres on a plane, preloaded)
+    supports_rolling_contact = True
+
+    def build(self, model: MultibodyModel, integrator: str, dt: float,
+              contact: dict | None = None) -> PybulletSimulation:
         key = integrator.lower()
         if key not in _INTEGRATORS:
             raise ValueError(f"unknown PyBullet integrator {integrator!r}; known: {', '.join(_INTEGRATORS)}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"PyBullet needs a positive fixed step, got dt = {dt}")
-        return PybulletSimulation(model, key, dt)
+        return PybulletSimulation(model, key, dt, contact)
 
 
 ADAPTER = PybulletAdapter()
