@@ -18,7 +18,9 @@ steps whose errors are
   nominal order allows (local slope above ``nominal + GROWTH_MARGIN``);
 * for an error-controlled integrator (``dt`` is only its largest step), below
   the step from which the error stops following dt (local slope under
-  ``nominal - GROWTH_MARGIN``): there the accuracy target, not dt, sets it.
+  ``nominal - GROWTH_MARGIN`` between errors >= :data:`PLATEAU_FLOOR_FACTOR` x
+  the floor): there the accuracy target, not dt, sets it.  Such a plateau
+  is the reason given even where the floor alone would also prevent a fit.
 
 The reference's own error is estimated as the larger COM distance of the
 truth from ``reference-full`` at the reference tolerance (rtol = atol =
@@ -58,6 +60,10 @@ SIZE_FRACTION = 0.1
 #: nominal order predicts: the start of instability.  One order of margin leaves room for the
 #: pre-asymptotic wobble of a convergent method (measured local slopes stay within ~0.3 of the fit).
 GROWTH_MARGIN = 1.0
+#: The plateau of an error-controlled integrator is judged on errors at least this factor above the floor:
+#: a floor contamination of <= 10 % moves a local slope by < 0.15, far less than the drop of one order
+#: that marks the plateau, so it shows even where fewer than 3 steps reach FLOOR_FACTOR x the floor.
+PLATEAU_FLOOR_FACTOR = 10.0
 #: The fewest consecutive usable steps a fitted order rests on (DESIGN.md).
 MIN_STEPS = 3
 
@@ -111,6 +117,7 @@ class OrderFit:
     code: str
     note: str
     onset_dt: float | None = None
+    onset_kind: str | None = None        # "unstable" or "accuracy-limited" (an error-controlled plateau)
 
 
 def fit_order(dts, errors, nominal_order: float, floor: float, size: float, ok=None,
@@ -140,16 +147,17 @@ def fit_order(dts, errors, nominal_order: float, floor: float, size: float, ok=N
             onset, onset_why = dts[k], (f"the error at dt = {dts[k]:.3g} s, {errors[k]:.3g} m, exceeds "
                                         f"{SIZE_FRACTION:g} of the system size ({size:.3g} m)")
             break
-        if prev is not None and errors[prev] >= thr and errors[k] >= thr:
-            s = math.log(errors[k] / errors[prev]) / math.log(dts[k] / dts[prev])
-            if s > nominal_order + GROWTH_MARGIN:
-                onset, onset_why = dts[k], (f"the error grows with slope {s:.2f} from dt = {dts[prev]:.3g} to "
-                                            f"{dts[k]:.3g} s, faster than order {nominal_order} + {GROWTH_MARGIN:g}")
-                break
-            if error_controlled and s < nominal_order - GROWTH_MARGIN:
-                onset, onset_why = dts[k], (f"error-controlled: the error grows with slope {s:.2f} only from dt = "
-                                            f"{dts[prev]:.3g} to {dts[k]:.3g} s; the accuracy target, not dt, "
-                                            f"sets it")
+        s = (math.log(errors[k] / errors[prev]) / math.log(dts[k] / dts[prev])
+             if prev is not None and errors[prev] > 0 and errors[k] > 0 else None)
+        if s is not None and errors[prev] >= thr and errors[k] >= thr and s > nominal_order + GROWTH_MARGIN:
+            onset, onset_why = dts[k], (f"the error grows with slope {s:.2f} from dt = {dts[prev]:.3g} to "
+                                        f"{dts[k]:.3g} s, faster than order {nominal_order} + {GROWTH_MARGIN:g}")
+            break
+        if s is not None and error_controlled and min(errors[prev], errors[k]) >= PLATEAU_FLOOR_FACTOR * floor:
+            if s < nominal_order - GROWTH_MARGIN:
+                onset, onset_why = dts[k], (f"error-controlled: the error grows with slope {s:.2f} only from "
+                                            f"dt = {dts[prev]:.3g} to {dts[k]:.3g} s; the accuracy target, not "
+                                            f"dt, sets it")
                 limited = True
                 break
         prev = k
@@ -165,6 +173,7 @@ def fit_order(dts, errors, nominal_order: float, floor: float, size: float, ok=N
                 best = list(cur)
         else:
             cur = []
+    kind = None if onset is None else ("accuracy-limited" if limited else "unstable")
     onset_note = "" if onset is None else (f"; {onset_why}" if limited else
                                            f"; unstable from dt = {onset:.3g} s ({onset_why})")
     if len(best) >= MIN_STEPS:
@@ -173,23 +182,23 @@ def fit_order(dts, errors, nominal_order: float, floor: float, size: float, ok=N
         w = sorted(float(d) for d in dts[best])
         return OrderFit(float(p), float(math.exp(logc)), w, "measured",
                         f"fitted over dt = {w[0]:.3g} .. {w[-1]:.3g} s ({len(best)} steps, errors >= "
-                        f"{FLOOR_FACTOR:g} x the reference's {floor:.2g} m)" + onset_note, onset)
+                        f"{FLOOR_FACTOR:g} x the reference's {floor:.2g} m)" + onset_note, onset, kind)
     n_ok = int(ok.sum())
     if n_ok < MIN_STEPS:
         return OrderFit(None, None, [], "failed", f"not measurable: only {n_ok} of {n} runs finished" + onset_note,
-                        onset)
+                        onset, kind)
+    if limited:
+        return OrderFit(None, None, [], "error-controlled",
+                        f"not measurable: {len(best)} consecutive usable steps before the error stops following dt"
+                        + onset_note, onset, kind)
     if int(above.sum()) < MIN_STEPS:
         return OrderFit(None, None, [], "reference-floor",
                         f"not measurable: only {int(above.sum())} of {n} steps have COM errors >= {FLOOR_FACTOR:g} x "
                         f"the reference's own error ({floor:.2g} m); the engine is as accurate as the reference "
-                        f"there" + onset_note, onset)
-    if limited:
-        return OrderFit(None, None, [], "error-controlled",
-                        f"not measurable: {len(best)} consecutive usable steps before the error stops following dt"
-                        + onset_note, onset)
+                        f"there" + onset_note, onset, kind)
     return OrderFit(None, None, [], "unstable",
                     f"not measurable: {len(best)} consecutive usable steps below the onset of instability"
-                    + onset_note, onset)
+                    + onset_note, onset, kind)
 
 
 # --------------------------------------------------------------------------- references
@@ -240,17 +249,23 @@ def reference_floor(truth: RunOutput, other: RunOutput) -> float:
     return float(ce.max())
 
 
-def compute_references(sc: Scenario, duration: float, workers: int = 2, progress: bool = True) -> References:
-    """Both references and a 10x tighter full-order run (in parallel workers), and the reference floor:
-    the larger COM distance of the truth from reference-full and from the tighter run (module docstring)."""
-    from .parallel import TaskFailure, run_tasks
-    kinds = ("reduced", "full", "full-tight")
-    res = run_tasks([(_reference_task, (sc, duration, k)) for k in kinds], workers=workers,
-                    labels=[f"{sc.name} reference-{k}" for k in kinds], progress=progress)
-    for k, r in zip(kinds, res):
+REFERENCE_KINDS = ("reduced", "full", "full-tight")
+
+
+def reference_tasks(sc: Scenario, duration: float) -> tuple[list, list[str]]:
+    """The worker tasks of :func:`compute_references` (to share a pool with engine runs)."""
+    return ([(_reference_task, (sc, duration, k)) for k in REFERENCE_KINDS],
+            [f"{sc.name} reference-{k}" for k in REFERENCE_KINDS])
+
+
+def assemble_references(sc: Scenario, duration: float, results: list) -> References:
+    """References from the results of :func:`reference_tasks`: the truth and the reference floor, the
+    larger COM distance of the truth from reference-full and from the 10x tighter run (module docstring)."""
+    from .parallel import TaskFailure
+    for k, r in zip(REFERENCE_KINDS, results):
         if isinstance(r, TaskFailure):
             raise RuntimeError(f"{sc.name}: reference ({k}) failed: {r.reason}")
-    (reduced, _), (full, extra), (tight, _) = res
+    (reduced, _), (full, extra), (tight, _) = results
     if reduced.status == "ok":
         truth = reduced
         floor = max(reference_floor(reduced, full), reference_floor(reduced, tight))
@@ -261,6 +276,13 @@ def compute_references(sc: Scenario, duration: float, workers: int = 2, progress
         how = (f"reference-reduced {reduced.status} ({reduced.reason}); COM distance of reference-full at "
                "rtol = atol = 1e-12 from 1e-13")
     return References(sc.name, duration, truth, full, floor, how, extra["size"], extra["scales"])
+
+
+def compute_references(sc: Scenario, duration: float, workers: int = 2, progress: bool = True) -> References:
+    """Both references and a 10x tighter full-order run, in parallel workers, and the reference floor."""
+    from .parallel import run_tasks
+    tasks, labels = reference_tasks(sc, duration)
+    return assemble_references(sc, duration, run_tasks(tasks, workers=workers, labels=labels, progress=progress))
 
 
 # --------------------------------------------------------------------------- studies
@@ -321,11 +343,21 @@ def study_from_records(engine: str, integrator: str, nominal_order: int, fixed_s
             "statuses": [r["status"] for r in records], "reasons": [r["reason"] for r in records],
             "wall_time_s": [r.get("wall_time_s") for r in records],
             "fitted_order": fit.order, "C": fit.C, "window_dts": fit.window_dts, "order_code": fit.code,
-            "order_note": fit.note, "onset_dt": fit.onset_dt, "nominal_order": nominal_order,
+            "order_note": fit.note, "onset_dt": fit.onset_dt, "onset_kind": fit.onset_kind,
+            "nominal_order": nominal_order,
             "fixed_step": fixed_step, "duration": refs.duration, "reference_floor_m": refs.floor,
             "reference_floor_how": refs.floor_how, "system_size_m": refs.size,
             "engine_version": next((r["engine_version"] for r in records if r["status"] == "ok"), None),
             "runs": records}
+
+
+def refit(study: dict) -> dict:
+    """A study re-fitted from its stored runs (e.g. after a change of the fitting rules), no engine run."""
+    refs = References(study.get("scenario", ""), study["duration"], None, None, study["reference_floor_m"],
+                      study["reference_floor_how"], study["system_size_m"])
+    out = study_from_records(study["engine"], study["integrator"], study["nominal_order"], study["fixed_step"],
+                             study["runs"], refs)
+    return {**study, **out}
 
 
 def speed_accuracy(study: dict) -> list[dict]:
@@ -342,14 +374,16 @@ def speed_accuracy(study: dict) -> list[dict]:
 def run_studies(sc: Scenario, configs: list[tuple[str, str, list[float]]], duration: float,
                 refs: References | None = None, workers: int = 2, progress: bool = True,
                 timeout: float = 600.0) -> tuple[References, list[dict]]:
-    """Studies of ``configs`` = [(engine, integrator, steps), ...] on one scenario, all runs in one pool.
+    """Studies of ``configs`` = [(engine, integrator, steps), ...] on one scenario, all runs in one pool
+    (with the references' runs unless ``refs`` is given).
 
     Returns the references and one study dict per config (see :func:`study_from_records`).
     """
     from engines.base import EngineUnavailable, get_engine
     from .parallel import TaskFailure, run_tasks
-    refs = compute_references(sc, duration, workers, progress) if refs is None else refs
-    tasks, labels, where = [], [], []
+    tasks, labels = reference_tasks(sc, duration) if refs is None else ([], [])
+    n_ref = len(tasks)
+    where = []
     for c, (engine, integ, dts) in enumerate(configs):
         for dt in dts:
             tasks.append((engine_run, (sc, engine, integ, float(dt), duration)))
@@ -357,7 +391,9 @@ def run_studies(sc: Scenario, configs: list[tuple[str, str, list[float]]], durat
             where.append(c)
     records: list[list[dict]] = [[] for _ in configs]
     results = run_tasks(tasks, workers=workers, labels=labels, progress=progress, timeout=timeout)
-    for (fn, args), c, res in zip(tasks, where, results):
+    if refs is None:
+        refs = assemble_references(sc, duration, results[:n_ref])
+    for (fn, args), c, res in zip(tasks[n_ref:], where, results[n_ref:]):
         if isinstance(res, TaskFailure):
             _, engine, integ, dt, _ = args
             res = RunOutput(run_id(engine, integ, dt), engine, "unknown", integ, dt, status="failed",
@@ -453,8 +489,9 @@ def envelope(dts, errors, p_fixed: float | None, p_max: float, dt_ref: float) ->
 
 def budget_entry(study: dict, default_dt: float, date: str, redham_version: str) -> dict | None:
     """The budgets.json entry of a study, or None when no run finished (unsupported or failed)."""
+    unstable_from = study["onset_dt"] if study.get("onset_kind", "unstable") == "unstable" else None
     pts = [(r["dt"], r["com_error_max_m"]) for r in study["runs"] if r["status"] == "ok"
-           and r.get("com_error_max_m") is not None and (study["onset_dt"] is None or r["dt"] < study["onset_dt"])]
+           and r.get("com_error_max_m") is not None and (unstable_from is None or r["dt"] < unstable_from)]
     if not pts:
         return None
     dts, errs = map(list, zip(*sorted(pts)))
@@ -480,6 +517,23 @@ def budget_entry(study: dict, default_dt: float, date: str, redham_version: str)
             "orientation_errors": study["orientation_errors"], "wall_time_s": study["wall_time_s"],
             "date": date, "engine_version": study["engine_version"], "redham_version": redham_version,
             "source": source}
+
+
+def _store(budgets: dict, unsupported: dict, key: str, entry: dict | None, s: dict, date: str) -> None:
+    """File a study's budget entry, or (no run finished) its reason under ``unsupported``; print a line."""
+    if entry is None:
+        budgets.pop(key, None)
+        if s["order_code"] == "unsupported":
+            unsupported[key] = {"reason": next((r for r in s["reasons"] if r), None), "date": date}
+        else:
+            unsupported.pop(key, None)
+            print(f"{key}: no budget, every run {s['order_code']}: {next((r for r in s['reasons'] if r), '')}")
+    else:
+        budgets[key] = entry
+        unsupported.pop(key, None)
+    p = s["fitted_order"]
+    print(f"{key:<45} nominal {s['nominal_order']}  fitted {'-' if p is None else f'{p:.3f}':>6}  "
+          f"{s['order_code']:<16} " + ("" if entry is None else f"C {entry['C']:.3g} p {entry['p']:.2f}"))
 
 
 def _git(*args: str) -> str | None:
@@ -518,9 +572,12 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=str(BUDGET_FILE), help="budget file to write (default harness/budgets.json)")
     ap.add_argument("--raw", help="also write every study with its runs to this JSON file")
+    ap.add_argument("--refit", metavar="RAW.json",
+                    help="no engine runs: re-fit the studies stored by an earlier --raw and rewrite the budgets")
     args = ap.parse_args(argv)
 
     date = datetime.date.today().isoformat()
+    command = "python " + " ".join(shlex.quote(a) for a in sys.argv)
     rv = redham_version()
     out = Path(args.out)
     doc = json.loads(out.read_text()) if out.exists() else {}
@@ -529,7 +586,19 @@ def main(argv=None) -> int:
     studies_meta = doc.get("studies", {})
     raw = []
     t_start = time.time()
+    stored = json.loads(Path(args.refit).read_text()) if args.refit else None
     for name in [s.strip() for s in args.scenarios.split(",") if s.strip()]:
+        if stored is not None:
+            kept = [refit(s) for s in stored if s["scenario"] == name]
+            if not kept:
+                continue
+            for s in kept:
+                key = f"{name}/{s['engine']}/{s['integrator']}"
+                entry = budget_entry(s, get_engine(s["engine"]).integrators()[s["integrator"]].default_dt,
+                                     s.get("date") or budgets.get(key, {}).get("date") or date, rv)
+                _store(budgets, unsupported, key, entry, s, date)
+                raw.append(s)
+            continue
         sc = get_scenario(name)
         plan = []
         for engine in [e.strip() for e in args.engines.split(",") if e.strip()]:
@@ -544,39 +613,31 @@ def main(argv=None) -> int:
                 plan.append((engine, i, default_sweep(sc.sample_dt, integs[i].order, integs[i].fixed_step)))
         t0 = time.time()
         refs, studies = run_studies(sc, plan, args.duration, workers=args.workers)
-        studies_meta[name] = {"duration": args.duration, "reference_floor_m": refs.floor,
-                              "reference_floor_how": refs.floor_how, "system_size_m": refs.size,
-                              "wall_time_s": round(time.time() - t0, 1), "date": date}
+        changes = _git("status", "--porcelain", "--", "reduction", "engines", "scenarios", "harness")
+        studies_meta[name] = {"date": date, "command": command, "duration": args.duration,
+                              "reference_floor_m": refs.floor, "reference_floor_how": refs.floor_how,
+                              "system_size_m": refs.size, "wall_time_s": round(time.time() - t0, 1),
+                              "redham_version": rv, "git_commit": _git("rev-parse", "HEAD"),
+                              "uncommitted_source_changes": changes.splitlines() if changes else [],
+                              "versions": versions(), "machine": machine()}
         for s, (engine, integ, _) in zip(studies, plan):
             key = f"{name}/{engine}/{integ}"
             default_dt = get_engine(engine).integrators()[integ].default_dt
-            entry = budget_entry(s, default_dt, date, rv)
-            if entry is None:
-                budgets.pop(key, None)
-                unsupported[key] = {"code": s["order_code"], "reason": next((r for r in s["reasons"] if r), None),
-                                    "date": date}
-            else:
-                budgets[key] = entry
-                unsupported.pop(key, None)
-            p = s["fitted_order"]
-            print(f"{key:<45} nominal {s['nominal_order']}  fitted {'-' if p is None else f'{p:.3f}':>6}  "
-                  f"{s['order_code']:<16} " + ("" if entry is None else f"C {entry['C']:.3g} p {entry['p']:.2f}"))
-            raw.append({"scenario": name, **s})
-    changes = _git("status", "--porcelain", "--", "reduction", "engines", "scenarios", "harness")
+            s = {"scenario": name, "date": date, **s}
+            _store(budgets, unsupported, key, budget_entry(s, default_dt, date, rv), s, date)
+            raw.append(s)
     doc = {
         "about": ("Tolerance budgets of com_error_max_m = safety * C * dt^p per scenario/engine/integrator, from "
                   "convergence studies (harness/convergence.py; benchmarks/convergence.py writes this file). "
                   "Tests and reports read it; they never recompute it."),
-        "measured": {"date": date, "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
+        "measured": {"last_written": date, "last_command": command,
                      "method": ("each engine from the scenario's initial state at every step of the sweep "
                                 "(steps divide the 0.01 s sample interval), COM error max over bodies and "
                                 "samples against the reduced reference; order fitted over >= 3 consecutive "
                                 f"steps with errors >= {FLOOR_FACTOR:g} x the reference floor and below "
                                 "instability (harness/convergence.py); runs in 2 parallel worker processes on "
-                                "a shared 2-core machine (wall times are indicative)"),
-                     "redham_version": rv, "git_commit": _git("rev-parse", "HEAD"),
-                     "uncommitted_source_changes": changes.splitlines() if changes else [],
-                     "versions": versions(), "machine": machine(),
+                                "a shared 2-core machine (wall times are indicative); per scenario under "
+                                "'studies': when, by which command, on which commit, engine versions"),
                      "wall_time_s": round(time.time() - t_start, 1)},
         "safety": SAFETY,
         "safety_reason": ("one order of magnitude over an envelope of measured errors: covers steps between and "

@@ -108,6 +108,16 @@ def test_error_controlled_plateau_is_not_the_order():
     assert fixed.code == "measured" and fixed.order < 2.0
 
 
+def test_error_controlled_plateau_is_the_reason_even_below_100x_the_floor():
+    """A plateau at 80x the floor: too low for a fit, but it is the controller, not the floor, that stops
+    the error from following dt, and that is the reason given."""
+    e = [min(1e-2 * d**2, 1.6e-10) * (1 + 0.01 * k) for k, d in enumerate(DTS)]
+    fit = cv.fit_order(DTS, e, nominal_order=3, floor=2e-12, size=SIZE, error_controlled=True)
+    assert fit.code == "error-controlled", fit.note
+    fixed = cv.fit_order(DTS, e, nominal_order=3, floor=2e-12, size=SIZE)
+    assert fixed.code == "reference-floor"
+
+
 def test_error_controlled_with_three_steps_below_the_plateau_is_measured_there():
     e = [min(2.0 * d**3, 2e-9) for d in DTS]      # plateau from dt = 2e-3
     fit = cv.fit_order(DTS, e, nominal_order=3, floor=1e-15, size=SIZE, error_controlled=True)
