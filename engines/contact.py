@@ -181,3 +181,73 @@ def pybullet_normal_forces(sim) -> np.ndarray:
     """Normal force (N) of every wheel-ground contact point of the last step."""
     import pybullet
     return np.array([p[9] for p in pybullet.getContactPoints(bodyA=sim.ground, physicsClientId=sim.cid)])
+
+
+# --------------------------------------------------------------------------- Drake
+
+#: Drake point contact (sphere on half-space): stiffness of each of the two geometries (Drake combines
+#: them in series, k = k1 k2 / (k1 + k2), so the pair's stiffness is half of it), no Hunt-Crossley
+#: dissipation (the normal never moves), discrete contact approximation and stiction tolerance.
+#: Measured on the rover (5 s, dt 1e-3): sap, lagged and tamsi give the same slip to 0.3 % (lateral
+#: 9.3e-5 m/s, rolling 2.0e-5 m/s) and COM error; SAP, Drake's convex solver, is kept.
+DRAKE_STIFFNESS = 2e7
+DRAKE_APPROXIMATION = "sap"
+DRAKE_STICTION_TOLERANCE = 1e-4
+
+
+def drake_plant(sim, dt: float):
+    """A discrete MultibodyPlant with a SceneGraph in a diagram builder, point contact."""
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, ContactModel
+    from pydrake.systems.framework import DiagramBuilder
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=dt)
+    plant.set_contact_model(ContactModel.kPoint)
+    plant.set_discrete_contact_approximation(_drake_approximation())
+    plant.set_stiction_tolerance(DRAKE_STICTION_TOLERANCE)
+    return builder, plant
+
+
+def _drake_approximation():
+    from pydrake.multibody.plant import DiscreteContactApproximation as A
+    return {"sap": A.kSap, "tamsi": A.kTamsi, "lagged": A.kLagged, "similar": A.kSimilar}[DRAKE_APPROXIMATION]
+
+
+def drake_add_contact(sim, plant) -> None:
+    """A sphere per wheel at its centre and the half-space z = ground_z + delta (before Finalize)."""
+    from pydrake.geometry import HalfSpace, ProximityProperties, Sphere, AddContactMaterial
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import CoulombFriction
+    con = sim.contact
+    mu = float(con["friction"])
+    k_pair = DRAKE_STIFFNESS / 2.0
+    delta = float(con["normal_load_N"]) / k_pair
+
+    def props():
+        p = ProximityProperties()
+        AddContactMaterial(dissipation=0.0, point_stiffness=DRAKE_STIFFNESS, friction=CoulombFriction(mu, mu),
+                           properties=p)
+        p.AddProperty("material", "relaxation_time", 0.0)
+        return p
+
+    X_WG = RigidTransform(HalfSpace.MakePose(np.array([0.0, 0.0, 1.0]),
+                                             np.array([0.0, 0.0, float(con["ground_z"]) + delta])))
+    plant.RegisterCollisionGeometry(plant.world_body(), X_WG, HalfSpace(), "ground", props())
+    for w in con["wheels"]:
+        i = sim.model.body_index(w["body"])
+        X_BG = RigidTransform(sim.place[i].com_in_body[:3, 3])
+        plant.RegisterCollisionGeometry(sim.bodies[i], X_BG,
+                                        Sphere(float(w["radius"])), f"wheel_{w['body']}", props())
+    sim.contact_depth_m = delta
+    sim.contact_note = (
+        f"wheel-ground contact (engines/contact.py): discrete plant, {DRAKE_APPROXIMATION} contact approximation, "
+        f"point contact of spheres r = b on a half-space, Coulomb mu = {mu:g}, point stiffness "
+        f"{DRAKE_STIFFNESS:g} N/m per geometry ({k_pair:g} N/m the pair), no dissipation, stiction tolerance "
+        f"{DRAKE_STICTION_TOLERANCE:g} m/s; the planar joint carries the weight, so the normal force is a "
+        f"preload: half-space lifted {delta * 1e3:.4g} mm into the wheels, k x depth = "
+        f"{con['normal_load_N']:.4g} N per wheel (m_tot g / 2)")
+
+
+def drake_normal_forces(sim) -> np.ndarray:
+    res = sim.plant.get_contact_results_output_port().Eval(sim.context)
+    return np.array([res.point_pair_contact_info(k).contact_force()[2]
+                     for k in range(res.num_point_pair_contacts())])

@@ -41,7 +41,9 @@ above are this adapter's ``_Codec``.
 Everything not in the reference is off: gravity is ``model.gravity``, joints
 are built with zero damping and without limits, no actuators (generalised
 forces go through the applied-generalised-force port), no reflected inertia,
-no geometry.
+no geometry (except for a nonholonomic scenario's wheel-ground contact,
+``build(..., contact=...)`` on the discrete plant: a sphere per wheel on a
+half-space, point contact, preloaded; engines/contact.py).
 """
 from __future__ import annotations
 
@@ -151,12 +153,19 @@ class DrakeAdapter:
     def joint_support(self) -> dict[str, JointSupport]:
         return charts.support_table(lambda name, jt: _describe(_plan(jt)))
 
-    def build(self, model: MultibodyModel, integrator: str, dt: float) -> "DrakeSimulation":
+    #: wheel-ground contact for nonholonomic scenarios on the discrete plant (engines/contact.py)
+    supports_rolling_contact = True
+
+    def build(self, model: MultibodyModel, integrator: str, dt: float,
+              contact: dict | None = None) -> "DrakeSimulation":
         if integrator not in self.integrators():
             raise ValueError(f"drake: unknown integrator {integrator!r}; known: {', '.join(self.integrators())}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"drake: step must be positive, got {dt}")
-        return DrakeSimulation(model, integrator, float(dt))
+        if contact is not None and integrator != "discrete":
+            raise Unsupported("drake: wheel-ground contact runs on the discrete plant only (integrator "
+                              "'discrete'); the continuous plant's regularised friction is a stiff ODE")
+        return DrakeSimulation(model, integrator, float(dt), contact)
 
 
 _SCHEME = {"rk2": "runge_kutta2", "rk3": "runge_kutta3", "rk5": "runge_kutta5"}
@@ -165,12 +174,17 @@ _SCHEME = {"rk2": "runge_kutta2", "rk3": "runge_kutta3", "rk5": "runge_kutta5"}
 class DrakeSimulation:
     """One MultibodyPlant of one reference model, stepping with one integrator."""
 
-    def __init__(self, model: MultibodyModel, integrator: str, dt: float):
+    def __init__(self, model: MultibodyModel, integrator: str, dt: float, contact: dict | None = None):
         self.model, self.integrator, self.dt = model, integrator, dt
+        self.contact = contact              # wheel-ground contact (engines/contact.py), None: no geometry
         self.place = convert.placements(model)
         self.plans = [_plan(j.type) for j in model.joints]
         discrete = integrator == "discrete"
-        plant = MultibodyPlant(time_step=dt if discrete else 0.0)
+        if contact is None:
+            plant = MultibodyPlant(time_step=dt if discrete else 0.0)
+        else:
+            from .contact import drake_plant
+            builder, plant = drake_plant(self, dt)
         plant.mutable_gravity_field().set_gravity_vector(np.asarray(model.gravity, float))
         self.bodies = []
         self.seg_joints: list[list] = []
@@ -192,6 +206,9 @@ class DrakeSimulation:
                 inboard, P = child, I4
             self.bodies.append(child)
             self.seg_joints.append(drake_joints)
+        if contact is not None:
+            from .contact import drake_add_contact
+            drake_add_contact(self, plant)
         plant.Finalize()
         self.plant = plant
         self.slots = [charts.Slot(s, dj.position_start(), dj.velocity_start(),
@@ -200,8 +217,12 @@ class DrakeSimulation:
         self.nq, self.nv = plant.num_positions(), plant.num_velocities()
         if self.nv != model.D:
             raise RuntimeError(f"drake: plant has {self.nv} velocities for a model with {model.D} coordinates")
-        self.simulator = Simulator(plant)
-        self.context = self.simulator.get_mutable_context()
+        if contact is None:
+            self.simulator = Simulator(plant)
+            self.context = self.simulator.get_mutable_context()
+        else:                               # plant and SceneGraph in a diagram; self.context is the plant's
+            self.simulator = Simulator(builder.Build())
+            self.context = plant.GetMyMutableContextFromRoot(self.simulator.get_mutable_context())
         self.tau_port = plant.get_applied_generalized_force_input_port()
         self._tau_e = np.zeros(self.nv)
         self.tau_port.FixValue(self.context, self._tau_e)
