@@ -171,6 +171,15 @@ class DartAdapter:
     def joint_support(self) -> dict[str, JointSupport]:
         return charts.support_table(lambda name, jt: _describe(_plan(jt)))
 
+    #: Why the rover's wheel-ground contact is not offered (measured with sphere shapes on a ground box,
+    #: mu 1.5, 0.1 mm preload): the planar base fixes the wheels' height, so the contact normal's Jacobian
+    #: is zero; DART's rigid LCP contact then gives no normal impulse (step 1) and a singular LCP that
+    #: diverges to 1e33 N (step 2).  DART 6.20 has no compliant normal contact for rigid bodies.
+    rolling_contact_unsupported = (
+        "dart: the rover's wheel-ground contact needs a compliant normal (the planar base holds the wheels at a "
+        "fixed height, so the normal Jacobian is zero and the weight is in the joint); DART's rigid LCP contact "
+        "then gives no normal force and then diverges (measured: 0 N, then 1e33 N at the 2nd step)")
+
     def build(self, model: MultibodyModel, integrator: str, dt: float) -> "DartSimulation":
         if integrator not in self.integrators():
             raise ValueError(f"dart: unknown integrator {integrator!r}; known: {', '.join(self.integrators())}")

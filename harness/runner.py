@@ -199,8 +199,9 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
     model = sc.model
     constraint = scenario_constraint(sc)
     if constraint is not None and not getattr(adapter, "supports_rolling_contact", False):
-        return RunOutput(**base, status="unsupported", reason=f"{engine} has no ideal rolling constraint and its "
-                         "adapter has no wheel-ground contact model yet")
+        return RunOutput(**base, status="unsupported", reason=getattr(adapter, "rolling_contact_unsupported", None)
+                         or f"{engine} has no ideal rolling constraint and its adapter has no wheel-ground contact "
+                            "model yet")
     contact = scenario_contact(sc) if constraint is not None else None
     try:
         sim = adapter.build(model, integrator, dt, **({} if contact is None else {"contact": contact}))
