@@ -1,0 +1,88 @@
+"""Crosscheck: how well each engine's wheel-ground contact realises the rover's nonholonomic constraint.
+
+Contact runs have no nominal convergence order, so they are held to committed
+budgets from a measured study (harness/budgets.json, ``rover/<engine>/<integrator>``,
+written by benchmarks/rover_contact.py: measured slip max and COM error max
+against reference-reduced at dt = 1e-3, times its stated safety factor 2).
+Horizon 1 s: the budgets' shortest measured horizon, so the file stays short.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from harness.budgets import budget_for, within
+from harness.runner import engine_run, run_metrics, run_reference_reduced, scenario_scales, run_reference_full
+from scenarios import get_scenario
+
+pytestmark = pytest.mark.crosscheck
+
+HORIZON = 1.0
+DT = 1e-3
+CONTACT_CONFIGS = [("mujoco", "euler"), ("mujoco", "implicitfast"), ("mujoco", "rk4"), ("pybullet", "euler"),
+                   ("drake", "discrete")]
+SLIP_COLUMNS = ("slip_lateral", "slip_wheel_left", "slip_wheel_right")
+
+
+def _adapter_or_skip(engine: str):
+    from engines.base import EngineUnavailable, get_engine
+    try:
+        return get_engine(engine)
+    except EngineUnavailable as e:
+        pytest.skip(f"{engine} unavailable: {e}")
+
+
+@pytest.fixture(scope="module")
+def rover_refs():
+    sc = get_scenario("rover")
+    reduced, _, _ = run_reference_reduced(sc, HORIZON)
+    assert reduced.status == "ok", reduced.reason
+    full, tr_full = run_reference_full(sc, HORIZON)
+    return sc, reduced, scenario_scales(sc, tr_full)
+
+
+@pytest.mark.parametrize("engine,integrator", CONTACT_CONFIGS, ids=[f"{e}-{i}" for e, i in CONTACT_CONFIGS])
+def test_contact_run_within_committed_budget(rover_refs, engine, integrator):
+    sc, reduced, scales = rover_refs
+    _adapter_or_skip(engine)
+    run = engine_run(sc, engine, integrator, DT, HORIZON)
+    assert run.status == "ok", run.reason
+    assert run.reason and "preload" in run.reason, "the run must say how its normal load arises"
+    m = run_metrics(run, reduced, scales)
+    # slip per wheel: omega_a(qdot) from the engine's own state, signed, one column per constraint
+    for col in SLIP_COLUMNS:
+        s = run.series[col]
+        assert s.shape == run.t.shape and np.all(np.isfinite(s)), col
+    per_wheel_max = max(np.abs(run.series[c]).max() for c in SLIP_COLUMNS)
+    assert m["constraint_violation_max"] == pytest.approx(per_wheel_max, rel=1e-12)
+    budget = budget_for("rover", engine, integrator, DT, HORIZON)
+    assert budget is not None, f"no committed rover budget for {engine}/{integrator}"
+    assert set(budget) == {"constraint_violation_max", "com_error_max_m"}
+    assert m["constraint_violation_max"] <= budget["constraint_violation_max"], (
+        f"slip max {m['constraint_violation_max']:.3e} m/s > budget {budget['constraint_violation_max']:.3e}")
+    assert m["com_error_max_m"] <= budget["com_error_max_m"], (
+        f"COM error {m['com_error_max_m']:.3e} m > budget {budget['com_error_max_m']:.3e}")
+    assert within(budget, m) is True
+
+
+def test_within_checks_every_budget_key():
+    budget = {"constraint_violation_max": 1e-4, "com_error_max_m": 1e-3}
+    assert within(budget, {"constraint_violation_max": 5e-5, "com_error_max_m": 5e-4}) is True
+    assert within(budget, {"constraint_violation_max": 2e-4, "com_error_max_m": 5e-4}) is False
+    assert within(budget, {"constraint_violation_max": 5e-5, "com_error_max_m": 2e-3}) is False
+    assert within(budget, {"com_error_max_m": 5e-4}) is None
+
+
+def test_contact_budget_holds_only_at_the_measured_step():
+    assert budget_for("rover", "mujoco", "euler", DT, HORIZON) is not None
+    assert budget_for("rover", "mujoco", "euler", 5e-4, HORIZON) is None
+    assert budget_for("rover", "mujoco", "euler", DT, 10.0) is None
+
+
+@pytest.mark.parametrize("engine,integrator", [("dart", "semi-implicit-euler"), ("drake", "rk3")])
+def test_engines_without_a_contact_model_say_why(rover_refs, engine, integrator):
+    sc, _, _ = rover_refs
+    _adapter_or_skip(engine)
+    run = engine_run(sc, engine, integrator, DT, HORIZON)
+    assert run.status == "unsupported"
+    assert run.reason and ("normal" in run.reason or "discrete plant" in run.reason)
