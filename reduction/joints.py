@@ -102,9 +102,9 @@ class JointType:
         return basis
 
     @cached_property
-    def exponentials(self) -> lie.OneParameterExps:
-        """``theta -> exp(theta_l xi_l)`` (dof, 4, 4) of the basis rows, in closed form."""
-        return lie.OneParameterExps(self.basis)
+    def generators(self) -> lie.FixedTwists:
+        """The basis rows as fixed twists: ``exp(theta_l xi_l)`` and ``Ad_{g^-1} xi_l`` in closed form."""
+        return lie.FixedTwists(self.basis)
 
     @cached_property
     def coordinates(self) -> tuple[str, ...]:
@@ -140,24 +140,31 @@ class JointType:
         if basis.shape[0] == 0:
             return np.eye(4), np.zeros((6, 0))
         if exps is None:
-            exps = self.exponentials(theta)
-        seq: list[np.ndarray] = []
-        after: list[int] = []            # per coordinate: index in seq of the element after its exp
-        l = 0
-        for k, f in enumerate(self.factors):
-            if centers and k in centers:
-                seq.append(centers[k])
-            for _ in range(f.dim):
-                seq.append(exps[l])
-                after.append(len(seq))
-                l += 1
+            exps = self.generators.exp(theta)
+        # ``after``: per coordinate, the index in seq of the element after its exponential
+        seq, after = self._sequence(exps, centers) if centers else (list(exps), slice(1, None))
         if len(seq) == 1:
             return seq[0], basis.T.copy()
         suffix = [_EYE4, seq[-1]]
         for g in reversed(seq[:-1]):
             suffix.append(g.dot(suffix[-1]))
         suffix = np.array(suffix[::-1])  # suffix[k] = P_k, suffix[n] = I
-        return suffix[0], lie.Ad_inv_apply(suffix[after], basis).T
+        return suffix[0], self.generators.Ad_inv(suffix[after]).T
+
+    def _sequence(self, exps: np.ndarray, centers: dict[int, np.ndarray]):
+        """The chart's elements in order (each factor's centre, if any, then its exponentials) and,
+        per coordinate, the index of the element after its exponential."""
+        seq: list[np.ndarray] = []
+        after: list[int] = []
+        l = 0
+        for k, f in enumerate(self.factors):
+            if k in centers:
+                seq.append(centers[k])
+            for _ in range(f.dim):
+                seq.append(exps[l])
+                after.append(len(seq))
+                l += 1
+        return seq, after
 
     def chart_quality(self, theta: np.ndarray) -> dict[int, float]:
         """For each factor whose chart can be singular: ``|cos|`` of its singular angle.

@@ -27,14 +27,30 @@ SMALL_ANGLE = 0.1
 
 # --------------------------------------------------------------------------- so(3)
 
+# On the small arrays of a multibody evaluation numpy's cost is per call, not per element, so the
+# linear and bilinear maps below are written as one matrix product with a constant table
+# (every entry 0 or +-1, so the result is the formula's, exactly or to round-off of a signed sum).
+_HAT3 = np.array([[[0, 0, 0], [0, 0, -1], [0, 1, 0]],
+                  [[0, 0, 1], [0, 0, 0], [-1, 0, 0]],
+                  [[0, -1, 0], [1, 0, 0], [0, 0, 0]]], dtype=float).reshape(3, 9)   # row j: hat(e_j)
+
+
+def _table_of(f, n: int) -> np.ndarray:
+    """The matrix M (n*n, m) with ``f(x, y) = (x y^T).ravel() @ M`` for a bilinear f of two n-vectors."""
+    E = np.eye(n)
+    return np.array([f(E[i], E[j]) for i in range(n) for j in range(n)], dtype=float)
+
+
+def _bilinear(x: np.ndarray, y: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """A bilinear map over the last axes (leading axes broadcast) from its :func:`_table_of`."""
+    outer = x[..., :, None] * y[..., None, :]
+    return outer.reshape(outer.shape[:-2] + (-1,)) @ table
+
+
 def hat3(w: np.ndarray) -> np.ndarray:
     """The skew matrix ``w^`` with ``w^ u = w x u``; ``(..., 3) -> (..., 3, 3)``."""
     w = np.asarray(w, dtype=float)
-    out = np.zeros(w.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -w[..., 2], w[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = w[..., 2], -w[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -w[..., 1], w[..., 0]
-    return out
+    return (w @ _HAT3).reshape(w.shape[:-1] + (3, 3))
 
 
 def vee3(W: np.ndarray) -> np.ndarray:
@@ -235,58 +251,73 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
     return out
 
 
-_EYE4 = np.eye(4)
-
-
-class OneParameterExps:
-    """``exp(t_k xi_k)`` of fixed twists ``xi_k = (v_k, w_k)`` (rows of ``(n, 6)``) for varying ``t``.
+class FixedTwists:
+    """``exp(t_k xi_k)`` and ``Ad_{g_k^-1} xi_k`` for fixed twists ``xi_k = (v_k, w_k)`` (rows of ``(n, 6)``).
 
     A joint chart's factors are one-parameter subgroups whose generators are
-    fixed, so everything but the angle is precomputed.  With ``s = |w|``,
-    ``K = (w / s)^`` and ``phi = s t`` (Rodrigues, and ``J_l(t w) t v`` for the
-    translation, see :func:`se3_exp`):
+    fixed, so both maps are precomputed per generator into a table that turns
+    an evaluation into one batched product.
 
-        R = I + sin(phi) K + (1 - cos phi) K^2,
-        p = t v + (1 - cos phi) K v / s + (phi - sin phi) K^2 v / s,
+    Exponential.  With ``s = |w|``, ``u = w / s``, ``K = u^`` and ``phi = s t``,
+    Rodrigues' formula and the translation ``J_l(t w) t v`` of :func:`se3_exp`
+    split along the axis into
 
-    and for a translation (``w = 0``) ``R = I, p = t v``, which is the same with
-    ``K = 0``.  This holds for every generator (a screw along its own axis has
-    ``K v = 0``, a rotation about an axis off the origin does not) and every t:
-    the 1/s is absorbed into the precomputed vectors, so there is no 0/0 and
-    no small-angle branch.  ``1 - cos phi`` is evaluated as ``2 sin^2(phi/2)``,
-    which keeps its relative precision at small phi; ``phi - sin phi`` loses
-    relative precision there but enters multiplied by ``K^2 v / s``, so its
-    absolute error stays at round-off of ``p``.
+        R = I + sin(phi) K + 2 sin^2(phi/2) K^2,
+        p = t (u.v) u + 2 sin^2(phi/2) K v / s - sin(phi) K^2 v / s,
+
+    (``-K^2 v`` is the part of v normal to the axis: a screw along its own
+    axis has none, a rotation about an axis off the origin does).  For a
+    translation (``w = 0``) it is ``R = I, p = t v``, the same formula with
+    ``K = 0`` and ``(u.v) u`` read as v.  So one table per generator holds
+    every case, the 1/s is absorbed into it (no 0/0, no small-angle branch),
+    and each coefficient keeps its relative precision at small phi
+    (``1 - cos phi`` is evaluated as ``2 sin^2(phi/2)``).
+
+    Transport.  ``Ad_{g^-1} xi = (R^T (v + w^ p), R^T w)`` for ``g = (R, p)`` is
+    bilinear in R and ``q = (p, 1)``: entry i is ``sum R[k, j] q[m] C[(k, j, m), i]``.
     """
 
     def __init__(self, xi: np.ndarray):
         xi = np.asarray(xi, dtype=float).reshape(-1, 6)
+        n = len(xi)
         v, w = xi[:, :3], xi[:, 3:]
         s = np.linalg.norm(w, axis=1)
         inv_s = np.divide(1.0, s, out=np.zeros_like(s), where=s > 0)
         K = hat3(w * inv_s[:, None])
         K2 = K @ K
-        # table[:, j] is the 4x4 matrix multiplying the j-th coefficient (sin phi, 1 - cos phi, t, phi - sin phi)
-        table = np.zeros((len(xi), 4, 4, 4))
-        table[:, 0, :3, :3] = K
-        table[:, 1, :3, :3] = K2
-        table[:, 1, :3, 3] = np.einsum("nij,nj->ni", K, v) * inv_s[:, None]
-        table[:, 2, :3, 3] = v
-        table[:, 3, :3, 3] = np.einsum("nij,nj->ni", K2, v) * inv_s[:, None]
-        self.rate = s
-        self._table = table.reshape(len(xi), 4, 16)
+        Kv, K2v = (K @ v[:, :, None])[:, :, 0], (K2 @ v[:, :, None])[:, :, 0]
+        # exp_table[:, j] multiplies the j-th coefficient (sin phi, sin^2(phi/2), t, 1)
+        exp_table = np.zeros((n, 4, 4, 4))
+        exp_table[:, 0, :3, :3] = K
+        exp_table[:, 0, :3, 3] = -K2v * inv_s[:, None]
+        exp_table[:, 1, :3, :3] = 2 * K2
+        exp_table[:, 1, :3, 3] = 2 * Kv * inv_s[:, None]
+        exp_table[:, 2, :3, 3] = v + K2v
+        exp_table[:, 3] = np.eye(4)
+        self._exp_table = exp_table.reshape(n, 4, 16)
+        self._frequencies = np.stack([s, 0.5 * s], axis=1)     # phi and phi/2 per unit t
+        self._ones = np.ones((n, 1))
+        # transport_table[:, (k, j, m)] is Ad_{g^-1} xi at R = E_kj, q = e_m (the bilinear form on basis pairs)
+        transport = np.zeros((n, 3, 3, 4, 6))
+        for k in range(3):
+            for j in range(3):
+                transport[:, k, j, 3, j] = v[:, k]                     # R^T v
+                transport[:, k, j, :3, j] = K[:, k, :] * s[:, None]    # R^T w^ p
+                transport[:, k, j, 3, 3 + j] = w[:, k]                 # R^T w
+        self._transport_table = transport.reshape(n, 36, 6)
 
-    def __call__(self, t: np.ndarray) -> np.ndarray:
+    def exp(self, t: np.ndarray) -> np.ndarray:
         """``exp(t_k xi_k)`` for ``t`` of shape ``(n,)``; returns ``(n, 4, 4)``."""
-        t = np.asarray(t, dtype=float)
-        phi = self.rate * t
-        sin_phi = np.sin(phi)
-        coeff = np.empty((len(t), 1, 4))
-        coeff[:, 0, 0] = sin_phi
-        coeff[:, 0, 1] = 2 * np.sin(0.5 * phi) ** 2
-        coeff[:, 0, 2] = t
-        coeff[:, 0, 3] = phi - sin_phi
-        return (coeff @ self._table).reshape(len(t), 4, 4) + _EYE4
+        t = np.asarray(t, dtype=float)[:, None]
+        sines = np.sin(t * self._frequencies)                  # (sin phi, sin(phi/2))
+        np.square(sines[:, 1], out=sines[:, 1])
+        coeff = np.concatenate([sines, t, self._ones], axis=1)
+        return (coeff[:, None, :] @ self._exp_table).reshape(-1, 4, 4)
+
+    def Ad_inv(self, g: np.ndarray) -> np.ndarray:
+        """``Ad_{g_k^-1} xi_k`` for rigid motions ``g`` of shape ``(n, 4, 4)``; returns ``(n, 6)``."""
+        outer = g[:, :3, :3, None] * g[:, None, None, :, 3]       # R[k, j] q[m]
+        return (outer.reshape(-1, 1, 36) @ self._transport_table)[:, 0]
 
 
 def se3_log(g: np.ndarray) -> np.ndarray:
@@ -330,35 +361,28 @@ def ad(xi: np.ndarray) -> np.ndarray:
     return out
 
 
-#: Index permutations (1, 2, 0) and (2, 0, 1): ``(a x b)_i = a_{i+1} b_{i+2} - a_{i+2} b_{i+1}`` (indices mod 3).
-_NEXT, _PREV = np.array([1, 2, 0]), np.array([2, 0, 1])
+_CROSS = _table_of(np.cross, 3)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a x b`` over the last axis (numpy's ``cross`` has a large per-call overhead on small arrays)."""
-    return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
+    """``a x b`` over the last axis, batched (numpy's ``cross`` costs ~40 us per call on small arrays)."""
+    return _bilinear(np.asarray(a, dtype=float), np.asarray(b, dtype=float), _CROSS)
 
 
-# [xi, eta] = (w1 x v2 + v1 x w2, w1 x w2) is three cross products of 3-vectors taken from xi = (v1, w1)
-# and eta = (v2, w2); these indices pick (a_{i+1}, a_{i+2}) and (b_{i+1}, b_{i+2}) of all three pairs at once.
-_BR_LEFT = np.array([3, 4, 5, 0, 1, 2, 3, 4, 5])     # (w1, v1, w1) in xi
-_BR_RIGHT = np.array([0, 1, 2, 3, 4, 5, 3, 4, 5])    # (v2, w2, w2) in eta
-_BR_L1, _BR_L2 = (_BR_LEFT.reshape(3, 3)[:, perm].ravel() for perm in (_NEXT, _PREV))
-_BR_R1, _BR_R2 = (_BR_RIGHT.reshape(3, 3)[:, perm].ravel() for perm in (_NEXT, _PREV))
+_BRACKET = _table_of(lambda x, y: ad(x) @ y, 6)
+_COAD = _table_of(lambda x, y: ad(x).T @ y, 6)
 
 
 def bracket(xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
     """Lie bracket ``[xi, eta] = (w1 x v2 - w2 x v1, w1 x w2)``, batched."""
-    xi, eta = np.asarray(xi, dtype=float), np.asarray(eta, dtype=float)
-    c = xi[..., _BR_L1] * eta[..., _BR_R2] - xi[..., _BR_L2] * eta[..., _BR_R1]   # (w1 x v2, v1 x w2, w1 x w2)
-    return np.concatenate([c[..., 0:3] + c[..., 3:6], c[..., 6:9]], axis=-1)
+    return _bilinear(np.asarray(xi, dtype=float), np.asarray(eta, dtype=float), _BRACKET)
 
 
 def Ad_apply(g: np.ndarray, xi: np.ndarray) -> np.ndarray:
     """``Ad_g xi = (R v + p x R w, R w)`` without forming a 6x6 matrix; batched over g and xi."""
     xi = np.asarray(xi, dtype=float)
     R, p = g[..., :3, :3], g[..., :3, 3]
-    Ru = xi.reshape(xi.shape[:-1] + (2, 3)) @ np.swapaxes(R, -1, -2)   # rows (R v, R w)
+    Ru = xi.reshape(xi.shape[:-1] + (2, 3)) @ R.swapaxes(-1, -2)      # rows (R v, R w)
     Rw = Ru[..., 1, :]
     return np.concatenate([Ru[..., 0, :] + cross(p, Rw), Rw], axis=-1)
 
@@ -374,8 +398,8 @@ def Ad_inv_apply(g: np.ndarray, xi: np.ndarray) -> np.ndarray:
 
 
 def coad_bracket(xi: np.ndarray, mu: np.ndarray) -> np.ndarray:
-    """``ad*_xi mu = ad_xi^T mu`` for a covector mu = (force, moment)."""
-    return np.einsum("...ji,...j->...i", ad(xi), mu)
+    """``ad*_xi mu = ad_xi^T mu = -(w x f, v x f + w x n)`` for xi = (v, w) and a covector mu = (force f, moment n)."""
+    return _bilinear(np.asarray(xi, dtype=float), np.asarray(mu, dtype=float), _COAD)
 
 
 def se3_left_jacobian(xi: np.ndarray) -> np.ndarray:

@@ -25,6 +25,14 @@ velocity uses the Maurer-Cartan structure of the charts (see
 
 where the sum runs over the coordinates of joint k that precede a in its
 chart.  This is exact and costs O(D) after the kinematics.
+
+Evaluation cost.  Every quantity above is a sum over the tree, so the model
+precomputes the tree as 0/1 matrices (which body moves with which coordinate,
+which coordinates precede which) and evaluates each sum as one matrix product;
+the only loop is the product of 4x4 poses along the tree in
+:func:`kinematics`, one ``dot`` per body.  On these small arrays numpy's cost
+is per call, not per element, so the number of numpy calls is what the code
+minimises.
 """
 from __future__ import annotations
 
@@ -32,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
+from scipy.linalg import lapack
 
 from . import lie
 from .joints import JointType
@@ -148,7 +157,7 @@ class MultibodyModel:
         self.D = int(sum(dofs))
         self.joint_of_coord = np.repeat(np.arange(n), dofs)
         self.basis = (np.concatenate([j.type.basis for j in self.joints], axis=0) if self.D else np.zeros((0, 6)))
-        self.exponentials = lie.OneParameterExps(self.basis)       # q -> exp(q_a xi_a) per coordinate
+        self.generators = lie.FixedTwists(self.basis)             # exp(q_a xi_a) per coordinate, in closed form
         # Ph (Corollary 3.2): Ph[i, j] = 1 if the path from B_0 to B_{i} crosses J_{j}.
         Ph = np.zeros((n, n))
         for i in range(n):
@@ -172,6 +181,34 @@ class MultibodyModel:
         self.m_sub = Ph.T @ self.masses
         self.total_mass = float(self.masses.sum())
         self.coordinate_names = tuple(f"{j.name}.{c}" for j in self.joints for c in j.type.coordinates)
+        self._precompute_evaluation()
+
+    def _precompute_evaluation(self) -> None:
+        """Constant arrays of the evaluation path (:func:`joint_values` to :func:`hamilton_rhs`)."""
+        n, k = self.N, self.joint_of_coord
+        self._parents = self.parent.tolist()
+        self._one_coordinate = np.array([i for i, j in enumerate(self.joints) if j.type.dof == 1], int)
+        self._many_coordinates = tuple(i for i, j in enumerate(self.joints) if j.type.dof > 1)
+        self._identity_poses = np.tile(np.eye(4), (n, 1, 1))
+        # r_{parent,0}^-1 r_{i,0}: joint i's rest frame seen from its parent's (the world's for a root),
+        # so that the joint frame in the world is  X_parent r_{i,0} y_i = (parent's joint frame) r_rel y_i.
+        self._rest_from_parent = np.stack([self.r0[i] if p < 0 else self.r0_inv[p] @ self.r0[i]
+                                           for i, p in enumerate(self._parents)]) if n else np.zeros((0, 4, 4))
+        self._joint_to_com = self.r0_inv @ self.r_cm       # F_i = X_i r_cm,i = (X_i r_{i,0}) r_{i,0}^-1 r_cm,i
+        self._r0_of_coord = self.r0[k]
+        # _moves[i, a] = 1 if coordinate a moves body i (its joint is on B_i's path): V = _moves s,
+        # and the momentum of the subtree that coordinate a carries is _moves^T (I_s V).
+        self._moves = self.Ph[:, k]
+        # _before[a, b] = 1 if coordinate b is on joint(a)'s path strictly before a: U_a = _before s.
+        same_joint = k[:, None] == k[None, :]
+        self._before = (self._mask_strict_T | (same_joint & np.tri(self.D, k=-1, dtype=bool))).astype(float)
+        self._Ad_r0_of_coord = self.Ad_r0[k]
+        # Pseudo-inertia of each body in its joint's moving frame (see _spatial_inertias)
+        pseudo_com = np.zeros((n, 4, 4))
+        pseudo_com[:, :3, :3] = [0.5 * np.trace(b.inertia) * np.eye(3) - np.asarray(b.inertia, float) for b in self.bodies]
+        pseudo_com[:, 3, 3] = self.masses
+        self._pseudo_inertia = self._joint_to_com @ pseudo_com @ self._joint_to_com.swapaxes(-1, -2)
+        self._gravity_force = self.m_sub[k, None] * self.gravity   # (D, 3): the force on each coordinate's subtree
 
     # ------------------------------------------------------------------ topology (paper 001 §3.3)
     @property
@@ -211,51 +248,101 @@ class MultibodyModel:
 Centers = dict  # {(joint index, factor index): 4x4 centre element of that factor}
 
 
+def _joint_arrays(model: MultibodyModel, q: np.ndarray, centers: Centers | None = None):
+    """All joints' ``y_i(theta_i)`` stacked (N, 4, 4) and their tangent maps ``T^Y`` side by side (6, D).
+
+    A one-coordinate joint without a centre needs no chart evaluation: ``y = exp(theta xi)`` and
+    ``T^Y = xi`` (Ad of the empty suffix product); every other joint goes through
+    :meth:`JointType.evaluate` on the shared exponentials.
+    """
+    exps = model.generators.exp(np.asarray(q, float))
+    Y = model._identity_poses.copy()
+    Y[model._one_coordinate] = exps[model.start[model._one_coordinate]]
+    T = model.basis.T.copy()
+    by_joint: dict[int, dict] = {}
+    for (i, factor), c in (centers or {}).items():
+        by_joint.setdefault(i, {})[factor] = c
+    for i in sorted(set(model._many_coordinates) | by_joint.keys()):
+        sl = model.coords(i)
+        Y[i], T[:, sl] = model.joints[i].type.evaluate(q[sl], by_joint.get(i), exps[sl])
+    return Y, T
+
+
 def joint_values(model: MultibodyModel, q: np.ndarray, centers: Centers | None = None):
     """Per joint, ``y_i(theta_i)`` in the joint frame and its tangent map ``T^Y_i`` (6, d_i)."""
-    q = np.asarray(q, float)
-    exps = model.exponentials(q)
-    ys, Ts = [], []
-    for i, j in enumerate(model.joints):
-        sl = model.coords(i)
-        c = {k: v for (jj, k), v in centers.items() if jj == i} if centers else None
-        y, T = j.type.evaluate(q[sl], c, exps[sl])
-        ys.append(y)
-        Ts.append(T)
-    return ys, Ts
+    Y, T = _joint_arrays(model, q, centers)
+    return list(Y), [T[:, model.coords(i)] for i in range(model.N)]
 
 
 def kinematics(model: MultibodyModel, q: np.ndarray, centers: Centers | None = None,
                values=None) -> Kinematics:
     """Forward kinematics of the whole tree at ``q`` (``values`` overrides :func:`joint_values`)."""
-    ys, Ts = joint_values(model, q, centers) if values is None else values
-    n = model.N
-    X = np.empty((n, 4, 4))
-    joint_world = np.empty((n, 4, 4))
-    for i, p in enumerate(model.parent):
-        jw = model.r0[i] @ ys[i]                       # X_i r_{i,0} = X_parent r_{i,0} y_i
-        joint_world[i] = jw if p < 0 else X[p] @ jw
-        X[i] = joint_world[i] @ model.r0_inv[i]
-    Tcat = np.concatenate(Ts, axis=1) if model.D else np.zeros((6, 0))
-    k = model.joint_of_coord
-    S = np.einsum("aij,ja->ia", lie.Ad(joint_world)[k], Tcat)
-    T = np.einsum("aij,ja->ia", model.Ad_r0[k], Tcat)
-    g = X @ model.r_cm
-    Adgi = lie.Ad_inv(g)
-    I_s = np.swapaxes(Adgi, -1, -2) @ model.h @ Adgi
-    return Kinematics(np.stack(ys) if n else np.zeros((0, 4, 4)), X, g, S, T, I_s)
+    if values is None:
+        return kinematics_of_joints(model, *_joint_arrays(model, q, centers))
+    ys, Ts = values
+    return kinematics_of_joints(model, np.stack(ys) if model.N else np.zeros((0, 4, 4)),
+                                np.concatenate(Ts, axis=1) if model.D else np.zeros((6, 0)))
+
+
+def kinematics_of_joints(model: MultibodyModel, Y: np.ndarray, T: np.ndarray) -> Kinematics:
+    """Forward kinematics from the joint values ``Y`` (N, 4, 4) and tangent maps ``T`` (6, D).
+
+    The world pose of joint i's moving frame is ``X_parent r_{i,0} y_i = P_parent (r_{parent,0}^-1 r_{i,0}) y_i``
+    with ``P`` the parent's: one 4x4 product per body along the tree, everything else batched.
+    """
+    local = model._rest_from_parent @ Y
+    frames: list[np.ndarray] = []
+    for c, p in zip(local, model._parents):
+        frames.append(c if p < 0 else frames[p].dot(c))
+    joint_world = np.array(frames) if model.N else np.zeros((0, 4, 4))
+    S = lie.Ad_apply(joint_world[model.joint_of_coord], T.T).T
+    T_conj = (model._Ad_r0_of_coord @ T.T[:, :, None])[:, :, 0].T
+    return Kinematics(Y, joint_world @ model.r0_inv, joint_world @ model._joint_to_com, S, T_conj,
+                      _spatial_inertias(model, joint_world))
+
+
+def _pseudo_to_spatial(P: np.ndarray) -> np.ndarray:
+    """The spatial inertia ``[[m I, -(mc)^], [(mc)^, tr(Sigma) I - Sigma]]`` of ``P = [[Sigma, mc], [mc^T, m]]``."""
+    P = 0.5 * (P + P.T)
+    I = np.zeros((6, 6))
+    I[:3, :3] = P[3, 3] * np.eye(3)
+    I[:3, 3:] = -lie.hat3(P[:3, 3])
+    I[3:, :3] = lie.hat3(P[:3, 3])
+    I[3:, 3:] = np.trace(P[:3, :3]) * np.eye(3) - P[:3, :3]
+    return I
+
+
+#: ``_pseudo_to_spatial`` as a (16, 36) matrix acting on flattened 4x4 matrices.
+_PSEUDO_TO_SPATIAL = np.array([_pseudo_to_spatial(E.reshape(4, 4)).ravel() for E in np.eye(16)])
+
+
+def _spatial_inertias(model: MultibodyModel, joint_world: np.ndarray) -> np.ndarray:
+    """``I_s = Ad_{F^-1}^T h Ad_{F^-1}`` (N, 6, 6) of every body, through its pseudo-inertia.
+
+    The pseudo-inertia ``P = int [x; 1][x; 1]^T dm = [[Sigma, m c], [m c^T, m]]`` of a body moves
+    by congruence, ``P_world = g P g^T`` (two products), and the spatial inertia about the origin
+    is linear in it: ``[[m I, -(m c)^], [(m c)^, tr(Sigma) I - Sigma]]``, which is
+    ``[[m I, -m c^], [m c^, R J R^T - m c^ c^]]`` for ``Sigma = R (tr(J)/2 I - J) R^T + m c c^T``.
+    """
+    P = joint_world @ model._pseudo_inertia @ joint_world.swapaxes(-1, -2)
+    return (P.reshape(-1, 16) @ _PSEUDO_TO_SPATIAL).reshape(-1, 6, 6)
 
 
 def composite_inertias(model: MultibodyModel, kin: Kinematics) -> np.ndarray:
     """``I^c_k = sum over the subtree of B_k of I_s`` (N, 6, 6)."""
-    return np.einsum("ik,iab->kab", model.Ph, kin.I_s)
+    return (model.Ph.T @ kin.I_s.reshape(model.N, 36)).reshape(model.N, 6, 6)
+
+
+def _coordinate_composites(model: MultibodyModel, kin: Kinematics) -> np.ndarray:
+    """``I^c_{joint(a)}`` (D, 6, 6): the composite inertia that coordinate a moves."""
+    return (model._moves.T @ kin.I_s.reshape(model.N, 36)).reshape(model.D, 6, 6)
 
 
 def metric_from_kinematics(model: MultibodyModel, kin: Kinematics) -> np.ndarray:
     """The kinetic energy metric K(q) = FL_q (4.23) in the chart's coordinates (D, D)."""
-    Ic = composite_inertias(model, kin)
-    W = np.einsum("bij,jb->ib", Ic[model.joint_of_coord], kin.S)     # W[:, b] = I^c_{joint(b)} S_b
-    StW = kin.S.T @ W
+    St = kin.S.T
+    W = (_coordinate_composites(model, kin) @ St[:, :, None])[:, :, 0]    # W[b] = I^c_{joint(b)} S_b
+    StW = St @ W.T
     return np.where(model._mask_incl, StW, 0.0) + np.where(model._mask_strict_T, StW.T, 0.0)
 
 
@@ -272,9 +359,7 @@ def potential(model: MultibodyModel, q: np.ndarray, centers: Centers | None = No
 
 def body_twists(model: MultibodyModel, kin: Kinematics, v: np.ndarray) -> np.ndarray:
     """Spatial twists (N, 6) of the bodies for coordinate velocities ``v``."""
-    contrib = np.zeros((model.N, 6))
-    np.add.at(contrib, model.joint_of_coord, (kin.S * v).T)
-    return model.Ph @ contrib
+    return model._moves @ (kin.S * v).T
 
 
 def spatial_momentum(model: MultibodyModel, q: np.ndarray, v: np.ndarray, centers: Centers | None = None,
@@ -296,9 +381,28 @@ def kinetic_energy(model: MultibodyModel, q, v, centers: Centers | None = None) 
     return 0.5 * float(np.einsum("ia,iab,ib->", Vb, model.h, Vb))
 
 
+def _cholesky(M: np.ndarray) -> np.ndarray:
+    """Upper Cholesky factor of a symmetric matrix by LAPACK's potrf; ``LinAlgError`` if not positive definite.
+
+    Called directly: ``scipy.linalg.cho_factor`` / ``cho_solve`` spend ~20 us each on argument
+    checks, more than the factorisation of these small matrices.  A NaN reaches a pivot and
+    fails like a non-positive one.
+    """
+    c, info = lapack.dpotrf(M)
+    if info != 0:
+        raise np.linalg.LinAlgError("matrix is not positive definite")
+    return c
+
+
+def _cho_solve(c: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``M^-1 b`` from the upper factor ``c`` of :func:`_cholesky` (b of shape (n,) or (n, m))."""
+    return lapack.dpotrs(c, b)[0]
+
+
 def _cho(model: MultibodyModel, K: np.ndarray, q: np.ndarray):
+    """``(factor, lower)`` of K as ``scipy.linalg.cho_factor`` returns it; refuses a singular chart by name."""
     try:
-        return scipy.linalg.cho_factor(K)
+        return _cholesky(K), False
     except np.linalg.LinAlgError:
         model.check_chart(q)
         raise ValueError(f"the metric of {model.name!r} is not positive definite at this configuration") from None
@@ -313,61 +417,101 @@ def legendre_inverse(model: MultibodyModel, q, p, centers: Centers | None = None
     """FL_q^-1: momenta to velocities, ``v = K(q)^-1 p`` (refuses at a chart singularity)."""
     model.check_chart(np.asarray(q, float))
     K = metric(model, q, centers)
-    return scipy.linalg.cho_solve(_cho(model, K, q), np.asarray(p, float))
+    return _cho_solve(_cho(model, K, q)[0], np.asarray(p, float))
 
 
 def hamiltonian(model: MultibodyModel, q, p, centers: Centers | None = None) -> float:
     """H(q, p) = 1/2 p^T K(q)^-1 p + V(q)  (4.25)."""
     kin = kinematics(model, q, centers)
     K = metric_from_kinematics(model, kin)
-    v = scipy.linalg.cho_solve(_cho(model, K, q), np.asarray(p, float))
+    v = _cho_solve(_cho(model, K, q)[0], np.asarray(p, float))
     return 0.5 * float(np.asarray(p, float) @ v) + potential(model, q, kin=kin)
 
 
-def _partial_velocities(model: MultibodyModel, kin: Kinematics, X: np.ndarray):
-    """For velocity columns X (D, n): body twists V (n, N, 6), subtree momenta Pi (n, N, 6), U_a (n, D, 6)."""
-    s = np.einsum("ia,an->nai", kin.S, X)                        # per-coordinate spatial twists
-    contrib = np.zeros((X.shape[1], model.N, 6))
-    np.add.at(contrib, (slice(None), model.joint_of_coord), s)
-    V = np.einsum("ij,njk->nik", model.Ph, contrib)
-    Pi = np.einsum("ji,njk->nik", model.Ph, np.einsum("iab,nib->nia", kin.I_s, V))
-    k = model.joint_of_coord
-    cums = np.cumsum(s, axis=1) - s                              # exclusive prefix sums over coordinates
-    within = cums - cums[:, model.start[k]]                      # ... restricted to the coordinate's joint
-    par = model.parent[k]
-    Vpar = np.where((par >= 0)[None, :, None], V[:, np.maximum(par, 0)], 0.0)
-    return V, Pi, Vpar + within
+def _gradient_factors(model: MultibodyModel, kin: Kinematics, Z: np.ndarray):
+    """For velocity columns Z (D, n): ``Pi_k(z)`` and ``[U_a(z), S_a]`` at every coordinate a, (D, 6, n) and (D, n, 6).
+
+    With the per-coordinate spatial twists ``s_a = S_a z_a``: body twists ``V = _moves s``, the
+    momentum of the subtree each coordinate carries ``Pi = _moves^T (I_s V)``, and ``U = _before s``
+    (module docstring).  The n columns ride along in the trailing axis, so each sum over the tree
+    is one matrix product whatever n is.
+    """
+    D, N, n = model.D, model.N, Z.shape[1]
+    St = kin.S.T
+    s = St[:, :, None] * Z[:, None, :]                                    # (D, 6, n)
+    V = (model._moves @ s.reshape(D, 6 * n)).reshape(N, 6, n)
+    Pi = (model._moves.T @ (kin.I_s @ V).reshape(N, 6 * n)).reshape(D, 6, n)
+    U = (model._before @ s.reshape(D, 6 * n)).reshape(D, 6, n)
+    return Pi, lie.bracket(U.swapaxes(1, 2), St[:, None, :])
+
+
+def _momentum_jacobians(model: MultibodyModel, kin: Kinematics, Pi: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``G[u, a, b] = d(K(q) x_u)_b / dq_a`` (u, D, D) from the gradient factors of columns x_u.
+
+    Linear in the other argument, the polarised gradient is ``d(x^T K y)/dq_a = sum_b G[a, b] y_b`` with
+
+        Pi_k(x) . [U_a(y), S_a] = sum_b before[a, b] (c_a . S_b) y_b,    c_a = -ad*_{S_a} Pi_k(x),
+        Pi_k(y) . [U_a(x), S_a] = sum_b (B_a . I^c S_b) y_b,             B_a = [U_a(x), S_a],
+
+    where ``I^c`` is the composite inertia of the deeper of the two joints (zero if neither
+    is on the other's path), the same assembly as the metric's.
+    """
+    St = kin.S.T
+    Ic = _coordinate_composites(model, kin)
+    W = (Ic @ St[:, :, None])[:, :, 0]                                   # W[b] = I^c_{joint(b)} S_b
+    c = -lie.coad_bracket(St[:, None, :], Pi.swapaxes(1, 2))             # (D, u, 6)
+    IcB = Ic @ B.swapaxes(1, 2)                                           # (D, 6, u): I^c_{joint(a)} B_a
+    G = model._before * (c.swapaxes(0, 1) @ kin.S)
+    G += np.where(model._mask_incl, B.swapaxes(0, 1) @ W.T, 0.0)
+    G += np.where(model._mask_strict_T, IcB.transpose(2, 0, 1) @ kin.S, 0.0)
+    return G
+
+
+def momentum_jacobian(model: MultibodyModel, kin: Kinematics, x: np.ndarray) -> np.ndarray:
+    """``G[a, b] = d(K(q) x)_b / dq_a`` at fixed x (D, D), so that ``d(x^T K y)/dq = G y`` for every y."""
+    return _momentum_jacobians(model, kin, *_gradient_factors(model, kin, np.asarray(x, float)[:, None]))[0]
+
+
+def _distinct_columns(X: np.ndarray):
+    """The distinct columns of X and, per column of X, the index of its distinct column."""
+    U, inverse = np.unique(X, axis=1, return_inverse=True)
+    return U, inverse.reshape(-1)
 
 
 def kinetic_gradient_bilinear(model: MultibodyModel, kin: Kinematics, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     """``d/dq_a (x_n^T K(q) y_n)`` for column pairs of X, Y (D, n); returns (D, n).
 
     Polarisation of the quadratic form below:
-    ``d(x^T K y)/dq_a = Pi_k(x) . [U_a(y), S_a] + Pi_k(y) . [U_a(x), S_a]``.
+    ``d(x^T K y)/dq_a = Pi_k(x) . [U_a(y), S_a] + Pi_k(y) . [U_a(x), S_a]``, evaluated as
+    ``G_x y`` with the momentum Jacobian G_x of each distinct column x (:func:`momentum_jacobian`).
+    Callers pair a few vectors with many (dK along every shape direction contracted with one
+    velocity), so the form, being symmetric, is applied from whichever side has fewer distinct columns.
     """
-    _, Pix, Ux = _partial_velocities(model, kin, X)
-    _, Piy, Uy = _partial_velocities(model, kin, Y)
-    k = model.joint_of_coord
-    St = kin.S.T[None]
-    return (np.einsum("nai,nai->an", Pix[:, k], lie.bracket(Uy, St))
-            + np.einsum("nai,nai->an", Piy[:, k], lie.bracket(Ux, St)))
+    X, Y = np.asarray(X, float), np.asarray(Y, float)
+    (Ux, ix), (Uy, iy) = _distinct_columns(X), _distinct_columns(Y)
+    if Uy.shape[1] < Ux.shape[1]:
+        X, Y, Ux, ix = Y, X, Uy, iy
+    G = _momentum_jacobians(model, kin, *_gradient_factors(model, kin, Ux))
+    return np.einsum("nab,bn->an", G[ix], Y)
 
 
 def kinetic_gradient(model: MultibodyModel, kin: Kinematics, v: np.ndarray) -> np.ndarray:
     """``dT/dq`` at fixed coordinate velocity: ``Pi_k . [U_a, S_a]`` (module docstring)."""
-    _, Pi, U = _partial_velocities(model, kin, np.asarray(v, float)[:, None])
-    return np.einsum("ai,ai->a", Pi[0, model.joint_of_coord], lie.bracket(U[0], kin.S.T))
+    Pi, B = _gradient_factors(model, kin, np.asarray(v, float)[:, None])
+    return np.einsum("ai,ai->a", Pi[:, :, 0], B[:, 0])
 
 
 def potential_gradient(model: MultibodyModel, kin: Kinematics) -> np.ndarray:
-    """``dV/dq``: minus the subtree's gravity wrench paired with each coordinate's spatial twist."""
+    """``dV/dq``: minus the subtree's gravity wrench paired with each coordinate's spatial twist.
+
+    The wrench on coordinate a's subtree is ``(m_sub g, c_a x g)`` with ``c_a`` the sum of
+    ``m_i p_cm,i`` over the bodies it moves.
+    """
     if not np.any(model.gravity):
         return np.zeros(model.D)
-    mc = model.Ph.T @ (model.masses[:, None] * kin.g[:, :3, 3])      # sum over subtree of m_i p_cm,i
-    k = model.joint_of_coord
-    force = model.m_sub[k, None] * model.gravity                      # (D, 3)
-    moment = np.cross(mc[k], model.gravity)
-    return -(np.einsum("ai,ia->a", force, kin.S[:3]) + np.einsum("ai,ia->a", moment, kin.S[3:]))
+    mc = model._moves.T @ (model.masses[:, None] * kin.g[:, :3, 3])
+    wrench = np.concatenate([model._gravity_force, lie.cross(mc, model.gravity)], axis=1)
+    return -np.einsum("ai,ai->a", wrench, kin.S.T)
 
 
 def hamilton_rhs(model: MultibodyModel, q, p, centers: Centers | None = None, tau=None):
@@ -378,7 +522,7 @@ def hamilton_rhs(model: MultibodyModel, q, p, centers: Centers | None = None, ta
     """
     kin = kinematics(model, q, centers)
     K = metric_from_kinematics(model, kin)
-    v = scipy.linalg.cho_solve(_cho(model, K, q), np.asarray(p, float))
+    v = _cho_solve(_cho(model, K, q)[0], np.asarray(p, float))
     pdot = kinetic_gradient(model, kin, v) - potential_gradient(model, kin)
     if tau is not None:
         pdot = pdot + tau
