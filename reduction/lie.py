@@ -274,7 +274,7 @@ class FixedTwists:
     (``1 - cos phi`` is evaluated as ``2 sin^2(phi/2)``).
 
     Transport.  ``Ad_{g^-1} xi = (R^T (v + w^ p), R^T w)`` for ``g = (R, p)`` is
-    bilinear in R and ``q = (p, 1)``: entry i is ``sum R[k, j] q[m] C[(k, j, m), i]``.
+    bilinear in R and ``q = (p, 1)``, so it is one :func:`_rigid_table` per generator.
     """
 
     def __init__(self, xi: np.ndarray):
@@ -297,14 +297,8 @@ class FixedTwists:
         self._exp_table = exp_table.reshape(n, 4, 16)
         self._frequencies = np.stack([s, 0.5 * s], axis=1)     # phi and phi/2 per unit t
         self._ones = np.ones((n, 1))
-        # transport_table[:, (k, j, m)] is Ad_{g^-1} xi at R = E_kj, q = e_m (the bilinear form on basis pairs)
-        transport = np.zeros((n, 3, 3, 4, 6))
-        for k in range(3):
-            for j in range(3):
-                transport[:, k, j, 3, j] = v[:, k]                     # R^T v
-                transport[:, k, j, :3, j] = K[:, k, :] * s[:, None]    # R^T w^ p
-                transport[:, k, j, 3, 3 + j] = w[:, k]                 # R^T w
-        self._transport_table = transport.reshape(n, 36, 6)
+        # Ad_{g^-1} xi_k: the rigid table of Ad_inv (36, 6, 6) applied to xi_k, per generator (n, 36, 6)
+        self._transport_table = (_AD_INV.reshape(36, 6, 6) @ xi.T).transpose(2, 0, 1).copy()
 
     def exp(self, t: np.ndarray) -> np.ndarray:
         """``exp(t_k xi_k)`` for ``t`` of shape ``(n,)``; returns ``(n, 4, 4)``."""
@@ -316,8 +310,7 @@ class FixedTwists:
 
     def Ad_inv(self, g: np.ndarray) -> np.ndarray:
         """``Ad_{g_k^-1} xi_k`` for rigid motions ``g`` of shape ``(n, 4, 4)``; returns ``(n, 6)``."""
-        outer = g[:, :3, :3, None] * g[:, None, None, :, 3]       # R[k, j] q[m]
-        return (outer.reshape(-1, 1, 36) @ self._transport_table)[:, 0]
+        return _rigid_bilinear(g[:, None], self._transport_table)[:, 0]
 
 
 def se3_log(g: np.ndarray) -> np.ndarray:
@@ -328,26 +321,49 @@ def se3_log(g: np.ndarray) -> np.ndarray:
     return np.concatenate([v, w], axis=-1)
 
 
+def _rigid_table(f) -> np.ndarray:
+    """The matrix M (36, m) with ``f(R, q) = (R q^T).ravel() @ M`` for f bilinear in R (3x3) and q (4,).
+
+    Maps of a rigid motion ``g = [[R, p], [0, 1]]`` that are bilinear in R and ``q = (p, 1)``
+    (the last column of g) are then one outer product and one matrix product.
+    """
+    E9, E4 = np.eye(9), np.eye(4)
+    return np.array([np.ravel(f(E9[a].reshape(3, 3), E4[m])) for a in range(9) for m in range(4)])
+
+
+def _rigid_bilinear(g: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """Apply a :func:`_rigid_table` to rigid motions ``g`` (..., 4, 4); returns (..., m)."""
+    outer = g[..., :3, :3, None] * g[..., None, None, :, 3]             # R[k, j] q[m]
+    return outer.reshape(g.shape[:-2] + (36,)) @ table
+
+
+def _Ad_of(R, q):
+    out = np.zeros((6, 6))
+    out[:3, :3] = out[3:, 3:] = q[3] * R
+    out[:3, 3:] = hat3(q[:3]) @ R
+    return out
+
+
+def _Ad_inv_of(R, q):
+    out = np.zeros((6, 6))
+    out[:3, :3] = out[3:, 3:] = q[3] * R.T
+    out[:3, 3:] = -R.T @ hat3(q[:3])
+    return out
+
+
+_AD, _AD_INV = _rigid_table(_Ad_of), _rigid_table(_Ad_inv_of)
+
+
 def Ad(g: np.ndarray) -> np.ndarray:
     """Adjoint ``Ad_g = [[R, p^ R], [0, R]]`` acting on linear-first twists; ``(..., 6, 6)``."""
     g = np.asarray(g, dtype=float)
-    R, p = g[..., :3, :3], g[..., :3, 3]
-    out = np.zeros(g.shape[:-2] + (6, 6))
-    out[..., :3, :3] = R
-    out[..., 3:, 3:] = R
-    out[..., :3, 3:] = hat3(p) @ R
-    return out
+    return _rigid_bilinear(g, _AD).reshape(g.shape[:-2] + (6, 6))
 
 
 def Ad_inv(g: np.ndarray) -> np.ndarray:
     """``Ad_{g^-1} = [[R^T, -R^T p^], [0, R^T]]`` without forming ``g^-1``."""
     g = np.asarray(g, dtype=float)
-    Rt = np.swapaxes(g[..., :3, :3], -1, -2)
-    out = np.zeros(g.shape[:-2] + (6, 6))
-    out[..., :3, :3] = Rt
-    out[..., 3:, 3:] = Rt
-    out[..., :3, 3:] = -Rt @ hat3(g[..., :3, 3])
-    return out
+    return _rigid_bilinear(g, _AD_INV).reshape(g.shape[:-2] + (6, 6))
 
 
 def ad(xi: np.ndarray) -> np.ndarray:

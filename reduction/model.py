@@ -202,6 +202,10 @@ class MultibodyModel:
         # _before[a, b] = 1 if coordinate b is on joint(a)'s path strictly before a: U_a = _before s.
         same_joint = k[:, None] == k[None, :]
         self._before = (self._mask_strict_T | (same_joint & np.tri(self.D, k=-1, dtype=bool))).astype(float)
+        # The metric's masks as factors: K_ab takes I^c of joint(b) where joint(a) is on b's path (incl),
+        # of joint(a) where joint(b) is strictly on a's path (strict_T), and is zero otherwise.
+        self._incl, self._strict_T = self._mask_incl.astype(float), self._mask_strict_T.astype(float)
+        self._has_gravity = bool(np.any(self.gravity))
         self._Ad_r0_of_coord = self.Ad_r0[k]
         # Pseudo-inertia of each body in its joint's moving frame (see _spatial_inertias)
         pseudo_com = np.zeros((n, 4, 4))
@@ -248,12 +252,13 @@ class MultibodyModel:
 Centers = dict  # {(joint index, factor index): 4x4 centre element of that factor}
 
 
-def _joint_arrays(model: MultibodyModel, q: np.ndarray, centers: Centers | None = None):
+def _joint_arrays(model: MultibodyModel, q: np.ndarray, centers: Centers | None = None, replaced: tuple = ()):
     """All joints' ``y_i(theta_i)`` stacked (N, 4, 4) and their tangent maps ``T^Y`` side by side (6, D).
 
     A one-coordinate joint without a centre needs no chart evaluation: ``y = exp(theta xi)`` and
     ``T^Y = xi`` (Ad of the empty suffix product); every other joint goes through
-    :meth:`JointType.evaluate` on the shared exponentials.
+    :meth:`JointType.evaluate` on the shared exponentials, except the ``replaced`` joints, whose
+    values the caller overwrites.
     """
     exps = model.generators.exp(np.asarray(q, float))
     Y = model._identity_poses.copy()
@@ -262,7 +267,7 @@ def _joint_arrays(model: MultibodyModel, q: np.ndarray, centers: Centers | None 
     by_joint: dict[int, dict] = {}
     for (i, factor), c in (centers or {}).items():
         by_joint.setdefault(i, {})[factor] = c
-    for i in sorted(set(model._many_coordinates) | by_joint.keys()):
+    for i in sorted((set(model._many_coordinates) | by_joint.keys()) - set(replaced)):
         sl = model.coords(i)
         Y[i], T[:, sl] = model.joints[i].type.evaluate(q[sl], by_joint.get(i), exps[sl])
     return Y, T
@@ -295,8 +300,9 @@ def kinematics_of_joints(model: MultibodyModel, Y: np.ndarray, T: np.ndarray) ->
     for c, p in zip(local, model._parents):
         frames.append(c if p < 0 else frames[p].dot(c))
     joint_world = np.array(frames) if model.N else np.zeros((0, 4, 4))
-    S = lie.Ad_apply(joint_world[model.joint_of_coord], T.T).T
-    T_conj = (model._Ad_r0_of_coord @ T.T[:, :, None])[:, :, 0].T
+    Tt = T.T[:, :, None]
+    S = (lie.Ad(joint_world)[model.joint_of_coord] @ Tt)[:, :, 0].T
+    T_conj = (model._Ad_r0_of_coord @ Tt)[:, :, 0].T
     return Kinematics(Y, joint_world @ model.r0_inv, joint_world @ model._joint_to_com, S, T_conj,
                       _spatial_inertias(model, joint_world))
 
@@ -343,7 +349,7 @@ def metric_from_kinematics(model: MultibodyModel, kin: Kinematics) -> np.ndarray
     St = kin.S.T
     W = (_coordinate_composites(model, kin) @ St[:, :, None])[:, :, 0]    # W[b] = I^c_{joint(b)} S_b
     StW = St @ W.T
-    return np.where(model._mask_incl, StW, 0.0) + np.where(model._mask_strict_T, StW.T, 0.0)
+    return StW * model._incl + StW.T * model._strict_T
 
 
 def metric(model: MultibodyModel, q: np.ndarray, centers: Centers | None = None) -> np.ndarray:
@@ -462,8 +468,8 @@ def _momentum_jacobians(model: MultibodyModel, kin: Kinematics, Pi: np.ndarray, 
     c = -lie.coad_bracket(St[:, None, :], Pi.swapaxes(1, 2))             # (D, u, 6)
     IcB = Ic @ B.swapaxes(1, 2)                                           # (D, 6, u): I^c_{joint(a)} B_a
     G = model._before * (c.swapaxes(0, 1) @ kin.S)
-    G += np.where(model._mask_incl, B.swapaxes(0, 1) @ W.T, 0.0)
-    G += np.where(model._mask_strict_T, IcB.transpose(2, 0, 1) @ kin.S, 0.0)
+    G += model._incl * (B.swapaxes(0, 1) @ W.T)
+    G += model._strict_T * (IcB.transpose(2, 0, 1) @ kin.S)
     return G
 
 
@@ -507,7 +513,7 @@ def potential_gradient(model: MultibodyModel, kin: Kinematics) -> np.ndarray:
     The wrench on coordinate a's subtree is ``(m_sub g, c_a x g)`` with ``c_a`` the sum of
     ``m_i p_cm,i`` over the bodies it moves.
     """
-    if not np.any(model.gravity):
+    if not model._has_gravity:
         return np.zeros(model.D)
     mc = model._moves.T @ (model.masses[:, None] * kin.g[:, :3, 3])
     wrench = np.concatenate([model._gravity_force, lie.cross(mc, model.gravity)], axis=1)

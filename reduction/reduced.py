@@ -36,11 +36,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
+from scipy.linalg import lapack
 
 from . import lie
 from .integrate import (ATOL, RECHART_BELOW, RTOL, Trajectory, euler_events, integrate_segments, sample_times)
-from .model import (MultibodyModel, joint_values, kinematics, kinetic_gradient_bilinear, link_poses,
+from .model import (MultibodyModel, _cho_solve, _cholesky, _gradient_factors, _joint_arrays, _momentum_jacobians,
+                    joint_values, kinematics, kinematics_of_joints, kinetic_gradient_bilinear, link_poses,
                     metric_from_kinematics, potential, potential_gradient, spatial_momentum)
 from .symmetry import (check_gravity_invariant, complement, coords_in, first_joint_algebra, isotropy_algebra,
                        section_chart, structure_constants)
@@ -54,6 +55,14 @@ RECONSTRUCTION_RECENTER = 1.0
 #: (sqrt(2 m_tot T), times the system's size for angular components) is round-off:
 #: forming mu from ~D products of O(1) terms leaves ~1e-15 of the scale.
 MOMENTUM_ROUNDOFF = 1e-12
+
+
+def _solve(M: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``M^-1 b`` by LAPACK's gesv, as ``np.linalg.solve`` does it without its ~20 us of wrapping."""
+    _, _, x, info = lapack.dgesv(M, b)
+    if info != 0:
+        raise np.linalg.LinAlgError("Singular matrix")
+    return x
 
 
 @dataclass
@@ -95,6 +104,8 @@ class ReducedSystem:
         self.c = structure_constants(self.b)
         self.T1 = lie.Ad_inv(model.joints[0].pose) @ self.b     # joint-1 tangent for b-coordinate velocities
         self.bpinv = np.linalg.pinv(self.b)
+        self._c_mu = self.c @ self.mu                              # <mu, [b_i, b_j]>: the KKS form on g
+        self._mu_world = self.bpinv.T @ self.mu                    # mu as a covector on se(3): Ad*_g mu = b^T Ad_g^T mu_w
         G0 = self._G11(np.zeros(self.n1))
         self.G11_smin0 = np.linalg.svd(G0, compute_uv=False).min() if self.n1 else 1.0
 
@@ -116,7 +127,7 @@ class ReducedSystem:
 
     def _G11(self, qt1):
         _, _, zs = self._section(qt1, np.eye(4))
-        return np.einsum("a,ija,ip,jq->pq", self.mu, self.c, zs, zs)
+        return zs.T @ self._c_mu @ zs
 
     def section_quality(self, qt1) -> float:
         if not self.n1:
@@ -128,11 +139,11 @@ class ReducedSystem:
         """Kinematics with joint 1 at ``q1`` (world element; identity by default), base velocities in b-coords."""
         model = self.model
         q = np.concatenate([np.zeros(self.k), np.asarray(qbar, float)])
-        ys, Ts = joint_values(model, q, centers)
+        Y, T = _joint_arrays(model, q, centers, replaced=(0,))
         r0 = model.joints[0].pose
-        ys[0] = np.eye(4) if q1 is None else lie.se3_inv(r0) @ q1 @ r0
-        Ts[0] = self.T1
-        return kinematics(model, q, values=(ys, Ts))
+        Y[0] = np.eye(4) if q1 is None else lie.se3_inv(r0) @ q1 @ r0
+        T[:, :self.k] = self.T1
+        return kinematics_of_joints(model, Y, T)
 
     # ------------------------------------------------------------------ the reduced vector field
     def terms(self, qt1, qbar, pbar, centers=None, center=np.eye(4)) -> ReducedTerms:
@@ -140,35 +151,38 @@ class ReducedSystem:
         kin = self.shape_kinematics(qbar, centers)
         K = metric_from_kinematics(model, kin)
         K11, K1s, Kss = K[:k, :k], K[:k, k:], K[k:, k:]
-        c11 = scipy.linalg.cho_factor(K11)
-        A = scipy.linalg.cho_solve(c11, K1s)
+        c11 = _cholesky(K11)
+        A = _cho_solve(c11, K1s)
         Kbar = Kss - K1s.T @ A
         chi, zb, zs = self._section(qt1, center)
-        m = self.Ad_coords(chi).T @ self.mu
-        nu = scipy.linalg.cho_solve(c11, m)
+        m = self.b.T @ (lie.Ad(chi).T @ self._mu_world)              # Ad_coords(chi)^T mu
+        nu = _cho_solve(c11, m)
         try:
-            w = scipy.linalg.cho_solve(scipy.linalg.cho_factor(Kbar), pbar)
+            w = _cho_solve(_cholesky(Kbar), pbar)
         except np.linalg.LinAlgError:
             model.check_chart(np.concatenate([np.zeros(k), qbar]))
             raise ValueError("the reduced metric is not positive definite here") from None
         H = 0.5 * pbar @ w + 0.5 * m @ nu + potential(model, None, kin=kin)
-        # shape derivatives of K through its bilinear form
-        ns = self.ns
-        Vh = np.concatenate([-A @ w, w])
-        Vn = np.concatenate([nu, np.zeros(ns)])
-        HL = np.concatenate([-A, np.eye(ns)], axis=0)                 # horizontal lifts of e_l
-        X = np.column_stack([Vh, Vn, np.repeat(Vn[:, None], ns, axis=1)])
-        Y = np.column_stack([Vh, Vn, HL])
-        bil = kinetic_gradient_bilinear(model, kin, X, Y)[k:]          # rows: shape coordinates
-        dHs = -0.5 * bil[:, 0] - 0.5 * bil[:, 1] + potential_gradient(model, kin)[k:]
-        beta = bil[:, 2:]
+        # Shape derivatives of K, all from one pass over the tree at the velocities Vh (horizontal,
+        # the shape motion) and Vn = (nu, 0): dT/dq at each, and the momentum Jacobian G of Vn,
+        # whose rows contracted with the horizontal lifts hl(e_l) = (-A e_l, e_l) give
+        # beta_kl = d(Vn^T K hl(e_l)) / dqbar_k.
+        Aw = A @ w
+        Z = np.zeros((model.D, 2))                                     # columns Vh, Vn
+        Z[:k, 0], Z[k:, 0], Z[:k, 1] = -Aw, w, nu
+        Pi, B = _gradient_factors(model, kin, Z)
+        dT = np.einsum("ain,ani->an", Pi[k:], B[k:])
+        dHs = -dT[:, 0] - dT[:, 1] + potential_gradient(model, kin)[k:]
+        G = _momentum_jacobians(model, kin, Pi[:, :, 1:], B[:, 1:])[0]
+        beta = G[k:, k:] - G[k:, :k] @ A
         Gss = beta - beta.T
-        dH1 = m @ self.bracket(zb, nu[:, None] * np.ones((1, self.n1))) if self.n1 else np.zeros(0)
-        G11 = np.einsum("a,ija,ip,jq->pq", self.mu, self.c, zs, zs)
-        G1s = np.einsum("a,ija,ip,jq->pq", m, self.c, zb, A)
-        qt1_dot = np.linalg.solve(G11, dH1 - G1s @ w) if self.n1 else np.zeros(0)
+        c_m = self.c @ m                                               # <m, [b_i, b_j]>
+        dH1 = zb.T @ (c_m @ nu)
+        G11 = zs.T @ self._c_mu @ zs
+        G1s = zb.T @ c_m @ A
+        qt1_dot = _solve(G11, dH1 - G1s @ w) if self.n1 else np.zeros(0)
         pbar_dot = -dHs - G1s.T @ qt1_dot - Gss.T @ w
-        return ReducedTerms(H, K11, K1s, A, Kbar, m, nu, w, dH1, dHs, G11, G1s, Gss, nu - A @ w, qt1_dot, pbar_dot)
+        return ReducedTerms(H, K11, K1s, A, Kbar, m, nu, w, dH1, dHs, G11, G1s, Gss, nu - Aw, qt1_dot, pbar_dot)
 
     def reduced_metric(self, qt1, qbar, centers=None, center=np.eye(4)) -> np.ndarray:
         """K~ of Theorem 5.4 in (q~_1, qbar) coordinates: K on the G_mu-horizontal lift of (q~_1', qbar').
