@@ -582,8 +582,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     doc = json.loads(out.read_text()) if out.exists() else {}
     budgets = doc.get("budgets", {})
-    unsupported = doc.get("unsupported", {})
-    studies_meta = doc.get("studies", {})
+    unsupported = doc.get("convergence_unsupported", {})
+    studies_meta = doc.get("convergence_studies", {})
     raw = []
     t_start = time.time()
     stored = json.loads(Path(args.refit).read_text()) if args.refit else None
@@ -626,28 +626,30 @@ def main(argv=None) -> int:
             s = {"scenario": name, "date": date, **s}
             _store(budgets, unsupported, key, budget_entry(s, default_dt, date, rv), s, date)
             raw.append(s)
-    doc = {
-        "about": ("Tolerance budgets of com_error_max_m = safety * C * dt^p per scenario/engine/integrator, from "
+    mine = {
+        "convergence_about": ("Tolerance budgets of com_error_max_m = safety * C * dt^p per scenario/engine/integrator, from "
                   "convergence studies (harness/convergence.py; benchmarks/convergence.py writes this file). "
                   "Tests and reports read it; they never recompute it."),
-        "measured": {"last_written": date, "last_command": command,
+        "convergence_measured": {"last_written": date, "last_command": command,
                      "method": ("each engine from the scenario's initial state at every step of the sweep "
                                 "(steps divide the 0.01 s sample interval), COM error max over bodies and "
                                 "samples against the reduced reference; order fitted over >= 3 consecutive "
                                 f"steps with errors >= {FLOOR_FACTOR:g} x the reference floor and below "
                                 "instability (harness/convergence.py); runs in 2 parallel worker processes on "
                                 "a shared 2-core machine (wall times are indicative); per scenario under "
-                                "'studies': when, by which command, on which commit, engine versions"),
+                                "'convergence_studies': when, by which command, on which commit, engine versions"),
                      "wall_time_s": round(time.time() - t_start, 1)},
-        "safety": SAFETY,
-        "safety_reason": ("one order of magnitude over an envelope of measured errors: covers steps between and "
+        "convergence_safety": SAFETY,
+        "convergence_safety_reason": ("one order of magnitude over an envelope of measured errors: covers steps between and "
                           "around the studied ones, shorter horizons and platform-level floating-point "
                           "differences; a change losing an order of accuracy fails it (see SAFETY in "
                           "harness/convergence.py)"),
-        "studies": studies_meta,
+        "convergence_studies": studies_meta,
         "budgets": dict(sorted(budgets.items())),
-        "unsupported": dict(sorted(unsupported.items())),
+        "convergence_unsupported": dict(sorted(unsupported.items())),
     }
+    doc.update(mine)              # other keys and other writers' entries (e.g. the rover's contact budgets) stay
+    doc.setdefault("about", mine["convergence_about"])
     results.write_json(out, doc)
     if args.raw:
         results.write_json(Path(args.raw), raw)

@@ -86,7 +86,7 @@ def _scenario_runs(name: str) -> dict:
             ad = get_engine(engine)
         except EngineUnavailable:
             continue
-        unsupported = load_budgets().get("unsupported", {})
+        unsupported = load_budgets().get("convergence_unsupported", {})
         for integ, dt0 in ad.default_configs():
             key = budget_key(name, engine, integ)
             if key in unsupported:                       # committed as unsupported: one run must say so again
