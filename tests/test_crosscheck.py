@@ -78,7 +78,18 @@ def ci_steps(entry: dict) -> list[float]:
 def _scenario_runs(name: str) -> dict:
     """References and every engine's default-configuration sweeps and budget runs of one scenario."""
     if name in _CACHE:
+        if isinstance(_CACHE[name], Exception):
+            raise _CACHE[name]              # a broken scenario costs its runs once, not once per test
         return _CACHE[name]
+    try:
+        _CACHE[name] = _run_scenario(name)
+    except Exception as e:
+        _CACHE[name] = e
+        raise
+    return _CACHE[name]
+
+
+def _run_scenario(name: str) -> dict:
     sc = get_scenario(name)
     plan, keys = [], []
     for engine in ENGINES:
@@ -109,7 +120,6 @@ def _scenario_runs(name: str) -> dict:
             dt0 = dict(get_engine(engine).default_configs())[integ]
             if abs(r["dt"] - dt0) <= 1e-12 * dt0:
                 out["budget_runs"].setdefault(engine, {})[integ] = r
-    _CACHE[name] = out
     return out
 
 
