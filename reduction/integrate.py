@@ -16,8 +16,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from . import lie
-from .model import (MultibodyModel, hamilton_rhs, hamiltonian, joint_values, kinematics, legendre,
-                    legendre_inverse, link_poses, spatial_momentum)
+from .model import (MultibodyModel, _cho, _cho_solve, hamilton_rhs, joint_values, kinematics, legendre,
+                    legendre_inverse, link_poses, metric_from_kinematics, potential, spatial_momentum)
 
 #: |cos(middle Euler angle)| at which a chart is re-centred: 0.3 is 72.5 deg,
 #: far enough from the singular set that the metric's conditioning is at most
@@ -178,13 +178,22 @@ def simulate_full(model: MultibodyModel, q0, v0, duration: float, sample_dt: flo
 
 
 def finish_trajectory(model: MultibodyModel, ts, qs, ps, cs, recharts=()) -> Trajectory:
-    """Evaluate velocities, poses, energy and momentum at every sample."""
+    """Evaluate velocities, poses, energy and momentum at every sample.
+
+    One kinematics pass per sample serves all of them (``legendre_inverse``, ``state_outputs``
+    and ``hamiltonian`` would make three); the quaternions are converted in one batch.
+    """
     S, N = len(ts), model.N
     vs = np.empty_like(qs)
-    com, quat, link = np.empty((S, N, 3)), np.empty((S, N, 4)), np.empty((S, N, 4, 4))
+    com, link = np.empty((S, N, 3)), np.empty((S, N, 4, 4))
     energy, mom = np.empty(S), np.empty((S, 6))
     for s in range(S):
-        vs[s] = legendre_inverse(model, qs[s], ps[s], cs[s])
-        com[s], quat[s], link[s], mom[s] = state_outputs(model, qs[s], vs[s], cs[s])
-        energy[s] = hamiltonian(model, qs[s], ps[s], cs[s])
+        q, p = qs[s], ps[s]
+        model.check_chart(q)
+        kin = kinematics(model, q, cs[s])
+        vs[s] = v = _cho_solve(_cho(model, metric_from_kinematics(model, kin), q)[0], p)
+        com[s], link[s] = kin.g[:, :3, 3], link_poses(model, kin)
+        mom[s] = spatial_momentum(model, q, v, kin=kin)
+        energy[s] = 0.5 * float(p @ v) + potential(model, q, kin=kin)
+    quat = lie.rotation_to_quaternion(link[:, :, :3, :3])
     return Trajectory(np.asarray(ts), qs, vs, ps, list(cs), com, quat, link, energy, mom, list(recharts))

@@ -16,6 +16,8 @@ kept to the theta**8 term, so their truncation error there is below 1e-17.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Angle (rad) below which every closed form is replaced by its Taylor series.
@@ -61,18 +63,29 @@ def vee3(W: np.ndarray) -> np.ndarray:
                            W[..., 1, 0] - W[..., 0, 1]], axis=-1)
 
 
-def _coefficients(theta: np.ndarray):
-    """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3, with series near 0."""
+def _by_angle(theta, series, closed):
+    """A coefficient of the rotation angle: ``series(t^2)`` below :data:`SMALL_ANGLE`, ``closed(t, sin, cos)`` above.
+
+    A single angle is evaluated on Python floats (as a 0-d array each operation would be a
+    numpy call); a batch through ``np.where``.
+    """
+    if np.ndim(theta) == 0:
+        t = float(theta)
+        return np.float64(series(t * t) if t < SMALL_ANGLE else closed(t, math.sin, math.cos))
     t = np.asarray(theta, dtype=float)
     small = t < SMALL_ANGLE
-    t2 = t * t
     ts = np.where(small, 1.0, t)  # avoids 0/0 in the branch that is discarded
-    A = np.where(small, 1 - t2 / 6 * (1 - t2 / 20 * (1 - t2 / 42 * (1 - t2 / 72))), np.sin(ts) / ts)
-    B = np.where(small, 0.5 * (1 - t2 / 12 * (1 - t2 / 30 * (1 - t2 / 56 * (1 - t2 / 90)))),
-                 (1 - np.cos(ts)) / ts**2)
-    C = np.where(small, (1 - t2 / 20 * (1 - t2 / 42 * (1 - t2 / 72 * (1 - t2 / 110)))) / 6,
-                 (ts - np.sin(ts)) / ts**3)
-    return A, B, C
+    return np.where(small, series(t * t), closed(ts, np.sin, np.cos))
+
+
+def _coefficients(theta: np.ndarray):
+    """A = sin t / t, B = (1 - cos t) / t^2, C = (t - sin t) / t^3, with series near 0."""
+    return (_by_angle(theta, lambda t2: 1 - t2 / 6 * (1 - t2 / 20 * (1 - t2 / 42 * (1 - t2 / 72))),
+                      lambda t, sin, cos: sin(t) / t),
+            _by_angle(theta, lambda t2: 0.5 * (1 - t2 / 12 * (1 - t2 / 30 * (1 - t2 / 56 * (1 - t2 / 90)))),
+                      lambda t, sin, cos: (1 - cos(t)) / t**2),
+            _by_angle(theta, lambda t2: (1 - t2 / 20 * (1 - t2 / 42 * (1 - t2 / 72 * (1 - t2 / 110)))) / 6,
+                      lambda t, sin, cos: (t - sin(t)) / t**3))
 
 
 def so3_exp(w: np.ndarray) -> np.ndarray:
@@ -83,34 +96,34 @@ def so3_exp(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + A[..., None, None] * W + B[..., None, None] * (W @ W)
 
 
+def _quaternion_outer(R):
+    """``4 q q^T`` of the unit quaternion of a rotation R, which is linear in R (plus a constant)."""
+    (a, b, c), (d, e, f), (g, h, i) = R
+    return np.array([[1 + a + e + i, h - f, c - g, d - b],
+                     [h - f, 1 + a - e - i, b + d, c + g],
+                     [c - g, b + d, 1 - a + e - i, f + h],
+                     [d - b, c + g, f + h, 1 - a - e + i]])
+
+
+_QUAT_CONST = _quaternion_outer(np.zeros((3, 3))).ravel()
+_QUAT_TABLE = np.array([_quaternion_outer(E.reshape(3, 3)).ravel() for E in np.eye(9)]) - _QUAT_CONST
+_QUAT_PIVOTS = np.array([[1, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [1, 0, 1, 0],
+                         [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [1, 0, 0, 1]], dtype=float)   # (tr R, R00, R11, R22)
+
+
 def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (Shepperd's method)."""
+    """Unit quaternion (w, x, y, z) with w >= 0 of a rotation matrix (Shepperd's method).
+
+    Row k of ``4 q q^T`` is ``4 q_k q``; Shepperd divides the row whose pivot is largest (chosen
+    among tr R, R00, R11, R22) by ``2 sqrt(4 q_k^2)``.  Batched without branches: all four rows
+    are one product with a constant table.
+    """
     R = np.asarray(R, dtype=float)
     batch = R.shape[:-2]
-    R = R.reshape(-1, 3, 3)
-    q = np.empty((R.shape[0], 4))
-    tr = np.trace(R, axis1=1, axis2=2)
-    diag = np.stack([R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=1)
-    choice = np.argmax(np.concatenate([tr[:, None], diag], axis=1), axis=1)
-    for k in range(4):
-        m = choice == k
-        if not np.any(m):
-            continue
-        r = R[m]
-        if k == 0:
-            s = 2 * np.sqrt(1 + tr[m])
-            q[m] = np.stack([s / 4, (r[:, 2, 1] - r[:, 1, 2]) / s,
-                             (r[:, 0, 2] - r[:, 2, 0]) / s, (r[:, 1, 0] - r[:, 0, 1]) / s], 1)
-        else:
-            i = k - 1
-            j, l = (i + 1) % 3, (i + 2) % 3
-            s = 2 * np.sqrt(1 + r[:, i, i] - r[:, j, j] - r[:, l, l])
-            qq = np.empty((r.shape[0], 4))
-            qq[:, 0] = (r[:, l, j] - r[:, j, l]) / s
-            qq[:, 1 + i] = s / 4
-            qq[:, 1 + j] = (r[:, j, i] + r[:, i, j]) / s
-            qq[:, 1 + l] = (r[:, l, i] + r[:, i, l]) / s
-            q[m] = qq
+    r = R.reshape(-1, 9)
+    M = (r @ _QUAT_TABLE + _QUAT_CONST).reshape(-1, 4, 4)
+    n, k = np.arange(len(r)), (r @ _QUAT_PIVOTS).argmax(axis=1)
+    q = M[n, k] / (2 * np.sqrt(M[n, k, k]))[:, None]
     q *= np.where(q[:, :1] < 0, -1.0, 1.0)
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return q.reshape(batch + (4,))
@@ -167,13 +180,8 @@ def so3_left_jacobian(w: np.ndarray) -> np.ndarray:
 def so3_left_jacobian_inv(w: np.ndarray) -> np.ndarray:
     """Inverse of :func:`so3_left_jacobian`: ``I - w^/2 + D w^2``, D = (1 - A/(2B)) / t^2."""
     w = np.asarray(w, dtype=float)
-    t = np.linalg.norm(w, axis=-1)
-    A, B, _ = _coefficients(t)
-    t2 = t * t
-    small = t < SMALL_ANGLE
-    ts2 = np.where(small, 1.0, t2)
-    D = np.where(small, 1 / 12 + t2 / 720 + t2 * t2 / 30240 + t2**3 / 1209600,
-                 (1 - A / (2 * B)) / ts2)
+    D = _by_angle(np.linalg.norm(w, axis=-1), lambda t2: 1 / 12 + t2 / 720 + t2 * t2 / 30240 + t2**3 / 1209600,
+                  lambda t, sin, cos: (1 - (sin(t) / t) / (2 * (1 - cos(t)) / t**2)) / t**2)
     W = hat3(w)
     return np.eye(3) - 0.5 * W + D[..., None, None] * (W @ W)
 
@@ -220,15 +228,12 @@ def _barfoot_Q(xi: np.ndarray) -> np.ndarray:
     """Upper-right block of the SE(3) left Jacobian (Barfoot, State Estimation, eq. 7.86)."""
     rho, phi = xi[..., :3], xi[..., 3:]
     t = np.linalg.norm(phi, axis=-1)
-    small = t < SMALL_ANGLE
-    t2 = t * t
-    ts = np.where(small, 1.0, t)
-    c1 = np.where(small, (1 - t2 / 20 * (1 - t2 / 42 * (1 - t2 / 72 * (1 - t2 / 110)))) / 6,
-                  (ts - np.sin(ts)) / ts**3)
-    c2 = np.where(small, 1 / 24 - t2 / 720 + t2**2 / 40320 - t2**3 / 3628800 + t2**4 / 479001600,
-                  (ts**2 / 2 + np.cos(ts) - 1) / ts**4)
-    c3 = np.where(small, 1 / 120 - t2 / 2520 + t2**2 / 120960 - t2**3 / 9979200,
-                  (2 * ts - 3 * np.sin(ts) + ts * np.cos(ts)) / (2 * ts**5))
+    c1 = _by_angle(t, lambda t2: (1 - t2 / 20 * (1 - t2 / 42 * (1 - t2 / 72 * (1 - t2 / 110)))) / 6,
+                   lambda t, sin, cos: (t - sin(t)) / t**3)
+    c2 = _by_angle(t, lambda t2: 1 / 24 - t2 / 720 + t2**2 / 40320 - t2**3 / 3628800 + t2**4 / 479001600,
+                   lambda t, sin, cos: (t**2 / 2 + cos(t) - 1) / t**4)
+    c3 = _by_angle(t, lambda t2: 1 / 120 - t2 / 2520 + t2**2 / 120960 - t2**3 / 9979200,
+                   lambda t, sin, cos: (2 * t - 3 * sin(t) + t * cos(t)) / (2 * t**5))
     P, F = hat3(rho), hat3(phi)
     FP, PF = F @ P, P @ F
     FPF = FP @ F

@@ -402,6 +402,8 @@ def _cholesky(M: np.ndarray) -> np.ndarray:
 
 def _cho_solve(c: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``M^-1 b`` from the upper factor ``c`` of :func:`_cholesky` (b of shape (n,) or (n, m))."""
+    if c.shape[0] == 0:                 # potrs refuses an empty system (a free body has no shape)
+        return np.zeros(np.shape(b))
     return lapack.dpotrs(c, b)[0]
 
 

@@ -368,11 +368,12 @@ def _reconstruct(sys: ReducedSystem, ts, out, snaps, recharts):
     model = sys.model
     n1, ns, k = sys.n1, sys.ns, sys.k
     S, N = len(ts), model.N
-    com, quat, link = np.empty((S, N, 3)), np.empty((S, N, 4)), np.empty((S, N, 4, 4))
+    com, link = np.empty((S, N, 3)), np.empty((S, N, 4, 4))
     energy, mom = np.empty(S), np.empty((S, 6))
     qs, vs = np.empty((S, model.D)), np.empty((S, model.D))
     iso_residual = np.empty(S)
     H_red = np.empty(S)
+    P = sys.iso @ np.linalg.pinv(sys.iso) if sys.iso.shape[1] else np.zeros((k, k))   # projector onto g_mu
     for s in range(S):
         z, sn = out[s], snaps[s]
         qt1, qbar, pbar, zeta = z[:n1], z[n1:n1 + ns], z[n1 + ns:n1 + 2 * ns], z[n1 + 2 * ns:]
@@ -380,7 +381,7 @@ def _reconstruct(sys: ReducedSystem, ts, out, snaps, recharts):
         q1 = sn["q1_ref"] @ lie.se3_exp(sys.b @ zeta)
         kin = sys.shape_kinematics(qbar, sn["centers"], q1)
         L = link_poses(model, kin)
-        com[s], quat[s], link[s] = kin.g[:, :3, 3], lie.rotation_to_quaternion(L[:, :3, :3]), L
+        com[s], link[s] = kin.g[:, :3, 3], L
         v = np.concatenate([tm.xi_b, tm.w])
         K = metric_from_kinematics(model, kin)
         energy[s] = 0.5 * v @ K @ v + potential(model, None, kin=kin)
@@ -391,8 +392,8 @@ def _reconstruct(sys: ReducedSystem, ts, out, snaps, recharts):
         # h = q_1 chi(q~_1)^-1 must lie in G_mu: its log's component outside g_mu
         chi, _, _ = sys._section(qt1, sn["center"])
         eta = sys.bpinv @ lie.se3_log(q1 @ lie.se3_inv(chi))
-        P = sys.iso @ np.linalg.pinv(sys.iso) if sys.iso.shape[1] else np.zeros((k, k))
         iso_residual[s] = np.linalg.norm(eta - P @ eta)
+    quat = lie.rotation_to_quaternion(link[:, :, :3, :3])
     tr = Trajectory(np.asarray(ts), qs, vs, out[:, n1 + ns:n1 + 2 * ns], [sn["centers"] for sn in snaps],
                     com, quat, link, energy, mom, list(recharts))
     return tr, sys, {"H_reduced": H_red, "h_outside_G_mu": iso_residual, "reduced_state": out}

@@ -1,0 +1,245 @@
+"""The evaluation fast paths against the general definitions they replace, to round-off.
+
+* ``lie.FixedTwists``: closed-form exponentials of fixed generators against ``lie.se3_exp``, and
+  their transport ``Ad_{g^-1} xi`` against ``vee(g^-1 xi^ g)``;
+* ``JointType.evaluate`` (suffix products, batched transport) against a product of
+  ``lie.se3_exp`` with the tangent map by matrix inverses, for every registered joint type,
+  with and without centres;
+* the model's ``joint_values`` (no chart evaluation for one-coordinate joints, shared
+  exponentials) against ``JointType.evaluate`` joint by joint;
+* the kinematics' spatial twists and pseudo-inertia route to ``I_s`` against their definitions,
+  the momentum Jacobian against the polarised gradient, and the constant-table kernels of
+  ``lie`` against the formulas.
+"""
+import numpy as np
+import pytest
+
+from reduction import joints as J
+from reduction import lie
+from reduction.model import (Body, Joint, MultibodyModel, _gradient_factors, hamilton_rhs, joint_values,
+                             kinematics, kinetic_gradient, kinetic_gradient_bilinear, metric, momentum_jacobian)
+
+from conftest import ALL_JOINT_TYPES, random_inertia, random_pose, random_tree
+
+TYPES = sorted(J.JOINT_TYPES)
+# float64 round-off through a few 4x4 products and trig evaluations of O(1) arguments
+ROUNDOFF = 1e-13
+# the same through a tree of chained products, adjoints and inertias (as tests/test_model.py)
+TREE_ROUNDOFF = 1e-12
+# angles on both sides of lie.SMALL_ANGLE, down to zero and up to several turns
+SCALES = [0.0, 1e-12, 1e-8, 1e-4, 0.05, 0.0999999, 0.1000001, 0.5, 1.0, 3.0, 10.0]
+
+
+@pytest.fixture(params=TYPES)
+def jtype(request):
+    return J.joint_type(request.param)
+
+
+def reference_chart(jt: J.JointType, theta, centers=None):
+    """``y = c_1 exp(theta_1 xi_1) ...`` by se3_exp and ``T[:, l] = vee(P_l^-1 xi_l^ P_l)`` by matrix inverses."""
+    seq, at = [], []
+    l = 0
+    for k, f in enumerate(jt.factors):
+        if centers and k in centers:
+            seq.append(centers[k])
+        for row in f.basis:
+            at.append(len(seq))
+            seq.append(lie.se3_exp(theta[l] * row))
+            l += 1
+    y = np.eye(4)
+    for g in seq:
+        y = y @ g
+    T = np.zeros((6, jt.dof))
+    for l, (pos, row) in enumerate(zip(at, jt.basis)):
+        P = np.eye(4)
+        for g in seq[pos + 1:]:
+            P = P @ g
+        T[:, l] = lie.vee6(np.linalg.inv(P) @ lie.hat6(row) @ P)
+    return y, T
+
+
+def factor_centres(jt: J.JointType, rng) -> dict:
+    """A centre for every factor: an element of that factor's own subgroup."""
+    out = {}
+    for k, f in enumerate(jt.factors):
+        c = np.eye(4)
+        for row in f.basis:
+            c = c @ lie.se3_exp(rng.uniform(-2, 2) * row)
+        out[k] = c
+    return out
+
+
+def test_closed_form_exponentials_equal_se3_exp_for_every_joint_type(jtype, rng):
+    for scale in SCALES:
+        th = rng.normal(size=jtype.dof) * scale
+        np.testing.assert_allclose(jtype.generators.exp(th), lie.se3_exp(th[:, None] * jtype.basis),
+                                   rtol=0, atol=ROUNDOFF * max(1.0, scale), err_msg=f"{jtype.name}, scale {scale}")
+
+
+def test_closed_form_exponentials_of_general_twists(rng):
+    """Off-axis rotations, screws of any pitch, non-unit rotation rates, pure translations."""
+    xi = rng.normal(size=(40, 6))
+    xi[:10, 3:] = 0.0                                                  # translations
+    xi[10:20, :3] = rng.normal(size=(10, 1)) * xi[10:20, 3:]           # screws along their own axis
+    xi[20:30, 3:] *= 1e-3                                              # slow rotations about far axes
+    gens = lie.FixedTwists(xi)
+    for scale in SCALES:
+        t = rng.normal(size=len(xi)) * scale
+        ref = lie.se3_exp(t[:, None] * xi)
+        np.testing.assert_allclose(gens.exp(t), ref, rtol=0, atol=ROUNDOFF * max(1.0, np.abs(ref).max()),
+                                   err_msg=f"scale {scale}")
+
+
+def test_transport_equals_conjugation(rng):
+    xi = rng.normal(size=(30, 6))
+    xi[:5, 3:] = 0.0
+    g = lie.se3_exp(rng.normal(size=(30, 6)) * 2)
+    want = lie.vee6(np.linalg.inv(g) @ lie.hat6(xi) @ g)
+    np.testing.assert_allclose(lie.FixedTwists(xi).Ad_inv(g), want, rtol=0, atol=ROUNDOFF)
+    np.testing.assert_allclose(lie.Ad_inv_apply(g, xi), want, rtol=0, atol=ROUNDOFF)
+    np.testing.assert_allclose(lie.Ad_apply(g, xi), lie.vee6(g @ lie.hat6(xi) @ np.linalg.inv(g)),
+                               rtol=0, atol=ROUNDOFF)
+
+
+def test_evaluate_equals_the_product_of_exponentials(jtype, rng):
+    for spread in (1e-9, 0.3, 1.5):
+        th = rng.uniform(-1, 1, jtype.dof) * spread
+        y, T = jtype.evaluate(th)
+        y_ref, T_ref = reference_chart(jtype, th)
+        np.testing.assert_allclose(y, y_ref, rtol=0, atol=ROUNDOFF, err_msg=jtype.name)
+        np.testing.assert_allclose(T, T_ref, rtol=0, atol=ROUNDOFF, err_msg=jtype.name)
+
+
+def test_evaluate_with_centres_equals_the_product_of_exponentials(jtype, rng):
+    th = rng.uniform(-1.2, 1.2, jtype.dof)
+    centres = factor_centres(jtype, rng)
+    for chosen in [centres] + [{k: c} for k, c in centres.items()]:
+        y, T = jtype.evaluate(th, chosen)
+        y_ref, T_ref = reference_chart(jtype, th, chosen)
+        np.testing.assert_allclose(y, y_ref, rtol=0, atol=ROUNDOFF, err_msg=f"{jtype.name} centres {list(chosen)}")
+        np.testing.assert_allclose(T, T_ref, rtol=0, atol=ROUNDOFF, err_msg=f"{jtype.name} centres {list(chosen)}")
+
+
+def test_evaluate_accepts_the_exponentials_it_would_compute(jtype, rng):
+    th = rng.uniform(-1, 1, jtype.dof)
+    exps = lie.se3_exp(th[:, None] * jtype.basis)
+    y, T = jtype.evaluate(th, exps=exps)
+    y0, T0 = jtype.evaluate(th)
+    np.testing.assert_allclose(y, y0, rtol=0, atol=ROUNDOFF)
+    np.testing.assert_allclose(T, T0, rtol=0, atol=ROUNDOFF)
+
+
+@pytest.fixture
+def tree(rng):
+    """Every joint type once (fixed joints included) below a free base, with gravity."""
+    return random_tree(rng, ALL_JOINT_TYPES + ["fixed", "revolute", "fixed"], gravity=(0.3, -0.2, -9.81))
+
+
+def tree_centres(model: MultibodyModel, rng) -> dict:
+    """Centres on every singular factor, and on the factor of one one-coordinate joint."""
+    out = {}
+    for i, j in enumerate(model.joints):
+        for k, _, _ in j.type.singular_coordinates:
+            out[(i, k)] = factor_centres(j.type, rng)[k]
+    one = next(i for i, j in enumerate(model.joints) if j.type.dof == 1)
+    out[(one, 0)] = factor_centres(model.joints[one].type, rng)[0]
+    return out
+
+
+def test_joint_values_equal_evaluate_joint_by_joint(tree, rng):
+    q = rng.uniform(-1, 1, tree.D)
+    for centres in ({}, tree_centres(tree, rng)):
+        ys, Ts = joint_values(tree, q, centres)
+        for i, j in enumerate(tree.joints):
+            c = {k: v for (jj, k), v in centres.items() if jj == i}
+            y, T = j.type.evaluate(q[tree.coords(i)], c or None)
+            y_ref, T_ref = reference_chart(j.type, q[tree.coords(i)], c)
+            np.testing.assert_allclose(ys[i], y, rtol=0, atol=ROUNDOFF, err_msg=j.name)
+            np.testing.assert_allclose(Ts[i], T, rtol=0, atol=ROUNDOFF, err_msg=j.name)
+            np.testing.assert_allclose(ys[i], y_ref, rtol=0, atol=ROUNDOFF, err_msg=j.name)
+            np.testing.assert_allclose(Ts[i], T_ref, rtol=0, atol=ROUNDOFF, err_msg=j.name)
+
+
+def test_kinematics_equal_their_definitions(tree, rng):
+    """X_i = q_1 ... q_i along the path, S = Ad_{X_i r_i0} T^Y, I_s = Ad_{F^-1}^T h Ad_{F^-1}."""
+    q = rng.uniform(-1, 1, tree.D)
+    centres = tree_centres(tree, rng)
+    kin = kinematics(tree, q, centres)
+    ys, Ts = joint_values(tree, q, centres)
+    X = []
+    for i, j in enumerate(tree.joints):
+        qi = j.pose @ ys[i] @ np.linalg.inv(j.pose)
+        X.append(qi if j.parent < 0 else X[j.parent] @ qi)
+    for i, j in enumerate(tree.joints):
+        np.testing.assert_allclose(kin.X[i], X[i], rtol=0, atol=TREE_ROUNDOFF, err_msg=j.name)
+        F = X[i] @ tree.r_cm[i]
+        np.testing.assert_allclose(kin.g[i], F, rtol=0, atol=TREE_ROUNDOFF, err_msg=j.name)
+        A = np.linalg.inv(lie.Ad(F))
+        I_ref = A.T @ tree.bodies[i].spatial_metric() @ A
+        np.testing.assert_allclose(kin.I_s[i], I_ref, rtol=0, atol=TREE_ROUNDOFF * np.abs(I_ref).max(), err_msg=j.name)
+        sl = tree.coords(i)
+        np.testing.assert_allclose(kin.S[:, sl], lie.Ad(X[i] @ j.pose) @ Ts[i], rtol=0, atol=TREE_ROUNDOFF)
+        np.testing.assert_allclose(kin.T[:, sl], lie.Ad(j.pose) @ Ts[i], rtol=0, atol=TREE_ROUNDOFF)
+
+
+def test_momentum_jacobian_is_the_polarised_gradient(tree, rng):
+    q = rng.uniform(-1, 1, tree.D)
+    kin = kinematics(tree, q)
+    X, Y = rng.normal(size=(tree.D, 3)), rng.normal(size=(tree.D, 3))
+    Pi, B = _gradient_factors(tree, kin, np.concatenate([X, Y], axis=1))
+    polarised = (np.einsum("ain,ani->an", Pi[:, :, :3], B[:, 3:]) + np.einsum("ain,ani->an", Pi[:, :, 3:], B[:, :3]))
+    scale = np.abs(polarised).max()
+    G = np.stack([momentum_jacobian(tree, kin, x) @ y for x, y in zip(X.T, Y.T)], axis=1)
+    np.testing.assert_allclose(G, polarised, rtol=0, atol=TREE_ROUNDOFF * scale)
+    np.testing.assert_allclose(kinetic_gradient_bilinear(tree, kin, X, Y), polarised, rtol=0, atol=TREE_ROUNDOFF * scale)
+    # the side with fewer distinct columns is the one differentiated; either gives the same
+    Xr = np.repeat(X[:, :1], 5, axis=1)
+    Yr = rng.normal(size=(tree.D, 5))
+    np.testing.assert_allclose(kinetic_gradient_bilinear(tree, kin, Xr, Yr), kinetic_gradient_bilinear(tree, kin, Yr, Xr),
+                               rtol=0, atol=TREE_ROUNDOFF * scale)
+    v = X[:, 0]
+    np.testing.assert_allclose(kinetic_gradient_bilinear(tree, kin, v[:, None], v[:, None])[:, 0],
+                               2 * kinetic_gradient(tree, kin, v), rtol=0, atol=TREE_ROUNDOFF * scale)
+
+
+def test_table_kernels_equal_their_formulas(rng):
+    a, b = rng.normal(size=(7, 3)), rng.normal(size=(7, 3))
+    np.testing.assert_allclose(lie.cross(a, b), np.cross(a, b), rtol=0, atol=ROUNDOFF)
+    x, y, z = a[0]
+    np.testing.assert_array_equal(lie.hat3(a)[0], [[0, -z, y], [z, 0, -x], [-y, x, 0]])   # exact entries
+    xi, eta = rng.normal(size=(7, 6)), rng.normal(size=(7, 6))
+    np.testing.assert_allclose(lie.bracket(xi, eta), (lie.ad(xi) @ eta[:, :, None])[:, :, 0], rtol=0, atol=ROUNDOFF)
+    np.testing.assert_allclose(lie.coad_bracket(xi, eta), (np.swapaxes(lie.ad(xi), 1, 2) @ eta[:, :, None])[:, :, 0],
+                               rtol=0, atol=ROUNDOFF)
+    g = lie.se3_exp(rng.normal(size=(7, 6)))
+    R, p = g[:, :3, :3], g[:, :3, 3]
+    Ad = np.zeros((7, 6, 6))
+    Ad[:, :3, :3] = Ad[:, 3:, 3:] = R
+    Ad[:, :3, 3:] = lie.hat3(p) @ R
+    np.testing.assert_allclose(lie.Ad(g), Ad, rtol=0, atol=ROUNDOFF)
+    np.testing.assert_allclose(lie.Ad_inv(g), np.linalg.inv(Ad), rtol=0, atol=ROUNDOFF)
+
+
+def test_quaternions_of_rotations_near_half_turns(rng):
+    """Every pivot of Shepperd's method is taken: angles near 0 and pi about random and principal axes."""
+    axes = np.concatenate([np.eye(3), rng.normal(size=(30, 3))])
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    for angle in (0.0, 1e-9, 1.0, np.pi - 1e-6, np.pi):
+        R = lie.so3_exp(axes * angle)
+        q = lie.rotation_to_quaternion(R)
+        assert np.all(q[:, 0] >= 0)
+        np.testing.assert_allclose(lie.quaternion_to_rotation(q), R, rtol=0, atol=ROUNDOFF)
+
+
+def test_a_single_free_body_has_an_empty_shape(rng):
+    """D = 6 and no shape: the reduced system solves empty systems (LAPACK refuses them)."""
+    from reduction.reduced import reduce_state
+
+    body = Body("b", 2.0, random_inertia(rng), random_pose(rng))
+    model = MultibodyModel([body], [Joint("j", J.free(), -1, 0, random_pose(rng))])
+    q, v = rng.uniform(-1, 1, 6), rng.normal(size=6)
+    qdot, _ = hamilton_rhs(model, q, metric(model, q) @ v)
+    np.testing.assert_allclose(qdot, v, rtol=1e-12)
+    sys_, q1, qbar, pbar = reduce_state(model, q, v)
+    tm = sys_.terms(np.zeros(sys_.n1), qbar, pbar, None, q1)
+    assert tm.w.shape == (0,) and tm.pbar_dot.shape == (0,) and np.all(np.isfinite(tm.xi_b))
