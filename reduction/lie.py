@@ -46,7 +46,7 @@ def _table_of(f, n: int) -> np.ndarray:
 def _bilinear(x: np.ndarray, y: np.ndarray, table: np.ndarray) -> np.ndarray:
     """A bilinear map over the last axes (leading axes broadcast) from its :func:`_table_of`."""
     outer = x[..., :, None] * y[..., None, :]
-    return outer.reshape(outer.shape[:-2] + (-1,)) @ table
+    return outer.reshape(outer.shape[:-2] + (table.shape[0],)) @ table
 
 
 def hat3(w: np.ndarray) -> np.ndarray:
@@ -397,15 +397,6 @@ _COAD = _table_of(lambda x, y: ad(x).T @ y, 6)
 def bracket(xi: np.ndarray, eta: np.ndarray) -> np.ndarray:
     """Lie bracket ``[xi, eta] = (w1 x v2 - w2 x v1, w1 x w2)``, batched."""
     return _bilinear(np.asarray(xi, dtype=float), np.asarray(eta, dtype=float), _BRACKET)
-
-
-def Ad_apply(g: np.ndarray, xi: np.ndarray) -> np.ndarray:
-    """``Ad_g xi = (R v + p x R w, R w)`` without forming a 6x6 matrix; batched over g and xi."""
-    xi = np.asarray(xi, dtype=float)
-    R, p = g[..., :3, :3], g[..., :3, 3]
-    Ru = xi.reshape(xi.shape[:-1] + (2, 3)) @ R.swapaxes(-1, -2)      # rows (R v, R w)
-    Rw = Ru[..., 1, :]
-    return np.concatenate([Ru[..., 0, :] + cross(p, Rw), Rw], axis=-1)
 
 
 def Ad_inv_apply(g: np.ndarray, xi: np.ndarray) -> np.ndarray:

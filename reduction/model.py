@@ -195,7 +195,6 @@ class MultibodyModel:
         self._rest_from_parent = np.stack([self.r0[i] if p < 0 else self.r0_inv[p] @ self.r0[i]
                                            for i, p in enumerate(self._parents)]) if n else np.zeros((0, 4, 4))
         self._joint_to_com = self.r0_inv @ self.r_cm       # F_i = X_i r_cm,i = (X_i r_{i,0}) r_{i,0}^-1 r_cm,i
-        self._r0_of_coord = self.r0[k]
         # _moves[i, a] = 1 if coordinate a moves body i (its joint is on B_i's path): V = _moves s,
         # and the momentum of the subtree that coordinate a carries is _moves^T (I_s V).
         self._moves = self.Ph[:, k]
@@ -209,7 +208,8 @@ class MultibodyModel:
         self._Ad_r0_of_coord = self.Ad_r0[k]
         # Pseudo-inertia of each body in its joint's moving frame (see _spatial_inertias)
         pseudo_com = np.zeros((n, 4, 4))
-        pseudo_com[:, :3, :3] = [0.5 * np.trace(b.inertia) * np.eye(3) - np.asarray(b.inertia, float) for b in self.bodies]
+        J = np.array([np.asarray(b.inertia, float) for b in self.bodies]).reshape(n, 3, 3)
+        pseudo_com[:, :3, :3] = 0.5 * np.trace(J, axis1=1, axis2=2)[:, None, None] * np.eye(3) - J
         pseudo_com[:, 3, 3] = self.masses
         self._pseudo_inertia = self._joint_to_com @ pseudo_com @ self._joint_to_com.swapaxes(-1, -2)
         self._gravity_force = self.m_sub[k, None] * self.gravity   # (D, 3): the force on each coordinate's subtree
@@ -292,8 +292,9 @@ def kinematics(model: MultibodyModel, q: np.ndarray, centers: Centers | None = N
 def kinematics_of_joints(model: MultibodyModel, Y: np.ndarray, T: np.ndarray) -> Kinematics:
     """Forward kinematics from the joint values ``Y`` (N, 4, 4) and tangent maps ``T`` (6, D).
 
-    The world pose of joint i's moving frame is ``X_parent r_{i,0} y_i = P_parent (r_{parent,0}^-1 r_{i,0}) y_i``
-    with ``P`` the parent's: one 4x4 product per body along the tree, everything else batched.
+    The world pose of joint i's moving frame is ``W_i = X_parent r_{i,0} y_i = W_parent (r_{parent,0}^-1
+    r_{i,0}) y_i``: one 4x4 product per body along the tree; ``X_i = W_i r_{i,0}^-1``, ``F_i = W_i
+    r_{i,0}^-1 r_cm,i``, ``S = Ad_{W_i} T^Y`` and the inertias are batched.
     """
     local = model._rest_from_parent @ Y
     frames: list[np.ndarray] = []
@@ -326,7 +327,8 @@ def _spatial_inertias(model: MultibodyModel, joint_world: np.ndarray) -> np.ndar
     """``I_s = Ad_{F^-1}^T h Ad_{F^-1}`` (N, 6, 6) of every body, through its pseudo-inertia.
 
     The pseudo-inertia ``P = int [x; 1][x; 1]^T dm = [[Sigma, m c], [m c^T, m]]`` of a body moves
-    by congruence, ``P_world = g P g^T`` (two products), and the spatial inertia about the origin
+    by congruence: it is precomputed in the joint's moving frame and ``P_world = W P W^T`` (two
+    products) with W the world pose of that frame.  The spatial inertia about the origin
     is linear in it: ``[[m I, -(m c)^], [(m c)^, tr(Sigma) I - Sigma]]``, which is
     ``[[m I, -m c^], [m c^, R J R^T - m c^ c^]]`` for ``Sigma = R (tr(J)/2 I - J) R^T + m c c^T``.
     """

@@ -97,8 +97,6 @@ def test_transport_equals_conjugation(rng):
     want = lie.vee6(np.linalg.inv(g) @ lie.hat6(xi) @ g)
     np.testing.assert_allclose(lie.FixedTwists(xi).Ad_inv(g), want, rtol=0, atol=ROUNDOFF)
     np.testing.assert_allclose(lie.Ad_inv_apply(g, xi), want, rtol=0, atol=ROUNDOFF)
-    np.testing.assert_allclose(lie.Ad_apply(g, xi), lie.vee6(g @ lie.hat6(xi) @ np.linalg.inv(g)),
-                               rtol=0, atol=ROUNDOFF)
 
 
 def test_evaluate_equals_the_product_of_exponentials(jtype, rng):
@@ -191,12 +189,13 @@ def test_momentum_jacobian_is_the_polarised_gradient(tree, rng):
     scale = np.abs(polarised).max()
     G = np.stack([momentum_jacobian(tree, kin, x) @ y for x, y in zip(X.T, Y.T)], axis=1)
     np.testing.assert_allclose(G, polarised, rtol=0, atol=TREE_ROUNDOFF * scale)
-    np.testing.assert_allclose(kinetic_gradient_bilinear(tree, kin, X, Y), polarised, rtol=0, atol=TREE_ROUNDOFF * scale)
+    np.testing.assert_allclose(kinetic_gradient_bilinear(tree, kin, X, Y), polarised,
+                               rtol=0, atol=TREE_ROUNDOFF * scale)
     # the side with fewer distinct columns is the one differentiated; either gives the same
     Xr = np.repeat(X[:, :1], 5, axis=1)
     Yr = rng.normal(size=(tree.D, 5))
-    np.testing.assert_allclose(kinetic_gradient_bilinear(tree, kin, Xr, Yr), kinetic_gradient_bilinear(tree, kin, Yr, Xr),
-                               rtol=0, atol=TREE_ROUNDOFF * scale)
+    np.testing.assert_allclose(kinetic_gradient_bilinear(tree, kin, Xr, Yr),
+                               kinetic_gradient_bilinear(tree, kin, Yr, Xr), rtol=0, atol=TREE_ROUNDOFF * scale)
     v = X[:, 0]
     np.testing.assert_allclose(kinetic_gradient_bilinear(tree, kin, v[:, None], v[:, None])[:, 0],
                                2 * kinetic_gradient(tree, kin, v), rtol=0, atol=TREE_ROUNDOFF * scale)
