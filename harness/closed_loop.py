@@ -228,10 +228,9 @@ def execute_controlled(sc, references: list[str], plan, out, command: str, durat
                        workers: int = 2, render: bool = True, control_dt: float | None = None) -> dict:
     """:func:`harness.runner.execute` for a controlled scenario: closed-loop references and engine loops."""
     from pathlib import Path
-    import pandas as pd
-    from . import results
     from .parallel import TaskFailure, run_tasks
-    from .runner import (_timeseries, joint_support_matrix, machine, scenario_scales, summary_entry, versions)
+    from .runner import (joint_support_matrix, machine, scenario_scales, summary_entry, versions,
+                         write_result_folder)
     from scenarios.tracking import tracking_setup
     out = Path(out)
     T = sc.duration if duration is None else duration
@@ -261,14 +260,7 @@ def execute_controlled(sc, references: list[str], plan, out, command: str, durat
                                "fit_window_s": list(setup.fit_window), "report_length_m": setup.report_length},
                    "scales": sc_scales, "versions": versions(), "machine": machine(),
                    "joint_support": joint_support_matrix(), "runs": entries}
-        ok = [r for r in runs if r.status == "ok"]
-        bodies = [b.name for b in sc.model.bodies]
-        results.write_parquet(out / "trajectories.parquet", pd.concat(
-            [results.trajectory_frame(r.id, r.t, bodies, r.com, r.quat) for r in ok], ignore_index=True))
-        results.write_parquet(out / "timeseries.parquet",
-                              pd.concat([_timeseries(r, sc_scales) for r in ok], ignore_index=True))
-        results.write_json(out / "summary.json", summary)
-        return summary
+        return write_result_folder(out, summary, runs, sc, sc_scales)
 
     for r in runs:
         entries.append(summary_entry(sc, r, controlled_metrics(r, truth, sc_scales), T))

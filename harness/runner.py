@@ -299,8 +299,6 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
         from .closed_loop import execute_controlled
         return execute_controlled(sc, references, plan, out, command, duration, workers, render)
     from pathlib import Path
-    import pandas as pd
-    from . import results
     from .parallel import TaskFailure, run_tasks
     out = Path(out)
     T = sc.duration if duration is None else duration
@@ -337,14 +335,7 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
         summary = head()
         summary["runs"] = entries
         summary.update(extra)
-        ok = [r for r in runs if r.status == "ok"]
-        bodies = [b.name for b in sc.model.bodies]
-        results.write_parquet(out / "trajectories.parquet", pd.concat(
-            [results.trajectory_frame(r.id, r.t, bodies, r.com, r.quat) for r in ok], ignore_index=True))
-        results.write_parquet(out / "timeseries.parquet",
-                              pd.concat([_timeseries(r, sc_scales) for r in ok], ignore_index=True))
-        results.write_json(out / "summary.json", summary)
-        return summary
+        return write_result_folder(out, summary, runs, sc, sc_scales)
 
     for r in runs:
         entries.append(summary_entry(sc, r, run_metrics(r, truth, sc_scales), T))
@@ -374,6 +365,22 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
             render_report(out)
         except ImportError:
             pass
+    return summary
+
+
+def write_result_folder(out, summary: dict, runs: list[RunOutput], sc: Scenario, sc_scales: dict) -> dict:
+    """Write trajectories.parquet, timeseries.parquet and summary.json (each atomically); returns the summary."""
+    from pathlib import Path
+    import pandas as pd
+    from . import results
+    out = Path(out)
+    ok = [r for r in runs if r.status == "ok"]
+    bodies = [b.name for b in sc.model.bodies]
+    results.write_parquet(out / "trajectories.parquet", pd.concat(
+        [results.trajectory_frame(r.id, r.t, bodies, r.com, r.quat) for r in ok], ignore_index=True))
+    results.write_parquet(out / "timeseries.parquet",
+                          pd.concat([_timeseries(r, sc_scales) for r in ok], ignore_index=True))
+    results.write_json(out / "summary.json", summary)
     return summary
 
 
