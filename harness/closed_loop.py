@@ -228,8 +228,7 @@ def execute_controlled(sc, references: list[str], plan, out, command: str, durat
                        workers: int = 2, render: bool = True, control_dt: float | None = None) -> dict:
     """:func:`harness.runner.execute` for a controlled scenario: closed-loop references and engine loops."""
     from pathlib import Path
-    from .parallel import TaskFailure, run_tasks
-    from .runner import (joint_support_matrix, machine, scenario_scales, summary_entry, versions,
+    from .runner import (joint_support_matrix, machine, run_plan, scenario_scales, summary_entry, versions,
                          write_result_folder)
     from scenarios.tracking import tracking_setup
     out = Path(out)
@@ -265,19 +264,8 @@ def execute_controlled(sc, references: list[str], plan, out, command: str, durat
     for r in runs:
         entries.append(summary_entry(sc, r, controlled_metrics(r, truth, sc_scales), T))
     write()
-    tasks = [(closed_loop_run, (sc, e, i, dt, T, control_dt)) for e, (i, dt) in plan]
-    labels = [run_id(e, i, dt) for e, (i, dt) in plan]
-
-    def on_done(k: int, res) -> None:
-        if isinstance(res, TaskFailure):
-            e, (i, dt) = plan[k]
-            res = RunOutput(labels[k], e, "unknown", i, dt, status="failed", reason=res.reason)
-        runs.append(res)
-        entries.append(summary_entry(sc, res, controlled_metrics(res, truth, sc_scales), T))
-        write()
-
-    if tasks:
-        run_tasks(tasks, workers=workers, on_done=on_done, labels=labels)
+    run_plan(sc, plan, [(closed_loop_run, (sc, e, i, dt, T, control_dt)) for e, (i, dt) in plan],
+             lambda r: controlled_metrics(r, truth, sc_scales), runs, entries, write, T, workers)
     summary = write()
     if render:
         try:

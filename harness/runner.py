@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reduction.integrate import Trajectory, sample_times, simulate_full
-from reduction.model import composite_inertias, kinematics, metric
+from reduction.model import kinematics, metric
 from scenarios import Scenario
 
 from . import metrics
@@ -97,7 +97,6 @@ def scenario_scales(sc: Scenario, tr: Trajectory) -> dict:
     """DESIGN.md scales from the reference trajectory."""
     kinetic = np.array([0.5 * v @ metric(sc.model, q, c) @ v for q, v, c in zip(tr.q, tr.v, tr.centers)])
     kin0 = kinematics(sc.model, sc.q0)
-    Ic = composite_inertias(sc.model, kin0)[0] if sc.model.parent[0] == -1 else None
     m = sc.model.total_mass
     # rotational inertia of the whole system about its COM at t = 0
     mc = sc.model.masses @ kin0.g[:, :3, 3]
@@ -257,7 +256,7 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
 
 # --------------------------------------------------------------------------- a whole scenario
 
-def _timeseries(run: RunOutput, sc_scales: dict) -> "pd.DataFrame":
+def _timeseries(run: RunOutput, sc_scales: dict):
     import pandas as pd
     cols = {"run": run.id, "t": run.t}
     for k, v in run.series.items():
@@ -299,7 +298,6 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
         from .closed_loop import execute_controlled
         return execute_controlled(sc, references, plan, out, command, duration, workers, render)
     from pathlib import Path
-    from .parallel import TaskFailure, run_tasks
     out = Path(out)
     T = sc.duration if duration is None else duration
     full, tr_full = run_reference_full(sc, T)
@@ -341,19 +339,8 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
         entries.append(summary_entry(sc, r, run_metrics(r, truth, sc_scales), T))
     write()
 
-    tasks = [(engine_run, (sc, e, i, dt, T)) for e, (i, dt) in plan]
-    labels = [run_id(e, i, dt) for e, (i, dt) in plan]
-
-    def on_done(k: int, res) -> None:
-        if isinstance(res, TaskFailure):
-            e, (i, dt) = plan[k]
-            res = RunOutput(labels[k], e, "unknown", i, dt, status="failed", reason=res.reason)
-        runs.append(res)
-        entries.append(summary_entry(sc, res, run_metrics(res, truth, sc_scales), T))
-        write()
-
-    if tasks:
-        run_tasks(tasks, workers=workers, on_done=on_done, labels=labels)
+    run_plan(sc, plan, [(engine_run, (sc, e, i, dt, T)) for e, (i, dt) in plan],
+             lambda r: run_metrics(r, truth, sc_scales), runs, entries, write, T, workers)
     if convergence and plan:
         from .convergence import result_sections, system_size
         extra.update(result_sections(sc, sorted({(e, i) for e, (i, _) in plan}), T, truth, full, sc_scales,
@@ -366,6 +353,25 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
         except ImportError:
             pass
     return summary
+
+
+def run_plan(sc: Scenario, plan, tasks, metrics_of, runs: list, entries: list, write, duration: float,
+             workers: int) -> None:
+    """Run the planned engine tasks in worker processes; each finished run (or a failure, with its
+    reason) is appended to ``runs`` and ``entries`` and the folder rewritten at once."""
+    from .parallel import TaskFailure, run_tasks
+    labels = [run_id(e, i, dt) for e, (i, dt) in plan]
+
+    def on_done(k: int, res) -> None:
+        if isinstance(res, TaskFailure):
+            e, (i, dt) = plan[k]
+            res = RunOutput(labels[k], e, "unknown", i, dt, status="failed", reason=res.reason)
+        runs.append(res)
+        entries.append(summary_entry(sc, res, metrics_of(res), duration))
+        write()
+
+    if tasks:
+        run_tasks(tasks, workers=workers, on_done=on_done, labels=labels)
 
 
 def write_result_folder(out, summary: dict, runs: list[RunOutput], sc: Scenario, sc_scales: dict) -> dict:

@@ -23,7 +23,7 @@ once Theta is read as the *left*-trivialised tangent of exp, see below):
 Print versus derivation: §4.1 defines Theta(r_e) = int_0^1 Ad_{exp(s z)} ds and, in the same
 breath, T exp = T L_{exp} Theta.  These are incompatible: int Ad_{exp(s z)} is the *right*-
 trivialised tangent (lie.se3_left_jacobian(z)).  (4.24), the compatibility (4.27) and Lemma 1
-hold with the left-trivialised one, which is what is used here (tests: finite differences of E_r).
+hold with the left-trivialised one, which is what is used here (checked in tests/test_control.py).
 
 Transport (4.25), left-trivialised: ``r^-1 Gamma_(r, gamma)(gamma eta) = Ad_{r_e} eta``; the
 velocity error (4.26)/(6.45) is ``v_e = r^-1 r' - Ad_{r_e}(gamma^-1 gamma')``.
