@@ -26,6 +26,15 @@ digits with |x| < 1e-13 taken as 0, so round-off in how a model was built
 *match key* is the same hash without the two versions; ``redham compare``
 lines runs up by it, so an engine upgrade meets its own baseline.
 
+A controlled scenario (``params["tracking"]``, :mod:`scenarios.tracking`) runs closed-loop as
+``redham run`` does (:mod:`harness.closed_loop`): its references are the reduced and full closed
+loops, each engine run is :func:`harness.closed_loop.closed_loop_run` at the setup's default
+control period, and every run of it is measured with
+:func:`harness.closed_loop.controlled_metrics` (energy drift null, the tracking metrics added).
+The keys of its runs also hold that control period (``control_dt``); an uncontrolled scenario's
+keys have no such field.  Seeds > 0 are refused for it: the controller is designed at the
+scenario's momentum and desired trajectory, which a velocity perturbation would change.
+
 The result folder::
 
     DIR/runs/<key>.json            one per run, written last: the run's summary entry (its commit mark)
@@ -137,18 +146,48 @@ def model_description(model) -> dict:
     }
 
 
+def _controlled(sc: Scenario) -> bool:
+    """A controlled scenario (paper 002 Thm 3): runs closed-loop (:mod:`harness.closed_loop`)."""
+    return bool(sc.params.get("tracking"))
+
+
+def control_period(sc: Scenario) -> float:
+    """The control period a sweep's closed loops of ``sc`` run at: the setup's default."""
+    from scenarios.tracking import tracking_setup
+    return float(tracking_setup(sc).control_dt)
+
+
+def control_info(sc: Scenario) -> dict:
+    """The ``control`` section of a controlled scenario instance (as in ``redham run``'s summary)."""
+    from scenarios.tracking import tracking_setup
+    setup = tracking_setup(sc)
+    return {"output": setup.notes.get("output"), "inputs": setup.notes.get("inputs"),
+            "roots": setup.roots.tolist(), "designed_rate": setup.designed_rate,
+            "K_P": np.diag(setup.controller.K_P).tolist(), "K_D": np.diag(setup.controller.K_D).tolist(),
+            "control_dt": control_period(sc), "fit_window_s": list(setup.fit_window),
+            "report_length_m": setup.report_length}
+
+
 def key_fields(sc: Scenario, duration: float, engine: str, integrator: str | None, dt: float | None,
                model_hash: str | None = None) -> dict:
-    """The version-free identity of a run: what ``redham compare`` matches on."""
-    return {"schema": SCHEMA, "scenario": sc.name,
-            "model": model_hash or content_hash(model_description(sc.model)),
-            "q0": np.asarray(sc.q0, float), "v0": np.asarray(sc.v0, float), "sample_dt": sc.sample_dt,
-            "engine": engine, "integrator": integrator, "dt": dt, "duration": duration}
+    """The version-free identity of a run: what ``redham compare`` matches on.
+
+    A controlled scenario's runs also carry the control period (``control_dt``); an uncontrolled
+    scenario's fields have no such entry, so its keys are those of before closed loops were swept.
+    """
+    f = {"schema": SCHEMA, "scenario": sc.name,
+         "model": model_hash or content_hash(model_description(sc.model)),
+         "q0": np.asarray(sc.q0, float), "v0": np.asarray(sc.v0, float), "sample_dt": sc.sample_dt,
+         "engine": engine, "integrator": integrator, "dt": dt, "duration": duration}
+    if _controlled(sc):
+        f["control_dt"] = control_period(sc)
+    return f
 
 
 def source_fingerprint() -> str:
     """redham's version plus a hash of the source that results depend on: every file of reduction/,
-    engines/ and scenarios/, and harness/runner.py and metrics.py (the metrics).
+    engines/ and scenarios/, and harness/runner.py, metrics.py (the metrics) and closed_loop.py
+    (the closed loops and metrics of controlled scenarios).
 
     Provenance, not part of the key: a key with it would make every edit anywhere in those
     folders redo a whole sweep, and race with edits made while a sweep runs.
@@ -162,7 +201,7 @@ def source_fingerprint() -> str:
         for f in sorted(root.rglob("*")):
             if f.is_file() and "__pycache__" not in f.parts and f.suffix != ".pyc":
                 h.update(f"{root.name}/{f.relative_to(root).as_posix()}".encode() + b"\0" + f.read_bytes())
-    for name in ("runner.py", "metrics.py"):
+    for name in ("runner.py", "metrics.py", "closed_loop.py"):
         h.update(f"harness/{name}".encode() + b"\0" + Path(__file__).with_name(name).read_bytes())
     return f"{redham_version()}+src.{h.hexdigest()[:12]}"
 
@@ -251,6 +290,10 @@ def _vector(t: dict, key: str, where: str):
 def _seeded(sc: Scenario, seed: int, amplitude: float) -> Scenario:
     if seed == 0:
         return sc
+    if _controlled(sc):
+        raise SweepInputError(f"seeds > 0 perturb the initial velocity, which would change the momentum of the "
+                              f"controlled scenario {sc.name!r} (its controller is designed at the scenario's "
+                              f"momentum and desired trajectory); use seeds = [0] for it")
     if sc.params.get("constraint_forms"):
         raise SweepInputError(f"seeds > 0 perturb the initial velocity, which would violate the constraints of "
                               f"scenario {sc.name!r}; use seeds = [0] for it")
@@ -458,8 +501,19 @@ def load_sweep(path) -> Plan:
 # --------------------------------------------------------------------------- tasks (run in workers)
 
 def references_task(sc: Scenario, duration: float, fixed_base: bool) -> dict:
-    """Both references of one scenario instance, the DESIGN.md scales and the momentum at t = 0."""
+    """Both references of one scenario instance, the DESIGN.md scales and the momentum at t = 0
+    (for a controlled scenario the reduced and full closed loops, as ``redham run``)."""
     from .runner import RunOutput, redham_version, run_reference_full, run_reference_reduced, scenario_scales
+    if _controlled(sc):
+        from scenarios.tracking import tracking_setup
+        from .closed_loop import reference_closed_loop
+        setup = tracking_setup(sc)
+        full, _, tr_full = reference_closed_loop(sc, duration, "full")
+        reduced, _, _ = reference_closed_loop(sc, duration, "reduced")
+        return {"reduced": reduced, "full": full, "scales": scenario_scales(sc, tr_full),
+                "mu": np.asarray(tr_full.momentum[0], float),
+                "isotropy_dim": int(setup.plant.sys.iso.shape[1]) if setup.plant.kind == "holonomic" else None,
+                "redham_version": redham_version(), "redham_source": source_fingerprint()}
     full, tr_full = run_reference_full(sc, duration)
     if fixed_base:
         reduced, system = RunOutput("reference-reduced", "reference-reduced", redham_version(), REFERENCE_INTEGRATOR,
@@ -481,8 +535,12 @@ def engine_task(sc: Scenario, engine: str, module: str | None, integrator: str, 
     from .runner import engine_run, redham_version
     if module is not None and ENGINE_MODULES.get(engine) != module:
         register_engine(engine, module)
-    return {"run": engine_run(sc, engine, integrator, dt, duration), "redham_version": redham_version(),
-            "redham_source": source_fingerprint()}
+    if _controlled(sc):            # the closed loop at the setup's default control period (as in the key)
+        from .closed_loop import closed_loop_run
+        run = closed_loop_run(sc, engine, integrator, dt, duration)
+    else:
+        run = engine_run(sc, engine, integrator, dt, duration)
+    return {"run": run, "redham_version": redham_version(), "redham_source": source_fingerprint()}
 
 
 # --------------------------------------------------------------------------- the run store
@@ -644,6 +702,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
               render: bool = True) -> SweepResult:
     """Run every unfinished run of the sweep file ``path`` into the folder ``out``; rebuild its summary."""
     from . import results
+    from .closed_loop import controlled_metrics
     from .runner import _timeseries, run_metrics
     plan = load_sweep(path)
     if executor not in ("local", "dask"):
@@ -657,6 +716,10 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
     truths: dict[str, tuple] = {}          # case label -> (truth RunOutput, scales)
     held: dict[str, list] = {}             # case label -> engine results waiting for their references
     lost_refs: dict[str, str] = {}         # case label -> why its references are missing
+
+    def metrics_of(case: Case, run, truth, scales) -> dict:
+        """run_metrics, or for a controlled scenario controlled_metrics (pops the run's tracking metrics)."""
+        return (controlled_metrics if _controlled(case.scenario) else run_metrics)(run, truth, scales)
 
     def load_truth(case: Case) -> bool:
         from .runner import RunOutput
@@ -691,7 +754,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
         run.id = spec.label
         if run.status == "ok":
             truth, scales = truths[case.label]
-            m = run_metrics(run, truth, scales)
+            m = metrics_of(case, run, truth, scales)
             bodies = [b.name for b in case.scenario.model.bodies]
             store.write(_record(spec, _entry(spec, run, m), final, rv, src),
                         results.trajectory_frame(spec.label, run.t, bodies, run.com, run.quat),
@@ -716,11 +779,13 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
                                      for j in case.scenario.model.joints]},
                 "momentum": {"mu": res["mu"], "isotropy_dim": res["isotropy_dim"], "truth": truth.engine},
                 "scales": res["scales"]}, "redham_source": res["redham_source"]}
+            if _controlled(case.scenario):
+                info["case_info"]["control"] = control_info(case.scenario)
             bodies = [b.name for b in case.scenario.model.bodies]
             # reference-full last: its json completes the pair (load_truth needs both)
             for spec in (red, full):
                 r = runs[spec.engine]
-                m = run_metrics(r, truth, res["scales"])
+                m = metrics_of(case, r, truth, res["scales"])
                 r.id = spec.label
                 if r.status == "ok":
                     store.write(_record(spec, _entry(spec, r, m), True, rv, info),
@@ -848,7 +913,7 @@ def _write_summary(plan: Plan, store: RunStore, out: Path, command: str | None, 
                "complete": len(entries) == len(plan.runs) and all(store.done(s.key) for s in plan.runs)}
     if len(cases) == 1:        # the report header of a single-scenario result
         summary.update(duration=cases[0]["duration"], sample_dt=cases[0]["sample_dt"],
-                       **{k: cases[0][k] for k in ("model", "momentum", "scales") if k in cases[0]})
+                       **{k: cases[0][k] for k in ("model", "momentum", "scales", "control") if k in cases[0]})
     summary.update(cases=cases, versions=versions(), machine=machine(), joint_support=joint_support_matrix(),
                    runs=entries)
     if final:
@@ -898,6 +963,10 @@ def sweep_command(args) -> int:
         print(f"  {r['id']:<52} {r['status']:<11} {wb:<6} {_fmt(m.get('com_error_max_m')):>11} "
               f"{_fmt(m.get('energy_drift_rel')):>9} {_fmt(m.get('momentum_linear_drift_rel')):>9} "
               f"{_fmt(m.get('momentum_angular_drift_rel')):>9}")
+        tracking = [(k, m.get(k)) for k in ("tracking_error_final", "tracking_decay_rate",
+                                            "tracking_decay_rate_designed") if m.get(k) is not None]
+        if tracking:                 # a controlled scenario's closed loop
+            print("      " + ", ".join(f"{k} {v:.3g}" for k, v in tracking))
         if r["reason"] and r["status"] == "failed":
             print(f"      reason: {r['reason']}")
     print(f"wrote {out}/summary.json, trajectories.parquet, timeseries.parquet, report.html")

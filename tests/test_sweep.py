@@ -1,8 +1,10 @@
 """redham sweep: expansion and keys, exit 2 on unusable input, reruns skip finished runs, an interrupted
 sweep resumes, a Dask sweep (real LocalCluster on loopback) equals a local one, and a worker killed
-mid-sweep loses no finished run.
+mid-sweep loses no finished run; a controlled scenario (rover-tracking) sweeps closed-loop, keyed by its
+control period, and refuses seeds > 0.
 
-Runs are tiny (spacecraft6dof for 0.2 s) so the module finishes in well under 90 s on two cores.
+Runs are tiny (spacecraft6dof for 0.2 s, rover-tracking for 0.5 s) so the module finishes in well under
+90 s on two cores.
 Equality between executors is exact (``==``): both run the same engine code on the same machine and
 compute every metric on the client from the same stored reference, so nothing but the timing keys
 may differ.
@@ -295,3 +297,91 @@ durations = [0.2]
         _whole(out, res2.summary)
     finally:
         ENGINE_MODULES.pop("slow", None)
+
+
+# --------------------------------------------------------------------------- controlled scenarios (closed loop)
+
+TRACKING = """
+name = "tracking"
+scenarios = ["rover-tracking"]
+engines = ["mujoco"]
+integrators = {mujoco = ["euler"]}
+steps = [1e-3]
+durations = [0.5]
+"""
+
+
+def test_controlled_keys_hold_the_control_period_and_uncontrolled_keys_do_not(monkeypatch):
+    from harness.sweep import content_hash, key_fields
+    from scenarios import get_scenario
+    from scenarios.tracking import tracking_setup
+    # an uncontrolled scenario's fields (and so its keys, which hash nothing else) have no control entry
+    for name in ("spacecraft6dof", "rover"):
+        f = key_fields(get_scenario(name), 0.2, "mujoco", "euler", 1e-3)
+        assert not any("control" in k for k in f), f
+    sc = get_scenario("rover-tracking")
+    setup = tracking_setup(sc)
+    f = key_fields(sc, 0.5, "mujoco", "euler", 1e-3)
+    assert f["control_dt"] == setup.control_dt
+    monkeypatch.setattr(setup, "control_dt", 2 * setup.control_dt)     # another control period: another key
+    f2 = key_fields(sc, 0.5, "mujoco", "euler", 1e-3)
+    assert f2["control_dt"] == 2 * f["control_dt"] and content_hash(f2) != content_hash(f)
+
+
+@pytest.mark.parametrize("scenario", ["spacecraft6dof-tracking", "rover-tracking"])
+def test_seeds_of_a_controlled_scenario_are_refused(tmp_path, capsys, scenario):
+    _engines_or_skip("mujoco")
+    p = _write(tmp_path, f'scenarios = ["{scenario}"]\nengines = ["mujoco"]\nseeds = [0, 1]\n')
+    assert cli.main(["sweep", str(p), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"controlled scenario {scenario!r}" in err and "seeds = [0]" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.fixture(scope="module")
+def tracking_sweep(tmp_path_factory):
+    """rover-tracking for 0.5 s, closed-loop references and one MuJoCo closed loop: (file, folder, SweepResult)."""
+    _engines_or_skip("mujoco")
+    d = tmp_path_factory.mktemp("tracking")
+    p = _write(d, TRACKING)
+    t0 = time.monotonic()
+    res = run_sweep(p, d / "out", workers=2, progress=False, render=False)
+    print(f"tracking sweep of {len(res.summary['runs'])} runs: {time.monotonic() - t0:.1f} s")
+    return p, d / "out", res
+
+
+def test_controlled_scenario_sweeps_closed_loop(tracking_sweep):
+    import pandas as pd
+    from scenarios.tracking import tracking_setup
+    p, out, res = tracking_sweep
+    s = res.summary
+    assert res.exit_code == 0 and res.executed == 2 and s["complete"] is True
+    assert [r["engine"] for r in s["runs"]] == ["reference-reduced", "reference-full", "mujoco"]
+    assert [r["status"] for r in s["runs"]] == ["ok"] * 3
+    _whole(out, s)
+    setup = tracking_setup(res.plan.cases[0].scenario)
+    assert s["control"]["control_dt"] == setup.control_dt and s["cases"][0]["control"] == s["control"]
+    for r in s["runs"]:          # controlled_metrics for every run: tracking figures, energy drift null
+        m = r["metrics"]
+        assert m["energy_drift_rel"] is None
+        assert m["tracking_error_final"] > 0 and m["tracking_decay_rate_designed"] == setup.designed_rate
+        assert "tracking_decay_rate" in m       # None here: 0.5 s ends before the fit window starts
+    eng = s["runs"][2]
+    assert eng["metrics"]["control_dt_s"] == setup.control_dt
+    # the controller acts: the engine's tracking error falls
+    ts = pd.read_parquet(out / "runs" / f"{eng['key']}.ts.parquet")
+    err = ts["tracking_error"].to_numpy()
+    assert err[-1] == pytest.approx(eng["metrics"]["tracking_error_final"], rel=1e-12)
+    assert err[-1] < 0.5 * err[0]
+    # ... and the engine follows the closed-loop reference (9.5e-4 m measured; the same engine run
+    # open-loop, harness.runner.engine_run, is 0.92 m away from it)
+    assert eng["metrics"]["com_error_max_m"] < 1e-2
+
+
+def test_controlled_rerun_skips_finished_runs(tracking_sweep):
+    p, out, res0 = tracking_sweep
+    stamps = {f.name: f.stat().st_mtime_ns for f in (out / "runs").iterdir()}
+    res = run_sweep(p, out, workers=2, progress=False, render=False)
+    assert res.executed == 0 and res.skipped == 3 and res.stale == 0 and res.exit_code == 0
+    assert {f.name: f.stat().st_mtime_ns for f in (out / "runs").iterdir()} == stamps
+    assert _runs_without_timing(res.summary) == _runs_without_timing(res0.summary)
