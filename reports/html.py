@@ -4,15 +4,24 @@ The report reads only what DESIGN.md puts in a result folder:
 
 - ``summary.json`` (required): ``runs`` and, when present, ``scales``, ``model``, ``momentum``,
   ``command``, ``convergence``, ``speed_accuracy``, ``joint_support``, ``versions``, ``machine``.
-- ``timeseries.parquet`` (optional): columns ``run``, ``t`` and any subset of :data:`SERIES` and
-  ``slip_<wheel>``. Each column is plotted when present and has a finite value; a missing one reads
-  "not measured"; a column of no known meaning is plotted under its own name.
+- ``timeseries.parquet`` (optional): columns ``run``, ``t`` and any subset of :data:`SERIES`,
+  ``slip_<component>`` and ``input_<k>``. Each column is plotted when present and has a finite
+  value; a missing one reads "not measured"; a column of no known meaning is plotted under its
+  own name.
 
 Conventions of the plots: one colour per engine everywhere (:func:`engine_colour`), one line
 dash per run of the same engine, time in seconds, log axes for quantities that span decades.
 On a log axis a value at or below :data:`LOG_FLOOR` (exact zeros included) is drawn at the
 floor and the caption says how many were. Long series are thinned to at most
 :data:`MAX_POINTS` samples per trace, keeping each bucket's largest value so peaks survive.
+
+Controlled scenarios (``summary["control"]``, harness/closed_loop.py): a Control section says how
+the loop is closed (the references evaluate the control continuously inside the right-hand side,
+the engines hold it over each control period, zero-order hold) and lists the gains, roots,
+designed rate and rate-fit window; the tracking error and V_L are drawn per run on log axes with
+the designed rate as a dashed guide. Contact slip (``slip_<component>``) is drawn as |slip| on a
+log axis, one panel per component. A budget key ending in ``_min`` is a lower bound on the metric
+named without the suffix (:func:`_budget_text`).
 
 plotly.js is embedded once, inline, so the page opens offline; every figure is written with
 ``include_plotlyjs=False``.
@@ -43,11 +52,14 @@ SERIES: dict[str, tuple[str, bool]] = {
     "native_momentum_linear_error_rel": ("|P(t) − P(0)| / S_P", True),
     "native_momentum_angular_error_rel": ("|L_O(t) − L_O(0)| / S_L", True),
     "constraint_violation": ("constraint residual |A(q) q̇| (m/s)", True),
-    "tracking_error": ("output tracking error |y − y_d| (output units)", True),
-    "lyapunov": ("Lyapunov function V(t)", True),
+    "tracking_error": ("tracking error (m; a radian counts as L m)", True),
+    "lyapunov": ("Lyapunov function V_L", True),
+    "dissipation": ("∫₀ᵗ v_eᵀ K_D v_e dt", False),
 }
-SLIP_PREFIX = "slip_"      # slip_<wheel>: slip speed of that wheel's contact point (m/s), signed
-SLIP_TITLE = "slip speed at the contact point (m/s)"
+SLIP_PREFIX = "slip_"      # slip_<component>: slip speed of that contact row (m/s), signed
+SLIP_TITLE = "|slip| at the contact point (m/s)"
+INPUT_PREFIX = "input_"    # input_<k>: the k-th control input u_k (a generalised force), signed
+GUIDE_COLOUR = "#e7298a"   # the designed-rate guide lines: a colour no engine has
 TIME_TITLE = "time t (s)"
 
 ENGINE_COLOURS = {
@@ -69,8 +81,9 @@ _METRICS = [
     ("max error vs reference", "com_error_max_m", "COM", "m"),
     ("max error vs reference", "orientation_error_max_rad", "orient.", "rad"),
     ("constraints", "constraint_violation_max", "violation max", "m/s"),
-    ("tracking", "tracking_error_final", "error final", "output units"),
-    ("tracking", "tracking_decay_rate", "decay rate (designed)", "1/s"),
+    ("tracking", "tracking_error_final", "error final", "m"),
+    ("tracking", "tracking_decay_rate", "decay rate fitted", "1/s"),
+    ("tracking", "tracking_decay_rate_designed", "designed", "1/s"),
     ("cost", "wall_time_s", "wall time", "s"),
     ("cost", "realtime_factor", "realtime factor", "sim s / wall s"),
 ]
@@ -141,7 +154,8 @@ def _sci(x, digits: int = 2) -> str:
     return f"{v:.{digits}e}"
 
 
-_ORDER_ONE = {"wall_time_s", "realtime_factor", "tracking_decay_rate"}   # O(1) figures: 3 significant digits
+# O(1) figures: 3 significant digits
+_ORDER_ONE = {"wall_time_s", "realtime_factor", "tracking_decay_rate", "tracking_decay_rate_designed"}
 
 
 def _g3(x) -> str:
@@ -244,8 +258,12 @@ class _Runs:
 
 def _series_traces(df, runs: _Runs, column: str, log: bool, row=None, col=None, fig=None,
                    shown: set | None = None, name_suffix: str = "", legend_key: str = "",
-                   markers: str | None = None, opacity: float = 1.0) -> tuple[int, int]:
-    """Add one trace per run of `column`; return (traces added, samples drawn at the floor)."""
+                   markers: str | None = None, opacity: float = 1.0,
+                   run_suffix: dict | None = None) -> tuple[int, int]:
+    """Add one trace per run of `column`; return (traces added, samples drawn at the floor).
+
+    ``run_suffix`` (run id -> text) is appended to that run's legend name, after ``name_suffix``.
+    """
     import plotly.graph_objects as go
     added = floored = 0
     for rid in runs.ordered(df["run"].unique()):
@@ -269,9 +287,10 @@ def _series_traces(df, runs: _Runs, column: str, log: bool, row=None, col=None, 
         show = shown is None or key not in shown
         if shown is not None:
             shown.add(key)
-        tr = go.Scatter(x=t, y=y, mode="lines", name=rid + name_suffix, legendgroup=key, showlegend=show,
+        name = rid + name_suffix + (run_suffix or {}).get(rid, "")
+        tr = go.Scatter(x=t, y=y, mode="lines", name=name, legendgroup=key, showlegend=show,
                         line=dict(color=runs.colour(rid), dash=runs.dash[rid], width=1.8), opacity=opacity,
-                        hovertemplate=f"{_e(rid)}{_e(name_suffix)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>")
+                        hovertemplate=f"{_e(name)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>")
         if markers:     # about 20 markers along the line, whatever its length (size 0 hides the rest)
             every = max(1, len(t) // 20)
             tr.update(mode="lines+markers", marker=dict(symbol=markers, color=runs.colour(rid),
@@ -352,21 +371,193 @@ def _native_figure(df, runs) -> _Fig | None:
 
 
 def _slip_figure(df, runs) -> _Fig | None:
+    """|slip| per contact component, one panel each on its own log axis (rolling slip ~1e-8 m/s and
+    sliding ~1e-4 m/s differ by decades; a shared linear axis would show the first as zero)."""
     from plotly.subplots import make_subplots
     cols = [c for c in (df.columns if df is not None else []) if str(c).startswith(SLIP_PREFIX) and _has(df, c)]
     if not cols:
         return None
     fig = make_subplots(rows=1, cols=len(cols), subplot_titles=[c[len(SLIP_PREFIX):].replace("_", " ") for c in cols],
-                        horizontal_spacing=0.08, shared_yaxes=True)
+                        horizontal_spacing=0.07)
     shown: set = set()
+    floored = below_initial = below_later = 0
+    t_all = pd.to_numeric(df["t"], errors="coerce").to_numpy(dtype=float)
+    first = pd.Series(t_all).groupby(df["run"].astype(str).to_numpy()).transform("min").to_numpy() == t_all
     for k, c in enumerate(cols, start=1):
-        _series_traces(df, runs, c, False, row=1, col=k, fig=fig, shown=shown)
+        _, f = _series_traces(df, runs, c, True, row=1, col=k, fig=fig, shown=shown)
+        floored += f
         fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
-    fig.update_yaxes(exponentformat="power")
+        fig.update_yaxes(type="log", exponentformat="power", row=1, col=k)
+        # The axis spans the samples after each run's first: the initial state rolls without slipping, so its
+        # slip is round-off (or an exact zero) and would spend most of the axis on one sample per run.
+        y = np.abs(pd.to_numeric(df[c], errors="coerce").to_numpy(dtype=float))
+        later = np.isfinite(y) & ~first & (y > LOG_FLOOR)
+        if later.any():
+            lo, hi = float(np.log10(y[later].min())) - 0.3, float(np.log10(np.nanmax(y))) + 0.3
+            fig.update_yaxes(range=[lo, hi], row=1, col=k)
+            off = np.isfinite(y) & (np.maximum(y, LOG_FLOOR) < 10 ** lo)
+            below_initial += int((off & first).sum())
+            below_later += int((off & ~first).sum())
     fig.update_yaxes(title_text=SLIP_TITLE, row=1, col=1)
-    title = "Wheel slip over time (per wheel)"
+    title = "Slip at the wheel-ground contact over time (one panel per component)"
     fig.update_layout(**_base_layout(title, 400))
-    return _Fig("fig-slip", title, _fig_html(fig, "fig-slip"), "Linear axis: slip is signed; zero is rolling without slipping.")
+    no_slip = [rid for rid in runs.ordered(df["run"].unique())
+               if not any(_has(df[df["run"].astype(str) == rid], c) for c in cols)]
+    cap = ("Log axes of |slip| (the sign is dropped), each panel scaled to its own component: the velocity of the "
+           "contact point along the wheel axle (lateral) and along the rolling direction of each wheel, zero for "
+           "rolling without slipping. ")
+    if below_initial or below_later:
+        cap += (f"Each axis spans the samples after a run's first: {below_initial + below_later} sample(s) lie "
+                "below it" + (f" ({below_initial} of them at a run's first sample, the initial state)"
+                              if below_initial else "") + ", where the line leaves the bottom edge. ")
+    if no_slip:
+        cap += f"No slip series for {', '.join(no_slip)} (the ideal rolling constraint holds by construction). "
+    return _Fig("fig-slip", title, _fig_html(fig, "fig-slip"), cap + _floor_note(floored))
+
+
+def _control_info(summary: dict) -> dict:
+    c = summary.get("control")
+    return c if isinstance(c, dict) else {}
+
+
+def _designed_rate(summary: dict) -> float | None:
+    rate = _finite(_control_info(summary).get("designed_rate"))
+    if rate is None:
+        rates = {_finite((r.get("metrics") or {}).get("tracking_decay_rate_designed"))
+                 for r in summary.get("runs", []) if isinstance(r, dict)} - {None}
+        rate = rates.pop() if len(rates) == 1 else None
+    return rate if rate is not None and rate > 0 else None
+
+
+def _fit_window(summary: dict) -> tuple[float | None, float | None]:
+    w = _control_info(summary).get("fit_window_s")
+    if not isinstance(w, (list, tuple)) or not w:
+        for r in summary.get("runs", []):
+            w = (r.get("metrics") or {}).get("tracking_fit_window_s") if isinstance(r, dict) else None
+            if isinstance(w, (list, tuple)) and w:
+                break
+        else:
+            return None, None
+    return _finite(w[0]), (_finite(w[1]) if len(w) > 1 else None)
+
+
+def _anchor_run(summary: dict, df, runs: _Runs, column: str) -> str | None:
+    """The run the designed-rate guide passes through: the truth of the summary, else a reference, else the first."""
+    have = [rid for rid in runs.ordered(df["run"].unique()) if _has(df[df["run"].astype(str) == rid], column)]
+    for rid in ((summary.get("momentum") or {}).get("truth"), "reference-reduced", "reference-full"):
+        if rid in have:
+            return rid
+    return have[0] if have else None
+
+
+def _tracking_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
+    """Tracking error and V_L per run on log axes, with the designed rate drawn as a dashed guide.
+
+    The guide is ``e_a(t0) exp(-rate (t - t0))`` through the anchor run a (:func:`_anchor_run`) at the start t0
+    of the rate-fit window; on the V_L panel ``V_a(t0) exp(-2 rate (t - t0))`` (V_L is quadratic in the errors).
+    """
+    import plotly.graph_objects as go
+    from plotly.subplots import make_subplots
+    panels = [(c, n) for c, n in (("tracking_error", "tracking error"), ("lyapunov", "Lyapunov function V_L"))
+              if _has(df, c)]
+    if not panels:
+        return None
+    rate = _designed_rate(summary)
+    t0, t1 = _fit_window(summary)
+    t_all = pd.to_numeric(df["t"], errors="coerce")
+    t_end = float(t_all.max()) if t_all.notna().any() else None
+    fig = make_subplots(rows=1, cols=len(panels), subplot_titles=[n for _, n in panels] if len(panels) > 1 else None,
+                        horizontal_spacing=0.1 if len(panels) > 1 else 0.0)
+    shown: set = set()
+    floored = 0
+    fitted = {rid: _finite((r.get("metrics") or {}).get("tracking_decay_rate")) for rid, r in runs.info.items()}
+    guide_from = None
+    for k, (column, _) in enumerate(panels, start=1):
+        _, f = _series_traces(df, runs, column, True, row=1, col=k, fig=fig, shown=shown,
+                              run_suffix={rid: f" (fit {v:.3g}/s)" for rid, v in fitted.items() if v is not None})
+        floored += f
+        fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
+        fig.update_yaxes(title_text=SERIES[column][0], type="log", exponentformat="power", row=1, col=k)
+        if t0 is not None and t_end is not None and (t1 or t_end) > t0:
+            note = dict(annotation_text="rate-fit window", annotation_position="top left",
+                        annotation_font=dict(size=11, color="#555")) if k == 1 else {}
+            fig.add_vrect(x0=t0, x1=t1 or t_end, row=1, col=k, fillcolor="#9aa5b1", opacity=0.12, line_width=0,
+                          layer="below", **note)
+        anchor = _anchor_run(summary, df, runs, column)
+        if rate is None or anchor is None or t_end is None:
+            continue
+        sub = df[df["run"].astype(str) == anchor]
+        ts = pd.to_numeric(sub["t"], errors="coerce").to_numpy(dtype=float)
+        ys = np.abs(pd.to_numeric(sub[column], errors="coerce").to_numpy(dtype=float))
+        ok = np.isfinite(ts) & np.isfinite(ys) & (ys > LOG_FLOOR)
+        if ok.sum() < 2:
+            continue
+        ts, ys = ts[ok], ys[ok]
+        order = np.argsort(ts)
+        ts, ys = ts[order], ys[order]
+        ta = t0 if t0 is not None and ts[0] <= t0 <= ts[-1] else float(ts[0])
+        ya = float(np.exp(np.interp(ta, ts, np.log(ys))))
+        r = rate * (2 if column == "lyapunov" else 1)
+        tg = np.linspace(ta, t_end, 50)
+        sym = "V" if column == "lyapunov" else "e"
+        label = (f"designed rate {rate:.3g}/s: {sym}(t0)·exp(−{'2·' if column == 'lyapunov' else ''}{rate:.3g}(t−t0))")
+        fig.add_trace(go.Scatter(x=tg, y=ya * np.exp(-r * (tg - ta)), mode="lines", legendgroup="guide",
+                                 name=f"designed rate {rate:.3g}/s (dashed; 2× on V_L)", showlegend=guide_from is None,
+                                 line=dict(color=GUIDE_COLOUR, dash="dash", width=2), opacity=0.85,
+                                 hovertemplate=f"{_e(label)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>"),
+                      row=1, col=k)
+        guide_from = (anchor, ta)
+    title = "Output tracking: error and Lyapunov function (log axes)"
+    entries = sum(1 for tr in fig.data if tr.showlegend is not False)
+    fig.update_layout(**_base_layout(title, max(440, 150 + 30 * entries)))
+    cap = ("One line per run; the legend gives each run's fitted decay rate (minus the least-squares slope of "
+           "log(tracking error) over the shaded rate-fit window). ")
+    if guide_from is not None:
+        cap += (f"Dashed: the designed rate {rate:.3g}/s (slowest real part of the designed roots) through "
+                f"{guide_from[0]} at t0 = {guide_from[1]:.3g} s; on the V_L panel twice that rate, since V_L is "
+                "quadratic in the errors. A run whose line runs parallel to the dashed one decays at the designed "
+                "rate. ")
+    elif rate is None:
+        cap += "No designed rate recorded (summary.json has no control section), so no guide line. "
+    cap += ("Tracking error: |r − γ| (m) for a position output; for an SE(3) or SO(3) output "
+            "√(|ρ|² + L²|φ|²) with (ρ, φ) = exp⁻¹(r⁻¹γ) and L the report length, a radian counted as L metres. ")
+    return _Fig("fig-tracking", title, _fig_html(fig, "fig-tracking"), cap + _floor_note(floored))
+
+
+def _input_columns(df) -> list[str]:
+    cols = [c for c in (df.columns if df is not None else [])
+            if str(c).startswith(INPUT_PREFIX) and str(c)[len(INPUT_PREFIX):].isdigit() and _has(df, c)]
+    return sorted(cols, key=lambda c: int(str(c)[len(INPUT_PREFIX):]))
+
+
+def _inputs_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
+    """The control inputs u_k (one panel each, linear: they are signed) and the references' dissipation."""
+    from plotly.subplots import make_subplots
+    panels = [(c, f"u_{str(c)[len(INPUT_PREFIX):]}") for c in _input_columns(df)]
+    if _has(df, "dissipation"):
+        panels.append(("dissipation", "dissipation ∫₀ᵗ v_eᵀ K_D v_e dt"))
+    if not panels:
+        return None
+    ncol = min(4, len(panels))
+    nrow = -(-len(panels) // ncol)
+    fig = make_subplots(rows=nrow, cols=ncol, subplot_titles=[n for _, n in panels], horizontal_spacing=0.06,
+                        vertical_spacing=0.16 if nrow > 1 else 0.0)
+    shown: set = set()
+    for j, (column, _) in enumerate(panels):
+        row, col = j // ncol + 1, j % ncol + 1
+        _series_traces(df, runs, column, False, row=row, col=col, fig=fig, shown=shown)
+        fig.update_xaxes(title_text=TIME_TITLE if row == nrow or j + ncol >= len(panels) else None, row=row, col=col)
+        fig.update_yaxes(exponentformat="power", row=row, col=col)
+    title = "Control inputs u(t)" + (" and dissipation" if _has(df, "dissipation") else "")
+    fig.update_layout(**_base_layout(title, 130 + 270 * nrow))
+    inputs = _control_info(summary).get("inputs")
+    cap = ("Linear axes: each input is a generalised force on its joint coordinate (signed)"
+           + (f"; inputs: {inputs}" if inputs else "") + ". Engines hold each input over a control period "
+           "(steps), the references evaluate it continuously. ")
+    if _has(df, "dissipation"):
+        cap += ("Dissipation ∫₀ᵗ v_eᵀ K_D v_e dt is recorded for the references only; V_L(t) plus it equals V_L(0) "
+                "up to the integrator's error.")
+    return _Fig("fig-inputs", title, _fig_html(fig, "fig-inputs"), cap)
 
 
 _METRIC_AXIS = {
@@ -484,8 +675,9 @@ def _speed_figure(summary, palette: _Palette) -> _Fig | None:
                 + (" They are marked with open down-triangles." if floored else ""))
 
 
-def _timeseries_figures(df, runs) -> tuple[list[_Fig], list[str]]:
+def _timeseries_figures(df, runs, summary: dict | None = None) -> tuple[list[_Fig], list[str]]:
     """All per-sample plots present in the timeseries; also the names of the ones not measured."""
+    summary = summary or {}
     figs: list[_Fig] = []
     missing: list[str] = []
 
@@ -502,14 +694,20 @@ def _timeseries_figures(df, runs) -> tuple[list[_Fig], list[str]]:
                       [("com_error_m", "COM position", True), ("orientation_error_rad", "link orientation", True)]),
         "COM and orientation error")
     add(_native_figure(df, runs), "engine-native conservation")
-    add(_panel_figure("fig-constraint", "Nonholonomic constraint violation vs time", df, runs,
-                      [("constraint_violation", "constraint residual", True)]), "constraint violation")
+    f = _panel_figure("fig-constraint", "Nonholonomic constraint violation vs time", df, runs,
+                      [("constraint_violation", "constraint residual", True)])
+    if f is not None and any(str(c).startswith(SLIP_PREFIX) for c in df.columns):
+        f.caption = ("The residual of the ideal rolling constraint evaluated on each run's state; for an engine with "
+                     "wheel-ground contact it is the largest |slip| component of the plot below. " + f.caption)
+    add(f, "constraint violation")
     add(_slip_figure(df, runs), "wheel slip")
-    add(_panel_figure("fig-tracking", "Output tracking", df, runs,
-                      [("tracking_error", "tracking error", True), ("lyapunov", "Lyapunov function", True)]),
-        "tracking error and Lyapunov function")
+    add(_tracking_figure(df, runs, summary), "tracking error and Lyapunov function")
+    f = _inputs_figure(df, runs, summary)
+    if f is not None:           # only controlled runs have inputs: their absence is not "not measured"
+        figs.append(f)
     # Columns this module has no name for are still shown, titled by the column, so nothing is dropped.
-    other = [c for c in df.columns if c not in SERIES and c not in ("run", "t")
+    inputs = set(_input_columns(df))
+    other = [c for c in df.columns if c not in SERIES and c not in ("run", "t") and c not in inputs
              and not str(c).startswith(SLIP_PREFIX) and _has(df, c)]
     for k in range(0, len(other), 2):
         panels = []
@@ -523,6 +721,9 @@ def _timeseries_figures(df, runs) -> tuple[list[_Fig], list[str]]:
             f.caption = ("Columns of timeseries.parquet without a documented meaning, titled by their name; "
                          "log axis where all values are positive and span over two decades. " + f.caption)
             figs.append(f)
+    if _control_info(summary):      # a controlled scenario: its tracking leads the time series
+        lead = {"fig-tracking": 0, "fig-inputs": 1}
+        figs.sort(key=lambda f: lead.get(f.id, len(lead)))
     return figs, missing
 
 
@@ -541,13 +742,27 @@ def _status_badge(status) -> str:
 
 _BUDGET_NAMES = {"com_error_max_m": "COM error (m)", "orientation_error_max_rad": "orient. error (rad)",
                  "energy_drift_rel": "energy drift", "momentum_linear_drift_rel": "linear mom. drift",
-                 "momentum_angular_drift_rel": "angular mom. drift"}
+                 "momentum_angular_drift_rel": "angular mom. drift",
+                 "tracking_error_final": "final tracking error (m)", "tracking_decay_rate": "decay rate (1/s)",
+                 "constraint_violation_max": "slip / constraint violation"}
+MIN_SUFFIX = "_min"        # a budget key ending so is a LOWER bound on the metric named without it
 
 
 def _budget_text(budget) -> str:
+    """``name ≤ bound`` per key; a key ending in ``_min`` bounds the metric without the suffix from below."""
+    return "; ".join(_budget_parts(budget)) or "no budget"
+
+
+def _budget_parts(budget) -> list[str]:
     if not isinstance(budget, dict) or not budget:
-        return "no budget"
-    return "; ".join(f"{_BUDGET_NAMES.get(k, k)} ≤ {_sci(v, 1)}" for k, v in budget.items())
+        return []
+    parts = []
+    for k, v in budget.items():
+        k = str(k)
+        metric, op = (k[:-len(MIN_SUFFIX)], "≥") if k.endswith(MIN_SUFFIX) else (k, "≤")
+        value = _g3(v) if metric in _ORDER_ONE and _finite(v) is not None else _sci(v, 1)
+        parts.append(f"{_BUDGET_NAMES.get(metric, metric)} {op} {value}")
+    return parts
 
 
 def _budget_badge(run: dict) -> str:
@@ -564,8 +779,12 @@ def _run_table(summary: dict, palette: _Palette) -> str:
     runs = [r for r in summary.get("runs", []) if isinstance(r, dict)]
     if not runs:
         return '<p class="missing">No runs recorded.</p>'
-    present = [m for m in _METRICS
-               if m[1] in _ALWAYS or any(_finite((r.get("metrics") or {}).get(m[1])) is not None for r in runs)]
+    valued = {m[1] for m in _METRICS if any(_finite((r.get("metrics") or {}).get(m[1])) is not None for r in runs)}
+    # A column no run has a value of is left out (and named in the caption), unless no run has any value at
+    # all: then the core columns stay so the table still says what was not measured.
+    present = [m for m in _METRICS if m[1] in valued or (not valued and m[1] in _ALWAYS)]
+    left_out = [_BUDGET_NAMES.get(k, h) for _, k, h, _ in _METRICS
+                if k in _ALWAYS and not any(k == p[1] for p in present)]
     fixed = ["run", "engine", "integrator", "dt<br><span class=unit>s</span>", "status", "within budget"]
     groups: list[list] = []
     for g, *_ in present:
@@ -585,11 +804,10 @@ def _run_table(summary: dict, palette: _Palette) -> str:
         cells = [f'<td class="runid">{_e(r.get("id"))}</td>', f'<td class="nowrap">{swatch}{_e(eng)}</td>',
                  f"<td>{_e(r.get('integrator') or '—')}</td>", f"<td class=num>{_sci(r.get('dt'), 1)}</td>",
                  f"<td>{_status_badge(r.get('status'))}</td>",
-                 f"<td>{_budget_badge(r)}<div class=small>{_e(_budget_text(r.get('budget')))}</div></td>"]
+                 f"<td>{_budget_badge(r)}<div class=\"small budget\">"
+                 f"{'<br>'.join(map(_e, _budget_parts(r.get('budget')))) or 'no budget'}</div></td>"]
         for _, k, _, _ in present:
             v = _sci(m.get(k), 1) if k not in _ORDER_ONE else _g3(m.get(k))
-            if k == "tracking_decay_rate" and m.get("tracking_decay_rate_designed") is not None:
-                v += f" <span class=unit>({_g3(m.get('tracking_decay_rate_designed'))})</span>"
             cells.append(f"<td class=num>{v}</td>")
         status = str(r.get("status"))
         rows.append(f'<tr class="run status-{_e(status)}" data-run="{_e(r.get("id"))}" data-status="{_e(status)}">'
@@ -603,7 +821,8 @@ def _run_table(summary: dict, palette: _Palette) -> str:
             + '<p class="caption">Metrics as defined in DESIGN.md: drifts are maxima over samples relative to the '
               'scales S_E, S_P, S_L above; errors vs the reference are maxima over bodies and samples; '
               '— means the metric does not apply to the run or was not measured. Hover a budget badge for its '
-              'tolerance.</p>')
+              'tolerance.' + (f" No run has a value of: {_e(', '.join(left_out))}, so those columns are left out."
+                              if left_out else "") + "</p>")
 
 
 def _verdict(summary: dict) -> str:
@@ -730,6 +949,60 @@ def _header(summary: dict) -> str:
     return '<table class="kv">' + "".join(bits) + "</table>" if bits else ""
 
 
+def _control_section(summary: dict) -> str:
+    """Controlled scenarios: how the loop is closed (continuous vs zero-order hold), gains, roots, rate, fit window."""
+    c = _control_info(summary)
+    if not c:
+        return ""
+    dt_c = _finite(c.get("control_dt"))
+    period = f"{dt_c:.3g} s" if dt_c is not None else "(control period not recorded)"
+    dts = sorted({d for d in (_finite(r.get("dt")) for r in summary.get("runs", []) if isinstance(r, dict))
+                  if d and d > 0})
+    per = ("; " + ", ".join(f"{round(dt_c / d)} engine step{'s' if round(dt_c / d) != 1 else ''} of {d:.3g} s"
+                            for d in dts) + " per period") if dts and dt_c else ""
+    own = sorted({v for v in (_finite((r.get("metrics") or {}).get("control_dt_s"))
+                              for r in summary.get("runs", []) if isinstance(r, dict)) if v is not None}
+                 - ({dt_c} if dt_c is not None else set()))
+    if own:      # a run held its input over another period than the summary's (not written by redham run today)
+        per += "; some runs record another control period: " + ", ".join(f"{v:.3g} s" for v in own)
+    zoh = ("<p class=\"zoh\" id=\"control-zoh\"><b>How the loop is closed.</b> The references "
+           "(reference-reduced, reference-full) evaluate the control continuously inside the right-hand side of "
+           "the equations of motion. The engines read their state once per control period "
+           f"<code>control_dt</code> = {_e(period)}, compute the control there and hold it constant over the "
+           f"period (zero-order hold){_e(per)}. A gap between an engine's tracking and the references' therefore "
+           "includes the effect of the hold as well as the engine's own integration error.</p>")
+    kp, kd, roots = c.get("K_P") or [], c.get("K_D") or [], c.get("roots") or []
+    n = max(len(kp), len(kd), len(roots))
+    rows = []
+    for k in range(n):
+        rk = roots[k] if k < len(roots) else None
+        rtxt = ", ".join(_g3(x) for x in rk) if isinstance(rk, (list, tuple)) else _g3(rk)
+        rows.append(f"<tr><td class=num>{k}</td><td class=num>{_g3(kp[k] if k < len(kp) else None)}</td>"
+                    f"<td class=num>{_g3(kd[k] if k < len(kd) else None)}</td><td class=num>{rtxt}</td></tr>")
+    gains = ('<div class="tablewrap"><table class="runs" id="control-gains"><thead><tr><th>output channel</th>'
+             "<th>K_P<br><span class=unit>1/s²</span></th><th>K_D<br><span class=unit>1/s</span></th>"
+             "<th>designed roots<br><span class=unit>1/s</span></th></tr></thead><tbody>"
+             + "".join(rows) + "</tbody></table></div>") if n else ""
+    rate = _designed_rate(summary)
+    t0, t1 = _fit_window(summary)
+    window = "not recorded" if t0 is None else f"[{t0:.3g} s, {'end of the run' if t1 is None else f'{t1:.3g} s'}]"
+    kv = [("output", c.get("output")), ("inputs", c.get("inputs")),
+          ("control period control_dt", period),
+          ("designed decay rate", "not recorded" if rate is None else
+           f"{rate:.3g} 1/s (slowest real part of the designed roots)"),
+          ("rate-fit window", window + ": the fitted rate is minus the least-squares slope of log(tracking error) "
+                                       "over it"),
+          ("report length L", None if c.get("report_length_m") is None else
+           f"{_g3(c.get('report_length_m'))} m (a radian of orientation error counts as L metres)")]
+    kvt = ('<table class="kv" id="control-info">' + "".join(
+        f"<tr><th>{_e(k)}</th><td>{_e(v)}</td></tr>" for k, v in kv if v is not None) + "</table>")
+    known = {"output", "inputs", "control_dt", "designed_rate", "fit_window_s", "report_length_m", "K_P", "K_D", "roots"}
+    rest = {k: v for k, v in c.items() if k not in known}
+    return (zoh + kvt + gains + ('<p class="caption">Each output channel k is a second-order error system '
+                                 's² + K_D s + K_P with the roots listed.</p>' if n else "")
+            + (_kv_table(rest) if rest else ""))
+
+
 _CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Roboto,"DejaVu Sans",sans-serif;margin:0;color:#1b1b1b;background:#f6f7f9}
 main{max-width:1560px;margin:0 auto;padding:16px 18px 60px}
@@ -743,7 +1016,7 @@ thead th{background:#eef1f5;font-weight:600;vertical-align:bottom} thead th.grou
 table.runs th, table.runs td{padding:4px 5px}
 td.num{font-family:ui-monospace,"DejaVu Sans Mono",monospace;text-align:right;white-space:nowrap}
 td.runid{font-family:ui-monospace,"DejaVu Sans Mono",monospace;white-space:nowrap}
-.small{font-size:11px;color:#444;max-width:130px;margin-top:2px} td.nowrap{white-space:nowrap}
+.small{font-size:11px;color:#444;max-width:130px;margin-top:2px} .small.budget{max-width:none;white-space:nowrap} td.nowrap{white-space:nowrap}
 .unit{font-weight:400;color:#666;font-size:11px}
 .tablewrap{overflow-x:auto}
 table.kv th{background:#eef1f5;width:220px} table.kv td{font-family:ui-monospace,"DejaVu Sans Mono",monospace}
@@ -763,6 +1036,7 @@ pre.cmd{background:#1f2430;color:#e6e6e6;padding:10px 12px;border-radius:4px;ove
 table.matrix td{font-size:12px;max-width:260px}
 td.js-native{background:#dff3e3} td.js-composed{background:#fff3d6} td.js-unsupported{background:#fbdada}
 td.js-missing{color:#888;font-style:italic}
+p.zoh{background:#eef4fb;border:1px solid #c9d9ee;padding:6px 10px;font-size:13px;max-width:1100px}
 .notes{background:#fff8e6;border:1px solid #f0d9a0;padding:6px 10px;font-size:13px}
 """
 
@@ -779,7 +1053,7 @@ def render_html(res: Result) -> str:
                 palette.map[str(c["engine"])] = _EXTRA_COLOURS[len(palette.map) % len(_EXTRA_COLOURS)]
 
     if df is not None:
-        ts_figs, ts_missing = _timeseries_figures(df, runs)
+        ts_figs, ts_missing = _timeseries_figures(df, runs, s)
     else:
         ts_figs, ts_missing = [], None
     conv = _convergence_figure(s, palette)
@@ -793,13 +1067,18 @@ def render_html(res: Result) -> str:
     parts = [f"<h1>{title}</h1>",
              f'<p class="sub">result folder <code>{_e(res.path.resolve().name)}</code>; redham '
              f"{_e(s.get('redham_version', 'version not recorded'))}</p>",
-             '<nav><a href="#runs">Runs</a><a href="#timeseries">Time series</a><a href="#convergence">Convergence</a>'
+             '<nav><a href="#runs">Runs</a>' + ('<a href="#control">Control</a>' if _control_info(s) else "")
+             + '<a href="#timeseries">Time series</a><a href="#convergence">Convergence</a>'
              '<a href="#speed">Speed vs accuracy</a><a href="#joints">Joint support</a>'
              '<a href="#provenance">Versions, machine, command</a></nav>']
     if res.notes:
         parts.append('<div class="notes">' + "<br>".join(_e(n) for n in res.notes) + "</div>")
-    parts += [_header(s), '<h2 id="runs">Runs</h2>', _verdict(s), _run_table(s, palette),
-              '<h2 id="timeseries">Time series</h2>']
+    parts += [_header(s), '<h2 id="runs">Runs</h2>', _verdict(s), _run_table(s, palette)]
+    control = _control_section(s)
+    if control:
+        parts += ['<h2 id="control">Control (closed-loop output tracking)</h2>',
+                  f'<div class="control" id="control-section">{control}</div>']
+    parts.append('<h2 id="timeseries">Time series</h2>')
     if ts_missing is None:
         parts.append('<p class="missing">Time series: not measured (this folder has no usable timeseries.parquet).</p>')
     else:

@@ -18,7 +18,13 @@ REPO = Path(__file__).resolve().parents[1]
 
 # Every figure the manufactured folder feeds (the report's stable div ids).
 ALL_FIGURES = ["fig-energy", "fig-momentum", "fig-trajectory", "fig-native", "fig-constraint", "fig-slip",
-               "fig-tracking", "fig-convergence", "fig-speed-accuracy"]
+               "fig-tracking", "fig-inputs", "fig-convergence", "fig-speed-accuracy"]
+
+# The controlled-scenario section of the fixture (the shape harness/closed_loop.py writes).
+CONTROL = {"output": "R^2: rover COM (x, y)", "inputs": "wheels J2, J3", "roots": [[-2.0, -8.0], [-2.0, -9.0]],
+           "designed_rate": 2.0, "K_P": [16.0, 18.0], "K_D": [10.0, 11.0], "control_dt": 0.01,
+           "fit_window_s": [0.5, None], "report_length_m": 1.0}
+CONTACT_BUDGET = {"tracking_error_final": 7.5e-4, "tracking_decay_rate_min": 1.9, "constraint_violation_max": 1.3e-3}
 
 UNSUPPORTED_REASON = ("pybullet has no unactuated spherical joint: its spherical joint is motorised "
                       "and would inject torque at J2")
@@ -34,7 +40,7 @@ def _run(rid, engine, integrator, dt, status="ok", reason=None, within=None, bud
         "orientation_error_max_rad": None if engine == "reference-reduced" else 8e-7 * scale,
         "wall_time_s": 0.8 * (1 + scale), "realtime_factor": 2.5 / (1 + scale),
         "constraint_violation_max": 1e-10 * scale, "tracking_error_final": 2e-4 * scale,
-        "tracking_decay_rate": 1.9, "tracking_decay_rate_designed": 2.0}
+        "tracking_decay_rate": 1.9 if engine.startswith("reference") else 1.7, "tracking_decay_rate_designed": 2.0}
     return {"id": rid, "scenario": "fixture", "engine": engine, "engine_version": "x.y", "integrator": integrator,
             "dt": dt, "budget": budget, "within_budget": within, "status": status, "reason": reason,
             "metrics": metrics}
@@ -49,7 +55,7 @@ def make_result_folder(d: Path, timeseries: bool = True, sections: bool = True) 
         _run("mujoco-rk4-0.001", "mujoco", "rk4", 1e-3, within=True, budget={"com_error_max_m": 1e-5}),
         _run("mujoco-euler-0.001", "mujoco", "euler", 1e-3, within=False, budget={"com_error_max_m": 1e-5}, scale=300),
         _run("drake-runge_kutta3-0.001", "drake", "runge_kutta3", 1e-3, within=True,
-             budget={"com_error_max_m": 1e-4}, scale=10),
+             budget=CONTACT_BUDGET, scale=10),
         _run("pybullet-default-0.001", "pybullet", "default", 1e-3, status="unsupported", reason=UNSUPPORTED_REASON),
         _run("dart-ode-0.001", "dart", "ode", 1e-3, status="failed", reason=FAILED_REASON),
     ]
@@ -64,6 +70,7 @@ def make_result_folder(d: Path, timeseries: bool = True, sections: bool = True) 
         "runs": runs,
     }
     if sections:
+        summary["control"] = dict(CONTROL)
         dts = [4e-3, 2e-3, 1e-3, 5e-4]
         summary["convergence"] = [
             {"engine": "mujoco", "integrator": "rk4", "dts": dts, "errors": [2.1 * h ** 4 for h in dts],
@@ -107,8 +114,12 @@ def make_result_folder(d: Path, timeseries: bool = True, sections: bool = True) 
                  "momentum_angular_error_rel": 2e-14 * s * np.sqrt(t) * noise,
                  "com_error_m": 2e-7 * s * t ** 2 * noise, "orientation_error_rad": 3e-7 * s * t ** 2 * noise,
                  "constraint_violation": 1e-11 * s * noise,
-                 "slip_wheel_left": 1e-6 * s * np.sin(3 * t), "slip_wheel_right": -1e-6 * s * np.cos(2 * t),
-                 "tracking_error": 0.1 * np.exp(-2 * t) + 1e-8 * s, "lyapunov": 0.5 * np.exp(-4 * t) + 1e-12 * s}
+                 "slip_lateral": 6e-4 * s * np.cos(t),       # sliding, decades above the rolling slip
+                 "slip_wheel_left": 1e-8 * s * np.sin(3 * t), "slip_wheel_right": -1e-8 * s * np.cos(2 * t),
+                 "tracking_error": 0.1 * np.exp(-2 * t) + 1e-8 * s, "lyapunov": 0.5 * np.exp(-4 * t) + 1e-12 * s,
+                 "input_0": -2 * np.exp(-3 * t), "input_1": np.sin(t),
+                 "dissipation": (0.5 - 0.5 * np.exp(-4 * t)) if r["engine"].startswith("reference")
+                 else np.full(len(t), np.nan)}
             if r["engine"] == "reference-reduced":
                 f["com_error_m"] = f["orientation_error_rad"] = np.full(len(t), np.nan)
             native = r["engine"] in ("mujoco", "drake")
@@ -250,3 +261,113 @@ def test_thinning_keeps_peaks():
     tt, yy = _thin(t, y)
     assert len(tt) <= MAX_POINTS and yy.max() == 1e-3 and tt[np.argmax(yy)] == t[31_337]
     assert tt[0] == 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# controlled scenarios and contact runs: the figures' JSON, the control section, budgets
+
+def _decode(v):
+    """A plotly JSON array: a list, or a typed array {"dtype", "bdata"} (plotly >= 6 for numpy arrays)."""
+    if isinstance(v, dict) and "bdata" in v:
+        import base64
+        return np.frombuffer(base64.b64decode(v["bdata"]), dtype=np.dtype(v["dtype"]))
+    return np.asarray(v, dtype=float)
+
+
+def _figure_json(text: str, fid: str) -> tuple[list, dict]:
+    """(data, layout) of the figure with div id `fid`, parsed from its Plotly.newPlot call in the page."""
+    m = re.search(r'Plotly\.newPlot\(\s*"' + re.escape(fid) + r'",\s*', text)
+    assert m, fid
+    dec = json.JSONDecoder()
+    data, end = dec.raw_decode(text, m.end())
+    layout, _ = dec.raw_decode(text, re.compile(r",\s*").match(text, end).end())
+    return data, layout
+
+
+def test_tracking_figure_log_axes_and_designed_rate(result_folder):
+    text = render_report(result_folder).read_text(encoding="utf-8")
+    data, layout = _figure_json(text, "fig-tracking")
+    assert layout["yaxis"]["type"] == "log" and layout["yaxis2"]["type"] == "log"    # error, V_L
+    assert {"tracking error", "Lyapunov function V_L"} <= {a["text"] for a in layout["annotations"]}
+    runs = [d for d in data if "designed rate" not in d["name"]]
+    assert {d["name"].split(" (fit")[0] for d in runs if d.get("yaxis", "y") == "y"} == \
+        {"reference-reduced", "reference-full", "mujoco-rk4-0.001", "mujoco-euler-0.001", "drake-runge_kutta3-0.001"}
+    assert any(d["name"] == "mujoco-rk4-0.001 (fit 1.7/s)" for d in runs)             # each run's fitted rate
+    guides = [d for d in data if "designed rate" in d["name"]]
+    assert len(guides) == 2 and all(g["line"]["dash"] == "dash" for g in guides)
+    for g in guides:    # e(t0) exp(-rate (t - t0)) through the truth run at t0; V_L decays at twice the rate
+        x, y = _decode(g["x"]), _decode(g["y"])
+        slope = np.polyfit(x, np.log(y), 1)[0]
+        assert slope == pytest.approx(-2.0 * (2 if g.get("yaxis") == "y2" else 1), rel=1e-9)
+        assert x[0] == pytest.approx(CONTROL["fit_window_s"][0])
+        e0 = 0.1 * np.exp(-2 * 0.5) + 1e-8 * 1e-3 if g.get("yaxis", "y") == "y" else 0.5 * np.exp(-2.0) + 1e-15
+        assert y[0] == pytest.approx(e0, rel=1e-3)
+    shapes = layout.get("shapes", [])
+    assert any(sh.get("x0") == 0.5 for sh in shapes), "the rate-fit window is shaded"
+    assert "designed rate 2/s" in text
+
+
+def test_slip_one_log_panel_per_component(result_folder):
+    text = render_report(result_folder).read_text(encoding="utf-8")
+    data, layout = _figure_json(text, "fig-slip")
+    titles = [a["text"] for a in layout["annotations"]]
+    assert titles == ["lateral", "wheel left", "wheel right"]
+    for ax in ("yaxis", "yaxis2", "yaxis3"):
+        assert layout[ax]["type"] == "log", ax
+    assert "matches" not in layout["yaxis2"], "each component on its own axis"
+    lateral = [_decode(d["y"]) for d in data if d.get("yaxis", "y") == "y"]
+    left = [_decode(d["y"]) for d in data if d.get("yaxis") == "y2"]
+    assert len(left) == len(lateral) and all(a.max() > 1e4 * b.max() for a, b in zip(lateral, left))  # decades apart
+    assert min(y.min() for y in lateral + left) > 0                        # |slip| on a log axis
+    lo, hi = layout["yaxis2"]["range"]       # the axis spans every sample after the first, up to the largest
+    assert 10 ** lo < min(y[1:].min() for y in left) and 10 ** hi > max(y.max() for y in left)
+
+
+def test_control_section_states_zero_order_hold(result_folder):
+    text = render_report(result_folder).read_text(encoding="utf-8")
+    assert 'id="control-section"' in text and 'href="#control"' in text
+    zoh = re.search(r'<p class="zoh" id="control-zoh">(.*?)</p>', text, re.S).group(1)
+    assert "continuously inside the right-hand side" in zoh
+    assert "zero-order hold" in zoh and "<code>control_dt</code> = 0.01 s" in zoh
+    assert "10 engine steps of 0.001 s per period" in zoh
+    gains = re.search(r'<table class="runs" id="control-gains">(.*?)</table>', text, re.S).group(1)
+    for v in ("16", "18", "10", "11", "-2, -8", "-2, -9"):
+        assert f">{v}<" in gains, v
+    info = re.search(r'<table class="kv" id="control-info">(.*?)</table>', text, re.S).group(1)
+    assert "2 1/s (slowest real part of the designed roots)" in info
+    assert "[0.5 s, end of the run]" in info and CONTROL["output"] in info
+
+
+def test_uncontrolled_folder_has_no_control_section(tmp_path):
+    d = tmp_path / "bare"
+    make_result_folder(d, timeseries=False, sections=False)
+    text = render_report(d).read_text(encoding="utf-8")
+    assert 'id="control-section"' not in text and 'href="#control"' not in text
+    assert "zero-order hold" not in text
+
+
+def test_budget_text_lower_bounds():
+    from reports.html import _budget_text
+    assert _budget_text(CONTACT_BUDGET) == ("final tracking error (m) ≤ 7.5e-04; decay rate (1/s) ≥ 1.9; "
+                                            "slip / constraint violation ≤ 1.3e-03")
+    assert _budget_text({"com_error_max_m": 1e-5}) == "COM error (m) ≤ 1.0e-05"
+    assert _budget_text({"some_metric_min": 3e-7}) == "some_metric ≥ 3.0e-07"
+    assert _budget_text(None) == "no budget"
+
+
+def test_run_table_tracking_columns(result_folder):
+    text = render_report(result_folder).read_text(encoding="utf-8")
+    table = re.search(r'<table class="runs" id="run-table">(.*?)</table>', text, re.S).group(1)
+    for head in ("error final", "decay rate fitted", "designed"):
+        assert f"<th>{head}<br>" in table, head
+    row = re.search(r'<tr class="run status-ok" data-run="drake-runge_kutta3-0.001".*?</tr>', table, re.S).group(0)
+    assert "decay rate (1/s) ≥ 1.9" in row and "final tracking error (m) ≤ 7.5e-04" in row
+    assert "<td class=num>2.0e-03</td>" in row            # tracking_error_final = 2e-4 * scale 10
+    assert "<td class=num>1.7</td><td class=num>2</td>" in row   # fitted, designed
+
+
+def test_inputs_figure_and_no_unknown_input_panels(result_folder):
+    text = render_report(result_folder).read_text(encoding="utf-8")
+    data, layout = _figure_json(text, "fig-inputs")
+    assert [a["text"] for a in layout["annotations"]][:2] == ["u_0", "u_1"]
+    assert 'id="fig-other-0"' not in text, "input_k and dissipation are known columns"
