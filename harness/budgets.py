@@ -12,6 +12,18 @@ nominal convergence order: their entries carry ``horizons``, a list of
 ``safety``), and the bound is on ``constraint_violation_max`` (the slip, m/s)
 and ``com_error_max_m`` at the measured step only, from the shortest measured
 horizon that covers the run (benchmarks/rover_contact.py writes them).
+
+Closed-loop runs (controlled scenarios, harness/closed_loop.py) have entries of
+``kind: "closed-loop"`` whose ``horizons`` hold the bounds measured at one
+(duration, dt, control_dt) by benchmarks/tracking_budgets.py: the final tracking
+error, the COM error against the reference closed loop and, with contact, the
+slip (measured times ``safety``), and a lower bound on the fitted decay rate
+(measured times ``1 - rate_tolerance``).  They apply at exactly that horizon,
+step and control period: the final error of a shorter or longer run is another
+number.
+
+A budget maps a metric name to its upper bound; a key ending in ``_min`` is a
+lower bound on the metric named without the suffix.
 """
 from __future__ import annotations
 
@@ -33,14 +45,24 @@ def budget_key(scenario: str, engine: str, integrator: str) -> str:
     return f"{scenario}/{engine}/{integrator}"
 
 
-def budget_for(scenario: str, engine: str, integrator: str | None, dt: float | None, duration: float) -> dict | None:
+def _same(a: float | None, b: float | None) -> bool:
+    return a is not None and b is not None and abs(a - b) <= 1e-9 * abs(b)
+
+
+def budget_for(scenario: str, engine: str, integrator: str | None, dt: float | None, duration: float,
+               control_dt: float | None = None) -> dict | None:
     """The committed budget of a run, or None when none was measured for it.
 
-    A budget applies to the horizon it was measured at or shorter (errors grow with time).
+    An open-loop budget applies to the horizon it was measured at or shorter (errors grow with
+    time); a closed-loop one at its measured horizon, step and control period only.
     """
     if integrator is None or dt is None:
         return None
     entry = load_budgets().get("budgets", {}).get(budget_key(scenario, engine, integrator))
+    if entry is not None and entry.get("kind") == "closed-loop":
+        fits = [h for h in entry["horizons"] if _same(duration, h["duration"]) and _same(dt, h["dt"])
+                and _same(control_dt, h["control_dt"])]
+        return dict(fits[0]["bounds"]) if fits else None
     if entry is not None and "horizons" in entry:          # a contact run: measured bounds, no order
         fits = [h for h in entry["horizons"] if duration <= h["duration"] + 1e-9
                 and abs(dt - h["dt"]) <= 1e-9 * h["dt"]]
@@ -58,13 +80,23 @@ def budget_provenance(scenario: str, engine: str, integrator: str | None) -> dic
     entry = load_budgets().get("budgets", {}).get(budget_key(scenario, engine, integrator or ""))
     if entry is None:
         return None
+    if entry.get("kind") == "closed-loop":
+        return {k: entry.get(k) for k in ("safety", "rate_tolerance", "horizons", "source")}
     if "horizons" in entry:
         return {k: entry.get(k) for k in ("safety", "horizons", "source")}
     return {k: entry.get(k) for k in ("C", "p", "safety", "duration", "source")}
 
 
+def bounded_metric(key: str) -> tuple[str, bool]:
+    """(metric name, is a lower bound) of a budget key."""
+    return (key[:-4], True) if key.endswith("_min") else (key, False)
+
+
 def within(budget: dict | None, metrics: dict) -> bool | None:
-    """Every key of the budget is met by the metric of the same name (None if a metric is missing)."""
-    if not budget or any(metrics.get(k) is None for k in budget):
+    """Every bound of the budget is met by its metric (None if a metric is missing)."""
+    if not budget:
         return None
-    return all(metrics[k] <= bound for k, bound in budget.items())
+    named = [(bounded_metric(k), bound) for k, bound in budget.items()]
+    if any(metrics.get(m) is None for (m, _), _ in named):
+        return None
+    return all(metrics[m] >= bound if lower else metrics[m] <= bound for (m, lower), bound in named)

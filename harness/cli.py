@@ -95,12 +95,19 @@ def cmd_run(args) -> int:
         raise BadInput(f"--duration must be positive, got {args.duration}")
     if args.dt is not None and args.dt <= 0:
         raise BadInput(f"--dt must be positive, got {args.dt}")
+    if args.control_dt is not None:
+        if not sc.params.get("tracking"):
+            raise BadInput(f"--control-dt applies to controlled scenarios only (their names end in -tracking); "
+                           f"{sc.name!r} has no controller")
+        if args.control_dt <= 0:
+            raise BadInput(f"--control-dt must be positive, got {args.control_dt}")
     engines = _engines_arg(args.engines or "all", [])
     plan = [(e, c) for e in engines if not e.startswith("reference") for c in _configs(e, args.integrator, args.dt)]
     out = Path(args.out or f"results/{sc.name}")
     command = "redham " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     summary = execute(sc, [e for e in engines if e.startswith("reference")], plan, out, command,
-                      duration=args.duration, workers=args.workers, convergence=args.convergence)
+                      duration=args.duration, workers=args.workers, convergence=args.convergence,
+                      control_dt=args.control_dt)
     _print_summary(summary, out)
     statuses = [(r["status"], r["within_budget"]) for r in summary["runs"]]
     bad = any(s == "failed" or w is False for s, w in statuses)
@@ -201,6 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=float)
     r.add_argument("--out")
     r.add_argument("--workers", type=int, default=2, help="engine worker processes (default 2)")
+    r.add_argument("--control-dt", type=float, metavar="SECONDS",
+                   help="controlled scenarios: the engines' control period (zero-order hold; default the "
+                        "scenario's, 0.01 s); a multiple of --dt")
     r.add_argument("--convergence", action="store_true",
                    help="also run a step sweep per engine/integrator: convergence and speed_accuracy in summary.json")
     v = sub.add_parser("validate", help="validate a URDF robot on the engines against the reference")

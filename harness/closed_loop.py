@@ -36,7 +36,7 @@ from reduction import lie
 from reduction.control_sim import (DesiredTrajectory, TrackingRun, report_metric, simulate_tracking,
                                    simulate_tracking_full, tracking_error)
 
-from .runner import RunOutput, redham_version, run_id, scenario_constraint, scenario_contact
+from .runner import RunOutput, redham_version, scenario_constraint, start_engine_run
 
 #: Samples of the tracking error below this (m) are left out of the rate fit: they are at the
 #: level of the reference's own integration error (DOP853 at rtol = atol = 1e-10 on states O(1)).
@@ -76,8 +76,8 @@ def _series(run: TrackingRun) -> dict:
     return out
 
 
-def _output(rid, engine, integrator, dt, run: TrackingRun, setup, wall, extra=None) -> RunOutput:
-    out = RunOutput(rid, engine, redham_version(), integrator, dt, t=run.t, com=run.com, quat=run.quat,
+def _output(base: dict, run: TrackingRun, setup, wall, extra=None) -> RunOutput:
+    out = RunOutput(**base, t=run.t, com=run.com, quat=run.quat,
                     energy=run.energy, momentum=run.momentum, wall_time_s=wall, series=_series(run))
     out.series["_tracking_metrics"] = {**tracking_metrics(run, setup), **(extra or {})}
     return out
@@ -97,7 +97,8 @@ def reference_closed_loop(sc, duration: float | None = None, kind: str = "reduce
         run, tr = simulate_tracking_full(*args, constraint=scenario_constraint(sc), rtol=CLOSED_LOOP_RTOL,
                                          atol=CLOSED_LOOP_RTOL, report_length=setup.report_length)
     name = f"reference-{kind}"
-    return _output(name, name, "dop853", None, run, setup, time.perf_counter() - t0), run, tr
+    base = dict(id=name, engine=name, engine_version=redham_version(), integrator="dop853", dt=None)
+    return _output(base, run, setup, time.perf_counter() - t0), run, tr
 
 
 @lru_cache(maxsize=4)
@@ -116,36 +117,18 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
     matrix or an unrepresentable joint becomes the run's status and reason.  ``wall_time_s`` is
     the engine's stepping only; the controller's time is reported as ``control_wall_time_s``.
     """
-    from engines.base import EngineUnavailable, Unsupported, get_engine
     from reduction.model import kinetic_energy, potential, spatial_momentum
     from reduction.integrate import sample_times
     from scenarios.tracking import tracking_setup
 
     setup = tracking_setup(sc)
     control_dt = setup.control_dt if control_dt is None else control_dt
-    rid = run_id(engine, integrator, dt)
-    try:
-        adapter = get_engine(engine)
-    except EngineUnavailable as e:
-        return RunOutput(rid, engine, "unavailable", integrator, dt, status="unsupported", reason=str(e))
-    base = dict(id=rid, engine=engine, engine_version=adapter.version(), integrator=integrator, dt=dt)
-    n_samp, n_ctrl = int(round(sc.sample_dt / dt)), int(round(control_dt / dt))
-    if n_samp < 1 or abs(n_samp * dt - sc.sample_dt) > 1e-9 * sc.sample_dt:
-        return RunOutput(**base, status="failed", reason=f"step {dt:g} s does not divide the sample interval "
-                                                           f"{sc.sample_dt:g} s")
-    if n_ctrl < 1 or abs(n_ctrl * dt - control_dt) > 1e-9 * control_dt:
-        return RunOutput(**base, status="failed", reason=f"step {dt:g} s does not divide the control period "
-                                                           f"{control_dt:g} s")
-    constraint = scenario_constraint(sc)
-    if constraint is not None and not getattr(adapter, "supports_rolling_contact", False):
-        return RunOutput(**base, status="unsupported", reason=f"{engine} has no ideal rolling constraint and its "
-                         "adapter has no wheel-ground contact model yet")
-    contact = scenario_contact(sc) if constraint is not None else None
+    start = start_engine_run(sc, engine, integrator, dt, (("the control period", control_dt),))
+    if isinstance(start, RunOutput):
+        return start
+    sim, base, constraint, contact = start.sim, start.base, start.constraint, start.contact
+    n_ctrl = int(round(control_dt / dt))
     model, plant, ctl = sc.model, setup.plant, setup.controller
-    try:
-        sim = adapter.build(model, integrator, dt, **({} if contact is None else {"contact": contact}))
-    except Unsupported as e:
-        return RunOutput(**base, status="unsupported", reason=str(e))
     ts = sample_times(duration, sc.sample_dt)
     S, N = len(ts), model.N
     sample_step = np.rint(ts / dt).astype(int)
@@ -201,7 +184,7 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
             pass
     run = TrackingRun(ts, err, V, np.full(S, np.nan), us, zs, ves, com, quat, energy, mom,
                       violation=None if slip is None else np.abs(slip).max(axis=1))
-    out = _output(rid, engine, integrator, dt, run, setup, wall,
+    out = _output(base, run, setup, wall,
                   {"control_dt_s": float(control_dt), "control_wall_time_s": float(wall_ctl)})
     if slip is not None:                # omega_a(qdot) from the engine's state, as harness.runner.engine_run
         for col, a in (contact or {}).get("slip_series", {}).items():

@@ -56,3 +56,13 @@ def trajectory_frame(run_id: str, t: np.ndarray, bodies: list[str], com: np.ndar
         "com_x": com[..., 0].ravel(), "com_y": com[..., 1].ravel(), "com_z": com[..., 2].ravel(),
         "qw": q[..., 0].ravel(), "qx": q[..., 1].ravel(), "qy": q[..., 2].ravel(), "qz": q[..., 3].ravel(),
     })
+
+
+def trajectory_arrays(df: pd.DataFrame, n_bodies: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, com (S, N, 3), quat (S, N, 4)) of one run's rows of a :func:`trajectory_frame` (sample-major,
+    bodies in model order)."""
+    S = len(df) // n_bodies
+    t = df["t"].to_numpy()[::n_bodies]
+    com = df[["com_x", "com_y", "com_z"]].to_numpy().reshape(S, n_bodies, 3)
+    quat = df[["qw", "qx", "qy", "qz"]].to_numpy().reshape(S, n_bodies, 4)
+    return t, com, quat

@@ -171,6 +171,48 @@ def run_id(engine: str, integrator: str | None, dt: float | None) -> str:
     return engine if integrator is None or engine.startswith("reference") else f"{engine}-{integrator}-{dt:g}"
 
 
+@dataclass
+class EngineStart:
+    """An engine run's simulation and what its loop needs (:func:`start_engine_run`)."""
+
+    sim: object
+    base: dict                   # id, engine, engine_version, integrator, dt: the RunOutput fields
+    constraint: object | None    # the scenario's rolling-constraint forms (slip is measured on them)
+    contact: dict | None         # the wheel-ground contact the adapter was built with
+
+
+def start_engine_run(sc: Scenario, engine: str, integrator: str, dt: float,
+                     periods: tuple[tuple[str, float], ...] = ()) -> EngineStart | RunOutput:
+    """Build one engine run's simulation, or the RunOutput that ends it before it starts.
+
+    Ends it as ``unsupported`` (engine not installed, a nonholonomic scenario on an adapter
+    without a contact model, a joint the engine cannot represent) or ``failed`` (a step that does
+    not divide the sample interval or one of ``periods``, given as (name, seconds)).
+    """
+    from engines.base import EngineUnavailable, Unsupported, get_engine
+    rid = run_id(engine, integrator, dt)
+    try:
+        adapter = get_engine(engine)
+    except EngineUnavailable as e:
+        return RunOutput(rid, engine, "unavailable", integrator, dt, status="unsupported", reason=str(e))
+    base = dict(id=rid, engine=engine, engine_version=adapter.version(), integrator=integrator, dt=dt)
+    for name, period in (("the sample interval", sc.sample_dt), *periods):
+        n = int(round(period / dt))
+        if n < 1 or abs(n * dt - period) > 1e-9 * period:
+            return RunOutput(**base, status="failed", reason=f"step {dt:g} s does not divide {name} {period:g} s")
+    constraint = scenario_constraint(sc)
+    if constraint is not None and not getattr(adapter, "supports_rolling_contact", False):
+        return RunOutput(**base, status="unsupported", reason=getattr(adapter, "rolling_contact_unsupported", None)
+                         or f"{engine} has no ideal rolling constraint and its adapter has no wheel-ground contact "
+                            "model yet")
+    contact = scenario_contact(sc) if constraint is not None else None
+    try:
+        sim = adapter.build(sc.model, integrator, dt, **({} if contact is None else {"contact": contact}))
+    except Unsupported as e:
+        return RunOutput(**base, status="unsupported", reason=str(e))
+    return EngineStart(sim, base, constraint, contact)
+
+
 def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: float) -> RunOutput:
     """One engine run from the scenario's initial state, sampled on the scenario's grid.
 
@@ -179,33 +221,15 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
     status and reason.  Energy and momentum are computed twice, by the
     reference from the engine's normalised state and natively by the engine.
     """
-    from engines.base import EngineUnavailable, Unsupported, get_engine
     from reduction.model import kinetic_energy, potential, spatial_momentum
     from reduction import lie
 
-    rid = run_id(engine, integrator, dt)
-    try:
-        adapter = get_engine(engine)
-    except EngineUnavailable as e:
-        return RunOutput(rid, engine, "unavailable", integrator, dt, status="unsupported", reason=str(e))
-    version = adapter.version()
-    base = dict(id=rid, engine=engine, engine_version=version, integrator=integrator, dt=dt)
-    n_per = int(round(sc.sample_dt / dt))
-    if n_per < 1 or abs(n_per * dt - sc.sample_dt) > 1e-9 * sc.sample_dt:
-        return RunOutput(**base, status="failed", reason=f"step {dt:g} s does not divide the sample interval "
-                                                           f"{sc.sample_dt:g} s")
+    start = start_engine_run(sc, engine, integrator, dt)
+    if isinstance(start, RunOutput):
+        return start
+    sim, base, constraint, contact = start.sim, start.base, start.constraint, start.contact
     ts = sample_times(duration, sc.sample_dt)
     model = sc.model
-    constraint = scenario_constraint(sc)
-    if constraint is not None and not getattr(adapter, "supports_rolling_contact", False):
-        return RunOutput(**base, status="unsupported", reason=getattr(adapter, "rolling_contact_unsupported", None)
-                         or f"{engine} has no ideal rolling constraint and its adapter has no wheel-ground contact "
-                            "model yet")
-    contact = scenario_contact(sc) if constraint is not None else None
-    try:
-        sim = adapter.build(model, integrator, dt, **({} if contact is None else {"contact": contact}))
-    except Unsupported as e:
-        return RunOutput(**base, status="unsupported", reason=str(e))
     S, N = len(ts), model.N
     slip = np.full((S, constraint.count(model.D)), np.nan) if constraint is not None else None
     com, quat = np.empty((S, N, 3)), np.empty((S, N, 4))
@@ -275,7 +299,8 @@ def _timeseries(run: RunOutput, sc_scales: dict):
 
 def summary_entry(sc: Scenario, run: RunOutput, metrics_: dict, duration: float) -> dict:
     from .budgets import budget_for, budget_provenance, within
-    budget = budget_for(sc.name, run.engine, run.integrator, run.dt, duration) if run.status == "ok" else None
+    budget = (budget_for(sc.name, run.engine, run.integrator, run.dt, duration, metrics_.get("control_dt_s"))
+              if run.status == "ok" else None)
     return {"id": run.id, "scenario": sc.name, "engine": run.engine, "engine_version": run.engine_version,
             "integrator": run.integrator, "dt": run.dt, "budget": budget,
             "budget_source": budget_provenance(sc.name, run.engine, run.integrator) if budget else None,
@@ -285,18 +310,22 @@ def summary_entry(sc: Scenario, run: RunOutput, metrics_: dict, duration: float)
 
 def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str, float]]], out, command: str,
             duration: float | None = None, workers: int = 2, render: bool = True, fixed_base: bool = False,
-            convergence: bool = False) -> dict:
+            convergence: bool = False, control_dt: float | None = None) -> dict:
     """Run the references and every planned engine configuration; write the result folder as runs finish.
 
     Returns the summary (also written to ``out/summary.json``).  The folder's
     files are rewritten atomically after every finished run, so an
     interrupted run keeps everything that finished.  ``convergence`` adds a
     convergence study of every planned (engine, integrator) and the
-    ``convergence`` and ``speed_accuracy`` sections (:mod:`harness.convergence`).
+    ``convergence`` and ``speed_accuracy`` sections (:mod:`harness.convergence`).  A controlled
+    scenario runs closed loops instead (:func:`harness.closed_loop.execute_controlled`), the
+    engines' at ``control_dt`` (default: the scenario's control period).
     """
     if sc.params.get("tracking"):      # a controlled scenario (paper 002 Thm 3): closed loops, harness/closed_loop.py
         from .closed_loop import execute_controlled
-        return execute_controlled(sc, references, plan, out, command, duration, workers, render)
+        return execute_controlled(sc, references, plan, out, command, duration, workers, render, control_dt)
+    if control_dt is not None:
+        raise ValueError(f"scenario {sc.name!r} is not controlled: a control period does not apply")
     from pathlib import Path
     out = Path(out)
     T = sc.duration if duration is None else duration

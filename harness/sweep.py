@@ -594,12 +594,8 @@ class RunStore:
     def trajectory(self, key: str, n_bodies: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(t, com (S, N, 3), quat (S, N, 4)) of a stored run (rows are sample-major, bodies in model order)."""
         import pandas as pd
-        df = pd.read_parquet(self.traj_path(key))
-        S = len(df) // n_bodies
-        t = df["t"].to_numpy()[::n_bodies]
-        com = df[["com_x", "com_y", "com_z"]].to_numpy().reshape(S, n_bodies, 3)
-        quat = df[["qw", "qx", "qy", "qz"]].to_numpy().reshape(S, n_bodies, 4)
-        return t, com, quat
+        from . import results
+        return results.trajectory_arrays(pd.read_parquet(self.traj_path(key)), n_bodies)
 
 
 # --------------------------------------------------------------------------- executors
