@@ -11,7 +11,7 @@ engine makes only its own adapter unavailable, with the reason.
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np

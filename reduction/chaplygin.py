@@ -350,13 +350,11 @@ def simulate_chaplygin(model: MultibodyModel, constraint: ConstraintForms, q0, v
 
     def rhs(t, z):
         qhat, phat, thG = z[:n], z[n:2 * n], z[2 * n:]
-        tau_hat = None
-        if tau is not None:
-            def tau_hat(qd):
-                q = np.concatenate([thG, qhat])
-                hl = sys.distribution(q)
-                return hl.T @ np.asarray(tau(t, q, hl @ qd), float)
-        tm = sys.terms(qhat, phat, tau_hat)
+        def tau_hat(qd):
+            q = np.concatenate([thG, qhat])
+            hl = sys.distribution(q)
+            return hl.T @ np.asarray(tau(t, q, hl @ qd), float)
+        tm = sys.terms(qhat, phat, None if tau is None else tau_hat)
         return np.concatenate([tm.qdot, tm.pdot, sys.group_rates(thG, tm.xi)])
 
     ts = sample_times(duration, sample_dt)

@@ -63,7 +63,7 @@ gains, ``z'' + K_D z' + K_P z = 0``; for an abelian output it is exactly that (Â
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg

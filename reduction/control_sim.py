@@ -222,7 +222,7 @@ class HolonomicPlant:
         return z
 
     def _recenter_section(self, z, o, chart: Chart):
-        chi, _, _ = self.sys._section(z[o + self.sl_q1.start:o + self.sl_q1.stop], chart.center)
+        chi, _, _ = self.sys.section_at(z[o + self.sl_q1.start:o + self.sl_q1.stop], chart.center)
         chart.center = chi
         z = z.copy()
         z[o + self.sl_q1.start:o + self.sl_q1.stop] = 0.0

@@ -39,11 +39,11 @@ import numpy as np
 from scipy.linalg import lapack
 
 from . import lie
-from .integrate import (ATOL, RECHART_BELOW, RTOL, Trajectory, euler_events, integrate_segments, sample_times)
+from .integrate import (ATOL, RTOL, Trajectory, euler_events, integrate_segments, sample_times)
 from .model import (MultibodyModel, _cho_solve, _cholesky, _gradient_factors, _joint_arrays, _momentum_jacobians,
                     joint_values, kinematics, kinematics_of_joints, kinetic_gradient_bilinear, link_poses,
                     metric_from_kinematics, potential, potential_gradient, spatial_momentum)
-from .symmetry import (check_gravity_invariant, complement, coords_in, first_joint_algebra, isotropy_algebra,
+from .symmetry import (check_gravity_invariant, complement, first_joint_algebra, isotropy_algebra,
                        section_chart, structure_constants)
 
 #: The section is re-centred when the smallest singular value of its KKS block
@@ -117,7 +117,7 @@ class ReducedSystem:
         """Ad_g restricted to g, in b-coordinates (k, k)."""
         return self.bpinv @ lie.Ad(g) @ self.b
 
-    def _section(self, qt1, center):
+    def section_at(self, qt1, center):
         """chi = chi0(q~_1) c, its left-trivialised (Z^b) and right-trivialised (Z^s) tangents in b-coords."""
         chi0, T = self.section.evaluate(np.asarray(qt1, float))
         chi = chi0 @ center
@@ -126,7 +126,7 @@ class ReducedSystem:
         return chi, zb, zs
 
     def _G11(self, qt1):
-        _, _, zs = self._section(qt1, np.eye(4))
+        _, _, zs = self.section_at(qt1, np.eye(4))
         return zs.T @ self._c_mu @ zs
 
     def section_quality(self, qt1) -> float:
@@ -154,7 +154,7 @@ class ReducedSystem:
         c11 = _cholesky(K11)
         A = _cho_solve(c11, K1s)
         Kbar = Kss - K1s.T @ A
-        chi, zb, zs = self._section(qt1, center)
+        chi, zb, zs = self.section_at(qt1, center)
         m = self.b.T @ (lie.Ad(chi).T @ self._mu_world)              # Ad_coords(chi)^T mu
         nu = _cho_solve(c11, m)
         try:
@@ -194,7 +194,7 @@ class ReducedSystem:
         k = self.k
         kin = self.shape_kinematics(qbar, centers)
         K = metric_from_kinematics(self.model, kin)
-        chi, zb, _ = self._section(qt1, center)
+        chi, zb, _ = self.section_at(qt1, center)
         # base body velocity = Ad_chi^-1 (eta) + Z^b q~_1'  for eta in g_mu (right-translated)
         P = np.zeros((self.model.D, self.iso.shape[1] + self.n1 + self.ns))
         kmu = self.iso.shape[1]
@@ -234,7 +234,7 @@ class ReducedSystem:
         K = metric_from_kinematics(model, kin)
         K11, K1s = K[:k, :k], K[:k, k:]
         A = np.linalg.solve(K11, K1s)
-        chi, zb, zs = self._section(qt1, center)
+        chi, zb, zs = self.section_at(qt1, center)
         F = self.Ad_coords(chi).T @ self.mu
         # dK[a, b, s] = d K_ab / d qbar_s for base rows a
         E = np.eye(model.D)
@@ -254,7 +254,6 @@ class ReducedSystem:
         M = P.T @ K @ P
         Amu = np.linalg.solve(M[:kmu, :kmu], M[:kmu, kmu:]) if kmu else np.zeros((0, n1 + ns))
         H = -self.iso @ Amu + np.concatenate([zs, self.Ad_coords(chi) @ A], axis=1)
-        nt = n1 + ns
         U = np.einsum("a,ija,ip,jq->pq", self.mu, self.c, H, H)
         U[n1:, n1:] += shape
         return U
@@ -331,7 +330,7 @@ def simulate_reduced(model: MultibodyModel, q0, v0, duration: float, sample_dt: 
                                                                      st["centers"], st["center"], i, fac)
             recharts.append((t, model.joints[i].name, model.coordinate_names[a - (n1 - k)]))
         elif hit == len(targets):                    # the section
-            chi, _, _ = sys._section(z[:n1], st["center"])
+            chi, _, _ = sys.section_at(z[:n1], st["center"])
             st["center"] = chi
             z[:n1] = 0.0
             recharts.append((t, "section", "q~_1"))
@@ -390,7 +389,7 @@ def _reconstruct(sys: ReducedSystem, ts, out, snaps, recharts):
         qs[s, :k], qs[s, k:] = np.nan, qbar
         vs[s, :k], vs[s, k:] = tm.xi_b, tm.w
         # h = q_1 chi(q~_1)^-1 must lie in G_mu: its log's component outside g_mu
-        chi, _, _ = sys._section(qt1, sn["center"])
+        chi, _, _ = sys.section_at(qt1, sn["center"])
         eta = sys.bpinv @ lie.se3_log(q1 @ lie.se3_inv(chi))
         iso_residual[s] = np.linalg.norm(eta - P @ eta)
     quat = lie.rotation_to_quaternion(link[:, :, :3, :3])

@@ -595,7 +595,7 @@ class TwiceReducedSystem:
         c11 = scipy.linalg.cho_factor(K11)
         A = scipy.linalg.cho_solve(c11, K1s)
         Kbar = Kss - K1s.T @ A
-        chi, zb, zs = s1._section(qt1, center1)
+        chi, zb, zs = s1.section_at(qt1, center1)
         m = s1.Ad_coords(chi).T @ self.mu
         nu = scipy.linalg.cho_solve(c11, m)
         # second stage
@@ -790,7 +790,7 @@ def simulate_twice_reduced(model: MultibodyModel, q0, v0, duration: float, joint
             z[o_p:o_z1] = Khat @ v_new[k + sys.idxH]
             recharts.append((t, model2.joints[i].name, model2.coordinate_names[a]))
         elif hit == nt:
-            st["center1"] = sys.sys1._section(z[:n1], st["center1"])[0]
+            st["center1"] = sys.sys1.section_at(z[:n1], st["center1"])[0]
             z[:n1] = 0.0
             recharts.append((t, "section", "q~_1"))
         elif hit == nt + 1:
@@ -844,7 +844,7 @@ def _reconstruct(sys: TwiceReducedSystem, ts, out, snaps, recharts):
         pi = (K @ v)[k + sys.idxJ]                                   # left-trivialised: invariant under q_1
         theta_full[s] = np.linalg.solve(sys.sym.Ad_coords(n).T, pi)
         qs[s, k + sys.idxH], vs[s, :k], vs[s, k + sys.idxJ], vs[s, k + sys.idxH] = r, tm.xi_b, tm.eta_dot, tm.w
-        chi1 = sys.sys1._section(qt1, sn["center1"])[0]
+        chi1 = sys.sys1.section_at(qt1, sn["center1"])[0]
         e1 = sys.sys1.bpinv @ lie.se3_log(q1 @ lie.se3_inv(chi1))
         h1_res[s] = np.linalg.norm(e1 - P1 @ e1)
         chi2 = sys._section2(qt2, sn["center2"])[0]

@@ -9,7 +9,6 @@ world origin restricted to g, ``mu_g = b^T Pi`` (DESIGN.md: mu = [0 mu1 0 mu2
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import numpy as np
 

@@ -970,7 +970,10 @@ def _control_section(summary: dict) -> str:
            "the equations of motion. The engines read their state once per control period "
            f"<code>control_dt</code> = {_e(period)}, compute the control there and hold it constant over the "
            f"period (zero-order hold){_e(per)}. A gap between an engine's tracking and the references' therefore "
-           "includes the effect of the hold as well as the engine's own integration error.</p>")
+           "includes the effect of the hold as well as the engine's own integration error: held inputs leave an "
+           "error floor, so an engine's error falls at the designed rate until it meets the floor, and the rate fitted "
+           "over the window comes out lower. Halving the control period halves the engines' departure from the "
+           "references (first order, checked by the crosscheck tests; docs/tracking.md).</p>")
     kp, kd, roots = c.get("K_P") or [], c.get("K_D") or [], c.get("roots") or []
     n = max(len(kp), len(kd), len(roots))
     rows = []

@@ -181,7 +181,7 @@ def test_jacobian_is_the_printed_block_formula(sc_setup):
     plant = setup.plant
     z, chart = plant.reduce(q0, v0)
     io = plant.io(z, chart)
-    model, k = plant.model, plant.sys.k
+    model = plant.model
     kin = plant.sys.shape_kinematics(z[plant.sl_s])
     i = model.body_index("B5")
     Tdiag = np.zeros((6 * model.N, model.D))
@@ -317,8 +317,6 @@ def test_seed_tree_pose_output_is_near_singular():
     z, ch = setup.plant.reduce(setup.qd0, setup.vd0)
     s = np.linalg.svd(setup.plant.io(z, ch).B, compute_uv=False)
     assert s[-1] / s[0] > 3e-3
-
-
 
 
 # --------------------------------------------------------------------------- closed loops (reference)

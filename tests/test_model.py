@@ -5,8 +5,8 @@ import pytest
 from reduction import joints as J
 from reduction import lie
 from reduction.integrate import simulate_full
-from reduction.model import (Body, Joint, MultibodyModel, block_J, body_jacobian, hamilton_rhs, hamiltonian,
-                             hamiltonian_gradient, kinematics, legendre, legendre_inverse, metric, spatial_momentum)
+from reduction.model import (Body, Joint, MultibodyModel, block_J, body_jacobian, hamiltonian,
+                             hamiltonian_gradient, kinematics, legendre_inverse, metric, spatial_momentum)
 from scenarios.spacecraft import PARAMS, spacecraft6dof, spacecraft_model
 
 from conftest import ALL_JOINT_TYPES, random_tree

@@ -16,7 +16,7 @@ from reduction import lie
 from reduction.integrate import simulate_full
 from reduction.model import kinematics, metric
 from reduction.reduced import ReducedSystem, reduce_state, simulate_reduced
-from reduction.symmetry import first_joint_algebra, isotropy_algebra
+from reduction.symmetry import isotropy_algebra
 from scenarios.planar import planar_space_robot
 from scenarios.spacecraft import spacecraft6dof
 
@@ -178,13 +178,12 @@ def test_reduced_vector_field_is_omega_inverse_of_the_gradient(rng):
 
 def test_reduced_hamiltonian_equals_H_at_the_section(rng):
     """DESIGN.md's independent form: H~(q~, pbar) = H(sigma(q~), p) with p = alpha_mu(sigma) + (0, pbar)."""
-    from reduction.model import kinematics as kin_, metric_from_kinematics
+    from reduction.model import metric_from_kinematics
     sc = spacecraft6dof()
     sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
     qt1 = rng.uniform(-0.3, 0.3, sys_.n1)
     tm = sys_.terms(qt1, qbar, pbar, center=q1)
-    chi, _, _ = sys_._section(qt1, q1)
-    k = sys_.k
+    chi, _, _ = sys_.section_at(qt1, q1)
     K = metric_from_kinematics(sc.model, sys_.shape_kinematics(qbar, None, chi))
     # alpha_mu in (left-trivialised base, shape) coordinates at sigma: (m, A^T m); plus (0, pbar)
     p = np.concatenate([tm.m, tm.A.T @ tm.m + pbar])
@@ -197,7 +196,7 @@ def test_case_study_Ad_transpose_mu_of_6_48(rng):
     sc = spacecraft6dof(mu1, mu2)
     sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
     x, z, tX, tZ = rng.uniform(-0.5, 0.5, 4)
-    chi, _, _ = sys_._section(np.array([x, z, tX, tZ]), np.eye(4))
+    chi, _, _ = sys_.section_at(np.array([x, z, tX, tZ]), np.eye(4))
     R = lie.axis_rotation("X", tX) @ lie.axis_rotation("Z", tZ)
     np.testing.assert_allclose(chi, lie.se3(R, [x, 0, z]), atol=1e-14)
     printed = np.zeros((6, 6))
