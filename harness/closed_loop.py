@@ -195,6 +195,16 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
 
 # --------------------------------------------------------------------------- a whole controlled scenario
 
+def control_summary(setup, control_dt: float | None = None) -> dict:
+    """summary.json's ``control`` section: output, inputs, gains, roots, designed rate, the engines'
+    control period (``control_dt``, default the setup's) and the rate-fit window."""
+    return {"output": setup.notes.get("output"), "inputs": setup.notes.get("inputs"),
+            "roots": setup.roots.tolist(), "designed_rate": setup.designed_rate,
+            "K_P": np.diag(setup.controller.K_P).tolist(), "K_D": np.diag(setup.controller.K_D).tolist(),
+            "control_dt": float(setup.control_dt if control_dt is None else control_dt),
+            "fit_window_s": list(setup.fit_window), "report_length_m": setup.report_length}
+
+
 def controlled_metrics(run: RunOutput, truth: RunOutput | None, sc_scales: dict) -> dict:
     """runner.run_metrics with the energy drift null (inputs do work) plus the tracking metrics."""
     from .runner import run_metrics
@@ -234,12 +244,7 @@ def execute_controlled(sc, references: list[str], plan, out, command: str, durat
                    "momentum": {"mu": tr_full.momentum[0], "truth": truth.engine,
                                 "isotropy_dim": (int(setup.plant.sys.iso.shape[1])
                                                  if setup.plant.kind == "holonomic" else None)},
-                   "control": {"output": setup.notes.get("output"), "inputs": setup.notes.get("inputs"),
-                               "roots": setup.roots.tolist(), "designed_rate": setup.designed_rate,
-                               "K_P": np.diag(setup.controller.K_P).tolist(),
-                               "K_D": np.diag(setup.controller.K_D).tolist(),
-                               "control_dt": setup.control_dt if control_dt is None else control_dt,
-                               "fit_window_s": list(setup.fit_window), "report_length_m": setup.report_length},
+                   "control": control_summary(setup, control_dt),
                    "scales": sc_scales, "versions": versions(), "machine": machine(),
                    "joint_support": joint_support_matrix(), "runs": entries}
         return write_result_folder(out, summary, runs, sc, sc_scales)

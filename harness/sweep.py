@@ -157,17 +157,6 @@ def control_period(sc: Scenario) -> float:
     return float(tracking_setup(sc).control_dt)
 
 
-def control_info(sc: Scenario) -> dict:
-    """The ``control`` section of a controlled scenario instance (as in ``redham run``'s summary)."""
-    from scenarios.tracking import tracking_setup
-    setup = tracking_setup(sc)
-    return {"output": setup.notes.get("output"), "inputs": setup.notes.get("inputs"),
-            "roots": setup.roots.tolist(), "designed_rate": setup.designed_rate,
-            "K_P": np.diag(setup.controller.K_P).tolist(), "K_D": np.diag(setup.controller.K_D).tolist(),
-            "control_dt": control_period(sc), "fit_window_s": list(setup.fit_window),
-            "report_length_m": setup.report_length}
-
-
 def key_fields(sc: Scenario, duration: float, engine: str, integrator: str | None, dt: float | None,
                model_hash: str | None = None) -> dict:
     """The version-free identity of a run: what ``redham compare`` matches on.
@@ -776,7 +765,9 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
                 "momentum": {"mu": res["mu"], "isotropy_dim": res["isotropy_dim"], "truth": truth.engine},
                 "scales": res["scales"]}, "redham_source": res["redham_source"]}
             if _controlled(case.scenario):
-                info["case_info"]["control"] = control_info(case.scenario)
+                from scenarios.tracking import tracking_setup
+                from .closed_loop import control_summary
+                info["case_info"]["control"] = control_summary(tracking_setup(case.scenario))
             bodies = [b.name for b in case.scenario.model.bodies]
             # reference-full last: its json completes the pair (load_truth needs both)
             for spec in (red, full):
