@@ -221,8 +221,8 @@ def execute_controlled(sc, references: list[str], plan, out, command: str, durat
                        workers: int = 2, render: bool = True, control_dt: float | None = None) -> dict:
     """:func:`harness.runner.execute` for a controlled scenario: closed-loop references and engine loops."""
     from pathlib import Path
-    from .runner import (joint_support_matrix, machine, run_plan, scenario_scales, summary_entry, versions,
-                         write_result_folder)
+    from .runner import (finish_result_folder, joint_support_matrix, machine, run_plan, scenario_scales,
+                         summary_entry, versions, write_result_folder)
     from scenarios.tracking import tracking_setup
     out = Path(out)
     T = sc.duration if duration is None else duration
@@ -254,11 +254,4 @@ def execute_controlled(sc, references: list[str], plan, out, command: str, durat
     write()
     run_plan(sc, plan, [(closed_loop_run, (sc, e, i, dt, T, control_dt)) for e, (i, dt) in plan],
              lambda r: controlled_metrics(r, truth, sc_scales), runs, entries, write, T, workers)
-    summary = write()
-    if render:
-        try:
-            from reports.html import render_report
-            render_report(out)
-        except ImportError:
-            pass
-    return summary
+    return finish_result_folder(write, out, render)

@@ -374,13 +374,15 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
         from .convergence import result_sections, system_size
         extra.update(result_sections(sc, sorted({(e, i) for e, (i, _) in plan}), T, truth, full, sc_scales,
                                      system_size(sc, tr_full, sc_scales), workers=workers))
+    return finish_result_folder(write, out, render)
+
+
+def finish_result_folder(write, out, render: bool) -> dict:
+    """The last write of a result folder, then its report.html (``render``); returns the summary."""
     summary = write()
     if render:
-        try:
-            from reports.html import render_report
-            render_report(out)
-        except ImportError:
-            pass
+        from reports.html import render_report
+        render_report(out)
     return summary
 
 
