@@ -149,6 +149,8 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
             if n % n_ctrl == 0 or sample:
                 t0 = time.perf_counter()
                 q, v = sim.get_state()
+                if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+                    raise FloatingPointError(f"the engine returned a non-finite state at t = {t:.6g} s")
                 z, ch = plant.reduce(q, v)
                 io = plant.io(z, ch)
                 gamma, xi_g, dxi_g, _ = desired.at(t)

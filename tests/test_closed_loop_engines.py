@@ -216,3 +216,18 @@ def test_cli_control_period_reaches_the_engine_loop(tmp_path):
     assert run["status"] == "ok", run["reason"]
     assert summary["control"]["control_dt"] == run["metrics"]["control_dt_s"] == 0.005
     assert run["budget"] is None and code == 0      # no budget was measured at 0.3 s and 5 ms
+
+
+# --------------------------------------------------------------------------- robustness
+
+def test_an_engine_that_fails_mid_loop_fails_only_its_own_run():
+    """A NaN state and a segfault inside the closed loop each fail their own run with the reason;
+    the healthy engine's loop beside them in the same worker pool finishes."""
+    import faulty_mujoco as F
+    tasks = [(F.closed_loop_in_worker, ("rover-tracking", F.NAME, fault, 1e-3, 0.3)) for fault in ("nan", "segfault")]
+    tasks.append((F.closed_loop_in_worker, ("rover-tracking", "mujoco", "euler", 1e-3, 0.3)))
+    nan, segv, healthy = run_tasks(tasks, progress=False)
+    assert nan.status == "failed" and "non-finite state at t = 0.15 s" in nan.reason, nan.reason
+    assert isinstance(segv, TaskFailure) and "SIGSEGV" in segv.reason, segv
+    assert healthy.status == "ok", healthy.reason
+    assert healthy.series["tracking_error"][-1] < healthy.series["tracking_error"][0]

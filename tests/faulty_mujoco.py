@@ -1,0 +1,74 @@
+"""MuJoCo going wrong mid-run, as an engine release can, for the closed-loop robustness tests.
+
+One engine, ``mujoco-faulty`` (engines.base.register_engine(name, "faulty_mujoco")), whose
+"integrators" name the fault: ``nan`` (MuJoCo's semi-implicit Euler, then a NaN velocity from
+step :data:`FAIL_AT_STEP` on) and ``segfault`` (the process dies by SIGSEGV at that step).
+:func:`closed_loop_in_worker` registers it inside a spawned worker before running the loop there,
+as a sweep ships its engine modules.
+"""
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+
+NAME = "mujoco-faulty"
+FAIL_AT_STEP = 150          # 0.15 s at dt = 1e-3: after several control periods
+
+
+class _FaultySim:
+    def __init__(self, sim, fault: str):
+        self._sim, self._fault, self._steps = sim, fault, 0
+
+    def __getattr__(self, name):
+        return getattr(self._sim, name)
+
+    def step(self, tau=None):
+        self._steps += 1
+        if self._fault == "segfault" and self._steps == FAIL_AT_STEP:
+            os.kill(os.getpid(), signal.SIGSEGV)
+        self._sim.step(tau)
+
+    def get_state(self):
+        q, v = self._sim.get_state()
+        if self._fault == "nan" and self._steps >= FAIL_AT_STEP:
+            v = np.full_like(v, np.nan)
+        return q, v
+
+
+class FaultyMujoco:
+    name = NAME
+
+    def __init__(self):
+        from engines.mujoco import ADAPTER
+        self._base = ADAPTER
+        self.supports_rolling_contact = ADAPTER.supports_rolling_contact
+
+    def version(self) -> str:
+        return self._base.version() + "+faulty"
+
+    def integrators(self):
+        euler = self._base.integrators()["euler"]
+        return {"nan": euler, "segfault": euler}
+
+    def default_configs(self):
+        return [("nan", 1e-3), ("segfault", 1e-3)]
+
+    def joint_support(self):
+        return self._base.joint_support()
+
+    def build(self, model, integrator, dt, **kw):
+        return _FaultySim(self._base.build(model, "euler", dt, **kw), integrator)
+
+
+ADAPTER = FaultyMujoco()
+
+
+def closed_loop_in_worker(scenario: str, engine: str, integrator: str, dt: float, duration: float):
+    """Register this module's engine in this process, then run ``engine``'s closed loop of ``scenario``."""
+    from engines.base import register_engine
+    from harness.closed_loop import closed_loop_run
+    from scenarios import get_scenario
+    register_engine(NAME, __name__)
+    return closed_loop_run(get_scenario(scenario), engine, integrator, dt, duration)
