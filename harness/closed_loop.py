@@ -223,8 +223,8 @@ def execute_controlled(sc, references: list[str], plan, out, command: str, durat
                        workers: int = 2, render: bool = True, control_dt: float | None = None) -> dict:
     """:func:`harness.runner.execute` for a controlled scenario: closed-loop references and engine loops."""
     from pathlib import Path
-    from .runner import (finish_result_folder, joint_support_matrix, machine, run_plan, scenario_scales,
-                         summary_entry, versions, write_result_folder)
+    from .runner import (finish_result_folder, joint_support_matrix, machine, model_summary, run_plan,
+                         scenario_scales, summary_entry, versions, write_result_folder)
     from scenarios.tracking import tracking_setup
     out = Path(out)
     T = sc.duration if duration is None else duration
@@ -240,9 +240,7 @@ def execute_controlled(sc, references: list[str], plan, out, command: str, durat
     def write() -> dict:
         summary = {"redham_version": redham_version(), "scenario": sc.name, "command": command,
                    "description": sc.description, "duration": T, "sample_dt": sc.sample_dt,
-                   "model": {"dof": sc.model.D, "bodies": [b.name for b in sc.model.bodies],
-                             "joints": [{"name": j.name, "type": j.type.name, "dof": j.type.dof}
-                                        for j in sc.model.joints]},
+                   "model": model_summary(sc.model),
                    "momentum": {"mu": tr_full.momentum[0], "truth": truth.engine,
                                 "isotropy_dim": (int(setup.plant.sys.iso.shape[1])
                                                  if setup.plant.kind == "holonomic" else None)},

@@ -297,6 +297,12 @@ def _timeseries(run: RunOutput, sc_scales: dict):
     return pd.DataFrame(cols)
 
 
+def model_summary(model) -> dict:
+    """summary.json's ``model`` section: degrees of freedom, body names, joints with type and dof."""
+    return {"dof": model.D, "bodies": [b.name for b in model.bodies],
+            "joints": [{"name": j.name, "type": j.type.name, "dof": j.type.dof} for j in model.joints]}
+
+
 def summary_entry(sc: Scenario, run: RunOutput, metrics_: dict, duration: float) -> dict:
     from .budgets import budget_for, budget_provenance, within
     budget = (budget_for(sc.name, run.engine, run.integrator, run.dt, duration, metrics_.get("control_dt_s"))
@@ -350,9 +356,7 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
         mu = tr_full.momentum[0]
         return {"redham_version": redham_version(), "scenario": sc.name, "command": command,
                 "description": sc.description, "duration": T, "sample_dt": sc.sample_dt,
-                "model": {"dof": sc.model.D, "bodies": [b.name for b in sc.model.bodies],
-                          "joints": [{"name": j.name, "type": j.type.name, "dof": j.type.dof}
-                                     for j in sc.model.joints]},
+                "model": model_summary(sc.model),
                 "momentum": {"mu": mu, "isotropy_dim": int(system.iso.shape[1]) if hasattr(system, "iso") else None,
                              "truth": truth.engine},
                 "scales": sc_scales, "versions": versions(), "machine": machine(),

@@ -688,7 +688,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
     """Run every unfinished run of the sweep file ``path`` into the folder ``out``; rebuild its summary."""
     from . import results
     from .closed_loop import controlled_metrics
-    from .runner import _timeseries, run_metrics
+    from .runner import _timeseries, model_summary, run_metrics
     plan = load_sweep(path)
     if executor not in ("local", "dask"):
         raise SweepInputError(f"unknown executor {executor!r}; use local or dask")
@@ -759,9 +759,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
             runs = {"reference-reduced": res["reduced"], "reference-full": res["full"]}
             truth = runs["reference-reduced"] if runs["reference-reduced"].status == "ok" else runs["reference-full"]
             info = {"case_info": {
-                "model": {"dof": case.scenario.model.D, "bodies": [b.name for b in case.scenario.model.bodies],
-                          "joints": [{"name": j.name, "type": j.type.name, "dof": j.type.dof}
-                                     for j in case.scenario.model.joints]},
+                "model": model_summary(case.scenario.model),
                 "momentum": {"mu": res["mu"], "isotropy_dim": res["isotropy_dim"], "truth": truth.engine},
                 "scales": res["scales"]}, "redham_source": res["redham_source"]}
             if _controlled(case.scenario):
