@@ -126,7 +126,7 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
     start = start_engine_run(sc, engine, integrator, dt, (("the control period", control_dt),))
     if isinstance(start, RunOutput):
         return start
-    sim, base, constraint, contact = start.sim, start.base, start.constraint, start.contact
+    sim, base, constraint = start.sim, start.base, start.constraint
     n_ctrl = int(round(control_dt / dt))
     model, plant, ctl = sc.model, setup.plant, setup.controller
     ts = sample_times(duration, sc.sample_dt)
@@ -180,19 +180,10 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
     except Exception as e:
         return RunOutput(**base, status="failed", reason=f"{type(e).__name__} at t <= {n * dt:.4g} s: {e}")
     finally:
-        try:
-            sim.close()
-        except Exception:
-            pass
-    run = TrackingRun(ts, err, V, np.full(S, np.nan), us, zs, ves, com, quat, energy, mom,
-                      violation=None if slip is None else np.abs(slip).max(axis=1))
-    out = _output(base, run, setup, wall,
-                  {"control_dt_s": float(control_dt), "control_wall_time_s": float(wall_ctl)})
-    if slip is not None:                # omega_a(qdot) from the engine's state, as harness.runner.engine_run
-        for col, a in (contact or {}).get("slip_series", {}).items():
-            out.series[col] = slip[:, a]
-        out.reason = getattr(sim, "contact_note", None)
-    return out
+        start.close()
+    run = TrackingRun(ts, err, V, np.full(S, np.nan), us, zs, ves, com, quat, energy, mom)
+    return start.attach_slip(_output(base, run, setup, wall, {"control_dt_s": float(control_dt),
+                                                             "control_wall_time_s": float(wall_ctl)}), slip)
 
 
 # --------------------------------------------------------------------------- a whole controlled scenario

@@ -180,6 +180,23 @@ class EngineStart:
     constraint: object | None    # the scenario's rolling-constraint forms (slip is measured on them)
     contact: dict | None         # the wheel-ground contact the adapter was built with
 
+    def close(self) -> None:
+        """Release the engine; a failure to close must not replace the run's own outcome."""
+        try:
+            self.sim.close()
+        except Exception:
+            pass
+
+    def attach_slip(self, out: "RunOutput", slip: np.ndarray | None) -> "RunOutput":
+        """Per-wheel slip columns (omega_a(qdot) from the engine's state), their max as
+        ``constraint_violation``, and the contact model's description as the run's reason."""
+        if slip is not None:
+            for col, a in (self.contact or {}).get("slip_series", {}).items():
+                out.series[col] = slip[:, a]
+            out.series["constraint_violation"] = np.abs(slip).max(axis=1)
+            out.reason = getattr(self.sim, "contact_note", None)
+        return out
+
 
 def start_engine_run(sc: Scenario, engine: str, integrator: str, dt: float,
                      periods: tuple[tuple[str, float], ...] = ()) -> EngineStart | RunOutput:
@@ -227,7 +244,7 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
     start = start_engine_run(sc, engine, integrator, dt)
     if isinstance(start, RunOutput):
         return start
-    sim, base, constraint, contact = start.sim, start.base, start.constraint, start.contact
+    sim, base, constraint = start.sim, start.base, start.constraint
     ts = sample_times(duration, sc.sample_dt)
     model = sc.model
     S, N = len(ts), model.N
@@ -263,19 +280,11 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
     except Exception as e:
         return RunOutput(**base, status="failed", reason=f"{type(e).__name__} at t <= {ts[min(s, S - 1)]:.4g} s: {e}")
     finally:
-        try:
-            sim.close()
-        except Exception:
-            pass
-    out = RunOutput(**base, t=ts, com=com, quat=quat, energy=energy, momentum=mom,
-                    native_energy=None if np.isnan(nat_e).all() else nat_e,
-                    native_momentum=None if np.isnan(nat_m).all() else nat_m, wall_time_s=wall)
-    if slip is not None:                # omega_a(qdot) from the engine's state: per-wheel slip and its max
-        for col, a in (contact or {}).get("slip_series", {}).items():
-            out.series[col] = slip[:, a]
-        out.series["constraint_violation"] = np.abs(slip).max(axis=1)
-        out.reason = getattr(sim, "contact_note", None)
-    return out
+        start.close()
+    return start.attach_slip(RunOutput(**base, t=ts, com=com, quat=quat, energy=energy, momentum=mom,
+                                       native_energy=None if np.isnan(nat_e).all() else nat_e,
+                                       native_momentum=None if np.isnan(nat_m).all() else nat_m,
+                                       wall_time_s=wall), slip)
 
 
 # --------------------------------------------------------------------------- a whole scenario
