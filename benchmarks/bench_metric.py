@@ -3,7 +3,7 @@
 Systems: the paper's §6 spacecraft and free-floating chains of N = 2, 4, 8,
 16, 32 bodies (a free base and N - 1 revolute joints about X, Y, X, ...; rod
 links 0.3 m long along Z).  Each is built directly as a
-:class:`~reduction.model.MultibodyModel` and, joint for joint, through
+:class:`~redham.reduction.model.MultibodyModel` and, joint for joint, through
 Pinocchio's API (FreeFlyer, Spherical, RX/RY — what its URDF parser makes of
 the same axes).
 
@@ -31,10 +31,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from reduction import joints as J  # noqa: E402
-from reduction import lie  # noqa: E402
-from reduction.model import Body, Joint, MultibodyModel, hamilton_rhs, joint_values, metric  # noqa: E402
-from scenarios.spacecraft import spacecraft_model  # noqa: E402
+from redham.reduction import joints as J  # noqa: E402
+from redham.reduction import lie  # noqa: E402
+from redham.reduction.model import Body, Joint, MultibodyModel, hamilton_rhs, joint_values, metric  # noqa: E402
+from redham.scenarios.spacecraft import spacecraft_model  # noqa: E402
 
 CHAIN_SIZES = (2, 4, 8, 16, 32)
 LINK = 0.3

@@ -23,9 +23,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench_metric import CHAIN_SIZES, chain_model, growth_exponent, per_call_us, pinocchio_model, pinocchio_state  # noqa: E402
 
-from reduction.model import hamilton_rhs, metric  # noqa: E402
-from reduction.reduced import reduce_state  # noqa: E402
-from scenarios.spacecraft import spacecraft6dof  # noqa: E402
+from redham.reduction.model import hamilton_rhs, metric  # noqa: E402
+from redham.reduction.reduced import reduce_state  # noqa: E402
+from redham.scenarios.spacecraft import spacecraft6dof  # noqa: E402
 
 
 def measure(model, q, v, repeat: int) -> dict:

@@ -20,8 +20,8 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from harness.budgets import BUDGET_FILE  # noqa: E402
-from harness import results  # noqa: E402
+from redham.harness.budgets import BUDGET_FILE  # noqa: E402
+from redham.harness import results  # noqa: E402
 
 #: The runs repeat bit for bit on this machine with the pinned engines; the factor covers platform-level
 #: floating-point differences (other BLAS/CPU) and sample-grid effects, not noise.  2 keeps a change that

@@ -25,8 +25,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from harness.budgets import BUDGET_FILE  # noqa: E402
-from harness import results  # noqa: E402
+from redham.harness.budgets import BUDGET_FILE  # noqa: E402
+from redham.harness import results  # noqa: E402
 
 #: The runs repeat bit for bit on this machine with the pinned engines, so the factor covers
 #: platform-level floating-point differences, not noise.  Halving the engine step (measured

@@ -1,8 +1,8 @@
 """The engine Protocol and the registry of adapters.
 
-An adapter turns a reference :class:`~reduction.model.MultibodyModel` into an
+An adapter turns a reference :class:`~redham.reduction.model.MultibodyModel` into an
 engine's own model and hands back states in the reference's conventions
-(DESIGN.md): joint coordinates and velocities in the reference's charts,
+(docs/design.md): joint coordinates and velocities in the reference's charts,
 link-frame world poses and COM world positions.  It does no mechanics of
 its own beyond converting conventions.  Importing this module never imports
 an engine: each adapter module is imported on first request, so a missing
@@ -16,7 +16,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from reduction.model import MultibodyModel
+from redham.reduction.model import MultibodyModel
 
 
 class EngineUnavailable(RuntimeError):
@@ -75,10 +75,10 @@ class EngineAdapter(Protocol):
 
 #: engine name -> module that defines ``ADAPTER`` (imported on first use).
 ENGINE_MODULES: dict[str, str] = {
-    "drake": "engines.drake",
-    "pybullet": "engines.pybullet",
-    "mujoco": "engines.mujoco",
-    "dart": "engines.dart",
+    "drake": "redham.engines.drake",
+    "pybullet": "redham.engines.pybullet",
+    "mujoco": "redham.engines.mujoco",
+    "dart": "redham.engines.dart",
 }
 
 _cache: dict[str, EngineAdapter | EngineUnavailable] = {}

@@ -40,9 +40,9 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from engines.base import JointSupport, Unsupported
-from reduction import lie
-from reduction.joints import JOINT_TYPES, JointType, Subgroup, chart_inverse, euler_angles, joint_type
+from redham.engines.base import JointSupport, Unsupported
+from redham.reduction import lie
+from redham.reduction.joints import JOINT_TYPES, JointType, Subgroup, chart_inverse, euler_angles, joint_type
 
 E6 = np.eye(6)
 I4 = np.eye(4)

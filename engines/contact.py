@@ -4,7 +4,7 @@ Engines have no ideal rolling constraint, so the rover of paper 002 §7 runs in
 them with its wheels in frictional contact with a ground plane; the slip the
 harness then measures (``omega_a(qdot)`` from the engine's state) is how well
 the engine's contact model realises the nonholonomic constraint.  The
-contact is described by the scenario (``scenarios.rover.rover_contact``: wheel
+contact is described by the scenario (``redham.scenarios.rover.rover_contact``: wheel
 bodies, radius b, ground height, friction, normal load), never guessed here.
 
 The model is the reference model unchanged: the base on its planar joint at

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from reduction import lie
-from reduction.joints import chart_inverse
-from reduction.model import MultibodyModel, joint_values
+from redham.reduction import lie
+from redham.reduction.joints import chart_inverse
+from redham.reduction.model import MultibodyModel, joint_values
 
 
 @dataclass(frozen=True)

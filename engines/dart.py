@@ -57,12 +57,12 @@ import numpy as np
 
 import dartpy as dart
 
-from engines import charts, convert
-from engines.base import Integrator, JointSupport
-from engines.quiet import silenced
-from reduction import lie
-from reduction.joints import JointType
-from reduction.model import MultibodyModel
+from redham.engines import charts, convert
+from redham.engines.base import Integrator, JointSupport
+from redham.engines.quiet import silenced
+from redham.reduction import lie
+from redham.reduction.joints import JointType
+from redham.reduction.model import MultibodyModel
 
 I4 = np.eye(4)
 _I3 = np.eye(3)

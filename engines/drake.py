@@ -58,11 +58,11 @@ from pydrake.multibody.tree import (BallRpyJoint, FixedOffsetFrame, PlanarJoint,
                                     SpatialInertia, UniversalJoint, WeldJoint)
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
-from engines import charts, convert
-from engines.base import Integrator, JointSupport, Unsupported
-from reduction import lie
-from reduction.joints import JointType
-from reduction.model import MultibodyModel
+from redham.engines import charts, convert
+from redham.engines.base import Integrator, JointSupport, Unsupported
+from redham.reduction import lie
+from redham.reduction.joints import JointType
+from redham.reduction.model import MultibodyModel
 
 I4 = np.eye(4)
 #: Target accuracy of the error-controlled integrators (Drake's relative, weighted local error).

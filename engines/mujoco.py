@@ -51,9 +51,9 @@ import numpy as np
 
 import mujoco
 
-from reduction import lie
-from reduction.joints import JointType, Subgroup
-from reduction.model import MultibodyModel
+from redham.reduction import lie
+from redham.reduction.joints import JointType, Subgroup
+from redham.reduction.model import MultibodyModel
 
 from . import charts, convert
 from .base import Integrator, JointSupport, Unsupported

@@ -90,9 +90,9 @@ from .quiet import silenced
 with silenced(1, 2, drop=b"pybullet build time:"):
     import pybullet
 
-from reduction import lie
-from reduction.joints import JointType
-from reduction.model import MultibodyModel
+from redham.reduction import lie
+from redham.reduction.joints import JointType
+from redham.reduction.model import MultibodyModel
 
 from . import charts, convert
 from .base import Integrator, JointSupport, Unsupported

@@ -34,11 +34,19 @@ from pathlib import Path
 BUDGET_FILE = Path(__file__).with_name("budgets.json")
 
 
+class BudgetFileMissing(RuntimeError):
+    """The committed budgets are not where the installed package keeps them: a broken install."""
+
+
 @lru_cache(maxsize=1)
 def load_budgets() -> dict:
-    if not BUDGET_FILE.exists():
-        return {}
-    return json.loads(BUDGET_FILE.read_text())
+    """The committed budgets.  A missing or unreadable file is an error, never an empty dict: without
+    it every ``within_budget`` would be null and a run would look clean while nothing was checked."""
+    try:
+        return json.loads(BUDGET_FILE.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise BudgetFileMissing(f"redham's committed budgets cannot be read from {BUDGET_FILE} ({e}); "
+                                f"the installation is incomplete: reinstall redham") from None
 
 
 def budget_key(scenario: str, engine: str, integrator: str) -> str:
@@ -85,6 +93,17 @@ def budget_provenance(scenario: str, engine: str, integrator: str | None) -> dic
     if "horizons" in entry:
         return {k: entry.get(k) for k in ("safety", "horizons", "source")}
     return {k: entry.get(k) for k in ("C", "p", "safety", "duration", "source")}
+
+
+def budget_version_note(scenario: str, engine: str, integrator: str | None, engine_version: str | None) -> str | None:
+    """A sentence when the run's engine release differs from the one its budget was measured with
+    (the budget still applies; a difference outside it is then a finding about the release)."""
+    entry = load_budgets().get("budgets", {}).get(budget_key(scenario, engine, integrator or ""))
+    measured = entry.get("engine_version") if entry else None
+    if not measured or not engine_version or engine_version == measured:
+        return None
+    return (f"budget measured with {engine} {measured}; this run used {engine_version} "
+            f"(docs/engine-versions.md: what changed between releases)")
 
 
 def bounded_metric(key: str) -> tuple[str, bool]:

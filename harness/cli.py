@@ -1,39 +1,35 @@
-"""The ``redham`` command line (DESIGN.md contract): list, run, validate, report, sweep, compare."""
+"""The ``redham`` command line (docs/design.md contract): list, run, validate, report, sweep, compare."""
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from .inputs import BadInput
+
 EXIT_OK, EXIT_OUT_OF_BUDGET, EXIT_BAD_INPUT = 0, 1, 2
+SAMPLE_DT = 0.01      # the sample interval of every scenario (docs/design.md): steps must divide it
 
 
-class BadInput(Exception):
-    """Input that cannot be used: exit 2 with a one-line message, no traceback."""
+def _command() -> str:
+    return "redham " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
-def _engines_arg(text: str | None, default: list[str]) -> list[str]:
-    from engines.base import ENGINE_MODULES
-    from .runner import REFERENCE_ENGINES
-    if not text:
-        return default
-    names = [e.strip().lower() for e in text.split(",") if e.strip()]
-    if names == ["all"]:
-        return list(REFERENCE_ENGINES) + sorted(ENGINE_MODULES)
-    known = set(REFERENCE_ENGINES) | set(ENGINE_MODULES)
-    for n in names:
-        if n not in known:
-            raise BadInput(f"unknown engine {n!r}; known engines: {', '.join(sorted(known))}")
-    return names
+def exit_status(summary: dict) -> int:
+    """docs/design.md: 1 when some run failed or fell outside its budget (or a verdict failed), else 0."""
+    bad = any(r["status"] == "failed" or r["within_budget"] is False for r in summary["runs"])
+    bad = bad or any(v["verdict"] == "fail" for v in summary.get("verdicts", {}).values())
+    return EXIT_OUT_OF_BUDGET if bad else EXIT_OK
 
 
 def cmd_list(args) -> int:
-    from engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
-    from reduction.joints import JOINT_TYPES, joint_type
-    from scenarios import SCENARIOS, get_scenario
+    from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+    from redham.reduction.joints import JOINT_TYPES, joint_type
+    from redham.scenarios import SCENARIOS, get_scenario
     print("scenarios:")
     for name in sorted(SCENARIOS):
         print(f"  {name:<28} {get_scenario(name).description}")
@@ -67,50 +63,14 @@ def cmd_list(args) -> int:
     return EXIT_OK
 
 
-def _configs(engine: str, integrator: str | None, dt: float | None) -> list[tuple[str, float]]:
-    """The (integrator, dt) pairs to run an engine with; BadInput for an integrator it lacks."""
-    from engines.base import EngineUnavailable, get_engine
-    try:
-        adapter = get_engine(engine)
-    except EngineUnavailable:
-        return [(integrator or "default", dt or 1e-3)]
-    if integrator is None:
-        configs = adapter.default_configs()
-        return [(i, dt or d) for i, d in configs]
-    if integrator not in adapter.integrators():
-        raise BadInput(f"engine {engine!r} has no integrator {integrator!r}; it offers "
-                       f"{', '.join(adapter.integrators())}")
-    return [(integrator, dt or adapter.integrators()[integrator].default_dt)]
-
-
 def cmd_run(args) -> int:
-    from scenarios import get_scenario
-    from .runner import execute
-    try:
-        sc = get_scenario(args.scenario)
-    except ValueError as e:
-        raise BadInput(str(e)) from None
-    if args.duration is not None and args.duration <= 0:
-        raise BadInput(f"--duration must be positive, got {args.duration}")
-    if args.dt is not None and args.dt <= 0:
-        raise BadInput(f"--dt must be positive, got {args.dt}")
-    if args.control_dt is not None:
-        if not sc.params.get("tracking"):
-            raise BadInput(f"--control-dt applies to controlled scenarios only (their names end in -tracking); "
-                           f"{sc.name!r} has no controller")
-        if args.control_dt <= 0:
-            raise BadInput(f"--control-dt must be positive, got {args.control_dt}")
-    engines = _engines_arg(args.engines or "all", [])
-    plan = [(e, c) for e in engines if not e.startswith("reference") for c in _configs(e, args.integrator, args.dt)]
-    out = Path(args.out or f"results/{sc.name}")
-    command = "redham " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    summary = execute(sc, [e for e in engines if e.startswith("reference")], plan, out, command,
-                      duration=args.duration, workers=args.workers, convergence=args.convergence,
-                      control_dt=args.control_dt)
-    _print_summary(summary, out)
-    statuses = [(r["status"], r["within_budget"]) for r in summary["runs"]]
-    bad = any(s == "failed" or w is False for s, w in statuses)
-    return EXIT_OUT_OF_BUDGET if bad else EXIT_OK
+    from redham import api
+    summary = api.run(args.scenario, engines="all" if args.engines is None else args.engines,
+                      integrator=args.integrator, dt=args.dt, duration=args.duration, out=args.out,
+                      force=args.force, workers=args.workers, control_dt=args.control_dt,
+                      convergence=args.convergence, command=_command())
+    _print_summary(summary, Path(summary["out"]))
+    return exit_status(summary)
 
 
 def _fmt(x) -> str:
@@ -136,55 +96,36 @@ def _print_summary(summary: dict, out: Path) -> None:
             print("      " + ", ".join(f"{k} {v:.3g}" for k, v in extra))
         if r["reason"]:
             print(f"      reason: {r['reason']}")
+        if r.get("budget_note"):
+            print(f"redham: warning: {r['id']}: {r['budget_note']}", file=sys.stderr)
     print(f"wrote {out}/summary.json, trajectories.parquet, timeseries.parquet" +
           (", report.html" if (out / "report.html").exists() else ""))
 
 
 def cmd_validate(args) -> int:
-    from scenarios.urdf_robot import urdf_scenario
-    from .validate import validate
-    if args.duration is not None and args.duration <= 0:
-        raise BadInput(f"--duration must be positive, got {args.duration}")
-    try:
-        sc = urdf_scenario(args.robot, base=args.base, joint_positions=args.joint_positions,
+    from redham import api
+    summary = api.validate(args.robot, base=args.base, joint_positions=args.joint_positions,
                            joint_rates=args.joint_rates, base_twist=args.base_twist,
-                           duration=args.duration or 1.0, gravity=args.gravity)
-    except (ValueError, OSError) as e:
-        raise BadInput(str(e).splitlines()[0]) from None
-    engines = _engines_arg(args.engines or "all", [])
-    for e in engines:                       # unknown integrator names are input errors, before any run
-        if not e.startswith("reference"):
-            _configs(e, args.integrator, args.dt)
-    out = Path(args.out or f"results/{sc.name.split(':', 1)[1]}")
-    command = "redham " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    summary = validate(sc, engines, [e for e in engines if e.startswith("reference")],
-                       lambda e: _configs(e, args.integrator, args.dt), out, command, workers=args.workers,
-                       fixed_base=args.base == "fixed")
-    _print_summary(summary, out)
+                           duration=args.duration if args.duration is not None else 1.0, gravity=args.gravity,
+                           engines="all" if args.engines is None else args.engines,
+                           integrator=args.integrator, dt=args.dt, out=args.out,
+                           force=args.force, workers=args.workers, command=_command())
+    _print_summary(summary, Path(summary["out"]))
     print("verdicts:")
     for e, v in summary["verdicts"].items():
         print(f"  {e:<10} {v['verdict'].upper():<11} {v['line']}")
-    bad = any(r["status"] == "failed" or r["within_budget"] is False for r in summary["runs"])
-    bad = bad or any(v["verdict"] == "fail" for v in summary["verdicts"].values())
-    return EXIT_OUT_OF_BUDGET if bad else EXIT_OK
+    return exit_status(summary)
 
 
 def cmd_report(args) -> int:
-    from reports.html import NotAResultFolder, render_report
-    try:
-        out = render_report(args.dir, args.output)
-    except NotAResultFolder as e:
-        raise BadInput(str(e)) from None
-    print(f"wrote {out}")
+    from redham import api
+    print(f"wrote {api.report(args.dir, args.output)}")
     return EXIT_OK
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import SweepInputError, sweep_command
-    try:
-        return sweep_command(args)
-    except SweepInputError as e:
-        raise BadInput(str(e)) from None
+    from .sweep import sweep_command
+    return sweep_command(args)
 
 
 def cmd_compare(args) -> int:
@@ -195,39 +136,68 @@ def cmd_compare(args) -> int:
         raise BadInput(str(e)) from None
 
 
+_ENGINES_HELP = ("engines to run: a comma list of names (reference-reduced, reference-full, drake, pybullet, "
+                 "mujoco, dart, or a registered plugin) or 'all' (default: all; `redham list` shows them)")
+_INTEGRATOR_HELP = ("integrator(s): NAME[,NAME] for every engine that offers it, or ENGINE=NAME[,ENGINE=NAME] per "
+                    "engine, e.g. mujoco=rk4,drake=rk3 (default: each engine's default configurations, shown by "
+                    "`redham list`)")
+_DT_HELP = (f"fixed engine step in seconds; it must divide the {SAMPLE_DT:g} s sample interval "
+            "(default: each integrator's own default step, shown by `redham list`)")
+_OUT_HELP = "result folder (default results/%s); a folder already holding results is refused without --force"
+_FORCE_HELP = "replace the results already in --out; only redham's result files are removed (default off)"
+_WORKERS_HELP = "engine worker processes; each run is crash-isolated in one (default 2)"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="redham", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-    sub.add_parser("list", help="scenarios, engines (and why one is unavailable), joint types")
-    r = sub.add_parser("run", help="run a scenario on engines and write a result folder")
-    r.add_argument("scenario")
-    r.add_argument("--engines")
-    r.add_argument("--integrator")
-    r.add_argument("--dt", type=float)
-    r.add_argument("--duration", type=float)
-    r.add_argument("--out")
-    r.add_argument("--workers", type=int, default=2, help="engine worker processes (default 2)")
+    import redham
+    p = argparse.ArgumentParser(prog="redham", description=__doc__.splitlines()[0],
+                                epilog="Exit status: 0 every run within its budget, 1 a run outside it or failed, "
+                                       "2 unusable input (one line, no traceback).")
+    p.add_argument("--version", action="version", version=f"redham {redham.__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub.add_parser("list", help="scenarios, engines (and why one is unavailable), integrators, joint types")
+    r = sub.add_parser("run", help="run a scenario on engines and write a result folder with report.html")
+    r.add_argument("scenario", help="a scenario name (`redham list` shows them), e.g. spacecraft6dof")
+    r.add_argument("--engines", help=_ENGINES_HELP)
+    r.add_argument("--integrator", help=_INTEGRATOR_HELP)
+    r.add_argument("--dt", type=float, metavar="SECONDS", help=_DT_HELP)
+    r.add_argument("--duration", type=float, metavar="SECONDS",
+                   help="simulated time in seconds (default: the scenario's, `redham list`)")
+    r.add_argument("--out", metavar="DIR", help=_OUT_HELP % "SCENARIO")
+    r.add_argument("--force", action="store_true", help=_FORCE_HELP)
+    r.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
     r.add_argument("--control-dt", type=float, metavar="SECONDS",
-                   help="controlled scenarios: the engines' control period (zero-order hold; default the "
-                        "scenario's, 0.01 s); a multiple of --dt")
+                   help="controlled scenarios only: the engines' control period in seconds (zero-order hold; "
+                        "default the scenario's, 0.01 s); a multiple of --dt")
     r.add_argument("--convergence", action="store_true",
-                   help="also run a step sweep per engine/integrator: convergence and speed_accuracy in summary.json")
+                   help="also run a step sweep per engine and integrator: convergence and speed-accuracy "
+                        "sections in summary.json and the report (default off; minutes per engine)")
     v = sub.add_parser("validate", help="validate a URDF robot on the engines against the reference")
-    v.add_argument("robot")
-    v.add_argument("--base", choices=["free", "fixed", "planar"], default="free")
-    v.add_argument("--joint-positions", type=float, nargs="+")
-    v.add_argument("--joint-rates", type=float, nargs="+")
-    v.add_argument("--base-twist", type=float, nargs=6, metavar=("VX", "VY", "VZ", "WX", "WY", "WZ"))
-    v.add_argument("--duration", type=float)
-    v.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"))
-    v.add_argument("--engines")
-    v.add_argument("--integrator")
-    v.add_argument("--dt", type=float)
-    v.add_argument("--out")
-    v.add_argument("--workers", type=int, default=2)
+    v.add_argument("robot", help="the robot's URDF file")
+    v.add_argument("--base", choices=["free", "fixed", "planar"], default="free",
+                   help="free: a free joint at the root, zero gravity unless --gravity; planar: moves in the "
+                        "world XY plane under gravity -Z; fixed: the root welded to the world (default free)")
+    v.add_argument("--joint-positions", type=float, nargs="+", metavar="Q",
+                   help="initial joint coordinates (rad or m), one per coordinate of each movable joint in the "
+                        "file's joint order (default all 0)")
+    v.add_argument("--joint-rates", type=float, nargs="+", metavar="QDOT",
+                   help="initial joint rates (rad/s or m/s), in the same order (default all 0)")
+    v.add_argument("--base-twist", type=float, nargs=6, metavar=("VX", "VY", "VZ", "WX", "WY", "WZ"),
+                   help="initial body twist of the base link, linear (m/s) then angular (rad/s), in the base "
+                        "link frame (default 0)")
+    v.add_argument("--duration", type=float, metavar="SECONDS", help="simulated time in seconds (default 1)")
+    v.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
+                   help="gravity in m/s^2, world frame (default 0 0 0 on a free base, 0 0 -9.81 on a planar one)")
+    v.add_argument("--engines", help=_ENGINES_HELP)
+    v.add_argument("--integrator", help=_INTEGRATOR_HELP)
+    v.add_argument("--dt", type=float, metavar="SECONDS",
+                   help=_DT_HELP + "; fixed-step integrators also run at dt/2, which must divide it too")
+    v.add_argument("--out", metavar="DIR", help=_OUT_HELP % "ROBOT")
+    v.add_argument("--force", action="store_true", help=_FORCE_HELP)
+    v.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
     rep = sub.add_parser("report", help="render report.html from a result folder alone")
     rep.add_argument("dir", help="result folder (holds summary.json)")
-    rep.add_argument("-o", "--output", help="output HTML file (default DIR/report.html)")
+    rep.add_argument("-o", "--output", metavar="FILE", help="output HTML file (default DIR/report.html)")
     sw = sub.add_parser("sweep", help="expand a declarative SWEEP.toml into runs; skip finished ones (docs/sweeps.md)")
     sw.add_argument("sweep", metavar="SWEEP.toml")
     sw.add_argument("--executor", choices=["local", "dask"],
@@ -235,14 +205,15 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--scheduler", metavar="ADDRESS",
                     help="dask scheduler address, e.g. tcp://host:8786 (implies --executor dask; "
                          "without it dask starts a LocalCluster)")
-    sw.add_argument("--out", help="result folder (default results/sweep-<SWEEP stem>)")
+    sw.add_argument("--out", metavar="DIR",
+                    help="result folder (default results/sweep-<SWEEP stem>); an existing sweep folder is resumed")
     sw.add_argument("--workers", type=int, help="local worker processes / LocalCluster workers (default: CPU count)")
-    sw.add_argument("--timeout", type=float, default=600.0,
+    sw.add_argument("--timeout", type=float, default=600.0, metavar="SECONDS",
                     help="per-run timeout in seconds of the local executor (default 600)")
     cp = sub.add_parser("compare", help="compare two result folders run by run; exit 1 on a regression")
     cp.add_argument("baseline", metavar="BASELINE_DIR")
     cp.add_argument("new", metavar="NEW_DIR")
-    cp.add_argument("-o", "--output", help="HTML diff report (default NEW_DIR/diff.html)")
+    cp.add_argument("-o", "--output", metavar="FILE", help="HTML diff report (default NEW_DIR/diff.html)")
     cp.add_argument("--rtol", type=float, default=None,
                     help="relative worsening of a metric counted as a regression (default 0.1)")
     cp.add_argument("--atol", type=float, default=None,
@@ -254,7 +225,7 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        from reduction.plugins import load_plugins
+        from redham.reduction.plugins import load_plugins
         try:
             load_plugins()
         except ValueError as e:
@@ -264,6 +235,12 @@ def main(argv=None) -> int:
     except BadInput as e:
         print(f"redham: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("redham: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:            # `redham list | head -1`: the reader left; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OUT_OF_BUDGET
 
 
 if __name__ == "__main__":

@@ -1,9 +1,9 @@
 """Closed-loop runs of controlled scenarios (paper 002 Theorem 3): the reference loops and the engines' sampled loop.
 
 * ``reference-reduced``: the reduced equations with the control evaluated continuously inside the
-  right-hand side (:func:`reduction.control_sim.simulate_tracking`), reconstructed.
+  right-hand side (:func:`redham.reduction.control_sim.simulate_tracking`), reconstructed.
 * ``reference-full``: the full-order equations (2.8) / (3.14) with ``tau = U u``, the controller
-  reading the full state through the reduction map (:func:`reduction.control_sim.simulate_tracking_full`).
+  reading the full state through the reduction map (:func:`redham.reduction.control_sim.simulate_tracking_full`).
 * an engine (:func:`closed_loop_run`): a fixed control rate with zero-order hold -- engine state
   -> ``get_state`` -> reduced state (:meth:`plant.reduce`, at the scenario's momentum) -> control
   -> generalised forces ``U u`` -> ``step(tau)`` for ``control_dt / dt`` steps.  The controller
@@ -32,8 +32,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from reduction import lie
-from reduction.control_sim import (DesiredTrajectory, TrackingRun, report_metric, simulate_tracking,
+from redham.reduction import lie
+from redham.reduction.control_sim import (DesiredTrajectory, TrackingRun, report_metric, simulate_tracking,
                                    simulate_tracking_full, tracking_error)
 
 from .runner import RunOutput, redham_version, scenario_constraint, start_engine_run
@@ -85,7 +85,7 @@ def _output(base: dict, run: TrackingRun, setup, wall, extra=None) -> RunOutput:
 
 def reference_closed_loop(sc, duration: float | None = None, kind: str = "reduced"):
     """``reference-reduced`` or ``reference-full`` closed loop of a controlled scenario: (RunOutput, run, trajectory)."""
-    from scenarios.tracking import tracking_setup
+    from redham.scenarios.tracking import tracking_setup
     setup = tracking_setup(sc)
     T = sc.duration if duration is None else duration
     args = (setup.plant, setup.controller, sc.q0, sc.v0, setup.qd0, setup.vd0, setup.u_d, T, sc.sample_dt)
@@ -103,7 +103,7 @@ def reference_closed_loop(sc, duration: float | None = None, kind: str = "reduce
 
 @lru_cache(maxsize=4)
 def _desired(scenario_name: str, ref: str, duration: float) -> DesiredTrajectory:
-    from scenarios.tracking import _setup_from
+    from redham.scenarios.tracking import _setup_from
     setup = _setup_from(ref)
     return DesiredTrajectory(setup.plant, setup.qd0, setup.vd0, setup.u_d, duration,
                              rtol=CLOSED_LOOP_RTOL, atol=CLOSED_LOOP_RTOL)
@@ -117,9 +117,9 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
     matrix or an unrepresentable joint becomes the run's status and reason.  ``wall_time_s`` is
     the engine's stepping only; the controller's time is reported as ``control_wall_time_s``.
     """
-    from reduction.model import kinetic_energy, potential, spatial_momentum
-    from reduction.integrate import sample_times
-    from scenarios.tracking import tracking_setup
+    from redham.reduction.model import kinetic_energy, potential, spatial_momentum
+    from redham.reduction.integrate import sample_times
+    from redham.scenarios.tracking import tracking_setup
 
     setup = tracking_setup(sc)
     control_dt = setup.control_dt if control_dt is None else control_dt
@@ -212,11 +212,11 @@ def controlled_metrics(run: RunOutput, truth: RunOutput | None, sc_scales: dict)
 
 def execute_controlled(sc, references: list[str], plan, out, command: str, duration: float | None = None,
                        workers: int = 2, render: bool = True, control_dt: float | None = None) -> dict:
-    """:func:`harness.runner.execute` for a controlled scenario: closed-loop references and engine loops."""
+    """:func:`redham.harness.runner.execute` for a controlled scenario: closed-loop references and engine loops."""
     from pathlib import Path
     from .runner import (finish_result_folder, joint_support_matrix, machine, model_summary, run_plan,
                          scenario_scales, summary_entry, versions, write_result_folder)
-    from scenarios.tracking import tracking_setup
+    from redham.scenarios.tracking import tracking_setup
     out = Path(out)
     T = sc.duration if duration is None else duration
     setup = tracking_setup(sc)

@@ -100,7 +100,7 @@ def _name_key(entry: dict, summary: dict) -> str:
 
 
 def load_side(path) -> Side:
-    from reports.html import NotAResultFolder, load_result
+    from redham.reports.html import NotAResultFolder, load_result
     try:
         res = load_result(path)
     except NotAResultFolder as e:
@@ -270,7 +270,7 @@ def _run_figures(k: int, b: dict, n: dict, c: Comparison) -> list:
     """Before/after time series of one moved run: the columns of its moved metrics (else COM and energy),
     three panels to a row."""
     import pandas as pd
-    from reports.html import SERIES, _panel_figure, _Runs
+    from redham.reports.html import SERIES, _panel_figure, _Runs
     moved = [ch.what for ch in c.changes if ch.run == n["id"] and ch.kind == "metric"]
     metrics = [m for m in dict.fromkeys(moved) if m in METRIC_SERIES] or ["com_error_max_m", "energy_drift_rel"]
     before = f"baseline · {b.get('engine')} {b.get('engine_version')}"
@@ -298,7 +298,7 @@ def _run_figures(k: int, b: dict, n: dict, c: Comparison) -> list:
 
 
 def render_diff(c: Comparison) -> str:
-    from reports.html import page
+    from redham.reports.html import page
     regs = [ch for ch in c.changes if ch.regression]
     others = [ch for ch in c.changes if not ch.regression and ch.kind in ("status", "budget", "metric")]
     unmatched = [ch for ch in c.changes if ch.kind in ("missing", "new")]
@@ -334,19 +334,16 @@ def render_diff(c: Comparison) -> str:
 
 def write_diff(c: Comparison, out) -> Path:
     import os
-    from .results import _atomic_write
+    from .results import atomic_write
     out = Path(out)
     text = render_diff(c)
 
-    def write(tmp):
-        Path(tmp).write_text(text, encoding="utf-8")
-        os.chmod(tmp, 0o644)
-    _atomic_write(out, write)
+    atomic_write(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     return out
 
 
 def compare_command(args) -> int:
-    """``redham compare`` (harness.cli): print the changes, write the diff report, 1 on a regression."""
+    """``redham compare`` (redham.harness.cli): print the changes, write the diff report, 1 on a regression."""
     c = compare(args.baseline, args.new, rtol=args.rtol, atol=args.atol)
     for line in text_report(c):
         print(line)

@@ -1,4 +1,4 @@
-"""Convergence studies (DESIGN.md): COM error against the reference over a step sweep, fitted order, speed vs accuracy.
+"""Convergence studies (docs/design.md): COM error against the reference over a step sweep, fitted order, speed vs accuracy.
 
 A study of one (scenario, engine, integrator) runs the engine from the
 scenario's initial state at a log-spaced set of steps that divide the
@@ -35,9 +35,9 @@ Otherwise the order is *not measurable* and the study says why, with one of
 the codes of :data:`CODES`.  The same runs give the speed–accuracy table
 (wall time per simulated second, stepping only, against the COM error).
 
-Everything runs through :func:`harness.parallel.run_tasks` (crash-isolated
+Everything runs through :func:`redham.harness.parallel.run_tasks` (crash-isolated
 worker processes, a progress bar on a terminal), so a calling script needs an
-``if __name__ == "__main__":`` guard.  ``python -m harness.convergence`` is
+``if __name__ == "__main__":`` guard.  ``python -m redham.harness.convergence`` is
 the budget study of ``benchmarks/convergence.py`` (see :func:`main`).
 """
 from __future__ import annotations
@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scenarios import Scenario
+from redham.scenarios import Scenario
 
 from . import metrics
 from .runner import RunOutput, engine_run, run_id, run_metrics, scenario_scales
@@ -64,7 +64,7 @@ GROWTH_MARGIN = 1.0
 #: a floor contamination of <= 10 % moves a local slope by < 0.15, far less than the drop of one order
 #: that marks the plateau, so it shows even where fewer than 3 steps reach FLOOR_FACTOR x the floor.
 PLATEAU_FLOOR_FACTOR = 10.0
-#: The fewest consecutive usable steps a fitted order rests on (DESIGN.md).
+#: The fewest consecutive usable steps a fitted order rests on (docs/design.md).
 MIN_STEPS = 3
 
 #: Outcome of a fit: ``measured`` or why the order is not measurable.
@@ -204,7 +204,7 @@ def fit_order(dts, errors, nominal_order: float, floor: float, size: float, ok=N
 # --------------------------------------------------------------------------- references
 
 def system_size(sc: Scenario, tr, scales: dict | None = None) -> float:
-    """The system's size (m): the larger of its radius of gyration about the COM (rho of DESIGN.md's S_L)
+    """The system's size (m): the larger of its radius of gyration about the COM (rho of docs/design.md's S_L)
     and the largest distance of a body COM from the system COM, at t = 0."""
     s = scenario_scales(sc, tr) if scales is None else scales
     rho = s["angular_momentum"] / s["linear_momentum"] if s["linear_momentum"] > 0 else 0.0
@@ -235,7 +235,7 @@ def _reference_task(sc: Scenario, duration: float, which: str):
         scales = scenario_scales(sc, tr)
         return out, {"size": system_size(sc, tr, scales), "scales": scales}
     if which == "full-tight":
-        from reduction.integrate import ATOL, RTOL, simulate_full
+        from redham.reduction.integrate import ATOL, RTOL, simulate_full
         tr = simulate_full(sc.model, sc.q0, sc.v0, duration, sc.sample_dt, rtol=RTOL / 10, atol=ATOL / 10)
         return RunOutput("reference-full-tight", "reference-full", "", "dop853", None, t=tr.t, com=tr.com,
                          quat=tr.quat, energy=tr.energy, momentum=tr.momentum), None
@@ -289,7 +289,7 @@ def compute_references(sc: Scenario, duration: float, workers: int = 2, progress
 
 def _native_drifts(run: RunOutput, scales: dict) -> dict:
     """Drifts of the engine-native energy and momentum, on the same definitions (and conserved
-    components) as the reference-computed ones of :func:`harness.runner.run_metrics`."""
+    components) as the reference-computed ones of :func:`redham.harness.runner.run_metrics`."""
     out = {"native_energy_drift_rel": None, "native_momentum_linear_drift_rel": None,
            "native_momentum_angular_drift_rel": None}
     if run.native_energy is not None:
@@ -379,7 +379,7 @@ def run_studies(sc: Scenario, configs: list[tuple[str, str, list[float]]], durat
 
     Returns the references and one study dict per config (see :func:`study_from_records`).
     """
-    from engines.base import EngineUnavailable, get_engine
+    from redham.engines.base import EngineUnavailable, get_engine
     from .parallel import TaskFailure, run_tasks
     tasks, labels = reference_tasks(sc, duration) if refs is None else ([], [])
     n_ref = len(tasks)
@@ -426,10 +426,10 @@ def result_sections(sc: Scenario, configs: list[tuple[str, str]], duration: floa
                     full: RunOutput, scales: dict, size: float, workers: int = 2) -> dict:
     """The ``convergence`` and ``speed_accuracy`` sections of summary.json for the planned configurations.
 
-    ``truth``/``full`` are the references :func:`harness.runner.execute` already ran; the floor adds the
+    ``truth``/``full`` are the references :func:`redham.harness.runner.execute` already ran; the floor adds the
     10x tighter full-order run (:func:`compute_references`).
     """
-    from engines.base import EngineUnavailable, get_engine
+    from redham.engines.base import EngineUnavailable, get_engine
     from .parallel import run_tasks
     (tight, _), = run_tasks([(_reference_task, (sc, duration, "full-tight"))], workers=1,
                             labels=[f"{sc.name} reference-full-tight"])
@@ -556,14 +556,14 @@ def main(argv=None) -> int:
     import time
     from pathlib import Path
 
-    from engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
-    from scenarios import get_scenario
+    from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+    from redham.scenarios import get_scenario
 
     from . import results
     from .budgets import BUDGET_FILE
     from .runner import machine, redham_version, versions
 
-    ap = argparse.ArgumentParser(prog="python -m harness.convergence", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m redham.harness.convergence", description=main.__doc__)
     ap.add_argument("--scenarios", default=",".join(CROSSCHECK_SCENARIOS))
     ap.add_argument("--engines", default=",".join(sorted(ENGINE_MODULES)))
     ap.add_argument("--integrators", choices=["all", "default"], default="all",

@@ -1,9 +1,9 @@
-"""Metric definitions of DESIGN.md: scales, conservation drifts, trajectory agreement."""
+"""Metric definitions of docs/design.md: scales, conservation drifts, trajectory agreement."""
 from __future__ import annotations
 
 import numpy as np
 
-from reduction import lie
+from redham.reduction import lie
 
 
 def scales(energy0: float, kinetic: np.ndarray, total_mass: float, I_C: np.ndarray) -> dict:

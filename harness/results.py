@@ -10,12 +10,26 @@ import numpy as np
 import pandas as pd
 
 
-def _atomic_write(path: Path, write) -> None:
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def atomic_write(path: Path, write) -> None:
+    """``write(tmp)`` into a temporary file beside ``path``, then rename it over ``path``.
+
+    A reader sees the old file or the new one, never half of one.  ``mkstemp``
+    creates 0600; the result gets the mode an ordinary ``open`` would give
+    (0666 less the umask, 0644 under 022), so result folders can be shared.
+    """
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
         write(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -40,11 +54,11 @@ def _jsonable(x):
 
 
 def write_json(path: Path, obj) -> None:
-    _atomic_write(Path(path), lambda tmp: Path(tmp).write_text(json.dumps(_jsonable(obj), indent=2)))
+    atomic_write(Path(path), lambda tmp: Path(tmp).write_text(json.dumps(_jsonable(obj), indent=2)))
 
 
 def write_parquet(path: Path, df: pd.DataFrame) -> None:
-    _atomic_write(Path(path), lambda tmp: df.to_parquet(tmp, index=False))
+    atomic_write(Path(path), lambda tmp: df.to_parquet(tmp, index=False))
 
 
 def trajectory_frame(run_id: str, t: np.ndarray, bodies: list[str], com: np.ndarray, quat: np.ndarray) -> pd.DataFrame:

@@ -6,18 +6,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reduction.integrate import Trajectory, sample_times, simulate_full
-from reduction.model import kinematics, metric
-from scenarios import Scenario
+from redham.reduction.integrate import Trajectory, sample_times, simulate_full
+from redham.reduction.model import kinematics, metric
+from redham.scenarios import Scenario
 
 from . import metrics
 
-REFERENCE_ENGINES = ("reference-reduced", "reference-full")
+from .inputs import REFERENCE_ENGINES  # noqa: F401  (re-exported: the runner names them)
 
 
 @dataclass
 class RunOutput:
-    """What one run produced, in engine-neutral form (DESIGN.md), before metrics."""
+    """What one run produced, in engine-neutral form (docs/design.md), before metrics."""
 
     id: str
     engine: str
@@ -38,11 +38,8 @@ class RunOutput:
 
 
 def redham_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        return version("redham")
-    except PackageNotFoundError:
-        return "0+unknown"
+    import redham
+    return redham.__version__
 
 
 def _from_trajectory(run_id: str, engine: str, integrator: str, tr: Trajectory, wall: float) -> RunOutput:
@@ -87,14 +84,14 @@ def run_reference_full(sc: Scenario, duration: float | None = None) -> tuple[Run
     if constraint is None:
         tr = simulate_full(sc.model, sc.q0, sc.v0, T, sc.sample_dt)
     else:
-        from reduction.constrained import simulate_constrained
+        from redham.reduction.constrained import simulate_constrained
         tr = simulate_constrained(sc.model, constraint, sc.q0, sc.v0, T, sc.sample_dt)
     out = _from_trajectory("reference-full", "reference-full", "dop853", tr, time.perf_counter() - t0)
     return _with_violation(out, tr), tr
 
 
 def scenario_scales(sc: Scenario, tr: Trajectory) -> dict:
-    """DESIGN.md scales from the reference trajectory."""
+    """docs/design.md scales from the reference trajectory."""
     kinetic = np.array([0.5 * v @ metric(sc.model, q, c) @ v for q, v, c in zip(tr.q, tr.v, tr.centers)])
     kin0 = kinematics(sc.model, sc.q0)
     m = sc.model.total_mass
@@ -111,7 +108,7 @@ def scenario_scales(sc: Scenario, tr: Trajectory) -> dict:
 def conserved_momentum(sc: Scenario) -> dict:
     """The momentum components conserved by the first-joint symmetry (generators of Lie(Q_1), world
     frame, as 6-vectors to pair with the spatial momentum), split into pure translations and the rest."""
-    from reduction.symmetry import check_gravity_invariant, first_joint_algebra
+    from redham.reduction.symmetry import check_gravity_invariant, first_joint_algebra
     if scenario_constraint(sc) is not None:
         return {"linear": [], "angular": []}
     try:
@@ -125,7 +122,7 @@ def conserved_momentum(sc: Scenario) -> dict:
 
 
 def run_metrics(run: RunOutput, truth: RunOutput, sc_scales: dict) -> dict:
-    """The metrics of DESIGN.md for one run against the truth (a metric that does not apply is None)."""
+    """The metrics of docs/design.md for one run against the truth (a metric that does not apply is None)."""
     if run.status != "ok":
         return {}
     d = metrics.drift_series(run.energy, run.momentum, sc_scales)
@@ -149,7 +146,7 @@ def run_metrics(run: RunOutput, truth: RunOutput, sc_scales: dict) -> dict:
 
 def run_reference_reduced(sc: Scenario, duration: float | None = None):
     """The reduced reference, or an ``unsupported`` run with the reason (e.g. a fixed base)."""
-    from reduction.reduced import simulate_reduced
+    from redham.reduction.reduced import simulate_reduced
     T = sc.duration if duration is None else duration
     t0 = time.perf_counter()
     constraint = scenario_constraint(sc)
@@ -157,7 +154,7 @@ def run_reference_reduced(sc: Scenario, duration: float | None = None):
         if constraint is None:
             tr, system, extra = simulate_reduced(sc.model, sc.q0, sc.v0, T, sc.sample_dt)
         else:                                   # Chaplygin reduction (paper 002 Thm 2)
-            from reduction.chaplygin import simulate_chaplygin
+            from redham.reduction.chaplygin import simulate_chaplygin
             tr, system, extra = simulate_chaplygin(sc.model, constraint, sc.q0, sc.v0, T, sc.sample_dt)
     except ValueError as e:
         return RunOutput("reference-reduced", "reference-reduced", redham_version(), "dop853", None,
@@ -206,7 +203,7 @@ def start_engine_run(sc: Scenario, engine: str, integrator: str, dt: float,
     without a contact model, a joint the engine cannot represent) or ``failed`` (a step that does
     not divide the sample interval or one of ``periods``, given as (name, seconds)).
     """
-    from engines.base import EngineUnavailable, Unsupported, get_engine
+    from redham.engines.base import EngineUnavailable, Unsupported, get_engine
     rid = run_id(engine, integrator, dt)
     try:
         adapter = get_engine(engine)
@@ -233,13 +230,13 @@ def start_engine_run(sc: Scenario, engine: str, integrator: str, dt: float,
 def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: float) -> RunOutput:
     """One engine run from the scenario's initial state, sampled on the scenario's grid.
 
-    Meant to execute inside a worker process (:mod:`harness.parallel`): an
+    Meant to execute inside a worker process (:mod:`redham.harness.parallel`): an
     engine exception, a NaN or an unrepresentable joint becomes the run's
     status and reason.  Energy and momentum are computed twice, by the
     reference from the engine's normalised state and natively by the engine.
     """
-    from reduction.model import kinetic_energy, potential, spatial_momentum
-    from reduction import lie
+    from redham.reduction.model import kinetic_energy, potential, spatial_momentum
+    from redham.reduction import lie
 
     start = start_engine_run(sc, engine, integrator, dt)
     if isinstance(start, RunOutput):
@@ -313,12 +310,14 @@ def model_summary(model) -> dict:
 
 
 def summary_entry(sc: Scenario, run: RunOutput, metrics_: dict, duration: float) -> dict:
-    from .budgets import budget_for, budget_provenance, within
+    from .budgets import budget_for, budget_provenance, budget_version_note, within
     budget = (budget_for(sc.name, run.engine, run.integrator, run.dt, duration, metrics_.get("control_dt_s"))
               if run.status == "ok" else None)
     return {"id": run.id, "scenario": sc.name, "engine": run.engine, "engine_version": run.engine_version,
             "integrator": run.integrator, "dt": run.dt, "budget": budget,
             "budget_source": budget_provenance(sc.name, run.engine, run.integrator) if budget else None,
+            "budget_note": budget_version_note(sc.name, run.engine, run.integrator, run.engine_version)
+            if budget else None,
             "within_budget": within(budget, metrics_) if run.status == "ok" else None,
             "status": run.status, "reason": run.reason, "metrics": metrics_}
 
@@ -332,8 +331,8 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
     files are rewritten atomically after every finished run, so an
     interrupted run keeps everything that finished.  ``convergence`` adds a
     convergence study of every planned (engine, integrator) and the
-    ``convergence`` and ``speed_accuracy`` sections (:mod:`harness.convergence`).  A controlled
-    scenario runs closed loops instead (:func:`harness.closed_loop.execute_controlled`), the
+    ``convergence`` and ``speed_accuracy`` sections (:mod:`redham.harness.convergence`).  A controlled
+    scenario runs closed loops instead (:func:`redham.harness.closed_loop.execute_controlled`), the
     engines' at ``control_dt`` (default: the scenario's control period).
     """
     if sc.params.get("tracking"):      # a controlled scenario (paper 002 Thm 3): closed loops, harness/closed_loop.py
@@ -348,7 +347,7 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
     if fixed_base:
         reduced, tr_red, system = (RunOutput("reference-reduced", "reference-reduced", redham_version(), "dop853",
                                              None, status="unsupported",
-                                             reason="a fixed base has no first-joint symmetry (DESIGN.md); "
+                                             reason="a fixed base has no first-joint symmetry (docs/design.md); "
                                                     "reference-full is the truth"), None, None)
     else:
         reduced, tr_red, system = run_reference_reduced(sc, T)
@@ -394,7 +393,7 @@ def finish_result_folder(write, out, render: bool) -> dict:
     """The last write of a result folder, then its report.html (``render``); returns the summary."""
     summary = write()
     if render:
-        from reports.html import render_report
+        from redham.reports.html import render_report
         render_report(out)
     return summary
 
@@ -435,7 +434,7 @@ def write_result_folder(out, summary: dict, runs: list[RunOutput], sc: Scenario,
 
 
 def versions() -> dict:
-    from engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+    from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
     out = {"redham": redham_version()}
     for name in sorted(ENGINE_MODULES):
         try:
@@ -446,7 +445,7 @@ def versions() -> dict:
 
 
 def joint_support_matrix() -> dict:
-    from engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+    from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
     out = {}
     for name in sorted(ENGINE_MODULES):
         try:

@@ -26,11 +26,11 @@ digits with |x| < 1e-13 taken as 0, so round-off in how a model was built
 *match key* is the same hash without the two versions; ``redham compare``
 lines runs up by it, so an engine upgrade meets its own baseline.
 
-A controlled scenario (``params["tracking"]``, :mod:`scenarios.tracking`) runs closed-loop as
-``redham run`` does (:mod:`harness.closed_loop`): its references are the reduced and full closed
-loops, each engine run is :func:`harness.closed_loop.closed_loop_run` at the setup's default
+A controlled scenario (``params["tracking"]``, :mod:`redham.scenarios.tracking`) runs closed-loop as
+``redham run`` does (:mod:`redham.harness.closed_loop`): its references are the reduced and full closed
+loops, each engine run is :func:`redham.harness.closed_loop.closed_loop_run` at the setup's default
 control period, and every run of it is measured with
-:func:`harness.closed_loop.controlled_metrics` (energy drift null, the tracking metrics added).
+:func:`redham.harness.closed_loop.controlled_metrics` (energy drift null, the tracking metrics added).
 The keys of its runs also hold that control period (``control_dt``); an uncontrolled scenario's
 keys have no such field.  Seeds > 0 are refused for it: the controller is designed at the
 scenario's momentum and desired trajectory, which a velocity perturbation would change.
@@ -43,7 +43,7 @@ The result folder::
     DIR/summary.json, trajectories.parquet, timeseries.parquet, report.html
                                    rebuilt from runs/ for the runs of this sweep, in sweep order
 
-Each file is written atomically (:mod:`harness.results`), so a run is either
+Each file is written atomically (:mod:`redham.harness.results`), so a run is either
 whole or absent, and several processes (pool workers, Dask workers reporting
 to one client, several clients sharing a folder) can add runs to one folder
 without losing any.  A rerun of the sweep skips every run whose json is
@@ -64,7 +64,7 @@ machinery (a worker that died or timed out, a lost Dask worker, a worker whose
 engine or redham version differs from the client's).  Such a run is in the
 summary as ``failed`` with that reason until a sweep completes it.
 
-Executors: ``local`` is :func:`harness.parallel.run_tasks` (crash isolation,
+Executors: ``local`` is :func:`redham.harness.parallel.run_tasks` (crash isolation,
 a per-run timeout); ``dask`` submits the same task functions to a
 ``dask.distributed`` scheduler (or a LocalCluster it starts).  Results come
 back to the client, which computes the metrics and writes every file, so
@@ -86,7 +86,9 @@ from pathlib import Path
 
 import numpy as np
 
-from scenarios import Scenario
+from redham.scenarios import Scenario
+
+from .inputs import BadInput, engine_configs, parse_engines
 
 SCHEMA = 1
 TIMING_KEYS = ("wall_time_s", "realtime_factor")
@@ -98,7 +100,7 @@ _TOP_KEYS = {"name", "scenarios", "urdf", "engines", "integrators", "steps", "du
 _URDF_KEYS = {"path", "name", "base", "joint_positions", "joint_rates", "base_twist", "gravity", "duration"}
 
 
-class SweepInputError(ValueError):
+class SweepInputError(BadInput):
     """A sweep file or option that cannot be used; ``str(e)`` is one line (``redham sweep`` exits 2)."""
 
 
@@ -147,13 +149,13 @@ def model_description(model) -> dict:
 
 
 def _controlled(sc: Scenario) -> bool:
-    """A controlled scenario (paper 002 Thm 3): runs closed-loop (:mod:`harness.closed_loop`)."""
+    """A controlled scenario (paper 002 Thm 3): runs closed-loop (:mod:`redham.harness.closed_loop`)."""
     return bool(sc.params.get("tracking"))
 
 
 def control_period(sc: Scenario) -> float:
     """The control period a sweep's closed loops of ``sc`` run at: the setup's default."""
-    from scenarios.tracking import tracking_setup
+    from redham.scenarios.tracking import tracking_setup
     return float(tracking_setup(sc).control_dt)
 
 
@@ -181,9 +183,7 @@ def source_fingerprint() -> str:
     Provenance, not part of the key: a key with it would make every edit anywhere in those
     folders redo a whole sweep, and race with edits made while a sweep runs.
     """
-    import engines
-    import reduction
-    import scenarios
+    from redham import engines, reduction, scenarios
     from .runner import redham_version
     h = hashlib.sha256()
     for root in (Path(reduction.__file__).parent, Path(engines.__file__).parent, Path(scenarios.__file__).parent):
@@ -299,7 +299,7 @@ def _seeded(sc: Scenario, seed: int, amplitude: float) -> Scenario:
 
 def _sources(doc: dict, base_dir: Path) -> list[tuple[str, Scenario, bool, float | None]]:
     """(label stem, scenario, fixed base?, the source's own duration or None) per scenario and URDF."""
-    from scenarios import get_scenario
+    from redham.scenarios import get_scenario
     out = []
     names = doc.get("scenarios", [])
     if isinstance(names, str):
@@ -317,7 +317,7 @@ def _sources(doc: dict, base_dir: Path) -> list[tuple[str, Scenario, bool, float
         urdfs = [urdfs]
     if not isinstance(urdfs, list) or not all(isinstance(u, dict) for u in urdfs):
         raise SweepInputError("`urdf` must be an array of tables ([[urdf]] with a `path`)")
-    from scenarios.urdf_robot import urdf_scenario
+    from redham.scenarios.urdf_robot import urdf_scenario
     for k, u in enumerate(urdfs):
         where = f"urdf #{k + 1}"
         unknown = set(u) - _URDF_KEYS
@@ -348,73 +348,13 @@ def _sources(doc: dict, base_dir: Path) -> list[tuple[str, Scenario, bool, float
 
 
 def _engines(doc: dict) -> list[str]:
-    from engines.base import ENGINE_MODULES
-    from .runner import REFERENCE_ENGINES
     v = doc.get("engines", "all")
-    if isinstance(v, str):
-        v = [v]
-    if not isinstance(v, list) or not all(isinstance(e, str) for e in v) or not v:
-        raise SweepInputError(f"`engines` must be a list of engine names or \"all\", got {doc.get('engines')!r}")
-    names = [e.strip().lower() for e in v]
-    if names == ["all"]:
-        return sorted(ENGINE_MODULES)
-    known = set(ENGINE_MODULES) | set(REFERENCE_ENGINES)
-    for n in names:
-        if n not in known:
-            raise SweepInputError(f"unknown engine {n!r}; known engines: {', '.join(sorted(known))}")
-    return list(dict.fromkeys(n for n in names if n not in REFERENCE_ENGINES))
+    return parse_engines([v] if isinstance(v, str) else v, "`engines`")[1]
 
 
 def _configs(engines: list[str], doc: dict, steps: list[float] | None) -> dict[str, tuple[str, str | None, list]]:
     """engine -> (version, module, [(integrator, dt)]); an unavailable engine keeps its runs (unsupported)."""
-    from engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
-    spec = doc.get("integrators")
-    table = isinstance(spec, dict)
-    if table:
-        for e in spec:
-            if e.lower() not in engines:
-                raise SweepInputError(f"`integrators` names engine {e!r}, which the sweep does not run "
-                                      f"(engines: {', '.join(engines)})")
-        spec = {e.lower(): v for e, v in spec.items()}
-
-    def as_list(v, where):
-        if v is None or v == "default":
-            return None
-        v = [v] if isinstance(v, str) else v
-        if not isinstance(v, list) or not v or not all(isinstance(i, str) for i in v):
-            raise SweepInputError(f"{where} must be a list of integrator names or \"default\", got {v!r}")
-        return [i.lower() for i in v]
-
-    flat = None if table else as_list(spec, "`integrators`")
-    out, offered_anywhere = {}, set()
-    for e in engines:
-        wanted = as_list(spec.get(e), f"`integrators.{e}`") if table else flat
-        try:
-            ad = get_engine(e)
-        except EngineUnavailable:
-            out[e] = ("unavailable", ENGINE_MODULES[e],
-                      [(i, dt) for i in (wanted or ["default"]) for dt in (steps or [1e-3])])
-            offered_anywhere |= set(wanted or [])
-            continue
-        offered = ad.integrators()
-        if wanted is None:
-            cfg = [(i, dt) for i, d in ad.default_configs() for dt in (steps or [d])]
-        else:
-            have = [i for i in wanted if i in offered]
-            missing = [i for i in wanted if i not in offered]
-            offered_anywhere |= set(have)
-            if table and missing:
-                raise SweepInputError(f"engine {e!r} has no integrator {missing[0]!r}; it offers {', '.join(offered)}")
-            if not have:
-                raise SweepInputError(f"engine {e!r} offers none of the integrators {', '.join(wanted)} (it offers "
-                                      f"{', '.join(offered)}); give them per engine: integrators = {{{e} = [...]}}")
-            cfg = [(i, dt) for i in have for dt in (steps or [offered[i].default_dt])]
-        out[e] = (ad.version(), ENGINE_MODULES[e], list(dict.fromkeys(cfg)))
-    if flat is not None:
-        for i in flat:
-            if i not in offered_anywhere:
-                raise SweepInputError(f"no engine of the sweep offers integrator {i!r}")
-    return out
+    return engine_configs(engines, doc.get("integrators"), steps, where="`integrators`")
 
 
 def load_sweep(path) -> Plan:
@@ -490,11 +430,11 @@ def load_sweep(path) -> Plan:
 # --------------------------------------------------------------------------- tasks (run in workers)
 
 def references_task(sc: Scenario, duration: float, fixed_base: bool) -> dict:
-    """Both references of one scenario instance, the DESIGN.md scales and the momentum at t = 0
+    """Both references of one scenario instance, the docs/design.md scales and the momentum at t = 0
     (for a controlled scenario the reduced and full closed loops, as ``redham run``)."""
     from .runner import RunOutput, redham_version, run_reference_full, run_reference_reduced, scenario_scales
     if _controlled(sc):
-        from scenarios.tracking import tracking_setup
+        from redham.scenarios.tracking import tracking_setup
         from .closed_loop import reference_closed_loop
         setup = tracking_setup(sc)
         full, _, tr_full = reference_closed_loop(sc, duration, "full")
@@ -507,7 +447,7 @@ def references_task(sc: Scenario, duration: float, fixed_base: bool) -> dict:
     if fixed_base:
         reduced, system = RunOutput("reference-reduced", "reference-reduced", redham_version(), REFERENCE_INTEGRATOR,
                                     None, status="unsupported",
-                                    reason="a fixed base has no first-joint symmetry (DESIGN.md); "
+                                    reason="a fixed base has no first-joint symmetry (docs/design.md); "
                                            "reference-full is the truth"), None
     else:
         reduced, _, system = run_reference_reduced(sc, duration)
@@ -519,8 +459,8 @@ def references_task(sc: Scenario, duration: float, fixed_base: bool) -> dict:
 
 def engine_task(sc: Scenario, engine: str, module: str | None, integrator: str, dt: float, duration: float) -> dict:
     """One engine run; ``module`` is the client's registry entry for the engine (so a plugin engine
-    registered with :func:`engines.base.register_engine` on the client runs on every worker)."""
-    from engines.base import ENGINE_MODULES, register_engine
+    registered with :func:`redham.engines.base.register_engine` on the client runs on every worker)."""
+    from redham.engines.base import ENGINE_MODULES, register_engine
     from .runner import engine_run, redham_version
     if module is not None and ENGINE_MODULES.get(engine) != module:
         register_engine(engine, module)
@@ -763,7 +703,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
                 "momentum": {"mu": res["mu"], "isotropy_dim": res["isotropy_dim"], "truth": truth.engine},
                 "scales": res["scales"]}, "redham_source": res["redham_source"]}
             if _controlled(case.scenario):
-                from scenarios.tracking import tracking_setup
+                from redham.scenarios.tracking import tracking_setup
                 from .closed_loop import control_summary
                 info["case_info"]["control"] = control_summary(tracking_setup(case.scenario))
             bodies = [b.name for b in case.scenario.model.bodies]
@@ -846,7 +786,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
             finish_engine(spec, res)
     summary = _write_summary(plan, store, out, command, executor, final=True)
     if render:
-        from reports.html import render_report
+        from redham.reports.html import render_report
         render_report(out)
     bad = any(r["status"] == "failed" or r["within_budget"] is False for r in summary["runs"])
     return SweepResult(summary, out, len(tasks), skipped, stale, 1 if bad else 0, plan)
@@ -918,7 +858,7 @@ def _fmt(x) -> str:
 
 
 def sweep_command(args) -> int:
-    """``redham sweep`` (harness.cli): run, print one line per run, return the DESIGN.md exit status."""
+    """``redham sweep`` (redham.harness.cli): run, print one line per run, return the docs/design.md exit status."""
     import shlex
     import sys
     executor = args.executor or ("dask" if args.scheduler else "local")

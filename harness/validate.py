@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenarios import Scenario
+from redham.scenarios import Scenario
 
 CONFORMANCE_STATES = 5
 MASS_MATRIX_TOL = 1e-8      # issue 4: ||M_engine - M_ref|| / ||M_ref||
@@ -25,8 +25,8 @@ ROUNDOFF_FACTOR = 100.0     # errors below 100x the reference's self-consistency
 
 def conformance_run(model, engine: str, n_states: int = CONFORMANCE_STATES, seed: int = 0) -> dict:
     """The engine's mass matrix against the reference metric at random states (runs in a worker)."""
-    from engines.base import EngineUnavailable, Unsupported, get_engine
-    from reduction.model import metric
+    from redham.engines.base import EngineUnavailable, Unsupported, get_engine
+    from redham.reduction.model import metric
     try:
         adapter = get_engine(engine)
     except EngineUnavailable as e:
@@ -55,7 +55,7 @@ def conformance_run(model, engine: str, n_states: int = CONFORMANCE_STATES, seed
 
 def plan_for(engines: list[str], configs) -> list[tuple[str, tuple[str, float]]]:
     """Every configuration at dt and, for fixed-step integrators, at dt / 2 (the order check)."""
-    from engines.base import EngineUnavailable, get_engine
+    from redham.engines.base import EngineUnavailable, get_engine
     plan = []
     for e in engines:
         for integ, dt in configs(e):
@@ -71,7 +71,7 @@ def plan_for(engines: list[str], configs) -> list[tuple[str, tuple[str, float]]]
 
 def assess(summary: dict, conformance: list[dict]) -> dict:
     """Budgets, within_budget and a one-line verdict per engine, in place; returns the summary."""
-    from engines.base import EngineUnavailable, get_engine
+    from redham.engines.base import EngineUnavailable, get_engine
     runs = summary["runs"]
     by_key = {(r["engine"], r["integrator"], r["dt"]): r for r in runs}
     ref = {r["engine"]: r for r in runs if r["engine"].startswith("reference")}
@@ -149,7 +149,7 @@ def validate(sc: Scenario, engines: list[str], references: list[str], configs, o
     assess(summary, conformance)
     results.write_json(Path(out) / "summary.json", summary)
     try:
-        from reports.html import render_report
+        from redham.reports.html import render_report
         render_report(out)
     except ImportError:
         pass

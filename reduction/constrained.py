@@ -5,7 +5,7 @@ rows of ``W(q)`` (f, D) in the model's coordinates, ``omega_a(qdot) = W(q)[a]
 @ qdot``; the distribution is ``D_q = ker W(q)``.  Their derivative ``dW(q)``
 (f, D, D), ``dW[a, i, k] = d W_ai / d q_k``, must be supplied exactly
 (analytic); it gives ``Wdot qdot`` below and the connection's derivative in
-:mod:`reduction.chaplygin`.
+:mod:`redham.reduction.chaplygin`.
 
 Hamilton's equations with multipliers (3.14).  The paper writes
 ``[Omega_can](qdot, pdot) = (dH/dq - sum_a kappa_a omega_a + sum_i u_i U_i, dH/dp)``
@@ -14,7 +14,7 @@ with ``[Omega_can] = [[0, -id], [id, 0]]``, i.e.
     qdot = K(q)^-1 p,    pdot = -dH/dq + W^T kappa - u,    W(q) qdot = 0.
 
 Here ``tau`` is the generalised force (``pdot = ... + tau``, as in
-:func:`reduction.model.hamilton_rhs`), so the paper's input is ``u = -tau``;
+:func:`redham.reduction.model.hamilton_rhs`), so the paper's input is ``u = -tau``;
 ``lam`` is the paper's ``kappa``.
 
 Index reduction.  Differentiating ``W(q) K(q)^-1 p = 0`` once along the flow,
@@ -25,7 +25,7 @@ exactly:
 
 with ``(Wdot qdot)_a = sum_ik dW[a, i, k] qdot_k qdot_i`` and ``(Kdot qdot)_i =
 sum_a qdot_a d/dq_a (e_i^T K qdot)`` from
-:func:`reduction.model.kinetic_gradient_bilinear` (exact, :func:`velocity_gradients`).  The constraint
+:func:`redham.reduction.model.kinetic_gradient_bilinear` (exact, :func:`velocity_gradients`).  The constraint
 ``W qdot = 0`` is then an invariant of the integrated flow; it is imposed only
 at the initial state and drifts only by the integrator's error (measured
 max |omega_a(qdot)| = 4e-13 for the §7 rover over 5 s at rtol = atol = 1e-12,

@@ -40,8 +40,8 @@ with ``q_check' = qcheck(q_check, p_check)`` (5.35)-(5.38) and ``p_check' = pche
 ``pcheck`` is the reduced vector field's momentum part at zero input and ``U_red`` the reduced
 control directions (Remark 8; the paper's reduced input is ``u_check = -U_red u`` because (5.33)
 writes ``pbar' = ... - u_bar``).  Every term is exact: dj/dq from the Maurer-Cartan structure
-(``dS_a/dt = [U_a, S_a]``, the same structure as :mod:`reduction.model`), d tau / d q_check from
-``dK/dt`` by :func:`reduction.model.kinetic_gradient_bilinear` and ``d(Ad*_chi mu)/dt =
+(``dS_a/dt = [U_a, S_a]``, the same structure as :mod:`redham.reduction.model`), d tau / d q_check from
+``dK/dt`` by :func:`redham.reduction.model.kinetic_gradient_bilinear` and ``d(Ad*_chi mu)/dt =
 ad*_{Z^b q~_1'} Ad*_chi mu``.  Inverse dynamics (5.40) solves ``drift + B u = nu`` for u, with
 ``drift`` the input-free part and ``B = j (dtau/dp) U_red`` the decoupling matrix (n_o x n_c,
 square by CON7).
@@ -413,7 +413,7 @@ def _Kdot_products(model, kin0, rate_rows: slice, rate: np.ndarray, ys: list[np.
 
 def holonomic_io(sys, out: OutputGroup, qt1, qbar, pbar, q1_world, U_red, centers=None,
                  center=np.eye(4)) -> IOForm:
-    """(5.39) for the symplectically reduced system ``sys`` (:class:`reduction.reduced.ReducedSystem`).
+    """(5.39) for the symplectically reduced system ``sys`` (:class:`redham.reduction.reduced.ReducedSystem`).
 
     The state is ``(q~_1, qbar, pbar)`` with the section's centre ``center`` and the shape charts'
     ``centers``; ``q1_world`` is the first joint's world element (for FK; the Jacobians are
@@ -447,7 +447,7 @@ def holonomic_io(sys, out: OutputGroup, qt1, qbar, pbar, q1_world, U_red, center
 
 
 def chaplygin_io(csys, out: OutputGroup, thG, qhat, phat, U_red) -> IOForm:
-    """(5.39) for the Chaplygin-reduced system ``csys`` (:class:`reduction.chaplygin.ChaplyginSystem`).
+    """(5.39) for the Chaplygin-reduced system ``csys`` (:class:`redham.reduction.chaplygin.ChaplyginSystem`).
 
     tau_check = (xi, q^') with xi = -A^ q^' (5.32 with G = the group of the root's leading
     factors) and q^' = FL^-1 p^ (5.37); d tau / d q^ at fixed p^ uses the exact dA^ and dK/dt.

@@ -10,7 +10,7 @@ with inputs, chart events, and the reconstruction of the full state.
   input enters ``pbar' = ... + U_s u`` (a generalised force on the shape is conjugate to qbar,
   and the G-invariant ``K1s^T nu`` part of the shape momentum depends on the configuration only).
 * :class:`ChaplyginPlant` (Theorem 2): the state is ``(q^, p^, theta_G)``; the input enters as
-  ``hl_q^T U u`` (:meth:`reduction.chaplygin.ChaplyginSystem.reduced_force`).
+  ``hl_q^T U u`` (:meth:`redham.reduction.chaplygin.ChaplyginSystem.reduced_force`).
 
 The reference closed loop (:func:`simulate_tracking`) integrates, in one DOP853 system, the
 controlled plant, the *reference motion* that generates the desired trajectory (the same plant
@@ -119,7 +119,7 @@ class HolonomicPlant:
     """A controlled holonomic system with symmetry at momentum mu (3.20): reduced system, output, inputs.
 
     ``mu_g`` is the momentum in the coefficients of the first joint's algebra basis (as
-    :func:`reduction.reduced.reduce_state` computes it).  ``U`` (D, n_c) are the control
+    :func:`redham.reduction.reduced.reduce_state` computes it).  ``U`` (D, n_c) are the control
     directions in the model's coordinates.
     """
 
@@ -150,7 +150,7 @@ class HolonomicPlant:
         """(q, v) in the model's charts -> reduced state, with the section centred at the current q_1.
 
         ``q~_1 = 0`` and ``h = e`` there; ``pbar = (Kss - K1s^T A) qbar'`` (the map of
-        :func:`reduction.reduced.reduce_state`, at this plant's mu).
+        :func:`redham.reduction.reduced.reduce_state`, at this plant's mu).
         """
         model, sys, k = self.model, self.sys, self.sys.k
         q, v = np.asarray(q, float), np.asarray(v, float)

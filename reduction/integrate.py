@@ -4,7 +4,7 @@ scipy's DOP853 at tight tolerances integrates ``(q, p)`` in the joints'
 charts.  An Euler chart that nears its singular set (|cos| of the middle angle
 below :data:`RECHART_BELOW`) stops the integration by an event; the chart is
 re-centred there (the current value of that factor becomes its centre and the
-angles restart at zero, see :mod:`reduction.joints`), the momentum is carried
+angles restart at zero, see :mod:`redham.reduction.joints`), the momentum is carried
 over through the Legendre map, and the integration continues.  Results are
 sampled on a fixed grid by the integrator's dense output.
 """

@@ -12,7 +12,7 @@ factor whose chart can be singular (SO(3) with Euler angles) a constant
 *centre* ``c`` of that factor is inserted before its exponentials, ``c
 exp(..) exp(..) exp(..)``: the reference re-centres a chart that nears its
 singular set by absorbing the current value into ``c`` and restarting the
-angles at zero (see :mod:`reduction.integrate`).
+angles at zero (see :mod:`redham.reduction.integrate`).
 
 The left-trivialised tangent map ``T_q(L_{q^-1} o iota)`` of such a chart has
 the closed form (column l, with ``P_l`` the product of every factor after

@@ -1,6 +1,6 @@
 """Pure kernels for SO(3) and SE(3) on numpy arrays.
 
-Conventions (paper 001 §6, DESIGN.md):
+Conventions (paper 001 §6, docs/design.md):
 
 * An element of SE(3) is a 4x4 homogeneous matrix ``g = [[R, p], [0, 1]]``.
 * A twist ``xi = (v, w)`` is linear first; the basis E1..E3 are translations and
@@ -164,7 +164,7 @@ def so3_log(R: np.ndarray) -> np.ndarray:
 
 
 def rotation_angle(R: np.ndarray) -> np.ndarray:
-    """Angle of a rotation, ``2 atan2(|v|, |w|)`` of its quaternion (DESIGN.md metric)."""
+    """Angle of a rotation, ``2 atan2(|v|, |w|)`` of its quaternion (docs/design.md metric)."""
     q = rotation_to_quaternion(R)
     return 2 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), np.abs(q[..., 0]))
 

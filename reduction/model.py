@@ -12,14 +12,14 @@ world origin) twist of each joint coordinate, ``S[:, a] = Ad_{X_j} T_j[:, c]``;
 ``V`` (N, 6) the spatial twists of the bodies; ``I_s`` (N, 6, 6) the body
 inertias in world coordinates about the origin; ``Pi`` (N, 6) the spatial
 momentum of the subtree rooted at each body, (force, moment) about the
-origin.  Twists are linear first (DESIGN.md).
+origin.  Twists are linear first (docs/design.md).
 
 The metric is assembled as in composite-rigid-body form, which equals
 ``K = T_q(L_{F^-1} F)^T h T_q(L_{F^-1} F)`` of (4.23) term by term:
 ``K_ab = S_a^T I^c_k S_b`` with ``I^c_k`` the composite inertia of the deeper
 of the two joints' subtrees.  The gradient of the kinetic energy at fixed
 velocity uses the Maurer-Cartan structure of the charts (see
-:mod:`reduction.joints`): for coordinate ``a`` of joint ``k``,
+:mod:`redham.reduction.joints`): for coordinate ``a`` of joint ``k``,
 
     dT/dtheta_a = Pi_k . [U_a, S_a],   U_a = V_parent(k) + sum_{l < c} S_l thetadot_l,
 
@@ -62,7 +62,7 @@ class Body:
     link_pose: np.ndarray | None = None  # world pose of the (URDF) link frame at q = 0; COM frame if None
 
     def spatial_metric(self) -> np.ndarray:
-        """``h_i = [[m I3, 0], [0, J]]`` at the COM frame (DESIGN.md)."""
+        """``h_i = [[m I3, 0], [0, J]]`` at the COM frame (docs/design.md)."""
         h = np.zeros((6, 6))
         h[:3, :3] = self.mass * np.eye(3)
         h[3:, 3:] = self.inertia

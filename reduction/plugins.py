@@ -2,7 +2,7 @@
 
 Two documented ways to add a joint type (see ``docs/joint_types.md``):
 
-* a registration call, ``reduction.joints.register_joint_type(name, factory)``,
+* a registration call, ``redham.reduction.joints.register_joint_type(name, factory)``,
   in a module that the user names in the environment variable
   ``REDHAM_PLUGINS`` (comma-separated module names), or imports themselves;
 * an entry point of the installed distribution in the group

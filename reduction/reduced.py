@@ -1,7 +1,7 @@
 """Symplectic reduction at a momentum value mu (paper 001 §5, Thm 5.4; paper 002 §2.1, Thm 1).
 
 Coordinates.  The first joint's element is ``q_1 = h chi(q~_1)`` with h in
-G_mu and ``chi`` a section of Q_1 -> G_mu\\Q_1 (:func:`reduction.symmetry.section_chart`,
+G_mu and ``chi`` a section of Q_1 -> G_mu\\Q_1 (:func:`redham.reduction.symmetry.section_chart`,
 a product of exponentials of a complement C~ of g_mu, right-multiplied by a
 centre c so that it can be re-centred); the shape is ``qbar`` (joints 2..N in
 their charts) with momenta ``pbar``.  Base velocities are written in the
@@ -17,7 +17,7 @@ reduced Hamiltonian (5.36) / (2.6) takes the amended-potential form
 (the cross term of (5.36) vanishes because (0, pbar) annihilates vertical
 vectors and FL^-1 of (m, A^T m) is the vertical (nu, 0)).  The 2-form is
 ``Omega_can - E_mu`` with ``E_mu = d(sigma* alpha_mu)``, sigma(q~) = (chi(q~_1), qbar):
-its coefficients Gamma_ij = d a_j / d q~_i - d a_i / d q~_j (DESIGN.md) are,
+its coefficients Gamma_ij = d a_j / d q~_i - d a_i / d q~_j (docs/design.md) are,
 with ``Z^s`` / ``Z^b`` the right / left-trivialised tangents of chi,
 
     Gamma_(1i,1j) = <mu, [Z^s_i, Z^s_j]>          (Maurer-Cartan of chi; the KKS form on the orbit)
@@ -26,7 +26,7 @@ with ``Z^s`` / ``Z^b`` the right / left-trivialised tangents of chi,
 
 and the equations (2.7) are  qbar' = dH~/dpbar;  Gamma_11 q~_1' = dH~/dq~_1 - Gamma_1s qbar';
 pbar' = -dH~/dqbar - Gamma_1s^T q~_1' - Gamma_ss^T qbar'.  Every derivative is exact: the
-shape derivatives of K come from :func:`reduction.model.kinetic_gradient_bilinear`, the
+shape derivatives of K come from :func:`redham.reduction.model.kinetic_gradient_bilinear`, the
 q~_1 derivatives from ``d m / d q~_1j = ad*_{Z^b_j} m``.  Reconstruction (paper 002
 (3.18)) integrates ``q_1' = q_1 xi_b`` with the base body velocity ``xi_b = nu - A qbar'``,
 which is G-invariant and so computed at sigma(q~).
@@ -226,7 +226,7 @@ class ReducedSystem:
         mu.[H_i, H_j] on all pairs, with F = Ad*_chi mu, H = -A^mu + [T R_chi  Ad_chi A] and
         A^mu the G_mu connection (5.32).  The derivative of A is formed explicitly,
         ``dA = K11^-1 (dK1s - dK11 A)``, with dK from the exact bilinear gradient.
-        (The implementation of the equations uses the equivalent Gamma of DESIGN.md;
+        (The implementation of the equations uses the equivalent Gamma of docs/design.md;
         the tests check that both agree.)
         """
         k, ns, n1, model = self.k, self.ns, self.n1, self.model

@@ -39,7 +39,7 @@ block).  A singular value between :data:`NULL_TOL` and :data:`RANGE_TOL` (of the
 sample-normalised stack) means a nearly-symmetric system and raises.
 
 The second reduction (Thm 5.7).  The group N acts on the first-reduced space
-``(q~_1, qbar, pbar)`` of :mod:`reduction.reduced` by left translation of joint
+``(q~_1, qbar, pbar)`` of :mod:`redham.reduction.reduced` by left translation of joint
 j, ``q_j -> n q_j``; N is a subgroup of Q_j (default: all of it).  Joint j is
 re-charted as ``y_j = n s(c)`` with ``s`` a product of exponentials of a
 complement S of Lie(N) in Lie(Y_j) (empty when N = Q_j); in the chart
@@ -683,7 +683,7 @@ class TwiceReducedSystem:
 
 
 def _roundoff(values: np.ndarray, basis: np.ndarray, S_P: float, size: float) -> np.ndarray:
-    """Zero the components at round-off level of the momentum scale (as :func:`reduction.reduced.reduce_state`)."""
+    """Zero the components at round-off level of the momentum scale (as :func:`redham.reduction.reduced.reduce_state`)."""
     scale = S_P * (np.linalg.norm(basis[:3], axis=0) + size * np.linalg.norm(basis[3:], axis=0))
     return np.where(np.abs(values) <= MOMENTUM_ROUNDOFF * scale, 0.0, values)
 

@@ -4,7 +4,7 @@ G = Q_1 acts on Q by left translation of the first joint's element.  Its Lie
 algebra, in world coordinates, is ``g = Ad_{r_1,0} Lie(Y_1)``, spanned by the
 columns of a 6 x k basis ``b``; an element is written by its coefficients in
 ``b``.  The momentum map (5.27) is the system's spatial momentum about the
-world origin restricted to g, ``mu_g = b^T Pi`` (DESIGN.md: mu = [0 mu1 0 mu2
+world origin restricted to g, ``mu_g = b^T Pi`` (docs/design.md: mu = [0 mu1 0 mu2
 0 0] means linear momentum mu1 along Y0 and angular momentum mu2 about X0).
 """
 from __future__ import annotations
@@ -66,7 +66,7 @@ def check_gravity_invariant(model: MultibodyModel, b: np.ndarray) -> None:
 def isotropy_algebra(b: np.ndarray, mu_g: np.ndarray) -> np.ndarray:
     """Coefficients (k, k_mu) of a basis of g_mu = {xi : mu([xi, zeta]) = 0 for all zeta in g}.
 
-    One SVD of the matrix C[a, b_] = mu([b_a, b_b]) (DESIGN.md, "Isotropy
+    One SVD of the matrix C[a, b_] = mu([b_a, b_b]) (docs/design.md, "Isotropy
     algebra").  Raises ValueError when a singular value falls between the
     kernel and range tolerances: mu is then (near) a non-regular value and the
     isotropy dimension is not determined.

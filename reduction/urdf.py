@@ -1,4 +1,4 @@
-"""URDF import: links, inertials and joints of a URDF file into a :class:`~reduction.model.MultibodyModel`.
+"""URDF import: links, inertials and joints of a URDF file into a :class:`~redham.reduction.model.MultibodyModel`.
 
 Parser.  The standard library's :mod:`xml.etree.ElementTree`.  Of the PyPI
 parsers, ``urdf-parser-py`` (0.0.4, 2021) is the ROS one, unmaintained off
@@ -16,8 +16,8 @@ frame, the child link's frame is the joint frame, ``axis`` is in the joint
 frame and defaults to (1, 0, 0); ``rpy`` is roll about X, pitch about Y, yaw
 about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
 
-* ``revolute`` and ``continuous`` become :func:`reduction.joints.revolute`,
-  ``prismatic`` :func:`reduction.joints.prismatic`, about / along the
+* ``revolute`` and ``continuous`` become :func:`redham.reduction.joints.revolute`,
+  ``prismatic`` :func:`redham.reduction.joints.prismatic`, about / along the
   normalised axis (a zero axis is refused); limits and ``<dynamics>``
   (damping, friction) are read by nobody: the reference is conservative.
   ``floating`` becomes a free joint (chart ``free_chart``) in the joint frame;
@@ -44,7 +44,7 @@ about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
   gravity along -Z by default, normal to the plane, so the first-joint
   symmetry holds.
 * ``base='free'``: the root link (cluster) is mounted on a free joint named
-  ``root_joint`` (:func:`reduction.joints.free` with chart ``free_chart``)
+  ``root_joint`` (:func:`redham.reduction.joints.free` with chart ``free_chart``)
   whose joint frame is the root link frame at the world identity, so its
   coordinates are the root link's position and Euler angles and its
   velocity ``T^Y thetadot`` is the root link's body twist.
@@ -66,7 +66,7 @@ about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
   positive definite inertia obeying the triangle inequality.
 
 Gravity: ``gravity=None`` means none for a free base (a free-floating system,
-DESIGN.md; also a ``floating`` joint from a ``world`` root) and (0, 0, -9.81)
+docs/design.md; also a ``floating`` joint from a ``world`` root) and (0, 0, -9.81)
 for a fixed or planar base.
 
 Every refusal is a ``ValueError`` whose message starts with the source (file

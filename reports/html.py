@@ -1,6 +1,6 @@
 """report.html from a result folder alone: run table, plots, joint support, versions, machine, command.
 
-The report reads only what DESIGN.md puts in a result folder:
+The report reads only what docs/design.md puts in a result folder:
 
 - ``summary.json`` (required): ``runs`` and, when present, ``scales``, ``model``, ``momentum``,
   ``command``, ``convergence``, ``speed_accuracy``, ``joint_support``, ``versions``, ``machine``.
@@ -30,18 +30,18 @@ from __future__ import annotations
 
 import html
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from redham.harness.results import atomic_write
+
 LOG_FLOOR = 1e-17          # below double round-off of any relative figure: drawn at the floor
 MAX_POINTS = 2000          # per trace; enough for a screen-wide plot
 
-# Column -> (axis title with units, log axis?). The harness writes these names (DESIGN.md).
+# Column -> (axis title with units, log axis?). The harness writes these names (docs/design.md).
 SERIES: dict[str, tuple[str, bool]] = {
     "energy_error_rel": ("|H(t) − H(0)| / S_E", True),
     "momentum_linear_error_rel": ("|P(t) − P(0)| / S_P", True),
@@ -628,7 +628,7 @@ def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
     title = "Convergence: error vs step (log–log)"
     fig.update_layout(**_base_layout(title, 460))
     cap = ("Slope = fitted order of log(error) against log(dt), over steps whose errors lie well above the "
-           "reference's own error and below instability (DESIGN.md); see the table below for each fit's note. "
+           "reference's own error and below instability (docs/design.md); see the table below for each fit's note. "
            + _floor_note(floored) + (" They are marked with open down-triangles." if floored else ""))
     return _Fig("fig-convergence", title, _fig_html(fig, "fig-convergence"), cap)
 
@@ -767,7 +767,7 @@ def _budget_parts(budget) -> list[str]:
 
 def _budget_badge(run: dict) -> str:
     wb = run.get("within_budget")
-    btext = _budget_text(run.get("budget"))
+    btext = _budget_text(run.get("budget")) + (f"; {run['budget_note']}" if run.get("budget_note") else "")
     if wb is True:
         return _badge("pass", "good", btext)
     if wb is False:
@@ -818,7 +818,7 @@ def _run_table(summary: dict, palette: _Palette) -> str:
                         f'<td colspan="{ncol}"><b>{_e(status)}</b> — {_e(reason)}</td></tr>')
     return ('<div class="tablewrap"><table class="runs" id="run-table"><thead>'
             f"<tr>{head1}</tr><tr>{head2}</tr></thead><tbody>" + "".join(rows) + "</tbody></table></div>"
-            + '<p class="caption">Metrics as defined in DESIGN.md: drifts are maxima over samples relative to the '
+            + '<p class="caption">Metrics as defined in docs/design.md: drifts are maxima over samples relative to the '
               'scales S_E, S_P, S_L above; errors vs the reference are maxima over bodies and samples; '
               '— means the metric does not apply to the run or was not measured. Hover a budget badge for its '
               'tolerance.' + (f" No run has a value of: {_e(', '.join(left_out))}, so those columns are left out."
@@ -1122,15 +1122,5 @@ def render_report(result_dir, out_path=None) -> Path:
     res = load_result(result_dir)
     out = Path(out_path) if out_path is not None else res.path / "report.html"
     text = render_html(res)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     return out

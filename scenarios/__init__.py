@@ -6,7 +6,7 @@ from typing import Callable
 
 import numpy as np
 
-from reduction.model import MultibodyModel
+from redham.reduction.model import MultibodyModel
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Torque-free rigid bodies with analytic oracles: the tennis-racket flip and the axisymmetric top.
 
-One body on a free joint (chart YXZ, :func:`reduction.joints.free`), zero
+One body on a free joint (chart YXZ, :func:`redham.reduction.joints.free`), zero
 gravity.  The link frame (the joint's child frame, as in a URDF) is not the
 COM frame: the COM sits at ``COM_OFFSET`` in the link frame with principal
 axes rotated by ``R_COM = rpy(COM_RPY)`` (URDF convention R_Z R_Y R_X), so an
@@ -51,10 +51,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import ellipj, ellipk, ellipkinc
 
-from reduction import joints as J
-from reduction import lie
-from reduction.model import Body, Joint, MultibodyModel
-from reduction.urdf import rpy_to_rotation
+from redham.reduction import joints as J
+from redham.reduction import lie
+from redham.reduction.model import Body, Joint, MultibodyModel
+from redham.reduction.urdf import rpy_to_rotation
 
 from . import Scenario, register_scenario
 

@@ -1,7 +1,7 @@
 """A free-floating tree with every registered joint type (except ``fixed``) at least once, zero gravity.
 
 ``fixed`` is left out because a URDF welds merge into their parent body
-(:mod:`reduction.urdf`); every other type of :data:`reduction.joints.JOINT_TYPES`
+(:mod:`redham.reduction.urdf`); every other type of :data:`redham.reduction.joints.JOINT_TYPES`
 appears once, including the products of subgroups (``universal`` = SO(2) x
 SO(2), ``ball_bearing`` = R^2 x SO(3), ``free`` = R^3 x SO(3) at the root).
 Engines that cannot represent a joint (MuJoCo and PyBullet have no helical
@@ -38,9 +38,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from reduction import joints as J
-from reduction import lie
-from reduction.model import Body, Joint, MultibodyModel
+from redham.reduction import joints as J
+from redham.reduction import lie
+from redham.reduction.model import Body, Joint, MultibodyModel
 
 from . import Scenario, register_scenario
 

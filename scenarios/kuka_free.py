@@ -1,6 +1,6 @@
 """The KUKA LBR iiwa of ``pybullet_data`` (``kuka_iiwa/model_free_base.urdf``) on a free base, zero gravity.
 
-Loaded by :func:`reduction.urdf.load_urdf` with ``base='free'`` (the root
+Loaded by :func:`redham.reduction.urdf.load_urdf` with ``base='free'`` (the root
 link ``lbr_iiwa_link_0`` on a free joint, chart YXZ, at the world identity):
 8 bodies, 13 coordinates.  The file gives every joint ``<dynamics
 damping="0.5"/>``; the reference is conservative and reads no dynamics, and
@@ -10,7 +10,7 @@ reference model, never from the file, with zero damping (checked by
 ``tests/test_crosscheck.py``: the native and reference energies of every
 engine stay within the integrator's drift).
 
-Initial state (the ``redham validate`` convention, DESIGN.md): joint positions
+Initial state (the ``redham validate`` convention, docs/design.md): joint positions
 ``JOINT_POSITIONS`` (rad, inside the URDF limits), joint rates
 ``JOINT_RATES`` (rad/s, at most 1.2, below the URDF's 10 rad/s limit) and the
 base link's body twist ``BASE_TWIST`` (linear m/s, then angular rad/s, in the
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reduction.urdf import load_urdf
+from redham.reduction.urdf import load_urdf
 
 from . import Scenario, register_scenario
 

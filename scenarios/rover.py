@@ -40,10 +40,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from reduction import joints as J
-from reduction import lie
-from reduction.constrained import ConstraintForms
-from reduction.model import Body, Joint, MultibodyModel, kinematics
+from redham.reduction import joints as J
+from redham.reduction import lie
+from redham.reduction.constrained import ConstraintForms
+from redham.reduction.model import Body, Joint, MultibodyModel, kinematics
 
 from . import Scenario, register_scenario
 
@@ -213,8 +213,8 @@ def rover(duration: float = 5.0) -> Scenario:
     q0, v0 = rover_state()
     return Scenario("rover", "paper 002 §7: two-wheeled differential rover with a 3-d.o.f. arm, rolling "
                     "without slipping (Chaplygin, G = SE(2))", model, q0, v0, duration=duration,
-                    params={**PARAMS, "constraint_forms": "scenarios.rover:rover_constraints", "symmetry": "SE(2)",
-                            "contact": "scenarios.rover:rover_contact"})
+                    params={**PARAMS, "constraint_forms": "redham.scenarios.rover:rover_constraints", "symmetry": "SE(2)",
+                            "contact": "redham.scenarios.rover:rover_contact"})
 
 
 register_scenario("rover", rover)

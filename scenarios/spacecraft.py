@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from reduction import joints as J
-from reduction import lie
-from reduction.model import Body, Joint, MultibodyModel, kinematics, spatial_momentum
+from redham.reduction import joints as J
+from redham.reduction import lie
+from redham.reduction.model import Body, Joint, MultibodyModel, kinematics, spatial_momentum
 
 from . import Scenario, register_scenario
 

@@ -8,7 +8,7 @@ generates the desired trajectory, and the design figures.
 Feasible desired trajectories (CON3).  The desired trajectory is the output of a *reference
 motion of the actual system*: the same model, from a nominal state with the same momentum,
 driven by a joint-space PD servo of the actuated coordinates to a smooth path
-(:class:`reduction.control_sim.JointServo`).  It is therefore in the image of FK, conserves the
+(:class:`redham.reduction.control_sim.JointServo`).  It is therefore in the image of FK, conserves the
 momentum (the servo's forces are internal), satisfies the rolling constraints (rover), and the
 path keeps it away from singular configurations (the decoupling matrix's smallest singular value
 along it is checked in the tests).  The controlled system starts from a perturbed state with
@@ -40,11 +40,11 @@ from functools import lru_cache
 
 import numpy as np
 
-from reduction import joints as J
-from reduction import lie
-from reduction.control import Extremity, OutputGroup, TrackingController, actuated, gains_from_roots
-from reduction.control_sim import ChaplyginPlant, HolonomicPlant, JointServo
-from reduction.model import Body, Joint, MultibodyModel
+from redham.reduction import joints as J
+from redham.reduction import lie
+from redham.reduction.control import Extremity, OutputGroup, TrackingController, actuated, gains_from_roots
+from redham.reduction.control_sim import ChaplyginPlant, HolonomicPlant, JointServo
+from redham.reduction.model import Body, Joint, MultibodyModel
 
 from . import Scenario, register_scenario
 from .spacecraft import PARAMS as SC_PARAMS, _rod, base_rates_for_momentum
@@ -79,7 +79,7 @@ def fit_window_for(roots: np.ndarray) -> tuple[float, None]:
 def spacecraft_wrist_model(p: dict = SC_PARAMS) -> MultibodyModel:
     """The §6 spacecraft with the two revolute finger joints re-arranged into a serial wrist.
 
-    B1..B3, J1..J3 exactly as :func:`scenarios.spacecraft.spacecraft_model`; J4 revolute about Z at
+    B1..B3, J1..J3 exactly as :func:`redham.scenarios.spacecraft.spacecraft_model`; J4 revolute about Z at
     (0, L3, 0) (L3 = l1 + l2 + l3) carrying B4 (COM at L3 + l4); J5 revolute about X at
     (0, L3 + 2 l4, 0) on B4 carrying B5 (COM at L3 + 2 l4 + l5).  Masses and inertias of §6.
     """
@@ -170,7 +170,7 @@ def spacecraft6dof_tracking() -> Scenario:
                     "paper 002 Thm 3 on the paper 001 §6 spacecraft (serial wrist): SE(3) pose of the hand "
                     "tracked with 6 arm inputs, free base unactuated, mu = [0 5 0 20 0 0]",
                     model, q0, v0, duration=s["duration"],
-                    params={"tracking": "scenarios.tracking:spacecraft_tracking_setup", **{k: v for k, v in s.items()}})
+                    params={"tracking": "redham.scenarios.tracking:spacecraft_tracking_setup", **{k: v for k, v in s.items()}})
 
 
 # --------------------------------------------------------------------------- rover
@@ -203,7 +203,7 @@ def rover_tracking_setup(s: dict = ROVER) -> TrackingSetup:
     U = actuated(model, ["J2", "J3", "J4", "J5", "J6"])
     plant = ChaplyginPlant(model, rover_constraints(D=model.D), out, U, samples=[qd0])
     servo = _servo(plant.sys.legendre(qd0[3:]), s, rate=s["rate"],
-                   feedforward="scenarios.tracking:rover_gravity_compensation")
+                   feedforward="redham.scenarios.tracking:rover_gravity_compensation")
     roots = np.asarray(s["roots"], float)
     K_P, K_D, rate = gains_from_roots(roots)
     ctl = TrackingController(out, K_P, K_D)
@@ -236,9 +236,9 @@ def rover_tracking() -> Scenario:
     return Scenario("rover-tracking", "paper 002 §7 / Thm 3: rover COM and end-effector position (abelian "
                     "output R^2 x R^3) tracked with 5 inputs (two wheels, three arm joints)",
                     model, q0, v0, duration=s["duration"],
-                    params={"tracking": "scenarios.tracking:rover_tracking_setup",
-                            "constraint_forms": "scenarios.rover:rover_constraints", "symmetry": "SE(2)",
-                            "contact": "scenarios.rover:rover_contact",
+                    params={"tracking": "redham.scenarios.tracking:rover_tracking_setup",
+                            "constraint_forms": "redham.scenarios.rover:rover_constraints", "symmetry": "SE(2)",
+                            "contact": "redham.scenarios.rover:rover_contact",
                             **{k: v for k, v in s.items()}})
 
 

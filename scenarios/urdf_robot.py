@@ -1,4 +1,4 @@
-"""A scenario made from a URDF and the `redham validate` initial-state convention (DESIGN.md).
+"""A scenario made from a URDF and the `redham validate` initial-state convention (docs/design.md).
 
 The base link frame starts at the world identity; ``base_twist`` is the base
 link's body twist (linear, then angular, in the base link frame);
@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from reduction.model import joint_values
-from reduction.urdf import FREE_JOINT_NAME, load_urdf
+from redham.reduction.model import joint_values
+from redham.reduction.urdf import FREE_JOINT_NAME, load_urdf
 
 from . import Scenario
 

@@ -12,13 +12,13 @@ import pytest
 # REDHAM_PLUGINS or declares as entry points are loaded as the command line loads them.
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "docs" / "examples"))
 import skew_universal  # noqa: E402,F401
-from reduction.plugins import load_plugins  # noqa: E402
+from redham.reduction.plugins import load_plugins  # noqa: E402
 
 load_plugins()
 
-from reduction import joints as J  # noqa: E402
-from reduction import lie  # noqa: E402
-from reduction.model import Body, Joint, MultibodyModel  # noqa: E402
+from redham.reduction import joints as J  # noqa: E402
+from redham.reduction import lie  # noqa: E402
+from redham.reduction.model import Body, Joint, MultibodyModel  # noqa: E402
 
 
 def random_inertia(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
@@ -55,7 +55,7 @@ def rng():
 
 @pytest.fixture
 def spacecraft():
-    from scenarios.spacecraft import spacecraft_model
+    from redham.scenarios.spacecraft import spacecraft_model
     return spacecraft_model()
 
 

@@ -1,4 +1,4 @@
-"""Tasks that misbehave in the ways an engine can (for tests of harness.parallel)."""
+"""Tasks that misbehave in the ways an engine can (for tests of redham.harness.parallel)."""
 import os
 import signal
 import time

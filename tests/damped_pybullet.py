@@ -1,4 +1,4 @@
-"""PyBullet with PyBullet's default damping left on, for the compare tests (engines.base.register_engine).
+"""PyBullet with PyBullet's default damping left on, for the compare tests (redham.engines.base.register_engine).
 
 The adapter switches off PyBullet's default damping (linear and angular 0.04
 per link, btMultiBody's defaults); this engine turns it back on after the
@@ -15,7 +15,7 @@ class DampedPybullet:
     name = "pybullet"
 
     def __init__(self):
-        from engines.pybullet import ADAPTER
+        from redham.engines.pybullet import ADAPTER
         self._base = ADAPTER
 
     def version(self) -> str:

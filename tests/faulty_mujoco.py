@@ -1,6 +1,6 @@
 """MuJoCo going wrong mid-run, as an engine release can, for the closed-loop robustness tests.
 
-One engine, ``mujoco-faulty`` (engines.base.register_engine(name, "faulty_mujoco")), whose
+One engine, ``mujoco-faulty`` (redham.engines.base.register_engine(name, "faulty_mujoco")), whose
 "integrators" name the fault: ``nan`` (MuJoCo's semi-implicit Euler, then a NaN velocity from
 step :data:`FAIL_AT_STEP` on) and ``segfault`` (the process dies by SIGSEGV at that step).
 :func:`closed_loop_in_worker` registers it inside a spawned worker before running the loop there,
@@ -41,7 +41,7 @@ class FaultyMujoco:
     name = NAME
 
     def __init__(self):
-        from engines.mujoco import ADAPTER
+        from redham.engines.mujoco import ADAPTER
         self._base = ADAPTER
         self.supports_rolling_contact = ADAPTER.supports_rolling_contact
 
@@ -67,8 +67,8 @@ ADAPTER = FaultyMujoco()
 
 def closed_loop_in_worker(scenario: str, engine: str, integrator: str, dt: float, duration: float):
     """Register this module's engine in this process, then run ``engine``'s closed loop of ``scenario``."""
-    from engines.base import register_engine
-    from harness.closed_loop import closed_loop_run
-    from scenarios import get_scenario
+    from redham.engines.base import register_engine
+    from redham.harness.closed_loop import closed_loop_run
+    from redham.scenarios import get_scenario
     register_engine(NAME, __name__)
     return closed_loop_run(get_scenario(scenario), engine, integrator, dt, duration)

@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from reduction import lie
-from reduction.model import MultibodyModel, joint_values, kinematics
+from redham.reduction import lie
+from redham.reduction.model import MultibodyModel, joint_values, kinematics
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """MuJoCo's semi-implicit Euler sleeping before every step, so a sweep test can kill the worker running it.
 
-Registered with engines.base.register_engine; the sweep ships the module name
+Registered with redham.engines.base.register_engine; the sweep ships the module name
 to its workers (this directory is on their sys.path).
 """
 from __future__ import annotations
@@ -26,7 +26,7 @@ class SlowMujoco:
     name = "slow"
 
     def __init__(self):
-        from engines.mujoco import ADAPTER
+        from redham.engines.mujoco import ADAPTER
         self._base = ADAPTER
 
     def version(self) -> str:

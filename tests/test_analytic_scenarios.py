@@ -9,14 +9,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reduction import joints as J
-from reduction import lie
-from reduction.integrate import simulate_full
-from reduction.model import kinetic_energy, spatial_momentum
-from reduction.urdf import load_urdf, rpy_to_rotation
-from scenarios import SCENARIOS, get_scenario
-from scenarios import free_body as fb
-from scenarios import kuka_free
+from redham.reduction import joints as J
+from redham.reduction import lie
+from redham.reduction.integrate import simulate_full
+from redham.reduction.model import kinetic_energy, spatial_momentum
+from redham.reduction.urdf import load_urdf, rpy_to_rotation
+from redham.scenarios import SCENARIOS, get_scenario
+from redham.scenarios import free_body as fb
+from redham.scenarios import kuka_free
 
 #: DOP853 at rtol = atol = 1e-12 over 1-2 s of a body spinning at 8-12 rad/s: measured agreement with the
 #: closed forms is ~1e-11 (rotation entries, COM in m) and 7e-9 rad/s on the elliptic rates (the flip

@@ -11,14 +11,14 @@ at rtol = atol = 1e-12; their measured disagreement over 5 s is ~1e-12 m.
 import numpy as np
 import pytest
 
-from harness.metrics import trajectory_errors
-from reduction import lie
-from reduction.chaplygin import ChaplyginSystem, simulate_chaplygin
-from reduction.constrained import (ConstraintForms, constrained_rhs, simulate_constrained, velocity_gradients)
-from reduction.model import (MultibodyModel, body_twists, kinematics, kinetic_energy, legendre, metric,
+from redham.harness.metrics import trajectory_errors
+from redham.reduction import lie
+from redham.reduction.chaplygin import ChaplyginSystem, simulate_chaplygin
+from redham.reduction.constrained import (ConstraintForms, constrained_rhs, simulate_constrained, velocity_gradients)
+from redham.reduction.model import (MultibodyModel, body_twists, kinematics, kinetic_energy, legendre, metric,
                              potential)
-from scenarios import get_scenario
-from scenarios.rover import (PARAMS, PHI1, PHI2, PHI3, PSI1, PSI2, THETA, paper_connection, paper_output,
+from redham.scenarios import get_scenario
+from redham.scenarios.rover import (PARAMS, PHI1, PHI2, PHI3, PSI1, PSI2, THETA, paper_connection, paper_output,
                              paper_potential, rover_constraints, rover_model, rover_outputs, rover_state)
 
 from conftest import assert_close
@@ -37,7 +37,7 @@ def fd_tol(x) -> float:
 DURATION = 5.0              # issue 6: over 5 s with the arm moving
 COM_TOL = 1e-8              # m, issue 6 acceptance (measured 1.1e-12: both runs DOP853 at 1e-12)
 ANGLE_TOL = 1e-8            # rad, same origin (measured 1.2e-11)
-ENERGY_TOL = 1e-10          # relative to S_E (DESIGN.md), issue 6 acceptance (measured ~3e-12 in both runs)
+ENERGY_TOL = 1e-10          # relative to S_E (docs/design.md), issue 6 acceptance (measured ~3e-12 in both runs)
 VIOLATION_TOL = 1e-9        # max_a |omega_a(qdot)|, issue 6 acceptance (measured ~4e-13 full, ~4e-16 reduced)
 
 

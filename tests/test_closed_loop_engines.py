@@ -3,7 +3,7 @@
 For each controlled scenario (``spacecraft6dof-tracking``, ``rover-tracking``) every engine's
 default configurations run the loop of harness/closed_loop.py -- engine state -> adapter ->
 reduced state -> control -> joint forces, held over each 10 ms control period -- through
-``harness.runner.execute``, the path of ``redham run``, in crash-isolated workers, once per
+``redham.harness.runner.execute``, the path of ``redham run``, in crash-isolated workers, once per
 session.  Each run is held to
 
 * closing the loop: the tracking error falls by at least :data:`CLOSES` over the 2 s horizon;
@@ -25,14 +25,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
-from harness.budgets import budget_for, load_budgets, within
-from harness.closed_loop import closed_loop_run
-from harness.metrics import trajectory_errors
-from harness.parallel import TaskFailure, run_tasks
-from harness.results import trajectory_arrays
-from harness.runner import execute
-from scenarios import get_scenario
+from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+from redham.harness.budgets import budget_for, load_budgets, within
+from redham.harness.closed_loop import closed_loop_run
+from redham.harness.metrics import trajectory_errors
+from redham.harness.parallel import TaskFailure, run_tasks
+from redham.harness.results import trajectory_arrays
+from redham.harness.runner import execute
+from redham.scenarios import get_scenario
 
 SCENARIOS = ("spacecraft6dof-tracking", "rover-tracking")
 ENGINES = sorted(ENGINE_MODULES)
@@ -122,7 +122,7 @@ def test_references_close_the_loop(tmp_path_factory, scenario):
     f = _folder(tmp_path_factory, scenario)
     red, full = f["runs"][("reference-reduced", "dop853")], f["runs"][("reference-full", "dop853")]
     assert red["status"] == full["status"] == "ok"
-    # both DOP853 at rtol = atol = 1e-10 (harness.closed_loop.CLOSED_LOOP_RTOL) over 2 s: measured 4e-11 m
+    # both DOP853 at rtol = atol = 1e-10 (redham.harness.closed_loop.CLOSED_LOOP_RTOL) over 2 s: measured 4e-11 m
     assert full["metrics"]["com_error_max_m"] < 1e-8
     assert red["metrics"]["tracking_error_final"] == pytest.approx(full["metrics"]["tracking_error_final"],
                                                                    rel=1e-4)
@@ -196,7 +196,7 @@ def test_committed_closed_loop_budgets_are_measured_figures():
     (["run", "rover-tracking", "--control-dt", "-0.01"], "must be positive"),
 ])
 def test_cli_refuses_a_control_period_that_does_not_apply(tmp_path, capsys, args, words):
-    from harness.cli import main
+    from redham.harness.cli import main
     out = tmp_path / "out"
     assert main([*args, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -207,7 +207,7 @@ def test_cli_refuses_a_control_period_that_does_not_apply(tmp_path, capsys, args
 def test_cli_control_period_reaches_the_engine_loop(tmp_path):
     """``redham run ... --control-dt`` holds the control over that period (and says so in summary.json)."""
     import json
-    from harness.cli import main
+    from redham.harness.cli import main
     out = tmp_path / "out"
     code = main(["run", "rover-tracking", "--engines", "mujoco", "--integrator", "euler", "--duration", "0.3",
                  "--control-dt", "0.005", "--out", str(out)])

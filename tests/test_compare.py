@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from harness import cli
-from harness.compare import compare
+from redham.harness import cli
+from redham.harness.compare import compare
 
 HARD_TIMEOUT_S = 240
 
@@ -35,8 +35,8 @@ def _bounded():
 @pytest.fixture(scope="module")
 def folders(tmp_path_factory):
     """(baseline, damped): the same sweep with PyBullet as shipped and with its default damping on."""
-    from engines.base import ENGINE_MODULES, EngineUnavailable, get_engine, register_engine
-    from harness.sweep import run_sweep
+    from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine, register_engine
+    from redham.harness.sweep import run_sweep
     try:
         get_engine("pybullet")
     except EngineUnavailable as e:

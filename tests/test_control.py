@@ -10,7 +10,7 @@ Tolerances (declared once):
 * FD_*: central differences with step h have truncation error ~h^2 |f'''| and round-off
   ~eps |f| / h; at h = 1e-5 on O(1)-O(10) quantities both are ~1e-9, so 1e-7 is the bound.
 * ROUNDOFF: identities evaluated in float64 on O(1)-O(100) quantities through ~1e3 operations.
-* The closed loops run DOP853 at rtol = atol = 1e-10 (harness.closed_loop.CLOSED_LOOP_RTOL);
+* The closed loops run DOP853 at rtol = atol = 1e-10 (redham.harness.closed_loop.CLOSED_LOOP_RTOL);
   conserved combinations then hold to ~1e-10 relative, so 1e-8 is the bound (CONSERVED).
 """
 from __future__ import annotations
@@ -18,10 +18,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from reduction import lie
-from reduction.control import (Extremity, OutputGroup, TrackingController, actuated, gains_from_roots,
+from redham.reduction import lie
+from redham.reduction.control import (Extremity, OutputGroup, TrackingController, actuated, gains_from_roots,
                                inverse_dynamics)
-from reduction.control_sim import HolonomicPlant, simulate_tracking, simulate_tracking_full
+from redham.reduction.control_sim import HolonomicPlant, simulate_tracking, simulate_tracking_full
 
 from conftest import assert_close
 
@@ -34,13 +34,13 @@ I3 = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
 
 @pytest.fixture(scope="module")
 def sc_setup():
-    from scenarios import tracking as T
+    from redham.scenarios import tracking as T
     return T.spacecraft_tracking_setup(), T.spacecraft_tracking_state()
 
 
 @pytest.fixture(scope="module")
 def rover_setup():
-    from scenarios import tracking as T
+    from redham.scenarios import tracking as T
     return T.rover_tracking_setup(), T.rover_tracking_state()
 
 
@@ -121,7 +121,7 @@ def test_transported_velocity_derivative_fixes_the_feedforward_sign(rng):
 # --------------------------------------------------------------------------- §3, §5: FK, Jacobians, (5.39)
 
 def _wrist_model():
-    from scenarios.tracking import spacecraft_wrist_model
+    from redham.scenarios.tracking import spacecraft_wrist_model
     return spacecraft_wrist_model()
 
 
@@ -176,7 +176,7 @@ def test_section_velocity_term_equals_the_base_velocity_form(sc_setup):
 
 def test_jacobian_is_the_printed_block_formula(sc_setup):
     """(5.29): J_i^0 = Ad_{r_cm^-1} [Ad_{(q_2..q_i0)^-1} T iota_1 ... T iota_i0], via model.block_J."""
-    from reduction.model import block_J
+    from redham.reduction.model import block_J
     setup, (_, q0, v0) = sc_setup
     plant = setup.plant
     z, chart = plant.reduce(q0, v0)
@@ -194,7 +194,7 @@ def test_jacobian_is_the_printed_block_formula(sc_setup):
 def test_rover_jacobian_is_the_printed_j1(rover_setup):
     """§7: j_1^0 = [[cos, -sin, -l0 sin], [sin, cos, l0 cos]] on tau_1 = (v_x, v_y, omega); the printed
     J_1^0 lost its last column: its third row is (0, l0, 0, 0, 0, 1)."""
-    from scenarios.rover import PARAMS
+    from redham.scenarios.rover import PARAMS
     setup, (_, q0, v0) = rover_setup
     plant = setup.plant
     z, chart = plant.reduce(q0, v0)
@@ -203,7 +203,7 @@ def test_rover_jacobian_is_the_printed_j1(rover_setup):
     j1 = np.array([[np.cos(th), -np.sin(th), -l0 * np.sin(th)], [np.sin(th), np.cos(th), l0 * np.cos(th)]])
     assert_close(io.j[:2, :3], j1, atol=ROUNDOFF, what="printed j_1^0")
     assert_close(io.j[:2, 3:], 0.0, atol=0.0, what="j_1^0 has no shape columns")
-    from reduction.model import kinematics
+    from redham.reduction.model import kinematics
     kin = kinematics(plant.model, plant.sys.lift(z[plant.sl_s]))
     J1 = lie.Ad_inv(kin.g[0]) @ kin.S[:, :3]
     assert_close(J1.T, [[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, l0, 0, 0, 0, 1]], atol=ROUNDOFF, what="J_1^0")
@@ -280,8 +280,8 @@ def test_con_checks_refuse_with_clear_errors(sc_setup, rover_setup):
     with pytest.raises(ValueError, match="unknown kind"):
         OutputGroup(model, [Extremity("B5", "twist")])
     rsetup, _ = rover_setup
-    from reduction.control_sim import ChaplyginPlant
-    from scenarios.rover import rover_constraints
+    from redham.reduction.control_sim import ChaplyginPlant
+    from redham.scenarios.rover import rover_constraints
     rm = rsetup.plant.model
     with pytest.raises(ValueError, match="CON2"):
         ChaplyginPlant(rm, rover_constraints(), rsetup.plant.out, actuated(rm, ["J1.x", "J2", "J4", "J5", "J6"]))
@@ -302,8 +302,8 @@ def test_seed_tree_pose_output_is_near_singular():
     """Why spacecraft6dof-tracking uses a serial wrist: in the paper 001 §6 tree no body's path carries six
     joint coordinates, so every single body's SE(3) pose has a decoupling matrix with
     sigma_min / sigma_max ~ 1e-5 (measured 9e-6 for B4 at the §6 state); the wrist variant's is ~1e-2."""
-    from scenarios import get_scenario
-    from scenarios import tracking as T
+    from redham.scenarios import get_scenario
+    from redham.scenarios import tracking as T
     sc = get_scenario("spacecraft6dof")
     U = actuated(sc.model, ["J2", "J3", "J4", "J5"])
     ratios = {}
@@ -324,7 +324,7 @@ def test_seed_tree_pose_output_is_near_singular():
 @pytest.fixture(scope="module")
 def se3_run(sc_setup):
     """The spacecraft6dof-tracking reference closed loop (2 s, DOP853 1e-10), shared by the acceptance tests."""
-    from harness.closed_loop import CLOSED_LOOP_RTOL
+    from redham.harness.closed_loop import CLOSED_LOOP_RTOL
     setup, (_, q0, v0) = sc_setup
     return simulate_tracking(setup.plant, setup.controller, q0, v0, setup.qd0, setup.vd0, setup.u_d, 2.0,
                              rtol=CLOSED_LOOP_RTOL, atol=CLOSED_LOOP_RTOL, report_length=setup.report_length)
@@ -347,7 +347,7 @@ def test_se3_lyapunov_is_non_increasing(se3_run):
 
 def test_se3_tracking_rate_and_final_error(se3_run, sc_setup):
     """Fitted decay rate within 10 % of the designed slowest real part; final tracking error <= 1e-4."""
-    from harness.closed_loop import decay_rate
+    from redham.harness.closed_loop import decay_rate
     setup, _ = sc_setup
     rate = decay_rate(se3_run.t, se3_run.tracking_error, setup.fit_window)
     assert abs(rate - setup.designed_rate) <= 0.1 * setup.designed_rate, (rate, setup.designed_rate)
@@ -360,7 +360,7 @@ def test_se3_tracking_rate_and_final_error(se3_run, sc_setup):
 def test_rover_error_matches_the_analytic_solution(rover_setup):
     """Abelian output: every channel obeys e'' + kd e' + kp e = 0 exactly; the reference closed loop
     matches its analytic solution to <= 1e-6 m (measured ~1e-10), converges at the designed rate."""
-    from harness.closed_loop import CLOSED_LOOP_RTOL, decay_rate
+    from redham.harness.closed_loop import CLOSED_LOOP_RTOL, decay_rate
     setup, (_, q0, v0) = rover_setup
     run = simulate_tracking(setup.plant, setup.controller, q0, v0, setup.qd0, setup.vd0, setup.u_d, 2.0,
                             rtol=CLOSED_LOOP_RTOL, atol=CLOSED_LOOP_RTOL)
@@ -383,8 +383,8 @@ def test_full_order_closed_loop_equals_the_reduced_one(which, sc_setup, rover_se
     """Reduce-control-reconstruct equals the full-order controlled system (2.8)/(3.14) with tau = U u
     (the reduced inputs enter pbar' additively / as hl^T tau): COM and tracking error agree to 1e-9 m
     over 0.2 s (measured ~1e-11)."""
-    from harness.closed_loop import CLOSED_LOOP_RTOL
-    from scenarios.rover import rover_constraints
+    from redham.harness.closed_loop import CLOSED_LOOP_RTOL
+    from redham.scenarios.rover import rover_constraints
     setup, (_, q0, v0) = sc_setup if which == "spacecraft" else rover_setup
     args = (setup.plant, setup.controller, q0, v0, setup.qd0, setup.vd0, setup.u_d, 0.2)
     red = simulate_tracking(*args, rtol=CLOSED_LOOP_RTOL, atol=CLOSED_LOOP_RTOL)

@@ -2,7 +2,7 @@
 
 Each case manufactures errors of a known law: a clean power law, one that
 sinks into a round-off floor, one with an unstable tail, an error-controlled
-plateau; the fit must find the law where the rules of DESIGN.md allow it and
+plateau; the fit must find the law where the rules of docs/design.md allow it and
 say "not measurable", with the right code, where they do not.
 """
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness import convergence as cv
+from redham.harness import convergence as cv
 
 #: np.polyfit on exact power-law data recovers the slope to round-off (~1e-14); 1e-10 leaves room.
 EXACT_FIT_ATOL = 1e-10

@@ -1,7 +1,7 @@
 """Crosscheck: every engine against the reference on the crosscheck scenarios, judged by committed data.
 
-Parametrised over scenario x engine (``harness.convergence.CROSSCHECK_SCENARIOS`` x
-``engines.base.ENGINE_MODULES``), on a 1 s horizon, for each of the engine's
+Parametrised over scenario x engine (``redham.harness.convergence.CROSSCHECK_SCENARIOS`` x
+``redham.engines.base.ENGINE_MODULES``), on a 1 s horizon, for each of the engine's
 default configurations (``default_configs()``):
 
 * budget: the run at its default step has a COM error within its committed
@@ -21,7 +21,7 @@ default configurations (``default_configs()``):
 * kuka-free: no engine damps (the URDF's damping 0.5 N m s/rad is gone).
 
 All runs of a scenario (its references included) go through one pool of
-crash-isolated workers (:func:`harness.convergence.run_studies`), once per
+crash-isolated workers (:func:`redham.harness.convergence.run_studies`), once per
 session (a module-scoped cache).
 """
 from __future__ import annotations
@@ -35,10 +35,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
-from harness import convergence as cv
-from harness.budgets import budget_for, budget_key, load_budgets
-from scenarios import get_scenario
+from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+from redham.harness import convergence as cv
+from redham.harness.budgets import budget_for, budget_key, load_budgets
+from redham.scenarios import get_scenario
 
 pytestmark = pytest.mark.crosscheck
 
@@ -251,7 +251,7 @@ def test_unsupported_only_where_joint_support_says_so_and_with_a_reason(runs, sc
 @functools.lru_cache(maxsize=1)
 def _kuka_damping_loss() -> float:
     """Energy (J) the URDF's 0.5 N m s/rad joint damping would dissipate along the reference over HORIZON."""
-    from reduction.integrate import simulate_full
+    from redham.reduction.integrate import simulate_full
     sc = get_scenario("kuka-free")
     tr = simulate_full(sc.model, sc.q0, sc.v0, HORIZON, sc.sample_dt)
     power = 0.5 * np.sum(tr.v[:, 6:] ** 2, axis=1)
@@ -281,7 +281,7 @@ def test_kuka_free_engines_do_not_damp(runs, engine):
 def test_redham_run_convergence_writes_the_sections(tmp_path):
     """`redham run --convergence`: summary.json gains convergence and speed_accuracy, the report plots them."""
     out = tmp_path / "res"
-    cmd = [sys.executable, "-m", "harness.cli", "run", "free-body-axisymmetric", "--engines", "mujoco",
+    cmd = [sys.executable, "-m", "redham.harness.cli", "run", "free-body-axisymmetric", "--engines", "mujoco",
            "--integrator", "euler", "--duration", "0.2", "--convergence", "--out", str(out)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=Path(__file__).parent.parent)
     assert proc.returncode in (0, 1), proc.stderr[-2000:]

@@ -1,6 +1,6 @@
 """Engine conformance: every registered engine against the reference, on the §6 spacecraft and random trees.
 
-Parametrised over ``engines.base.ENGINE_MODULES``.  An engine is skipped, with
+Parametrised over ``redham.engines.base.ENGINE_MODULES``.  An engine is skipped, with
 the reason, only when its adapter module does not exist yet or the engine
 itself cannot be imported (or the adapter says ``EngineUnavailable``); an
 adapter that exists and fails to import for any other reason, or disagrees
@@ -23,9 +23,9 @@ import numpy as np
 import pytest
 
 from conftest import random_tree, rel_norm
-from engines.base import ENGINE_MODULES, EngineAdapter, EngineUnavailable, Integrator, Unsupported
-from reduction import joints as J
-from reduction.model import (Joint, MultibodyModel, hamilton_rhs, hamiltonian, kinematics, legendre, link_poses, metric,
+from redham.engines.base import ENGINE_MODULES, EngineAdapter, EngineUnavailable, Integrator, Unsupported
+from redham.reduction import joints as J
+from redham.reduction.model import (Joint, MultibodyModel, hamilton_rhs, hamiltonian, kinematics, legendre, link_poses, metric,
                              spatial_momentum)
 
 # ------------------------------------------------------------------ tolerances (each says why)
@@ -41,7 +41,7 @@ STATE_ATOL = 1e-11
 #: Native energy / momentum against the reference at one state: float64 sums over a few bodies.
 NATIVE_RTOL = 1e-9
 #: Conservation smoke test: sanity only.  First-order schemes drift ~1e-3 in 2 s at dt = 1e-3
-#: (ENGINES.md); anything near 0.1 is broken, not inaccurate.
+#: (docs/engines.md); anything near 0.1 is broken, not inaccurate.
 DRIFT_SANITY = 1e-1
 #: "One step with tau minus one step without, over dt" equals K^-1 tau up to O(dt): the response to tau
 #: evolves within the step (measured ~35/s x dt on these models for Drake's RK schemes, ~1/s x dt for
@@ -108,7 +108,7 @@ def _model(name: str, adapter: EngineAdapter):
     (``tree-params``: with random axes, pitches, Euler orders and non-orthogonal universal axes;
     ``free-below-body``: a free joint between two moving bodies)."""
     if name == "spacecraft":
-        from scenarios.spacecraft import spacecraft_model
+        from redham.scenarios.spacecraft import spacecraft_model
         return spacecraft_model()
     supported = _supported(adapter)
     root = "free" if "free" in supported else "fixed"
@@ -322,7 +322,7 @@ def test_step_applies_generalised_forces(adapter, build, model_name):
 
 def test_conservation_smoke(adapter, build):
     """§6 at non-zero momentum, 2 s at the engine's recommended configuration: finite, sane drift."""
-    from scenarios.spacecraft import spacecraft6dof
+    from redham.scenarios.spacecraft import spacecraft6dof
     sc = spacecraft6dof()
     model = sc.model
     integ, dt = adapter.default_configs()[0]

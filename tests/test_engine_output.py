@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from engines.base import ENGINE_MODULES
+from redham.engines.base import ENGINE_MODULES
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,7 +22,7 @@ import sys
 sys.path[:0] = [{root!r}, {tests!r}]
 import numpy as np
 from conftest import random_tree
-from engines.base import EngineUnavailable, get_engine
+from redham.engines.base import EngineUnavailable, get_engine
 try:
     ad = get_engine({name!r})
 except EngineUnavailable:

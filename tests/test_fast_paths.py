@@ -14,9 +14,9 @@
 import numpy as np
 import pytest
 
-from reduction import joints as J
-from reduction import lie
-from reduction.model import (Body, Joint, MultibodyModel, _gradient_factors, hamilton_rhs, joint_values,
+from redham.reduction import joints as J
+from redham.reduction import lie
+from redham.reduction.model import (Body, Joint, MultibodyModel, _gradient_factors, hamilton_rhs, joint_values,
                              kinematics, kinetic_gradient, kinetic_gradient_bilinear, metric, momentum_jacobian)
 
 from conftest import ALL_JOINT_TYPES, random_inertia, random_pose, random_tree
@@ -232,7 +232,7 @@ def test_quaternions_of_rotations_near_half_turns(rng):
 
 def test_a_single_free_body_has_an_empty_shape(rng):
     """D = 6 and no shape: the reduced system solves empty systems (LAPACK refuses them)."""
-    from reduction.reduced import reduce_state
+    from redham.reduction.reduced import reduce_state
 
     body = Body("b", 2.0, random_inertia(rng), random_pose(rng))
     model = MultibodyModel([body], [Joint("j", J.free(), -1, 0, random_pose(rng))])

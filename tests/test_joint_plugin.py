@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reduction import joints as J
+from redham.reduction import joints as J
 
 ROOT = Path(__file__).resolve().parents[1]
 REDHAM = Path(sys.executable).with_name("redham")

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from reduction import joints as J
-from reduction import lie
+from redham.reduction import joints as J
+from redham.reduction import lie
 
 TYPES = sorted(J.JOINT_TYPES)
 

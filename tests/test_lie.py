@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from reduction import lie
+from redham.reduction import lie
 
 # float64 round-off through a few 4x4 products and trig evaluations
 ROUNDOFF = 1e-13

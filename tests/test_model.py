@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from reduction import joints as J
-from reduction import lie
-from reduction.integrate import simulate_full
-from reduction.model import (Body, Joint, MultibodyModel, block_J, body_jacobian, hamiltonian,
+from redham.reduction import joints as J
+from redham.reduction import lie
+from redham.reduction.integrate import simulate_full
+from redham.reduction.model import (Body, Joint, MultibodyModel, block_J, body_jacobian, hamiltonian,
                              hamiltonian_gradient, kinematics, legendre_inverse, metric, spatial_momentum)
-from scenarios.spacecraft import PARAMS, spacecraft6dof, spacecraft_model
+from redham.scenarios.spacecraft import PARAMS, spacecraft6dof, spacecraft_model
 
 from conftest import ALL_JOINT_TYPES, random_tree
 

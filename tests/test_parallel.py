@@ -1,6 +1,6 @@
 """One engine's crash, hang or exception fails only its own run; the rest of the sweep goes on."""
 import crashers
-from harness.parallel import TaskFailure, run_tasks
+from redham.harness.parallel import TaskFailure, run_tasks
 
 
 def test_misbehaving_tasks_fail_alone():

@@ -18,11 +18,11 @@ pin = pytest.importorskip("pinocchio")
 import pinocchio_oracle as O  # noqa: E402  (needs pinocchio)
 from conftest import ALL_JOINT_TYPES, random_tree, rel_norm  # noqa: E402
 
-from reduction import lie  # noqa: E402
-from reduction.model import (hamilton_rhs, joint_values, kinematics, kinetic_gradient, metric,  # noqa: E402
+from redham.reduction import lie  # noqa: E402
+from redham.reduction.model import (hamilton_rhs, joint_values, kinematics, kinetic_gradient, metric,  # noqa: E402
                              potential_gradient)
-from reduction.urdf import load_urdf  # noqa: E402
-from scenarios.spacecraft import spacecraft_model  # noqa: E402
+from redham.reduction.urdf import load_urdf  # noqa: E402
+from redham.scenarios.spacecraft import spacecraft_model  # noqa: E402
 
 #: Metric and pose agreement.  Both sides chain O(N) 4x4 products and 6x6
 #: congruences in float64 (unit roundoff 1.1e-16) on well-scaled data, so the

@@ -1,6 +1,6 @@
 """Symplectic reduction: reduce, integrate, reconstruct, and compare with full-order integration.
 
-The decisive test (DESIGN.md): from the same initial state, the reduced
+The decisive test (docs/design.md): from the same initial state, the reduced
 equations (2.7) integrated and reconstructed must give every body's COM and
 orientation as the full-order Hamilton's equations (2.8) do.  Both are DOP853
 at rtol = atol = 1e-12; their measured disagreement over 5 s is ~1e-12 m, so
@@ -11,14 +11,15 @@ import zlib
 import numpy as np
 import pytest
 
-from harness.metrics import trajectory_errors
-from reduction import lie
-from reduction.integrate import simulate_full
-from reduction.model import kinematics, metric
-from reduction.reduced import ReducedSystem, reduce_state, simulate_reduced
-from reduction.symmetry import isotropy_algebra
-from scenarios.planar import planar_space_robot
-from scenarios.spacecraft import spacecraft6dof
+from redham.harness.metrics import trajectory_errors
+from redham.reduction import lie
+from redham.reduction.integrate import simulate_full
+from redham.reduction.joints import JOINT_TYPES
+from redham.reduction.model import kinematics, metric
+from redham.reduction.reduced import ReducedSystem, reduce_state, simulate_reduced
+from redham.reduction.symmetry import isotropy_algebra
+from redham.scenarios.planar import planar_space_robot
+from redham.scenarios.spacecraft import spacecraft6dof
 
 from conftest import random_tree
 
@@ -135,7 +136,7 @@ def test_non_regular_momentum_is_refused():
 
 
 def test_gravity_breaking_the_symmetry_is_refused(spacecraft):
-    from reduction.model import MultibodyModel
+    from redham.reduction.model import MultibodyModel
     m = MultibodyModel(list(spacecraft.bodies), list(spacecraft.joints), gravity=(0, 0, -9.81))
     with pytest.raises(ValueError, match="breaks the symmetry"):
         ReducedSystem(m, np.ones(6))
@@ -177,8 +178,8 @@ def test_reduced_vector_field_is_omega_inverse_of_the_gradient(rng):
 
 
 def test_reduced_hamiltonian_equals_H_at_the_section(rng):
-    """DESIGN.md's independent form: H~(q~, pbar) = H(sigma(q~), p) with p = alpha_mu(sigma) + (0, pbar)."""
-    from reduction.model import metric_from_kinematics
+    """docs/design.md's independent form: H~(q~, pbar) = H(sigma(q~), p) with p = alpha_mu(sigma) + (0, pbar)."""
+    from redham.reduction.model import metric_from_kinematics
     sc = spacecraft6dof()
     sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
     qt1 = rng.uniform(-0.3, 0.3, sys_.n1)
@@ -218,7 +219,7 @@ def test_table2_by_computation():
     the footnote-b entry is R^2 for generic mu_v and SE(2) x R when mu_v is along
     the rotation axis (checked separately below).
     """
-    from reduction.symmetry import MOMENTUM_CLASSES as C, table2
+    from redham.reduction.symmetry import MOMENTUM_CLASSES as C, table2
     t = {g: {c: v.split(" (")[0] for c, v in row.items()} for g, row in table2().items()}
     printed = {
         "SE(3)": ["SO(2)xR", "SE(2)xR", "SO(2)xR", "SE(3)"],
@@ -232,13 +233,13 @@ def test_table2_by_computation():
     }
     for g, cells in printed.items():
         assert [t[g][c] for c in C] == cells, g
-    from reduction import joints as J
+    from redham.reduction import joints as J
     b = J.planar_prismatic().basis.T
     iso = isotropy_algebra(b, b.T @ np.array([0, 0, 2.0, 0, 0, 0]))   # mu_v along the rotation axis Z
     assert iso.shape[1] == 4
 
 
-@pytest.mark.parametrize("jtype", [t for t in sorted(__import__("reduction.joints").joints.JOINT_TYPES)
+@pytest.mark.parametrize("jtype", [t for t in sorted(JOINT_TYPES)
                                    if t not in ("fixed", "free")])
 def test_every_registered_joint_type_reduces_exactly(jtype):
     """Each registered type (built-in or a user's) as a shape joint of a free-floating tree."""

@@ -16,8 +16,8 @@ pin = pytest.importorskip("pinocchio")
 
 from scipy.integrate import solve_ivp  # noqa: E402
 
-from reduction.reduced import simulate_reduced  # noqa: E402
-from reduction.urdf import load_urdf  # noqa: E402
+from redham.reduction.reduced import simulate_reduced  # noqa: E402
+from redham.reduction.urdf import load_urdf  # noqa: E402
 
 import pinocchio_oracle as po  # noqa: E402
 

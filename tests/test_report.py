@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from reports.html import LOG_FLOOR, NotAResultFolder, render_report
+from redham.reports.html import LOG_FLOOR, NotAResultFolder, render_report
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -175,7 +175,7 @@ def test_not_a_result_folder_raises(tmp_path):
 
 
 def _redham(*args):
-    return subprocess.run([sys.executable, "-m", "harness.cli", *args], cwd=REPO, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "redham.harness.cli", *args], cwd=REPO, capture_output=True, text=True,
                           timeout=120)
 
 
@@ -254,7 +254,7 @@ def test_report_in_headless_chromium(result_folder, tmp_path):
 
 
 def test_thinning_keeps_peaks():
-    from reports.html import MAX_POINTS, _thin
+    from redham.reports.html import MAX_POINTS, _thin
     t = np.linspace(0.0, 100.0, 50_001)
     y = np.full_like(t, 1e-12)
     y[31_337] = 1e-3
@@ -347,7 +347,7 @@ def test_uncontrolled_folder_has_no_control_section(tmp_path):
 
 
 def test_budget_text_lower_bounds():
-    from reports.html import _budget_text
+    from redham.reports.html import _budget_text
     assert _budget_text(CONTACT_BUDGET) == ("final tracking error (m) ≤ 7.5e-04; decay rate (1/s) ≥ 1.9; "
                                             "slip / constraint violation ≤ 1.3e-03")
     assert _budget_text({"com_error_max_m": 1e-5}) == "COM error (m) ≤ 1.0e-05"

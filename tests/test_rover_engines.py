@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from harness.budgets import budget_for, within
-from harness.runner import engine_run, run_metrics, run_reference_reduced, scenario_scales, run_reference_full
-from scenarios import get_scenario
+from redham.harness.budgets import budget_for, within
+from redham.harness.runner import engine_run, run_metrics, run_reference_reduced, scenario_scales, run_reference_full
+from redham.scenarios import get_scenario
 
 pytestmark = pytest.mark.crosscheck
 
@@ -25,7 +25,7 @@ SLIP_COLUMNS = ("slip_lateral", "slip_wheel_left", "slip_wheel_right")
 
 
 def _adapter_or_skip(engine: str):
-    from engines.base import EngineUnavailable, get_engine
+    from redham.engines.base import EngineUnavailable, get_engine
     try:
         return get_engine(engine)
     except EngineUnavailable as e:

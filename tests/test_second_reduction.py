@@ -6,23 +6,23 @@ than the AP2 algebra) and against finite differences of the kinetic energy
 under the action.  The decisive test is the one of the first reduction:
 reduce twice, integrate, reconstruct n and then q_1, and compare with the
 full-order integration from the same state.  Both sides are DOP853 at
-rtol = atol = 1e-12 (reduction.integrate); measured agreement over 5 s is
+rtol = atol = 1e-12 (redham.reduction.integrate); measured agreement over 5 s is
 ~1e-11 m and ~1e-10 rad, so issue 3's 1e-8 bounds have two orders of margin.
 """
 import numpy as np
 import pytest
 
-from harness.metrics import trajectory_errors
-from reduction import joints as J
-from reduction import lie
-from reduction.integrate import simulate_full
-from reduction.model import Body, Joint, MultibodyModel, kinematics, kinetic_energy, metric
-from reduction.reduced import ReducedSystem, reduce_state
-from reduction.second_reduction import (SecondSymmetry, ap1_algebra, ap2_algebra, detect_symmetries,
+from redham.harness.metrics import trajectory_errors
+from redham.reduction import joints as J
+from redham.reduction import lie
+from redham.reduction.integrate import simulate_full
+from redham.reduction.model import Body, Joint, MultibodyModel, kinematics, kinetic_energy, metric
+from redham.reduction.reduced import ReducedSystem, reduce_state
+from redham.reduction.second_reduction import (SecondSymmetry, ap1_algebra, ap2_algebra, detect_symmetries,
                                         reduce_twice, right_action_algebra, simulate_twice_reduced)
-from scenarios.commuting import disc_cart, elevator_robot, gantry, mast_model, mast_robot
-from scenarios.planar import planar_space_robot
-from scenarios.spacecraft import spacecraft6dof
+from redham.scenarios.commuting import disc_cart, elevator_robot, gantry, mast_model, mast_robot
+from redham.scenarios.planar import planar_space_robot
+from redham.scenarios.spacecraft import spacecraft6dof
 
 DURATION = 5.0            # issue 3: >= 5 s
 COM_TOL = 1e-8            # m, issue 3 acceptance

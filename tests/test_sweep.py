@@ -22,9 +22,9 @@ from pathlib import Path
 
 import pytest
 
-from harness import cli
-from harness.runner import redham_version
-from harness.sweep import TIMING_KEYS, load_sweep, run_key, run_sweep
+from redham.harness import cli
+from redham.harness.runner import redham_version
+from redham.harness.sweep import TIMING_KEYS, load_sweep, run_key, run_sweep
 
 TESTS = Path(__file__).resolve().parent
 HARD_TIMEOUT_S = 240          # per test; a hung executor dumps its stacks and ends the session
@@ -47,7 +47,7 @@ def _bounded():
 
 
 def _engines_or_skip(*names):
-    from engines.base import EngineUnavailable, get_engine
+    from redham.engines.base import EngineUnavailable, get_engine
     for n in names:
         try:
             get_engine(n)
@@ -100,11 +100,11 @@ def test_expansion_and_keys(tmp_path):
     p2 = _write(tmp_path, TINY.replace("durations = [0.2]", "durations = [0.3]\nsteps = [0.002]"), "b.toml")
     assert not {r.key for r in load_sweep(p2).runs} & {r.key for r in plan.runs}
     # the match key is the key without the two versions
-    from harness.sweep import key_fields
+    from redham.harness.sweep import key_fields
     f = key_fields(plan.cases[0].scenario, 0.2, "pybullet", "euler", 1e-3)
     k1, m1 = run_key(f, plan.runs[2].engine_version, plan.redham_version)
     k2, m2 = run_key(f, "3.2.8", plan.redham_version)
-    k3, m3 = run_key(f, plan.runs[2].engine_version, "0.2.0")
+    k3, m3 = run_key(f, plan.runs[2].engine_version, plan.redham_version + ".other")
     assert m1 == m2 == m3 == plan.runs[2].match_key and len({k1, k2, k3}) == 3 and k1 == plan.runs[2].key
     assert plan.redham_version == redham_version()
 
@@ -244,7 +244,7 @@ def test_dask_sweep_equals_local_sweep(local_sweep, cluster, tmp_path, capsys):
 
 def test_killed_worker_loses_no_finished_run(cluster, tmp_path):
     _engines_or_skip("mujoco")
-    from engines.base import ENGINE_MODULES, register_engine
+    from redham.engines.base import ENGINE_MODULES, register_engine
     c, client = cluster
     client.wait_for_workers(2, timeout=60)
     p = _write(tmp_path, """
@@ -312,9 +312,9 @@ durations = [0.5]
 
 
 def test_controlled_keys_hold_the_control_period_and_uncontrolled_keys_do_not(monkeypatch):
-    from harness.sweep import content_hash, key_fields
-    from scenarios import get_scenario
-    from scenarios.tracking import tracking_setup
+    from redham.harness.sweep import content_hash, key_fields
+    from redham.scenarios import get_scenario
+    from redham.scenarios.tracking import tracking_setup
     # an uncontrolled scenario's fields (and so its keys, which hash nothing else) have no control entry
     for name in ("spacecraft6dof", "rover"):
         f = key_fields(get_scenario(name), 0.2, "mujoco", "euler", 1e-3)
@@ -352,7 +352,7 @@ def tracking_sweep(tmp_path_factory):
 
 def test_controlled_scenario_sweeps_closed_loop(tracking_sweep):
     import pandas as pd
-    from scenarios.tracking import tracking_setup
+    from redham.scenarios.tracking import tracking_setup
     p, out, res = tracking_sweep
     s = res.summary
     assert res.exit_code == 0 and res.executed == 2 and s["complete"] is True
@@ -374,7 +374,7 @@ def test_controlled_scenario_sweeps_closed_loop(tracking_sweep):
     assert err[-1] == pytest.approx(eng["metrics"]["tracking_error_final"], rel=1e-12)
     assert err[-1] < 0.5 * err[0]
     # ... and the engine follows the closed-loop reference (9.5e-4 m measured; the same engine run
-    # open-loop, harness.runner.engine_run, is 0.92 m away from it)
+    # open-loop, redham.harness.runner.engine_run, is 0.92 m away from it)
     assert eng["metrics"]["com_error_max_m"] < 1e-2
 
 

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reduction import lie
-from reduction.model import body_twists, com_body_twists, kinematics
-from reduction.urdf import load_urdf, rpy_to_rotation
+from redham.reduction import lie
+from redham.reduction.model import body_twists, com_body_twists, kinematics
+from redham.reduction.urdf import load_urdf, rpy_to_rotation
 
 DATA = Path(__file__).parent / "data"
 #: Quantities computed by the same few float64 operations on both sides: round-off only.
@@ -278,7 +278,7 @@ def test_massless_leaf_merged_and_dynamics_ignored():
 
 def test_floating_joint_under_a_world_link_is_the_free_base(rng):
     """ROS convention: a massless root named 'world' is the ground; a floating joint gives the free base."""
-    from reduction.model import metric
+    from redham.reduction.model import metric
     arm = (_link("base", 2.0, "0.3 0.01 0 0.2 0.02 0.25", xyz="0.1 0 0"),
            _joint("j1", "base", "arm", xyz="0 0.2 0", axis="1 0 0"), _link("arm"))
     free = load_urdf(_robot(*arm), base="free")
@@ -292,7 +292,7 @@ def test_floating_joint_under_a_world_link_is_the_free_base(rng):
 
 
 def test_planar_joint_moves_in_the_plane_normal_to_its_axis(rng):
-    from reduction.model import kinematics
+    from redham.reduction.model import kinematics
     m = load_urdf(_robot(_link("base"), _joint("p", "base", "arm", "planar", xyz="0 0 1", axis="1 0 0"),
                          _link("arm", xyz="0.2 0 0")), base="fixed")
     assert m.joints[0].type.name == "planar"
@@ -303,7 +303,7 @@ def test_planar_joint_moves_in_the_plane_normal_to_its_axis(rng):
 
 
 def test_planar_base_keeps_the_first_joint_symmetry():
-    from reduction.symmetry import check_gravity_invariant, first_joint_algebra
+    from redham.reduction.symmetry import check_gravity_invariant, first_joint_algebra
     m = load_urdf(_robot(_link("base"), _joint("j1", "base", "arm"), _link("arm")), base="planar")
     assert m.joints[0].type.name == "planar"
     np.testing.assert_allclose(m.gravity, [0, 0, -9.81])

@@ -9,7 +9,7 @@ where they can, and a URDF may use ``<joint type="skew_universal">``.
 """
 import numpy as np
 
-from reduction.joints import JointType, register_joint_type, so2
+from redham.reduction.joints import JointType, register_joint_type, so2
 
 ANGLE = np.deg2rad(60.0)
 

@@ -1,0 +1,149 @@
+"""Checks of what a user asks for, before any work starts: one parser for every command.
+
+Anything unusable raises :class:`BadInput` with one line naming the input and
+the rule; the command line turns it into exit status 2 with no traceback.
+``redham run``, ``redham validate``, ``redham sweep`` and the Python API
+(:mod:`redham.api`) all go through these functions.
+"""
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+REFERENCE_ENGINES = ("reference-reduced", "reference-full")
+
+# What a result folder of `redham run` / `redham validate` holds; `--force` removes these and nothing else.
+RESULT_FILES = ("summary.json", "trajectories.parquet", "timeseries.parquet", "report.html", "diff.html")
+
+
+class BadInput(ValueError):
+    """Input that cannot be used: exit 2 with a one-line message, no traceback."""
+
+
+def parse_engines(names, where: str = "--engines") -> tuple[list[str], list[str]]:
+    """(references, engines) named by ``names``: a comma list or a list of names, or ``all``.
+
+    Case-insensitive; ``all`` means both references and every registered engine.
+    An unknown name, a duplicate or an empty list is refused.
+    """
+    from redham.engines.base import ENGINE_MODULES
+    if isinstance(names, str):
+        names = names.split(",")
+    if not isinstance(names, (list, tuple)) or not all(isinstance(n, str) for n in names):
+        raise BadInput(f"{where} must be engine names (a comma list) or 'all', got {names!r}")
+    names = [n.strip().lower() for n in names if n.strip()]
+    if not names:
+        raise BadInput(f"{where} names no engine; give a comma list (e.g. mujoco,drake) or 'all'")
+    if names == ["all"]:
+        return list(REFERENCE_ENGINES), sorted(ENGINE_MODULES)
+    known = set(REFERENCE_ENGINES) | set(ENGINE_MODULES)
+    for n in names:
+        if n not in known:
+            raise BadInput(f"unknown engine {n!r} in {where}; known engines: {', '.join(sorted(known))} (or 'all')")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise BadInput(f"{where} names {dup[0]!r} more than once; name each engine once")
+    return [n for n in names if n in REFERENCE_ENGINES], [n for n in names if n not in REFERENCE_ENGINES]
+
+
+def parse_integrator_option(text: str | None) -> list[str] | dict[str, list[str]] | None:
+    """``--integrator``: ``NAME[,NAME...]`` for every engine, or ``ENGINE=NAME[,ENGINE=NAME...]``
+    per engine (an engine named twice runs both integrators); None for each engine's defaults."""
+    if text is None:
+        return None
+    parts = [p.strip().lower() for p in text.split(",") if p.strip()]
+    if not parts:
+        raise BadInput("--integrator names no integrator; give NAME or ENGINE=NAME,...")
+    pairs = [p for p in parts if "=" in p]
+    if pairs and len(pairs) != len(parts):
+        raise BadInput(f"--integrator {text!r} mixes NAME and ENGINE=NAME; use one form")
+    if not pairs:
+        return parts
+    per: dict[str, list[str]] = {}
+    for p in pairs:
+        e, _, i = (s.strip() for s in p.partition("="))
+        if not e or not i:
+            raise BadInput(f"--integrator: {p!r} is not ENGINE=NAME")
+        per.setdefault(e, []).append(i)
+    return per
+
+
+def engine_configs(engines: list[str], spec, steps: list[float] | None,
+                   where: str = "--integrator") -> dict[str, tuple[str, str | None, list]]:
+    """engine -> (version, module, [(integrator, dt)]).
+
+    ``spec`` is None (each engine's default configurations), a list of
+    integrator names (each engine runs those it offers; one offering none is
+    refused) or a dict engine -> names.  ``steps`` replaces each
+    configuration's step.  An unavailable engine keeps its runs, which are
+    then reported ``unsupported`` with the reason.
+    """
+    from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+    table = isinstance(spec, dict)
+    if table:
+        spec = {e.lower(): v for e, v in spec.items()}
+        for e in spec:
+            if e not in engines:
+                raise BadInput(f"{where} names engine {e!r}, which is not run (engines: {', '.join(engines)})")
+
+    def as_list(v, what):
+        if v is None or v == "default":
+            return None
+        v = [v] if isinstance(v, str) else v
+        if not isinstance(v, list) or not v or not all(isinstance(i, str) for i in v):
+            raise BadInput(f"{what} must be a list of integrator names or \"default\", got {v!r}")
+        return [i.lower() for i in v]
+
+    flat = None if table else as_list(spec, where)
+    out, offered_anywhere = {}, set()
+    for e in engines:
+        wanted = as_list(spec.get(e), f"{where} for {e}") if table else flat
+        try:
+            ad = get_engine(e)
+        except EngineUnavailable:
+            out[e] = ("unavailable", ENGINE_MODULES[e],
+                      [(i, dt) for i in (wanted or ["default"]) for dt in (steps or [1e-3])])
+            offered_anywhere |= set(wanted or [])
+            continue
+        offered = ad.integrators()
+        if wanted is None:
+            cfg = [(i, dt) for i, d in ad.default_configs() for dt in (steps or [d])]
+        else:
+            have = [i for i in wanted if i in offered]
+            missing = [i for i in wanted if i not in offered]
+            offered_anywhere |= set(have)
+            if table and missing:
+                raise BadInput(f"engine {e!r} has no integrator {missing[0]!r}; it offers {', '.join(offered)}")
+            if not have:
+                raise BadInput(f"engine {e!r} offers none of the integrators {', '.join(wanted)} (it offers "
+                               f"{', '.join(offered)}); give them per engine, e.g. {e}={next(iter(offered))}")
+            cfg = [(i, dt) for i in have for dt in (steps or [offered[i].default_dt])]
+        out[e] = (ad.version(), ENGINE_MODULES[e], list(dict.fromkeys(cfg)))
+    if flat is not None:
+        for i in flat:
+            if i not in offered_anywhere:
+                raise BadInput(f"no engine run offers integrator {i!r}")
+    return out
+
+
+def result_folder(out, force: bool) -> Path:
+    """The output folder of a run, checked before any work: a folder (not a file) that can be
+    written, and empty of results unless ``force``, which removes the previous result files."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"--out {out} is an existing file, not a folder")
+    existing = [f for f in RESULT_FILES if (out / f).exists()] if out.is_dir() else []
+    if existing and not force:
+        raise BadInput(f"--out {out} already holds a result ({', '.join(existing)}); pass --force to replace it, "
+                       f"or choose another --out")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".redham-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise BadInput(f"--out {out} cannot be written: {e.strerror or e}") from None
+    for f in existing:
+        p = out / f
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+    return out

@@ -1,0 +1,137 @@
+"""redham's Python API: load a robot, get a scenario, run, validate, report, compare.
+
+The command line (:mod:`redham.harness.cli`) is a thin layer over these
+functions: every check of the input happens here, before any work starts, and
+raises :class:`~redham.harness.inputs.BadInput` (a ``ValueError``) with a
+one-line message.  ``docs/api.md`` has a worked example.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from redham.harness.inputs import BadInput, engine_configs, parse_engines, parse_integrator_option, result_folder
+from redham.scenarios import SCENARIOS, Scenario
+from redham.scenarios import get_scenario as _get_scenario
+
+
+def scenarios() -> list[str]:
+    """The names of the registered scenarios (``redham list`` prints them with their descriptions)."""
+    return sorted(SCENARIOS)
+
+
+def get_scenario(name: str) -> Scenario:
+    """A registered scenario by name (any case): model, initial state, duration, momentum."""
+    try:
+        return _get_scenario(name)
+    except ValueError as e:
+        raise BadInput(str(e)) from None
+
+
+def load_robot(path, base: str = "free", gravity=None):
+    """The reference :class:`~redham.reduction.model.MultibodyModel` of a URDF file.
+
+    ``base`` is ``free`` (a free joint at the root, zero gravity unless
+    ``gravity``), ``planar`` (moves in the world XY plane, gravity -Z) or
+    ``fixed``.
+    """
+    from redham.reduction.urdf import load_urdf
+    try:
+        return load_urdf(path, base=base, gravity=gravity)
+    except (ValueError, OSError) as e:
+        raise BadInput(str(e).splitlines()[0]) from None
+
+
+def robot_scenario(path, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
+                   duration: float = 1.0, gravity=None) -> Scenario:
+    """A scenario of a robot file with the ``redham validate`` initial-state convention
+    (``docs/design.md``): joint values in the file's joint order, the base twist in the base frame."""
+    from redham.scenarios.urdf_robot import urdf_scenario
+    try:
+        return urdf_scenario(path, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
+                             base_twist=base_twist, duration=duration, gravity=gravity)
+    except (ValueError, OSError) as e:
+        raise BadInput(str(e).splitlines()[0]) from None
+
+
+def plan(engines="all", integrator=None, dt: float | None = None) -> tuple[list[str], list]:
+    """(references, [(engine, (integrator, dt))]) for the engines named (a comma list, a list or ``all``).
+
+    ``integrator`` is None (each engine's defaults), a name or list of names,
+    a dict engine -> name(s), or the command line's ``mujoco=rk4,drake=rk3``;
+    ``dt`` replaces every configuration's step.
+    """
+    references, names = parse_engines(engines)
+    spec = parse_integrator_option(integrator) if isinstance(integrator, str) else integrator
+    if isinstance(spec, dict):
+        spec = {e: [v] if isinstance(v, str) else v for e, v in spec.items()}
+    configs = engine_configs(names, spec, [dt] if dt is not None else None)
+    return references, [(e, c) for e in names for c in configs[e][2]]
+
+
+def _scenario(scenario) -> Scenario:
+    return scenario if isinstance(scenario, Scenario) else get_scenario(scenario)
+
+
+def run(scenario, engines="all", integrator=None, dt: float | None = None, duration: float | None = None,
+        out=None, force: bool = False, workers: int = 2, control_dt: float | None = None,
+        convergence: bool = False, report: bool = True, command: str | None = None) -> dict:
+    """Run a scenario (a name or a :class:`Scenario`) in the references and the engines; returns
+    the summary written to ``out/summary.json`` (default ``results/<scenario>``), plus ``out``, the folder.
+
+    A non-empty result folder is refused unless ``force``.
+    """
+    from redham.harness.runner import execute
+    sc = _scenario(scenario)
+    if duration is not None and not duration > 0:
+        raise BadInput(f"duration must be positive, got {duration}")
+    if dt is not None and not dt > 0:
+        raise BadInput(f"dt must be positive, got {dt}")
+    if control_dt is not None:
+        if not sc.params.get("tracking"):
+            raise BadInput(f"--control-dt applies to controlled scenarios only (their names end in -tracking); "
+                           f"{sc.name!r} has no controller")
+        if not control_dt > 0:
+            raise BadInput(f"--control-dt must be positive, got {control_dt}")
+    references, runs = plan(engines, integrator, dt)
+    folder = result_folder(out if out is not None else Path("results") / sc.name.replace(":", "-"), force)
+    summary = execute(sc, references, runs, folder, command or f"redham.run({sc.name!r})", duration=duration,
+                      workers=workers, convergence=convergence, control_dt=control_dt, render=report)
+    return {**summary, "out": str(folder)}
+
+
+def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
+             duration: float = 1.0, gravity=None, engines="all", integrator=None, dt: float | None = None,
+             out=None, force: bool = False, workers: int = 2, command: str | None = None) -> dict:
+    """Validate a robot file on the engines against the reference; returns the summary with its
+    ``verdicts`` (one per engine), also written to ``out`` (default ``results/<robot stem>``)."""
+    from redham.harness.validate import validate as _validate
+    if not duration > 0:
+        raise BadInput(f"duration must be positive, got {duration}")
+    sc = robot_scenario(robot, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
+                        base_twist=base_twist, duration=duration, gravity=gravity)
+    references, names = parse_engines(engines)
+    spec = parse_integrator_option(integrator) if isinstance(integrator, str) else integrator
+    configs = engine_configs(names, spec, [dt] if dt is not None else None)
+    folder = result_folder(out if out is not None else Path("results") / sc.name.split(":", 1)[1], force)
+    summary = _validate(sc, [*references, *names], references, lambda e: configs[e][2], folder,
+                        command or f"redham.validate({str(robot)!r})", workers=workers, fixed_base=base == "fixed")
+    return {**summary, "out": str(folder)}
+
+
+def report(result_dir, out=None) -> Path:
+    """Render ``report.html`` (or ``out``) from a result folder alone; returns the written path."""
+    from redham.reports.html import NotAResultFolder, render_report
+    try:
+        return render_report(result_dir, out)
+    except NotAResultFolder as e:
+        raise BadInput(str(e)) from None
+
+
+def compare(baseline_dir, new_dir, rtol: float | None = None, atol: float | None = None):
+    """Compare two result folders run by run: a :class:`~redham.harness.compare.Comparison` whose
+    ``regressions`` list what got worse (``write_diff`` renders it)."""
+    from redham.harness.compare import CompareInputError, compare as _compare
+    try:
+        return _compare(baseline_dir, new_dir, rtol=rtol, atol=atol)
+    except CompareInputError as e:
+        raise BadInput(str(e)) from None
