@@ -2,7 +2,7 @@
 
 ``harness/budgets.json`` holds, per (scenario, engine, integrator), the constant
 C and order p fitted to the COM error against the reference, e = C dt^p, from
-a convergence study (``redham-budgets`` / ``benchmarks/convergence.py``), the
+a convergence study (``benchmarks/convergence.py``), the
 safety factor applied, and when and how it was measured.  The bound a run is
 held to is ``safety * C * dt^p`` on ``com_error_max_m``.
 

@@ -226,9 +226,14 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         from redham.reduction.plugins import load_plugins
+        from .budgets import BudgetFileMissing, load_budgets
         try:
             load_plugins()
         except ValueError as e:
+            raise BadInput(str(e)) from None
+        try:
+            load_budgets()                 # a broken install is said before any work, in one line
+        except BudgetFileMissing as e:
             raise BadInput(str(e)) from None
         return {"list": cmd_list, "run": cmd_run, "validate": cmd_validate, "report": cmd_report,
                 "sweep": cmd_sweep, "compare": cmd_compare}[args.command](args)
