@@ -9,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from . import results
 from .inputs import BadInput
+from .printing import run_lines
 
 EXIT_OK, EXIT_OUT_OF_BUDGET, EXIT_BAD_INPUT = 0, 1, 2
 SAMPLE_DT = 0.01      # the sample interval of every scenario (docs/design.md): steps must divide it
@@ -17,13 +19,6 @@ SAMPLE_DT = 0.01      # the sample interval of every scenario (docs/design.md): 
 
 def _command() -> str:
     return "redham " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-
-
-def exit_status(summary: dict) -> int:
-    """docs/design.md: 1 when some run failed or fell outside its budget (or a verdict failed), else 0."""
-    bad = any(r["status"] == "failed" or r["within_budget"] is False for r in summary["runs"])
-    bad = bad or any(v["verdict"] == "fail" for v in summary.get("verdicts", {}).values())
-    return EXIT_OUT_OF_BUDGET if bad else EXIT_OK
 
 
 def cmd_list(args) -> int:
@@ -70,32 +65,16 @@ def cmd_run(args) -> int:
                       force=args.force, workers=args.workers, control_dt=args.control_dt,
                       convergence=args.convergence, command=_command())
     _print_summary(summary, Path(summary["out"]))
-    return exit_status(summary)
-
-
-def _fmt(x) -> str:
-    return "-" if x is None else f"{x:.2e}"
+    return results.exit_status(summary)
 
 
 def _print_summary(summary: dict, out: Path) -> None:
     print(f"{summary['scenario']}: mu (linear, angular) = "
           f"{np.array2string(np.asarray(summary['momentum']['mu']), precision=6)}; "
           f"isotropy dim {summary['momentum']['isotropy_dim']}")
-    print(f"  {'run':<34} {'status':<11} {'budget':<6} {'COM err (m)':>11} {'orient (rad)':>12} "
-          f"{'energy':>9} {'lin mom':>9} {'ang mom':>9} {'RTF':>7}")
+    for line in run_lines(summary["runs"]):
+        print(line)
     for r in summary["runs"]:
-        m = r["metrics"] or {}
-        wb = {True: "pass", False: "FAIL", None: "-"}[r["within_budget"]]
-        print(f"  {r['id']:<34} {r['status']:<11} {wb:<6} {_fmt(m.get('com_error_max_m')):>11} "
-              f"{_fmt(m.get('orientation_error_max_rad')):>12} {_fmt(m.get('energy_drift_rel')):>9} "
-              f"{_fmt(m.get('momentum_linear_drift_rel')):>9} {_fmt(m.get('momentum_angular_drift_rel')):>9} "
-              f"{_fmt(m.get('realtime_factor')):>7}")
-        extra = [(k, m.get(k)) for k in ("constraint_violation_max", "tracking_error_final", "tracking_decay_rate",
-                                         "tracking_decay_rate_designed") if m.get(k) is not None]
-        if extra:
-            print("      " + ", ".join(f"{k} {v:.3g}" for k, v in extra))
-        if r["reason"]:
-            print(f"      reason: {r['reason']}")
         if r.get("budget_note"):
             print(f"redham: warning: {r['id']}: {r['budget_note']}", file=sys.stderr)
     print(f"wrote {out}/summary.json, trajectories.parquet, timeseries.parquet" +
@@ -114,7 +93,7 @@ def cmd_validate(args) -> int:
     print("verdicts:")
     for e, v in summary["verdicts"].items():
         print(f"  {e:<10} {v['verdict'].upper():<11} {v['line']}")
-    return exit_status(summary)
+    return results.exit_status(summary)
 
 
 def cmd_report(args) -> int:

@@ -203,9 +203,10 @@ def controlled_metrics(run: RunOutput, truth: RunOutput | None, sc_scales: dict)
     from .runner import run_metrics
     extra = run.series.pop("_tracking_metrics", None)
     out = run_metrics(run, truth, sc_scales)
-    if run.status == "ok":
+    if run.status == "ok":          # the inputs do work: no energy is conserved, its drift means nothing
         out["energy_drift_rel"] = None
         run.series.pop("energy_error_rel", None)
+        run.series.pop("native_energy_error_rel", None)
         out.update(extra or {})
     return out
 
@@ -238,7 +239,7 @@ def execute_controlled(sc, references: list[str], plan, out, command: str, durat
                    "control": control_summary(setup, control_dt),
                    "scales": sc_scales, "versions": versions(), "machine": machine(),
                    "joint_support": joint_support_matrix(), "runs": entries}
-        return write_result_folder(out, summary, runs, sc, sc_scales)
+        return write_result_folder(out, summary, runs, sc)
 
     for r in runs:
         entries.append(summary_entry(sc, r, controlled_metrics(r, truth, sc_scales), T))

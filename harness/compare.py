@@ -13,12 +13,13 @@ A *regression* (exit 1) is any of:
 * a run whose status got worse (ok -> unsupported -> failed; a baseline run
   absent from the new folder counts as worse than failed);
 * a run that is outside its budget now and was not in the baseline;
-* an accuracy metric (:data:`LOWER_IS_BETTER`, and :data:`HIGHER_IS_BETTER`
-  the other way round) that got worse by more than ``max(atol, rtol * |baseline|)``,
-  or that is over its budget (a budget names the metric it bounds).
+* a judged metric (one whose ``better`` direction the registry,
+  :data:`redham.harness.metrics.METRICS`, gives) that got worse by more than
+  ``max(atol, rtol * |baseline|)``, that is over its budget (a budget names the
+  metric it bounds), or that the baseline measured and the new run does not.
 
-Changes the other way are listed as improvements.  Timing metrics
-(:data:`TIMING`) depend on the machine and are shown, never judged.  The
+Changes the other way are listed as improvements.  Timing metrics depend on
+the machine and are shown, never judged.  The
 defaults, ``rtol`` = 0.1 and ``atol`` = 1e-12, mean: same engine and machine
 give bit-identical results, so any real change is far above 1e-12 (the
 relative figures' round-off floor is ~1e-16, and metres and radians of these
@@ -32,18 +33,10 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .metrics import METRICS, SERIES
+
 DEFAULT_RTOL = 0.1
 DEFAULT_ATOL = 1e-12
-LOWER_IS_BETTER = ("energy_drift_rel", "momentum_linear_drift_rel", "momentum_angular_drift_rel",
-                   "com_error_max_m", "orientation_error_max_rad", "constraint_violation_max",
-                   "tracking_error_final")
-HIGHER_IS_BETTER = ("tracking_decay_rate",)
-TIMING = ("wall_time_s", "realtime_factor")
-#: summary metric -> the timeseries column it is the maximum (or final value) of
-METRIC_SERIES = {"energy_drift_rel": "energy_error_rel", "momentum_linear_drift_rel": "momentum_linear_error_rel",
-                 "momentum_angular_drift_rel": "momentum_angular_error_rel", "com_error_max_m": "com_error_m",
-                 "orientation_error_max_rad": "orientation_error_rad",
-                 "constraint_violation_max": "constraint_violation", "tracking_error_final": "tracking_error"}
 _STATUS_RANK = {"ok": 0, "unsupported": 1, "failed": 2, "absent": 3}
 MAX_PLOTS = 40
 
@@ -131,7 +124,7 @@ def _budget_bounds(entry: dict) -> dict[str, float]:
     b = entry.get("budget")
     if not isinstance(b, dict):
         return {}
-    return {k: float(v) for k, v in b.items() if k in LOWER_IS_BETTER and _num(v) is not None}
+    return {k: float(v) for k, v in b.items() if k in METRICS and METRICS[k].better == "lower" and _num(v) is not None}
 
 
 def compare(baseline_dir, new_dir, rtol: float | None = None, atol: float | None = None) -> Comparison:
@@ -165,16 +158,16 @@ def compare(baseline_dir, new_dir, rtol: float | None = None, atol: float | None
             continue
         mb, mn = b.get("metrics") or {}, n.get("metrics") or {}
         bounds = _budget_bounds(n)
-        for m in LOWER_IS_BETTER + HIGHER_IS_BETTER:
+        for m in (k for k, d in METRICS.items() if d.better):
             vb, vn = _num(mb.get(m)), _num(mn.get(m))
             if vb is None and vn is None:
                 continue
-            if vb is None or vn is None:
-                changes.append(Change(rid, "metric", m, vb, vn, False,
+            if vb is None or vn is None:        # a figure that is no longer measured is a loss
+                changes.append(Change(rid, "metric", m, vb, vn, vn is None,
                                       "measured in the new run only" if vb is None else "measured in the baseline only"))
                 continue
             limit = max(atol, rtol * abs(vb))
-            sign = 1.0 if m in LOWER_IS_BETTER else -1.0
+            sign = 1.0 if METRICS[m].better == "lower" else -1.0
             worse, better = sign * (vn - vb) > limit, sign * (vb - vn) > limit
             over = m in bounds and vn > bounds[m]
             if worse or over:
@@ -270,9 +263,10 @@ def _run_figures(k: int, b: dict, n: dict, c: Comparison) -> list:
     """Before/after time series of one moved run: the columns of its moved metrics (else COM and energy),
     three panels to a row."""
     import pandas as pd
-    from redham.reports.html import SERIES, _panel_figure, _Runs
+    from redham.reports.html import _panel_figure, _Runs
     moved = [ch.what for ch in c.changes if ch.run == n["id"] and ch.kind == "metric"]
-    metrics = [m for m in dict.fromkeys(moved) if m in METRIC_SERIES] or ["com_error_max_m", "energy_drift_rel"]
+    metrics = [m for m in dict.fromkeys(moved) if m in METRICS and METRICS[m].series] or ["com_error_max_m",
+                                                                                          "energy_drift_rel"]
     before = f"baseline · {b.get('engine')} {b.get('engine_version')}"
     after = f"new · {n.get('engine')} {n.get('engine_version')}"
     frames = []
@@ -287,7 +281,7 @@ def _run_figures(k: int, b: dict, n: dict, c: Comparison) -> list:
     df = pd.concat(frames, ignore_index=True)
     runs = _Runs({"runs": [{"id": before, "engine": b.get("engine"), "status": b.get("status")},
                            {"id": after, "engine": n.get("engine"), "status": n.get("status")}]})
-    panels = [(METRIC_SERIES[m], m, SERIES.get(METRIC_SERIES[m], ("", True))[1]) for m in metrics]
+    panels = [(METRICS[m].series, METRICS[m].label, SERIES[METRICS[m].series].log) for m in metrics]
     figs = []
     for j in range(0, len(panels), 3):
         f = _panel_figure(f"fig-run-{k}-{j // 3}", n["id"] if j == 0 else f"{n['id']} (continued)", df, runs,

@@ -1,5 +1,8 @@
-"""Metric definitions of docs/design.md: scales, conservation drifts, trajectory agreement."""
+"""Metric definitions of docs/design.md: scales, conservation drifts, trajectory agreement, and the
+registry of every metric and per-sample quantity (:data:`METRICS`, :data:`SERIES`)."""
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,6 +36,17 @@ def drift_series(energy: np.ndarray, momentum: np.ndarray, sc: dict) -> dict[str
     return out
 
 
+def native_series(native_energy, native_momentum, energy, sc: dict) -> dict[str, np.ndarray]:
+    """The drifts of the engine's own energy and momentum (where its API has them), as drift_series."""
+    out = {}
+    if native_energy is not None:
+        out["native_energy_error_rel"] = np.abs(native_energy - native_energy[0]) / sc["energy"]
+    if native_momentum is not None:
+        nat = drift_series(native_energy if native_energy is not None else energy, native_momentum, sc)
+        out.update({"native_" + k: v for k, v in nat.items() if k != "energy_error_rel"})
+    return out
+
+
 def trajectory_errors(com: np.ndarray, quat: np.ndarray, com_ref: np.ndarray, quat_ref: np.ndarray):
     """Per-sample max over bodies of the COM error (m) and the orientation error (rad).
 
@@ -45,3 +59,95 @@ def trajectory_errors(com: np.ndarray, quat: np.ndarray, com_ref: np.ndarray, qu
     rel = np.swapaxes(Rr, -1, -2) @ R
     ang = lie.rotation_angle(rel).max(axis=-1)
     return com_err, ang
+
+
+# --------------------------------------------------------------------------- the registry
+#
+# Every metric and per-sample quantity redham reports is declared once here.  The runner computes
+# each metric that summarises a series from that series; the run table, the badges, the axes of
+# the report, `redham compare` and the terminal printouts read their names, units, formats and
+# directions from these entries.  A new metric of an existing series is one entry.
+
+
+@dataclass(frozen=True)
+class Series:
+    """A per-sample quantity: a column of timeseries.parquet."""
+
+    column: str
+    axis: str                 # the axis title, with its units
+    log: bool = True          # spans decades: a log axis
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A per-run figure: a key of ``summary.json`` ``runs[].metrics``."""
+
+    key: str
+    label: str                # a readable name with its unit: badges, axes, compare, printouts
+    group: str                # the run table's column group
+    header: str               # the run table's (short) column header
+    unit: str
+    series: str | None = None     # the per-sample column this metric summarises ...
+    reduce: str | None = None     # ... as its "max" or its "final" value (the runner computes it)
+    better: str | None = "lower"  # "lower", "higher", or None: not judged (timings, designed values)
+    timing: bool = False          # machine-dependent: shown by compare, never judged
+    order_one: bool = False       # an O(1) figure: 3 significant digits instead of e-notation
+    core: bool = False            # a run-table column even when no run has a value ("not measured")
+    printed: str | None = None    # its column header in the terminal summary, if it has one
+
+
+SERIES: dict[str, Series] = {s.column: s for s in (
+    Series("energy_error_rel", "|H(t) − H(0)| / S_E"),
+    Series("momentum_linear_error_rel", "|P(t) − P(0)| / S_P"),
+    Series("momentum_angular_error_rel", "|L_O(t) − L_O(0)| / S_L"),
+    Series("com_error_m", "COM error vs reference, max over bodies (m)"),
+    Series("orientation_error_rad", "orientation error vs reference, max over bodies (rad)"),
+    Series("native_energy_error_rel", "|H(t) − H(0)| / S_E"),
+    Series("native_momentum_linear_error_rel", "|P(t) − P(0)| / S_P"),
+    Series("native_momentum_angular_error_rel", "|L_O(t) − L_O(0)| / S_L"),
+    Series("constraint_violation", "constraint residual |A(q) q̇| (m/s)"),
+    Series("tracking_error", "tracking error (m; a radian counts as L m)"),
+    Series("lyapunov", "Lyapunov function V_L"),
+    Series("dissipation", "∫₀ᵗ v_eᵀ K_D v_e dt", log=False),
+)}
+
+METRICS: dict[str, Metric] = {m.key: m for m in (
+    Metric("energy_drift_rel", "energy drift |H − H(0)| / S_E", "max drift (relative)", "energy", "/ S_E",
+           series="energy_error_rel", reduce="max", core=True, printed="energy"),
+    Metric("momentum_linear_drift_rel", "linear momentum drift / S_P", "max drift (relative)", "linear", "/ S_P",
+           series="momentum_linear_error_rel", reduce="max", core=True, printed="lin mom"),
+    Metric("momentum_angular_drift_rel", "angular momentum drift / S_L", "max drift (relative)", "angular",
+           "/ S_L", series="momentum_angular_error_rel", reduce="max", core=True, printed="ang mom"),
+    Metric("com_error_max_m", "COM error vs reference (m)", "max error vs reference", "COM", "m",
+           series="com_error_m", reduce="max", core=True, printed="COM err (m)"),
+    Metric("orientation_error_max_rad", "orientation error vs reference (rad)", "max error vs reference",
+           "orient.", "rad", series="orientation_error_rad", reduce="max", core=True, printed="orient (rad)"),
+    Metric("constraint_violation_max", "slip / constraint violation (m/s)", "constraints", "violation max",
+           "m/s", series="constraint_violation", reduce="max"),
+    Metric("tracking_error_final", "final tracking error (m)", "tracking", "error final", "m",
+           series="tracking_error", reduce="final"),
+    Metric("tracking_decay_rate", "fitted decay rate (1/s)", "tracking", "decay rate fitted", "1/s",
+           better="higher", order_one=True),
+    Metric("tracking_decay_rate_designed", "designed decay rate (1/s)", "tracking", "designed", "1/s",
+           better=None, order_one=True),
+    Metric("wall_time_s", "wall time (s)", "cost", "wall time", "s", better=None, timing=True, order_one=True,
+           core=True),
+    Metric("realtime_factor", "realtime factor (sim s / wall s)", "cost", "realtime factor", "sim s / wall s",
+           better=None, timing=True, order_one=True, core=True, printed="RTF"),
+)}
+
+
+def metric_label(key: str) -> str:
+    """A metric's readable name (its key, spaced, for one the registry does not know)."""
+    m = METRICS.get(key)
+    return m.label if m else key.replace("_", " ")
+
+
+def series_metrics(series: dict[str, np.ndarray]) -> dict[str, float]:
+    """Every registered metric that summarises a per-sample quantity present in ``series``."""
+    out = {}
+    for m in METRICS.values():
+        y = series.get(m.series) if m.series else None
+        if isinstance(y, np.ndarray) and y.size:
+            out[m.key] = float(np.max(y)) if m.reduce == "max" else float(y[-1])
+    return out

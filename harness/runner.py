@@ -122,25 +122,22 @@ def conserved_momentum(sc: Scenario) -> dict:
 
 
 def run_metrics(run: RunOutput, truth: RunOutput, sc_scales: dict) -> dict:
-    """The metrics of docs/design.md for one run against the truth (a metric that does not apply is None)."""
+    """The metrics of docs/design.md for one run against the truth (a metric that does not apply is None).
+
+    The per-sample quantities go into ``run.series`` (timeseries.parquet); every registered metric
+    that summarises one of them is computed from it (:data:`redham.harness.metrics.METRICS`).
+    """
     if run.status != "ok":
         return {}
-    d = metrics.drift_series(run.energy, run.momentum, sc_scales)
-    peak = lambda k: float(d[k].max()) if k in d else None  # noqa: E731
-    out = {"energy_drift_rel": peak("energy_error_rel"),
-           "momentum_linear_drift_rel": peak("momentum_linear_error_rel"),
-           "momentum_angular_drift_rel": peak("momentum_angular_error_rel"),
-           "com_error_max_m": None, "orientation_error_max_rad": None,
-           "wall_time_s": run.wall_time_s,
-           "realtime_factor": (float(run.t[-1] / run.wall_time_s) if run.wall_time_s else None)}
-    if "constraint_violation" in run.series:
-        out["constraint_violation_max"] = float(np.max(run.series["constraint_violation"]))
+    run.series.update(metrics.drift_series(run.energy, run.momentum, sc_scales))
+    run.series.update(metrics.native_series(run.native_energy, run.native_momentum, run.energy, sc_scales))
     if truth is not None and truth is not run:
-        ce, oe = metrics.trajectory_errors(run.com, run.quat, truth.com, truth.quat)
-        out["com_error_max_m"] = float(ce.max())
-        out["orientation_error_max_rad"] = float(oe.max())
-        run.series["com_error_m"], run.series["orientation_error_rad"] = ce, oe
-    run.series.update(d)
+        run.series["com_error_m"], run.series["orientation_error_rad"] = metrics.trajectory_errors(
+            run.com, run.quat, truth.com, truth.quat)
+    out = {k: None for k, m in metrics.METRICS.items() if m.core}
+    out.update(metrics.series_metrics(run.series))
+    out["wall_time_s"] = run.wall_time_s
+    out["realtime_factor"] = float(run.t[-1] / run.wall_time_s) if run.wall_time_s else None
     return out
 
 
@@ -286,20 +283,12 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
 
 # --------------------------------------------------------------------------- a whole scenario
 
-def _timeseries(run: RunOutput, sc_scales: dict):
+def _timeseries(run: RunOutput):
     import pandas as pd
     cols = {"run": run.id, "t": run.t}
     for k, v in run.series.items():
         if isinstance(v, np.ndarray) and v.shape == run.t.shape:
             cols[k] = v
-    if run.native_energy is not None:
-        cols["native_energy_error_rel"] = np.abs(run.native_energy - run.native_energy[0]) / sc_scales["energy"]
-    if run.native_momentum is not None:
-        nat = metrics.drift_series(run.native_energy if run.native_energy is not None else run.energy,
-                                   run.native_momentum, sc_scales)
-        for k in ("momentum_linear_error_rel", "momentum_angular_error_rel"):
-            if k in nat:
-                cols["native_" + k] = nat[k]
     return pd.DataFrame(cols)
 
 
@@ -374,7 +363,7 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
         summary = head()
         summary["runs"] = entries
         summary.update(extra)
-        return write_result_folder(out, summary, runs, sc, sc_scales)
+        return write_result_folder(out, summary, runs, sc)
 
     for r in runs:
         entries.append(summary_entry(sc, r, run_metrics(r, truth, sc_scales), T))
@@ -417,7 +406,7 @@ def run_plan(sc: Scenario, plan, tasks, metrics_of, runs: list, entries: list, w
         run_tasks(tasks, workers=workers, on_done=on_done, labels=labels)
 
 
-def write_result_folder(out, summary: dict, runs: list[RunOutput], sc: Scenario, sc_scales: dict) -> dict:
+def write_result_folder(out, summary: dict, runs: list[RunOutput], sc: Scenario) -> dict:
     """Write trajectories.parquet, timeseries.parquet and summary.json (each atomically); returns the summary."""
     from pathlib import Path
     import pandas as pd
@@ -428,7 +417,7 @@ def write_result_folder(out, summary: dict, runs: list[RunOutput], sc: Scenario,
     results.write_parquet(out / "trajectories.parquet", pd.concat(
         [results.trajectory_frame(r.id, r.t, bodies, r.com, r.quat) for r in ok], ignore_index=True))
     results.write_parquet(out / "timeseries.parquet",
-                          pd.concat([_timeseries(r, sc_scales) for r in ok], ignore_index=True))
+                          pd.concat([_timeseries(r) for r in ok], ignore_index=True))
     results.write_json(out / "summary.json", summary)
     return summary
 

@@ -89,9 +89,11 @@ import numpy as np
 from redham.scenarios import Scenario
 
 from .inputs import BadInput, engine_configs, parse_engines
+from .metrics import METRICS
+from .printing import run_lines
 
 SCHEMA = 1
-TIMING_KEYS = ("wall_time_s", "realtime_factor")
+TIMING_KEYS = tuple(k for k, m in METRICS.items() if m.timing)
 DEFAULT_PERTURBATION = 0.05
 REFERENCE_INTEGRATOR = "dop853"
 _SIG_DIGITS = 12
@@ -683,7 +685,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
             bodies = [b.name for b in case.scenario.model.bodies]
             store.write(_record(spec, _entry(spec, run, m), final, rv, src),
                         results.trajectory_frame(spec.label, run.t, bodies, run.com, run.quat),
-                        _timeseries(run, scales))
+                        _timeseries(run))
         else:
             store.write(_record(spec, _entry(spec, run, {}), final, rv, src))
 
@@ -715,7 +717,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
                 if r.status == "ok":
                     store.write(_record(spec, _entry(spec, r, m), True, rv, info),
                                 results.trajectory_frame(spec.label, r.t, bodies, r.com, r.quat),
-                                _timeseries(r, res["scales"]))
+                                _timeseries(r))
                 else:
                     store.write(_record(spec, _entry(spec, r, m), True, rv, info))
             load_truth(case)
@@ -788,8 +790,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
     if render:
         from redham.reports.html import render_report
         render_report(out)
-    bad = any(r["status"] == "failed" or r["within_budget"] is False for r in summary["runs"])
-    return SweepResult(summary, out, len(tasks), skipped, stale, 1 if bad else 0, plan)
+    return SweepResult(summary, out, len(tasks), skipped, stale, results.exit_status(summary), plan)
 
 
 def _rebudget(spec: RunSpec, stored: dict) -> dict:
@@ -853,10 +854,6 @@ def _write_summary(plan: Plan, store: RunStore, out: Path, command: str | None, 
 
 # --------------------------------------------------------------------------- command line
 
-def _fmt(x) -> str:
-    return "-" if x is None else f"{x:.2e}"
-
-
 def sweep_command(args) -> int:
     """``redham sweep`` (redham.harness.cli): run, print one line per run, return the docs/design.md exit status."""
     import shlex
@@ -880,19 +877,7 @@ def sweep_command(args) -> int:
     if res.stale:
         print(f"  note: {res.stale} of the runs already there were made by other redham source than the "
               f"current {s['redham_source']}; a fresh --out redoes them")
-    print(f"  {'run':<52} {'status':<11} {'budget':<6} {'COM err (m)':>11} {'energy':>9} {'lin mom':>9} "
-          f"{'ang mom':>9}")
-    for r in s["runs"]:
-        m = r["metrics"] or {}
-        wb = {True: "pass", False: "FAIL", None: "-"}[r["within_budget"]]
-        print(f"  {r['id']:<52} {r['status']:<11} {wb:<6} {_fmt(m.get('com_error_max_m')):>11} "
-              f"{_fmt(m.get('energy_drift_rel')):>9} {_fmt(m.get('momentum_linear_drift_rel')):>9} "
-              f"{_fmt(m.get('momentum_angular_drift_rel')):>9}")
-        tracking = [(k, m.get(k)) for k in ("tracking_error_final", "tracking_decay_rate",
-                                            "tracking_decay_rate_designed") if m.get(k) is not None]
-        if tracking:                 # a controlled scenario's closed loop
-            print("      " + ", ".join(f"{k} {v:.3g}" for k, v in tracking))
-        if r["reason"] and r["status"] == "failed":
-            print(f"      reason: {r['reason']}")
+    for line in run_lines(s["runs"], id_width=52, reasons="failed"):
+        print(line)
     print(f"wrote {out}/summary.json, trajectories.parquet, timeseries.parquet, report.html")
     return res.exit_code

@@ -36,26 +36,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from redham.harness.metrics import METRICS, SERIES, metric_label
 from redham.harness.results import atomic_write
 
 LOG_FLOOR = 1e-17          # below double round-off of any relative figure: drawn at the floor
 MAX_POINTS = 2000          # per trace; enough for a screen-wide plot
 
-# Column -> (axis title with units, log axis?). The harness writes these names (docs/design.md).
-SERIES: dict[str, tuple[str, bool]] = {
-    "energy_error_rel": ("|H(t) − H(0)| / S_E", True),
-    "momentum_linear_error_rel": ("|P(t) − P(0)| / S_P", True),
-    "momentum_angular_error_rel": ("|L_O(t) − L_O(0)| / S_L", True),
-    "com_error_m": ("COM error vs reference, max over bodies (m)", True),
-    "orientation_error_rad": ("orientation error vs reference, max over bodies (rad)", True),
-    "native_energy_error_rel": ("|H(t) − H(0)| / S_E", True),
-    "native_momentum_linear_error_rel": ("|P(t) − P(0)| / S_P", True),
-    "native_momentum_angular_error_rel": ("|L_O(t) − L_O(0)| / S_L", True),
-    "constraint_violation": ("constraint residual |A(q) q̇| (m/s)", True),
-    "tracking_error": ("tracking error (m; a radian counts as L m)", True),
-    "lyapunov": ("Lyapunov function V_L", True),
-    "dissipation": ("∫₀ᵗ v_eᵀ K_D v_e dt", False),
-}
 SLIP_PREFIX = "slip_"      # slip_<component>: slip speed of that contact row (m/s), signed
 SLIP_TITLE = "|slip| at the contact point (m/s)"
 INPUT_PREFIX = "input_"    # input_<k>: the k-th control input u_k (a generalised force), signed
@@ -72,24 +58,6 @@ ENGINE_COLOURS = {
 }
 _EXTRA_COLOURS = ["#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf", "#7f3c8d"]
 _DASHES = ["solid", "dash", "dot", "dashdot", "longdash", "longdashdot"]
-
-# Run-table metrics: group, key, header, unit. Optional ones show only when some run has a value.
-_METRICS = [
-    ("max drift (relative)", "energy_drift_rel", "energy", "/ S_E"),
-    ("max drift (relative)", "momentum_linear_drift_rel", "linear", "/ S_P"),
-    ("max drift (relative)", "momentum_angular_drift_rel", "angular", "/ S_L"),
-    ("max error vs reference", "com_error_max_m", "COM", "m"),
-    ("max error vs reference", "orientation_error_max_rad", "orient.", "rad"),
-    ("constraints", "constraint_violation_max", "violation max", "m/s"),
-    ("tracking", "tracking_error_final", "error final", "m"),
-    ("tracking", "tracking_decay_rate", "decay rate fitted", "1/s"),
-    ("tracking", "tracking_decay_rate_designed", "designed", "1/s"),
-    ("cost", "wall_time_s", "wall time", "s"),
-    ("cost", "realtime_factor", "realtime factor", "sim s / wall s"),
-]
-_ALWAYS = {"energy_drift_rel", "momentum_linear_drift_rel", "momentum_angular_drift_rel",
-           "com_error_max_m", "orientation_error_max_rad", "wall_time_s", "realtime_factor"}
-
 
 class NotAResultFolder(Exception):
     """The folder has no readable summary.json with a runs list (``redham report`` exits 2)."""
@@ -154,8 +122,9 @@ def _sci(x, digits: int = 2) -> str:
     return f"{v:.{digits}e}"
 
 
-# O(1) figures: 3 significant digits
-_ORDER_ONE = {"wall_time_s", "realtime_factor", "tracking_decay_rate", "tracking_decay_rate_designed"}
+def _order_one(key: str) -> bool:
+    """An O(1) figure (a rate, a time), shown with 3 significant digits rather than in e-notation."""
+    return key in METRICS and METRICS[key].order_one
 
 
 def _g3(x) -> str:
@@ -328,7 +297,8 @@ def _panel_figure(fig_id, title, df, runs, panels, log_default=True, height=420)
         _, f = _series_traces(df, runs, column, log, row=1, col=k, fig=fig, shown=shown)
         floored += f
         fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
-        fig.update_yaxes(title_text=SERIES.get(column, (column, log))[0], type="log" if log else "linear",
+        axis = SERIES[column].axis if column in SERIES else column
+        fig.update_yaxes(title_text=axis, type="log" if log else "linear",
                          exponentformat="power", row=1, col=k)
     fig.update_layout(**_base_layout(title, height))
     return _Fig(fig_id, title, _fig_html(fig, fig_id), _floor_note(floored))
@@ -360,7 +330,7 @@ def _native_figure(df, runs) -> _Fig | None:
                               opacity=0.75)
         floored += f
         fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
-        fig.update_yaxes(title_text=SERIES[q][0], type="log", exponentformat="power", row=1, col=k)
+        fig.update_yaxes(title_text=SERIES[q].axis, type="log", exponentformat="power", row=1, col=k)
     title = "Engine-native vs reference-computed conservation"
     fig.update_layout(**_base_layout(title, 440))
     cap = ("Plain lines: energy and momentum computed by the reference from the engine's normalized state; "
@@ -477,7 +447,7 @@ def _tracking_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
                               run_suffix={rid: f" (fit {v:.3g}/s)" for rid, v in fitted.items() if v is not None})
         floored += f
         fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
-        fig.update_yaxes(title_text=SERIES[column][0], type="log", exponentformat="power", row=1, col=k)
+        fig.update_yaxes(title_text=SERIES[column].axis, type="log", exponentformat="power", row=1, col=k)
         if t0 is not None and t_end is not None and (t1 or t_end) > t0:
             note = dict(annotation_text="rate-fit window", annotation_position="top left",
                         annotation_font=dict(size=11, color="#555")) if k == 1 else {}
@@ -560,19 +530,6 @@ def _inputs_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
     return _Fig("fig-inputs", title, _fig_html(fig, "fig-inputs"), cap)
 
 
-_METRIC_AXIS = {
-    "com_error_max_m": "COM error max vs reference (m)",
-    "orientation_error_max_rad": "orientation error max vs reference (rad)",
-    "energy_drift_rel": "energy drift max |H − H(0)| / S_E",
-    "momentum_linear_drift_rel": "linear momentum drift / S_P",
-    "momentum_angular_drift_rel": "angular momentum drift / S_L",
-}
-
-
-def _axis_title_for_metric(metric: str) -> str:
-    return _METRIC_AXIS.get(metric, metric.replace("_", " "))
-
-
 def _floored_markers(fig, x, y_raw, colour, name):
     """Points at or below the floor: an open down-triangle at the floor (the line skips them)."""
     low = np.abs(y_raw) <= LOG_FLOOR
@@ -624,7 +581,7 @@ def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
         return None
     metric = metrics_used.pop() if len(metrics_used) == 1 else "error"
     fig.update_xaxes(title_text="step dt (s)", type="log", exponentformat="power")
-    fig.update_yaxes(title_text=_axis_title_for_metric(metric), type="log", exponentformat="power")
+    fig.update_yaxes(title_text=metric_label(metric), type="log", exponentformat="power")
     title = "Convergence: error vs step (log–log)"
     fig.update_layout(**_base_layout(title, 460))
     cap = ("Slope = fitted order of log(error) against log(dt), over steps whose errors lie well above the "
@@ -740,11 +697,6 @@ def _status_badge(status) -> str:
     return _badge(s, {"ok": "good", "unsupported": "neutral", "failed": "bad"}.get(s, "neutral"))
 
 
-_BUDGET_NAMES = {"com_error_max_m": "COM error (m)", "orientation_error_max_rad": "orient. error (rad)",
-                 "energy_drift_rel": "energy drift", "momentum_linear_drift_rel": "linear mom. drift",
-                 "momentum_angular_drift_rel": "angular mom. drift",
-                 "tracking_error_final": "final tracking error (m)", "tracking_decay_rate": "decay rate (1/s)",
-                 "constraint_violation_max": "slip / constraint violation"}
 MIN_SUFFIX = "_min"        # a budget key ending so is a LOWER bound on the metric named without it
 
 
@@ -760,8 +712,8 @@ def _budget_parts(budget) -> list[str]:
     for k, v in budget.items():
         k = str(k)
         metric, op = (k[:-len(MIN_SUFFIX)], "≥") if k.endswith(MIN_SUFFIX) else (k, "≤")
-        value = _g3(v) if metric in _ORDER_ONE and _finite(v) is not None else _sci(v, 1)
-        parts.append(f"{_BUDGET_NAMES.get(metric, metric)} {op} {value}")
+        value = _g3(v) if _order_one(metric) and _finite(v) is not None else _sci(v, 1)
+        parts.append(f"{metric_label(metric)} {op} {value}")
     return parts
 
 
@@ -779,22 +731,21 @@ def _run_table(summary: dict, palette: _Palette) -> str:
     runs = [r for r in summary.get("runs", []) if isinstance(r, dict)]
     if not runs:
         return '<p class="missing">No runs recorded.</p>'
-    valued = {m[1] for m in _METRICS if any(_finite((r.get("metrics") or {}).get(m[1])) is not None for r in runs)}
+    valued = {k for k in METRICS if any(_finite((r.get("metrics") or {}).get(k)) is not None for r in runs)}
     # A column no run has a value of is left out (and named in the caption), unless no run has any value at
     # all: then the core columns stay so the table still says what was not measured.
-    present = [m for m in _METRICS if m[1] in valued or (not valued and m[1] in _ALWAYS)]
-    left_out = [_BUDGET_NAMES.get(k, h) for _, k, h, _ in _METRICS
-                if k in _ALWAYS and not any(k == p[1] for p in present)]
+    present = [m for m in METRICS.values() if m.key in valued or (not valued and m.core)]
+    left_out = [m.label for m in METRICS.values() if m.core and m not in present]
     fixed = ["run", "engine", "integrator", "dt<br><span class=unit>s</span>", "status", "within budget"]
     groups: list[list] = []
-    for g, *_ in present:
+    for g in (m.group for m in present):
         if groups and groups[-1][0] == g:
             groups[-1][1] += 1
         else:
             groups.append([g, 1])
     head1 = "".join(f'<th rowspan="2">{h}</th>' for h in fixed) + \
         "".join(f'<th colspan="{n}" class="group">{_e(g)}</th>' for g, n in groups)
-    head2 = "".join(f"<th>{_e(h)}<br><span class=unit>{_e(u)}</span></th>" for _, _, h, u in present)
+    head2 = "".join(f"<th>{_e(m.header)}<br><span class=unit>{_e(m.unit)}</span></th>" for m in present)
     ncol = len(fixed) + len(present)
     rows = []
     for r in runs:
@@ -806,8 +757,8 @@ def _run_table(summary: dict, palette: _Palette) -> str:
                  f"<td>{_status_badge(r.get('status'))}</td>",
                  f"<td>{_budget_badge(r)}<div class=\"small budget\">"
                  f"{'<br>'.join(map(_e, _budget_parts(r.get('budget')))) or 'no budget'}</div></td>"]
-        for _, k, _, _ in present:
-            v = _sci(m.get(k), 1) if k not in _ORDER_ONE else _g3(m.get(k))
+        for k in (p.key for p in present):
+            v = _g3(m.get(k)) if _order_one(k) else _sci(m.get(k), 1)
             cells.append(f"<td class=num>{v}</td>")
         status = str(r.get("status"))
         rows.append(f'<tr class="run status-{_e(status)}" data-run="{_e(r.get("id"))}" data-status="{_e(status)}">'

@@ -348,10 +348,10 @@ def test_uncontrolled_folder_has_no_control_section(tmp_path):
 
 def test_budget_text_lower_bounds():
     from redham.reports.html import _budget_text
-    assert _budget_text(CONTACT_BUDGET) == ("final tracking error (m) ≤ 7.5e-04; decay rate (1/s) ≥ 1.9; "
-                                            "slip / constraint violation ≤ 1.3e-03")
-    assert _budget_text({"com_error_max_m": 1e-5}) == "COM error (m) ≤ 1.0e-05"
-    assert _budget_text({"some_metric_min": 3e-7}) == "some_metric ≥ 3.0e-07"
+    assert _budget_text(CONTACT_BUDGET) == ("final tracking error (m) ≤ 7.5e-04; fitted decay rate (1/s) ≥ 1.9; "
+                                            "slip / constraint violation (m/s) ≤ 1.3e-03")
+    assert _budget_text({"com_error_max_m": 1e-5}) == "COM error vs reference (m) ≤ 1.0e-05"
+    assert _budget_text({"some_metric_min": 3e-7}) == "some metric ≥ 3.0e-07"      # unknown keys read as words
     assert _budget_text(None) == "no budget"
 
 
