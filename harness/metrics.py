@@ -118,6 +118,8 @@ METRICS: dict[str, Metric] = {m.key: m for m in (
            series="momentum_linear_error_rel", reduce="max", core=True, printed="lin mom"),
     Metric("momentum_angular_drift_rel", "angular momentum drift / S_L", "max drift (relative)", "angular",
            "/ S_L", series="momentum_angular_error_rel", reduce="max", core=True, printed="ang mom"),
+    Metric("native_energy_drift_rel", "engine-native energy drift / S_E", "engine-native drift", "energy",
+           "/ S_E", series="native_energy_error_rel", reduce="max"),
     Metric("com_error_max_m", "COM error vs reference (m)", "max error vs reference", "COM", "m",
            series="com_error_m", reduce="max", core=True, printed="COM err (m)"),
     Metric("orientation_error_max_rad", "orientation error vs reference (rad)", "max error vs reference",
