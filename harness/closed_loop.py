@@ -36,6 +36,9 @@ from redham.reduction import lie
 from redham.reduction.control_sim import (DesiredTrajectory, TrackingRun, report_metric, simulate_tracking,
                                    simulate_tracking_full, tracking_error)
 
+from redham.reduction.integrate import sample_times
+
+from .engine_loop import EngineFault, sample_engine
 from .runner import RunOutput, redham_version, scenario_constraint, start_engine_run
 
 #: Samples of the tracking error below this (m) are left out of the rate fit: they are at the
@@ -109,6 +112,43 @@ def _desired(scenario_name: str, ref: str, duration: float) -> DesiredTrajectory
                              rtol=CLOSED_LOOP_RTOL, atol=CLOSED_LOOP_RTOL)
 
 
+class _HeldControl:
+    """The controller of a setup on an engine's state, held over each control period (engine_loop.Control)."""
+
+    def __init__(self, setup, desired: DesiredTrajectory, period_steps: int, samples: int):
+        self.setup, self.desired, self.period_steps = setup, desired, period_steps
+        plant = setup.plant
+        self.W = report_metric(plant.out, setup.report_length)
+        self.err, self.V = np.empty(samples), np.empty(samples)
+        self.us = np.empty((samples, plant.U.shape[1]))
+        self.zs, self.ves = np.empty((samples, plant.out.dim)), np.empty((samples, plant.out.dim))
+        self.wall = 0.0
+        self.u = None
+
+    def observe(self, q, v, t) -> None:
+        t0 = time.perf_counter()
+        self.io = self.setup.plant.io(*self.setup.plant.reduce(q, v))
+        self.goal = self.desired.at(t)[:3]
+        self.wall += time.perf_counter() - t0
+
+    def inputs(self) -> np.ndarray:
+        t0 = time.perf_counter()
+        self.u = self.setup.controller.inputs(self.io, *self.goal)
+        tau = self.setup.plant.U @ self.u
+        self.wall += time.perf_counter() - t0
+        return tau
+
+    def record(self, s: int) -> None:
+        ctl, io, (gamma, xi_g, _) = self.setup.controller, self.io, self.goal
+        _, self.zs[s] = ctl.error(io.r, gamma)
+        self.err[s] = tracking_error(self.setup.plant.out, self.zs[s], self.W)
+        self.ves[s] = ctl.velocity_error(io.r, io.xi, gamma, xi_g)
+        self.V[s] = ctl.lyapunov(io.r, io.xi, gamma, xi_g)
+        self.us[s] = self.u
+        if not np.isfinite(self.err[s]):
+            raise FloatingPointError("non-finite tracking error")
+
+
 def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float,
                     control_dt: float | None = None) -> RunOutput:
     """One engine's closed loop at a fixed control rate with zero-order hold (module docstring).
@@ -117,8 +157,6 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
     matrix or an unrepresentable joint becomes the run's status and reason.  ``wall_time_s`` is
     the engine's stepping only; the controller's time is reported as ``control_wall_time_s``.
     """
-    from redham.reduction.model import kinetic_energy, potential, spatial_momentum
-    from redham.reduction.integrate import sample_times
     from redham.scenarios.tracking import tracking_setup
 
     setup = tracking_setup(sc)
@@ -126,64 +164,21 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
     start = start_engine_run(sc, engine, integrator, dt, (("the control period", control_dt),))
     if isinstance(start, RunOutput):
         return start
-    sim, base, constraint = start.sim, start.base, start.constraint
-    n_ctrl = int(round(control_dt / dt))
-    model, plant, ctl = sc.model, setup.plant, setup.controller
     ts = sample_times(duration, sc.sample_dt)
-    S, N = len(ts), model.N
-    sample_step = np.rint(ts / dt).astype(int)
-    n_steps = int(sample_step[-1])
-    W = report_metric(plant.out, setup.report_length)
-    com, quat, energy, mom = np.empty((S, N, 3)), np.empty((S, N, 4)), np.empty(S), np.empty((S, 6))
-    err, V, us = np.empty(S), np.empty(S), np.empty((S, plant.U.shape[1]))
-    slip = np.full((S, constraint.count(model.D)), np.nan) if constraint is not None else None
-    zs, ves = np.empty((S, plant.out.dim)), np.empty((S, plant.out.dim))
-    wall = wall_ctl = 0.0
-    s, tau, u = 0, None, None
     try:
-        desired = _desired(sc.name, sc.params["tracking"], float(duration))
-        sim.set_state(sc.q0, sc.v0)
-        for n in range(n_steps + 1):
-            t = n * dt
-            sample = s < S and n == sample_step[s]
-            if n % n_ctrl == 0 or sample:
-                t0 = time.perf_counter()
-                q, v = sim.get_state()
-                if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
-                    raise FloatingPointError(f"the engine returned a non-finite state at t = {t:.6g} s")
-                z, ch = plant.reduce(q, v)
-                io = plant.io(z, ch)
-                gamma, xi_g, dxi_g, _ = desired.at(t)
-                if n % n_ctrl == 0:
-                    u = ctl.inputs(io, gamma, xi_g, dxi_g)
-                    tau = plant.U @ u
-                wall_ctl += time.perf_counter() - t0
-            if sample:
-                L = sim.link_poses()
-                com[s], quat[s] = sim.com_positions(), lie.rotation_to_quaternion(L[:, :3, :3])
-                energy[s] = kinetic_energy(model, q, v) + potential(model, q)
-                mom[s] = spatial_momentum(model, q, v)
-                if slip is not None:
-                    slip[s] = constraint.violation(q, v)
-                _, zs[s] = ctl.error(io.r, gamma)
-                err[s] = tracking_error(plant.out, zs[s], W)
-                ves[s] = ctl.velocity_error(io.r, io.xi, gamma, xi_g)
-                V[s] = ctl.lyapunov(io.r, io.xi, gamma, xi_g)
-                us[s] = u
-                if not (np.all(np.isfinite(com[s])) and np.isfinite(err[s])):
-                    raise FloatingPointError(f"non-finite state at t = {t:.6g} s")
-                s += 1
-            if n < n_steps:
-                t0 = time.perf_counter()
-                sim.step(tau)
-                wall += time.perf_counter() - t0
-    except Exception as e:
-        return RunOutput(**base, status="failed", reason=f"{type(e).__name__} at t <= {n * dt:.4g} s: {e}")
+        ctl = _HeldControl(setup, _desired(sc.name, sc.params["tracking"], float(duration)),
+                           int(round(control_dt / dt)), len(ts))
+        smp = sample_engine(start.sim, sc, ts, dt, start.constraint, ctl)
+    except Exception as e:          # the run's outcome, never the worker's crash
+        return RunOutput(**start.base, status="failed", reason=str(e) if isinstance(e, EngineFault)
+                         else f"{type(e).__name__}: {e}")
     finally:
         start.close()
-    run = TrackingRun(ts, err, V, np.full(S, np.nan), us, zs, ves, com, quat, energy, mom)
-    return start.attach_slip(_output(base, run, setup, wall, {"control_dt_s": float(control_dt),
-                                                             "control_wall_time_s": float(wall_ctl)}), slip)
+    run = TrackingRun(ts, ctl.err, ctl.V, np.full(len(ts), np.nan), ctl.us, ctl.zs, ctl.ves, smp.com, smp.quat,
+                      smp.energy, smp.momentum)
+    return start.attach_slip(_output(start.base, run, setup, smp.wall_time_s,
+                                     {"control_dt_s": float(control_dt), "control_wall_time_s": float(ctl.wall)}),
+                             smp.slip)
 
 
 # --------------------------------------------------------------------------- a whole controlled scenario

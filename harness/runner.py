@@ -11,6 +11,7 @@ from redham.reduction.model import kinematics, metric
 from redham.scenarios import Scenario
 
 from . import metrics
+from .engine_loop import EngineFault, sample_engine
 
 from .inputs import REFERENCE_ENGINES  # noqa: F401  (re-exported: the runner names them)
 
@@ -230,55 +231,21 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
     Meant to execute inside a worker process (:mod:`redham.harness.parallel`): an
     engine exception, a NaN or an unrepresentable joint becomes the run's
     status and reason.  Energy and momentum are computed twice, by the
-    reference from the engine's normalised state and natively by the engine.
+    reference from the engine's normalised state and natively by the engine
+    (:func:`redham.harness.engine_loop.sample_engine`).
     """
-    from redham.reduction.model import kinetic_energy, potential, spatial_momentum
-    from redham.reduction import lie
-
     start = start_engine_run(sc, engine, integrator, dt)
     if isinstance(start, RunOutput):
         return start
-    sim, base, constraint = start.sim, start.base, start.constraint
-    ts = sample_times(duration, sc.sample_dt)
-    model = sc.model
-    S, N = len(ts), model.N
-    slip = np.full((S, constraint.count(model.D)), np.nan) if constraint is not None else None
-    com, quat = np.empty((S, N, 3)), np.empty((S, N, 4))
-    energy, mom = np.empty(S), np.empty((S, 6))
-    nat_e, nat_m = np.full(S, np.nan), np.full((S, 6), np.nan)
-    wall = 0.0
     try:
-        sim.set_state(sc.q0, sc.v0)
-        for s in range(S):
-            if s:
-                steps = int(round((ts[s] - ts[s - 1]) / dt))
-                t0 = time.perf_counter()
-                for _ in range(steps):
-                    sim.step()
-                wall += time.perf_counter() - t0
-            L = sim.link_poses()
-            com[s] = sim.com_positions()
-            quat[s] = lie.rotation_to_quaternion(L[:, :3, :3])
-            q, v = sim.get_state()
-            energy[s] = kinetic_energy(model, q, v) + potential(model, q)
-            mom[s] = spatial_momentum(model, q, v)
-            if slip is not None:
-                slip[s] = constraint.violation(q, v)
-            e_n, m_n = sim.energy(), sim.momentum()
-            if e_n is not None:
-                nat_e[s] = e_n
-            if m_n is not None:
-                nat_m[s] = m_n
-            if not (np.all(np.isfinite(com[s])) and np.isfinite(energy[s])):
-                raise FloatingPointError(f"non-finite state at t = {ts[s]:.6g} s")
-    except Exception as e:
-        return RunOutput(**base, status="failed", reason=f"{type(e).__name__} at t <= {ts[min(s, S - 1)]:.4g} s: {e}")
+        smp = sample_engine(start.sim, sc, sample_times(duration, sc.sample_dt), dt, start.constraint)
+    except EngineFault as e:
+        return RunOutput(**start.base, status="failed", reason=str(e))
     finally:
         start.close()
-    return start.attach_slip(RunOutput(**base, t=ts, com=com, quat=quat, energy=energy, momentum=mom,
-                                       native_energy=None if np.isnan(nat_e).all() else nat_e,
-                                       native_momentum=None if np.isnan(nat_m).all() else nat_m,
-                                       wall_time_s=wall), slip)
+    return start.attach_slip(RunOutput(**start.base, t=smp.t, com=smp.com, quat=smp.quat, energy=smp.energy,
+                                       momentum=smp.momentum, native_energy=smp.native_energy,
+                                       native_momentum=smp.native_momentum, wall_time_s=smp.wall_time_s), smp.slip)
 
 
 # --------------------------------------------------------------------------- a whole scenario

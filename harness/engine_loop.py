@@ -1,0 +1,109 @@
+"""The one sampling loop of an engine run, open loop or closed loop.
+
+The engine steps from the scenario's initial state on its fixed step ``dt``.
+The loop stops at the *instants* it must read the state: every sample of the
+scenario's grid and, in a closed loop, every control instant (a whole number
+of steps apart, the input held in between: zero-order hold).  Between two
+instants it does nothing but call the engine's step; only that is timed
+(``wall_time_s``).  At every instant the state read back must be finite, so a
+NaN fails the run at the instant it appears, with its time.
+
+At a sample the loop records, in the reference's conventions: COM positions
+and link orientations, the energy and the momentum computed by the reference
+from the normalised state, the engine's own energy and momentum where it has
+them, and the slip of the rolling constraints where the scenario has them.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from redham.reduction import lie
+from redham.reduction.model import kinetic_energy, potential, spatial_momentum
+
+
+class Control(Protocol):
+    """A controller closing the loop around an engine (harness/closed_loop.py)."""
+
+    period_steps: int                  # control period / dt
+
+    def observe(self, q: np.ndarray, v: np.ndarray, t: float) -> None: ...   # the state at an instant
+    def inputs(self) -> np.ndarray: ...          # generalised forces for the coming period (reference coords)
+    def record(self, s: int) -> None: ...        # the closed-loop quantities of sample s
+
+
+@dataclass
+class Samples:
+    """What the loop recorded, one row per sample."""
+
+    t: np.ndarray
+    com: np.ndarray                    # (S, N, 3)
+    quat: np.ndarray                   # (S, N, 4)
+    energy: np.ndarray                 # (S,)
+    momentum: np.ndarray               # (S, 6)
+    native_energy: np.ndarray | None
+    native_momentum: np.ndarray | None
+    slip: np.ndarray | None            # (S, constraints)
+    wall_time_s: float
+
+
+class EngineFault(RuntimeError):
+    """The engine failed or returned a non-finite state; ``str(e)`` says what and when."""
+
+
+def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: Control | None = None) -> Samples:
+    """Step ``sim`` (already built) from the scenario's initial state over the sample times ``ts``."""
+    model = sc.model
+    S, N = len(ts), model.N
+    sample_step = np.rint(ts / dt).astype(int)
+    every = control.period_steps if control is not None else None
+    instants = sorted(set(sample_step.tolist()) | (set(range(0, int(sample_step[-1]) + 1, every)) if every else set()))
+    com, quat = np.empty((S, N, 3)), np.empty((S, N, 4))
+    energy, mom = np.empty(S), np.empty((S, 6))
+    nat_e, nat_m = np.full(S, np.nan), np.full((S, 6), np.nan)
+    slip = np.full((S, constraint.count(model.D)), np.nan) if constraint is not None else None
+    wall, s, tau, n_prev = 0.0, 0, None, 0
+    step = sim.step
+    sim.set_state(sc.q0, sc.v0)
+    n = 0
+    try:
+        for n in instants:
+            if n > n_prev:
+                t0 = time.perf_counter()
+                for _ in range(n - n_prev):
+                    step(tau)
+                wall += time.perf_counter() - t0
+                n_prev = n
+            q, v = sim.get_state()
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+                raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s")
+            if control is not None:
+                control.observe(q, v, n * dt)
+                if n % every == 0:
+                    tau = control.inputs()
+            if s < S and n == sample_step[s]:
+                L = sim.link_poses()
+                com[s], quat[s] = sim.com_positions(), lie.rotation_to_quaternion(L[:, :3, :3])
+                energy[s] = kinetic_energy(model, q, v) + potential(model, q)
+                mom[s] = spatial_momentum(model, q, v)
+                if slip is not None:
+                    slip[s] = constraint.violation(q, v)
+                e_n, m_n = sim.energy(), sim.momentum()
+                if e_n is not None:
+                    nat_e[s] = e_n
+                if m_n is not None:
+                    nat_m[s] = m_n
+                if control is not None:
+                    control.record(s)
+                if not (np.all(np.isfinite(com[s])) and np.isfinite(energy[s])):
+                    raise EngineFault(f"non-finite state at t = {ts[s]:.6g} s")
+                s += 1
+    except EngineFault:
+        raise
+    except Exception as e:
+        raise EngineFault(f"{type(e).__name__} at t <= {n * dt:.4g} s: {e}") from e
+    return Samples(ts, com, quat, energy, mom, None if np.isnan(nat_e).all() else nat_e,
+                   None if np.isnan(nat_m).all() else nat_m, slip, wall)
