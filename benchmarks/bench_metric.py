@@ -1,6 +1,6 @@
 """Cost of the reference's metric and full-order right-hand side against Pinocchio on the same systems.
 
-Systems: the paper's §6 spacecraft and free-floating chains of N = 2, 4, 8,
+Systems: the paper 001 §6 spacecraft and free-floating chains of N = 2, 4, 8,
 16, 32 bodies (a free base and N - 1 revolute joints about X, Y, X, ...; rod
 links 0.3 m long along Z).  Each is built directly as a
 :class:`~redham.reduction.model.MultibodyModel` and, joint for joint, through
@@ -174,7 +174,7 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", action="store_true", help="cProfile hamilton_rhs on the largest chain")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(20261213)
-    systems = [("spacecraft §6", spacecraft_model())] + [(f"chain N={n}", chain_model(n)) for n in CHAIN_SIZES]
+    systems = [("spacecraft 001 §6", spacecraft_model())] + [(f"chain N={n}", chain_model(n)) for n in CHAIN_SIZES]
     rows = []
     for label, ref in systems:
         rows.append((label, ref, measure(ref, args.repeat, rng)))

@@ -1,11 +1,11 @@
 """Cost of the reduced right-hand side against the full-order one and Pinocchio's ABA derivatives.
 
-Systems: the paper's §6 spacecraft at mu = [0 mu1 0 mu2 0 0] and the
+Systems: the paper 001 §6 spacecraft at mu = [0 mu1 0 mu2 0 0] and the
 free-floating chains of ``bench_metric.py`` (N = 2 ... 32) at the generic
-momentum of a random state (G_mu ~ SO(2) x R, the general case of Thm 5.4).
+momentum of a random state (G_mu ~ SO(2) x R, the general case of 001 Thm 5.4).
 Per call, in one run (CPU time, min over repeats): the reduced vector field
 (``ReducedSystem.terms``: H~, its exact gradient, the 2-form blocks and the
-solve of (2.7)), the full-order RHS (``hamilton_rhs``), Pinocchio's
+solve of 002 (2.7)), the full-order RHS (``hamilton_rhs``), Pinocchio's
 ``computeABADerivatives``; ratios; and growth exponents in N.
 
     .venv/bin/python benchmarks/bench_reduced.py [--repeat 5]

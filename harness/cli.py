@@ -30,7 +30,7 @@ def cmd_list(args) -> int:
         print(f"  {name:<28} {get_scenario(name).description}")
     print("engines:")
     print("  reference-reduced   reduced Hamiltonian equations (paper 001 Thm 5.4 / paper 002 Thm 1), DOP853 1e-12")
-    print("  reference-full      Hamilton's equations in full order (2.8), DOP853 rtol = atol = 1e-12")
+    print("  reference-full      Hamilton's equations in full order (paper 001 (2.8)), DOP853 rtol = atol = 1e-12")
     supports = {}
     for name in sorted(ENGINE_MODULES):
         try:

@@ -2,7 +2,7 @@
 
 * ``reference-reduced``: the reduced equations with the control evaluated continuously inside the
   right-hand side (:func:`redham.reduction.control_sim.simulate_tracking`), reconstructed.
-* ``reference-full``: the full-order equations (2.8) / (3.14) with ``tau = U u``, the controller
+* ``reference-full``: the full-order equations 001 (2.8) / 002 (3.14) with ``tau = U u``, the controller
   reading the full state through the reduction map (:func:`redham.reduction.control_sim.simulate_tracking_full`).
 * an engine (:func:`closed_loop_run`): a fixed control rate with zero-order hold -- engine state
   -> ``get_state`` -> reduced state (:meth:`plant.reduce`, at the scenario's momentum) -> control
@@ -13,10 +13,10 @@
 Definitions (summary.json metrics and timeseries columns):
 
 * ``tracking_error``: ``|r - gamma|`` (m) for a position output; for an output with an SE(3) or
-  SO(3) factor ``sqrt(2 E_r)`` with E_r of (4.22) under the report metric ``diag(1, 1, 1, L^2,
+  SO(3) factor ``sqrt(2 E_r)`` with E_r of 002 (4.22) under the report metric ``diag(1, 1, 1, L^2,
   L^2, L^2)`` (L = the setup's ``report_length``, 1 m), i.e. ``sqrt(|rho|^2 + L^2 |phi|^2)`` for
   exp^-1(r^-1 gamma) = (rho, phi) -- metres, a radian counted as L metres.
-* ``lyapunov``: V_L of (6.46) with the controller's K_P and I (identity).
+* ``lyapunov``: V_L of 002 (6.46) with the controller's K_P and I (identity).
 * ``tracking_error_final``: the last sample.
 * ``tracking_decay_rate``: minus the least-squares slope of log(tracking_error) against t over the
   window [t0, T] with ``t0 = 4 / min_channels(|s_fast| - |s_slow|)`` (every channel's fast mode

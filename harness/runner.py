@@ -77,7 +77,7 @@ def _with_violation(out: RunOutput, tr) -> RunOutput:
 
 
 def run_reference_full(sc: Scenario, duration: float | None = None) -> tuple[RunOutput, Trajectory]:
-    """Full-order Hamilton's equations (2.8), or with multipliers (3.14) for a nonholonomic scenario."""
+    """Full-order Hamilton's equations 001 (2.8), or with multipliers 002 (3.14) for a nonholonomic scenario."""
     T = sc.duration if duration is None else duration
     t0 = time.perf_counter()
     constraint = scenario_constraint(sc)

@@ -1,4 +1,4 @@
-"""Chaplygin reduction of nonholonomic multibody systems (paper 002 §2.2, Theorem 2; reconstruction (3.19)).
+"""Chaplygin reduction of nonholonomic multibody systems (paper 002 §2.2, Theorem 2; reconstruction 002 (3.19)).
 
 Setting.  Constraint 1-forms ``omega_a`` (rows of ``W(q)``, see
 :mod:`redham.reduction.constrained`) define the distribution ``D = ker W``.  The
@@ -16,33 +16,33 @@ Y_1 axes and the yaw rate, the coordinates in which paper 002 §7 prints A^_1.
 Connection.  At ``g = e`` the model's coordinate velocities are ``(xi, q^dot)``
 exactly (the chart's tangent at theta_G = 0 is X_1 .. X_k), so the
 constraints read ``W_G xi + W_S q^dot = 0`` with ``W(e, q^) = [W_G | W_S]``.
-The Chaplygin assumption (2.8), ``T_q Q = D_q (+) T_q O_q(G)``, is ``f = k``
+The Chaplygin assumption 002 (2.8), ``T_q Q = D_q (+) T_q O_q(G)``, is ``f = k``
 and ``W_G`` invertible; then
 
-    xi = -A^(q^) q^dot,    A^ = W_G^-1 W_S                                   (3.19)
+    xi = -A^(q^) q^dot,    A^ = W_G^-1 W_S                                   002 (3.19)
 
 and G-invariance of D makes this hold at every g with the same A^.  The
 principal connection is ``A_q(qdot) = Ad_g (g^-1 gdot + A^ q^dot)`` (the
 paper's ``Ad_g [T L_{g^-1}, A^_q^]``); its kernel is D, so it is a combination
-of the omega_a, which is the defining identity printed after (2.9).
+of the omega_a, which is the defining identity printed after 002 (2.9).
 
 Reduced Legendre map, Hamiltonian, 2-form.  With ``C = [-A^; id]`` (D, n)
 the horizontal lift at g = e and K = K(e, q^) in these coordinates,
 
-    FL^ = C^T K C = A^T K11 A^ - K21 A^ - A^T K12 + K22                    (after (2.9))
-    H^(q^, p^) = 1/2 p^T FL^-1 p^ + V(e, q^)                                (2.10)
+    FL^ = C^T K C = A^T K11 A^ - K21 A^ - A^T K12 + K22                    (after 002 (2.9))
+    H^(q^, p^) = 1/2 p^T FL^-1 p^ + V(e, q^)                                002 (2.10)
     F = (K C q^dot)[:k] = (K12 - K11 A^) q^dot = p^T FL^-1 (K12^* - A^* K11)  (the body momentum)
-    Upsilon_ij = < F, dA^_j/dq^_i - dA^_i/dq^_j - [A^_i, A^_j] >             (2.9)
+    Upsilon_ij = < F, dA^_j/dq^_i - dA^_i/dq^_j - [A^_i, A^_j] >             002 (2.9)
 
 (A^_i the i-th column, the bracket through the structure constants of
-X_1 .. X_k).  Hamilton's equation (2.11) is ``i_X Omega^ = dH^`` with
+X_1 .. X_k).  Hamilton's equation 002 (2.11) is ``i_X Omega^ = dH^`` with
 ``Omega^ = -dp^ ^ dq^ - sum_{i<j} Upsilon_ij dq^_i ^ dq^_j``; its bundle map is
 ``[Omega^] = [[Upsilon, -id], [id, 0]]`` (so ``[Omega^]_1 = Upsilon``) and
 
     q^dot = dH^/dp^ = FL^-1 p^,     p^dot = -dH^/dq^ + Upsilon q^dot + tau^.
 
 Derivation (the signs are also checked by reducing, integrating,
-reconstructing and comparing with (3.14)): Lagrange-d'Alembert with
+reconstructing and comparing with 002 (3.14)): Lagrange-d'Alembert with
 ``eta = g^-1 delta g = -A^ delta q^`` and ``delta xi = eta' + [xi, eta]``
 gives ``E(l) = -A^T(-F' + ad*_xi F)`` for the shape Euler-Lagrange
 expression of ``l(q^, q^dot, xi)``; substituting ``xi = -A^ q^dot`` into the
@@ -55,7 +55,7 @@ Exact derivatives.  ``dH^/dq^_j = -1/2 u^T (dK/dq^_j) u + <F, (dA^/dq^_j) q^dot>
 :func:`redham.reduction.model.potential_gradient`, and ``dA^/dq^_j = W_G^-1 (dW_S/dq^_j
 - dW_G/dq^_j A^)`` from the forms' exact derivative ``dW``.
 
-Reconstruction (3.19).  The group part of the root chart integrates
+Reconstruction 002 (3.19).  The group part of the root chart integrates
 ``T_G(theta_G) theta_G' = sum_a xi_a X_a`` with ``xi = -A^ q^dot`` (T_G the
 left-trivialised tangent of ``g(theta_G)``), so the reconstructed state is
 directly in the model's coordinates, where the constraint forms are written.
@@ -65,7 +65,7 @@ chart of G at its singular set) the run stops with an error naming the joint.
 Inputs.  A generalised force ``tau`` on Q enters the reduced equations as
 ``tau^ = hl_q^T tau`` (paired with the horizontal lifts); with no input along
 the group directions (CON2) that is ``tau[k:]``.  The paper's reduced input
-``u^`` enters (5.34) as ``p^dot = ... - u^``, so ``u^ = -tau^``.
+``u^`` enters 002 (5.34) as ``p^dot = ... - u^``, so ``u^ = -tau^``.
 """
 from __future__ import annotations
 
@@ -82,7 +82,7 @@ from .model import (CHART_SINGULAR, MultibodyModel, kinematics, kinetic_gradient
                     potential_gradient)
 from .symmetry import check_gravity_invariant, structure_constants
 
-#: (2.8) fails where the smallest singular value of the constraints restricted to
+#: 002 (2.8) fails where the smallest singular value of the constraints restricted to
 #: the group directions, relative to the largest, is below this: the connection
 #: A^ = W_G^-1 W_S would then carry round-off amplified beyond 1e-16 / 1e-8 = 1e-8.
 CHAPLYGIN_RCOND = 1e-8
@@ -95,7 +95,7 @@ INVARIANCE_TOL = 1e-9
 class ChaplyginTerms:
     """The reduced right-hand side at one point (for tests and reports)."""
 
-    H: float            # H^ (2.10)
+    H: float            # H^ 002 (2.10)
     FL: np.ndarray      # FL^ (n, n)
     A: np.ndarray       # A^ (k, n): xi = -A^ q^dot
     dA: np.ndarray      # (k, n, n): dA[a, i, j] = d A^_ai / d q^_j
@@ -109,7 +109,7 @@ class ChaplyginTerms:
 
 
 class ChaplyginSystem:
-    """The Chaplygin-reduced system ``(T*Q^, Omega^, H^)`` of a model with constraint forms (Theorem 2).
+    """The Chaplygin-reduced system ``(T*Q^, Omega^, H^)`` of a model with constraint forms (002 Theorem 2).
 
     ``group_dim`` is k (default: all of Q_1).  The Chaplygin assumption and
     the invariance of D and V are checked at ``samples`` (configurations, in
@@ -142,7 +142,7 @@ class ChaplyginSystem:
         check_gravity_invariant(model, model.Ad_r0[0] @ self.B)
         f = constraint.count(model.D)
         if f != self.k:
-            raise ValueError(f"the Chaplygin assumption (2.8) T_qQ = D_q (+) T_q O_q(G) needs as many constraint forms "
+            raise ValueError(f"the Chaplygin assumption 002 (2.8) T_qQ = D_q (+) T_q O_q(G) needs as many constraint forms "
                              f"as dim G: got {f} forms for dim G = {self.k}, so the constraints "
                              f"{'cannot determine' if f < self.k else 'over-determine'} the group velocities")
         rng = np.random.default_rng(2014)
@@ -190,7 +190,7 @@ class ChaplyginSystem:
         return q2, v2
 
     def check_at(self, q, rng: np.random.Generator | None = None) -> None:
-        """(2.8) and the G-invariance of D at q; ``ValueError`` naming the failing condition."""
+        """002 (2.8) and the G-invariance of D at q; ``ValueError`` naming the failing condition."""
         q = np.asarray(q, float)
         W = np.asarray(self.constraint.W(q), float)
         sv = np.linalg.svd(W, compute_uv=False)
@@ -200,7 +200,7 @@ class ChaplyginSystem:
         WV = W @ self.generators(q)
         s = np.linalg.svd(WV, compute_uv=False)
         if s[-1] < CHAPLYGIN_RCOND * max(s[0], sv[0]):
-            raise ValueError(f"the Chaplygin assumption (2.8) fails at q = {np.round(q, 6).tolist()}: the constraints "
+            raise ValueError(f"the Chaplygin assumption 002 (2.8) fails at q = {np.round(q, 6).tolist()}: the constraints "
                              f"restricted to the group directions have singular values {s.tolist()}, so D_q meets the "
                              f"G-orbit's tangent and the constraints do not determine the group velocities")
         rng = np.random.default_rng(0) if rng is None else rng
@@ -234,7 +234,7 @@ class ChaplyginSystem:
         # 1 / (|W_G|_F |W_G^-1|_F) <= the 2-norm reciprocal condition number (within a factor k)
         rcond = 1.0 / (np.linalg.norm(WG) * np.linalg.norm(WGi))
         if not rcond >= CHAPLYGIN_RCOND:
-            raise ValueError(f"the Chaplygin assumption (2.8) fails at q^ = {np.round(qhat, 6).tolist()}: the "
+            raise ValueError(f"the Chaplygin assumption 002 (2.8) fails at q^ = {np.round(qhat, 6).tolist()}: the "
                              f"constraints restricted to the group directions are singular (rcond {rcond:.3g})")
         A = WGi @ WS
         if not derivative:
@@ -292,7 +292,7 @@ class ChaplyginSystem:
         return ChaplyginTerms(H, FL, A, dA, K, F, qdot, -A @ qdot, dH, Ups, pdot)
 
     def legendre(self, qhat) -> np.ndarray:
-        """FL^ at q^ (block formula after (2.9))."""
+        """FL^ at q^ (block formula after 002 (2.9))."""
         C = self.horizontal_lift_matrix(qhat)
         return C.T @ metric_from_kinematics(self.model, kinematics(self.model, self.lift(qhat))) @ C
 
@@ -303,7 +303,7 @@ class ChaplyginSystem:
         return self.terms(qhat, phat).Upsilon
 
     def omega_matrix(self, qhat, phat) -> np.ndarray:
-        """``[Omega^] = [[Upsilon, -id], [id, 0]]`` of (2.11)."""
+        """``[Omega^] = [[Upsilon, -id], [id, 0]]`` of 002 (2.11)."""
         n = self.n
         return np.block([[self.upsilon(qhat, phat), -np.eye(n)], [np.eye(n), np.zeros((n, n))]])
 
@@ -334,7 +334,7 @@ class ChaplyginSystem:
 def simulate_chaplygin(model: MultibodyModel, constraint: ConstraintForms, q0, v0, duration: float,
                        sample_dt: float = 0.01, tau=None, group_dim: int | None = None, rtol: float = RTOL,
                        atol: float = ATOL):
-    """Reduce (Theorem 2), integrate (2.11) with DOP853, reconstruct by (3.19); sample every ``sample_dt``.
+    """Reduce (002 Theorem 2), integrate 002 (2.11) with DOP853, reconstruct by 002 (3.19); sample every ``sample_dt``.
 
     ``tau(t, q, v)`` optionally returns a generalised force on Q (D,) as a
     function of the reconstructed full state; it enters as ``hl_q^T tau``.

@@ -7,7 +7,7 @@ rows of ``W(q)`` (f, D) in the model's coordinates, ``omega_a(qdot) = W(q)[a]
 (analytic); it gives ``Wdot qdot`` below and the connection's derivative in
 :mod:`redham.reduction.chaplygin`.
 
-Hamilton's equations with multipliers (3.14).  The paper writes
+Hamilton's equations with multipliers 002 (3.14).  The paper writes
 ``[Omega_can](qdot, pdot) = (dH/dq - sum_a kappa_a omega_a + sum_i u_i U_i, dH/dp)``
 with ``[Omega_can] = [[0, -id], [id, 0]]``, i.e.
 
@@ -28,7 +28,7 @@ sum_a qdot_a d/dq_a (e_i^T K qdot)`` from
 :func:`redham.reduction.model.kinetic_gradient_bilinear` (exact, :func:`velocity_gradients`).  The constraint
 ``W qdot = 0`` is then an invariant of the integrated flow; it is imposed only
 at the initial state and drifts only by the integrator's error (measured
-max |omega_a(qdot)| = 4e-13 for the §7 rover over 5 s at rtol = atol = 1e-12,
+max |omega_a(qdot)| = 4e-13 for the 002 §7 rover over 5 s at rtol = atol = 1e-12,
 so neither projection nor Baumgarte stabilisation is used).  The constraint forces do
 no work (``qdot . W^T lam = 0``), so H is conserved without inputs.
 
@@ -105,7 +105,7 @@ def velocity_gradients(model: MultibodyModel, kin, v: np.ndarray) -> tuple[np.nd
 
 
 def constrained_rhs(model: MultibodyModel, constraint: ConstraintForms, q, p, tau=None):
-    """``(qdot, pdot, lam)`` of (3.14) with the multipliers eliminated (module docstring).
+    """``(qdot, pdot, lam)`` of 002 (3.14) with the multipliers eliminated (module docstring).
 
     ``tau`` is None, a generalised force (D,), or a function of the velocity
     ``qdot`` returning one (so that a feedback law sees the current velocity).
@@ -131,7 +131,7 @@ def constrained_rhs(model: MultibodyModel, constraint: ConstraintForms, q, p, ta
 def simulate_constrained(model: MultibodyModel, constraint: ConstraintForms, q0, v0, duration: float,
                          sample_dt: float = 0.01, tau=None, rtol: float = RTOL,
                          atol: float = ATOL) -> ConstrainedTrajectory:
-    """Integrate (3.14) from ``(q0, v0)`` (which must satisfy the constraints) with DOP853; sample every ``sample_dt``.
+    """Integrate 002 (3.14) from ``(q0, v0)`` (which must satisfy the constraints) with DOP853; sample every ``sample_dt``.
 
     ``tau(t, q, v)`` optionally returns generalised forces (D,).  The result
     carries ``violation`` (per sample, ``max_a |omega_a(qdot)|``).

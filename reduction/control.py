@@ -1,65 +1,65 @@
 """Output tracking in the reduced phase space (paper 002 §§3-6): output groups, error function,
-input-output linearization, inverse dynamics and the feed-forward PD law of Theorem 3.
+input-output linearization, inverse dynamics and the feed-forward PD law of 002 Theorem 3.
 
-Output manifold (§3.1, CON5).  Each extremity is a body frame ``FK_i(q) = X_i r_cm,i o_i``
-(3.15; ``o_i`` an optional fixed offset in the COM frame) and contributes one factor of
+Output manifold (002 §3.1, CON5).  Each extremity is a body frame ``FK_i(q) = X_i r_cm,i o_i``
+(002 (3.15); ``o_i`` an optional fixed offset in the COM frame) and contributes one factor of
 the output group R, a Lie subgroup of P_e = SE(3) x ... x SE(3):
 
 * ``pose``: R_i = SE(3) itself, element the 4x4 pose, algebra coordinates the body twist (v, w);
 * ``position``: R_i = the translations along k orthonormal world directions P (k x 3), an abelian
-  subgroup; the projection is ``r_i(R, p) = P p`` and ``E_i (v, w) = P R v`` (5.29).
+  subgroup; the projection is ``r_i(R, p) = P p`` and ``E_i (v, w) = P R v`` 002 (5.29).
 
 Algebra coordinates are concatenated over the factors (``n_o`` in all).  Error, Theta, Ad and ad
 act factor by factor (block-diagonal); on an abelian factor exp^-1, Theta and Ad are the identity
-and ad is zero, so r_e = gamma - r (§7).
+and ad is zero, so r_e = gamma - r (002 §7).
 
-Error function (4.22) with the metric K_P on the output algebra: ``E_r(r, gamma) = 1/2 z^T K_P z``,
-``z = exp^-1(r^-1 gamma)``.  Its differentials, left-trivialised (derived; they agree with (4.24)
+Error function 002 (4.22) with the metric K_P on the output algebra: ``E_r(r, gamma) = 1/2 z^T K_P z``,
+``z = exp^-1(r^-1 gamma)``.  Its differentials, left-trivialised (derived; they agree with 002 (4.24)
 once Theta is read as the *left*-trivialised tangent of exp, see below):
 
     T*_e L_gamma d_2E = Theta^-T K_P z,      T*_e L_r d_1E = -Ad*_{r_e^-1} Theta^-T K_P z,
     Theta := Theta(r_e) = exp(z)^-1 d exp(z) = int_0^1 Ad_{exp(-s z)} ds = lie.se3_left_jacobian(-z).
 
-Print versus derivation: §4.1 defines Theta(r_e) = int_0^1 Ad_{exp(s z)} ds and, in the same
+Print versus derivation: 002 §4.1 defines Theta(r_e) = int_0^1 Ad_{exp(s z)} ds and, in the same
 breath, T exp = T L_{exp} Theta.  These are incompatible: int Ad_{exp(s z)} is the *right*-
-trivialised tangent (lie.se3_left_jacobian(z)).  (4.24), the compatibility (4.27) and Lemma 1
+trivialised tangent (lie.se3_left_jacobian(z)).  002 (4.24), the compatibility 002 (4.27) and 002 Lemma 1
 hold with the left-trivialised one, which is what is used here (checked in tests/test_control.py).
 
-Transport (4.25), left-trivialised: ``r^-1 Gamma_(r, gamma)(gamma eta) = Ad_{r_e} eta``; the
-velocity error (4.26)/(6.45) is ``v_e = r^-1 r' - Ad_{r_e}(gamma^-1 gamma')``.
+Transport 002 (4.25), left-trivialised: ``r^-1 Gamma_(r, gamma)(gamma eta) = Ad_{r_e} eta``; the
+velocity error 002 (4.26)/(6.45) is ``v_e = r^-1 r' - Ad_{r_e}(gamma^-1 gamma')``.
 
-Input-output linearization (§5).  In the reduced coordinates ``(q_check, p_check)`` (holonomic:
+Input-output linearization (002 §5).  In the reduced coordinates ``(q_check, p_check)`` (holonomic:
 ``(q~_1, qbar; pbar)``, Chaplygin: ``(q^; p^)``) the left-trivialised velocity
-``tau_check = (xi_b, qbar')`` ((5.31)/(5.32); base body velocity in the coefficients of the
+``tau_check = (xi_b, qbar')`` (002 (5.31)/(5.32); base body velocity in the coefficients of the
 root's algebra basis, then the shape's chart rates) and the output velocity
-``r^-1 r' = j_q tau_check`` (5.30), so along the flow
+``r^-1 r' = j_q tau_check`` 002 (5.30), so along the flow
 
-    d/dt (r^-1 r') = (dj/dq (T_e L_q tau)) tau + j (dtau/dq_check q_check' + dtau/dp_check p_check')     (5.39)
+    d/dt (r^-1 r') = (dj/dq (T_e L_q tau)) tau + j (dtau/dq_check q_check' + dtau/dp_check p_check')     002 (5.39)
 
-with ``q_check' = qcheck(q_check, p_check)`` (5.35)-(5.38) and ``p_check' = pcheck + U_red u``:
+with ``q_check' = qcheck(q_check, p_check)`` 002 (5.35)-(5.38) and ``p_check' = pcheck + U_red u``:
 ``pcheck`` is the reduced vector field's momentum part at zero input and ``U_red`` the reduced
-control directions (Remark 8; the paper's reduced input is ``u_check = -U_red u`` because (5.33)
+control directions (002 Remark 8; the paper's reduced input is ``u_check = -U_red u`` because 002 (5.33)
 writes ``pbar' = ... - u_bar``).  Every term is exact: dj/dq from the Maurer-Cartan structure
 (``dS_a/dt = [U_a, S_a]``, the same structure as :mod:`redham.reduction.model`), d tau / d q_check from
 ``dK/dt`` by :func:`redham.reduction.model.kinetic_gradient_bilinear` and ``d(Ad*_chi mu)/dt =
-ad*_{Z^b q~_1'} Ad*_chi mu``.  Inverse dynamics (5.40) solves ``drift + B u = nu`` for u, with
+ad*_{Z^b q~_1'} Ad*_chi mu``.  Inverse dynamics 002 (5.40) solves ``drift + B u = nu`` for u, with
 ``drift`` the input-free part and ``B = j (dtau/dp) U_red`` the decoupling matrix (n_o x n_c,
 square by CON7).
 
-Control law (Theorem 3, (6.41)-(6.44)) with ``I`` the Lyapunov metric (identity by default):
+Control law (002 Theorem 3, 002 (6.41)-(6.44)) with ``I`` the Lyapunov metric (identity by default):
 
     nu    = nu_P + nu_D + nu_FF,
     nu_P  = -I^-1 T*_e L_r d_1E = I^-1 Ad*_{r_e^-1} Theta^-T K_P z,      nu_D = -I^-1 K_D v_e,
     nu_FF = -ad_{r^-1 r'} Ad_{r_e}(gamma^-1 gamma') + Ad_{r_e} d/dt(gamma^-1 gamma').
 
-Print versus derivation: (6.44) prints ``+ad_{r^-1 r'} Ad_{r_e}(gamma^-1 gamma')``.  With the
+Print versus derivation: 002 (6.44) prints ``+ad_{r^-1 r'} Ad_{r_e}(gamma^-1 gamma')``.  With the
 bracket ad_x y = [x, y] (the matrix commutator, lie.ad) one has
 ``d/dt Ad_{r_e} eta = -ad_{r^-1 r'} Ad_{r_e} eta + Ad_{r_e} eta'`` (write Ad_{r_e} eta =
 r^-1 (gamma eta gamma^-1) r and differentiate), so ``v_e' = nu_PD`` -- the step the proof of
-Theorem 3 takes -- needs the minus sign; with the printed sign the Lyapunov function (6.46),
+002 Theorem 3 takes -- needs the minus sign; with the printed sign the Lyapunov function 002 (6.46),
 ``V_L = E_r + 1/2 |v_e|_I^2``, is not monotone (tests).  With the minus sign
 ``dV_L/dt = -v_e^T K_D v_e`` exactly.  Near r_e = e the closed loop is, per channel of diagonal
-gains, ``z'' + K_D z' + K_P z = 0``; for an abelian output it is exactly that (§7).
+gains, ``z'' + K_D z' + K_P z = 0``; for an abelian output it is exactly that (002 §7).
 """
 from __future__ import annotations
 
@@ -72,7 +72,7 @@ from . import lie
 from .model import MultibodyModel, Kinematics, body_twists, kinematics, kinetic_gradient_bilinear
 
 #: Decoupling matrices whose reciprocal condition number falls below this are refused: the
-#: configuration is at (or numerically at) a singularity of j_q (Remark 6), where (5.40) has no
+#: configuration is at (or numerically at) a singularity of j_q (002 Remark 6), where 002 (5.40) has no
 #: unique solution and the computed input would be dominated by round-off amplified ~1/rcond.
 DECOUPLING_RCOND = 1e-10
 
@@ -114,7 +114,7 @@ class _Pose:
     def algebra_basis(self):
         return np.eye(6)
 
-    def project(self, g, J, xi_b, bias_b):       # E_i of (5.29): identity
+    def project(self, g, J, xi_b, bias_b):       # E_i of 002 (5.29): identity
         return J, xi_b, bias_b
 
 
@@ -262,7 +262,7 @@ class OutputGroup:
 
     # ------------------------------------------------------------------ group operations, factor-wise
     def error_element(self, r, gamma) -> tuple:
-        """The output pose error r_e = r^-1 gamma (4.22)."""
+        """The output pose error r_e = r^-1 gamma 002 (4.22)."""
         return tuple(f.error(a, b) for f, a, b in zip(self.factors, r, gamma))
 
     def log(self, r_e) -> np.ndarray:
@@ -286,7 +286,7 @@ class OutputGroup:
         return self._blocks("ad", [xi[sl] for sl in self.slices])
 
     def theta(self, z) -> np.ndarray:
-        """Theta(r_e) of (4.24): the left-trivialised tangent of exp at z = exp^-1(r_e)."""
+        """Theta(r_e) of 002 (4.24): the left-trivialised tangent of exp at z = exp^-1(r_e)."""
         return self._blocks("theta", [z[sl] for sl in self.slices])
 
     def theta_inv(self, z) -> np.ndarray:
@@ -297,7 +297,7 @@ class OutputGroup:
 
 @dataclass
 class OutputKinematics:
-    """Forward kinematics (3.15) and the Jacobians (5.29)-(5.30) at one configuration and velocity.
+    """Forward kinematics 002 (3.15) and the Jacobians 002 (5.29)-(5.30) at one configuration and velocity.
 
     ``j`` maps tau_check (D,) to the output velocity r^-1 r' (n_o,); ``bias`` is
     ``(dj/dq (T_e L_q tau)) tau``, the output acceleration at zero d tau / dt.
@@ -337,7 +337,7 @@ def output_kinematics(out: OutputGroup, kin0: Kinematics, tau: np.ndarray, n_gro
     """FK, j_q, r^-1 r' and the bias (dj/dq tau) tau of every extremity.
 
     ``kin0`` is evaluated with the symmetry group at its identity (the Jacobians are
-    G-invariant, §5) and ``world`` is the world element of the root's G factor, so that the
+    G-invariant, 002 §5) and ``world`` is the world element of the root's G factor, so that the
     world poses are ``world @ kin0.g``.
     """
     model = out.model
@@ -364,27 +364,27 @@ def output_kinematics(out: OutputGroup, kin0: Kinematics, tau: np.ndarray, n_gro
 
 @dataclass
 class IOForm:
-    """The input-output linearized form (5.39) at one reduced state.
+    """The input-output linearized form 002 (5.39) at one reduced state.
 
     ``d/dt (r^-1 r') = drift + B u`` for original inputs u (generalised-force magnitudes along
     the control directions U, so the force on Q is ``U u``).
     """
 
-    r: tuple                 # the output FK(q) (3.16)
-    xi: np.ndarray           # r^-1 r' = j tau_check (5.30)
-    j: np.ndarray            # j_q (n_o, D) (5.29)
-    tau: np.ndarray          # tau_check (D,) (5.31)/(5.32)
+    r: tuple                 # the output FK(q) 002 (3.16)
+    xi: np.ndarray           # r^-1 r' = j tau_check 002 (5.30)
+    j: np.ndarray            # j_q (n_o, D) 002 (5.29)
+    tau: np.ndarray          # tau_check (D,) 002 (5.31)/(5.32)
     dtau_dp: np.ndarray      # d tau_check / d p_check (D, n_p)
     dtau_dq_qdot: np.ndarray  # (d tau_check / d q_check) qcheck (D,)
-    qcheck: np.ndarray       # q_check' at the state (5.35)-(5.38)
-    pcheck: np.ndarray       # p_check' at zero input (5.39)
+    qcheck: np.ndarray       # q_check' at the state 002 (5.35)-(5.38)
+    pcheck: np.ndarray       # p_check' at zero input 002 (5.39)
     bias: np.ndarray         # (dj/dq (T_e L_q tau)) tau (n_o,)
     U_red: np.ndarray        # reduced control directions (n_p, n_c): p_check' = pcheck + U_red u
     terms: object = None     # the reduced system's terms at the state
 
     @property
     def drift(self) -> np.ndarray:
-        """The input-free part of (5.39)."""
+        """The input-free part of 002 (5.39)."""
         return self.bias + self.j @ (self.dtau_dq_qdot + self.dtau_dp @ self.pcheck)
 
     @property
@@ -393,11 +393,11 @@ class IOForm:
         return self.j @ self.dtau_dp @ self.U_red
 
     def output_acceleration(self, u) -> np.ndarray:
-        """d/dt (r^-1 r') for inputs u (5.39)."""
+        """d/dt (r^-1 r') for inputs u 002 (5.39)."""
         return self.drift + self.B @ np.asarray(u, float)
 
     def paper_input(self, u) -> np.ndarray:
-        """The paper's reduced input u_check = -U_red u (the sign of (5.33)/(5.34))."""
+        """The paper's reduced input u_check = -U_red u (the sign of 002 (5.33)/(5.34))."""
         return -self.U_red @ np.asarray(u, float)
 
 
@@ -413,11 +413,11 @@ def _Kdot_products(model, kin0, rate_rows: slice, rate: np.ndarray, ys: list[np.
 
 def holonomic_io(sys, out: OutputGroup, qt1, qbar, pbar, q1_world, U_red, centers=None,
                  center=np.eye(4)) -> IOForm:
-    """(5.39) for the symplectically reduced system ``sys`` (:class:`redham.reduction.reduced.ReducedSystem`).
+    """002 (5.39) for the symplectically reduced system ``sys`` (:class:`redham.reduction.reduced.ReducedSystem`).
 
     The state is ``(q~_1, qbar, pbar)`` with the section's centre ``center`` and the shape charts'
     ``centers``; ``q1_world`` is the first joint's world element (for FK; the Jacobians are
-    Q_1-invariant).  tau_check = (xi_b, qbar') with xi_b = K11^-1 Ad*_chi mu - A qbar' (5.31).
+    Q_1-invariant).  tau_check = (xi_b, qbar') with xi_b = K11^-1 Ad*_chi mu - A qbar' 002 (5.31).
     """
     model, k, ns = sys.model, sys.k, sys.ns
     tm = sys.terms(qt1, qbar, pbar, centers, center)
@@ -447,10 +447,10 @@ def holonomic_io(sys, out: OutputGroup, qt1, qbar, pbar, q1_world, U_red, center
 
 
 def chaplygin_io(csys, out: OutputGroup, thG, qhat, phat, U_red) -> IOForm:
-    """(5.39) for the Chaplygin-reduced system ``csys`` (:class:`redham.reduction.chaplygin.ChaplyginSystem`).
+    """002 (5.39) for the Chaplygin-reduced system ``csys`` (:class:`redham.reduction.chaplygin.ChaplyginSystem`).
 
-    tau_check = (xi, q^') with xi = -A^ q^' (5.32 with G = the group of the root's leading
-    factors) and q^' = FL^-1 p^ (5.37); d tau / d q^ at fixed p^ uses the exact dA^ and dK/dt.
+    tau_check = (xi, q^') with xi = -A^ q^' (002 (5.32) with G = the group of the root's leading
+    factors) and q^' = FL^-1 p^ 002 (5.37); d tau / d q^ at fixed p^ uses the exact dA^ and dK/dt.
     """
     model, k, n = csys.model, csys.k, csys.n
     tm = csys.terms(qhat, phat)
@@ -499,7 +499,7 @@ def check_inputs(model: MultibodyModel, U: np.ndarray, generators: np.ndarray, n
                          + (": fewer independent inputs than output dimensions" if n_c < n_o else ""))
     if n_c != n_o:
         raise ValueError(f"CON7: the output dimension n_o = {n_o} must equal the number of inputs n_c = {n_c} "
-                         f"(Remark 5: with n_o < n_c the inverse dynamics (5.40) has no unique solution)")
+                         f"(002 Remark 5: with n_o < n_c the inverse dynamics 002 (5.40) has no unique solution)")
     return U
 
 
@@ -518,7 +518,7 @@ def actuated(model: MultibodyModel, coordinates) -> np.ndarray:
     return U
 
 
-# --------------------------------------------------------------------------- the controller of Theorem 3
+# --------------------------------------------------------------------------- the controller of 002 Theorem 3
 
 def gains_from_roots(roots) -> tuple[np.ndarray, np.ndarray, float]:
     """Diagonal K_P, K_D placing each channel's closed-loop roots (s1, s2) (z'' + kd z' + kp z = 0).
@@ -541,7 +541,7 @@ def gains_from_roots(roots) -> tuple[np.ndarray, np.ndarray, float]:
 
 
 class TrackingController:
-    """The feed-forward PD law of Theorem 3 on an output group, with gains K_P, K_D and metric I."""
+    """The feed-forward PD law of 002 Theorem 3 on an output group, with gains K_P, K_D and metric I."""
 
     def __init__(self, out: OutputGroup, K_P, K_D, I=None):
         self.out = out
@@ -553,13 +553,13 @@ class TrackingController:
                 raise ValueError(f"{name} must be a symmetric positive-definite {n}x{n} matrix")
         self.I_inv = np.linalg.inv(self.I)
 
-    # ------------------------------------------------------------------ (4.22)-(4.26)
+    # ------------------------------------------------------------------ 002 (4.22)-(4.26)
     def error(self, r, gamma) -> tuple[tuple, np.ndarray]:
         r_e = self.out.error_element(r, gamma)
         return r_e, self.out.log(r_e)
 
     def error_function(self, r, gamma) -> float:
-        """E_r (4.22) with the metric K_P."""
+        """E_r 002 (4.22) with the metric K_P."""
         _, z = self.error(r, gamma)
         return 0.5 * float(z @ self.K_P @ z)
 
@@ -569,26 +569,26 @@ class TrackingController:
         return -(self.out.theta_inv(z) @ np.linalg.inv(self.out.Ad(r_e))).T @ (self.K_P @ z)
 
     def d2E(self, r, gamma) -> np.ndarray:
-        """``T*_e L_gamma d_2 E_r(r, gamma) = Theta^-T K_P z`` (4.24)."""
+        """``T*_e L_gamma d_2 E_r(r, gamma) = Theta^-T K_P z`` 002 (4.24)."""
         _, z = self.error(r, gamma)
         return self.out.theta_inv(z).T @ (self.K_P @ z)
 
     def transport(self, r, gamma) -> np.ndarray:
-        """Gamma_(r, gamma) (4.25), left-trivialised at both ends: gamma^-1 gamma' -> r^-1 Gamma(gamma')."""
+        """Gamma_(r, gamma) 002 (4.25), left-trivialised at both ends: gamma^-1 gamma' -> r^-1 Gamma(gamma')."""
         return self.out.Ad(self.out.error_element(r, gamma))
 
     def velocity_error(self, r, xi_r, gamma, xi_g) -> np.ndarray:
-        """v_e = r^-1 r' - Ad_{r_e}(gamma^-1 gamma') (4.26)/(6.45)."""
+        """v_e = r^-1 r' - Ad_{r_e}(gamma^-1 gamma') 002 (4.26)/(6.45)."""
         return np.asarray(xi_r, float) - self.transport(r, gamma) @ np.asarray(xi_g, float)
 
     def lyapunov(self, r, xi_r, gamma, xi_g) -> float:
-        """V_L = E_r + 1/2 |v_e|_I^2 (6.46)."""
+        """V_L = E_r + 1/2 |v_e|_I^2 002 (6.46)."""
         ve = self.velocity_error(r, xi_r, gamma, xi_g)
         return self.error_function(r, gamma) + 0.5 * float(ve @ self.I @ ve)
 
-    # ------------------------------------------------------------------ (6.42)-(6.44)
+    # ------------------------------------------------------------------ 002 (6.42)-(6.44)
     def nu(self, r, xi_r, gamma, xi_g, dxi_g, ff_sign: float = -1.0) -> np.ndarray:
-        """nu = nu_P + nu_D + nu_FF.  ``ff_sign = +1`` reproduces the printed (6.44) (tests only)."""
+        """nu = nu_P + nu_D + nu_FF.  ``ff_sign = +1`` reproduces the printed 002 (6.44) (tests only)."""
         Ad = self.transport(r, gamma)
         ve = np.asarray(xi_r, float) - Ad @ xi_g
         nu_P = -self.I_inv @ self.d1E(r, gamma)
@@ -598,13 +598,13 @@ class TrackingController:
         return nu_P + nu_D + nu_FF
 
     def inputs(self, io: IOForm, gamma, xi_g, dxi_g, ff_sign: float = -1.0) -> np.ndarray:
-        """The original inputs u (6.41) lifted by Remark 8: the solution of ``drift + B u = nu``."""
+        """The original inputs u 002 (6.41) lifted by 002 Remark 8: the solution of ``drift + B u = nu``."""
         nu = self.nu(io.r, io.xi, gamma, xi_g, dxi_g, ff_sign)
         return inverse_dynamics(io, nu)
 
 
 def inverse_dynamics(io: IOForm, target: np.ndarray) -> np.ndarray:
-    """Solve (5.40): the inputs u with ``d/dt (r^-1 r') = target``; refuses a singular decoupling matrix."""
+    """Solve 002 (5.40): the inputs u with ``d/dt (r^-1 r') = target``; refuses a singular decoupling matrix."""
     B = io.B
     if B.shape[0] != B.shape[1]:
         raise ValueError(f"CON7: the decoupling matrix is {B.shape[0]}x{B.shape[1]}, not square")

@@ -1,22 +1,22 @@
-"""Controlled reduced systems (paper 002 (3.20)/(3.21)) and the reference closed loop of Theorem 3.
+"""Controlled reduced systems (paper 002 (3.20)/(3.21)) and the reference closed loop of 002 Theorem 3.
 
 A *plant* wraps a reduced system with its output group and control directions, checks CON2,
 CON4 and CON7 once, and offers: the reduction map from a full state ``(q, v)`` in the model's
-charts, the input-output linearized form (5.39) at a reduced state, the reduced vector field
+charts, the input-output linearized form 002 (5.39) at a reduced state, the reduced vector field
 with inputs, chart events, and the reconstruction of the full state.
 
-* :class:`HolonomicPlant` (symplectic reduction at mu, Theorem 1): the integrated state is
-  ``(q~_1, qbar, pbar, zeta)`` with ``q_1 = q1_ref exp(b zeta)`` (reconstruction (3.18)); the
+* :class:`HolonomicPlant` (symplectic reduction at mu, 002 Theorem 1): the integrated state is
+  ``(q~_1, qbar, pbar, zeta)`` with ``q_1 = q1_ref exp(b zeta)`` (reconstruction 002 (3.18)); the
   input enters ``pbar' = ... + U_s u`` (a generalised force on the shape is conjugate to qbar,
   and the G-invariant ``K1s^T nu`` part of the shape momentum depends on the configuration only).
-* :class:`ChaplyginPlant` (Theorem 2): the state is ``(q^, p^, theta_G)``; the input enters as
+* :class:`ChaplyginPlant` (002 Theorem 2): the state is ``(q^, p^, theta_G)``; the input enters as
   ``hl_q^T U u`` (:meth:`redham.reduction.chaplygin.ChaplyginSystem.reduced_force`).
 
 The reference closed loop (:func:`simulate_tracking`) integrates, in one DOP853 system, the
 controlled plant, the *reference motion* that generates the desired trajectory (the same plant
 from another initial state at the same momentum, driven open-loop by smooth inputs: so gamma is
 feasible by construction, CON3), and the dissipation ``int v_e^T K_D v_e dt``.  gamma, gamma^-1
-gamma' and d/dt(gamma^-1 gamma') are the reference motion's output, output velocity and (5.39)
+gamma' and d/dt(gamma^-1 gamma') are the reference motion's output, output velocity and 002 (5.39)
 at its own input, so the control is evaluated continuously inside the right-hand side with an
 exactly consistent desired trajectory; then ``V_L(t) + int_0^t v_e^T K_D v_e = V_L(0)`` up to the
 integrator's error.
@@ -116,7 +116,7 @@ class FullState:
 # --------------------------------------------------------------------------- the holonomic plant
 
 class HolonomicPlant:
-    """A controlled holonomic system with symmetry at momentum mu (3.20): reduced system, output, inputs.
+    """A controlled holonomic system with symmetry at momentum mu 002 (3.20): reduced system, output, inputs.
 
     ``mu_g`` is the momentum in the coefficients of the first joint's algebra basis (as
     :func:`redham.reduction.reduced.reduce_state` computes it).  ``U`` (D, n_c) are the control
@@ -131,7 +131,7 @@ class HolonomicPlant:
         self.out = output
         k = self.sys.k
         gens = np.zeros((model.D, k))
-        gens[:k] = np.eye(k)        # Q_1 acts on the root's coordinates only, transitively (Thm 5.1)
+        gens[:k] = np.eye(k)        # Q_1 acts on the root's coordinates only, transitively (001 Thm 5.1)
         self.U = check_inputs(model, U, gens, output.dim, "Q_1")
         self.U_red = self.U[k:]
         n1, ns = self.sys.n1, self.sys.ns
@@ -177,7 +177,7 @@ class HolonomicPlant:
         return self.U_red.T @ z[self.sl_s], self.U_red.T @ io.tau[self.sys.k:]
 
     def rhs(self, z, chart: Chart, io: IOForm, u) -> np.ndarray:
-        """(3.20) with the input: q~_1' and qbar' from (5.35)-(5.36), pbar' = pcheck + U_s u, zeta' from (3.18)."""
+        """002 (3.20) with the input: q~_1' and qbar' from 002 (5.35)-(5.36), pbar' = pcheck + U_s u, zeta' from 002 (3.18)."""
         sys, tm = self.sys, io.terms
         zeta = z[self.sl_z]
         zeta_dot = sys.bpinv @ lie.se3_left_jacobian_inv(-(sys.b @ zeta)) @ (sys.b @ tm.xi_b)
@@ -248,7 +248,7 @@ class HolonomicPlant:
 # --------------------------------------------------------------------------- the Chaplygin plant
 
 class ChaplyginPlant:
-    """A controlled Chaplygin system (3.21): reduced system, output, inputs; state (q^, p^, theta_G)."""
+    """A controlled Chaplygin system 002 (3.21): reduced system, output, inputs; state (q^, p^, theta_G)."""
 
     kind = "chaplygin"
 
@@ -305,7 +305,7 @@ class TrackingRun:
 
     t: np.ndarray
     tracking_error: np.ndarray       # |r - gamma| (m) for position outputs, sqrt(2 E_r) with the report metric otherwise
-    lyapunov: np.ndarray             # V_L (6.46)
+    lyapunov: np.ndarray             # V_L 002 (6.46)
     dissipation: np.ndarray          # int_0^t v_e^T K_D v_e (reference only; NaN elsewhere)
     inputs: np.ndarray               # u (S, n_c)
     error_coords: np.ndarray         # exp^-1(r^-1 gamma) (S, n_o)
@@ -336,7 +336,7 @@ def report_metric(out: OutputGroup, length: float = 1.0) -> np.ndarray:
 
 
 def tracking_error(out: OutputGroup, z_err: np.ndarray, W: np.ndarray) -> float:
-    """sqrt(2 E_r) of (4.22) with the metric W (``report_metric``)."""
+    """sqrt(2 E_r) of 002 (4.22) with the metric W (``report_metric``)."""
     return float(np.sqrt(z_err @ W @ z_err))
 
 
@@ -346,7 +346,7 @@ def simulate_tracking(plant, ctl: TrackingController, q0, v0, qd0, vd0, u_d, dur
     """Integrate the controlled plant from (q0, v0) tracking the reference motion from (qd0, vd0) under ``u_d``.
 
     Both start states must have the plant's momentum (CON6); the reduced states are centred at
-    their own first-joint elements.  ``ff_sign = +1`` uses the feed-forward as printed in (6.44)
+    their own first-joint elements.  ``ff_sign = +1`` uses the feed-forward as printed in 002 (6.44)
     (tests of the print only).
     """
     z_c, ch_c = plant.reduce(q0, v0)
@@ -444,8 +444,8 @@ class DesiredTrajectory:
 def simulate_tracking_full(plant, ctl: TrackingController, q0, v0, qd0, vd0, u_d, duration: float,
                            sample_dt: float = 0.01, constraint=None, rtol: float = RTOL, atol: float = ATOL,
                            report_length: float = 1.0):
-    """The same closed loop with the controlled system in full order: (2.8) with ``tau = U u``, or
-    (3.14) with multipliers when ``constraint`` is given; the controller reads the full state
+    """The same closed loop with the controlled system in full order: 001 (2.8) with ``tau = U u``, or
+    002 (3.14) with multipliers when ``constraint`` is given; the controller reads the full state
     through the plant's reduction map (as an engine loop does, but continuously).
 
     Returns ``(TrackingRun, Trajectory)``: the run's samples and the full-order trajectory

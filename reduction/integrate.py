@@ -1,4 +1,4 @@
-"""Full-order integration of Hamilton's equations (2.8): the ``reference-full`` engine.
+"""Full-order integration of Hamilton's equations 001 (2.8): the ``reference-full`` engine.
 
 scipy's DOP853 at tight tolerances integrates ``(q, p)`` in the joints'
 charts.  An Euler chart that nears its singular set (|cos| of the middle angle

@@ -1,4 +1,4 @@
-"""Joint types: displacement subgroups of SE(3) (paper 001 Table 1) and their products (§3.2.1).
+"""Joint types: displacement subgroups of SE(3) (paper 001 Table 1) and their products (001 §3.2.1).
 
 A joint type is an ordered product of *factor subgroups* ``Y_1 ... Y_n``; each
 factor is a connected subgroup of SE(3) given by an ordered basis of its Lie
@@ -80,7 +80,7 @@ class JointType:
     """An ordered product of factor subgroups, its chart and its tangent map.
 
     ``is_subgroup`` says whether the product itself is a subgroup (a
-    displacement subgroup of Table 1); the universal joint, for instance, is
+    displacement subgroup of 001 Table 1); the universal joint, for instance, is
     a product of two SO(2) that is not.
     """
 
@@ -285,7 +285,7 @@ def so3_euler(order: str = "XYZ") -> Subgroup:
     return Subgroup(f"SO(3)[{order}]", basis, tuple(f"theta{a}" for a in order), singular_coordinate=1)
 
 
-# --------------------------------------------------------------------------- joint types (Table 1)
+# --------------------------------------------------------------------------- joint types (001 Table 1)
 
 def fixed() -> JointType:
     return JointType("fixed", ())
@@ -305,7 +305,7 @@ def helical(axis=(0, 0, 1), pitch: float = 0.1) -> JointType:
 
 
 def cylindrical(axis=(0, 0, 1)) -> JointType:
-    """SO(2) x R with aligned axes (Table 1 note d): coordinates (angle, displacement)."""
+    """SO(2) x R with aligned axes (001 Table 1 note d): coordinates (angle, displacement)."""
     a = _unit(axis)
     return JointType("cylindrical", (Subgroup("SO(2)xR", np.stack([twist(w=a), twist(v=a)]), ("angle", "displacement")),),
                      {"axis": tuple(a)})
@@ -329,13 +329,13 @@ def prismatic3() -> JointType:
 
 
 def helical_planar(pitch: float = 0.1) -> JointType:
-    """H_p x R^2: translations in the XY plane and a screw about Z (Table 1 note c)."""
+    """H_p x R^2: translations in the XY plane and a screw about Z (001 Table 1 note c)."""
     return JointType("helical_planar", (Subgroup("H_pxR^2", np.stack([E[0], E[1], twist(v=(0, 0, pitch), w=(0, 0, 1))]),
                                                  ("x", "y", "angle")),), {"pitch": float(pitch)})
 
 
 def planar_prismatic() -> JointType:
-    """SE(2) x R: planar motion in XY plus translation along Z (Table 1 note b)."""
+    """SE(2) x R: planar motion in XY plus translation along Z (001 Table 1 note b)."""
     return JointType("planar_prismatic", (Subgroup("SE(2)xR", E[[0, 1, 2, 5]].copy(), ("x", "y", "z", "yaw")),))
 
 
@@ -349,13 +349,13 @@ def free(order: str = "YXZ") -> JointType:
 
 
 def universal(axis1=(1, 0, 0), axis2=(0, 1, 0)) -> JointType:
-    """Product of two SO(2) (§3.2.1): ``R_{axis1}(t1) R_{axis2}(t2)``; not itself a subgroup."""
+    """Product of two SO(2) (001 §3.2.1): ``R_{axis1}(t1) R_{axis2}(t2)``; not itself a subgroup."""
     return JointType("universal", (so2(axis1, "SO(2)_1"), so2(axis2, "SO(2)_2")),
                      {"axis1": tuple(_unit(axis1)), "axis2": tuple(_unit(axis2))})
 
 
 def ball_bearing(order: str = "XYZ") -> JointType:
-    """R^2 x SO(3) (§3.2.1): in-plane translation then a spherical rotation."""
+    """R^2 x SO(3) (001 §3.2.1): in-plane translation then a spherical rotation."""
     return JointType("ball_bearing", (r2(), so3_euler(order)), {"order": order.upper()})
 
 

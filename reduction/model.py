@@ -5,7 +5,7 @@ to its parent.  ``r_{i,0}`` is the world pose of J_i's frame at q = 0 and
 ``r_cm,i`` the world pose of B_i's centre-of-mass frame at q = 0.  Joint J_i's
 relative configuration group is the conjugate ``Q_i = r_{i,0} Y_i r_{i,0}^-1``
 of its joint-frame subgroup, so with ``X_i = q_1 ... q_i`` (product along the
-path from B_0) the COM frame of B_i is at ``F_i(q) = X_i r_cm,i`` (3.22).
+path from B_0) the COM frame of B_i is at ``F_i(q) = X_i r_cm,i`` 001 (3.22).
 
 Frames in names: ``S`` (6, D) holds the *spatial* (world-frame, about the
 world origin) twist of each joint coordinate, ``S[:, a] = Ad_{X_j} T_j[:, c]``;
@@ -15,7 +15,7 @@ momentum of the subtree rooted at each body, (force, moment) about the
 origin.  Twists are linear first (docs/design.md).
 
 The metric is assembled as in composite-rigid-body form, which equals
-``K = T_q(L_{F^-1} F)^T h T_q(L_{F^-1} F)`` of (4.23) term by term:
+``K = T_q(L_{F^-1} F)^T h T_q(L_{F^-1} F)`` of 001 (4.23) term by term:
 ``K_ab = S_a^T I^c_k S_b`` with ``I^c_k`` the composite inertia of the deeper
 of the two joints' subtrees.  The gradient of the kinetic energy at fixed
 velocity uses the Maurer-Cartan structure of the charts (see
@@ -158,7 +158,7 @@ class MultibodyModel:
         self.joint_of_coord = np.repeat(np.arange(n), dofs)
         self.basis = (np.concatenate([j.type.basis for j in self.joints], axis=0) if self.D else np.zeros((0, 6)))
         self.generators = lie.FixedTwists(self.basis)             # exp(q_a xi_a) per coordinate, in closed form
-        # Ph (Corollary 3.2): Ph[i, j] = 1 if the path from B_0 to B_{i} crosses J_{j}.
+        # Ph (001 Corollary 3.2): Ph[i, j] = 1 if the path from B_0 to B_{i} crosses J_{j}.
         Ph = np.zeros((n, n))
         for i in range(n):
             k = i
@@ -347,7 +347,7 @@ def _coordinate_composites(model: MultibodyModel, kin: Kinematics) -> np.ndarray
 
 
 def metric_from_kinematics(model: MultibodyModel, kin: Kinematics) -> np.ndarray:
-    """The kinetic energy metric K(q) = FL_q (4.23) in the chart's coordinates (D, D)."""
+    """The kinetic energy metric K(q) = FL_q 001 (4.23) in the chart's coordinates (D, D)."""
     St = kin.S.T
     W = (_coordinate_composites(model, kin) @ St[:, :, None])[:, :, 0]    # W[b] = I^c_{joint(b)} S_b
     StW = St @ W.T
@@ -355,12 +355,12 @@ def metric_from_kinematics(model: MultibodyModel, kin: Kinematics) -> np.ndarray
 
 
 def metric(model: MultibodyModel, q: np.ndarray, centers: Centers | None = None) -> np.ndarray:
-    """K(q) of (4.23)."""
+    """K(q) of 001 (4.23)."""
     return metric_from_kinematics(model, kinematics(model, q, centers))
 
 
 def potential(model: MultibodyModel, q: np.ndarray, centers: Centers | None = None, kin: Kinematics | None = None) -> float:
-    """Gravity potential (4.24): ``V = -sum_i m_i <g, p_cm,i>``."""
+    """Gravity potential 001 (4.24): ``V = -sum_i m_i <g, p_cm,i>``."""
     kin = kinematics(model, q, centers) if kin is None else kin
     return float(-model.masses @ (kin.g[:, :3, 3] @ model.gravity))
 
@@ -379,7 +379,7 @@ def spatial_momentum(model: MultibodyModel, q: np.ndarray, v: np.ndarray, center
 
 
 def com_body_twists(model: MultibodyModel, kin: Kinematics, v: np.ndarray) -> np.ndarray:
-    """Body twists of each COM frame, ``F_i^-1 dF_i`` (N, 6): the argument of h_i in (4.23)."""
+    """Body twists of each COM frame, ``F_i^-1 dF_i`` (N, 6): the argument of h_i in 001 (4.23)."""
     return np.einsum("iab,ib->ia", lie.Ad_inv(kin.g), body_twists(model, kin, v))
 
 
@@ -431,7 +431,7 @@ def legendre_inverse(model: MultibodyModel, q, p, centers: Centers | None = None
 
 
 def hamiltonian(model: MultibodyModel, q, p, centers: Centers | None = None) -> float:
-    """H(q, p) = 1/2 p^T K(q)^-1 p + V(q)  (4.25)."""
+    """H(q, p) = 1/2 p^T K(q)^-1 p + V(q)  001 (4.25)."""
     kin = kinematics(model, q, centers)
     K = metric_from_kinematics(model, kin)
     v = _cho_solve(_cho(model, K, q)[0], np.asarray(p, float))
@@ -525,7 +525,7 @@ def potential_gradient(model: MultibodyModel, kin: Kinematics) -> np.ndarray:
 
 
 def hamilton_rhs(model: MultibodyModel, q, p, centers: Centers | None = None, tau=None):
-    """Hamilton's equations (2.8): ``qdot = dH/dp = K^-1 p``, ``pdot = -dH/dq (+ tau)``.
+    """Hamilton's equations 001 (2.8): ``qdot = dH/dp = K^-1 p``, ``pdot = -dH/dq (+ tau)``.
 
     ``-dH/dq = dT/dq|_v - dV/dq`` with ``v = K^-1 p`` (the Legendre identity
     ``dH/dq|_p = -dL/dq|_v``); both gradients are exact.
@@ -548,7 +548,7 @@ def hamiltonian_gradient(model: MultibodyModel, q, p, centers: Centers | None = 
 # ------------------------------------------------------------------ the paper's block matrices
 
 def block_J(model: MultibodyModel, kin: Kinematics) -> np.ndarray:
-    """J_q of §4 (6N x 6N): block (i, j) = Ad_{(q_{j+1} ... q_i)^-1} = Ad_{X_i^-1 X_j} if J_j is on B_i's path."""
+    """J_q of 001 §4 (6N x 6N): block (i, j) = Ad_{(q_{j+1} ... q_i)^-1} = Ad_{X_i^-1 X_j} if J_j is on B_i's path."""
     n = model.N
     J = np.zeros((6 * n, 6 * n))
     for i in range(n):

@@ -8,13 +8,13 @@ their charts) with momenta ``pbar``.  Base velocities are written in the
 coefficients of the basis b of g = Lie(Q_1) (world frame).
 
 With ``Kbar`` the metric at ``q_1 = e`` in (left-trivialised base, shape)
-coordinates (Lemma 5.2), blocks ``K11, K1s, Kss``, the connection
-``A = K11^-1 K1s`` ((5.29)), ``m = Ad*_chi mu`` and ``nu = K11^-1 m``, the
-reduced Hamiltonian (5.36) / (2.6) takes the amended-potential form
+coordinates (001 Lemma 5.2), blocks ``K11, K1s, Kss``, the connection
+``A = K11^-1 K1s`` (001 (5.29)), ``m = Ad*_chi mu`` and ``nu = K11^-1 m``, the
+reduced Hamiltonian 001 (5.36) / 002 (2.6) takes the amended-potential form
 
     H~(q~_1, qbar, pbar) = 1/2 pbar^T (Kss - K1s^T A)^-1 pbar + 1/2 m^T K11^-1 m + V,
 
-(the cross term of (5.36) vanishes because (0, pbar) annihilates vertical
+(the cross term of 001 (5.36) vanishes because (0, pbar) annihilates vertical
 vectors and FL^-1 of (m, A^T m) is the vertical (nu, 0)).  The 2-form is
 ``Omega_can - E_mu`` with ``E_mu = d(sigma* alpha_mu)``, sigma(q~) = (chi(q~_1), qbar):
 its coefficients Gamma_ij = d a_j / d q~_i - d a_i / d q~_j (docs/design.md) are,
@@ -24,7 +24,7 @@ with ``Z^s`` / ``Z^b`` the right / left-trivialised tangents of chi,
     Gamma_(1i,sl) = <m, [Z^b_i, A_l]>
     Gamma_(sk,sl) = beta_kl - beta_lk,  beta_kl = <m, dA_l/dqbar_k> = (nu, 0)^T (dK/dqbar_k) hl(e_l),
 
-and the equations (2.7) are  qbar' = dH~/dpbar;  Gamma_11 q~_1' = dH~/dq~_1 - Gamma_1s qbar';
+and the equations 002 (2.7) are  qbar' = dH~/dpbar;  Gamma_11 q~_1' = dH~/dq~_1 - Gamma_1s qbar';
 pbar' = -dH~/dqbar - Gamma_1s^T q~_1' - Gamma_ss^T qbar'.  Every derivative is exact: the
 shape derivatives of K come from :func:`redham.reduction.model.kinetic_gradient_bilinear`, the
 q~_1 derivatives from ``d m / d q~_1j = ad*_{Z^b_j} m``.  Reconstruction (paper 002
@@ -185,7 +185,7 @@ class ReducedSystem:
         return ReducedTerms(H, K11, K1s, A, Kbar, m, nu, w, dH1, dHs, G11, G1s, Gss, nu - Aw, qt1_dot, pbar_dot)
 
     def reduced_metric(self, qt1, qbar, centers=None, center=np.eye(4)) -> np.ndarray:
-        """K~ of Theorem 5.4 in (q~_1, qbar) coordinates: K on the G_mu-horizontal lift of (q~_1', qbar').
+        """K~ of 001 Theorem 5.4 in (q~_1, qbar) coordinates: K on the G_mu-horizontal lift of (q~_1', qbar').
 
         In (G_mu body velocity, q~_1', qbar') coordinates at h = e the metric is
         P^T K P with P mapping them to (base body velocity, shape); K~ is the
@@ -207,7 +207,7 @@ class ReducedSystem:
         return M[kmu:, kmu:] - M[kmu:, :kmu] @ np.linalg.solve(M[:kmu, :kmu], M[:kmu, kmu:])
 
     def omega_matrix(self, tm: ReducedTerms) -> np.ndarray:
-        """[Omega~] of (2.7): [[G11, G1s, 0], [-G1s^T, Gss, -id], [0, id, 0]] on (q~_1, qbar, pbar).
+        """[Omega~] of 002 (2.7): [[G11, G1s, 0], [-G1s^T, Gss, -id], [0, id, 0]] on (q~_1, qbar, pbar).
 
         The reduced vector field is ``[Omega~]^-1 (dH~/dq~_1, dH~/dqbar, dH~/dpbar)``.
         """
@@ -220,11 +220,11 @@ class ReducedSystem:
         return O
 
     def upsilon(self, qt1, qbar, centers=None, center=np.eye(4)) -> np.ndarray:
-        """Upsilon of (2.5) (= E_mu of (5.37)) by its printed closed form, on (q~_1, qbar) pairs.
+        """Upsilon of 002 (2.5) (= E_mu of 001 (5.37)) by its printed closed form, on (q~_1, qbar) pairs.
 
         Upsilon_ij = F.(dA_j/dqbar_i - dA_i/dqbar_j - [A_i, A_j]) on shape pairs plus
         mu.[H_i, H_j] on all pairs, with F = Ad*_chi mu, H = -A^mu + [T R_chi  Ad_chi A] and
-        A^mu the G_mu connection (5.32).  The derivative of A is formed explicitly,
+        A^mu the G_mu connection 001 (5.32).  The derivative of A is formed explicitly,
         ``dA = K11^-1 (dK1s - dK11 A)``, with dK from the exact bilinear gradient.
         (The implementation of the equations uses the equivalent Gamma of docs/design.md;
         the tests check that both agree.)
@@ -296,7 +296,7 @@ def reduce_state(model: MultibodyModel, q, v):
 
 def simulate_reduced(model: MultibodyModel, q0, v0, duration: float, sample_dt: float = 0.01,
                      rtol: float = RTOL, atol: float = ATOL) -> tuple[Trajectory, ReducedSystem, dict]:
-    """Reduce at the initial state's momentum, integrate (2.7), reconstruct every body's trajectory.
+    """Reduce at the initial state's momentum, integrate 002 (2.7), reconstruct every body's trajectory.
 
     The state integrated is ``(q~_1, qbar, pbar, zeta)`` with ``q_1 = q1_ref exp(b zeta)``.
     Re-centring: the section when its KKS block degenerates, each Euler chart

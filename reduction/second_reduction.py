@@ -1,4 +1,4 @@
-"""Further symmetries (paper 001 §5.1: AP1, AP2, Prop. 5.6) and the second reduction (§5.2, Thm 5.7).
+"""Further symmetries (paper 001 §5.1: AP1, AP2, 001 Prop. 5.6) and the second reduction (001 §5.2, Thm 5.7).
 
 Detection.  Every joint group is written in the world frame at q = 0,
 ``Lie(Q_i) = Ad_{r_i,0} Lie(Y_i)`` (6 x d_i); ``X_p`` is the displacement
@@ -7,22 +7,22 @@ A detected algebra is returned as a :class:`SymmetryAlgebra` (a basis in that
 frame and its dimension).  All conditions are linear in the generator, so each
 algebra is the null space of a stacked matrix, one block per random sample:
 
-* AP1 (§5.1.1): ``Lie(G_i) = cap_X Ad_X Lie(Q_i)`` over the reachable X_p, i.e.
+* AP1 (001 §5.1.1): ``Lie(G_i) = cap_X Ad_X Lie(Q_i)`` over the reachable X_p, i.e.
   the xi in Lie(Q_i) with ``(1 - P_L) Ad_{X^-1} xi = 0`` at every sample.
-* AP2 (5.42)/(5.43), the left action ``q_i -> n q_i``: moving n along varpi
+* AP2 001 (5.42)/(5.43), the left action ``q_i -> n q_i``: moving n along varpi
   moves the subtree of joint i in the world by ``Ad_{X_p} varpi`` and leaves the
   joint velocities (left-trivialised) alone, so the derivative of the kinetic
-  energy is (5.43) written in the world frame,
+  energy is 001 (5.43) written in the world frame,
   ``dT/deps = -Pi_sub . [Ad_{X_p} varpi, V_p]``, with Pi_sub the subtree's spatial
   momentum and V_p the parent's spatial twist.  For fixed q this is a quadratic
   form in the velocity; its matrix for every generator is stacked exactly, so
   the random samples are over q only.  With ``potential=True`` the gravity
   wrench of the subtree must also annihilate ``Ad_{X_p} varpi`` (invariance of
-  the potential (4.24), needed for a symmetry of H).
-* Proposition 5.6 (sufficient): ``[Ad_{X_p} varpi, V_p] = 0`` for every reachable
+  the potential 001 (4.24), needed for a symmetry of H).
+* 001 Proposition 5.6 (sufficient): ``[Ad_{X_p} varpi, V_p] = 0`` for every reachable
   V_p; for a child of B_1 this is exactly ``ad_varpi tau_1 = 0`` for all
   tau_1 in Lie(Q_1), independent of q.
-* (5.44)-(5.46), the right action ``q_i0 -> q_i0 g`` on an extremity B_i0:
+* 001 (5.44)-(5.46), the right action ``q_i0 -> q_i0 g`` on an extremity B_i0:
   ``tau^T h'' ad_rho tau = 0`` for every admissible body twist ``tau = X_i0^-1 dX_i0``,
   with ``h'' = Ad*_{r_cm}^-1 h Ad_{r_cm}^-1`` the body's metric on such twists.
 
@@ -38,7 +38,7 @@ null-space threshold (a sample near a special configuration only weakens one
 block).  A singular value between :data:`NULL_TOL` and :data:`RANGE_TOL` (of the
 sample-normalised stack) means a nearly-symmetric system and raises.
 
-The second reduction (Thm 5.7).  The group N acts on the first-reduced space
+The second reduction (001 Thm 5.7).  The group N acts on the first-reduced space
 ``(q~_1, qbar, pbar)`` of :mod:`redham.reduction.reduced` by left translation of joint
 j, ``q_j -> n q_j``; N is a subgroup of Q_j (default: all of it).  Joint j is
 re-charted as ``y_j = n s(c)`` with ``s`` a product of exponentials of a
@@ -50,10 +50,10 @@ shape splits into the N part (eta, n_N coordinates) and the twice-reduced shape
 kinetic metric (the Schur complement of K at q_1 = e, n = e), blocks
 ``K_NN, K_Nr, K_rr``,
 
-    A~ = K_NN^-1 K_Nr                         (mechanical connection of N, the analogue of (5.29))
-    K^ = K_rr - K_Nr^T A~                     (the metric of Thm 5.7 on A~-horizontal lifts)
+    A~ = K_NN^-1 K_Nr                         (mechanical connection of N, the analogue of 001 (5.29))
+    K^ = K_rr - K_Nr^T A~                     (the metric of 001 Thm 5.7 on A~-horizontal lifts)
     m2 = Ad*_{chi2} theta,  nu2 = K_NN^-1 m2   (theta: the value of the N momentum map)
-    H^ = 1/2 p^^T K^^-1 p^ + 1/2 m2^T K_NN^-1 m2 + 1/2 m^T K11^-1 m + V       ((5.47), amended form)
+    H^ = 1/2 p^^T K^^-1 p^ + 1/2 m2^T K_NN^-1 m2 + 1/2 m^T K11^-1 m + V       (001 (5.47), amended form)
 
 where ``n = h chi2(q~_2)`` with h in N_theta and chi2 a section of N -> N/N_theta.
 The 2-form is ``Omega^_can - E^_mu - E_theta``: E^_mu is the first-reduced
@@ -91,11 +91,11 @@ Where this differs from, or makes precise, the printed text (derived, then check
   moves the subtree of joint i by p_i in the world, i.e. ``q_i -> X^-1 p_i X q_i``,
   which commutes with G_1 only where p_i centralises Q_1.  G_i is normalised by
   Q_1 (the group generated is a semidirect product), and it descends to the first-
-  reduced space as the left translation that §5.2 assumes only in the Prop. 5.6
+  reduced space as the left translation that 001 §5.2 assumes only in the 001 Prop. 5.6
   case.  The disc-cart shows the gap: AP1 gives all of SE(2), AP2 only SO(2).
-* (5.43) sums over i = 2..N for a chain; on a tree the sum runs over the
+* 001 (5.43) sums over i = 2..N for a chain; on a tree the sum runs over the
   subtree of the joint (bodies elsewhere do not move).
-* §5.2 builds the locked inertia with the Legendre map of K~ (the metric of
+* 001 §5.2 builds the locked inertia with the Legendre map of K~ (the metric of
   Q/G_mu), while on ``[T pi V]^0`` the kinetic part of H~ is ``1/2 pbar^T Kbar^-1 pbar``.
   They agree on N because E_mu is basic: ``<m, [Z^b_i, A zeta]> = 0`` for the
   complement (and for g_mu automatically) puts A zeta in the isotropy algebra of
@@ -136,7 +136,7 @@ RANGE_TOL = 1e-6
 ASSUMPTION_TOL = 1e-9
 
 
-# =========================================================================== detection (§5.1)
+# =========================================================================== detection (001 §5.1)
 
 @dataclass(frozen=True)
 class SymmetryAlgebra:
@@ -154,7 +154,7 @@ class SymmetryAlgebra:
 
     @property
     def name(self) -> str:
-        """The subgroup's type up to conjugation (Table 1), e.g. 'R', 'SE(2)', '{e}'."""
+        """The subgroup's type up to conjugation (001 Table 1), e.g. 'R', 'SE(2)', '{e}'."""
         return classify(self.basis)
 
     @property
@@ -267,7 +267,7 @@ def _require_subgroup(model: MultibodyModel, i: int) -> None:
     jt = model.joints[i].type
     if jt.dof and not jt.is_subgroup:
         raise ValueError(f"joint {model.joints[i].name!r} ({jt.name}) is not a displacement subgroup; "
-                         "the symmetry subgroups of §5.1 are subgroups of a joint group Q_i")
+                         "the symmetry subgroups of 001 §5.1 are subgroups of a joint group Q_i")
 
 
 def ap1_algebra(model: MultibodyModel, i: int, samples: int = SAMPLES, seed: int = 0) -> SymmetryAlgebra:
@@ -316,7 +316,7 @@ def _ap2_blocks(model: MultibodyModel, i: int, kin, cand_world: np.ndarray, pote
 
 def ap2_algebra(model: MultibodyModel, i: int, samples: int = SAMPLES, seed: int = 0,
                 potential: bool = False) -> SymmetryAlgebra:
-    """AP2 (5.42)/(5.43): the generators of ``q_i -> n q_i`` that leave K (and, if asked, V) invariant."""
+    """AP2 001 (5.42)/(5.43): the generators of ``q_i -> n q_i`` that leave K (and, if asked, V) invariant."""
     _require_subgroup(model, i)
     ell = length_scale(model)
     D_l = _scaling(ell)
@@ -343,7 +343,7 @@ def ap2_residual(model: MultibodyModel, i: int, basis_world: np.ndarray, samples
 
 
 def prop56_algebra(model: MultibodyModel, i: int, samples: int = SAMPLES, seed: int = 0) -> SymmetryAlgebra:
-    """Proposition 5.6's sufficient condition ``[Ad_{X_p} varpi, V_p] = 0`` (= ad_varpi tau_1 = 0 below B_1)."""
+    """001 Proposition 5.6's sufficient condition ``[Ad_{X_p} varpi, V_p] = 0`` (= ad_varpi tau_1 = 0 below B_1)."""
     _require_subgroup(model, i)
     ell = length_scale(model)
     D_l = _scaling(ell)
@@ -351,7 +351,7 @@ def prop56_algebra(model: MultibodyModel, i: int, samples: int = SAMPLES, seed: 
     cand = _candidate(model, i, D_l)
     p = model.parent[i]
     if p < 0:
-        return SymmetryAlgebra("Prop 5.6", i, _tidy(Dinv @ cand), 0)
+        return SymmetryAlgebra("001 Prop 5.6", i, _tidy(Dinv @ cand), 0)
     rng = np.random.default_rng(seed)
     blocks = []
     n = samples if model.parent[p] >= 0 else 1                       # below B_1 the condition is q-independent
@@ -362,15 +362,15 @@ def prop56_algebra(model: MultibodyModel, i: int, samples: int = SAMPLES, seed: 
             nu_ = np.linalg.norm(D_l @ u)
             if nu_ > 1e-300:
                 blocks.append(D_l @ lie.ad(u / nu_) @ ws / _safe(np.linalg.norm(D_l @ ws)))
-    return _null_space(blocks, cand, "Prop 5.6", i, n, D_l)
+    return _null_space(blocks, cand, "001 Prop 5.6", i, n, D_l)
 
 
 def right_action_algebra(model: MultibodyModel, i: int, samples: int = SAMPLES, seed: int = 0,
                          potential: bool = False) -> SymmetryAlgebra:
-    """(5.44)-(5.46): generators rho of ``q_i -> q_i exp(rho)`` on an extremity B_i that leave K (and V) invariant."""
+    """001 (5.44)-(5.46): generators rho of ``q_i -> q_i exp(rho)`` on an extremity B_i that leave K (and V) invariant."""
     _require_subgroup(model, i)
     if np.any(model.Ph[:, i][np.arange(model.N) != i]):
-        raise ValueError(f"body {model.bodies[i].name!r} is not an extremity: (5.44) needs a leaf of the tree")
+        raise ValueError(f"body {model.bodies[i].name!r} is not an extremity: 001 (5.44) needs a leaf of the tree")
     ell = length_scale(model)
     D_l = _scaling(ell)
     Dinv = np.linalg.inv(D_l)
@@ -395,21 +395,21 @@ def right_action_algebra(model: MultibodyModel, i: int, samples: int = SAMPLES, 
             row = model.gravity @ vel
             blk = np.vstack([blk, row[None] / _safe(np.linalg.norm(model.gravity) * np.linalg.norm(vel))])
         blocks.append(blk)
-    return _null_space(blocks, cand, "right (5.46)", i, samples, D_l)
+    return _null_space(blocks, cand, "right 001 (5.46)", i, samples, D_l)
 
 
 def detect_symmetries(model: MultibodyModel, samples: int = SAMPLES, seed: int = 0) -> dict[int, dict[str, SymmetryAlgebra]]:
-    """For every joint that is a subgroup: AP1, AP2 (metric), AP2 with the potential, Prop. 5.6,
-    and for an extremity the right action (5.46).  Joints that are not subgroups are left out."""
+    """For every joint that is a subgroup: AP1, AP2 (metric), AP2 with the potential, 001 Prop. 5.6,
+    and for an extremity the right action 001 (5.46).  Joints that are not subgroups are left out."""
     out = {}
     for i, j in enumerate(model.joints):
         if j.type.dof == 0 or not j.type.is_subgroup:
             continue
         row = {"AP1": ap1_algebra(model, i, samples, seed), "AP2": ap2_algebra(model, i, samples, seed),
                "AP2+V": ap2_algebra(model, i, samples, seed, potential=True),
-               "Prop 5.6": prop56_algebra(model, i, samples, seed)}
+               "001 Prop 5.6": prop56_algebra(model, i, samples, seed)}
         if not np.any(np.delete(model.Ph[:, i], i)):
-            row["right (5.46)"] = right_action_algebra(model, i, samples, seed)
+            row["right 001 (5.46)"] = right_action_algebra(model, i, samples, seed)
         out[i] = row
     return out
 
@@ -422,7 +422,7 @@ def format_symmetries(model: MultibodyModel, found: dict[int, dict[str, Symmetry
     return "\n".join(lines)
 
 
-# =========================================================================== the second reduction (§5.2)
+# =========================================================================== the second reduction (001 §5.2)
 
 class SecondSymmetry:
     """N ⊂ Q_j acting by left translation on joint j, with joint j re-charted as ``y_j = n s(c)``.
@@ -514,7 +514,7 @@ class TwiceReducedTerms:
 
 
 class TwiceReducedSystem:
-    """The reduced system at mu, reduced again by N at theta (Thm 5.7)."""
+    """The reduced system at mu, reduced again by N at theta (001 Thm 5.7)."""
 
     def __init__(self, sym: SecondSymmetry, mu_g: np.ndarray, theta: np.ndarray, check_basic: bool = True):
         self.sym = sym

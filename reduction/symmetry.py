@@ -1,9 +1,9 @@
-"""The first-joint symmetry (paper 001 Thm 5.1): momentum map, isotropy algebra, sections, Table 2.
+"""The first-joint symmetry (paper 001 Thm 5.1): momentum map, isotropy algebra, sections, 001 Table 2.
 
 G = Q_1 acts on Q by left translation of the first joint's element.  Its Lie
 algebra, in world coordinates, is ``g = Ad_{r_1,0} Lie(Y_1)``, spanned by the
 columns of a 6 x k basis ``b``; an element is written by its coefficients in
-``b``.  The momentum map (5.27) is the system's spatial momentum about the
+``b``.  The momentum map 001 (5.27) is the system's spatial momentum about the
 world origin restricted to g, ``mu_g = b^T Pi`` (docs/design.md: mu = [0 mu1 0 mu2
 0 0] means linear momentum mu1 along Y0 and angular momentum mu2 about X0).
 """
@@ -33,7 +33,7 @@ def first_joint_algebra(model: MultibodyModel) -> np.ndarray:
         raise ValueError(f"first joint {j.name!r} is fixed: there is no first-joint symmetry")
     if not j.type.is_subgroup:
         raise ValueError(f"first joint {j.name!r} ({j.type.name}) is not a displacement subgroup; "
-                         "Theorem 5.1 needs Q_1 to be a Lie group")
+                         "001 Theorem 5.1 needs Q_1 to be a Lie group")
     return model.Ad_r0[0] @ j.type.basis.T
 
 
@@ -51,7 +51,7 @@ def structure_constants(b: np.ndarray) -> np.ndarray:
 
 
 def check_gravity_invariant(model: MultibodyModel, b: np.ndarray) -> None:
-    """The potential (4.24) must be Q_1-invariant: every generator's rotation parallel to g, translation normal to it."""
+    """The potential 001 (4.24) must be Q_1-invariant: every generator's rotation parallel to g, translation normal to it."""
     g = model.gravity
     if not np.any(g):
         return
@@ -88,7 +88,7 @@ def complement(b: np.ndarray, iso: np.ndarray) -> np.ndarray:
     """Coefficients of a complement C~ of g_mu in g, chosen greedily from the basis b in order.
 
     For the free joint this picks from E1..E6 (translations first), e.g.
-    {E1, E3, E4, E6} for mu = [0 mu1 0 mu2 0 0], the complement of §6.
+    {E1, E3, E4, E6} for mu = [0 mu1 0 mu2 0 0], the complement of 001 §6.
     """
     k = b.shape[1]
     chosen = [iso[:, i] for i in range(iso.shape[1])]
@@ -105,7 +105,7 @@ def complement(b: np.ndarray, iso: np.ndarray) -> np.ndarray:
 
 def section_chart(b: np.ndarray, comp: np.ndarray) -> J.JointType:
     """The section chi_mu as a product of exponentials of the complement, translations first:
-    ``chi(q~_1) = exp(x E1) exp(z E3) exp(thX E4) exp(thZ E6)`` in §6."""
+    ``chi(q~_1) = exp(x E1) exp(z E3) exp(thX E4) exp(thZ E6)`` in 001 §6."""
     twists = (b @ comp).T
     order = sorted(range(len(twists)), key=lambda i: np.linalg.norm(twists[i][3:]) > 1e-12)
     names = []
@@ -116,10 +116,10 @@ def section_chart(b: np.ndarray, comp: np.ndarray) -> J.JointType:
     return J.JointType("section", (J.Subgroup("C~", twists[order], tuple(names)),))
 
 
-# --------------------------------------------------------------------------- Table 2
+# --------------------------------------------------------------------------- 001 Table 2
 
 def classify(basis: np.ndarray) -> str:
-    """Name the connected subgroup of SE(3) spanned by the twists (6, m) (Table 1, up to conjugation)."""
+    """Name the connected subgroup of SE(3) spanned by the twists (6, m) (001 Table 1, up to conjugation)."""
     m = basis.shape[1] if basis.ndim == 2 else 0
     if m == 0:
         return "{e}"

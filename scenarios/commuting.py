@@ -1,6 +1,6 @@
 """Systems with a second symmetry (paper 001 §5.1-5.2): a shape joint whose left action commutes with Q_1.
 
-The centraliser of Q_1 in SE(3) is what Proposition 5.6 offers: for Q_1 =
+The centraliser of Q_1 in SE(3) is what 001 Proposition 5.6 offers: for Q_1 =
 SE(2) (the plane XY) it is only the translation along Z, for Q_1 = R along Z
 it is SE(2) x R, for a rotation about Z it is SO(2) x R about the same axis.
 Each system below puts such a joint second, so that N = (that joint's group)

@@ -2,7 +2,7 @@
 
 The base B1 moves on a planar (SE(2)) joint in the world XY plane; three
 revolute joints about Z carry links B2..B4.  Gravity acts along -Z, normal to
-the plane, so the potential is SE(2)-invariant (Thm 5.1 applies with G = SE(2)).
+the plane, so the potential is SE(2)-invariant (001 Thm 5.1 applies with G = SE(2)).
 
 Numbers: a 40 kg base plate (0.8 m square, 0.1 m thick) with the arm mounted
 0.4 m from its centre; links of 0.5, 0.4, 0.3 m and 4, 3, 2 kg (rods of 3 cm

@@ -1,13 +1,13 @@
 """The case study of paper 002 §7: a two-wheeled differential rover carrying a 3-d.o.f. arm.
 
-Topology (§7's joint graph): B1 the rover body on a planar joint (SE(2) in
+Topology (002 §7's joint graph): B1 the rover body on a planar joint (SE(2) in
 the world XY plane, chart exp(x E1) exp(y E2) exp(theta E6), the paper's Q_1:
 (x, y) is the axle midpoint C, theta the angle from X_0 to X_1); B2 and B3
 the wheels on revolute joints about Y_1 at (0, +c, 0) and (0, -c, 0) (psi1,
 psi2, the paper's Q_2^1, Q_3^1); the arm B4, B5, B6 on revolute joints about
 Z at (l0 + l1, 0, 0) (phi1, Q_4^1), about X at (l0 + l1, l2, 0) (phi2, Q_5^4)
 and about X at (l0 + l1, l2 + l3, 0) (phi3, Q_6^5).  All frames are parallel
-to the inertial frame at q = 0 (r_{1,0}^0 = id).  COM frames (§7, r_cm,i):
+to the inertial frame at q = 0 (r_{1,0}^0 = id).  COM frames (002 §7, r_cm,i):
 B1 at (l0, 0, 0), the wheels at their centres, B4 at (l0 + l1, l2/2, 0), B5 at
 (l0 + l1, l2 + l3/2, 0), B6 at (l0 + l1, l2 + l3 + l4, 0).  Coordinates in
 model order: q = (x, y, theta, psi1, psi2, phi1, phi2, phi3), the paper's order.
@@ -26,7 +26,7 @@ discs of radius b, 4 cm wide; B4, B5, B6: 2.0, 1.5, 1.0 kg rods along Y of
 length l2, l3, 2 l4 and radius 3, 2.5, 2 cm.  Principal axes are the frame
 axes (the paper's diagonal (h_i)_e).
 
-Constraints (§7): no lateral slip of C and rolling without slipping of both
+Constraints (002 §7): no lateral slip of C and rolling without slipping of both
 wheels,
 
     omega_1 = -sin(theta) dx + cos(theta) dy,
@@ -70,7 +70,7 @@ def _rod_y(m, length, r):
 
 
 def rover_model(p: dict = PARAMS) -> MultibodyModel:
-    """The §7 system with the documented parameters (``p`` overrides them)."""
+    """The 002 §7 system with the documented parameters (``p`` overrides them)."""
     b, c, l0, l1, l2, l3, l4 = (p[k] for k in ("b", "c", "l0", "l1", "l2", "l3", "l4"))
     a = l0 + l1
     at = lambda x, y, z=0.0: lie.se3(p=(x, y, z))  # noqa: E731
@@ -94,7 +94,7 @@ def rover_model(p: dict = PARAMS) -> MultibodyModel:
 
 
 def rover_constraints(p: dict = PARAMS, D: int = 8) -> ConstraintForms:
-    """omega_1..omega_3 of §7 in closed form, with their exact derivative (only theta enters)."""
+    """omega_1..omega_3 of 002 §7 in closed form, with their exact derivative (only theta enters)."""
     b, c = p["b"], p["c"]
 
     def W(q):
@@ -118,13 +118,13 @@ def rover_constraints(p: dict = PARAMS, D: int = 8) -> ConstraintForms:
 
 
 def paper_connection(p: dict = PARAMS) -> np.ndarray:
-    """A^_1 as printed in §7: base body velocity (v_x, v_y, omega) = -A^_1 (psi1', psi2')."""
+    """A^_1 as printed in 002 §7: base body velocity (v_x, v_y, omega) = -A^_1 (psi1', psi2')."""
     b, c = p["b"], p["c"]
     return np.array([[-b / 2, -b / 2], [0.0, 0.0], [b / (2 * c), -b / (2 * c)]])
 
 
 def base_rates(q, wheel_rates, p: dict = PARAMS) -> np.ndarray:
-    """(x', y', theta') satisfying the constraints for the wheel rates (psi1', psi2'), by (3.19)."""
+    """(x', y', theta') satisfying the constraints for the wheel rates (psi1', psi2'), by 002 (3.19)."""
     vx, vy, w = -paper_connection(p) @ np.asarray(wheel_rates, float)
     th = q[THETA]
     return np.array([np.cos(th) * vx - np.sin(th) * vy, np.sin(th) * vx + np.cos(th) * vy, w])
@@ -141,13 +141,13 @@ def rover_state(p: dict = PARAMS):
 
 
 def rover_outputs(model: MultibodyModel, q) -> tuple[np.ndarray, np.ndarray]:
-    """World positions of the COM of B1 (the rover) and of B6 (the end-effector), the §7 outputs."""
+    """World positions of the COM of B1 (the rover) and of B6 (the end-effector), the 002 §7 outputs."""
     kin = kinematics(model, np.asarray(q, float))
     return kin.g[model.body_index("B1"), :3, 3].copy(), kin.g[model.body_index("B6"), :3, 3].copy()
 
 
 def paper_output(q, p: dict = PARAMS) -> np.ndarray:
-    """FK(q) of §7 in closed form: (x + l0 cos theta, y + l0 sin theta, p_E) in R^2 x R^3.
+    """FK(q) of 002 §7 in closed form: (x + l0 cos theta, y + l0 sin theta, p_E) in R^2 x R^3.
 
     p_E is the COM of B6: J4 at (l0 + l1, 0, 0) in B1, the arm's reach along
     R_Z(phi1) R_X(.) Y; ``rho = l2 + l3 cos(phi2) + l4 cos(phi2 + phi3)``.
@@ -162,7 +162,7 @@ def paper_output(q, p: dict = PARAMS) -> np.ndarray:
 
 
 def paper_potential(q, p: dict = PARAMS) -> float:
-    """V of §7 as printed: g (l4 m6 sin(phi2 + phi3) + l3 (m5/2 + m6) sin(phi2))."""
+    """V of 002 §7 as printed: g (l4 m6 sin(phi2 + phi3) + l3 (m5/2 + m6) sin(phi2))."""
     f2, f3 = q[PHI2], q[PHI3]
     return p["g"] * (p["l4"] * p["m6"] * np.sin(f2 + f3) + p["l3"] * (p["m5"] / 2 + p["m6"]) * np.sin(f2))
 
@@ -173,7 +173,7 @@ CONTACT_FRICTION = 1.5
 
 
 def rover_contact(p: dict = PARAMS) -> dict:
-    """The wheel-ground contact an engine realises the §7 constraints with (a plain, picklable dict).
+    """The wheel-ground contact an engine realises the 002 §7 constraints with (a plain, picklable dict).
 
     The reference model is kept: the base stays on its planar joint at the axle height z = 0 (it plays
     the frictionless caster: it holds the base up and upright without any friction), the wheels on their

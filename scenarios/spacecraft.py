@@ -1,6 +1,6 @@
 """The case study of paper 001 §6: a spacecraft carrying a 6-d.o.f. manipulator, zero gravity.
 
-Topology (Fig. 2): B1 spacecraft on a free joint (chart R_Y R_X R_Z, coordinates
+Topology (001 Fig. 2): B1 spacecraft on a free joint (chart R_Y R_X R_Z, coordinates
 x, y, z, thY, thX, thZ); B2 on a spherical joint at (0, l1, 0) (chart
 R_X R_Y R_Z); B3 on a revolute joint about X at (0, l1 + l2, 0); B4 and B5 on
 revolute joints about X at (+-c, l1 + l2 + l3, 0).  COM frames: B1 at the
@@ -39,7 +39,7 @@ def _rod(m: float, length: float, r: float) -> np.ndarray:
 
 
 def spacecraft_model(p: dict = PARAMS) -> MultibodyModel:
-    """The §6 system with the documented parameters (``p`` overrides them)."""
+    """The 001 §6 system with the documented parameters (``p`` overrides them)."""
     l1, l2, l3, l4, l5, c = (p[k] for k in ("l1", "l2", "l3", "l4", "l5", "c"))
     L3 = l1 + l2 + l3
     at = lambda x, y, z: lie.se3(p=(x, y, z))  # noqa: E731

@@ -16,16 +16,16 @@ the same momentum.
 
 Gains.  Diagonal K_P, K_D placing each channel's roots of ``z'' + kd z' + kp z = 0`` at two
 distinct real values (overdamped, not critically damped); the designed decay rate is the
-slowest real part.  The Lyapunov metric I is the identity (as in §6-§7 of the paper).
+slowest real part.  The Lyapunov metric I is the identity (as in paper 002 §6-§7).
 
 spacecraft6dof-tracking -- why the arm is a serial wrist.  In the seed's tree (paper 001 §6) the
 fingers B4 and B5 both hang from B3 on revolute joints about X, parallel to J3: every body's
 path carries at most five joint coordinates (spherical, J3, one finger), so the SE(3) pose of
 any single body has a sixth direction reachable only through the momentum-coupled reaction of
-the base, and the decoupling matrix of (5.40) has sigma_min / sigma_max ~ 1e-5 at the §6 state
+the base, and the decoupling matrix of 002 (5.40) has sigma_min / sigma_max ~ 1e-5 at the 001 §6 state
 (measured: tests/test_control.py::test_seed_tree_pose_output_is_near_singular); the inverse
 dynamics then asks ~1e4 N m per unit output acceleration and the closed loop runs into an exact
-singularity within 0.5 s.  The tracking scenario therefore keeps the §6 spacecraft, bodies,
+singularity within 0.5 s.  The tracking scenario therefore keeps the 001 §6 spacecraft, bodies,
 masses, inertias, joint types (free base, spherical shoulder, three revolute joints) and
 momentum, and re-arranges the last two revolute joints into a serial wrist: J4 about Z at the
 end of the forearm B3, J5 about X at the end of B4 (each link 2 l4 = 2 l5 = 0.4 m long, COM at
@@ -77,11 +77,11 @@ def fit_window_for(roots: np.ndarray) -> tuple[float, None]:
 # --------------------------------------------------------------------------- spacecraft, serial wrist
 
 def spacecraft_wrist_model(p: dict = SC_PARAMS) -> MultibodyModel:
-    """The §6 spacecraft with the two revolute finger joints re-arranged into a serial wrist.
+    """The 001 §6 spacecraft with the two revolute finger joints re-arranged into a serial wrist.
 
     B1..B3, J1..J3 exactly as :func:`redham.scenarios.spacecraft.spacecraft_model`; J4 revolute about Z at
     (0, L3, 0) (L3 = l1 + l2 + l3) carrying B4 (COM at L3 + l4); J5 revolute about X at
-    (0, L3 + 2 l4, 0) on B4 carrying B5 (COM at L3 + 2 l4 + l5).  Masses and inertias of §6.
+    (0, L3 + 2 l4, 0) on B4 carrying B5 (COM at L3 + 2 l4 + l5).  Masses and inertias of 001 §6.
     """
     l1, l2, l3, l4, l5 = (p[k] for k in ("l1", "l2", "l3", "l4", "l5"))
     L3, L4 = l1 + l2 + l3, l1 + l2 + l3 + 2 * l4
@@ -105,7 +105,7 @@ def spacecraft_wrist_model(p: dict = SC_PARAMS) -> MultibodyModel:
 
 SPACECRAFT = dict(
     mu=(0.0, 5.0, 0.0, 20.0, 0.0, 0.0),
-    base0=(0.1, -0.2, 0.05, 0.2, -0.1, 0.3),           # the §6 base pose (x, y, z, thY, thX, thZ)
+    base0=(0.1, -0.2, 0.05, 0.2, -0.1, 0.3),           # the 001 §6 base pose (x, y, z, thY, thX, thZ)
     theta0=(0.3, -0.2, 0.4, 0.9, 0.5, -0.8),           # nominal arm (J2 XYZ, J3, J4, J5), away from singularities
     amplitude=(0.25, 0.2, 0.25, 0.25, 0.35, 0.35),     # reference path theta0 + a sin(w t + phase) (rad)
     omega=(1.1, 1.5, 0.9, 1.3, 1.7, 2.1),
@@ -213,7 +213,7 @@ def rover_tracking_setup(s: dict = ROVER) -> TrackingSetup:
 
 
 def rover_gravity_compensation(theta: np.ndarray) -> np.ndarray:
-    """dV/dtheta on the actuated coordinates (psi1, psi2, phi1, phi2, phi3) from §7's closed-form V
+    """dV/dtheta on the actuated coordinates (psi1, psi2, phi1, phi2, phi3) from 002 §7's closed-form V
     (V depends on phi2, phi3 only), so the reference servo holds the arm against gravity."""
     from .rover import PARAMS as P
     f2, f3 = theta[3], theta[4]

@@ -1,11 +1,11 @@
-"""Chaplygin reduction (paper 002 §2.2, Theorem 2) and the constrained reference (3.14) on the §7 rover.
+"""Chaplygin reduction (paper 002 §2.2, Theorem 2) and the constrained reference 002 (3.14) on the 002 §7 rover.
 
-The printed pieces of §7 are asserted where they agree with our derivation
+The printed pieces of 002 §7 are asserted where they agree with our derivation
 (the distribution's spanning fields, A^_1, the single Upsilon dpsi1 ^ dpsi2
 term, V, the joint elements, the reduced Legendre blocks); where the print
 is damaged the test asserts the derivation and says what the print lost.
-The decisive test: reduce, integrate (2.11), reconstruct (3.19) and compare
-with (3.14) integrated in full order from the same state.  Both are DOP853
+The decisive test: reduce, integrate 002 (2.11), reconstruct 002 (3.19) and compare
+with 002 (3.14) integrated in full order from the same state.  Both are DOP853
 at rtol = atol = 1e-12; their measured disagreement over 5 s is ~1e-12 m.
 """
 import numpy as np
@@ -65,10 +65,10 @@ def fd(f, x, h=FD_H):
     return np.stack(cols, axis=-1)
 
 
-# --------------------------------------------------------------------------- the §7 model as printed
+# --------------------------------------------------------------------------- the 002 §7 model as printed
 
 def test_joint_elements_and_com_frames_are_the_printed_ones(rover, rng):
-    """q_1, q_2, q_4, q_5, q_6 and r_cm,i of §7, and F(q) = (q1 r_cm1, q1 q2 r_cm2, ..., q1 q4 q5 q6 r_cm6).
+    """q_1, q_2, q_4, q_5, q_6 and r_cm,i of 002 §7, and F(q) = (q1 r_cm1, q1 q2 r_cm2, ..., q1 q4 q5 q6 r_cm6).
 
     The print of q_4 lost its third row [0 0 1 0]; the first print of Q_1^0
     lost its translation column (the later Q_1 has it); both asserted here.
@@ -99,7 +99,7 @@ def test_joint_elements_and_com_frames_are_the_printed_ones(rover, rng):
 
 
 def test_left_trivialised_tangents_are_the_printed_ones(rover, rng):
-    """T_{q_i}(L_{q_i^-1} o iota_i) of §7.
+    """T_{q_i}(L_{q_i^-1} o iota_i) of 002 §7.
 
     Printed T_{q_1} is [[cos, -sin, 0, 0, 0], [sin, cos, 0, 0, 0], [0 0 0 0 0]]^T:
     rows lost an entry and the third column lost its 1 (the yaw rate is a
@@ -215,17 +215,17 @@ def test_connection_A1_is_the_printed_one(rover, rng):
         q = random_q(rng)
         A = sys.connection(q[3:])
         assert_close(A, np.hstack([A1, np.zeros((3, 3))]), atol=ROUNDOFF, what="A^")
-        # (3.19): the body velocity of B1 at C of any velocity in D is -A^_1 (psi1', psi2')
+        # 002 (3.19): the body velocity of B1 at C of any velocity in D is -A^_1 (psi1', psi2')
         v = sys.distribution(q) @ rng.normal(size=5)
         th = q[THETA]
         body = np.array([np.cos(th) * v[0] + np.sin(th) * v[1], -np.sin(th) * v[0] + np.cos(th) * v[1], v[2]])
-        assert_close(body, -A1 @ v[[PSI1, PSI2]], atol=ROUNDOFF, what="(3.19)")
+        assert_close(body, -A1 @ v[[PSI1, PSI2]], atol=ROUNDOFF, what="002 (3.19)")
 
 
 def test_principal_connection_is_the_printed_product(rover, rng):
     """A_q = Ad_g T_g L_g^-1 [id | A^] as printed (Ad_g = [[cos, -sin, y], [sin, cos, -x], [0, 0, 1]]);
     it annihilates D, is the identity on the generators, and is a combination of the omega_a
-    (the identity Ad_g [T L_g^-1, A^] = sum omega_a E^_a after (2.9)).  The print shows the 3x3
+    (the identity Ad_g [T L_g^-1, A^] = sum omega_a E^_a after 002 (2.9)).  The print shows the 3x3
     zero block of A^_q^ as a single column."""
     model, C, sys = rover
     q = random_q(rng)
@@ -252,7 +252,7 @@ def _blocks(model, qhat):
 
 
 def test_reduced_legendre_map_is_the_printed_block_formula(rover, rng):
-    """§7: K^_11 = A1^T K11 A1 - A1^T [K21; K31]^T - [K21; K31] A1 + [[K22, K23], [K32, K33]],
+    """002 §7: K^_11 = A1^T K11 A1 - A1^T [K21; K31]^T - [K21; K31] A1 + [[K22, K23], [K32, K33]],
     K^_1j = -A1^T K_1(j+2) + [K_2(j+2); K_3(j+2)], and the arm block K^_ij = K_(i+2)(j+2)
     (printed "K^_ij = K_ij", an index slip: K_22 would be a wheel's block).  Also FL^ is the
     metric on horizontal lifts at any g (G-invariance)."""
@@ -292,12 +292,12 @@ def test_upsilon_is_the_single_printed_term(rover, rng):
         assert_close(tm.Upsilon, U, atol=ROUNDOFF, what="Upsilon")
         Oi = sys.omega_inverse(qhat, phat)
         want = np.block([[np.zeros((5, 5)), np.eye(5)], [-np.eye(5), U]])
-        assert_close(Oi, want, atol=ROUNDOFF, what="[Omega^]^-1 of §7")
+        assert_close(Oi, want, atol=ROUNDOFF, what="[Omega^]^-1 of 002 §7")
         assert_close(Oi @ sys.omega_matrix(qhat, phat), np.eye(10), atol=ROUNDOFF, what="[Omega^]^-1 [Omega^]")
 
 
 def test_reduced_vector_field_is_omega_inverse_of_dH(rover, rng):
-    """(2.11) with dH^ by central differences of H^ (2.10): (q^', p^') = [Omega^]^-1 (dH^/dq^, dH^/dp^)."""
+    """002 (2.11) with dH^ by central differences of H^ 002 (2.10): (q^', p^') = [Omega^]^-1 (dH^/dq^, dH^/dp^)."""
     model, _, sys = rover
     qhat, phat = random_q(rng)[3:], rng.normal(size=5)
     z = np.concatenate([qhat, phat])
@@ -307,7 +307,7 @@ def test_reduced_vector_field_is_omega_inverse_of_dH(rover, rng):
     assert_close(tm.dH, grad[:5], atol=tol, what="dH^/dq^")
     assert_close(tm.qdot, grad[5:], atol=tol, what="dH^/dp^")
     assert_close(np.concatenate([tm.qdot, tm.pdot]), sys.omega_inverse(qhat, phat) @ grad, atol=tol * 10,
-                 what="(2.11)")
+                 what="002 (2.11)")
 
 
 # --------------------------------------------------------------------------- G = R^2: a shape-dependent connection
@@ -325,7 +325,7 @@ def _caster_rover():
 
 
 def test_connection_derivative_and_instantaneous_equations_match_full_order(rover, rng):
-    """At random states in D, the reduced p^' equals d/dt (FL^ q^') of the full-order (3.14) motion
+    """At random states in D, the reduced p^' equals d/dt (FL^ q^') of the full-order 002 (3.14) motion
     (d FL^/dt by central differences along q^'), for the rover (G = SE(2)) and the caster (G = R^2)."""
     model, C, sys = rover
     cm, C2, _, _ = _caster_rover()

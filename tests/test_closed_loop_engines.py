@@ -118,7 +118,7 @@ def test_engine_closed_loop_within_committed_budget(tmp_path_factory, scenario, 
 @pytest.mark.crosscheck
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_references_close_the_loop(tmp_path_factory, scenario):
-    """The two reference loops agree (they integrate (2.7)/(2.11) and (2.8)/(3.14) with the same control)."""
+    """The two reference loops agree (they integrate 002 (2.7)/(2.11) and 001 (2.8) / 002 (3.14) with the same control)."""
     f = _folder(tmp_path_factory, scenario)
     red, full = f["runs"][("reference-reduced", "dop853")], f["runs"][("reference-full", "dop853")]
     assert red["status"] == full["status"] == "ok"

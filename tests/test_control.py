@@ -1,8 +1,8 @@
 """Tests of the output-tracking controller (paper 002 §§3-6) and its closed loops.
 
 Oracles: finite differences for every analytic derivative (error function, Theta, the Jacobians
-and their derivative along the flow, d tau / d q_check), the printed block formula of J_q (5.29)
-and the rover's printed j_1^0 (§7), the reference motion's own input (inverse dynamics), the
+and their derivative along the flow, d tau / d q_check), the printed block formula of J_q 002 (5.29)
+and the rover's printed j_1^0 (002 §7), the reference motion's own input (inverse dynamics), the
 full-order closed loop against the reduced one, and the analytic solution of
 e'' + K_D e' + K_P e = 0 for the abelian output.
 
@@ -58,10 +58,10 @@ def _random_element(out, rng):
     return tuple(r)
 
 
-# --------------------------------------------------------------------------- §4: error function, Theta, Gamma
+# --------------------------------------------------------------------------- 002 §4: error function, Theta, Gamma
 
 def test_theta_is_the_left_trivialised_tangent_of_exp(rng):
-    """exp(z)^-1 d exp(z) = Theta dz with Theta = se3_left_jacobian(-z) (what (4.24) needs); the
+    """exp(z)^-1 d exp(z) = Theta dz with Theta = se3_left_jacobian(-z) (what 002 (4.24) needs); the
     printed definition int_0^1 Ad_{exp(s z)} ds is the right-trivialised one (d exp(z) exp(z)^-1)."""
     for _ in range(5):
         z, dz = rng.normal(size=6), rng.normal(size=6)
@@ -74,7 +74,7 @@ def test_theta_is_the_left_trivialised_tangent_of_exp(rng):
 
 
 def test_error_function_differentials_by_finite_differences(spacecraft_wrist, rng):
-    """(4.22), (4.24) and its d_1 counterpart, compatibility (4.27) and Lemma 1 (4.28)."""
+    """002 (4.22), (4.24) and its d_1 counterpart, compatibility 002 (4.27) and 002 Lemma 1 (4.28)."""
     out = _mixed_group(spacecraft_wrist)
     K = np.diag(rng.uniform(0.5, 3.0, out.dim))
     ctl = TrackingController(out, K, np.eye(out.dim))
@@ -85,24 +85,24 @@ def test_error_function_differentials_by_finite_differences(spacecraft_wrist, rn
         d1 = (E(out.exp_right(r, FD_H * eta), g) - E(out.exp_right(r, -FD_H * eta), g)) / (2 * FD_H)
         d2 = (E(r, out.exp_right(g, FD_H * eta)) - E(r, out.exp_right(g, -FD_H * eta))) / (2 * FD_H)
         assert abs(d1 - ctl.d1E(r, g) @ eta) < FD_TOL, "T*L_r d_1E"
-        assert abs(d2 - ctl.d2E(r, g) @ eta) < FD_TOL, "T*L_gamma d_2E (4.24)"
-        # (4.27) left-trivialised: d_2E = -Gamma^* d_1E with Gamma = Ad_{r_e}
-        assert_close(ctl.d2E(r, g), -ctl.transport(r, g).T @ ctl.d1E(r, g), atol=ROUNDOFF, what="(4.27)")
-        # (4.24) with the printed Theta (right-trivialised) is wrong on the SE(3) factor
+        assert abs(d2 - ctl.d2E(r, g) @ eta) < FD_TOL, "T*L_gamma d_2E 002 (4.24)"
+        # 002 (4.27) left-trivialised: d_2E = -Gamma^* d_1E with Gamma = Ad_{r_e}
+        assert_close(ctl.d2E(r, g), -ctl.transport(r, g).T @ ctl.d1E(r, g), atol=ROUNDOFF, what="002 (4.27)")
+        # 002 (4.24) with the printed Theta (right-trivialised) is wrong on the SE(3) factor
         r_e, z = ctl.error(r, g)
         sl = out.slices[0]
         printed = np.linalg.inv(lie.se3_left_jacobian(z[sl])).T @ (K[sl, sl] @ z[sl])
         assert np.linalg.norm(printed - ctl.d2E(r, g)[sl]) > 1e-3
-        # Lemma 1: dE/dt = <d_1E, V_e> along r(t) = r exp(t xi_r), gamma(t) = g exp(t xi_g)
+        # 002 Lemma 1: dE/dt = <d_1E, V_e> along r(t) = r exp(t xi_r), gamma(t) = g exp(t xi_g)
         xr, xg = rng.normal(size=out.dim), rng.normal(size=out.dim)
         dE = (E(out.exp_right(r, FD_H * xr), out.exp_right(g, FD_H * xg))
               - E(out.exp_right(r, -FD_H * xr), out.exp_right(g, -FD_H * xg))) / (2 * FD_H)
-        assert abs(dE - ctl.d1E(r, g) @ ctl.velocity_error(r, xr, g, xg)) < FD_TOL, "Lemma 1 (4.28)"
+        assert abs(dE - ctl.d1E(r, g) @ ctl.velocity_error(r, xr, g, xg)) < FD_TOL, "002 Lemma 1 (4.28)"
 
 
 def test_transported_velocity_derivative_fixes_the_feedforward_sign(rng):
     """d/dt Ad_{r_e} xi_g = -ad_{r^-1 r'} Ad_{r_e} xi_g + Ad_{r_e} xi_g' for xi_g = gamma^-1 gamma' (so the ad
-    term of (6.44) needs a minus sign), by differences along r exp(s xi_r), gamma exp(s xi_g)."""
+    term of 002 (6.44) needs a minus sign), by differences along r exp(s xi_r), gamma exp(s xi_g)."""
     out = OutputGroup(_wrist_model(), [Extremity("B5", "pose")])
     for _ in range(4):
         r, g = _random_element(out, rng), _random_element(out, rng)
@@ -118,7 +118,7 @@ def test_transported_velocity_derivative_fixes_the_feedforward_sign(rng):
         assert np.linalg.norm(fd - (lie.ad(xr) @ Ad @ eta + Ad @ deta)) > 1e-3
 
 
-# --------------------------------------------------------------------------- §3, §5: FK, Jacobians, (5.39)
+# --------------------------------------------------------------------------- 002 §3, §5: FK, Jacobians, 002 (5.39)
 
 def _wrist_model():
     from redham.scenarios.tracking import spacecraft_wrist_model
@@ -141,7 +141,7 @@ def _flow_fd(plant, z, chart, u):
 
 @pytest.mark.parametrize("which", ["spacecraft", "rover"])
 def test_io_linearized_form_by_finite_differences(which, sc_setup, rover_setup, rng):
-    """(5.30): r^-1 r' = j tau_check; (5.39): d/dt(j tau) = bias + j (dtau/dq qcheck + dtau/dp (pcheck + U u)),
+    """002 (5.30): r^-1 r' = j tau_check; 002 (5.39): d/dt(j tau) = bias + j (dtau/dq qcheck + dtau/dp (pcheck + U u)),
     every term exact, against differences along the reduced flow with an arbitrary input."""
     setup, (_, q0, v0) = sc_setup if which == "spacecraft" else rover_setup
     plant = setup.plant
@@ -151,11 +151,11 @@ def test_io_linearized_form_by_finite_differences(which, sc_setup, rover_setup, 
     z, chart = plant.reduce(q0, v0)
     u = rng.normal(size=plant.U.shape[1])
     io, xi_fd, dxi_fd, dtau_fd = _flow_fd(plant, z, chart, u)
-    assert_close(xi_fd, io.xi, atol=FD_TOL, what="r^-1 r' = j tau (5.30)")
-    assert_close(dxi_fd, io.output_acceleration(u), atol=FD_TOL * 10, what="(5.39)")
+    assert_close(xi_fd, io.xi, atol=FD_TOL, what="r^-1 r' = j tau 002 (5.30)")
+    assert_close(dxi_fd, io.output_acceleration(u), atol=FD_TOL * 10, what="002 (5.39)")
     assert_close(dtau_fd, io.dtau_dq_qdot + io.dtau_dp @ (io.pcheck + io.U_red @ u), atol=FD_TOL * 10,
                  what="tau_check'")
-    assert_close(dxi_fd - io.B @ u, io.drift, atol=FD_TOL * 10, what="input-free part of (5.39)")
+    assert_close(dxi_fd - io.B @ u, io.drift, atol=FD_TOL * 10, what="input-free part of 002 (5.39)")
 
 
 def test_section_velocity_term_equals_the_base_velocity_form(sc_setup):
@@ -175,7 +175,7 @@ def test_section_velocity_term_equals_the_base_velocity_form(sc_setup):
 
 
 def test_jacobian_is_the_printed_block_formula(sc_setup):
-    """(5.29): J_i^0 = Ad_{r_cm^-1} [Ad_{(q_2..q_i0)^-1} T iota_1 ... T iota_i0], via model.block_J."""
+    """002 (5.29): J_i^0 = Ad_{r_cm^-1} [Ad_{(q_2..q_i0)^-1} T iota_1 ... T iota_i0], via model.block_J."""
     from redham.reduction.model import block_J
     setup, (_, q0, v0) = sc_setup
     plant = setup.plant
@@ -188,11 +188,11 @@ def test_jacobian_is_the_printed_block_formula(sc_setup):
     for jn in range(model.N):
         Tdiag[6 * jn:6 * jn + 6, model.coords(jn)] = kin.T[:, model.coords(jn)]
     printed = lie.Ad_inv(model.r_cm[i]) @ (block_J(model, kin) @ Tdiag)[6 * i:6 * i + 6]
-    assert_close(io.j, printed, atol=ROUNDOFF, what="J_q of (5.29)")
+    assert_close(io.j, printed, atol=ROUNDOFF, what="J_q of 002 (5.29)")
 
 
 def test_rover_jacobian_is_the_printed_j1(rover_setup):
-    """§7: j_1^0 = [[cos, -sin, -l0 sin], [sin, cos, l0 cos]] on tau_1 = (v_x, v_y, omega); the printed
+    """002 §7: j_1^0 = [[cos, -sin, -l0 sin], [sin, cos, l0 cos]] on tau_1 = (v_x, v_y, omega); the printed
     J_1^0 lost its last column: its third row is (0, l0, 0, 0, 0, 1)."""
     from redham.scenarios.rover import PARAMS
     setup, (_, q0, v0) = rover_setup
@@ -209,12 +209,12 @@ def test_rover_jacobian_is_the_printed_j1(rover_setup):
     assert_close(J1.T, [[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, l0, 0, 0, 0, 1]], atol=ROUNDOFF, what="J_1^0")
 
 
-# --------------------------------------------------------------------------- (5.40), Theorem 3
+# --------------------------------------------------------------------------- 002 (5.40), Theorem 3
 
 @pytest.mark.parametrize("which", ["spacecraft", "rover"])
 def test_inverse_dynamics_reproduces_the_reference_input(which, sc_setup, rover_setup):
-    """On the reference motion's own state, (5.40) with d/dt(gamma^-1 gamma') returns the input that
-    generated it; the paper's reduced input u_check of (5.40) is -U_red u (its sign convention)."""
+    """On the reference motion's own state, 002 (5.40) with d/dt(gamma^-1 gamma') returns the input that
+    generated it; the paper's reduced input u_check of 002 (5.40) is -U_red u (its sign convention)."""
     setup, _ = sc_setup if which == "spacecraft" else rover_setup
     plant = setup.plant
     z, chart = plant.reduce(setup.qd0, setup.vd0)
@@ -223,16 +223,16 @@ def test_inverse_dynamics_reproduces_the_reference_input(which, sc_setup, rover_
     ud = setup.u_d(0.3, *plant.actuated_state(z, io))
     target = io.output_acceleration(ud)
     assert_close(inverse_dynamics(io, target), ud, atol=ROUNDOFF * 1e3 * max(1, np.abs(ud).max()), what="u")
-    # (5.40) as printed, in the reduced momentum space (U_red is the identity here)
+    # 002 (5.40) as printed, in the reduced momentum space (U_red is the identity here)
     B = io.j @ io.dtau_dp
     u_check = np.linalg.solve(B, io.bias + io.j @ io.dtau_dq_qdot - target) + io.pcheck
-    assert_close(u_check, io.paper_input(ud), atol=1e-8 * max(1, np.abs(ud).max()), what="u_check of (5.40)")
+    assert_close(u_check, io.paper_input(ud), atol=1e-8 * max(1, np.abs(ud).max()), what="u_check of 002 (5.40)")
 
 
 @pytest.mark.parametrize("ff_sign", [-1.0, +1.0])
 def test_lyapunov_derivative_along_the_closed_loop(ff_sign, sc_setup):
     """dV_L/dt = -v_e^T K_D v_e along the closed loop with nu_FF as derived; the printed sign of the
-    ad term in (6.44) breaks it (differences of V_L along the joint vector field)."""
+    ad term in 002 (6.44) breaks it (differences of V_L along the joint vector field)."""
     setup, (_, q0, v0) = sc_setup
     plant, ctl = setup.plant, setup.controller
     zc, cc = plant.reduce(q0, v0)
@@ -301,7 +301,7 @@ def test_gains_from_roots():
 def test_seed_tree_pose_output_is_near_singular():
     """Why spacecraft6dof-tracking uses a serial wrist: in the paper 001 §6 tree no body's path carries six
     joint coordinates, so every single body's SE(3) pose has a decoupling matrix with
-    sigma_min / sigma_max ~ 1e-5 (measured 9e-6 for B4 at the §6 state); the wrist variant's is ~1e-2."""
+    sigma_min / sigma_max ~ 1e-5 (measured 9e-6 for B4 at the 001 §6 state); the wrist variant's is ~1e-2."""
     from redham.scenarios import get_scenario
     from redham.scenarios import tracking as T
     sc = get_scenario("spacecraft6dof")
@@ -331,13 +331,13 @@ def se3_run(sc_setup):
 
 
 def test_se3_trajectories_stay_well_conditioned(se3_run):
-    """CON3 / Remark 6: the decoupling matrix stays invertible along the desired trajectory and the
+    """CON3 / 002 Remark 6: the decoupling matrix stays invertible along the desired trajectory and the
     closed loop (sigma_min / sigma_max of B sampled every 10 ms; ~6e-3 at worst)."""
     assert se3_run.conditioning.min() > 3e-3, se3_run.conditioning.min(axis=0)
 
 
 def test_se3_lyapunov_is_non_increasing(se3_run):
-    """V_L (6.46) never increases between samples beyond round-off (1e-12 V_L(0)), and
+    """V_L 002 (6.46) never increases between samples beyond round-off (1e-12 V_L(0)), and
     V_L(t) + int v_e^T K_D v_e = V_L(0) to the integrator's accuracy (the exact dV_L/dt)."""
     V, D = se3_run.lyapunov, se3_run.dissipation
     assert np.all(np.diff(V) <= 1e-12 * V[0]), np.diff(V).max() / V[0]
@@ -375,12 +375,12 @@ def test_rover_error_matches_the_analytic_solution(rover_setup):
     rate = decay_rate(run.t, run.tracking_error, setup.fit_window)
     assert abs(rate - setup.designed_rate) <= 0.1 * setup.designed_rate
     assert np.all(np.diff(run.lyapunov) <= 1e-12 * run.lyapunov[0])
-    assert run.violation.max() < 1e-12          # the reconstruction rolls without slipping (3.19)
+    assert run.violation.max() < 1e-12          # the reconstruction rolls without slipping 002 (3.19)
 
 
 @pytest.mark.parametrize("which", ["spacecraft", "rover"])
 def test_full_order_closed_loop_equals_the_reduced_one(which, sc_setup, rover_setup):
-    """Reduce-control-reconstruct equals the full-order controlled system (2.8)/(3.14) with tau = U u
+    """Reduce-control-reconstruct equals the full-order controlled system 001 (2.8) / 002 (3.14) with tau = U u
     (the reduced inputs enter pbar' additively / as hl^T tau): COM and tracking error agree to 1e-9 m
     over 0.2 s (measured ~1e-11)."""
     from redham.harness.closed_loop import CLOSED_LOOP_RTOL
@@ -392,5 +392,5 @@ def test_full_order_closed_loop_equals_the_reduced_one(which, sc_setup, rover_se
                                      rtol=CLOSED_LOOP_RTOL, atol=CLOSED_LOOP_RTOL)
     assert np.abs(red.com - full.com).max() < 1e-9
     assert np.abs(red.tracking_error - full.tracking_error).max() < 1e-9
-    if full.violation is not None:              # (3.14) with multipliers keeps the constraints to ~1e-13
+    if full.violation is not None:              # 002 (3.14) with multipliers keeps the constraints to ~1e-13
         assert full.violation.max() < 1e-10

@@ -1,4 +1,4 @@
-"""Engine conformance: every registered engine against the reference, on the §6 spacecraft and random trees.
+"""Engine conformance: every registered engine against the reference, on the 001 §6 spacecraft and random trees.
 
 Parametrised over ``redham.engines.base.ENGINE_MODULES``.  An engine is skipped, with
 the reason, only when its adapter module does not exist yet or the engine
@@ -104,7 +104,7 @@ def _random_params(t: str, rng: np.random.Generator) -> dict:
 
 
 def _model(name: str, adapter: EngineAdapter):
-    """The §6 spacecraft, or a random tree of every joint type the engine represents, under gravity
+    """The 001 §6 spacecraft, or a random tree of every joint type the engine represents, under gravity
     (``tree-params``: with random axes, pitches, Euler orders and non-orthogonal universal axes;
     ``free-below-body``: a free joint between two moving bodies)."""
     if name == "spacecraft":
@@ -321,7 +321,7 @@ def test_step_applies_generalised_forces(adapter, build, model_name):
 # ------------------------------------------------------------------ conservation smoke test
 
 def test_conservation_smoke(adapter, build):
-    """§6 at non-zero momentum, 2 s at the engine's recommended configuration: finite, sane drift."""
+    """001 §6 at non-zero momentum, 2 s at the engine's recommended configuration: finite, sane drift."""
     from redham.scenarios.spacecraft import spacecraft6dof
     sc = spacecraft6dof()
     model = sc.model

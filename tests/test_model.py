@@ -16,7 +16,7 @@ ROUNDOFF = 1e-12
 
 
 def example_321() -> MultibodyModel:
-    """Topology (3.21): B0 -J1- B1 -J3- B3 -J4- B4 and B1 -J2- B2 (revolute joints, generic frames)."""
+    """Topology 001 (3.21): B0 -J1- B1 -J3- B3 -J4- B4 and B1 -J2- B2 (revolute joints, generic frames)."""
     rng = np.random.default_rng(321)
     pose = lambda: lie.se3_exp(rng.normal(size=6) * 0.5)  # noqa: E731
     bodies = [Body(f"B{i}", 1.0 + i, np.diag([1.0, 1.2, 1.5]), pose()) for i in range(1, 5)]
@@ -31,13 +31,13 @@ def test_topology_matrices_of_example_321():
     Ph = np.array([[1, 0, 0, 0], [1, 1, 0, 0], [1, 0, 1, 0], [1, 0, 1, 1]])
     np.testing.assert_array_equal(m.GM, GM)
     np.testing.assert_array_equal(m.Ph, Ph)
-    # Corollary 3.1 (i): the columns of GM sum to zero; Corollary 3.2: Ph = inverse of GM without column B0.
+    # 001 Corollary 3.1 (i): the columns of GM sum to zero; 001 Corollary 3.2: Ph = inverse of GM without column B0.
     np.testing.assert_array_equal(GM.sum(axis=1), 0)
     np.testing.assert_allclose(np.linalg.inv(m.GM[:, 1:]), m.Ph, atol=1e-15)
 
 
 def test_F_and_its_tangent_for_example_321(rng):
-    """F(q) = (q1 r_cm1, q1 q2 r_cm2, q1 q3 r_cm3, q1 q3 q4 r_cm4) (3.22); T(L_F^-1 F) by differences."""
+    """F(q) = (q1 r_cm1, q1 q2 r_cm2, q1 q3 r_cm3, q1 q3 q4 r_cm4) 001 (3.22); T(L_F^-1 F) by differences."""
     m = example_321()
     q = rng.uniform(-1, 1, m.D)
     kin = kinematics(m, q)
@@ -48,7 +48,7 @@ def test_F_and_its_tangent_for_example_321(rng):
     for i, j in enumerate(m.joints):
         np.testing.assert_allclose(Q[i], j.pose @ lie.se3_exp(q[i] * j.type.basis[0]) @ lie.se3_inv(j.pose),
                                    atol=ROUNDOFF)
-    # J_q block pattern printed after (4.23) for (3.21)
+    # J_q block pattern printed after 001 (4.23) for 001 (3.21)
     Jq = block_J(m, kin)
     blk = lambda a, b: Jq[6 * a:6 * a + 6, 6 * b:6 * b + 6]  # noqa: E731
     inv = lie.se3_inv
@@ -69,7 +69,7 @@ def test_F_and_its_tangent_for_example_321(rng):
         np.testing.assert_allclose(B[:, a], fd, atol=1e-8)   # central differences, h = 1e-6
 
 
-# --------------------------------------------------------------------------- the §6 system
+# --------------------------------------------------------------------------- the 001 §6 system
 
 def _joint_elements(m, q):
     kin = kinematics(m, q)
@@ -77,7 +77,7 @@ def _joint_elements(m, q):
 
 
 def test_case_study_joint_elements_equal_the_printed_q_i(spacecraft, rng):
-    """q_1 .. q_5 of §6 as printed (these printed matrices are consistent with the joint definitions)."""
+    """q_1 .. q_5 of 001 §6 as printed (these printed matrices are consistent with the joint definitions)."""
     m, p = spacecraft, PARAMS
     l1, l2, l3 = p["l1"], p["l2"], p["l3"]
     q = rng.uniform(-1, 1, m.D)
@@ -101,7 +101,7 @@ def test_case_study_joint_elements_equal_the_printed_q_i(spacecraft, rng):
 
 
 def test_case_study_tangent_maps_against_the_print(spacecraft, rng):
-    """T_q1..T_q5 of §6.
+    """T_q1..T_q5 of 001 §6.
 
     T_q1 is printed correctly.  The printed T_q2 has its first column negated
     and the linear part of its third column negated; the printed T_q3..T_q5
@@ -139,7 +139,7 @@ def test_case_study_tangent_maps_against_the_print(spacecraft, rng):
 
 
 def test_case_study_block_J(spacecraft, rng):
-    """J_q of §6: row B4 is [Ad_(q2q3q4)^-1, Ad_(q3q4)^-1, Ad_q4^-1, id, 0], row B5 likewise with q5."""
+    """J_q of 001 §6: row B4 is [Ad_(q2q3q4)^-1, Ad_(q3q4)^-1, Ad_q4^-1, id, 0], row B5 likewise with q5."""
     q = rng.uniform(-1, 1, spacecraft.D)
     kin, Q = _joint_elements(spacecraft, q)
     Jq = block_J(spacecraft, kin)

@@ -1,8 +1,8 @@
 """Symplectic reduction: reduce, integrate, reconstruct, and compare with full-order integration.
 
 The decisive test (docs/design.md): from the same initial state, the reduced
-equations (2.7) integrated and reconstructed must give every body's COM and
-orientation as the full-order Hamilton's equations (2.8) do.  Both are DOP853
+equations 002 (2.7) integrated and reconstructed must give every body's COM and
+orientation as the full-order Hamilton's equations 001 (2.8) do.  Both are DOP853
 at rtol = atol = 1e-12; their measured disagreement over 5 s is ~1e-12 m, so
 the issue's bound of 1e-8 m / 1e-8 rad has four orders of margin.
 """
@@ -103,7 +103,7 @@ def test_isotropy_dimension(case):
 
 
 def test_case_study_isotropy_is_the_papers():
-    """G_mu of §6 is spanned by E2 and (mu2/mu1) E1 + E5; the complement is {E1, E3, E4, E6}."""
+    """G_mu of 001 §6 is spanned by E2 and (mu2/mu1) E1 + E5; the complement is {E1, E3, E4, E6}."""
     mu1, mu2 = 5.0, 20.0
     sc = spacecraft6dof(mu1, mu2)
     sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
@@ -146,7 +146,7 @@ def test_gravity_breaking_the_symmetry_is_refused(spacecraft):
 
 @pytest.mark.parametrize("mu", [None, np.array([1.5, 5.0, -2.0, 20.0, -3.0, 4.0])])
 def test_upsilon_of_2_5_equals_the_exterior_derivative_form(mu, rng):
-    """Upsilon (2.5) / E_mu (5.37) by its printed closed form equals Gamma = d(sigma* alpha_mu)."""
+    """Upsilon 002 (2.5) / E_mu 001 (5.37) by its printed closed form equals Gamma = d(sigma* alpha_mu)."""
     sc = spacecraft6dof() if mu is None else spacecraft6dof(mu=mu)
     sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
     for _ in range(3):
@@ -161,7 +161,7 @@ def test_upsilon_of_2_5_equals_the_exterior_derivative_form(mu, rng):
 
 
 def test_reduced_vector_field_is_omega_inverse_of_the_gradient(rng):
-    """(2.7): the vector field equals [Omega~]^-1 dH~, with dH~ by central differences of H~ (5.36)."""
+    """002 (2.7): the vector field equals [Omega~]^-1 dH~, with dH~ by central differences of H~ 001 (5.36)."""
     sc = spacecraft6dof()
     sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
     qt1 = rng.uniform(-0.3, 0.3, sys_.n1)
@@ -192,7 +192,7 @@ def test_reduced_hamiltonian_equals_H_at_the_section(rng):
 
 
 def test_case_study_Ad_transpose_mu_of_6_48(rng):
-    """Ad^T_(e_mu, q~_1) mu printed after (6.48), for chi = (R_X(thX) R_Z(thZ), (x, 0, z))."""
+    """Ad^T_(e_mu, q~_1) mu printed after 001 (6.48), for chi = (R_X(thX) R_Z(thZ), (x, 0, z))."""
     mu1, mu2 = 5.0, 20.0
     sc = spacecraft6dof(mu1, mu2)
     sys_, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
@@ -210,7 +210,7 @@ def test_case_study_Ad_transpose_mu_of_6_48(rng):
 
 
 def test_table2_by_computation():
-    """Cells the printed Table 2 states unambiguously; the SO(3) row is decided by computation.
+    """Cells the printed 001 Table 2 states unambiguously; the SO(3) row is decided by computation.
 
     The extraction shifted the SO(3) row's cells: the printed row reads
     '-, -, SO(2), SO(3)'.  The momentum map of an SO(3) first joint is the

@@ -2,7 +2,7 @@
 
 The URDF is loaded on both sides (our importer and Pinocchio's), mounted on a
 free base (initial momentum whatever the state gives, so G_mu is generally
-SO(2) x R: the general case of Theorem 5.4).  Pinocchio's side integrates
+SO(2) x R: the general case of 001 Theorem 5.4).  Pinocchio's side integrates
 ``v' = aba(q, v)`` with DOP853 at rtol = atol = 1e-12 in the tangent chart
 ``q = integrate(q_ref, delta)`` re-centred at every sample, so nothing of our
 code enters its trajectory; the two must agree to 1e-8 m (issue 3) after 1 s.

@@ -1,7 +1,7 @@
-"""Further symmetries (paper 001 §5.1) and the second reduction (§5.2, Thm 5.7).
+"""Further symmetries (paper 001 §5.1) and the second reduction (001 §5.2, Thm 5.7).
 
 Detection is checked against what the geometry says (centralisers of Q_1,
-the inertia-dependent rotor of (5.42), the AP1 intersection that is larger
+the inertia-dependent rotor of 001 (5.42), the AP1 intersection that is larger
 than the AP2 algebra) and against finite differences of the kinetic energy
 under the action.  The decisive test is the one of the first reduction:
 reduce twice, integrate, reconstruct n and then q_1, and compare with the
@@ -48,7 +48,7 @@ def _rel(x, scale):
     return float(np.max(np.abs(x)) / scale)
 
 
-# =========================================================================== detection (§5.1)
+# =========================================================================== detection (001 §5.1)
 
 def rotor_model(offset: float = 0.0) -> MultibodyModel:
     """An SE(2) base (gravity normal to the plane) carrying a rotor on a vertical axis and a hinged arm.
@@ -73,12 +73,12 @@ def _same_span(a, b):
     return np.linalg.matrix_rank(np.column_stack([a, b]), tol=1e-9) == a.shape[1]
 
 
-#: expected dims per joint name: (AP1, AP2, AP2 with V, Prop 5.6)
+#: expected dims per joint name: (AP1, AP2, AP2 with V, 001 Prop 5.6)
 EXPECTED = {
     "mast-robot": {"mast_slide": (1, 1, 1, 1), "shoulder": (0, 0, 0, 0), "elbow": (0, 0, 0, 0)},
     "elevator-robot": {"carriage_planar": (3, 3, 3, 3), "shoulder": (0, 0, 0, 0), "elbow": (0, 0, 0, 0)},
     # AP1's intersection of the conjugates of SE(2) by the disc's rotations is all of SE(2),
-    # but only the rotation about the disc's axis commutes with Q_1 (AP2 = Prop 5.6 = SO(2))
+    # but only the rotation about the disc's axis commutes with Q_1 (AP2 = 001 Prop 5.6 = SO(2))
     "disc-cart": {"cart_planar": (3, 1, 1, 1), "shoulder": (0, 0, 0, 0), "elbow": (0, 0, 0, 0)},
 }
 
@@ -89,7 +89,7 @@ def test_detection_on_the_commuting_systems(factory):
     found = detect_symmetries(sc.model)
     for jname, dims in EXPECTED[sc.model.name].items():
         row = found[sc.model.joint_index(jname)]
-        got = tuple(row[k].dim for k in ("AP1", "AP2", "AP2+V", "Prop 5.6"))
+        got = tuple(row[k].dim for k in ("AP1", "AP2", "AP2+V", "001 Prop 5.6"))
         assert got == dims, (jname, got)
         assert all(a.is_subalgebra for a in row.values())
     j = sc.model.joint_index(sc.params["second_symmetry_joint"])
@@ -116,19 +116,19 @@ def test_a_generic_system_has_no_extra_symmetry(factory):
 
 
 def test_rotor_symmetry_is_inertia_dependent():
-    """(5.42) is wider than Prop. 5.6: a rotor with its COM on its axis is cyclic without commuting with SE(2).
+    """001 (5.42) is wider than 001 Prop. 5.6: a rotor with its COM on its axis is cyclic without commuting with SE(2).
 
     The revolute joint about the plane's normal does not commute with SE(2)
-    (AP1 and Prop. 5.6 give {e}); (5.42) finds SO(2) because the rotor's
-    subtree has its COM on the axis, and (5.46) finds the same as a right action
+    (AP1 and 001 Prop. 5.6 give {e}); 001 (5.42) finds SO(2) because the rotor's
+    subtree has its COM on the axis, and 001 (5.46) finds the same as a right action
     on the extremity.  A millimetre off the axis, both are gone; a micrometre
     off, detection refuses to decide.
     """
     m = rotor_model()
     i = m.joint_index("rotor_axis")
     found = detect_symmetries(m)[i]
-    assert (found["AP1"].dim, found["Prop 5.6"].dim, found["AP2"].dim, found["AP2+V"].dim,
-            found["right (5.46)"].dim) == (0, 0, 1, 1, 1)
+    assert (found["AP1"].dim, found["001 Prop 5.6"].dim, found["AP2"].dim, found["AP2+V"].dim,
+            found["right 001 (5.46)"].dim) == (0, 0, 1, 1, 1)
     assert found["AP2"].name == "SO(2)"
     off = rotor_model(1e-3)
     assert ap2_algebra(off, i).dim == 0 and right_action_algebra(off, i).dim == 0
@@ -137,7 +137,7 @@ def test_rotor_symmetry_is_inertia_dependent():
 
 
 def _act_left(model, q, v, i, xi_joint, eps):
-    """q_i -> exp(eps xi) q_i (joint frame), keeping every joint's body velocity (the action of (5.42))."""
+    """q_i -> exp(eps xi) q_i (joint frame), keeping every joint's body velocity (the action of 001 (5.42))."""
     sl = model.coords(i)
     jt = model.joints[i].type
     y, T = jt.evaluate(q[sl])
@@ -183,7 +183,7 @@ def test_ap1_conjugates_stay_in_the_joint_group(rng):
         J.chart_inverse(m.joints[i].type, lie.se3_exp(0.7 * E[3]))
 
 
-# =========================================================================== the assumptions of §5.2
+# =========================================================================== the assumptions of 001 §5.2
 
 def _n_field(model, qbar, j, xi):
     """The generator of q_j -> exp(eps xi) q_j on the shape, in chart coordinates (zero off joint j)."""
@@ -205,7 +205,7 @@ def _gamma(system: ReducedSystem, x, qbar, center):
                                                   (elevator_robot, "carriage_planar", E[0])],
                          ids=["mast", "elevator-yaw", "elevator-x"])
 def test_E_mu_is_basic(factory, jname, xi, rng):
-    """§5.2: i_zeta E_mu = 0 and L_zeta E_mu = 0 for the first-reduced 2-form, in the original charts.
+    """001 §5.2: i_zeta E_mu = 0 and L_zeta E_mu = 0 for the first-reduced 2-form, in the original charts.
 
     L_X E_ij = X^k d_k E_ij + E_kj d_i X^k + E_ik d_j X^k with both derivatives
     by central differences.  (For the elevator E_mu vanishes identically: a
@@ -261,7 +261,7 @@ def test_first_reduced_hamiltonian_is_N_invariant(factory, jname, xi, rng):
 
 def test_non_basic_E_mu_is_refused():
     """At mu != 0 the disc-cart's E_mu is not basic (the cart's spin carries position-dependent angular
-    momentum), and neither is the rotor's; the second reduction of §5.2 refuses both."""
+    momentum), and neither is the rotor's; the second reduction of 001 §5.2 refuses both."""
     sc = disc_cart(mu=2.0)
     with pytest.raises(ValueError, match="not basic"):
         reduce_twice(sc.model, sc.q0, sc.v0, "cart_planar", DISC_N)
@@ -309,7 +309,7 @@ def test_twice_reduced_hamiltonian_is_the_first_at_the_section(name, rng):
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_twice_reduced_vector_field_is_omega_inverse_of_the_gradient(name, rng):
-    """The equations are [Omega^]^-1 dH^, with dH^ by central differences of H^ (5.47).
+    """The equations are [Omega^]^-1 dH^, with dH^ by central differences of H^ 001 (5.47).
 
     This checks the exact gradient of H^ and the assembly of the equations; the
     2-form itself (shared by both sides here) is checked by the next test.
@@ -330,7 +330,7 @@ def test_twice_reduced_vector_field_is_omega_inverse_of_the_gradient(name, rng):
 
 
 def test_E_theta_is_the_exterior_derivative_of_the_pulled_back_connection(rng):
-    """E_theta (closed form (5.37) with Kbar) = d(sigma2* alpha_theta), a_k = <m2, Z2^b dq~_2 + A~ dr>, by differences.
+    """E_theta (closed form 001 (5.37) with Kbar) = d(sigma2* alpha_theta), a_k = <m2, Z2^b dq~_2 + A~ dr>, by differences.
 
     Checked on the elevator, where N = SE(2) and the KKS block G22 is non-trivial.
     """
@@ -356,7 +356,7 @@ def test_E_theta_is_the_exterior_derivative_of_the_pulled_back_connection(rng):
 
 
 def test_second_isotropy():
-    """N_theta: the elevator's theta has a linear part, so N_theta = R along it (Table 2's SE(2) row);
+    """N_theta: the elevator's theta has a linear part, so N_theta = R along it (001 Table 2's SE(2) row);
     the abelian N of the mast and the disc are their own isotropy."""
     sc = elevator_robot()
     system, _ = reduce_twice(sc.model, sc.q0, sc.v0, "carriage_planar")
@@ -454,7 +454,7 @@ def test_gantry_momentum_maps_differ_by_the_constant_shift():
 
 
 def test_paper_K_tilde_and_Kbar_agree_on_a_basic_N():
-    """§5.2's locked inertia uses K~ (the metric of Q/G_mu); the amended H^ needs Kbar.  Where E_mu is basic
+    """001 §5.2's locked inertia uses K~ (the metric of Q/G_mu); the amended H^ needs Kbar.  Where E_mu is basic
     they agree on N even when the N generators carry G-momentum: on an SE(2) x R base with a vertical
     mast, A zeta != 0 (the momentum maps differ) but lies in g_mu, so K~_NN = Kbar_NN.  And the
     reduction reproduces full order there (1 s: G_mu = R^2, two orbit coordinates)."""
