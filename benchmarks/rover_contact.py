@@ -4,7 +4,7 @@
     .venv/bin/redham run rover --engines all --duration 1 --out /tmp/rover1  (1 s, the crosscheck tests')
     .venv/bin/python benchmarks/rover_contact.py /tmp/rover /tmp/rover1
 
-Contact runs have no nominal convergence order (engines/contact.py), so the
+Contact runs have no nominal convergence order (docs/engines.md, the rover's contact), so the
 budget of each (engine, integrator) is its measured slip max (max over samples
 of max_a |omega_a(qdot)|, m/s) and COM error max against reference-reduced, at
 the measured step and horizon, times :data:`SAFETY`.  Per-wheel slip maxima are

@@ -32,7 +32,7 @@ from redham.harness import results  # noqa: E402
 #: platform-level floating-point differences, not noise.  Halving the engine step (measured
 #: 2026-12-13, recorded per entry as ``half_step_change``) moves the final tracking error by <= 18%
 #: and the COM error by <= 6%: the hold, not the engine, sets them.  The slip halves (the contact's
-#: compliance scales with the step, engines/contact.py).  2 passes an engine change of several
+#: compliance scales with the step, docs/engines.md).  2 passes an engine change of several
 #: times its own discretisation error and fails one that doubles the loop's error or the slip.
 SAFETY = 2.0
 #: Halving the step moves the fitted rate by <= 5.4% (measured, as above); a loop decaying more than

@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
+from importlib.metadata import entry_points
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from redham.reduction.model import MultibodyModel
+from redham.reduction.plugins import load_plugins
 
 
 class EngineUnavailable(RuntimeError):
@@ -50,6 +52,10 @@ class JointSupport:
 class Simulation(Protocol):
     """One engine instance of one model, stepping with one integrator and step."""
 
+    #: how the wheel-ground contact was realised (parameters, calibration): the run's stated reason;
+    #: None without contact
+    contact_note: str | None
+
     def set_state(self, q: np.ndarray, v: np.ndarray) -> None: ...
     def get_state(self) -> tuple[np.ndarray, np.ndarray]: ...
     def link_poses(self) -> np.ndarray: ...          # (N, 4, 4) world poses of the link frames
@@ -64,13 +70,23 @@ class Simulation(Protocol):
 
 @runtime_checkable
 class EngineAdapter(Protocol):
+    """An engine behind redham's conventions.  Everything the harness asks of an engine is here."""
+
     name: str
 
     def version(self) -> str: ...
     def integrators(self) -> dict[str, Integrator]: ...
-    def default_configs(self) -> list[tuple[str, float]]: ...
-    def joint_support(self) -> dict[str, JointSupport]: ...
-    def build(self, model: MultibodyModel, integrator: str, dt: float) -> Simulation: ...
+    def default_configs(self) -> list[tuple[str, float]]: ...           # (integrator, dt) run by default
+    def joint_support(self) -> dict[str, JointSupport]: ...             # joint type name -> how represented
+
+    def contact_support(self, integrator: str) -> str | None:
+        """None when the engine realises a scenario's wheel-ground contact (a description dict, see
+        redham.scenarios.rover.rover_contact) with ``integrator``; otherwise the reason it does not."""
+
+    def build(self, model: MultibodyModel, integrator: str, dt: float,
+              contact: dict | None = None) -> Simulation:
+        """The model in the engine, with the contact when given; raises :class:`Unsupported` with the
+        reason for anything it cannot represent."""
 
 
 #: engine name -> module that defines ``ADAPTER`` (imported on first use).
@@ -84,9 +100,24 @@ ENGINE_MODULES: dict[str, str] = {
 _cache: dict[str, EngineAdapter | EngineUnavailable] = {}
 
 
+#: entry-point group of installed engine plugins: name = the engine's name, value = its module
+ENTRY_POINT_GROUP = "redham.engines"
+
+
 def register_engine(name: str, module: str) -> None:
+    """Make ``module`` (which defines ``ADAPTER``) the engine ``name``."""
     ENGINE_MODULES[name.lower()] = module
     _cache.pop(name.lower(), None)
+
+
+def load_user_plugins() -> None:
+    """Register the user's plugins: joint types and engines from entry points and from the modules
+    named in ``REDHAM_PLUGINS`` (:mod:`redham.reduction.plugins`).  The command line calls it first,
+    and so does every worker process, so a plugin engine runs where the built-in ones run.
+    Raises ValueError (one line) for a plugin that fails to load."""
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        register_engine(ep.name, ep.value)
+    load_plugins()
 
 
 def get_engine(name: str) -> EngineAdapter:

@@ -58,7 +58,7 @@ import numpy as np
 import dartpy as dart
 
 from redham.engines import charts, convert
-from redham.engines.base import Integrator, JointSupport
+from redham.engines.base import Integrator, JointSupport, Unsupported
 from redham.engines.quiet import silenced
 from redham.reduction import lie
 from redham.reduction.joints import JointType
@@ -175,12 +175,18 @@ class DartAdapter:
     #: mu 1.5, 0.1 mm preload): the planar base fixes the wheels' height, so the contact normal's Jacobian
     #: is zero; DART's rigid LCP contact then gives no normal impulse (step 1) and a singular LCP that
     #: diverges to 1e33 N (step 2).  DART 6.20 has no compliant normal contact for rigid bodies.
-    rolling_contact_unsupported = (
+    CONTACT_UNSUPPORTED = (
         "dart: the rover's wheel-ground contact needs a compliant normal (the planar base holds the wheels at a "
         "fixed height, so the normal Jacobian is zero and the weight is in the joint); DART's rigid LCP contact "
         "then gives no normal force and then diverges (measured: 0 N, then 1e33 N at the 2nd step)")
 
-    def build(self, model: MultibodyModel, integrator: str, dt: float) -> "DartSimulation":
+    def contact_support(self, integrator: str) -> str | None:
+        return self.CONTACT_UNSUPPORTED
+
+    def build(self, model: MultibodyModel, integrator: str, dt: float,
+              contact: dict | None = None) -> "DartSimulation":
+        if contact is not None:
+            raise Unsupported(self.CONTACT_UNSUPPORTED)
         if integrator not in self.integrators():
             raise ValueError(f"dart: unknown integrator {integrator!r}; known: {', '.join(self.integrators())}")
         if not (np.isfinite(dt) and dt > 0):
@@ -190,6 +196,8 @@ class DartAdapter:
 
 class DartSimulation:
     """One DART world holding one skeleton of one reference model."""
+
+    contact_note: str | None = None        # DART runs no wheel-ground contact (DartAdapter.contact_support)
 
     def __init__(self, model: MultibodyModel, integrator: str, dt: float):
         self.model, self.integrator, self.dt = model, integrator, dt

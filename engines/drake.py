@@ -43,7 +43,7 @@ are built with zero damping and without limits, no actuators (generalised
 forces go through the applied-generalised-force port), no reflected inertia,
 no geometry (except for a nonholonomic scenario's wheel-ground contact,
 ``build(..., contact=...)`` on the discrete plant: a sphere per wheel on a
-half-space, point contact, preloaded; engines/contact.py).
+half-space, point contact, preloaded; drake_add_contact).
 """
 from __future__ import annotations
 
@@ -52,7 +52,10 @@ import importlib.metadata
 import numpy as np
 
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
-from pydrake.multibody.plant import MultibodyPlant
+from pydrake.geometry import AddContactMaterial, HalfSpace, ProximityProperties, Sphere
+from pydrake.multibody.plant import (AddMultibodyPlantSceneGraph, ContactModel, CoulombFriction,
+                                     DiscreteContactApproximation, MultibodyPlant)
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.multibody.tree import (BallRpyJoint, FixedOffsetFrame, PlanarJoint, PrismaticJoint,
                                     QuaternionFloatingJoint, RevoluteJoint, RotationalInertia, ScrewJoint,
                                     SpatialInertia, UniversalJoint, WeldJoint)
@@ -128,6 +131,76 @@ _CODEC = _Codec()
 
 # --------------------------------------------------------------------------- adapter
 
+# --------------------------------------------------------------------------- wheel-ground contact
+#
+# Engines have no ideal rolling constraint: the rover's wheels run in frictional contact with a ground
+# plane (docs/engines.md, "The rover's wheel-ground contact"), the scenario's contact description
+# (redham.scenarios.rover.rover_contact) says where and how hard.
+
+
+#: Drake point contact (sphere on half-space): stiffness of each of the two geometries (Drake combines
+#: them in series, k = k1 k2 / (k1 + k2), so the pair's stiffness is half of it), no Hunt-Crossley
+#: dissipation (the normal never moves), discrete contact approximation and stiction tolerance.
+#: Measured on the rover (5 s, dt 1e-3): sap, lagged and tamsi give the same slip to 0.3 % (lateral
+#: 9.3e-5 m/s, rolling 2.0e-5 m/s) and COM error; SAP, Drake's convex solver, is kept.
+DRAKE_STIFFNESS = 2e7
+DRAKE_APPROXIMATION = "sap"
+DRAKE_STICTION_TOLERANCE = 1e-4
+
+
+def drake_plant(sim, dt: float):
+    """A discrete MultibodyPlant with a SceneGraph in a diagram builder, point contact."""
+    builder = DiagramBuilder()
+    plant, _ = AddMultibodyPlantSceneGraph(builder, time_step=dt)
+    plant.set_contact_model(ContactModel.kPoint)
+    plant.set_discrete_contact_approximation(_drake_approximation())
+    plant.set_stiction_tolerance(DRAKE_STICTION_TOLERANCE)
+    return builder, plant
+
+
+def _drake_approximation():
+    A = DiscreteContactApproximation
+    return {"sap": A.kSap, "tamsi": A.kTamsi, "lagged": A.kLagged, "similar": A.kSimilar}[DRAKE_APPROXIMATION]
+
+
+def drake_add_contact(sim, plant) -> None:
+    """A sphere per wheel at its centre and the half-space z = ground_z + delta (before Finalize)."""
+    con = sim.contact
+    mu = float(con["friction"])
+    k_pair = DRAKE_STIFFNESS / 2.0
+    delta = float(con["normal_load_N"]) / k_pair
+
+    def props():
+        p = ProximityProperties()
+        AddContactMaterial(dissipation=0.0, point_stiffness=DRAKE_STIFFNESS, friction=CoulombFriction(mu, mu),
+                           properties=p)
+        p.AddProperty("material", "relaxation_time", 0.0)
+        return p
+
+    X_WG = RigidTransform(HalfSpace.MakePose(np.array([0.0, 0.0, 1.0]),
+                                             np.array([0.0, 0.0, float(con["ground_z"]) + delta])))
+    plant.RegisterCollisionGeometry(plant.world_body(), X_WG, HalfSpace(), "ground", props())
+    for w in con["wheels"]:
+        i = sim.model.body_index(w["body"])
+        X_BG = RigidTransform(sim.place[i].com_in_body[:3, 3])
+        plant.RegisterCollisionGeometry(sim.bodies[i], X_BG,
+                                        Sphere(float(w["radius"])), f"wheel_{w['body']}", props())
+    sim.contact_depth_m = delta
+    sim.contact_note = (
+        f"wheel-ground contact (engines/drake.py): discrete plant, {DRAKE_APPROXIMATION} contact approximation, "
+        f"point contact of spheres r = b on a half-space, Coulomb mu = {mu:g}, point stiffness "
+        f"{DRAKE_STIFFNESS:g} N/m per geometry ({k_pair:g} N/m the pair), no dissipation, stiction tolerance "
+        f"{DRAKE_STICTION_TOLERANCE:g} m/s; the planar joint carries the weight, so the normal force is a "
+        f"preload: half-space lifted {delta * 1e3:.4g} mm into the wheels, k x depth = "
+        f"{con['normal_load_N']:.4g} N per wheel (m_tot g / 2)")
+
+
+def drake_normal_forces(sim) -> np.ndarray:
+    res = sim.plant.get_contact_results_output_port().Eval(sim.context)
+    return np.array([res.point_pair_contact_info(k).contact_force()[2]
+                     for k in range(res.num_point_pair_contacts())])
+
+
 class DrakeAdapter:
     name = "drake"
 
@@ -153,8 +226,12 @@ class DrakeAdapter:
     def joint_support(self) -> dict[str, JointSupport]:
         return charts.support_table(lambda name, jt: _describe(_plan(jt)))
 
-    #: wheel-ground contact for nonholonomic scenarios on the discrete plant (engines/contact.py)
-    supports_rolling_contact = True
+    def contact_support(self, integrator: str) -> str | None:
+        """The rover's wheel-ground contact runs on the discrete plant only."""
+        if integrator == "discrete":
+            return None
+        return ("drake: wheel-ground contact runs on the discrete plant only (integrator 'discrete'); the "
+                "continuous plant's regularised friction is a stiff ODE")
 
     def build(self, model: MultibodyModel, integrator: str, dt: float,
               contact: dict | None = None) -> "DrakeSimulation":
@@ -162,9 +239,8 @@ class DrakeAdapter:
             raise ValueError(f"drake: unknown integrator {integrator!r}; known: {', '.join(self.integrators())}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"drake: step must be positive, got {dt}")
-        if contact is not None and integrator != "discrete":
-            raise Unsupported("drake: wheel-ground contact runs on the discrete plant only (integrator "
-                              "'discrete'); the continuous plant's regularised friction is a stiff ODE")
+        if contact is not None and self.contact_support(integrator):
+            raise Unsupported(self.contact_support(integrator))
         return DrakeSimulation(model, integrator, float(dt), contact)
 
 
@@ -176,14 +252,14 @@ class DrakeSimulation:
 
     def __init__(self, model: MultibodyModel, integrator: str, dt: float, contact: dict | None = None):
         self.model, self.integrator, self.dt = model, integrator, dt
-        self.contact = contact              # wheel-ground contact (engines/contact.py), None: no geometry
+        self.contact = contact              # wheel-ground contact (below), None: no geometry
+        self.contact_note: str | None = None
         self.place = convert.placements(model)
         self.plans = [_plan(j.type) for j in model.joints]
         discrete = integrator == "discrete"
         if contact is None:
             plant = MultibodyPlant(time_step=dt if discrete else 0.0)
         else:
-            from .contact import drake_plant
             builder, plant = drake_plant(self, dt)
         plant.mutable_gravity_field().set_gravity_vector(np.asarray(model.gravity, float))
         self.bodies = []
@@ -207,7 +283,6 @@ class DrakeSimulation:
             self.bodies.append(child)
             self.seg_joints.append(drake_joints)
         if contact is not None:
-            from .contact import drake_add_contact
             drake_add_contact(self, plant)
         plant.Finalize()
         self.plant = plant

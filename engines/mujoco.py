@@ -6,7 +6,7 @@ principal axes of ``J_i`` (numpy's ``eigh``, so MuJoCo receives a diagonal
 inertia and does no diagonalisation of its own).  No geoms, no contacts
 (except for a nonholonomic scenario's wheel-ground contact, ``build(...,
 contact=...)``: a sphere geom per wheel on a ground plane, preloaded, see
-engines/contact.py);
+mujoco_add_contact below);
 gravity is the model's; damping, armature, frictionloss and springs are 0 and
 no joint is limited; inertia is never taken from geoms, ``balanceinertia`` is
 off (a body MuJoCo rejects, e.g. for A + B < C, is ``Unsupported`` with
@@ -157,7 +157,8 @@ class MujocoSimulation:
 
     def __init__(self, model: MultibodyModel, integrator: str, dt: float, contact: dict | None = None):
         self.model = model
-        self.contact = contact              # wheel-ground contact (engines/contact.py), None: no geoms
+        self.contact = contact              # wheel-ground contact (below), None: no geoms
+        self.contact_note: str | None = None
         self.integrator = integrator
         self.dt = float(dt)
         self._place = convert.placements(model)
@@ -235,7 +236,6 @@ class MujocoSimulation:
                 mj.stiffness = np.zeros(3)
             bodies.append(mb)
         if self.contact is not None:
-            from .contact import mujoco_add_contact
             mujoco_add_contact(self, spec, bodies)
         try:
             return spec.compile()
@@ -440,6 +440,89 @@ class MujocoSimulation:
         self.m = None
 
 
+# --------------------------------------------------------------------------- wheel-ground contact
+#
+# Engines have no ideal rolling constraint: the rover's wheels run in frictional contact with a ground
+# plane (docs/engines.md, "The rover's wheel-ground contact"), the scenario's contact description
+# (redham.scenarios.rover.rover_contact) says where and how hard.
+
+
+#: MuJoCo's stiffest contact (measured on the rover: the lateral slip is ~ v theta' dt, first order in the
+#: step, from the friction frame fixed at the step's start while the base turns; the rolling slip is ~ dt^2;
+#: neither changes with impratio 10..1000 or 20 noslip iterations, so those are left at MuJoCo's defaults): impedance 0.9999 (the documented maximum, kept constant over depth so
+#: force is linear in the preload), solref time constant 2 dt (the smallest MuJoCo accepts without
+#: disabling its safety clamp), critical damping; elliptic friction cone; the Newton solver.
+MUJOCO_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+MUJOCO_NOSLIP_ITERATIONS = 0
+
+
+def mujoco_add_contact(sim, spec, bodies) -> None:
+    """Add the ground plane and a sphere per wheel to ``spec`` (before compiling) and enable contact."""
+    c = sim.contact
+    mu = float(c["friction"])
+    o = spec.option
+    o.disableflags = int(o.disableflags) & ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    o.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    o.solver = mujoco.mjtSolver.mjSOL_NEWTON
+    o.iterations = 100
+    o.tolerance = 1e-12
+    o.noslip_iterations = MUJOCO_NOSLIP_ITERATIONS
+    solref = (2.0 * sim.dt, 1.0)
+    g = spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE)
+    g.size = [0.0, 0.0, 1.0]
+    g.pos = [0.0, 0.0, float(c["ground_z"])]
+    g.contype, g.conaffinity = 0, 1
+    g.condim = 3
+    g.friction = [mu, 0.0, 0.0]
+    g.solref, g.solimp = solref, MUJOCO_SOLIMP
+    g.margin = 0.0
+    for w in c["wheels"]:
+        i = sim.model.body_index(w["body"])
+        wg = bodies[i].add_geom(name=f"wheel_{w['body']}", type=mujoco.mjtGeom.mjGEOM_SPHERE)
+        wg.size = [float(w["radius"]), 0.0, 0.0]
+        wg.pos = sim._place[i].com_in_body[:3, 3]
+        wg.contype, wg.conaffinity = 1, 0          # wheels touch the ground only, never each other
+        wg.condim = 3
+        wg.friction = [mu, 0.0, 0.0]
+        wg.solref, wg.solimp = solref, MUJOCO_SOLIMP
+        wg.margin = 0.0
+        wg.mass = 0.0
+    sim._solref = solref
+
+
+def _mujoco_normal_forces(sim) -> np.ndarray:
+    m, d = sim.m, sim.d
+    mujoco.mj_forward(m, d)
+    sim._fresh = False
+    f6 = np.zeros(6)
+    out = []
+    for k in range(d.ncon):
+        mujoco.mj_contactForce(m, d, k, f6)
+        out.append(f6[0])
+    return np.array(out)
+
+
+def mujoco_calibrate(sim, delta0: float = 1e-4) -> None:
+    """Lift the plane by the depth that gives each wheel the scenario's normal load (force is linear in it)."""
+    c = sim.contact
+    gid = mujoco.mj_name2id(sim.m, mujoco.mjtObj.mjOBJ_GEOM, "ground")
+    z0 = float(c["ground_z"])
+    sim.m.geom_pos[gid, 2] = z0 + delta0
+    f0 = _mujoco_normal_forces(sim)
+    if len(f0) != len(c["wheels"]) or not np.all(f0 > 0):
+        raise RuntimeError(f"MuJoCo wheel-ground calibration: {len(f0)} contacts with normal forces {f0}")
+    delta = delta0 * float(c["normal_load_N"]) / float(np.mean(f0))
+    sim.m.geom_pos[gid, 2] = z0 + delta
+    f = _mujoco_normal_forces(sim)
+    sim.contact_depth_m, sim.contact_normal_N = delta, f
+    sim.contact_note = (
+        f"wheel-ground contact (engines/mujoco.py): spheres r = b on a plane, condim 3, mu = {c['friction']:g}, "
+        f"elliptic cone, Newton solver, solref ({sim._solref[0]:g} s, 1) = 2 dt, solimp dmax = "
+        f"{MUJOCO_SOLIMP[1]:g}, noslip iterations {MUJOCO_NOSLIP_ITERATIONS}; the planar joint carries the weight, "
+        f"so the normal force is a preload: plane lifted {delta * 1e3:.4g} mm into the wheels, "
+        f"normal force {', '.join(f'{x:.4g}' for x in f)} N (target m_tot g / 2 = {c['normal_load_N']:.4g} N)")
+
+
 class MujocoAdapter:
     name = "mujoco"
 
@@ -455,8 +538,9 @@ class MujocoAdapter:
     def joint_support(self) -> dict[str, JointSupport]:
         return charts.support_table(_describe)
 
-    #: wheel-ground contact for nonholonomic scenarios (engines/contact.py: spheres on a plane, preloaded)
-    supports_rolling_contact = True
+    def contact_support(self, integrator: str) -> str | None:
+        """Every integrator realises the rover's wheel-ground contact (spheres on a plane, preloaded)."""
+        return None
 
     def build(self, model: MultibodyModel, integrator: str, dt: float,
               contact: dict | None = None) -> MujocoSimulation:
@@ -467,7 +551,6 @@ class MujocoAdapter:
             raise ValueError(f"MuJoCo needs a positive fixed step, got dt = {dt}")
         sim = MujocoSimulation(model, key, dt, contact)
         if contact is not None:
-            from .contact import mujoco_calibrate
             mujoco_calibrate(sim)
         return sim
 

@@ -10,7 +10,7 @@ PyBullet's own diagonalisation is the identity (checked at build).  A root
 free joint is PyBullet's floating base; any other root joint hangs from a
 massless, fixed ``world`` base link.  No collision or visual shapes (except for
 a nonholonomic scenario's wheel-ground contact, ``build(..., contact=...)``: a
-collision sphere per wheel and a ground plane, preloaded, engines/contact.py);
+collision sphere per wheel and a ground plane, preloaded, pybullet_add_ground);
 gravity is
 the model's; linear, angular and joint damping are 0 for the base and every
 link; every motor is switched off (velocity motors with force 0; spherical
@@ -80,6 +80,7 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
 
 import numpy as np
 
@@ -256,7 +257,8 @@ class PybulletSimulation:
 
     def __init__(self, model: MultibodyModel, integrator: str, dt: float, contact: dict | None = None):
         self.model = model
-        self.contact = contact              # wheel-ground contact (engines/contact.py), None: no shapes
+        self.contact = contact              # wheel-ground contact (below), None: no shapes
+        self.contact_note: str | None = None
         self.integrator = integrator
         self.dt = float(dt)
         self._place = convert.placements(model)
@@ -341,10 +343,9 @@ class PybulletSimulation:
         return "\n".join(lines)
 
     def _collision(self, i: int) -> str:
-        """A wheel's collision sphere (engines/contact.py) for a contact scenario, else nothing."""
+        """A wheel's collision sphere (pybullet_collision) for a contact scenario, else nothing."""
         if self.contact is None:
             return ""
-        from .contact import pybullet_collision
         return pybullet_collision(self, i)
 
     def _setup(self) -> None:
@@ -368,7 +369,6 @@ class PybulletSimulation:
             self._index_tree(tree)
             self._switch_off(tree)
         if self.contact is not None:
-            from .contact import pybullet_add_ground
             pybullet_add_ground(self)
 
     def _index_tree(self, tree: _Tree) -> None:
@@ -780,11 +780,78 @@ class PybulletSimulation:
             self.cid = -1
 
 
+# --------------------------------------------------------------------------- wheel-ground contact
+#
+# Engines have no ideal rolling constraint: the rover's wheels run in frictional contact with a ground
+# plane (docs/engines.md, "The rover's wheel-ground contact"), the scenario's contact description
+# (redham.scenarios.rover.rover_contact) says where and how hard.
+
+
+#: PyBullet contact stiffness (N/m) and damping (N s/m) of the wheels (``changeDynamics``), which turn
+#: the wheel-ground contact into Bullet's soft contact (ERP = h k / (h k + d), CFM = 1 / (h k + d)); with
+#: the normal Jacobian zero, the normal force is k x (depth - contactSlop) whatever the step.  Without
+#: them (Bullet's rigid contact) the normal impulse of a zero-Jacobian row is 0 and there is no friction.
+#: Measured on the rover (5 s, dt 1e-3): k = 1e5 .. 1e8 and d = 0 .. 1e4, 200 or 1000 solver iterations
+#: give the same slip to 1e-15 (friction rows are rigid velocity constraints; only the normal is soft).
+PYBULLET_STIFFNESS = 1e8
+PYBULLET_DAMPING = 1e4
+PYBULLET_SOLVER_ITERATIONS = 200
+
+
+def pybullet_collision(sim, i: int) -> str:
+    """The URDF ``<collision>`` of body i: a sphere of radius b at the wheel centre, or nothing."""
+    for w in sim.contact["wheels"]:
+        if w["body"] == sim.model.bodies[i].name:
+            p = sim._place[i].com_in_body[:3, 3]
+            return (f'<collision><origin xyz="{p[0]!r} {p[1]!r} {p[2]!r}" rpy="0 0 0"/>'
+                    f'<geometry><sphere radius="{float(w["radius"])!r}"/></geometry></collision>')
+    return ""
+
+
+def _pybullet_wheel_links(sim):
+    out = []
+    for w in sim.contact["wheels"]:
+        i = sim.model.body_index(w["body"])
+        out.append((sim._trees[sim._tree_of[i]].bid, int(sim._body_link[i])))
+    return out
+
+
+def pybullet_add_ground(sim) -> None:
+    """A static ground plane lifted by the preload depth, the wheels' friction and soft-contact parameters."""
+    c, con = sim.cid, sim.contact
+    mu, k, d = float(con["friction"]), PYBULLET_STIFFNESS, PYBULLET_DAMPING
+    delta = float(con["normal_load_N"]) / k
+    shape = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=c)
+    sim.ground = pybullet.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
+                                          basePosition=[0.0, 0.0, float(con["ground_z"]) + delta],
+                                          physicsClientId=c)
+    # Bullet multiplies the two bodies' friction coefficients: the plane's 1 leaves the wheels' mu
+    pybullet.changeDynamics(sim.ground, -1, lateralFriction=1.0, rollingFriction=0.0, spinningFriction=0.0,
+                            restitution=0.0, physicsClientId=c)
+    for bid, link in _pybullet_wheel_links(sim):
+        pybullet.changeDynamics(bid, link, lateralFriction=mu, rollingFriction=0.0, spinningFriction=0.0,
+                                restitution=0.0, contactStiffness=k, contactDamping=d, physicsClientId=c)
+    # contactSlop (default 1e-5 m) is subtracted from the depth: 0, so the preload is k x depth exactly
+    pybullet.setPhysicsEngineParameter(numSolverIterations=PYBULLET_SOLVER_ITERATIONS, contactSlop=0.0,
+                                       physicsClientId=c)
+    sim.contact_depth_m = delta
+    sim.contact_note = (
+        f"wheel-ground contact (engines/pybullet.py): collision spheres r = b on a static plane, lateral friction "
+        f"mu = {mu:g}, rolling and spinning friction 0, soft contact k = {k:g} N/m, d = {d:g} N s/m, "
+        f"{PYBULLET_SOLVER_ITERATIONS} solver iterations; the planar joint carries the weight, so the normal "
+        f"force is a preload: plane lifted {delta * 1e3:.4g} mm into the wheels, k x depth = "
+        f"{con['normal_load_N']:.4g} N per wheel (m_tot g / 2)")
+
+
+def pybullet_normal_forces(sim) -> np.ndarray:
+    """Normal force (N) of every wheel-ground contact point of the last step."""
+    return np.array([p[9] for p in pybullet.getContactPoints(bodyA=sim.ground, physicsClientId=sim.cid)])
+
+
 class PybulletAdapter:
     name = "pybullet"
 
     def version(self) -> str:
-        from importlib.metadata import PackageNotFoundError, version
         try:
             return version("pybullet")
         except PackageNotFoundError:   # metadata missing: the API version is all PyBullet says about itself
@@ -799,8 +866,9 @@ class PybulletAdapter:
     def joint_support(self) -> dict[str, JointSupport]:
         return charts.support_table(_describe)
 
-    #: wheel-ground contact for nonholonomic scenarios (engines/contact.py: spheres on a plane, preloaded)
-    supports_rolling_contact = True
+    def contact_support(self, integrator: str) -> str | None:
+        """PyBullet's one integrator realises the rover's wheel-ground contact (spheres on a plane, preloaded)."""
+        return None
 
     def build(self, model: MultibodyModel, integrator: str, dt: float,
               contact: dict | None = None) -> PybulletSimulation:

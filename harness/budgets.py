@@ -6,7 +6,7 @@ a convergence study (``benchmarks/convergence.py``), the
 safety factor applied, and when and how it was measured.  The bound a run is
 held to is ``safety * C * dt^p`` on ``com_error_max_m``.
 
-Contact runs (the rover's wheels on a ground plane, engines/contact.py) have no
+Contact runs (the rover's wheels on a ground plane, docs/engines.md) have no
 nominal convergence order: their entries carry ``horizons``, a list of
 ``{duration, dt, slip_max, com_error_max_m}`` (measured maxima times the entry's
 ``safety``), and the bound is on ``constraint_violation_max`` (the slip, m/s)

@@ -9,9 +9,18 @@ from pathlib import Path
 
 import numpy as np
 
+from redham import api
+from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine, load_user_plugins
+from redham.reduction.joints import JOINT_TYPES, joint_type
+from redham.scenarios import SCENARIOS, get_scenario
+from redham.version import __version__
+
 from . import results
+from .budgets import BudgetFileMissing, load_budgets
+from .compare import CompareInputError, compare_command
 from .inputs import BadInput
 from .printing import run_lines
+from .sweep import sweep_command
 
 EXIT_OK, EXIT_OUT_OF_BUDGET, EXIT_BAD_INPUT = 0, 1, 2
 SAMPLE_DT = 0.01      # the sample interval of every scenario (docs/design.md): steps must divide it
@@ -22,9 +31,6 @@ def _command() -> str:
 
 
 def cmd_list(args) -> int:
-    from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
-    from redham.reduction.joints import JOINT_TYPES, joint_type
-    from redham.scenarios import SCENARIOS, get_scenario
     print("scenarios:")
     for name in sorted(SCENARIOS):
         print(f"  {name:<28} {get_scenario(name).description}")
@@ -59,7 +65,6 @@ def cmd_list(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from redham import api
     summary = api.run(args.scenario, engines="all" if args.engines is None else args.engines,
                       integrator=args.integrator, dt=args.dt, duration=args.duration, out=args.out,
                       force=args.force, workers=args.workers, control_dt=args.control_dt,
@@ -82,7 +87,6 @@ def _print_summary(summary: dict, out: Path) -> None:
 
 
 def cmd_validate(args) -> int:
-    from redham import api
     summary = api.validate(args.robot, base=args.base, joint_positions=args.joint_positions,
                            joint_rates=args.joint_rates, base_twist=args.base_twist,
                            duration=args.duration if args.duration is not None else 1.0, gravity=args.gravity,
@@ -97,18 +101,15 @@ def cmd_validate(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from redham import api
     print(f"wrote {api.report(args.dir, args.output)}")
     return EXIT_OK
 
 
 def cmd_sweep(args) -> int:
-    from .sweep import sweep_command
     return sweep_command(args)
 
 
 def cmd_compare(args) -> int:
-    from .compare import CompareInputError, compare_command
     try:
         return compare_command(args)
     except CompareInputError as e:
@@ -128,11 +129,10 @@ _WORKERS_HELP = "engine worker processes; each run is crash-isolated in one (def
 
 
 def build_parser() -> argparse.ArgumentParser:
-    import redham
     p = argparse.ArgumentParser(prog="redham", description=__doc__.splitlines()[0],
                                 epilog="Exit status: 0 every run within its budget, 1 a run outside it or failed, "
                                        "2 unusable input (one line, no traceback).")
-    p.add_argument("--version", action="version", version=f"redham {redham.__version__}")
+    p.add_argument("--version", action="version", version=f"redham {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sub.add_parser("list", help="scenarios, engines (and why one is unavailable), integrators, joint types")
     r = sub.add_parser("run", help="run a scenario on engines and write a result folder with report.html")
@@ -204,10 +204,8 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        from redham.reduction.plugins import load_plugins
-        from .budgets import BudgetFileMissing, load_budgets
         try:
-            load_plugins()
+            load_user_plugins()
         except ValueError as e:
             raise BadInput(str(e)) from None
         try:

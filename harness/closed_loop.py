@@ -32,14 +32,13 @@ from functools import lru_cache
 
 import numpy as np
 
-from redham.reduction import lie
 from redham.reduction.control_sim import (DesiredTrajectory, TrackingRun, report_metric, simulate_tracking,
-                                   simulate_tracking_full, tracking_error)
-
+                                          simulate_tracking_full, tracking_error)
 from redham.reduction.integrate import sample_times
+from redham.scenarios.tracking import setup_of, tracking_setup
 
 from .engine_loop import EngineFault, sample_engine
-from .runner import RunOutput, redham_version, scenario_constraint, start_engine_run
+from .runner import RunOutput, redham_version, run_metrics, scenario_constraint, start_engine_run
 
 #: Samples of the tracking error below this (m) are left out of the rate fit: they are at the
 #: level of the reference's own integration error (DOP853 at rtol = atol = 1e-10 on states O(1)).
@@ -88,7 +87,6 @@ def _output(base: dict, run: TrackingRun, setup, wall, extra=None) -> RunOutput:
 
 def reference_closed_loop(sc, duration: float | None = None, kind: str = "reduced"):
     """``reference-reduced`` or ``reference-full`` closed loop of a controlled scenario: (RunOutput, run, trajectory)."""
-    from redham.scenarios.tracking import tracking_setup
     setup = tracking_setup(sc)
     T = sc.duration if duration is None else duration
     args = (setup.plant, setup.controller, sc.q0, sc.v0, setup.qd0, setup.vd0, setup.u_d, T, sc.sample_dt)
@@ -105,9 +103,9 @@ def reference_closed_loop(sc, duration: float | None = None, kind: str = "reduce
 
 
 @lru_cache(maxsize=4)
-def _desired(scenario_name: str, ref: str, duration: float) -> DesiredTrajectory:
-    from redham.scenarios.tracking import _setup_from
-    setup = _setup_from(ref)
+def _desired(make_setup, duration: float) -> DesiredTrajectory:
+    """The desired trajectory of a tracking setup over ``duration``, integrated once per process."""
+    setup = setup_of(make_setup)
     return DesiredTrajectory(setup.plant, setup.qd0, setup.vd0, setup.u_d, duration,
                              rtol=CLOSED_LOOP_RTOL, atol=CLOSED_LOOP_RTOL)
 
@@ -157,7 +155,6 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
     matrix or an unrepresentable joint becomes the run's status and reason.  ``wall_time_s`` is
     the engine's stepping only; the controller's time is reported as ``control_wall_time_s``.
     """
-    from redham.scenarios.tracking import tracking_setup
 
     setup = tracking_setup(sc)
     control_dt = setup.control_dt if control_dt is None else control_dt
@@ -166,7 +163,7 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
         return start
     ts = sample_times(duration, sc.sample_dt)
     try:
-        ctl = _HeldControl(setup, _desired(sc.name, sc.params["tracking"], float(duration)),
+        ctl = _HeldControl(setup, _desired(sc.tracking, float(duration)),
                            int(round(control_dt / dt)), len(ts))
         smp = sample_engine(start.sim, sc, ts, dt, start.constraint, ctl)
     except Exception as e:          # the run's outcome, never the worker's crash
@@ -181,8 +178,6 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
                              smp.slip)
 
 
-# --------------------------------------------------------------------------- a whole controlled scenario
-
 def control_summary(setup, control_dt: float | None = None) -> dict:
     """summary.json's ``control`` section: output, inputs, gains, roots, designed rate, the engines'
     control period (``control_dt``, default the setup's) and the rate-fit window."""
@@ -195,7 +190,6 @@ def control_summary(setup, control_dt: float | None = None) -> dict:
 
 def controlled_metrics(run: RunOutput, truth: RunOutput | None, sc_scales: dict) -> dict:
     """runner.run_metrics with the energy drift null (inputs do work) plus the tracking metrics."""
-    from .runner import run_metrics
     extra = run.series.pop("_tracking_metrics", None)
     out = run_metrics(run, truth, sc_scales)
     if run.status == "ok":          # the inputs do work: no energy is conserved, its drift means nothing
@@ -204,41 +198,3 @@ def controlled_metrics(run: RunOutput, truth: RunOutput | None, sc_scales: dict)
         run.series.pop("native_energy_error_rel", None)
         out.update(extra or {})
     return out
-
-
-def execute_controlled(sc, references: list[str], plan, out, command: str, duration: float | None = None,
-                       workers: int = 2, render: bool = True, control_dt: float | None = None) -> dict:
-    """:func:`redham.harness.runner.execute` for a controlled scenario: closed-loop references and engine loops."""
-    from pathlib import Path
-    from .runner import (finish_result_folder, joint_support_matrix, machine, model_summary, run_plan,
-                         scenario_scales, summary_entry, versions, write_result_folder)
-    from redham.scenarios.tracking import tracking_setup
-    out = Path(out)
-    T = sc.duration if duration is None else duration
-    setup = tracking_setup(sc)
-    full, _, tr_full = reference_closed_loop(sc, T, "full")
-    reduced, _, _ = reference_closed_loop(sc, T, "reduced")
-    truth = reduced
-    sc_scales = scenario_scales(sc, tr_full)
-    runs = [r for name, r in (("reference-reduced", reduced), ("reference-full", full))
-            if name in references or not references]
-    entries: list[dict] = []
-
-    def write() -> dict:
-        summary = {"redham_version": redham_version(), "scenario": sc.name, "command": command,
-                   "description": sc.description, "duration": T, "sample_dt": sc.sample_dt,
-                   "model": model_summary(sc.model),
-                   "momentum": {"mu": tr_full.momentum[0], "truth": truth.engine,
-                                "isotropy_dim": (int(setup.plant.sys.iso.shape[1])
-                                                 if setup.plant.kind == "holonomic" else None)},
-                   "control": control_summary(setup, control_dt),
-                   "scales": sc_scales, "versions": versions(), "machine": machine(),
-                   "joint_support": joint_support_matrix(), "runs": entries}
-        return write_result_folder(out, summary, runs, sc)
-
-    for r in runs:
-        entries.append(summary_entry(sc, r, controlled_metrics(r, truth, sc_scales), T))
-    write()
-    run_plan(sc, plan, [(closed_loop_run, (sc, e, i, dt, T, control_dt)) for e, (i, dt) in plan],
-             lambda r: controlled_metrics(r, truth, sc_scales), runs, entries, write, T, workers)
-    return finish_result_folder(write, out, render)

@@ -33,7 +33,13 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pandas as pd
+
+from redham.reports.html import NotAResultFolder, _panel_figure, _Runs, load_result, page
+
 from .metrics import METRICS, SERIES
+from .results import atomic_write
+from .sweep import content_hash
 
 DEFAULT_RTOL = 0.1
 DEFAULT_ATOL = 1e-12
@@ -86,14 +92,12 @@ class Comparison:
 
 
 def _name_key(entry: dict, summary: dict) -> str:
-    from .sweep import content_hash
     return content_hash({"scenario": entry.get("scenario", summary.get("scenario")), "seed": entry.get("seed") or 0,
                          "duration": entry.get("duration", summary.get("duration")), "engine": entry.get("engine"),
                          "integrator": entry.get("integrator"), "dt": entry.get("dt")})
 
 
 def load_side(path) -> Side:
-    from redham.reports.html import NotAResultFolder, load_result
     try:
         res = load_result(path)
     except NotAResultFolder as e:
@@ -262,8 +266,6 @@ def _versions_table(c: Comparison) -> str:
 def _run_figures(k: int, b: dict, n: dict, c: Comparison) -> list:
     """Before/after time series of one moved run: the columns of its moved metrics (else COM and energy),
     three panels to a row."""
-    import pandas as pd
-    from redham.reports.html import _panel_figure, _Runs
     moved = [ch.what for ch in c.changes if ch.run == n["id"] and ch.kind == "metric"]
     metrics = [m for m in dict.fromkeys(moved) if m in METRICS and METRICS[m].series] or ["com_error_max_m",
                                                                                           "energy_drift_rel"]
@@ -292,7 +294,6 @@ def _run_figures(k: int, b: dict, n: dict, c: Comparison) -> list:
 
 
 def render_diff(c: Comparison) -> str:
-    from redham.reports.html import page
     regs = [ch for ch in c.changes if ch.regression]
     others = [ch for ch in c.changes if not ch.regression and ch.kind in ("status", "budget", "metric")]
     unmatched = [ch for ch in c.changes if ch.kind in ("missing", "new")]
@@ -327,8 +328,6 @@ def render_diff(c: Comparison) -> str:
 
 
 def write_diff(c: Comparison, out) -> Path:
-    import os
-    from .results import atomic_write
     out = Path(out)
     text = render_diff(c)
 

@@ -42,15 +42,28 @@ the budget study of ``benchmarks/convergence.py`` (see :func:`main`).
 """
 from __future__ import annotations
 
+import argparse
+import datetime
+import json
 import math
+import shlex
+import subprocess
+import sys
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from redham.scenarios import Scenario
+from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+from redham.reduction.integrate import ATOL, RTOL, simulate_full
+from redham.scenarios import Scenario, get_scenario
 
-from . import metrics
-from .runner import RunOutput, engine_run, run_id, run_metrics, scenario_scales
+from . import metrics, results
+from .budgets import BUDGET_FILE, budget_key, load_budgets
+from .parallel import TaskFailure, run_tasks
+from .runner import (RunOutput, engine_run, machine, redham_version, run_id, run_metrics, run_reference_full,
+                     run_reference_reduced, scenario_scales, versions)
 
 #: Errors fitted lie at least this factor above the reference's own error (it then biases them by <= 1 %).
 FLOOR_FACTOR = 100.0
@@ -229,13 +242,11 @@ class References:
 
 
 def _reference_task(sc: Scenario, duration: float, which: str):
-    from .runner import run_reference_full, run_reference_reduced
     if which == "full":
         out, tr = run_reference_full(sc, duration)
         scales = scenario_scales(sc, tr)
         return out, {"size": system_size(sc, tr, scales), "scales": scales}
     if which == "full-tight":
-        from redham.reduction.integrate import ATOL, RTOL, simulate_full
         tr = simulate_full(sc.model, sc.q0, sc.v0, duration, sc.sample_dt, rtol=RTOL / 10, atol=ATOL / 10)
         return RunOutput("reference-full-tight", "reference-full", "", "dop853", None, t=tr.t, com=tr.com,
                          quat=tr.quat, energy=tr.energy, momentum=tr.momentum), None
@@ -261,7 +272,6 @@ def reference_tasks(sc: Scenario, duration: float) -> tuple[list, list[str]]:
 def assemble_references(sc: Scenario, duration: float, results: list) -> References:
     """References from the results of :func:`reference_tasks`: the truth and the reference floor, the
     larger COM distance of the truth from reference-full and from the 10x tighter run (module docstring)."""
-    from .parallel import TaskFailure
     for k, r in zip(REFERENCE_KINDS, results):
         if isinstance(r, TaskFailure):
             raise RuntimeError(f"{sc.name}: reference ({k}) failed: {r.reason}")
@@ -280,7 +290,6 @@ def assemble_references(sc: Scenario, duration: float, results: list) -> Referen
 
 def compute_references(sc: Scenario, duration: float, workers: int = 2, progress: bool = True) -> References:
     """Both references and a 10x tighter full-order run, in parallel workers, and the reference floor."""
-    from .parallel import run_tasks
     tasks, labels = reference_tasks(sc, duration)
     return assemble_references(sc, duration, run_tasks(tasks, workers=workers, labels=labels, progress=progress))
 
@@ -379,8 +388,6 @@ def run_studies(sc: Scenario, configs: list[tuple[str, str, list[float]]], durat
 
     Returns the references and one study dict per config (see :func:`study_from_records`).
     """
-    from redham.engines.base import EngineUnavailable, get_engine
-    from .parallel import TaskFailure, run_tasks
     tasks, labels = reference_tasks(sc, duration) if refs is None else ([], [])
     n_ref = len(tasks)
     where = []
@@ -415,7 +422,6 @@ def run_studies(sc: Scenario, configs: list[tuple[str, str, list[float]]], durat
 def study_steps(scenario: str, engine: str, integrator: str, sample_dt: float, nominal: int,
                 fixed_step: bool) -> list[float]:
     """The committed study's steps for this configuration (harness/budgets.json), else :func:`default_sweep`."""
-    from .budgets import budget_key, load_budgets
     entry = load_budgets().get("budgets", {}).get(budget_key(scenario, engine, integrator))
     if entry and entry.get("dts"):
         return sorted(float(d) for d in entry["dts"])
@@ -426,11 +432,9 @@ def result_sections(sc: Scenario, configs: list[tuple[str, str]], duration: floa
                     full: RunOutput, scales: dict, size: float, workers: int = 2) -> dict:
     """The ``convergence`` and ``speed_accuracy`` sections of summary.json for the planned configurations.
 
-    ``truth``/``full`` are the references :func:`redham.harness.runner.execute` already ran; the floor adds the
+    ``truth``/``full`` are the references :func:`redham.harness.execute.execute` already ran; the floor adds the
     10x tighter full-order run (:func:`compute_references`).
     """
-    from redham.engines.base import EngineUnavailable, get_engine
-    from .parallel import run_tasks
     (tight, _), = run_tasks([(_reference_task, (sc, duration, "full-tight"))], workers=1,
                             labels=[f"{sc.name} reference-full-tight"])
     floor = max(reference_floor(truth, full) if truth is not full else 0.0, reference_floor(truth, tight))
@@ -537,8 +541,6 @@ def _store(budgets: dict, unsupported: dict, key: str, entry: dict | None, s: di
 
 
 def _git(*args: str) -> str | None:
-    import subprocess
-    from pathlib import Path
     try:
         return subprocess.run(["git", *args], cwd=Path(__file__).resolve().parent.parent, capture_output=True,
                               text=True, timeout=10, check=True).stdout.strip()
@@ -548,20 +550,8 @@ def _git(*args: str) -> str | None:
 
 def main(argv=None) -> int:
     """Run the budget studies and write harness/budgets.json (merged into an existing file)."""
-    import argparse
-    import datetime
-    import json
-    import shlex
-    import sys
-    import time
-    from pathlib import Path
 
-    from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
-    from redham.scenarios import get_scenario
 
-    from . import results
-    from .budgets import BUDGET_FILE
-    from .runner import machine, redham_version, versions
 
     ap = argparse.ArgumentParser(prog="python -m redham.harness.convergence", description=main.__doc__)
     ap.add_argument("--scenarios", default=",".join(CROSSCHECK_SCENARIOS))
@@ -658,5 +648,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    import sys
     sys.exit(main())

@@ -10,6 +10,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+
 REFERENCE_ENGINES = ("reference-reduced", "reference-full")
 
 # What a result folder of `redham run` / `redham validate` holds; `--force` removes these and nothing else.
@@ -26,7 +28,6 @@ def parse_engines(names, where: str = "--engines") -> tuple[list[str], list[str]
     Case-insensitive; ``all`` means both references and every registered engine.
     An unknown name, a duplicate or an empty list is refused.
     """
-    from redham.engines.base import ENGINE_MODULES
     if isinstance(names, str):
         names = names.split(",")
     if not isinstance(names, (list, tuple)) or not all(isinstance(n, str) for n in names):
@@ -78,7 +79,6 @@ def engine_configs(engines: list[str], spec, steps: list[float] | None,
     configuration's step.  An unavailable engine keeps its runs, which are
     then reported ``unsupported`` with the reason.
     """
-    from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
     table = isinstance(spec, dict)
     if table:
         spec = {e.lower(): v for e, v in spec.items()}

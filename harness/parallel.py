@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import sys
 import time
 import traceback
 from dataclasses import dataclass
 from typing import Any, Callable
+
+from redham.engines.base import load_user_plugins
 
 _CTX = mp.get_context("spawn")
 
@@ -30,6 +33,11 @@ def _worker(conn) -> None:
     # Engines print warnings of their own; keep them out of the user's terminal.
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
+    try:                    # the user's plugin engines and joint types, as the main process has them
+        load_user_plugins()
+        plugin_error = None
+    except Exception as e:
+        plugin_error = f"{type(e).__name__}: {e}"
     while True:
         try:
             msg = conn.recv()
@@ -38,6 +46,9 @@ def _worker(conn) -> None:
         if msg is None:
             return
         fn, args = msg
+        if plugin_error:
+            conn.send(("error", plugin_error))
+            continue
         try:
             conn.send(("ok", fn(*args)))
         except BaseException as e:  # a task's exception is its result, not the worker's death
@@ -76,7 +87,6 @@ class _Worker:
 
 def _describe_exit(code: int | None) -> str:
     if code is not None and code < 0:
-        import signal
         try:
             return f"the engine process died with signal {signal.Signals(-code).name}"
         except ValueError:

@@ -1,19 +1,28 @@
 """Runs: one (scenario, engine, integrator, step, duration), its samples and its metrics."""
 from __future__ import annotations
 
+import os
+import platform
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
+from redham.engines.base import ENGINE_MODULES, EngineUnavailable, Unsupported, get_engine
+from redham.reduction.chaplygin import simulate_chaplygin
+from redham.reduction.constrained import simulate_constrained
 from redham.reduction.integrate import Trajectory, sample_times, simulate_full
 from redham.reduction.model import kinematics, metric
+from redham.reduction.reduced import simulate_reduced
+from redham.reduction.symmetry import check_gravity_invariant, first_joint_algebra
 from redham.scenarios import Scenario
+from redham.version import __version__
 
-from . import metrics
+from . import metrics, results
+from .budgets import budget_for, budget_provenance, budget_version_note, within
 from .engine_loop import EngineFault, sample_engine
-
-from .inputs import REFERENCE_ENGINES  # noqa: F401  (re-exported: the runner names them)
 
 
 @dataclass
@@ -39,8 +48,7 @@ class RunOutput:
 
 
 def redham_version() -> str:
-    import redham
-    return redham.__version__
+    return __version__
 
 
 def _from_trajectory(run_id: str, engine: str, integrator: str, tr: Trajectory, wall: float) -> RunOutput:
@@ -50,24 +58,8 @@ def _from_trajectory(run_id: str, engine: str, integrator: str, tr: Trajectory, 
 
 
 def scenario_constraint(sc: Scenario):
-    """The nonholonomic constraint forms of a scenario (``params["constraint_forms"] = "module:function"``),
-    or None.  A pointer rather than the object keeps the scenario picklable for worker processes."""
-    ref = sc.params.get("constraint_forms")
-    if not ref:
-        return None
-    import importlib
-    mod, fn = ref.split(":")
-    return getattr(importlib.import_module(mod), fn)(D=sc.model.D)
-
-
-def scenario_contact(sc: Scenario) -> dict | None:
-    """The wheel-ground contact description of a scenario (``params["contact"] = "module:function"``), or None."""
-    ref = sc.params.get("contact")
-    if not ref:
-        return None
-    import importlib
-    mod, fn = ref.split(":")
-    return getattr(importlib.import_module(mod), fn)()
+    """The nonholonomic constraint forms of a scenario, or None for a holonomic one."""
+    return None if sc.constraints is None else sc.constraints(D=sc.model.D)
 
 
 def _with_violation(out: RunOutput, tr) -> RunOutput:
@@ -85,7 +77,6 @@ def run_reference_full(sc: Scenario, duration: float | None = None) -> tuple[Run
     if constraint is None:
         tr = simulate_full(sc.model, sc.q0, sc.v0, T, sc.sample_dt)
     else:
-        from redham.reduction.constrained import simulate_constrained
         tr = simulate_constrained(sc.model, constraint, sc.q0, sc.v0, T, sc.sample_dt)
     out = _from_trajectory("reference-full", "reference-full", "dop853", tr, time.perf_counter() - t0)
     return _with_violation(out, tr), tr
@@ -109,7 +100,6 @@ def scenario_scales(sc: Scenario, tr: Trajectory) -> dict:
 def conserved_momentum(sc: Scenario) -> dict:
     """The momentum components conserved by the first-joint symmetry (generators of Lie(Q_1), world
     frame, as 6-vectors to pair with the spatial momentum), split into pure translations and the rest."""
-    from redham.reduction.symmetry import check_gravity_invariant, first_joint_algebra
     if scenario_constraint(sc) is not None:
         return {"linear": [], "angular": []}
     try:
@@ -144,7 +134,6 @@ def run_metrics(run: RunOutput, truth: RunOutput, sc_scales: dict) -> dict:
 
 def run_reference_reduced(sc: Scenario, duration: float | None = None):
     """The reduced reference, or an ``unsupported`` run with the reason (e.g. a fixed base)."""
-    from redham.reduction.reduced import simulate_reduced
     T = sc.duration if duration is None else duration
     t0 = time.perf_counter()
     constraint = scenario_constraint(sc)
@@ -152,7 +141,6 @@ def run_reference_reduced(sc: Scenario, duration: float | None = None):
         if constraint is None:
             tr, system, extra = simulate_reduced(sc.model, sc.q0, sc.v0, T, sc.sample_dt)
         else:                                   # Chaplygin reduction (paper 002 Thm 2)
-            from redham.reduction.chaplygin import simulate_chaplygin
             tr, system, extra = simulate_chaplygin(sc.model, constraint, sc.q0, sc.v0, T, sc.sample_dt)
     except ValueError as e:
         return RunOutput("reference-reduced", "reference-reduced", redham_version(), "dop853", None,
@@ -189,7 +177,7 @@ class EngineStart:
             for col, a in (self.contact or {}).get("slip_series", {}).items():
                 out.series[col] = slip[:, a]
             out.series["constraint_violation"] = np.abs(slip).max(axis=1)
-            out.reason = getattr(self.sim, "contact_note", None)
+            out.reason = self.sim.contact_note
         return out
 
 
@@ -201,7 +189,6 @@ def start_engine_run(sc: Scenario, engine: str, integrator: str, dt: float,
     without a contact model, a joint the engine cannot represent) or ``failed`` (a step that does
     not divide the sample interval or one of ``periods``, given as (name, seconds)).
     """
-    from redham.engines.base import EngineUnavailable, Unsupported, get_engine
     rid = run_id(engine, integrator, dt)
     try:
         adapter = get_engine(engine)
@@ -213,13 +200,14 @@ def start_engine_run(sc: Scenario, engine: str, integrator: str, dt: float,
         if n < 1 or abs(n * dt - period) > 1e-9 * period:
             return RunOutput(**base, status="failed", reason=f"step {dt:g} s does not divide {name} {period:g} s")
     constraint = scenario_constraint(sc)
-    if constraint is not None and not getattr(adapter, "supports_rolling_contact", False):
-        return RunOutput(**base, status="unsupported", reason=getattr(adapter, "rolling_contact_unsupported", None)
-                         or f"{engine} has no ideal rolling constraint and its adapter has no wheel-ground contact "
-                            "model yet")
-    contact = scenario_contact(sc) if constraint is not None else None
+    contact = None
+    if constraint is not None:             # engines have no ideal rolling constraint: wheels on a ground plane
+        why = adapter.contact_support(integrator) if sc.contact is not None else "the scenario describes no contact"
+        if why:
+            return RunOutput(**base, status="unsupported", reason=why)
+        contact = sc.contact()
     try:
-        sim = adapter.build(sc.model, integrator, dt, **({} if contact is None else {"contact": contact}))
+        sim = adapter.build(sc.model, integrator, dt, contact=contact)
     except Unsupported as e:
         return RunOutput(**base, status="unsupported", reason=str(e))
     return EngineStart(sim, base, constraint, contact)
@@ -251,7 +239,6 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
 # --------------------------------------------------------------------------- a whole scenario
 
 def _timeseries(run: RunOutput):
-    import pandas as pd
     cols = {"run": run.id, "t": run.t}
     for k, v in run.series.items():
         if isinstance(v, np.ndarray) and v.shape == run.t.shape:
@@ -260,13 +247,14 @@ def _timeseries(run: RunOutput):
 
 
 def model_summary(model) -> dict:
-    """summary.json's ``model`` section: degrees of freedom, body names, joints with type and dof."""
-    return {"dof": model.D, "bodies": [b.name for b in model.bodies],
+    """summary.json's ``model`` section: degrees of freedom, gravity (m/s^2, world), body names,
+    joints with type and dof."""
+    return {"dof": model.D, "gravity": np.asarray(model.gravity, float).tolist(),
+            "bodies": [b.name for b in model.bodies],
             "joints": [{"name": j.name, "type": j.type.name, "dof": j.type.dof} for j in model.joints]}
 
 
 def summary_entry(sc: Scenario, run: RunOutput, metrics_: dict, duration: float) -> dict:
-    from .budgets import budget_for, budget_provenance, budget_version_note, within
     budget = (budget_for(sc.name, run.engine, run.integrator, run.dt, duration, metrics_.get("control_dt_s"))
               if run.status == "ok" else None)
     return {"id": run.id, "scenario": sc.name, "engine": run.engine, "engine_version": run.engine_version,
@@ -278,106 +266,40 @@ def summary_entry(sc: Scenario, run: RunOutput, metrics_: dict, duration: float)
             "status": run.status, "reason": run.reason, "metrics": metrics_}
 
 
-def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str, float]]], out, command: str,
-            duration: float | None = None, workers: int = 2, render: bool = True, fixed_base: bool = False,
-            convergence: bool = False, control_dt: float | None = None) -> dict:
-    """Run the references and every planned engine configuration; write the result folder as runs finish.
+def fixed_base_reduced() -> RunOutput:
+    """``reference-reduced`` on a fixed base: unsupported, with the reason (reference-full is the truth)."""
+    return RunOutput("reference-reduced", "reference-reduced", redham_version(), "dop853", None,
+                     status="unsupported",
+                     reason="a fixed base has no first-joint symmetry (docs/design.md); reference-full is the truth")
 
-    Returns the summary (also written to ``out/summary.json``).  The folder's
-    files are rewritten atomically after every finished run, so an
-    interrupted run keeps everything that finished.  ``convergence`` adds a
-    convergence study of every planned (engine, integrator) and the
-    ``convergence`` and ``speed_accuracy`` sections (:mod:`redham.harness.convergence`).  A controlled
-    scenario runs closed loops instead (:func:`redham.harness.closed_loop.execute_controlled`), the
-    engines' at ``control_dt`` (default: the scenario's control period).
+
+def summary_document(scenario: str, command: str, description: str, runs: list[dict], expected: list[str],
+                     missing: list[str] | None = None, **sections) -> dict:
+    """summary.json (docs/design.md §6.1), the one builder of it for run, validate and sweep.
+
+    ``expected`` lists the ids of every planned run: ``complete`` is true only when each has an
+    entry, and ``missing_runs`` names those that have none (an interrupted or crashed run), unless
+    the caller knows better (``missing``: a sweep's runs without a stored result).
+    ``sections`` are the scenario's (duration, sample_dt, model, initial_state, momentum, scales,
+    control, ...), in the order given.
     """
-    if sc.params.get("tracking"):      # a controlled scenario (paper 002 Thm 3): closed loops, harness/closed_loop.py
-        from .closed_loop import execute_controlled
-        return execute_controlled(sc, references, plan, out, command, duration, workers, render, control_dt)
-    if control_dt is not None:
-        raise ValueError(f"scenario {sc.name!r} is not controlled: a control period does not apply")
-    from pathlib import Path
-    out = Path(out)
-    T = sc.duration if duration is None else duration
-    full, tr_full = run_reference_full(sc, T)
-    if fixed_base:
-        reduced, tr_red, system = (RunOutput("reference-reduced", "reference-reduced", redham_version(), "dop853",
-                                             None, status="unsupported",
-                                             reason="a fixed base has no first-joint symmetry (docs/design.md); "
-                                                    "reference-full is the truth"), None, None)
-    else:
-        reduced, tr_red, system = run_reference_reduced(sc, T)
-    truth = reduced if reduced.status == "ok" else full
-    sc_scales = scenario_scales(sc, tr_full)
-    runs: list[RunOutput] = []
-    for name, r in (("reference-reduced", reduced), ("reference-full", full)):
-        if name in references or not references:
-            runs.append(r)
-    entries: list[dict] = []
-    extra: dict = {}
-
-    def head() -> dict:
-        mu = tr_full.momentum[0]
-        return {"redham_version": redham_version(), "scenario": sc.name, "command": command,
-                "description": sc.description, "duration": T, "sample_dt": sc.sample_dt,
-                "model": model_summary(sc.model),
-                "momentum": {"mu": mu, "isotropy_dim": int(system.iso.shape[1]) if hasattr(system, "iso") else None,
-                             "truth": truth.engine},
-                "scales": sc_scales, "versions": versions(), "machine": machine(),
-                "joint_support": joint_support_matrix()}
-
-    def write() -> dict:
-        summary = head()
-        summary["runs"] = entries
-        summary.update(extra)
-        return write_result_folder(out, summary, runs, sc)
-
-    for r in runs:
-        entries.append(summary_entry(sc, r, run_metrics(r, truth, sc_scales), T))
-    write()
-
-    run_plan(sc, plan, [(engine_run, (sc, e, i, dt, T)) for e, (i, dt) in plan],
-             lambda r: run_metrics(r, truth, sc_scales), runs, entries, write, T, workers)
-    if convergence and plan:
-        from .convergence import result_sections, system_size
-        extra.update(result_sections(sc, sorted({(e, i) for e, (i, _) in plan}), T, truth, full, sc_scales,
-                                     system_size(sc, tr_full, sc_scales), workers=workers))
-    return finish_result_folder(write, out, render)
+    if missing is None:
+        have = {r["id"] for r in runs}
+        missing = [e for e in expected if e not in have]
+    return {"redham_version": redham_version(), "scenario": scenario, "command": command,
+            "description": description, "complete": not missing, "expected_runs": list(expected),
+            "missing_runs": missing, **sections, "versions": versions(), "machine": machine(),
+            "joint_support": joint_support_matrix(), "runs": runs}
 
 
-def finish_result_folder(write, out, render: bool) -> dict:
-    """The last write of a result folder, then its report.html (``render``); returns the summary."""
-    summary = write()
-    if render:
-        from redham.reports.html import render_report
-        render_report(out)
-    return summary
-
-
-def run_plan(sc: Scenario, plan, tasks, metrics_of, runs: list, entries: list, write, duration: float,
-             workers: int) -> None:
-    """Run the planned engine tasks in worker processes; each finished run (or a failure, with its
-    reason) is appended to ``runs`` and ``entries`` and the folder rewritten at once."""
-    from .parallel import TaskFailure, run_tasks
-    labels = [run_id(e, i, dt) for e, (i, dt) in plan]
-
-    def on_done(k: int, res) -> None:
-        if isinstance(res, TaskFailure):
-            e, (i, dt) = plan[k]
-            res = RunOutput(labels[k], e, "unknown", i, dt, status="failed", reason=res.reason)
-        runs.append(res)
-        entries.append(summary_entry(sc, res, metrics_of(res), duration))
-        write()
-
-    if tasks:
-        run_tasks(tasks, workers=workers, on_done=on_done, labels=labels)
+def initial_state(sc: Scenario) -> dict:
+    """summary.json's ``initial_state``: the state every run starts from, in the reference's charts."""
+    return {"q": np.asarray(sc.q0, float), "v": np.asarray(sc.v0, float),
+            "coordinates": list(sc.model.coordinate_names), **sc.params.get("initial_state", {})}
 
 
 def write_result_folder(out, summary: dict, runs: list[RunOutput], sc: Scenario) -> dict:
     """Write trajectories.parquet, timeseries.parquet and summary.json (each atomically); returns the summary."""
-    from pathlib import Path
-    import pandas as pd
-    from . import results
     out = Path(out)
     ok = [r for r in runs if r.status == "ok"]
     bodies = [b.name for b in sc.model.bodies]
@@ -390,7 +312,6 @@ def write_result_folder(out, summary: dict, runs: list[RunOutput], sc: Scenario)
 
 
 def versions() -> dict:
-    from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
     out = {"redham": redham_version()}
     for name in sorted(ENGINE_MODULES):
         try:
@@ -401,7 +322,6 @@ def versions() -> dict:
 
 
 def joint_support_matrix() -> dict:
-    from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
     out = {}
     for name in sorted(ENGINE_MODULES):
         try:
@@ -414,7 +334,5 @@ def joint_support_matrix() -> dict:
 
 
 def machine() -> dict:
-    import os
-    import platform
     return {"platform": platform.platform(), "cpu": platform.processor() or platform.machine(),
             "python": platform.python_version(), "cores": os.cpu_count()}

@@ -26,7 +26,7 @@ digits with |x| < 1e-13 taken as 0, so round-off in how a model was built
 *match key* is the same hash without the two versions; ``redham compare``
 lines runs up by it, so an engine upgrade meets its own baseline.
 
-A controlled scenario (``params["tracking"]``, :mod:`redham.scenarios.tracking`) runs closed-loop as
+A controlled scenario (``Scenario.tracking``, :mod:`redham.scenarios.tracking`) runs closed-loop as
 ``redham run`` does (:mod:`redham.harness.closed_loop`): its references are the reduced and full closed
 loops, each engine run is :func:`redham.harness.closed_loop.closed_loop_run` at the setup's default
 control period, and every run of it is measured with
@@ -78,6 +78,8 @@ import hashlib
 import json
 import math
 import os
+import shlex
+import sys
 import time
 import tomllib
 import uuid
@@ -85,12 +87,24 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
-from redham.scenarios import Scenario
+from redham import engines, reduction, scenarios
+from redham.engines.base import ENGINE_MODULES, register_engine
+from redham.reports.html import render_report
+from redham.scenarios import Scenario, get_scenario
+from redham.scenarios.tracking import tracking_setup
+from redham.scenarios.urdf_robot import urdf_scenario
 
+from . import results
+from .closed_loop import closed_loop_run, control_summary, controlled_metrics, reference_closed_loop
 from .inputs import BadInput, engine_configs, parse_engines
 from .metrics import METRICS
+from .parallel import TaskFailure, _Progress, run_tasks
 from .printing import run_lines
+from .runner import (RunOutput, _timeseries, engine_run, fixed_base_reduced, initial_state, model_summary,
+                     redham_version, run_id, run_metrics, run_reference_full, run_reference_reduced, scenario_scales,
+                     summary_document, summary_entry)
 
 SCHEMA = 1
 TIMING_KEYS = tuple(k for k, m in METRICS.items() if m.timing)
@@ -152,12 +166,11 @@ def model_description(model) -> dict:
 
 def _controlled(sc: Scenario) -> bool:
     """A controlled scenario (paper 002 Thm 3): runs closed-loop (:mod:`redham.harness.closed_loop`)."""
-    return bool(sc.params.get("tracking"))
+    return sc.tracking is not None
 
 
 def control_period(sc: Scenario) -> float:
     """The control period a sweep's closed loops of ``sc`` run at: the setup's default."""
-    from redham.scenarios.tracking import tracking_setup
     return float(tracking_setup(sc).control_dt)
 
 
@@ -185,8 +198,6 @@ def source_fingerprint() -> str:
     Provenance, not part of the key: a key with it would make every edit anywhere in those
     folders redo a whole sweep, and race with edits made while a sweep runs.
     """
-    from redham import engines, reduction, scenarios
-    from .runner import redham_version
     h = hashlib.sha256()
     for root in (Path(reduction.__file__).parent, Path(engines.__file__).parent, Path(scenarios.__file__).parent):
         for f in sorted(root.rglob("*")):
@@ -285,7 +296,7 @@ def _seeded(sc: Scenario, seed: int, amplitude: float) -> Scenario:
         raise SweepInputError(f"seeds > 0 perturb the initial velocity, which would change the momentum of the "
                               f"controlled scenario {sc.name!r} (its controller is designed at the scenario's "
                               f"momentum and desired trajectory); use seeds = [0] for it")
-    if sc.params.get("constraint_forms"):
+    if sc.constraints is not None:
         raise SweepInputError(f"seeds > 0 perturb the initial velocity, which would violate the constraints of "
                               f"scenario {sc.name!r}; use seeds = [0] for it")
     rng = np.random.default_rng(seed)
@@ -301,7 +312,6 @@ def _seeded(sc: Scenario, seed: int, amplitude: float) -> Scenario:
 
 def _sources(doc: dict, base_dir: Path) -> list[tuple[str, Scenario, bool, float | None]]:
     """(label stem, scenario, fixed base?, the source's own duration or None) per scenario and URDF."""
-    from redham.scenarios import get_scenario
     out = []
     names = doc.get("scenarios", [])
     if isinstance(names, str):
@@ -319,7 +329,6 @@ def _sources(doc: dict, base_dir: Path) -> list[tuple[str, Scenario, bool, float
         urdfs = [urdfs]
     if not isinstance(urdfs, list) or not all(isinstance(u, dict) for u in urdfs):
         raise SweepInputError("`urdf` must be an array of tables ([[urdf]] with a `path`)")
-    from redham.scenarios.urdf_robot import urdf_scenario
     for k, u in enumerate(urdfs):
         where = f"urdf #{k + 1}"
         unknown = set(u) - _URDF_KEYS
@@ -361,7 +370,6 @@ def _configs(engines: list[str], doc: dict, steps: list[float] | None) -> dict[s
 
 def load_sweep(path) -> Plan:
     """Read and expand a sweep file; :class:`SweepInputError` with one line for anything unusable."""
-    from .runner import run_id
     p = Path(path)
     if not p.is_file():
         raise SweepInputError(f"{p}: no such file" if not p.exists() else f"{p} is not a file")
@@ -390,7 +398,6 @@ def load_sweep(path) -> Plan:
         configs = _configs(engines, doc, steps)
     except SweepInputError as e:
         raise SweepInputError(f"{p}: {e}") from None
-    from .runner import redham_version
     rv = redham_version()
     cases, runs, labels = [], [], {}
     for stem, sc0, fixed, own in sources:
@@ -434,10 +441,7 @@ def load_sweep(path) -> Plan:
 def references_task(sc: Scenario, duration: float, fixed_base: bool) -> dict:
     """Both references of one scenario instance, the docs/design.md scales and the momentum at t = 0
     (for a controlled scenario the reduced and full closed loops, as ``redham run``)."""
-    from .runner import RunOutput, redham_version, run_reference_full, run_reference_reduced, scenario_scales
     if _controlled(sc):
-        from redham.scenarios.tracking import tracking_setup
-        from .closed_loop import reference_closed_loop
         setup = tracking_setup(sc)
         full, _, tr_full = reference_closed_loop(sc, duration, "full")
         reduced, _, _ = reference_closed_loop(sc, duration, "reduced")
@@ -447,10 +451,7 @@ def references_task(sc: Scenario, duration: float, fixed_base: bool) -> dict:
                 "redham_version": redham_version(), "redham_source": source_fingerprint()}
     full, tr_full = run_reference_full(sc, duration)
     if fixed_base:
-        reduced, system = RunOutput("reference-reduced", "reference-reduced", redham_version(), REFERENCE_INTEGRATOR,
-                                    None, status="unsupported",
-                                    reason="a fixed base has no first-joint symmetry (docs/design.md); "
-                                           "reference-full is the truth"), None
+        reduced, system = fixed_base_reduced(), None
     else:
         reduced, _, system = run_reference_reduced(sc, duration)
     return {"reduced": reduced, "full": full, "scales": scenario_scales(sc, tr_full),
@@ -462,12 +463,9 @@ def references_task(sc: Scenario, duration: float, fixed_base: bool) -> dict:
 def engine_task(sc: Scenario, engine: str, module: str | None, integrator: str, dt: float, duration: float) -> dict:
     """One engine run; ``module`` is the client's registry entry for the engine (so a plugin engine
     registered with :func:`redham.engines.base.register_engine` on the client runs on every worker)."""
-    from redham.engines.base import ENGINE_MODULES, register_engine
-    from .runner import engine_run, redham_version
     if module is not None and ENGINE_MODULES.get(engine) != module:
         register_engine(engine, module)
     if _controlled(sc):            # the closed loop at the setup's default control period (as in the key)
-        from .closed_loop import closed_loop_run
         run = closed_loop_run(sc, engine, integrator, dt, duration)
     else:
         run = engine_run(sc, engine, integrator, dt, duration)
@@ -513,7 +511,6 @@ class RunStore:
         return rec is not None and bool(rec.get("final"))
 
     def write(self, rec: dict, traj=None, ts=None) -> None:
-        from . import results
         key = rec["key"]
         if traj is not None:
             results.write_parquet(self.traj_path(key), traj)
@@ -524,8 +521,6 @@ class RunStore:
 
     def trajectory(self, key: str, n_bodies: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(t, com (S, N, 3), quat (S, N, 4)) of a stored run (rows are sample-major, bodies in model order)."""
-        import pandas as pd
-        from . import results
         return results.trajectory_arrays(pd.read_parquet(self.traj_path(key)), n_bodies)
 
 
@@ -539,7 +534,6 @@ class _Failure:
 
 
 def _local_executor(tasks, labels, keys, on_done, workers: int, timeout: float, progress: bool) -> None:
-    from .parallel import TaskFailure, run_tasks
 
     def done(k, res):
         on_done(k, _Failure(res.reason) if isinstance(res, TaskFailure) else res)
@@ -552,7 +546,6 @@ def _dask_executor(tasks, labels, keys, on_done, scheduler: str | None, workers:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
         raise SweepInputError("--executor dask needs dask.distributed: pip install 'redham[dask]'") from None
-    from .parallel import _Progress
     cluster = None
     if scheduler:
         try:
@@ -601,7 +594,6 @@ class SweepResult:
 
 
 def _entry(spec: RunSpec, run, metrics: dict) -> dict:
-    from .runner import summary_entry
     e = summary_entry(spec.case.scenario, run, metrics, spec.case.duration)
     e.update(id=spec.label, case=spec.case.label, seed=spec.case.seed, duration=spec.case.duration,
              sample_dt=spec.case.scenario.sample_dt, key=spec.key, match_key=spec.match_key,
@@ -619,7 +611,6 @@ def _record(spec: RunSpec, entry: dict, final: bool, redham_version: str, extra:
 
 
 def _failed_run(spec: RunSpec, reason: str):
-    from .runner import RunOutput, run_id
     return RunOutput(run_id(spec.engine, spec.integrator, spec.dt), spec.engine, spec.engine_version,
                      spec.integrator, spec.dt, status="failed", reason=reason)
 
@@ -628,9 +619,6 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
               timeout: float = 600.0, command: str | None = None, progress: bool = True,
               render: bool = True) -> SweepResult:
     """Run every unfinished run of the sweep file ``path`` into the folder ``out``; rebuild its summary."""
-    from . import results
-    from .closed_loop import controlled_metrics
-    from .runner import _timeseries, model_summary, run_metrics
     plan = load_sweep(path)
     if executor not in ("local", "dask"):
         raise SweepInputError(f"unknown executor {executor!r}; use local or dask")
@@ -649,7 +637,6 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
         return (controlled_metrics if _controlled(case.scenario) else run_metrics)(run, truth, scales)
 
     def load_truth(case: Case) -> bool:
-        from .runner import RunOutput
         red, full = plan.references(case)
         rr, rf = store.load(red.key), store.load(full.key)
         if rr is None or rf is None or not rf.get("final"):
@@ -701,12 +688,10 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
             runs = {"reference-reduced": res["reduced"], "reference-full": res["full"]}
             truth = runs["reference-reduced"] if runs["reference-reduced"].status == "ok" else runs["reference-full"]
             info = {"case_info": {
-                "model": model_summary(case.scenario.model),
+                "model": model_summary(case.scenario.model), "initial_state": initial_state(case.scenario),
                 "momentum": {"mu": res["mu"], "isotropy_dim": res["isotropy_dim"], "truth": truth.engine},
                 "scales": res["scales"]}, "redham_source": res["redham_source"]}
             if _controlled(case.scenario):
-                from redham.scenarios.tracking import tracking_setup
-                from .closed_loop import control_summary
                 info["case_info"]["control"] = control_summary(tracking_setup(case.scenario))
             bodies = [b.name for b in case.scenario.model.bodies]
             # reference-full last: its json completes the pair (load_truth needs both)
@@ -788,7 +773,6 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
             finish_engine(spec, res)
     summary = _write_summary(plan, store, out, command, executor, final=True)
     if render:
-        from redham.reports.html import render_report
         render_report(out)
     return SweepResult(summary, out, len(tasks), skipped, stale, results.exit_status(summary), plan)
 
@@ -796,7 +780,6 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
 def _rebudget(spec: RunSpec, stored: dict) -> dict:
     """A stored entry in the current summary_entry form, budget and verdict from the budgets of now
     (a budget is committed data that may change after the run was cached; the metrics do not)."""
-    from .runner import RunOutput, summary_entry
     run = RunOutput(stored["id"], stored["engine"], stored["engine_version"], stored["integrator"], stored["dt"],
                     status=stored["status"], reason=stored["reason"])
     fresh = summary_entry(spec.case.scenario, run, stored["metrics"], spec.case.duration)
@@ -805,9 +788,6 @@ def _rebudget(spec: RunSpec, stored: dict) -> dict:
 
 def _write_summary(plan: Plan, store: RunStore, out: Path, command: str | None, executor: str, final: bool) -> dict:
     """summary.json from runs/ for this sweep's runs (and, when final, the aggregated parquet files)."""
-    import pandas as pd
-    from . import results
-    from .runner import joint_support_matrix, machine, versions
     entries, cases, ok_keys = [], [], []
     for case in plan.cases:
         red, full = plan.references(case)
@@ -829,19 +809,18 @@ def _write_summary(plan: Plan, store: RunStore, out: Path, command: str | None, 
         if rec["entry"]["status"] == "ok":
             ok_keys.append(spec.key)
     scen = sorted({c.scenario.name for c in plan.cases})
-    from .runner import redham_version
-    summary = {"redham_version": redham_version(), "redham_source": source_fingerprint(),
-               "scenario": scen[0] if len(scen) == 1 else f"sweep:{plan.name}",
-               "command": command or f"redham sweep {plan.path}",
-               "description": f"sweep {plan.name}: {len(plan.cases)} scenario instance(s), {len(plan.runs)} run(s)",
-               "sweep": {"name": plan.name, "file": str(plan.path), "sha256": hashlib.sha256(plan.text.encode()).hexdigest(),
-                         "executor": executor},
-               "complete": len(entries) == len(plan.runs) and all(store.done(s.key) for s in plan.runs)}
+    sections = {"redham_source": source_fingerprint(),
+                "sweep": {"name": plan.name, "file": str(plan.path),
+                          "sha256": hashlib.sha256(plan.text.encode()).hexdigest(), "executor": executor}}
     if len(cases) == 1:        # the report header of a single-scenario result
-        summary.update(duration=cases[0]["duration"], sample_dt=cases[0]["sample_dt"],
-                       **{k: cases[0][k] for k in ("model", "momentum", "scales", "control") if k in cases[0]})
-    summary.update(cases=cases, versions=versions(), machine=machine(), joint_support=joint_support_matrix(),
-                   runs=entries)
+        sections.update(duration=cases[0]["duration"], sample_dt=cases[0]["sample_dt"],
+                        **{k: cases[0][k] for k in ("model", "initial_state", "momentum", "scales", "control")
+                           if k in cases[0]})
+    summary = summary_document(
+        scen[0] if len(scen) == 1 else f"sweep:{plan.name}", command or f"redham sweep {plan.path}",
+        f"sweep {plan.name}: {len(plan.cases)} scenario instance(s), {len(plan.runs)} run(s)", entries,
+        [s.label for s in plan.runs], missing=[s.label for s in plan.runs if not store.done(s.key)],
+        **sections, cases=cases)
     if final:
         traj = [pd.read_parquet(store.traj_path(k)) for k in ok_keys]
         ts = [pd.read_parquet(store.ts_path(k)) for k in ok_keys]
@@ -856,8 +835,6 @@ def _write_summary(plan: Plan, store: RunStore, out: Path, command: str | None, 
 
 def sweep_command(args) -> int:
     """``redham sweep`` (redham.harness.cli): run, print one line per run, return the docs/design.md exit status."""
-    import shlex
-    import sys
     executor = args.executor or ("dask" if args.scheduler else "local")
     if executor == "local" and args.scheduler:
         raise SweepInputError("--scheduler needs --executor dask")

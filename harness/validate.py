@@ -13,9 +13,18 @@ CONFORMANCE_STATES random states (issue 4's bound, 1e-8 norm-wise).
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
+from redham.engines.base import EngineUnavailable, Unsupported, get_engine
+from redham.reduction.model import metric
+from redham.reports.html import render_report
 from redham.scenarios import Scenario
+
+from . import results
+from .execute import execute
+from .parallel import TaskFailure, run_tasks
 
 CONFORMANCE_STATES = 5
 MASS_MATRIX_TOL = 1e-8      # issue 4: ||M_engine - M_ref|| / ||M_ref||
@@ -25,8 +34,6 @@ ROUNDOFF_FACTOR = 100.0     # errors below 100x the reference's self-consistency
 
 def conformance_run(model, engine: str, n_states: int = CONFORMANCE_STATES, seed: int = 0) -> dict:
     """The engine's mass matrix against the reference metric at random states (runs in a worker)."""
-    from redham.engines.base import EngineUnavailable, Unsupported, get_engine
-    from redham.reduction.model import metric
     try:
         adapter = get_engine(engine)
     except EngineUnavailable as e:
@@ -55,7 +62,6 @@ def conformance_run(model, engine: str, n_states: int = CONFORMANCE_STATES, seed
 
 def plan_for(engines: list[str], configs) -> list[tuple[str, tuple[str, float]]]:
     """Every configuration at dt and, for fixed-step integrators, at dt / 2 (the order check)."""
-    from redham.engines.base import EngineUnavailable, get_engine
     plan = []
     for e in engines:
         for integ, dt in configs(e):
@@ -71,7 +77,6 @@ def plan_for(engines: list[str], configs) -> list[tuple[str, tuple[str, float]]]
 
 def assess(summary: dict, conformance: list[dict]) -> dict:
     """Budgets, within_budget and a one-line verdict per engine, in place; returns the summary."""
-    from redham.engines.base import EngineUnavailable, get_engine
     runs = summary["runs"]
     by_key = {(r["engine"], r["integrator"], r["dt"]): r for r in runs}
     ref = {r["engine"]: r for r in runs if r["engine"].startswith("reference")}
@@ -135,10 +140,6 @@ def assess(summary: dict, conformance: list[dict]) -> dict:
 
 def validate(sc: Scenario, engines: list[str], references: list[str], configs, out, command: str,
              workers: int = 2, fixed_base: bool = False) -> dict:
-    from pathlib import Path
-    from . import results
-    from .parallel import TaskFailure, run_tasks
-    from .runner import execute
     engine_names = [e for e in engines if not e.startswith("reference")]
     conf = run_tasks([(conformance_run, (sc.model, e)) for e in engine_names], workers=workers,
                      labels=[f"{e} conformance" for e in engine_names])
@@ -149,7 +150,6 @@ def validate(sc: Scenario, engines: list[str], references: list[str], configs, o
     assess(summary, conformance)
     results.write_json(Path(out) / "summary.json", summary)
     try:
-        from redham.reports.html import render_report
         render_report(out)
     except ImportError:
         pass

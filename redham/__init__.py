@@ -13,12 +13,7 @@ run needs them).
 """
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version as _version
-
-try:
-    __version__ = _version("redham")
-except PackageNotFoundError:       # a source tree that was never installed
-    __version__ = "0+unknown"
+from redham.version import __version__
 
 __all__ = ["__version__", "BadInput", "scenarios", "get_scenario", "load_robot", "robot_scenario", "plan", "run",
            "validate", "report", "compare"]
@@ -27,6 +22,5 @@ __all__ = ["__version__", "BadInput", "scenarios", "get_scenario", "load_robot",
 def __getattr__(name: str):
     if name in __all__:
         from redham import api
-        from redham.harness.inputs import BadInput
-        return BadInput if name == "BadInput" else getattr(api, name)
+        return getattr(api, name)
     raise AttributeError(f"module 'redham' has no attribute {name!r}")

@@ -9,9 +9,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from redham.harness.compare import CompareInputError, compare as _compare
+from redham.harness.execute import execute
 from redham.harness.inputs import BadInput, engine_configs, parse_engines, parse_integrator_option, result_folder
-from redham.scenarios import SCENARIOS, Scenario
-from redham.scenarios import get_scenario as _get_scenario
+from redham.harness.validate import validate as _validate
+from redham.reduction.urdf import load_urdf
+from redham.reports.html import NotAResultFolder, render_report
+from redham.scenarios import SCENARIOS, Scenario, get_scenario as _get_scenario
+from redham.scenarios.urdf_robot import urdf_scenario
 
 
 def scenarios() -> list[str]:
@@ -34,7 +39,6 @@ def load_robot(path, base: str = "free", gravity=None):
     ``gravity``), ``planar`` (moves in the world XY plane, gravity -Z) or
     ``fixed``.
     """
-    from redham.reduction.urdf import load_urdf
     try:
         return load_urdf(path, base=base, gravity=gravity)
     except (ValueError, OSError) as e:
@@ -45,7 +49,6 @@ def robot_scenario(path, base: str = "free", joint_positions=None, joint_rates=N
                    duration: float = 1.0, gravity=None) -> Scenario:
     """A scenario of a robot file with the ``redham validate`` initial-state convention
     (``docs/design.md``): joint values in the file's joint order, the base twist in the base frame."""
-    from redham.scenarios.urdf_robot import urdf_scenario
     try:
         return urdf_scenario(path, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
                              base_twist=base_twist, duration=duration, gravity=gravity)
@@ -80,14 +83,13 @@ def run(scenario, engines="all", integrator=None, dt: float | None = None, durat
 
     A non-empty result folder is refused unless ``force``.
     """
-    from redham.harness.runner import execute
     sc = _scenario(scenario)
     if duration is not None and not duration > 0:
         raise BadInput(f"duration must be positive, got {duration}")
     if dt is not None and not dt > 0:
         raise BadInput(f"dt must be positive, got {dt}")
     if control_dt is not None:
-        if not sc.params.get("tracking"):
+        if sc.tracking is None:
             raise BadInput(f"--control-dt applies to controlled scenarios only (their names end in -tracking); "
                            f"{sc.name!r} has no controller")
         if not control_dt > 0:
@@ -104,7 +106,6 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
              out=None, force: bool = False, workers: int = 2, command: str | None = None) -> dict:
     """Validate a robot file on the engines against the reference; returns the summary with its
     ``verdicts`` (one per engine), also written to ``out`` (default ``results/<robot stem>``)."""
-    from redham.harness.validate import validate as _validate
     if not duration > 0:
         raise BadInput(f"duration must be positive, got {duration}")
     sc = robot_scenario(robot, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
@@ -120,7 +121,6 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
 
 def report(result_dir, out=None) -> Path:
     """Render ``report.html`` (or ``out``) from a result folder alone; returns the written path."""
-    from redham.reports.html import NotAResultFolder, render_report
     try:
         return render_report(result_dir, out)
     except NotAResultFolder as e:
@@ -130,7 +130,6 @@ def report(result_dir, out=None) -> Path:
 def compare(baseline_dir, new_dir, rtol: float | None = None, atol: float | None = None):
     """Compare two result folders run by run: a :class:`~redham.harness.compare.Comparison` whose
     ``regressions`` list what got worse (``write_diff`` renders it)."""
-    from redham.harness.compare import CompareInputError, compare as _compare
     try:
         return _compare(baseline_dir, new_dir, rtol=rtol, atol=atol)
     except CompareInputError as e:

@@ -24,13 +24,19 @@ integrator's error.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
+from scipy.integrate import solve_ivp
 
 from . import lie
-from .control import (IOForm, OutputGroup, TrackingController, chaplygin_io, check_inputs, holonomic_io)
-from .integrate import ATOL, RECHART_BELOW, RTOL, integrate_segments, recenter_chart, sample_times
-from .model import joint_values, kinematics, link_poses, metric_from_kinematics, potential, spatial_momentum
+from .chaplygin import ChaplyginSystem
+from .constrained import constrained_rhs
+from .control import IOForm, OutputGroup, TrackingController, chaplygin_io, check_inputs, holonomic_io
+from .integrate import (ATOL, RECHART_BELOW, RTOL, euler_events, finish_trajectory, integrate_segments, recenter,
+                        recenter_chart, sample_times)
+from .model import (hamilton_rhs, joint_values, kinematics, legendre, legendre_inverse, link_poses,
+                    metric_from_kinematics, potential, spatial_momentum)
 from .reduced import RECONSTRUCTION_RECENTER, SECTION_RECHART_BELOW, ReducedSystem, reduce_state
 
 
@@ -72,7 +78,8 @@ class JointServo:
     inertia: tuple               # M, nested tuples (n_c x n_c)
     bandwidth: float
     rate: tuple = ()
-    feedforward: str = ""        # "module:function" of theta (a pointer keeps the servo picklable)
+    feedforward: Callable[[np.ndarray], np.ndarray] | None = None   # theta -> extra input (a module-level
+                                                                     # function keeps the servo picklable)
 
     def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         a, w, ph = (np.asarray(x, float) for x in (self.amplitude, self.omega, self.phase))
@@ -83,10 +90,8 @@ class JointServo:
         th, thd = self.reference(t)
         w = self.bandwidth
         u = np.asarray(self.inertia, float) @ (w * w * (th - theta) + 2 * w * (thd - theta_dot))
-        if self.feedforward:
-            import importlib
-            mod, fn = self.feedforward.split(":")
-            u = u + getattr(importlib.import_module(mod), fn)(np.asarray(theta, float))
+        if self.feedforward is not None:
+            u = u + self.feedforward(np.asarray(theta, float))
         return u
 
 
@@ -253,7 +258,6 @@ class ChaplyginPlant:
     kind = "chaplygin"
 
     def __init__(self, model, constraint, output: OutputGroup, U, group_dim=None, samples=()):
-        from .chaplygin import ChaplyginSystem
         self.model = model
         self.sys = ChaplyginSystem(model, constraint, group_dim, samples=samples)
         self.out = output
@@ -412,7 +416,6 @@ class DesiredTrajectory:
     d/dt(gamma^-1 gamma')) -- what an engine's sampled control loop reads."""
 
     def __init__(self, plant, qd0, vd0, u_d, duration: float, rtol: float = RTOL, atol: float = ATOL):
-        from scipy.integrate import solve_ivp
         self.plant, self.u_d = plant, u_d
         z0, self.chart = plant.reduce(qd0, vd0)
 
@@ -451,9 +454,6 @@ def simulate_tracking_full(plant, ctl: TrackingController, q0, v0, qd0, vd0, u_d
     Returns ``(TrackingRun, Trajectory)``: the run's samples and the full-order trajectory
     (charts, momenta) of the controlled system.
     """
-    from .constrained import constrained_rhs
-    from .integrate import euler_events, finish_trajectory, recenter
-    from .model import hamilton_rhs, legendre, legendre_inverse
     model, D = plant.model, plant.model.D
     z_d, ch_d = plant.reduce(qd0, vd0)
     n = plant.n_state

@@ -1,6 +1,7 @@
 """User-registered joint types, loaded from entry points and from modules named in REDHAM_PLUGINS.
 
-Two documented ways to add a joint type (see ``docs/joint_types.md``):
+Two documented ways to add a joint type (see ``docs/joint_types.md``) -- and, the same way, an
+engine (``docs/engines.md``: a module named in ``REDHAM_PLUGINS`` may register anything):
 
 * a registration call, ``redham.reduction.joints.register_joint_type(name, factory)``,
   in a module that the user names in the environment variable
@@ -37,7 +38,7 @@ def load_plugins() -> list[str]:
     for mod in filter(None, (m.strip() for m in os.environ.get(ENV_VAR, "").split(","))):
         try:
             importlib.import_module(mod)
-        except ImportError as e:
-            raise ValueError(f"{ENV_VAR}: cannot import joint-type plugin module {mod!r}: {e}") from None
+        except Exception as e:              # a plugin's own error is the user's input, said in one line
+            raise ValueError(f"{ENV_VAR}: plugin module {mod!r} failed to import: {type(e).__name__}: {e}") from None
     _loaded = True
     return sorted(set(JOINT_TYPES) - before)

@@ -39,12 +39,12 @@ import numpy as np
 from scipy.linalg import lapack
 
 from . import lie
-from .integrate import (ATOL, RTOL, Trajectory, euler_events, integrate_segments, sample_times)
+from .integrate import ATOL, RTOL, Trajectory, euler_events, integrate_segments, recenter_chart, sample_times
 from .model import (MultibodyModel, _cho_solve, _cholesky, _gradient_factors, _joint_arrays, _momentum_jacobians,
                     joint_values, kinematics, kinematics_of_joints, kinetic_gradient_bilinear, link_poses,
                     metric_from_kinematics, potential, potential_gradient, spatial_momentum)
-from .symmetry import (check_gravity_invariant, complement, first_joint_algebra, isotropy_algebra,
-                       section_chart, structure_constants)
+from .symmetry import (check_gravity_invariant, complement, first_joint_algebra, isotropy_algebra, section_chart,
+                       structure_constants)
 
 #: The section is re-centred when the smallest singular value of its KKS block
 #: Gamma_11 falls below this fraction of its value at the section's centre.
@@ -350,7 +350,6 @@ def simulate_reduced(model: MultibodyModel, q0, v0, duration: float, sample_dt: 
 
 def _recenter_shape(sys: ReducedSystem, qt1, qbar, pbar, centers, center, joint, factor):
     """Re-centre an Euler chart of a shape joint: same pose and shape velocity, new reduced momentum."""
-    from .integrate import recenter_chart
     k = sys.k
     w = sys.terms(qt1, qbar, pbar, centers, center).w
     q_full = np.concatenate([np.zeros(k), qbar])

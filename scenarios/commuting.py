@@ -39,11 +39,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from redham.reduction import joints as J
-from redham.reduction import lie
+from redham.reduction import joints as J, lie
 from redham.reduction.model import Body, Joint, MultibodyModel, kinematics, spatial_momentum
 
-from . import Scenario
+from .base import Scenario
 
 
 def _inertia(diag, rpy) -> np.ndarray:

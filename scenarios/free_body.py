@@ -51,12 +51,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import ellipj, ellipk, ellipkinc
 
-from redham.reduction import joints as J
-from redham.reduction import lie
+from redham.reduction import joints as J, lie
 from redham.reduction.model import Body, Joint, MultibodyModel
 from redham.reduction.urdf import rpy_to_rotation
 
-from . import Scenario, register_scenario
+from .base import Scenario, register_scenario
 
 COM_OFFSET = np.array([0.04, -0.02, 0.03])        # COM in the link frame (m)
 COM_RPY = (0.3, -0.2, 0.5)                        # principal axes in the link frame (URDF rpy)

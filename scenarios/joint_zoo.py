@@ -38,11 +38,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from redham.reduction import joints as J
-from redham.reduction import lie
+from redham.reduction import joints as J, lie
 from redham.reduction.model import Body, Joint, MultibodyModel
 
-from . import Scenario, register_scenario
+from .base import Scenario, register_scenario
 
 #: (body, parent, joint type, joint params, joint position in the parent COM frame, COM offset from the
 #: joint, mass, box half-extents).  The hub's joint is at the world origin.

@@ -25,7 +25,7 @@ import numpy as np
 
 from redham.reduction.urdf import load_urdf
 
-from . import Scenario, register_scenario
+from .base import Scenario, register_scenario
 
 JOINT_POSITIONS = np.array([0.3, 0.6, -0.4, -1.2, 0.5, 0.8, -0.3])
 JOINT_RATES = np.array([0.5, -0.4, 0.6, 0.8, -0.7, 0.9, 1.2])

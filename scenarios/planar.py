@@ -15,11 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from redham.reduction import joints as J
-from redham.reduction import lie
+from redham.reduction import joints as J, lie
 from redham.reduction.model import Body, Joint, MultibodyModel, spatial_momentum
 
-from . import Scenario, register_scenario
+from .base import Scenario, register_scenario
 
 LINKS = (0.5, 0.4, 0.3)
 MASSES = (4.0, 3.0, 2.0)

@@ -40,12 +40,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from redham.reduction import joints as J
-from redham.reduction import lie
+from redham.reduction import joints as J, lie
 from redham.reduction.constrained import ConstraintForms
 from redham.reduction.model import Body, Joint, MultibodyModel, kinematics
 
-from . import Scenario, register_scenario
+from .base import Scenario, register_scenario
 
 PARAMS = dict(b=0.1, c=0.25, l0=0.1, l1=0.15, l2=0.2, l3=0.4, l4=0.2,
               m1=20.0, m2=1.0, m3=1.0, m4=2.0, m5=1.5, m6=1.0,
@@ -213,8 +212,7 @@ def rover(duration: float = 5.0) -> Scenario:
     q0, v0 = rover_state()
     return Scenario("rover", "paper 002 §7: two-wheeled differential rover with a 3-d.o.f. arm, rolling "
                     "without slipping (Chaplygin, G = SE(2))", model, q0, v0, duration=duration,
-                    params={**PARAMS, "constraint_forms": "redham.scenarios.rover:rover_constraints", "symmetry": "SE(2)",
-                            "contact": "redham.scenarios.rover:rover_contact"})
+                    params={**PARAMS, "symmetry": "SE(2)"}, constraints=rover_constraints, contact=rover_contact)
 
 
 register_scenario("rover", rover)

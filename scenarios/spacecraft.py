@@ -22,11 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from redham.reduction import joints as J
-from redham.reduction import lie
+from redham.reduction import joints as J, lie
 from redham.reduction.model import Body, Joint, MultibodyModel, kinematics, spatial_momentum
 
-from . import Scenario, register_scenario
+from .base import Scenario, register_scenario
 
 PARAMS = dict(l1=1.0, l2=0.6, l3=0.5, l4=0.2, l5=0.2, c=0.1,
               m1=500.0, m2=8.0, m3=6.0, m4=2.0, m5=2.0,

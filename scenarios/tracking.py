@@ -1,7 +1,7 @@
 """Controlled scenarios (paper 002 §6, Theorem 3): output tracking on the spacecraft and on the rover.
 
-Each scenario's ``params["tracking"]`` points (``"module:function"``, so the scenario stays
-picklable for worker processes) to a function building its :class:`TrackingSetup`: the plant
+Each scenario's ``tracking`` field is a module-level function (so the scenario stays picklable
+for worker processes) building its :class:`TrackingSetup`: the plant
 (reduced system, output group, control directions), the controller, the reference motion that
 generates the desired trajectory, and the design figures.
 
@@ -34,19 +34,18 @@ its middle).  The end-effector is B5's COM frame, a 6-joint path with well-condi
 """
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
 
-from redham.reduction import joints as J
-from redham.reduction import lie
+from redham.reduction import joints as J, lie
 from redham.reduction.control import Extremity, OutputGroup, TrackingController, actuated, gains_from_roots
 from redham.reduction.control_sim import ChaplyginPlant, HolonomicPlant, JointServo
 from redham.reduction.model import Body, Joint, MultibodyModel
 
-from . import Scenario, register_scenario
+from .base import Scenario, register_scenario
+from .rover import PARAMS as ROVER_PARAMS, base_rates, rover_constraints, rover_contact, rover_model
 from .spacecraft import PARAMS as SC_PARAMS, _rod, base_rates_for_momentum
 
 
@@ -170,7 +169,7 @@ def spacecraft6dof_tracking() -> Scenario:
                     "paper 002 Thm 3 on the paper 001 §6 spacecraft (serial wrist): SE(3) pose of the hand "
                     "tracked with 6 arm inputs, free base unactuated, mu = [0 5 0 20 0 0]",
                     model, q0, v0, duration=s["duration"],
-                    params={"tracking": "redham.scenarios.tracking:spacecraft_tracking_setup", **{k: v for k, v in s.items()}})
+                    params=dict(s), tracking=spacecraft_tracking_setup)
 
 
 # --------------------------------------------------------------------------- rover
@@ -193,7 +192,6 @@ ROVER = dict(
 
 
 def rover_tracking_setup(s: dict = ROVER) -> TrackingSetup:
-    from .rover import base_rates, rover_constraints, rover_model
     model = rover_model()
     th0, rates0 = _path_start(s)
     qd0 = np.concatenate([s["base0"], th0])
@@ -203,7 +201,7 @@ def rover_tracking_setup(s: dict = ROVER) -> TrackingSetup:
     U = actuated(model, ["J2", "J3", "J4", "J5", "J6"])
     plant = ChaplyginPlant(model, rover_constraints(D=model.D), out, U, samples=[qd0])
     servo = _servo(plant.sys.legendre(qd0[3:]), s, rate=s["rate"],
-                   feedforward="redham.scenarios.tracking:rover_gravity_compensation")
+                   feedforward=rover_gravity_compensation)
     roots = np.asarray(s["roots"], float)
     K_P, K_D, rate = gains_from_roots(roots)
     ctl = TrackingController(out, K_P, K_D)
@@ -215,14 +213,13 @@ def rover_tracking_setup(s: dict = ROVER) -> TrackingSetup:
 def rover_gravity_compensation(theta: np.ndarray) -> np.ndarray:
     """dV/dtheta on the actuated coordinates (psi1, psi2, phi1, phi2, phi3) from 002 §7's closed-form V
     (V depends on phi2, phi3 only), so the reference servo holds the arm against gravity."""
-    from .rover import PARAMS as P
+    P = ROVER_PARAMS
     f2, f3 = theta[3], theta[4]
     a = P["g"] * P["l4"] * P["m6"] * np.cos(f2 + f3)
     return np.array([0.0, 0.0, 0.0, a + P["g"] * P["l3"] * (P["m5"] / 2 + P["m6"]) * np.cos(f2), a])
 
 
 def rover_tracking_state(s: dict = ROVER):
-    from .rover import base_rates, rover_model
     model = rover_model()
     setup = rover_tracking_setup(s)
     q0 = setup.qd0 + np.concatenate([s["d_base"], s["d_theta"]])
@@ -236,24 +233,21 @@ def rover_tracking() -> Scenario:
     return Scenario("rover-tracking", "paper 002 §7 / Thm 3: rover COM and end-effector position (abelian "
                     "output R^2 x R^3) tracked with 5 inputs (two wheels, three arm joints)",
                     model, q0, v0, duration=s["duration"],
-                    params={"tracking": "redham.scenarios.tracking:rover_tracking_setup",
-                            "constraint_forms": "redham.scenarios.rover:rover_constraints", "symmetry": "SE(2)",
-                            "contact": "redham.scenarios.rover:rover_contact",
-                            **{k: v for k, v in s.items()}})
+                    params={"symmetry": "SE(2)", **s}, constraints=rover_constraints, contact=rover_contact,
+                    tracking=rover_tracking_setup)
 
 
 # --------------------------------------------------------------------------- lookup
 
 @lru_cache(maxsize=8)
-def _setup_from(ref: str) -> TrackingSetup:
-    mod, fn = ref.split(":")
-    return getattr(importlib.import_module(mod), fn)()
+def setup_of(make) -> TrackingSetup:
+    """``make()``, built once per process (a setup designs its gains and plant: worth keeping)."""
+    return make()
 
 
 def tracking_setup(sc: Scenario) -> TrackingSetup | None:
     """The scenario's tracking setup (None for an uncontrolled scenario); built once per process."""
-    ref = sc.params.get("tracking")
-    return None if not ref else _setup_from(ref)
+    return None if sc.tracking is None else setup_of(sc.tracking)
 
 
 register_scenario("spacecraft6dof-tracking", spacecraft6dof_tracking)

@@ -15,7 +15,7 @@ import numpy as np
 from redham.reduction.model import joint_values
 from redham.reduction.urdf import FREE_JOINT_NAME, load_urdf
 
-from . import Scenario
+from .base import Scenario
 
 
 def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,

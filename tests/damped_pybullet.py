@@ -30,9 +30,12 @@ class DampedPybullet:
     def joint_support(self):
         return self._base.joint_support()
 
-    def build(self, model, integrator, dt):
+    def contact_support(self, integrator):
+        return self._base.contact_support(integrator)
+
+    def build(self, model, integrator, dt, contact=None):
         import pybullet
-        sim = self._base.build(model, integrator, dt)
+        sim = self._base.build(model, integrator, dt, contact)
         for tree in sim._trees:
             for k in range(-1, pybullet.getNumJoints(tree.bid, physicsClientId=sim.cid)):
                 pybullet.changeDynamics(tree.bid, k, linearDamping=PYBULLET_DEFAULT_DAMPING,

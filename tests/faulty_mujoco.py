@@ -43,7 +43,6 @@ class FaultyMujoco:
     def __init__(self):
         from redham.engines.mujoco import ADAPTER
         self._base = ADAPTER
-        self.supports_rolling_contact = ADAPTER.supports_rolling_contact
 
     def version(self) -> str:
         return self._base.version() + "+faulty"
@@ -58,8 +57,11 @@ class FaultyMujoco:
     def joint_support(self):
         return self._base.joint_support()
 
-    def build(self, model, integrator, dt, **kw):
-        return _FaultySim(self._base.build(model, "euler", dt, **kw), integrator)
+    def contact_support(self, integrator):
+        return self._base.contact_support("euler")
+
+    def build(self, model, integrator, dt, contact=None):
+        return _FaultySim(self._base.build(model, "euler", dt, contact), integrator)
 
 
 ADAPTER = FaultyMujoco()

@@ -41,8 +41,11 @@ class SlowMujoco:
     def joint_support(self):
         return self._base.joint_support()
 
-    def build(self, model, integrator, dt):
-        return _SlowSim(self._base.build(model, integrator, dt))
+    def contact_support(self, integrator):
+        return self._base.contact_support(integrator)
+
+    def build(self, model, integrator, dt, contact=None):
+        return _SlowSim(self._base.build(model, integrator, dt, contact))
 
 
 ADAPTER = SlowMujoco()

@@ -3,7 +3,7 @@
 For each controlled scenario (``spacecraft6dof-tracking``, ``rover-tracking``) every engine's
 default configurations run the loop of harness/closed_loop.py -- engine state -> adapter ->
 reduced state -> control -> joint forces, held over each 10 ms control period -- through
-``redham.harness.runner.execute``, the path of ``redham run``, in crash-isolated workers, once per
+``redham.harness.execute.execute``, the path of ``redham run``, in crash-isolated workers, once per
 session.  Each run is held to
 
 * closing the loop: the tracking error falls by at least :data:`CLOSES` over the 2 s horizon;
@@ -31,7 +31,7 @@ from redham.harness.closed_loop import closed_loop_run
 from redham.harness.metrics import trajectory_errors
 from redham.harness.parallel import TaskFailure, run_tasks
 from redham.harness.results import trajectory_arrays
-from redham.harness.runner import execute
+from redham.harness.execute import execute
 from redham.scenarios import get_scenario
 
 SCENARIOS = ("spacecraft6dof-tracking", "rover-tracking")

@@ -1,0 +1,131 @@
+"""A whole scenario: its references, every planned engine run in worker processes, the result folder.
+
+:func:`execute` is the path of ``redham run`` and ``redham validate``.  An
+uncontrolled scenario runs ``reference-full`` (001 (2.8), or 002 (3.14) with
+constraints) and ``reference-reduced`` (001 Thm 5.4 / 002 Thm 2) in this
+process and each engine open-loop (:func:`redham.harness.runner.engine_run`);
+a controlled one (002 Thm 3) runs the closed loops of
+:mod:`redham.harness.closed_loop`.  The folder is rewritten atomically after
+every finished run, its runs in plan order (references first, then the plan),
+so an interrupted run leaves what finished and says what is missing
+(``complete``, ``missing_runs``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from redham.reports.html import render_report
+from redham.scenarios import Scenario
+from redham.scenarios.tracking import tracking_setup
+
+from .closed_loop import closed_loop_run, control_summary, controlled_metrics, reference_closed_loop
+from .convergence import result_sections, system_size
+from .parallel import TaskFailure, run_tasks
+from .runner import (RunOutput, engine_run, fixed_base_reduced, initial_state, model_summary, run_id, run_metrics,
+                     run_reference_full, run_reference_reduced, scenario_scales, summary_document, summary_entry,
+                     write_result_folder)
+
+REFERENCE_ORDER = ("reference-reduced", "reference-full")
+
+
+class ResultFolder:
+    """The runs of one result folder in plan order; :meth:`put` records a run and rewrites the folder."""
+
+    def __init__(self, out, sc: Scenario, command: str, expected: list[str], sections: dict, metrics_of):
+        self.out, self.sc, self.command, self.expected = Path(out), sc, command, expected
+        self.sections, self.metrics_of, self.duration = sections, metrics_of, sections["duration"]
+        self.done: dict[str, tuple[RunOutput, dict]] = {}
+
+    def put(self, run: RunOutput) -> None:
+        self.done[run.id] = (run, summary_entry(self.sc, run, self.metrics_of(run), self.duration))
+        self.write()
+
+    def write(self) -> dict:
+        order = [k for k in self.expected if k in self.done]
+        summary = summary_document(self.sc.name, self.command, self.sc.description,
+                                   [self.done[k][1] for k in order], self.expected, **self.sections)
+        return write_result_folder(self.out, summary, [self.done[k][0] for k in order], self.sc)
+
+    def run_plan(self, plan, tasks, workers: int) -> None:
+        """Each planned engine task in a worker process; a crash or hang fails only its own run."""
+        labels = [run_id(e, i, dt) for e, (i, dt) in plan]
+
+        def on_done(k: int, res) -> None:
+            if isinstance(res, TaskFailure):
+                e, (i, dt) = plan[k]
+                res = RunOutput(labels[k], e, "unknown", i, dt, status="failed", reason=res.reason)
+            self.put(res)
+
+        if tasks:
+            run_tasks(tasks, workers=workers, on_done=on_done, labels=labels)
+
+
+def _kept(references: list[str], runs) -> list[RunOutput]:
+    """The reference runs a folder shows: those named, or both when none is."""
+    return [r for name, r in zip(REFERENCE_ORDER, runs) if name in references or not references]
+
+
+def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str, float]]], out, command: str,
+            duration: float | None = None, workers: int = 2, render: bool = True, fixed_base: bool = False,
+            convergence: bool = False, control_dt: float | None = None) -> dict:
+    """Run the references and every planned engine configuration; write the result folder as runs finish.
+
+    Returns the summary (also written to ``out/summary.json``).  ``convergence`` adds a
+    convergence study of every planned (engine, integrator) and the ``convergence`` and
+    ``speed_accuracy`` sections (:mod:`redham.harness.convergence`).  A controlled scenario runs
+    closed loops, the engines' at ``control_dt`` (default: the scenario's control period).
+    """
+    T = sc.duration if duration is None else duration
+    if sc.tracking is not None:
+        return _execute_controlled(sc, references, plan, out, command, T, workers, render, control_dt)
+    if control_dt is not None:
+        raise ValueError(f"scenario {sc.name!r} is not controlled: a control period does not apply")
+    full, tr_full = run_reference_full(sc, T)
+    reduced, _, system = (fixed_base_reduced(), None, None) if fixed_base else run_reference_reduced(sc, T)
+    truth = reduced if reduced.status == "ok" else full
+    scales = scenario_scales(sc, tr_full)
+    refs = _kept(references, (reduced, full))
+    sections = {"duration": T, "sample_dt": sc.sample_dt, "model": model_summary(sc.model),
+                "initial_state": initial_state(sc),
+                "momentum": {"mu": tr_full.momentum[0], "truth": truth.engine,
+                             "isotropy_dim": int(system.iso.shape[1]) if hasattr(system, "iso") else None},
+                "scales": scales}
+    folder = ResultFolder(out, sc, command, [r.id for r in refs] + [run_id(e, i, dt) for e, (i, dt) in plan],
+                          sections, lambda r: run_metrics(r, truth, scales))
+    for r in refs:
+        folder.put(r)
+    folder.run_plan(plan, [(engine_run, (sc, e, i, dt, T)) for e, (i, dt) in plan], workers)
+    if convergence and plan:
+        sections.update(result_sections(sc, sorted({(e, i) for e, (i, _) in plan}), T, truth, full, scales,
+                                        system_size(sc, tr_full, scales), workers=workers))
+    return _finish(folder, render)
+
+
+def _execute_controlled(sc: Scenario, references: list[str], plan, out, command: str, T: float, workers: int,
+                        render: bool, control_dt: float | None) -> dict:
+    """:func:`execute` for a controlled scenario: closed-loop references and engine loops."""
+    setup = tracking_setup(sc)
+    full, _, tr_full = reference_closed_loop(sc, T, "full")
+    reduced, _, _ = reference_closed_loop(sc, T, "reduced")
+    scales = scenario_scales(sc, tr_full)
+    refs = _kept(references, (reduced, full))
+    sections = {"duration": T, "sample_dt": sc.sample_dt, "model": model_summary(sc.model),
+                "initial_state": initial_state(sc),
+                "momentum": {"mu": tr_full.momentum[0], "truth": reduced.engine,
+                             "isotropy_dim": (int(setup.plant.sys.iso.shape[1])
+                                              if setup.plant.kind == "holonomic" else None)},
+                "control": control_summary(setup, control_dt), "scales": scales}
+    folder = ResultFolder(out, sc, command, [r.id for r in refs] + [run_id(e, i, dt) for e, (i, dt) in plan],
+                          sections, lambda r: controlled_metrics(r, reduced, scales))
+    for r in refs:
+        folder.put(r)
+    folder.run_plan(plan, [(closed_loop_run, (sc, e, i, dt, T, control_dt)) for e, (i, dt) in plan], workers)
+    return _finish(folder, render)
+
+
+def _finish(folder: ResultFolder, render: bool) -> dict:
+    """The last write of a result folder, then its report.html (``render``); returns the summary."""
+    summary = folder.write()
+    if render:
+        render_report(folder.out)
+    return summary
