@@ -37,6 +37,7 @@ import pandas as pd
 
 from redham.reports.html import NotAResultFolder, _panel_figure, _Runs, load_result, page
 
+from .inputs import output_file
 from .metrics import METRICS, SERIES
 from .results import atomic_write
 from .sweep import content_hash
@@ -57,6 +58,13 @@ class Side:
     summary: dict
     timeseries: object | None          # pandas DataFrame or None
     runs: dict[str, dict]              # match key -> run entry
+
+    @property
+    def missing(self) -> list[str]:
+        """The planned runs this folder has no result of (an interrupted or crashed run), [] if whole."""
+        if self.summary.get("complete", True) is not False:
+            return []
+        return [str(m) for m in self.summary.get("missing_runs") or []] or ["(not recorded which)"]
 
 
 @dataclass
@@ -181,6 +189,9 @@ def compare(baseline_dir, new_dir, rtol: float | None = None, atol: float | None
                 changes.append(Change(rid, "metric", m, vb, vn, True, note))
             elif better:
                 changes.append(Change(rid, "metric", m, vb, vn, False, f"better by more than {limit:.2g}"))
+    if new.missing:                # an interrupted new folder is never passed off as whole
+        changes.append(Change("(folder)", "missing", "complete", True, False, True,
+                              f"the new folder is incomplete: no result for {', '.join(new.missing)}"))
     for k, b in kb.items():
         if k not in kn:
             changes.append(Change(b["id"], "missing", "status", str(b.get("status")), "absent", True,
@@ -220,6 +231,10 @@ def text_report(c: Comparison) -> list[str]:
         vb, vn = ", ".join(b) or "(none)", ", ".join(n) or "(none)"
         vs.append(f"{e} {vb}" if vb == vn else f"{e} {vb} -> {vn}")
     lines.append("versions: " + "; ".join(vs))
+    for side, name in ((c.baseline, "baseline"), (c.new, "new")):
+        if side.missing:
+            lines.append(f"  INCOMPLETE {name} folder {side.path}: {len(side.missing)} planned run(s) have no "
+                         f"result: {', '.join(side.missing)}")
     for label, regression in (("REGRESSION", True), ("changed", False)):
         for ch in c.changes:
             if ch.regression == regression:
@@ -337,9 +352,10 @@ def write_diff(c: Comparison, out) -> Path:
 
 def compare_command(args) -> int:
     """``redham compare`` (redham.harness.cli): print the changes, write the diff report, 1 on a regression."""
+    target = output_file(args.output or Path(args.new) / "diff.html")
     c = compare(args.baseline, args.new, rtol=args.rtol, atol=args.atol)
     for line in text_report(c):
         print(line)
-    out = write_diff(c, args.output or Path(args.new) / "diff.html")
+    out = write_diff(c, target)
     print(f"wrote {out}")
     return 1 if c.regressions else 0

@@ -12,6 +12,7 @@ so an interrupted run leaves what finished and says what is missing
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 from redham.reports.html import render_report
@@ -45,6 +46,18 @@ class ResultFolder:
         summary = summary_document(self.sc.name, self.command, self.sc.description,
                                    [self.done[k][1] for k in order], self.expected, **self.sections)
         return write_result_folder(self.out, summary, [self.done[k][0] for k in order], self.sc)
+
+    @contextmanager
+    def kept_on_interrupt(self, render: bool):
+        """On Ctrl-C or SIGTERM (KeyboardInterrupt): the folder as it stands, ``complete: false`` with
+        the missing runs, and its report, then the interrupt goes on."""
+        try:
+            yield
+        except KeyboardInterrupt:
+            self.write()
+            if render:
+                render_report(self.out)
+            raise
 
     def run_plan(self, plan, tasks, workers: int) -> None:
         """Each planned engine task in a worker process; a crash or hang fails only its own run."""
@@ -92,12 +105,13 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
                 "scales": scales}
     folder = ResultFolder(out, sc, command, [r.id for r in refs] + [run_id(e, i, dt) for e, (i, dt) in plan],
                           sections, lambda r: run_metrics(r, truth, scales))
-    for r in refs:
-        folder.put(r)
-    folder.run_plan(plan, [(engine_run, (sc, e, i, dt, T)) for e, (i, dt) in plan], workers)
-    if convergence and plan:
-        sections.update(result_sections(sc, sorted({(e, i) for e, (i, _) in plan}), T, truth, full, scales,
-                                        system_size(sc, tr_full, scales), workers=workers))
+    with folder.kept_on_interrupt(render):
+        for r in refs:
+            folder.put(r)
+        folder.run_plan(plan, [(engine_run, (sc, e, i, dt, T)) for e, (i, dt) in plan], workers)
+        if convergence and plan:
+            sections.update(result_sections(sc, sorted({(e, i) for e, (i, _) in plan}), T, truth, full, scales,
+                                            system_size(sc, tr_full, scales), workers=workers))
     return _finish(folder, render)
 
 
@@ -117,9 +131,10 @@ def _execute_controlled(sc: Scenario, references: list[str], plan, out, command:
                 "control": control_summary(setup, control_dt), "scales": scales}
     folder = ResultFolder(out, sc, command, [r.id for r in refs] + [run_id(e, i, dt) for e, (i, dt) in plan],
                           sections, lambda r: controlled_metrics(r, reduced, scales))
-    for r in refs:
-        folder.put(r)
-    folder.run_plan(plan, [(closed_loop_run, (sc, e, i, dt, T, control_dt)) for e, (i, dt) in plan], workers)
+    with folder.kept_on_interrupt(render):
+        for r in refs:
+            folder.put(r)
+        folder.run_plan(plan, [(closed_loop_run, (sc, e, i, dt, T, control_dt)) for e, (i, dt) in plan], workers)
     return _finish(folder, render)
 
 

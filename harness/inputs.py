@@ -7,8 +7,12 @@ the rule; the command line turns it into exit status 2 with no traceback.
 """
 from __future__ import annotations
 
+import math
 import shutil
+from contextlib import contextmanager
 from pathlib import Path
+
+import numpy as np
 
 from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
 
@@ -20,6 +24,88 @@ RESULT_FILES = ("summary.json", "trajectories.parquet", "timeseries.parquet", "r
 
 class BadInput(ValueError):
     """Input that cannot be used: exit 2 with a one-line message, no traceback."""
+
+
+# The ranges every number is checked against, before any work.  Each is far outside what a
+# simulation of these systems uses and inside what the arithmetic and the memory can hold.
+MIN_STEP_S = 1e-6             # a step below a microsecond: 1e4 engine steps per sample, hours per second
+MAX_SAMPLES = 1_000_000       # samples of a run (10^4 s at 0.01 s): a run's arrays stay below ~1 GB
+MAX_STATE = 1e4               # |q| (rad or m) and |qdot| (rad/s or m/s) of an initial state
+MAX_GRAVITY = 1e3             # |g| (m/s^2): 100 g
+MAX_WORKERS = 256
+STEP_RTOL = 1e-9              # a step "divides" an interval when the quotient is an integer to this
+
+
+def number(name: str, x, lo: float | None = None, hi: float | None = None, positive: bool = False) -> float:
+    """``x`` as a finite float in [lo, hi] (and > 0 if ``positive``), else BadInput naming ``name``."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise BadInput(f"{name} must be a number, got {x!r}") from None
+    if not math.isfinite(v):
+        raise BadInput(f"{name} must be finite, got {v}")
+    if positive and not v > 0:
+        raise BadInput(f"{name} must be positive, got {v:g}")
+    if (lo is not None and v < lo) or (hi is not None and v > hi):
+        rng = f"at least {lo:g}" if hi is None else f"at most {hi:g}" if lo is None else f"in [{lo:g}, {hi:g}]"
+        raise BadInput(f"{name} must be {rng}, got {v:g}")
+    return v
+
+
+def vector(name: str, values, n: int | None = None, bound: float = MAX_STATE) -> np.ndarray | None:
+    """A finite vector (of ``n`` values when given) with every |entry| <= bound; None stays None."""
+    if values is None:
+        return None
+    a = np.asarray(values, dtype=float).ravel()
+    if n is not None and a.size != n:
+        raise BadInput(f"{name} needs {n} values, got {a.size}")
+    bad = ~np.isfinite(a) | (np.abs(a) > bound)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise BadInput(f"{name}: value {k + 1} is {a[k]:g}; every value must be finite and at most {bound:g} "
+                       f"in size")
+    return a
+
+
+def divides(step: float, interval: float) -> bool:
+    n = round(interval / step)
+    return n >= 1 and abs(n * step - interval) <= STEP_RTOL * interval
+
+
+def check_steps(steps: list[float], sample_dt: float, duration: float, what: str = "--dt") -> None:
+    """Every fixed step must divide the sample interval and the duration (so the last sample is taken at
+    the true final time), and the run must fit :data:`MAX_SAMPLES` samples."""
+    if duration / sample_dt > MAX_SAMPLES:
+        raise BadInput(f"--duration {duration:g} s is {duration / sample_dt:.3g} samples of {sample_dt:g} s; "
+                       f"at most {MAX_SAMPLES} samples ({MAX_SAMPLES * sample_dt:g} s) are allowed")
+    for dt in steps:
+        if not divides(dt, sample_dt):
+            raise BadInput(f"{what} {dt:g} s does not divide the {sample_dt:g} s sample interval (use e.g. "
+                           f"{sample_dt / max(1, math.ceil(sample_dt / dt)):g} s)")
+        if not divides(dt, duration):
+            raise BadInput(f"--duration {duration:g} s is not a whole number of steps of {dt:g} s; the last "
+                           f"sample must be at the true final time: use a multiple of {dt:g} s")
+
+
+def workers(n) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_WORKERS:
+        raise BadInput(f"--workers must be a whole number from 1 to {MAX_WORKERS}, got {n!r}")
+    return int(n)
+
+
+def output_file(path, what: str = "-o") -> Path:
+    """A file the command will write: not a folder, in a folder that exists or can be made and written."""
+    p = Path(path)
+    if p.is_dir():
+        raise BadInput(f"{what} {p} is a folder; give a file name (e.g. {p / 'report.html'})")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        probe = p.parent / f".{p.name}.redham-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise BadInput(f"{what} {p} cannot be written: {e.strerror or e}") from None
+    return p
 
 
 def parse_engines(names, where: str = "--engines") -> tuple[list[str], list[str]]:
@@ -124,6 +210,20 @@ def engine_configs(engines: list[str], spec, steps: list[float] | None,
             if i not in offered_anywhere:
                 raise BadInput(f"no engine run offers integrator {i!r}")
     return out
+
+
+@contextmanager
+def result_folder_for(out, force: bool):
+    """:func:`result_folder`, removed again if the command stops (an error, Ctrl-C) before it wrote
+    anything into it, so an interrupted start leaves no empty folder behind."""
+    existed = Path(out).exists()
+    folder = result_folder(out, force)
+    try:
+        yield folder
+    except BaseException:
+        if not existed and folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()
+        raise
 
 
 def result_folder(out, force: bool) -> Path:

@@ -8,12 +8,15 @@ the sweep goes on.
 """
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
 import os
 import signal
 import sys
+import threading
 import time
 import traceback
+from multiprocessing.connection import wait
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -29,7 +32,30 @@ class TaskFailure:
     reason: str
 
 
-def _worker(conn) -> None:
+PR_SET_PDEATHSIG = 1        # linux/prctl.h
+
+
+def _die_with_parent(parent: int) -> None:
+    """A worker must not outlive the run that started it, even one killed by SIGKILL: the kernel
+    kills it with its parent (Linux), and a watchdog thread covers the rest."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:              # the parent died before the prctl took effect
+        os._exit(1)
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+def _worker(conn, parent: int) -> None:
+    _die_with_parent(parent)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)      # Ctrl-C is the main process's to handle
     # Engines print warnings of their own; keep them out of the user's terminal.
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 1)
@@ -58,7 +84,7 @@ def _worker(conn) -> None:
 class _Worker:
     def __init__(self):
         self.conn, child = _CTX.Pipe()
-        self.proc = _CTX.Process(target=_worker, args=(child,), daemon=True)
+        self.proc = _CTX.Process(target=_worker, args=(child, os.getpid()), daemon=True)
         self.proc.start()
         child.close()
         self.task = None
@@ -119,7 +145,7 @@ def run_tasks(tasks: list[tuple[Callable, tuple]], workers: int = 2, timeout: fl
                 i = pending.pop()
                 w.submit(i, *tasks[i])
             busy = [w for w in pool if w.task is not None]
-            ready = mp.connection.wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.5)
+            ready = wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.5)
             now = time.monotonic()
             for w in busy:
                 i, finished = w.task, None
@@ -144,6 +170,11 @@ def run_tasks(tasks: list[tuple[Callable, tuple]], workers: int = 2, timeout: fl
                 bar.update(labels[i] if labels else str(i))
                 if on_done:
                     on_done(i, finished)
+    except BaseException:           # interrupted (Ctrl-C, SIGTERM) or the caller failed: no worker lingers
+        for w in pool:
+            w.kill()
+        pool.clear()
+        raise
     finally:
         for w in pool:
             w.stop()

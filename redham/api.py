@@ -11,11 +11,14 @@ from pathlib import Path
 
 from redham.harness.compare import CompareInputError, compare as _compare
 from redham.harness.execute import execute
-from redham.harness.inputs import BadInput, engine_configs, parse_engines, parse_integrator_option, result_folder
-from redham.harness.validate import validate as _validate
+from redham.harness.inputs import (BadInput, engine_configs, parse_engines, parse_integrator_option,
+                                   result_folder_for)
+from redham.harness import inputs
+from redham.harness.validate import plan_for, validate as _validate
 from redham.reduction.urdf import load_urdf
 from redham.reports.html import NotAResultFolder, render_report
 from redham.scenarios import SCENARIOS, Scenario, get_scenario as _get_scenario
+from redham.scenarios.tracking import tracking_setup
 from redham.scenarios.urdf_robot import urdf_scenario
 
 
@@ -81,23 +84,30 @@ def run(scenario, engines="all", integrator=None, dt: float | None = None, durat
     """Run a scenario (a name or a :class:`Scenario`) in the references and the engines; returns
     the summary written to ``out/summary.json`` (default ``results/<scenario>``), plus ``out``, the folder.
 
-    A non-empty result folder is refused unless ``force``.
+    Every input is checked before any work (:mod:`redham.harness.inputs`); a non-empty result
+    folder is refused unless ``force``.
     """
     sc = _scenario(scenario)
-    if duration is not None and not duration > 0:
-        raise BadInput(f"duration must be positive, got {duration}")
-    if dt is not None and not dt > 0:
-        raise BadInput(f"dt must be positive, got {dt}")
+    T = sc.duration if duration is None else inputs.number("--duration", duration, positive=True)
+    if dt is not None:
+        inputs.number("--dt", dt, lo=inputs.MIN_STEP_S, hi=sc.sample_dt)
+    n_workers = inputs.workers(workers)
     if control_dt is not None:
         if sc.tracking is None:
             raise BadInput(f"--control-dt applies to controlled scenarios only (their names end in -tracking); "
                            f"{sc.name!r} has no controller")
-        if not control_dt > 0:
-            raise BadInput(f"--control-dt must be positive, got {control_dt}")
+        inputs.number("--control-dt", control_dt, lo=inputs.MIN_STEP_S, hi=T)
     references, runs = plan(engines, integrator, dt)
-    folder = result_folder(out if out is not None else Path("results") / sc.name.replace(":", "-"), force)
-    summary = execute(sc, references, runs, folder, command or f"redham.run({sc.name!r})", duration=duration,
-                      workers=workers, convergence=convergence, control_dt=control_dt, render=report)
+    steps = sorted({d for _, (_, d) in runs})
+    inputs.check_steps(steps, sc.sample_dt, T)
+    if sc.tracking is not None:
+        period = control_dt if control_dt is not None else tracking_setup(sc).control_dt
+        for d in steps:
+            if not inputs.divides(d, period):
+                raise BadInput(f"the control period {period:g} s is not a whole number of steps of {d:g} s")
+    with result_folder_for(out if out is not None else Path("results") / sc.name.replace(":", "-"), force) as folder:
+        summary = execute(sc, references, runs, folder, command or f"redham.run({sc.name!r})", duration=T,
+                          workers=n_workers, convergence=convergence, control_dt=control_dt, render=report)
     return {**summary, "out": str(folder)}
 
 
@@ -105,24 +115,35 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
              duration: float = 1.0, gravity=None, engines="all", integrator=None, dt: float | None = None,
              out=None, force: bool = False, workers: int = 2, command: str | None = None) -> dict:
     """Validate a robot file on the engines against the reference; returns the summary with its
-    ``verdicts`` (one per engine), also written to ``out`` (default ``results/<robot stem>``)."""
-    if not duration > 0:
-        raise BadInput(f"duration must be positive, got {duration}")
-    sc = robot_scenario(robot, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
-                        base_twist=base_twist, duration=duration, gravity=gravity)
+    ``verdicts`` (one per engine), also written to ``out`` (default ``results/<robot stem>``).
+
+    Fixed-step integrators run at ``dt`` and ``dt / 2``: both must divide the 0.01 s sample
+    interval and the duration.
+    """
+    T = inputs.number("--duration", duration, positive=True)
+    if dt is not None:
+        inputs.number("--dt", dt, lo=2 * inputs.MIN_STEP_S, hi=0.01)
+    n_workers = inputs.workers(workers)
+    sc = robot_scenario(robot, base=base, joint_positions=inputs.vector("--joint-positions", joint_positions),
+                        joint_rates=inputs.vector("--joint-rates", joint_rates),
+                        base_twist=inputs.vector("--base-twist", base_twist, 6), duration=T,
+                        gravity=inputs.vector("--gravity", gravity, 3, bound=inputs.MAX_GRAVITY))
     references, names = parse_engines(engines)
     spec = parse_integrator_option(integrator) if isinstance(integrator, str) else integrator
     configs = engine_configs(names, spec, [dt] if dt is not None else None)
-    folder = result_folder(out if out is not None else Path("results") / sc.name.split(":", 1)[1], force)
-    summary = _validate(sc, [*references, *names], references, lambda e: configs[e][2], folder,
-                        command or f"redham.validate({str(robot)!r})", workers=workers, fixed_base=base == "fixed")
+    plan_steps = sorted({d for e, (_, d) in plan_for(names, lambda e: configs[e][2])})
+    inputs.check_steps(plan_steps, sc.sample_dt, T, what="--dt (or its half, which validate also runs)")
+    with result_folder_for(out if out is not None else Path("results") / sc.name.split(":", 1)[1], force) as folder:
+        summary = _validate(sc, [*references, *names], references, lambda e: configs[e][2], folder,
+                            command or f"redham.validate({str(robot)!r})", workers=n_workers,
+                            fixed_base=base == "fixed")
     return {**summary, "out": str(folder)}
 
 
 def report(result_dir, out=None) -> Path:
     """Render ``report.html`` (or ``out``) from a result folder alone; returns the written path."""
     try:
-        return render_report(result_dir, out)
+        return render_report(result_dir, None if out is None else inputs.output_file(out))
     except NotAResultFolder as e:
         raise BadInput(str(e)) from None
 

@@ -43,6 +43,7 @@ def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=No
         v0[:nb] = np.linalg.lstsq(Ts[0], tw, rcond=None)[0]
         if np.abs(Ts[0] @ v0[:nb] - tw).max() > 1e-12 * max(1.0, np.abs(tw).max()):
             raise ValueError("--base-twist leaves the planar base's plane: only vx, vy and wz may be non-zero")
+    model.check_chart(q0)                  # a state on a chart's singular set: refused, naming the coordinate
     name = Path(str(path)).stem
     return Scenario(f"urdf:{name}", f"{path} on a {base} base", model, q0, v0, duration=duration,
                     sample_dt=sample_dt, params={"urdf": str(path), "base": base})

@@ -1,0 +1,174 @@
+"""Hostile and careless input: every case exits as docs/design.md says, in one line, before any work.
+
+Each case is a command line; the contract is exit status 2, exactly one line on stderr naming
+the input and the rule, no traceback, and no result folder left behind.  The interrupt and
+orphan tests (crosscheck: they run engines) check that a stopped run keeps what finished, says
+what is missing, and leaves no process behind.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from redham.harness.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+URDF = str(REPO / "tests" / "data" / "merged_root.urdf")
+BAD = 2
+
+#: (id, arguments with OUT for the output folder, a phrase the one line must hold)
+CASES = [
+    ("duration-nan", ["run", "free-body", "--duration", "nan"], "--duration must be finite"),
+    ("duration-inf", ["run", "free-body", "--duration", "inf"], "--duration must be finite"),
+    ("duration-huge", ["run", "free-body", "--duration", "1e9"], "at most 1000000 samples"),
+    ("duration-negative", ["run", "free-body", "--duration", "-1"], "--duration must be positive"),
+    ("duration-not-whole-steps", ["run", "free-body", "--engines", "mujoco", "--integrator", "rk4",
+                                  "--duration", "0.5005"], "not a whole number of steps of 0.001 s"),
+    ("dt-not-dividing", ["run", "free-body", "--dt", "0.003"], "does not divide the 0.01 s sample interval"),
+    ("dt-zero", ["run", "free-body", "--dt", "0"], "--dt must be in"),
+    ("dt-negative", ["run", "free-body", "--dt", "-1"], "--dt must be in"),
+    ("dt-nan", ["run", "free-body", "--dt", "nan"], "--dt must be finite"),
+    ("dt-tiny", ["run", "free-body", "--dt", "1e-300"], "--dt must be in [1e-06, 0.01]"),
+    ("dt-half-not-dividing", ["validate", URDF, "--dt", "0.004"], "or its half, which validate also runs"),
+    ("validate-dt-zero", ["validate", URDF, "--dt", "0"], "--dt must be in"),
+    ("workers-zero", ["run", "free-body", "--workers", "0"], "--workers must be a whole number"),
+    ("workers-negative", ["run", "free-body", "--workers", "-1"], "--workers must be a whole number"),
+    ("engines-duplicate", ["run", "free-body", "--engines", "mujoco,mujoco"], "more than once"),
+    ("engines-duplicate-case", ["run", "free-body", "--engines", "mujoco,MUJOCO"], "more than once"),
+    ("engines-empty", ["run", "free-body", "--engines", ","], "names no engine"),
+    ("engines-unknown", ["run", "free-body", "--engines", "bullet"], "unknown engine 'bullet'"),
+    ("integrator-unknown", ["run", "free-body", "--integrator", "mujoco=rk9"], "has no integrator 'rk9'"),
+    ("integrator-mixed", ["run", "free-body", "--integrator", "rk4,drake=rk3"], "mixes NAME and ENGINE=NAME"),
+    ("scenario-unknown", ["run", "free-bod"], "unknown scenario"),
+    ("control-dt-uncontrolled", ["run", "free-body", "--control-dt", "0.01"], "controlled scenarios only"),
+    ("control-dt-not-multiple", ["run", "rover-tracking", "--control-dt", "0.0015"], "not a whole number of steps"),
+    ("out-is-a-file", ["run", "free-body", "--out", "FILE"], "is an existing file, not a folder"),
+    ("out-unwritable", ["run", "free-body", "--out", "/proc/x"], "cannot be written"),
+    ("joint-positions-nan", ["validate", URDF, "--joint-positions", "nan"], "--joint-positions: value 1 is nan"),
+    ("joint-positions-inf", ["validate", URDF, "--joint-positions", "inf"], "--joint-positions: value 1 is inf"),
+    ("joint-rates-nan", ["validate", URDF, "--joint-rates", "nan"], "--joint-rates: value 1 is nan"),
+    ("joint-rates-huge", ["validate", URDF, "--joint-rates", "1e200"], "at most 10000 in size"),
+    ("base-twist-nan", ["validate", URDF, "--base-twist", "nan", "0", "0", "0", "0", "0"], "--base-twist"),
+    ("gravity-nan", ["validate", URDF, "--gravity", "0", "nan", "0"], "--gravity: value 2 is nan"),
+    ("gravity-huge", ["validate", URDF, "--gravity", "0", "0", "1e9"], "--gravity: value 3"),
+    ("validate-duration-nan", ["validate", URDF, "--duration", "nan"], "--duration must be finite"),
+    ("validate-duration-huge", ["validate", URDF, "--duration", "1e9"], "at most 1000000 samples"),
+    ("urdf-missing", ["validate", "/nonexistent/robot.urdf"], "robot.urdf"),
+    ("urdf-is-a-folder", ["validate", str(REPO / "tests")], "tests"),
+    ("report-not-a-result", ["report", str(REPO / "tests")], "summary.json"),
+    ("report-output-is-a-folder", ["report", "RESULT", "-o", str(REPO / "tests")], "is a folder"),
+    ("compare-not-a-result", ["compare", str(REPO / "tests"), str(REPO / "tests")], "summary.json"),
+    ("compare-output-is-a-folder", ["compare", "RESULT", "RESULT", "-o", str(REPO / "tests")], "is a folder"),
+    ("compare-rtol-nan", ["compare", "RESULT", "RESULT", "--rtol", "nan"], "--rtol must be"),
+]
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    """A small valid result folder (the references only: no engine) for report/compare cases."""
+    out = tmp_path_factory.mktemp("res") / "r"
+    r = subprocess.run([sys.executable, "-m", "redham", "run", "free-body", "--engines", "reference-full",
+                        "--duration", "0.05", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_bad_input_is_refused_in_one_line(case, tmp_path, result, capsys, monkeypatch):
+    """In process, through the command line's own entry point: an exception escaping ``main`` (a
+    traceback for the user) fails the test as surely as in a subprocess."""
+    _, args, phrase = case
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "FILE").write_text("")
+    args = [str(tmp_path / "FILE") if a == "FILE" else str(result) if a == "RESULT" else a for a in args]
+    out = tmp_path / "out"
+    if args[0] in ("run", "validate") and "--out" not in args:
+        args += ["--out", str(out)]
+    code = main(args)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == BAD, (code, lines)
+    assert len(lines) == 1 and lines[0].startswith("redham: "), lines
+    assert phrase in lines[0], lines
+    assert not out.exists(), "a refused command left a result folder"
+
+
+def test_a_refusal_from_the_installed_command_is_one_line(tmp_path):
+    """The same contract through ``python -m redham`` (a fresh process: nothing of the test's state)."""
+    r = subprocess.run([sys.executable, "-m", "redham", "run", "free-body", "--duration", "nan", "--out",
+                        str(tmp_path / "out")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == BAD and r.stderr.strip().splitlines() == ["redham: --duration must be finite, got nan"]
+
+
+def test_a_broken_pipe_is_quiet():
+    """``redham list | head -1``: the reader leaves; no traceback."""
+    p = subprocess.run(f"{sys.executable} -m redham list | head -1", shell=True, capture_output=True, text=True,
+                       timeout=300)
+    assert p.stdout.startswith("scenarios:") and "Traceback" not in p.stderr, p.stderr
+
+
+# --------------------------------------------------------------------------- interrupted runs
+
+def _tagged(tag: str) -> list[int]:
+    """PIDs of live processes whose environment carries ``tag`` (the run and every worker it spawned)."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if tag.encode() in (d / "environ").read_bytes() and (d / "stat").read_text().split()[2] != "Z":
+                    pids.append(int(d.name))
+            except OSError:
+                continue
+    return pids
+
+
+def _start(tmp_path, tag: str):
+    env = {**os.environ, "REDHAM_TEST_TAG": tag}
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "redham", "run", "spacecraft6dof", "--engines", "all",
+                          "--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while len(_tagged(tag)) < 3 and time.monotonic() - t0 < 300:     # the run and its two workers
+        time.sleep(0.2)
+    return p, out
+
+
+@pytest.mark.crosscheck
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupted_run_keeps_what_finished_and_says_what_is_missing(tmp_path, sig):
+    tag = f"redham-test-{uuid.uuid4()}"
+    p, out = _start(tmp_path, tag)
+    seen = len(_tagged(tag))
+    assert seen >= 3, f"expected the run and its workers, saw {seen} processes"
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == (130 if sig == signal.SIGINT else 143), err
+    assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("redham: interrupted")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["complete"] is False and s["missing_runs"], s["missing_runs"]
+    assert {r["id"] for r in s["runs"]}.isdisjoint(s["missing_runs"])
+    assert (out / "report.html").exists()
+    time.sleep(1.0)
+    assert _tagged(tag) == [], "processes of the interrupted run are still alive"
+
+
+@pytest.mark.crosscheck
+def test_workers_die_with_a_killed_parent(tmp_path):
+    """SIGKILL of the run leaves no worker running (the kernel's parent-death signal, and a watchdog)."""
+    tag = f"redham-test-{uuid.uuid4()}"
+    p, _ = _start(tmp_path, tag)
+    before = _tagged(tag)
+    assert len(before) >= 3, before
+    p.kill()
+    p.wait(timeout=60)
+    t0 = time.monotonic()
+    while _tagged(tag) and time.monotonic() - t0 < 10:
+        time.sleep(0.2)
+    assert _tagged(tag) == [], f"{len(_tagged(tag))} of {len(before)} processes outlived the killed run"
