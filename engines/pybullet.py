@@ -81,6 +81,7 @@ import os
 import tempfile
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -223,6 +224,18 @@ def _principal_axes(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return ev, Q
 
 
+#: PyBullet's joint-state buffers hold 128 position coordinates per multibody, the base pose's 7
+#: included (measured on 3.2.7: a chain of 121 revolute joints runs, 122 fail, on a fixed base and on
+#: a free one alike; a spherical joint takes 4).  Beyond it state queries fail, so such a model is
+#: reported unsupported with this reason instead.
+MAX_JOINT_POSITIONS = 121
+
+
+def _attr(name) -> str:
+    """A name as a quoted XML attribute value: a legal URDF name may hold &, <, > or quotes."""
+    return quoteattr(str(name))
+
+
 def _origin(T: np.ndarray) -> str:
     r, p, y = _rpy(T[:3, :3])
     x = T[:3, 3]
@@ -306,14 +319,14 @@ class PybulletSimulation:
     def _urdf(self, t: int, tree: _Tree) -> str:
         model = self.model
         tree.fixed_base = not (self._els[tree.bodies[0]] and self._els[tree.bodies[0]][0].kind == "base")
-        lines = [f'<robot name="{model.name}_tree{t}">']
+        lines = [f'<robot name={_attr(f"{model.name}_tree{t}")}>']
         if tree.fixed_base:
-            lines.append(f'<link name="{_WORLD}">{_MASSLESS}</link>')
+            lines.append(f'<link name={_attr(_WORLD)}>{_MASSLESS}</link>')
         for i in tree.bodies:   # parents before children: URDF_MAINTAIN_LINK_ORDER keeps this order
             for e in self._els[i][:-1]:
-                lines.append(f'<link name="{e.child}">{_MASSLESS}</link>')
+                lines.append(f'<link name={_attr(e.child)}>{_MASSLESS}</link>')
             b, ev = model.bodies[i], self._principal[i]
-            lines.append(f'<link name="{b.name}"><inertial>{_origin(self._Ib[i])}<mass value="{_f(b.mass)}"/>'
+            lines.append(f'<link name={_attr(b.name)}><inertial>{_origin(self._Ib[i])}<mass value="{_f(b.mass)}"/>'
                          f'<inertia ixx="{_f(ev[0])}" iyy="{_f(ev[1])}" izz="{_f(ev[2])}" '
                          'ixy="0" ixz="0" iyz="0"/></inertial>' + self._collision(i) + '</link>')
         for i in tree.bodies:
@@ -323,8 +336,8 @@ class PybulletSimulation:
             parent = _WORLD if j.parent < 0 else model.bodies[j.parent].name
             origin = _origin(self._place[i].joint_in_parent)
             if not els:
-                lines.append(f'<joint name="{j.name}" type="fixed"><parent link="{parent}"/>'
-                             f'<child link="{model.bodies[i].name}"/>{origin}</joint>')
+                lines.append(f'<joint name={_attr(j.name)} type="fixed"><parent link={_attr(parent)}/>'
+                             f'<child link={_attr(model.bodies[i].name)}/>{origin}</joint>')
                 continue
             for k, e in enumerate(els):
                 extra = ""
@@ -336,8 +349,8 @@ class PybulletSimulation:
                 if e.kind == "prismatic":
                     extra += '<limit lower="1" upper="-1" effort="0" velocity="0"/>'   # empty range: no limit
                 urdf_type = {"revolute": "continuous", "prismatic": "prismatic", "spherical": "spherical"}[e.kind]
-                lines.append(f'<joint name="{j.name}__{k}" type="{urdf_type}"><parent link="{parent}"/>'
-                             f'<child link="{e.child}"/>{origin if k == 0 else _origin(np.eye(4))}{extra}</joint>')
+                lines.append(f'<joint name={_attr(f"{j.name}__{k}")} type="{urdf_type}"><parent link={_attr(parent)}/>'
+                             f'<child link={_attr(e.child)}/>{origin if k == 0 else _origin(np.eye(4))}{extra}</joint>')
                 parent = e.child
         lines.append("</robot>")
         return "\n".join(lines)
@@ -356,6 +369,11 @@ class PybulletSimulation:
         pybullet.setPhysicsEngineParameter(numSubSteps=0, physicsClientId=c)
         flags = pybullet.URDF_USE_INERTIA_FROM_FILE | pybullet.URDF_MAINTAIN_LINK_ORDER
         for t, tree in enumerate(self._trees):
+            n_pos = sum(4 if e.kind == "spherical" else 1 for e in tree.els if e.kind != "base")
+            if n_pos > MAX_JOINT_POSITIONS:
+                raise Unsupported(f"pybullet: {self.model.name!r} has {n_pos} joint position coordinates in one "
+                                  f"multibody; PyBullet's joint-state API holds at most {MAX_JOINT_POSITIONS} "
+                                  f"(128 less the base pose's 7)")
             text = self._urdf(t, tree)
             fd, path = tempfile.mkstemp(suffix=".urdf", prefix="redham_")
             try:

@@ -172,3 +172,39 @@ def test_workers_die_with_a_killed_parent(tmp_path):
     while _tagged(tag) and time.monotonic() - t0 < 10:
         time.sleep(0.2)
     assert _tagged(tag) == [], f"{len(_tagged(tag))} of {len(before)} processes outlived the killed run"
+
+
+# --------------------------------------------------------------------------- what engines cannot take
+
+def _chain(n: int, root: str = "revolute", name: str = "b"):
+    import numpy as np
+    from redham.reduction import joints as J, lie
+    from redham.reduction.model import Body, Joint, MultibodyModel
+    bodies = [Body(f"{name}{i}", 1.0, np.eye(3) * 0.01, lie.se3_exp(np.array([0, 0, 0.1 * i, 0, 0, 0])))
+              for i in range(n)]
+    joints = [Joint(f"j{i}", J.joint_type(root if i == 0 else "revolute"), i - 1, i,
+                    lie.se3_exp(np.array([0, 0, 0.1 * i, 0, 0, 0]))) for i in range(n)]
+    return MultibodyModel(bodies, joints, name="chain")
+
+
+@pytest.mark.crosscheck
+def test_pybullet_takes_names_xml_would_break():
+    """Legal URDF names holding &, quotes and angle brackets reach PyBullet escaped, and the state
+    round-trips (before, the generated URDF broke and the verdict blamed PyBullet)."""
+    import numpy as np
+    from redham.engines.base import get_engine
+    model = _chain(3, "free", name='a&b"<c>\'')
+    sim = get_engine("pybullet").build(model, "euler", 1e-3)
+    q = np.linspace(0.1, 0.4, model.D)
+    sim.set_state(q, np.zeros(model.D))
+    np.testing.assert_allclose(sim.get_state()[0], q, rtol=0, atol=1e-12)    # float64 round trip
+    sim.close()
+
+
+@pytest.mark.crosscheck
+def test_pybullet_size_limit_is_unsupported_with_the_reason():
+    from redham.engines.base import Unsupported, get_engine
+    ad = get_engine("pybullet")
+    ad.build(_chain(121), "euler", 1e-3).close()             # at the limit: runs
+    with pytest.raises(Unsupported, match="122 joint position coordinates in one multibody"):
+        ad.build(_chain(122), "euler", 1e-3)
