@@ -19,6 +19,7 @@ from redham.version import __version__
 from . import results
 from .budgets import BudgetFileMissing, load_budgets
 from .compare import CompareInputError, compare_command
+from .execute import ReferenceFailed
 from .inputs import BadInput
 from .printing import run_lines
 from .sweep import sweep_command
@@ -69,7 +70,7 @@ def cmd_run(args) -> int:
     summary = api.run(args.scenario, engines="all" if args.engines is None else args.engines,
                       integrator=args.integrator, dt=args.dt, duration=args.duration, out=args.out,
                       force=args.force, workers=args.workers, control_dt=args.control_dt,
-                      convergence=args.convergence, command=_command())
+                      convergence=args.convergence, timeout=args.timeout, command=_command())
     _print_summary(summary, Path(summary["out"]))
     return results.exit_status(summary)
 
@@ -93,7 +94,7 @@ def cmd_validate(args) -> int:
                            duration=args.duration if args.duration is not None else 1.0, gravity=args.gravity,
                            engines="all" if args.engines is None else args.engines,
                            integrator=args.integrator, dt=args.dt, out=args.out,
-                           force=args.force, workers=args.workers, command=_command())
+                           force=args.force, workers=args.workers, timeout=args.timeout, command=_command())
     _print_summary(summary, Path(summary["out"]))
     print("verdicts:")
     for e, v in summary["verdicts"].items():
@@ -126,7 +127,8 @@ _DT_HELP = (f"fixed engine step in seconds; it must divide the {SAMPLE_DT:g} s s
             "(default: each integrator's own default step, shown by `redham list`)")
 _OUT_HELP = "result folder (default results/%s); a folder already holding results is refused without --force"
 _FORCE_HELP = "replace the results already in --out; only redham's result files are removed (default off)"
-_WORKERS_HELP = "engine worker processes; each run is crash-isolated in one (default 2)"
+_WORKERS_HELP = "worker processes; each run, the references included, is crash-isolated in one (default 2)"
+_TIMEOUT_HELP = "seconds one run (a reference or an engine run) may take before it is failed (default 600)"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -146,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", metavar="DIR", help=_OUT_HELP % "SCENARIO")
     r.add_argument("--force", action="store_true", help=_FORCE_HELP)
     r.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
+    r.add_argument("--timeout", type=float, default=600.0, metavar="SECONDS", help=_TIMEOUT_HELP)
     r.add_argument("--control-dt", type=float, metavar="SECONDS",
                    help="controlled scenarios only: the engines' control period in seconds (zero-order hold; "
                         "default the scenario's, 0.01 s); a multiple of --dt")
@@ -175,6 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", metavar="DIR", help=_OUT_HELP % "ROBOT")
     v.add_argument("--force", action="store_true", help=_FORCE_HELP)
     v.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
+    v.add_argument("--timeout", type=float, default=600.0, metavar="SECONDS", help=_TIMEOUT_HELP)
     rep = sub.add_parser("report", help="render report.html from a result folder alone")
     rep.add_argument("dir", help="result folder (holds summary.json)")
     rep.add_argument("-o", "--output", metavar="FILE", help="output HTML file (default DIR/report.html)")
@@ -234,6 +238,9 @@ def _dispatch(args) -> int:
     except BadInput as e:
         print(f"redham: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except ReferenceFailed as e:
+        print(f"redham: {e}", file=sys.stderr)
+        return EXIT_OUT_OF_BUDGET
     except KeyboardInterrupt as e:
         name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
         print(f"redham: interrupted ({name}); a result folder keeps the runs that finished and lists the "

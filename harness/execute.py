@@ -59,7 +59,7 @@ class ResultFolder:
                 render_report(self.out)
             raise
 
-    def run_plan(self, plan, tasks, workers: int) -> None:
+    def run_plan(self, plan, tasks, workers: int, timeout: float) -> None:
         """Each planned engine task in a worker process; a crash or hang fails only its own run."""
         labels = [run_id(e, i, dt) for e, (i, dt) in plan]
 
@@ -70,7 +70,43 @@ class ResultFolder:
             self.put(res)
 
         if tasks:
-            run_tasks(tasks, workers=workers, on_done=on_done, labels=labels)
+            run_tasks(tasks, workers=workers, on_done=on_done, labels=labels, timeout=timeout)
+
+
+class ReferenceFailed(RuntimeError):
+    """reference-full did not finish: there is nothing to measure the engines against."""
+
+
+def reference_task(sc: Scenario, T: float, kind: str, fixed_base: bool = False):
+    """One reference of a scenario, in a worker (under the engines' timeout, with their progress):
+    ``full`` -> (run, scales, momentum at t = 0); ``reduced`` -> (run, isotropy dimension)."""
+    if sc.tracking is not None:
+        run, _, tr = reference_closed_loop(sc, T, kind)
+        if kind == "full":
+            return run, scenario_scales(sc, tr), tr.momentum[0]
+        setup = tracking_setup(sc)
+        return run, int(setup.plant.sys.iso.shape[1]) if setup.plant.kind == "holonomic" else None
+    if kind == "full":
+        run, tr = run_reference_full(sc, T)
+        return run, scenario_scales(sc, tr), tr.momentum[0]
+    if fixed_base:
+        return fixed_base_reduced(), None
+    run, _, system = run_reference_reduced(sc, T)
+    return run, int(system.iso.shape[1]) if hasattr(system, "iso") else None
+
+
+def _references(sc: Scenario, T: float, fixed_base: bool, workers: int, timeout: float):
+    """Both references side by side in worker processes: (reduced, full, scales, mu, isotropy dim)."""
+    res = run_tasks([(reference_task, (sc, T, "reduced", fixed_base)), (reference_task, (sc, T, "full"))],
+                    workers=min(2, workers), timeout=timeout, labels=list(REFERENCE_ORDER))
+    red, full = res
+    if isinstance(full, TaskFailure):
+        raise ReferenceFailed(f"reference-full failed ({full.reason}); there is nothing to measure the engines "
+                              f"against")
+    if isinstance(red, TaskFailure):
+        red = (RunOutput("reference-reduced", "reference-reduced", full[0].engine_version, "dop853", None,
+                         status="failed", reason=red.reason), None)
+    return red[0], full[0], full[1], full[2], red[1]
 
 
 def _kept(references: list[str], runs) -> list[RunOutput]:
@@ -80,61 +116,54 @@ def _kept(references: list[str], runs) -> list[RunOutput]:
 
 def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str, float]]], out, command: str,
             duration: float | None = None, workers: int = 2, render: bool = True, fixed_base: bool = False,
-            convergence: bool = False, control_dt: float | None = None) -> dict:
+            convergence: bool = False, control_dt: float | None = None, timeout: float = 600.0) -> dict:
     """Run the references and every planned engine configuration; write the result folder as runs finish.
 
     Returns the summary (also written to ``out/summary.json``).  ``convergence`` adds a
     convergence study of every planned (engine, integrator) and the ``convergence`` and
     ``speed_accuracy`` sections (:mod:`redham.harness.convergence`).  A controlled scenario runs
-    closed loops, the engines' at ``control_dt`` (default: the scenario's control period).
+    closed loops, the engines' at ``control_dt`` (default: the scenario's control period).  Every
+    run, the references included, runs in a worker under ``timeout`` seconds.
     """
     T = sc.duration if duration is None else duration
     if sc.tracking is not None:
-        return _execute_controlled(sc, references, plan, out, command, T, workers, render, control_dt)
+        return _execute_controlled(sc, references, plan, out, command, T, workers, render, control_dt, timeout)
     if control_dt is not None:
         raise ValueError(f"scenario {sc.name!r} is not controlled: a control period does not apply")
-    full, tr_full = run_reference_full(sc, T)
-    reduced, _, system = (fixed_base_reduced(), None, None) if fixed_base else run_reference_reduced(sc, T)
+    reduced, full, scales, mu, iso = _references(sc, T, fixed_base, workers, timeout)
     truth = reduced if reduced.status == "ok" else full
-    scales = scenario_scales(sc, tr_full)
     refs = _kept(references, (reduced, full))
     sections = {"duration": T, "sample_dt": sc.sample_dt, "model": model_summary(sc.model),
                 "initial_state": initial_state(sc),
-                "momentum": {"mu": tr_full.momentum[0], "truth": truth.engine,
-                             "isotropy_dim": int(system.iso.shape[1]) if hasattr(system, "iso") else None},
-                "scales": scales}
+                "momentum": {"mu": mu, "truth": truth.engine, "isotropy_dim": iso}, "scales": scales}
     folder = ResultFolder(out, sc, command, [r.id for r in refs] + [run_id(e, i, dt) for e, (i, dt) in plan],
                           sections, lambda r: run_metrics(r, truth, scales))
     with folder.kept_on_interrupt(render):
         for r in refs:
             folder.put(r)
-        folder.run_plan(plan, [(engine_run, (sc, e, i, dt, T)) for e, (i, dt) in plan], workers)
+        folder.run_plan(plan, [(engine_run, (sc, e, i, dt, T)) for e, (i, dt) in plan], workers, timeout)
         if convergence and plan:
             sections.update(result_sections(sc, sorted({(e, i) for e, (i, _) in plan}), T, truth, full, scales,
-                                            system_size(sc, tr_full, scales), workers=workers))
+                                            system_size(sc, full, scales), workers=workers))
     return _finish(folder, render)
 
 
 def _execute_controlled(sc: Scenario, references: list[str], plan, out, command: str, T: float, workers: int,
-                        render: bool, control_dt: float | None) -> dict:
+                        render: bool, control_dt: float | None, timeout: float) -> dict:
     """:func:`execute` for a controlled scenario: closed-loop references and engine loops."""
-    setup = tracking_setup(sc)
-    full, _, tr_full = reference_closed_loop(sc, T, "full")
-    reduced, _, _ = reference_closed_loop(sc, T, "reduced")
-    scales = scenario_scales(sc, tr_full)
+    reduced, full, scales, mu, iso = _references(sc, T, False, workers, timeout)
     refs = _kept(references, (reduced, full))
     sections = {"duration": T, "sample_dt": sc.sample_dt, "model": model_summary(sc.model),
                 "initial_state": initial_state(sc),
-                "momentum": {"mu": tr_full.momentum[0], "truth": reduced.engine,
-                             "isotropy_dim": (int(setup.plant.sys.iso.shape[1])
-                                              if setup.plant.kind == "holonomic" else None)},
-                "control": control_summary(setup, control_dt), "scales": scales}
+                "momentum": {"mu": mu, "truth": reduced.engine, "isotropy_dim": iso},
+                "control": control_summary(tracking_setup(sc), control_dt), "scales": scales}
     folder = ResultFolder(out, sc, command, [r.id for r in refs] + [run_id(e, i, dt) for e, (i, dt) in plan],
                           sections, lambda r: controlled_metrics(r, reduced, scales))
     with folder.kept_on_interrupt(render):
         for r in refs:
             folder.put(r)
-        folder.run_plan(plan, [(closed_loop_run, (sc, e, i, dt, T, control_dt)) for e, (i, dt) in plan], workers)
+        folder.run_plan(plan, [(closed_loop_run, (sc, e, i, dt, T, control_dt)) for e, (i, dt) in plan], workers,
+                        timeout)
     return _finish(folder, render)
 
 

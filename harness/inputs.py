@@ -33,6 +33,7 @@ MAX_SAMPLES = 1_000_000       # samples of a run (10^4 s at 0.01 s): a run's arr
 MAX_STATE = 1e4               # |q| (rad or m) and |qdot| (rad/s or m/s) of an initial state
 MAX_GRAVITY = 1e3             # |g| (m/s^2): 100 g
 MAX_WORKERS = 256
+MAX_TIMEOUT_S = 7 * 24 * 3600.0  # a week: a per-run timeout beyond it is no timeout
 STEP_RTOL = 1e-9              # a step "divides" an interval when the quotient is an integer to this
 
 

@@ -144,6 +144,7 @@ def run_tasks(tasks: list[tuple[Callable, tuple]], workers: int = 2, timeout: fl
                     pool.append(w)
                 i = pending.pop()
                 w.submit(i, *tasks[i])
+                bar.start(labels[i] if labels else str(i))
             busy = [w for w in pool if w.task is not None]
             ready = wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.5)
             now = time.monotonic()
@@ -167,7 +168,8 @@ def run_tasks(tasks: list[tuple[Callable, tuple]], workers: int = 2, timeout: fl
                     pool.remove(w)
                 results[i] = finished
                 done += 1
-                bar.update(labels[i] if labels else str(i))
+                bar.update(labels[i] if labels else str(i),
+                           "failed" if isinstance(finished, TaskFailure) else "done")
                 if on_done:
                     on_done(i, finished)
     except BaseException:           # interrupted (Ctrl-C, SIGTERM) or the caller failed: no worker lingers
@@ -183,22 +185,36 @@ def run_tasks(tasks: list[tuple[Callable, tuple]], workers: int = 2, timeout: fl
 
 
 class _Progress:
-    """A one-line progress bar on stderr (only on a terminal, unless REDHAM_PROGRESS=1)."""
+    """Progress on stderr: a one-line bar on a terminal; otherwise a line as each task starts and ends
+    (task, elapsed), so a log shows what a long run is doing.  REDHAM_PROGRESS=0 silences it."""
 
     def __init__(self, total: int, enabled: bool = True):
         self.total, self.n = total, 0
-        self.enabled = enabled and (sys.stderr.isatty() or os.environ.get("REDHAM_PROGRESS") == "1")
+        self.enabled = enabled and os.environ.get("REDHAM_PROGRESS") != "0"
+        self.bar = self.enabled and sys.stderr.isatty()
         self.t0 = time.monotonic()
+        self.started: dict[str, float] = {}
 
-    def update(self, label: str):
+    def start(self, label: str):
+        self.started[label] = time.monotonic()
+        if self.enabled and not self.bar:
+            print(f"redham: start {label}", file=sys.stderr, flush=True)
+
+    def update(self, label: str, outcome: str = "done"):
         self.n += 1
-        if self.enabled:
+        if not self.enabled:
+            return
+        el = time.monotonic() - self.started.pop(label, self.t0)
+        if self.bar:
             width = 30
             fill = int(width * self.n / max(self.total, 1))
-            el = time.monotonic() - self.t0
-            sys.stderr.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {self.n}/{self.total} {el:6.1f}s  {label[:50]:<50}")
+            total = time.monotonic() - self.t0
+            sys.stderr.write(f"\r[{'#' * fill}{'.' * (width - fill)}] {self.n}/{self.total} {total:6.1f}s  "
+                             f"{label[:50]:<50}")
             sys.stderr.flush()
+        else:
+            print(f"redham: {outcome} {label} ({el:.1f} s; {self.n}/{self.total})", file=sys.stderr, flush=True)
 
     def close(self):
-        if self.enabled and self.total:
+        if self.bar and self.total:
             sys.stderr.write("\n")

@@ -139,18 +139,15 @@ def assess(summary: dict, conformance: list[dict]) -> dict:
 
 
 def validate(sc: Scenario, engines: list[str], references: list[str], configs, out, command: str,
-             workers: int = 2, fixed_base: bool = False) -> dict:
+             workers: int = 2, fixed_base: bool = False, timeout: float = 600.0) -> dict:
     engine_names = [e for e in engines if not e.startswith("reference")]
     conf = run_tasks([(conformance_run, (sc.model, e)) for e in engine_names], workers=workers,
-                     labels=[f"{e} conformance" for e in engine_names])
+                     labels=[f"{e} conformance" for e in engine_names], timeout=timeout)
     conformance = [c if not isinstance(c, TaskFailure) else {"engine": e, "status": "failed", "reason": c.reason}
                    for e, c in zip(engine_names, conf)]
     summary = execute(sc, references, plan_for(engine_names, configs), out, command, workers=workers,
-                      render=False, fixed_base=fixed_base)
+                      render=False, fixed_base=fixed_base, timeout=timeout)
     assess(summary, conformance)
     results.write_json(Path(out) / "summary.json", summary)
-    try:
-        render_report(out)
-    except ImportError:
-        pass
+    render_report(out)
     return summary

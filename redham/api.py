@@ -80,7 +80,7 @@ def _scenario(scenario) -> Scenario:
 
 def run(scenario, engines="all", integrator=None, dt: float | None = None, duration: float | None = None,
         out=None, force: bool = False, workers: int = 2, control_dt: float | None = None,
-        convergence: bool = False, report: bool = True, command: str | None = None) -> dict:
+        convergence: bool = False, report: bool = True, timeout: float = 600.0, command: str | None = None) -> dict:
     """Run a scenario (a name or a :class:`Scenario`) in the references and the engines; returns
     the summary written to ``out/summary.json`` (default ``results/<scenario>``), plus ``out``, the folder.
 
@@ -92,6 +92,7 @@ def run(scenario, engines="all", integrator=None, dt: float | None = None, durat
     if dt is not None:
         inputs.number("--dt", dt, lo=inputs.MIN_STEP_S, hi=sc.sample_dt)
     n_workers = inputs.workers(workers)
+    timeout = inputs.number("--timeout", timeout, lo=1.0, hi=inputs.MAX_TIMEOUT_S)
     if control_dt is not None:
         if sc.tracking is None:
             raise BadInput(f"--control-dt applies to controlled scenarios only (their names end in -tracking); "
@@ -107,13 +108,15 @@ def run(scenario, engines="all", integrator=None, dt: float | None = None, durat
                 raise BadInput(f"the control period {period:g} s is not a whole number of steps of {d:g} s")
     with result_folder_for(out if out is not None else Path("results") / sc.name.replace(":", "-"), force) as folder:
         summary = execute(sc, references, runs, folder, command or f"redham.run({sc.name!r})", duration=T,
-                          workers=n_workers, convergence=convergence, control_dt=control_dt, render=report)
+                          workers=n_workers, convergence=convergence, control_dt=control_dt, render=report,
+                          timeout=timeout)
     return {**summary, "out": str(folder)}
 
 
 def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
              duration: float = 1.0, gravity=None, engines="all", integrator=None, dt: float | None = None,
-             out=None, force: bool = False, workers: int = 2, command: str | None = None) -> dict:
+             out=None, force: bool = False, workers: int = 2, timeout: float = 600.0,
+             command: str | None = None) -> dict:
     """Validate a robot file on the engines against the reference; returns the summary with its
     ``verdicts`` (one per engine), also written to ``out`` (default ``results/<robot stem>``).
 
@@ -124,6 +127,7 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
     if dt is not None:
         inputs.number("--dt", dt, lo=2 * inputs.MIN_STEP_S, hi=0.01)
     n_workers = inputs.workers(workers)
+    timeout = inputs.number("--timeout", timeout, lo=1.0, hi=inputs.MAX_TIMEOUT_S)
     sc = robot_scenario(robot, base=base, joint_positions=inputs.vector("--joint-positions", joint_positions),
                         joint_rates=inputs.vector("--joint-rates", joint_rates),
                         base_twist=inputs.vector("--base-twist", base_twist, 6), duration=T,
@@ -136,7 +140,7 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
     with result_folder_for(out if out is not None else Path("results") / sc.name.split(":", 1)[1], force) as folder:
         summary = _validate(sc, [*references, *names], references, lambda e: configs[e][2], folder,
                             command or f"redham.validate({str(robot)!r})", workers=n_workers,
-                            fixed_base=base == "fixed")
+                            fixed_base=base == "fixed", timeout=timeout)
     return {**summary, "out": str(folder)}
 
 
