@@ -114,6 +114,9 @@ def load_side(path) -> Side:
     for r in runs:
         if not isinstance(r.get("id"), str) or "status" not in r:
             raise CompareInputError(f"{res.path}/summary.json has a run without an id or a status")
+        if not isinstance(r.get("metrics") or {}, dict):
+            raise CompareInputError(f"{res.path}/summary.json: the metrics of run {r['id']!r} are not a table "
+                                    f"(a {type(r['metrics']).__name__}); the file was edited or damaged")
     return Side(res.path, res.summary, res.timeseries, {str(i): r for i, r in enumerate(runs)})
 
 

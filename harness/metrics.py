@@ -24,13 +24,14 @@ def drift_series(energy: np.ndarray, momentum: np.ndarray, sc: dict) -> dict[str
     Only the conserved components count (``sc["conserved"]``: the generators of
     the first-joint symmetry paired with the spatial momentum, e.g. all six for
     a free base, (Px, Py, Lz) for a planar one); with none conserved (a fixed
-    base, nonholonomic constraints) the momentum drifts are absent.
+    base, nonholonomic constraints) the momentum drifts are absent.  A zero scale (a system at rest
+    with no potential energy) makes a relative drift meaningless: it is absent, not 0/0.
     """
-    out = {"energy_error_rel": np.abs(energy - energy[0]) / sc["energy"]}
+    out = {"energy_error_rel": np.abs(energy - energy[0]) / sc["energy"]} if sc["energy"] > 0 else {}
     cons = sc.get("conserved", {"linear": np.eye(6)[:3].tolist(), "angular": np.eye(6)[3:].tolist()})
     for key, scale, name in (("linear", sc["linear_momentum"], "momentum_linear_error_rel"),
                              ("angular", sc["angular_momentum"], "momentum_angular_error_rel")):
-        if cons.get(key):
+        if cons.get(key) and scale > 0:
             P = momentum @ np.asarray(cons[key]).T
             out[name] = np.linalg.norm(P - P[0], axis=1) / scale
     return out
@@ -39,7 +40,7 @@ def drift_series(energy: np.ndarray, momentum: np.ndarray, sc: dict) -> dict[str
 def native_series(native_energy, native_momentum, energy, sc: dict) -> dict[str, np.ndarray]:
     """The drifts of the engine's own energy and momentum (where its API has them), as drift_series."""
     out = {}
-    if native_energy is not None:
+    if native_energy is not None and sc["energy"] > 0:
         out["native_energy_error_rel"] = np.abs(native_energy - native_energy[0]) / sc["energy"]
     if native_momentum is not None:
         nat = drift_series(native_energy if native_energy is not None else energy, native_momentum, sc)

@@ -35,6 +35,12 @@ def get_scenario(name: str) -> Scenario:
         raise BadInput(str(e)) from None
 
 
+def _robot_file(path) -> None:
+    p = Path(path)
+    if not p.is_file():
+        raise BadInput(f"robot file {path} {'is a folder' if p.is_dir() else 'does not exist'}; give a URDF file")
+
+
 def load_robot(path, base: str = "free", gravity=None):
     """The reference :class:`~redham.reduction.model.MultibodyModel` of a URDF file.
 
@@ -42,6 +48,7 @@ def load_robot(path, base: str = "free", gravity=None):
     ``gravity``), ``planar`` (moves in the world XY plane, gravity -Z) or
     ``fixed``.
     """
+    _robot_file(path)
     try:
         return load_urdf(path, base=base, gravity=gravity)
     except (ValueError, OSError) as e:
@@ -52,6 +59,7 @@ def robot_scenario(path, base: str = "free", joint_positions=None, joint_rates=N
                    duration: float = 1.0, gravity=None) -> Scenario:
     """A scenario of a robot file with the ``redham validate`` initial-state convention
     (``docs/design.md``): joint values in the file's joint order, the base twist in the base frame."""
+    _robot_file(path)
     try:
         return urdf_scenario(path, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
                              base_twist=base_twist, duration=duration, gravity=gravity)

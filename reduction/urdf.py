@@ -75,6 +75,7 @@ name or ``<string>``) and names the link or joint.
 from __future__ import annotations
 
 import math
+import re
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -138,15 +139,19 @@ def rpy_to_rotation(rpy) -> np.ndarray:
 
 # --------------------------------------------------------------------------- parsing
 
+#: a decimal number as XML writes one (xsd:double without INF/NaN)
+_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?\Z")
+
+
 def _numbers(text: str | None, n: int, default, where: str, src: str) -> np.ndarray:
     if text is None:
         if default is None:
             raise ValueError(f"{src}: {where} is missing")
         return np.asarray(default, float)
-    try:
-        vals = [float(t) for t in text.split()]
-    except ValueError:
-        raise ValueError(f"{src}: {where} = {text!r} is not a list of numbers") from None
+    tokens = text.split()
+    if not all(_NUMBER.match(t) for t in tokens):      # float() would also take "1_0" (= 10) or "nan"
+        raise ValueError(f"{src}: {where} = {text!r} is not a list of numbers")
+    vals = [float(t) for t in tokens]
     if len(vals) != n or not all(math.isfinite(v) for v in vals):
         raise ValueError(f"{src}: {where} = {text!r} needs {n} finite numbers")
     return np.asarray(vals, float)
@@ -217,7 +222,7 @@ def read_urdf(path_or_string) -> UrdfRobot:
         path = Path(path_or_string)
         src = path.name
         try:
-            text = path.read_text()
+            text = path.read_bytes()       # the parser honours the document's encoding (UTF-16, Latin-1, ...)
         except OSError as e:
             raise ValueError(f"{src}: cannot read URDF: {e.strerror}") from None
     else:

@@ -208,3 +208,65 @@ def test_pybullet_size_limit_is_unsupported_with_the_reason():
     ad.build(_chain(121), "euler", 1e-3).close()             # at the limit: runs
     with pytest.raises(Unsupported, match="122 joint position coordinates in one multibody"):
         ad.build(_chain(122), "euler", 1e-3)
+
+
+# --------------------------------------------------------------------------- robot files
+
+INERTIAL = '<inertial><mass value="{m}"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial>'
+
+
+def _urdf(mass="1", name="a"):
+    return (f'<robot name="r"><link name="{name}">{INERTIAL.format(m=mass)}</link><link name="b">'
+            f'{INERTIAL.format(m=1)}</link><joint name="j" type="revolute"><parent link="{name}"/>'
+            '<child link="b"/><axis xyz="0 0 1"/></joint></robot>')
+
+
+@pytest.mark.parametrize("text,phrase", [
+    (_urdf(mass="1_0"), "<mass value> = '1_0' is not a list of numbers"),
+    (_urdf(mass="nan"), "is not a list of numbers"),
+    (_urdf(mass="1e400"), "finite"),
+    ("<robot", "not well-formed XML"),
+    ("<urdf/>", "the root element is <urdf>"),
+], ids=["underscore-digits", "nan-mass", "overflowing-mass", "truncated", "wrong-root"])
+def test_unusable_robot_files_are_one_line(tmp_path, capsys, text, phrase):
+    f = tmp_path / "robot.urdf"
+    f.write_text(text)
+    assert main(["validate", str(f), "--out", str(tmp_path / "out")]) == BAD
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "robot.urdf" in lines[0] and phrase in lines[0], lines
+    assert not (tmp_path / "out").exists()
+
+
+def test_inline_xml_is_not_a_path(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["validate", _urdf()]) == BAD
+    assert "does not exist; give a URDF file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("encoding", ["ISO-8859-1", "UTF-16"])
+def test_declared_encodings_are_read(tmp_path, encoding):
+    from redham.reduction.urdf import read_urdf
+    text = f'<?xml version="1.0" encoding="{encoding}"?>\n' + _urdf(name="bras-é")
+    f = tmp_path / "robot.urdf"
+    f.write_bytes(text.encode(encoding.lower().replace("iso-8859-1", "latin-1")))
+    assert "bras-é" in read_urdf(f).links
+
+
+def test_a_robot_at_rest_has_no_zero_over_zero():
+    """All scales 0 (nothing moves, no potential): the relative drifts are absent, never NaN."""
+    import numpy as np
+    from redham.harness.metrics import drift_series
+    sc = {"energy": 0.0, "linear_momentum": 0.0, "angular_momentum": 0.0}
+    with np.errstate(all="raise"):
+        assert drift_series(np.zeros(5), np.zeros((5, 6)), sc) == {}
+
+
+def test_compare_refuses_damaged_metrics(tmp_path, result, capsys):
+    import shutil
+    bad = tmp_path / "bad"
+    shutil.copytree(result, bad)
+    s = json.loads((bad / "summary.json").read_text())
+    s["runs"][0]["metrics"] = "energy 1e-3"
+    (bad / "summary.json").write_text(json.dumps(s))
+    assert main(["compare", str(result), str(bad)]) == BAD
+    assert "are not a table (a str)" in capsys.readouterr().err
