@@ -270,3 +270,35 @@ def test_compare_refuses_damaged_metrics(tmp_path, result, capsys):
     (bad / "summary.json").write_text(json.dumps(s))
     assert main(["compare", str(result), str(bad)]) == BAD
     assert "are not a table (a str)" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- determinism
+
+TIMING = {"wall_time_s", "realtime_factor", "control_wall_time_s"}
+
+
+def _untimed(x):
+    if isinstance(x, dict):
+        return {k: _untimed(v) for k, v in x.items() if k not in TIMING and k != "command"}
+    if isinstance(x, list):
+        return [_untimed(v) for v in x]
+    return x
+
+
+@pytest.mark.crosscheck
+def test_identical_inputs_give_identical_files(tmp_path):
+    """Runs in plan order whatever order the workers finish in: the same command twice gives the same
+    summary.json (timing aside) and byte-identical parquet files."""
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"r{k}"
+        assert main(["run", "free-body", "--engines", "pybullet,mujoco,reference-full", "--duration", "0.2",
+                     "--workers", "2", "--out", str(out)]) == 0
+        outs.append(out)
+    a, b = (json.loads((o / "summary.json").read_text()) for o in outs)
+    assert [r["id"] for r in a["runs"]] == a["expected_runs"] == ["reference-full", "pybullet-euler-0.001",
+                                                                  "mujoco-euler-0.001", "mujoco-implicitfast-0.001",
+                                                                  "mujoco-rk4-0.001"]
+    assert _untimed(a) == _untimed(b)
+    for name in ("trajectories.parquet", "timeseries.parquet"):
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
