@@ -136,21 +136,20 @@ def compute_references(sc: Scenario, duration: float, workers: int = 2, progress
 
 # --------------------------------------------------------------------------- studies
 
+#: The drifts a study keeps of the engine's own energy and momentum, by the registry's name of the
+#: drift of the same reference-computed quantity.
+NATIVE_DRIFTS = ("energy_drift_rel", "momentum_linear_drift_rel", "momentum_angular_drift_rel")
+
+
 def _native_drifts(run: RunOutput, scales: dict) -> dict:
-    """Drifts of the engine-native energy and momentum, on the same definitions (and conserved
-    components) as the reference-computed ones of :func:`redham.harness.runner.run_metrics`."""
-    out = {"native_energy_drift_rel": None, "native_momentum_linear_drift_rel": None,
-           "native_momentum_angular_drift_rel": None}
-    if run.native_energy is not None:
-        e = run.native_energy
-        out["native_energy_drift_rel"] = float(np.nanmax(np.abs(e - e[0])) / scales["energy"])
-    if run.native_momentum is not None:
-        d = metrics.drift_series(np.zeros(len(run.native_momentum)), run.native_momentum, scales)
-        for k, name in (("momentum_linear_error_rel", "native_momentum_linear_drift_rel"),
-                        ("momentum_angular_error_rel", "native_momentum_angular_drift_rel")):
-            if k in d:
-                out[name] = float(np.nanmax(d[k]))
-    return out
+    """Drifts of the engine-native energy and momentum (None where the engine has none).
+
+    Their series (:func:`redham.harness.metrics.native_series`) are the reference-computed ones with the
+    engine's values, so each is summarised by the registered metric of its reference namesake, on the same
+    conserved components."""
+    native = metrics.native_series(run.native_energy, run.native_momentum, run.energy, scales)
+    found = metrics.series_metrics({k.removeprefix("native_"): v for k, v in native.items()})
+    return {f"native_{k}": found.get(k) for k in NATIVE_DRIFTS}
 
 
 def run_record(run: RunOutput, refs: References) -> dict:
