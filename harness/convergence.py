@@ -296,9 +296,9 @@ def result_sections(sc: Scenario, configs: list[tuple[str, str]], duration: floa
                                       "growth_margin": GROWTH_MARGIN}}
 
 
-
-
-# --------------------------------------------------------------------------- budgets (benchmarks/convergence.py)
+# --------------------------------------------------------------------------- the budget study (benchmarks/convergence.py)
+# The command is here rather than in budget_writer: it runs the studies of this module, which budget_writer
+# must not import back (a cycle).
 
 def main(argv=None) -> int:
     """Run the budget studies and write harness/budgets.json (merged into an existing file)."""
@@ -306,19 +306,24 @@ def main(argv=None) -> int:
     budgets = BudgetFile(Path(args.out))
     stored = json.loads(Path(args.refit).read_text()) if args.refit else None
     for name in _names(args.scenarios):
-        if stored is not None:
+        if stored is None:
+            _measure(budgets, name, args)
+        else:
             for s in [refit(s) for s in stored if s["scenario"] == name]:
                 budgets.file(s)
-            continue
-        sc = get_scenario(name)
-        plan = _budget_plan(sc, _names(args.engines), args.integrators)
-        t0 = time.time()
-        refs, studies = run_studies(sc, plan, args.duration, workers=args.workers)
-        budgets.record_studies(name, refs, args.duration, time.time() - t0)
-        for s in studies:
-            budgets.file({"scenario": name, "date": budgets.date, **s})
     budgets.write(Path(args.raw) if args.raw else None)
     return 0
+
+
+def _measure(budgets: BudgetFile, name: str, args: argparse.Namespace) -> None:
+    """Study every planned configuration of scenario ``name`` and file the studies and their record."""
+    sc = get_scenario(name)
+    plan = _budget_plan(sc, _names(args.engines), args.integrators)
+    t0 = time.time()
+    refs, studies = run_studies(sc, plan, args.duration, workers=args.workers)
+    budgets.record_studies(name, refs, args.duration, time.time() - t0)
+    for s in studies:
+        budgets.file({"scenario": name, "date": budgets.date, **s})
 
 
 def _arguments(argv) -> argparse.Namespace:
