@@ -59,11 +59,6 @@ def spacecraft():
     return spacecraft_model()
 
 
-def assert_close(actual, desired, *, rtol=0.0, atol=0.0, what=""):
-    """``assert_allclose`` with a message naming the quantity."""
-    np.testing.assert_allclose(actual, desired, rtol=rtol, atol=atol, err_msg=what)
-
-
 def rel_norm(a, b) -> float:
     """Norm-wise relative difference ``||a - b|| / ||b||`` (elementwise rtol fails on structural zeros)."""
     return float(np.linalg.norm(np.asarray(a) - np.asarray(b)) / np.linalg.norm(b))

@@ -21,8 +21,6 @@ from redham.scenarios import get_scenario
 from redham.scenarios.rover import (PARAMS, PHI1, PHI2, PHI3, PSI1, PSI2, THETA, paper_connection, paper_output,
                              paper_potential, rover_constraints, rover_model, rover_outputs, rover_state)
 
-from conftest import assert_close
-
 b, c = PARAMS["b"], PARAMS["c"]
 l0, l1, l2, l3, l4 = (PARAMS[k] for k in ("l0", "l1", "l2", "l3", "l4"))
 # float64 round-off through O(N) chained 4x4 products, 6x6 adjoints and 3x3 inverses
@@ -82,20 +80,22 @@ def test_joint_elements_and_com_frames_are_the_printed_ones(rover, rng):
         Rz = lambda t: lie.axis_rotation("Z", t)  # noqa: E731
         Ry = lambda t: lie.axis_rotation("Y", t)  # noqa: E731
         Rx = lambda t: lie.axis_rotation("X", t)  # noqa: E731
-        assert_close(Q[0], lie.se3(Rz(th), [x, y, 0]), atol=ROUNDOFF, what="q_1")
-        assert_close(Q[1], lie.se3(Ry(p1), [0, 0, 0]), atol=ROUNDOFF, what="q_2")
-        assert_close(Q[2], lie.se3(Ry(p2), [0, 0, 0]), atol=ROUNDOFF, what="q_3")
-        assert_close(Q[3], lie.se3(Rz(f1), [2 * a * np.sin(f1 / 2) ** 2, -a * np.sin(f1), 0]), atol=ROUNDOFF, what="q_4")
-        assert_close(Q[4], lie.se3(Rx(f2), [0, 2 * l2 * np.sin(f2 / 2) ** 2, -l2 * np.sin(f2)]), atol=ROUNDOFF,
-                     what="q_5")
-        assert_close(Q[5], lie.se3(Rx(f3), [0, 2 * (l2 + l3) * np.sin(f3 / 2) ** 2, -(l2 + l3) * np.sin(f3)]),
-                     atol=ROUNDOFF, what="q_6")
+        np.testing.assert_allclose(Q[0], lie.se3(Rz(th), [x, y, 0]), rtol=0, atol=ROUNDOFF, err_msg="q_1")
+        np.testing.assert_allclose(Q[1], lie.se3(Ry(p1), [0, 0, 0]), rtol=0, atol=ROUNDOFF, err_msg="q_2")
+        np.testing.assert_allclose(Q[2], lie.se3(Ry(p2), [0, 0, 0]), rtol=0, atol=ROUNDOFF, err_msg="q_3")
+        np.testing.assert_allclose(Q[3], lie.se3(Rz(f1), [2 * a * np.sin(f1 / 2) ** 2, -a * np.sin(f1), 0]), rtol=0,
+                                   atol=ROUNDOFF, err_msg="q_4")
+        np.testing.assert_allclose(Q[4], lie.se3(Rx(f2), [0, 2 * l2 * np.sin(f2 / 2) ** 2, -l2 * np.sin(f2)]), rtol=0,
+                                   atol=ROUNDOFF, err_msg="q_5")
+        np.testing.assert_allclose(Q[5],
+                                   lie.se3(Rx(f3), [0, 2 * (l2 + l3) * np.sin(f3 / 2) ** 2, -(l2 + l3) * np.sin(f3)]),
+                                   rtol=0, atol=ROUNDOFF, err_msg="q_6")
         r = [lie.se3(p=p) for p in [(l0, 0, 0), (0, c, 0), (0, -c, 0), (a, l2 / 2, 0), (a, l2 + l3 / 2, 0),
                                      (a, l2 + l3 + l4, 0)]]
-        assert_close(model.r_cm, np.stack(r), atol=0, what="r_cm,i")
+        np.testing.assert_allclose(model.r_cm, np.stack(r), rtol=0, atol=0, err_msg="r_cm,i")
         F = [Q[0] @ r[0], Q[0] @ Q[1] @ r[1], Q[0] @ Q[2] @ r[2], Q[0] @ Q[3] @ r[3], Q[0] @ Q[3] @ Q[4] @ r[4],
              Q[0] @ Q[3] @ Q[4] @ Q[5] @ r[5]]
-        assert_close(kin.g, np.stack(F), atol=ROUNDOFF, what="F(q)")
+        np.testing.assert_allclose(kin.g, np.stack(F), rtol=0, atol=ROUNDOFF, err_msg="F(q)")
 
 
 def test_left_trivialised_tangents_are_the_printed_ones(rover, rng):
@@ -114,11 +114,11 @@ def test_left_trivialised_tangents_are_the_printed_ones(rover, rng):
     T1[:2, 0] = np.cos(th), -np.sin(th)
     T1[:2, 1] = np.sin(th), np.cos(th)
     T1[5, 2] = 1.0
-    assert_close(kin.T[:, :3], T1, atol=ROUNDOFF, what="T_q1")
+    np.testing.assert_allclose(kin.T[:, :3], T1, rtol=0, atol=ROUNDOFF, err_msg="T_q1")
     want = {PSI1: [0, 0, 0, 0, 1, 0], PSI2: [0, 0, 0, 0, 1, 0], PHI1: [0, -l0 - l1, 0, 0, 0, 1],
             PHI2: [0, 0, -l2, 1, 0, 0], PHI3: [0, 0, -l2 - l3, 1, 0, 0]}
     for a, col in want.items():
-        assert_close(kin.T[:, a], col, atol=ROUNDOFF, what=model.coordinate_names[a])
+        np.testing.assert_allclose(kin.T[:, a], col, rtol=0, atol=ROUNDOFF, err_msg=model.coordinate_names[a])
 
 
 def test_potential_is_the_printed_V(rover, rng):
@@ -126,7 +126,7 @@ def test_potential_is_the_printed_V(rover, rng):
     model, _, _ = rover
     for _ in range(5):
         q = random_q(rng) * 2
-        assert_close(potential(model, q), paper_potential(q), atol=ROUNDOFF * 10, what="V")
+        np.testing.assert_allclose(potential(model, q), paper_potential(q), rtol=0, atol=ROUNDOFF * 10, err_msg="V")
 
 
 def test_outputs_are_the_printed_forward_kinematics(rover, rng):
@@ -136,8 +136,8 @@ def test_outputs_are_the_printed_forward_kinematics(rover, rng):
         q = random_q(rng)
         p1, p6 = rover_outputs(model, q)
         out = paper_output(q)
-        assert_close(p1, [out[0], out[1], 0.0], atol=ROUNDOFF, what="r_cm,1")
-        assert_close(p6, out[2:], atol=ROUNDOFF, what="r_cm,6")
+        np.testing.assert_allclose(p1, [out[0], out[1], 0.0], rtol=0, atol=ROUNDOFF, err_msg="r_cm,1")
+        np.testing.assert_allclose(p6, out[2:], rtol=0, atol=ROUNDOFF, err_msg="r_cm,6")
 
 
 # --------------------------------------------------------------------------- constraint forms
@@ -158,16 +158,16 @@ def test_constraint_forms_are_contact_point_velocities(rover, rng):
             cols = [body_twists(model, kin, e)[i] for e in np.eye(model.D)]
             Jc[name] = np.stack([tw[:3] + np.cross(tw[3:], pc) for tw in cols], axis=1)   # (3, D)
         W = C.W(q)
-        assert_close(W[0], Y1 @ Jc["B2"], atol=ROUNDOFF, what="omega_1 vs wheel B2")
-        assert_close(W[0], Y1 @ Jc["B3"], atol=ROUNDOFF, what="omega_1 vs wheel B3")
-        assert_close(W[1], X1 @ Jc["B2"], atol=ROUNDOFF, what="omega_2")
-        assert_close(W[2], X1 @ Jc["B3"], atol=ROUNDOFF, what="omega_3")
+        np.testing.assert_allclose(W[0], Y1 @ Jc["B2"], rtol=0, atol=ROUNDOFF, err_msg="omega_1 vs wheel B2")
+        np.testing.assert_allclose(W[0], Y1 @ Jc["B3"], rtol=0, atol=ROUNDOFF, err_msg="omega_1 vs wheel B3")
+        np.testing.assert_allclose(W[1], X1 @ Jc["B2"], rtol=0, atol=ROUNDOFF, err_msg="omega_2")
+        np.testing.assert_allclose(W[2], X1 @ Jc["B3"], rtol=0, atol=ROUNDOFF, err_msg="omega_3")
 
 
 def test_constraint_derivative_is_exact(rover, rng):
     _, C, _ = rover
     q = random_q(rng)
-    assert_close(C.dW(q), fd(C.W, q), atol=fd_tol(C.W(q)), what="dW/dq")
+    np.testing.assert_allclose(C.dW(q), fd(C.W, q), rtol=0, atol=fd_tol(C.W(q)), err_msg="dW/dq")
 
 
 def test_distribution_is_spanned_by_the_printed_fields(rover, rng):
@@ -182,8 +182,8 @@ def test_distribution_is_spanned_by_the_printed_fields(rover, rng):
         want[:3, 0] = b / 2 * np.cos(th), b / 2 * np.sin(th), -b / (2 * c)
         want[:3, 1] = b / 2 * np.cos(th), b / 2 * np.sin(th), b / (2 * c)
         Dq = sys.distribution(q)
-        assert_close(Dq, want, atol=ROUNDOFF, what="spanning fields of D")
-        assert_close(C.W(q) @ Dq, np.zeros((3, 5)), atol=ROUNDOFF, what="omega(D)")
+        np.testing.assert_allclose(Dq, want, rtol=0, atol=ROUNDOFF, err_msg="spanning fields of D")
+        np.testing.assert_allclose(C.W(q) @ Dq, np.zeros((3, 5)), rtol=0, atol=ROUNDOFF, err_msg="omega(D)")
 
 
 def test_group_action_is_the_printed_one(rover, rng):
@@ -198,10 +198,11 @@ def test_group_action_is_the_printed_one(rover, rng):
     x, y, th = q[:3]
     want = np.concatenate([[x * np.cos(t0) - y * np.sin(t0) + x0, x * np.sin(t0) + y * np.cos(t0) + y0, th + t0], q[3:]])
     q2[THETA] = want[THETA] + np.angle(np.exp(1j * (q2[THETA] - want[THETA])))  # same angle mod 2 pi
-    assert_close(q2, want, atol=ROUNDOFF, what="Phi^(q)")
-    assert_close(C.W(q2) @ v2, np.zeros(3), atol=ROUNDOFF, what="T Phi maps D to D")
-    assert_close(kinetic_energy(model, q2, v2), kinetic_energy(model, q, v), rtol=ROUNDOFF, what="K invariant")
-    assert_close(potential(model, q2), potential(model, q), atol=ROUNDOFF, what="V invariant")
+    np.testing.assert_allclose(q2, want, rtol=0, atol=ROUNDOFF, err_msg="Phi^(q)")
+    np.testing.assert_allclose(C.W(q2) @ v2, np.zeros(3), rtol=0, atol=ROUNDOFF, err_msg="T Phi maps D to D")
+    np.testing.assert_allclose(kinetic_energy(model, q2, v2), kinetic_energy(model, q, v), rtol=ROUNDOFF,
+                               err_msg="K invariant")
+    np.testing.assert_allclose(potential(model, q2), potential(model, q), rtol=0, atol=ROUNDOFF, err_msg="V invariant")
 
 
 # --------------------------------------------------------------------------- the connection
@@ -214,12 +215,12 @@ def test_connection_A1_is_the_printed_one(rover, rng):
     for _ in range(3):
         q = random_q(rng)
         A = sys.connection(q[3:])
-        assert_close(A, np.hstack([A1, np.zeros((3, 3))]), atol=ROUNDOFF, what="A^")
+        np.testing.assert_allclose(A, np.hstack([A1, np.zeros((3, 3))]), rtol=0, atol=ROUNDOFF, err_msg="A^")
         # (3.19): the body velocity of B1 at C of any velocity in D is -A^_1 (psi1', psi2')
         v = sys.distribution(q) @ rng.normal(size=5)
         th = q[THETA]
         body = np.array([np.cos(th) * v[0] + np.sin(th) * v[1], -np.sin(th) * v[0] + np.cos(th) * v[1], v[2]])
-        assert_close(body, -A1 @ v[[PSI1, PSI2]], atol=ROUNDOFF, what="(3.19)")
+        np.testing.assert_allclose(body, -A1 @ v[[PSI1, PSI2]], rtol=0, atol=ROUNDOFF, err_msg="(3.19)")
 
 
 def test_principal_connection_is_the_printed_product(rover, rng):
@@ -235,11 +236,12 @@ def test_principal_connection_is_the_printed_product(rover, rng):
     TL = np.array([[co, s, 0], [-s, co, 0], [0, 0, 1]])
     want = Adg @ np.hstack([TL, paper_connection(), np.zeros((3, 3))])
     Aq = sys.principal_connection(q)
-    assert_close(Aq, want, atol=ROUNDOFF, what="A_q")
-    assert_close(Aq @ sys.distribution(q), np.zeros((3, 5)), atol=ROUNDOFF, what="A_q(D)")
-    assert_close(Aq @ sys.generators(q), np.eye(3), atol=ROUNDOFF, what="A_q(xi_Q)")
+    np.testing.assert_allclose(Aq, want, rtol=0, atol=ROUNDOFF, err_msg="A_q")
+    np.testing.assert_allclose(Aq @ sys.distribution(q), np.zeros((3, 5)), rtol=0, atol=ROUNDOFF, err_msg="A_q(D)")
+    np.testing.assert_allclose(Aq @ sys.generators(q), np.eye(3), rtol=0, atol=ROUNDOFF, err_msg="A_q(xi_Q)")
     W = C.W(q)
-    assert_close(Aq - Aq @ np.linalg.pinv(W) @ W, np.zeros((3, 8)), atol=ROUNDOFF, what="A_q in span(omega)")
+    np.testing.assert_allclose(Aq - Aq @ np.linalg.pinv(W) @ W, np.zeros((3, 8)), rtol=0, atol=ROUNDOFF,
+                               err_msg="A_q in span(omega)")
 
 
 # --------------------------------------------------------------------------- reduced Legendre map, 2-form
@@ -266,11 +268,11 @@ def test_reduced_legendre_map_is_the_printed_block_formula(rover, rng):
     Khat_arm = np.block([[K(i + 2, j + 2) for j in (2, 3, 4)] for i in (2, 3, 4)])
     want = np.block([[Khat11, Khat1j], [Khat1j.T, Khat_arm]])
     FL = sys.legendre(qhat)
-    assert_close(FL, want, atol=ROUNDOFF, what="FL^")
+    np.testing.assert_allclose(FL, want, rtol=0, atol=ROUNDOFF, err_msg="FL^")
     q = np.concatenate([rng.normal(size=3), qhat])
     w = rng.normal(size=5)
-    assert_close(0.5 * w @ FL @ w, kinetic_energy(model, q, sys.distribution(q) @ w), rtol=ROUNDOFF,
-                 what="1/2 w^T FL^ w = T(hl_q w)")
+    np.testing.assert_allclose(0.5 * w @ FL @ w, kinetic_energy(model, q, sys.distribution(q) @ w), rtol=ROUNDOFF,
+                               err_msg="1/2 w^T FL^ w = T(hl_q w)")
 
 
 def test_upsilon_is_the_single_printed_term(rover, rng):
@@ -284,16 +286,17 @@ def test_upsilon_is_the_single_printed_term(rover, rng):
         A1 = paper_connection()
         M = np.vstack([-A1.T @ K(1, 1) + np.vstack([K(2, 1), K(3, 1)]), K(4, 1), K(5, 1), K(6, 1)])
         F = phat @ np.linalg.solve(sys.legendre(qhat), M)
-        assert_close(tm.F, F, atol=ROUNDOFF, what="F (body momentum)")
+        np.testing.assert_allclose(tm.F, F, rtol=0, atol=ROUNDOFF, err_msg="F (body momentum)")
         U = np.zeros((5, 5))
         U[0, 1] = F @ np.array([0.0, b**2 / (2 * c), 0.0])
         U[1, 0] = -U[0, 1]
         assert abs(U[0, 1]) > 1e-3                                   # the test is not vacuous
-        assert_close(tm.Upsilon, U, atol=ROUNDOFF, what="Upsilon")
+        np.testing.assert_allclose(tm.Upsilon, U, rtol=0, atol=ROUNDOFF, err_msg="Upsilon")
         Oi = sys.omega_inverse(qhat, phat)
         want = np.block([[np.zeros((5, 5)), np.eye(5)], [-np.eye(5), U]])
-        assert_close(Oi, want, atol=ROUNDOFF, what="[Omega^]^-1 of §7")
-        assert_close(Oi @ sys.omega_matrix(qhat, phat), np.eye(10), atol=ROUNDOFF, what="[Omega^]^-1 [Omega^]")
+        np.testing.assert_allclose(Oi, want, rtol=0, atol=ROUNDOFF, err_msg="[Omega^]^-1 of §7")
+        np.testing.assert_allclose(Oi @ sys.omega_matrix(qhat, phat), np.eye(10), rtol=0, atol=ROUNDOFF,
+                                   err_msg="[Omega^]^-1 [Omega^]")
 
 
 def test_reduced_vector_field_is_omega_inverse_of_dH(rover, rng):
@@ -304,10 +307,10 @@ def test_reduced_vector_field_is_omega_inverse_of_dH(rover, rng):
     grad = fd(lambda zz: sys.hamiltonian(zz[:5], zz[5:]), z)
     tm = sys.terms(qhat, phat)
     tol = fd_tol(grad)
-    assert_close(tm.dH, grad[:5], atol=tol, what="dH^/dq^")
-    assert_close(tm.qdot, grad[5:], atol=tol, what="dH^/dp^")
-    assert_close(np.concatenate([tm.qdot, tm.pdot]), sys.omega_inverse(qhat, phat) @ grad, atol=tol * 10,
-                 what="(2.11)")
+    np.testing.assert_allclose(tm.dH, grad[:5], rtol=0, atol=tol, err_msg="dH^/dq^")
+    np.testing.assert_allclose(tm.qdot, grad[5:], rtol=0, atol=tol, err_msg="dH^/dp^")
+    np.testing.assert_allclose(np.concatenate([tm.qdot, tm.pdot]), sys.omega_inverse(qhat, phat) @ grad, rtol=0,
+                               atol=tol * 10, err_msg="(2.11)")
 
 
 # --------------------------------------------------------------------------- G = R^2: a shape-dependent connection
@@ -332,7 +335,7 @@ def test_connection_derivative_and_instantaneous_equations_match_full_order(rove
     sys2 = ChaplyginSystem(cm, C2, group_dim=2)
     qh = random_q(rng)[2:]
     A, dA = sys2.connection(qh, derivative=True)
-    assert_close(dA, fd(sys2.connection, qh), atol=fd_tol(A), what="dA^/dq^")
+    np.testing.assert_allclose(dA, fd(sys2.connection, qh), rtol=0, atol=fd_tol(A), err_msg="dA^/dq^")
     assert np.abs(dA).max() > 0.1                                    # shape-dependent: the test is not vacuous
     for s, mdl, CC in ((sys, model, C), (sys2, cm, C2)):
         k = s.k
@@ -346,7 +349,8 @@ def test_connection_derivative_and_instantaneous_equations_match_full_order(rove
         phat = s.legendre(q[k:]) @ qd_hat
         dFL = fd(lambda x: s.legendre(x), q[k:]) @ qd_hat               # (n, n): d FL^ / dt
         want = dFL @ qd_hat + s.legendre(q[k:]) @ qdd[k:]
-        assert_close(s.terms(q[k:], phat).pdot, want, atol=fd_tol(want) * 10, what=f"p^' (k = {k})")
+        np.testing.assert_allclose(s.terms(q[k:], phat).pdot, want, rtol=0, atol=fd_tol(want) * 10,
+                                   err_msg=f"p^' (k = {k})")
 
 
 # --------------------------------------------------------------------------- the decisive test
@@ -363,7 +367,8 @@ def runs():
 def test_rover_scenario_is_registered_and_consistent(runs):
     sc, full, red, _ = runs
     assert sc.duration == DURATION
-    assert_close(rover_constraints().violation(sc.q0, sc.v0), np.zeros(3), atol=ROUNDOFF, what="omega(v0)")
+    np.testing.assert_allclose(rover_constraints().violation(sc.q0, sc.v0), np.zeros(3), rtol=0, atol=ROUNDOFF,
+                               err_msg="omega(v0)")
     assert np.ptp(full.q[:, PHI2]) > 0.5 and np.ptp(full.q[:, PHI3]) > 0.5     # the arm moves
     assert np.ptp(full.q[:, THETA]) > 0.3 and np.ptp(full.q[:, 0]) > 0.1       # and the rover turns and drives
 
@@ -388,7 +393,7 @@ def test_energy_is_conserved_and_constraints_hold(runs):
           f"violation full {full.violation_max:.3e}, reduced {red.violation_max:.3e}")
     for name, d in drifts.items():
         assert d <= ENERGY_TOL, name
-    assert_close(extra["H_reduced"][0], full.energy[0], rtol=ROUNDOFF, what="H^ = H on FL(D)")
+    np.testing.assert_allclose(extra["H_reduced"][0], full.energy[0], rtol=ROUNDOFF, err_msg="H^ = H on FL(D)")
     assert full.violation_max <= VIOLATION_TOL
     assert red.violation_max <= VIOLATION_TOL
 

@@ -23,8 +23,6 @@ from redham.reduction.control import (Extremity, OutputGroup, TrackingController
                                inverse_dynamics)
 from redham.reduction.control_sim import HolonomicPlant, simulate_tracking, simulate_tracking_full
 
-from conftest import assert_close
-
 FD_H = 1e-5
 FD_TOL = 1e-7
 ROUNDOFF = 1e-11
@@ -66,9 +64,11 @@ def test_theta_is_the_left_trivialised_tangent_of_exp(rng):
     for _ in range(5):
         z, dz = rng.normal(size=6), rng.normal(size=6)
         fd = lie.se3_log(lie.se3_inv(lie.se3_exp(z - FD_H * dz)) @ lie.se3_exp(z + FD_H * dz)) / (2 * FD_H)
-        assert_close(fd, lie.se3_left_jacobian(-z) @ dz, atol=FD_TOL, what="left-trivialised dexp")
+        np.testing.assert_allclose(fd, lie.se3_left_jacobian(-z) @ dz, rtol=0, atol=FD_TOL,
+                                   err_msg="left-trivialised dexp")
         fd_r = lie.se3_log(lie.se3_exp(z + FD_H * dz) @ lie.se3_inv(lie.se3_exp(z - FD_H * dz))) / (2 * FD_H)
-        assert_close(fd_r, lie.se3_left_jacobian(z) @ dz, atol=FD_TOL, what="right-trivialised dexp = printed Theta")
+        np.testing.assert_allclose(fd_r, lie.se3_left_jacobian(z) @ dz, rtol=0, atol=FD_TOL,
+                                   err_msg="right-trivialised dexp = printed Theta")
         # the printed Theta is not the left-trivialised tangent for a generic z
         assert np.linalg.norm(lie.se3_left_jacobian(z) @ dz - fd) > 1e-2
 
@@ -87,7 +87,8 @@ def test_error_function_differentials_by_finite_differences(spacecraft_wrist, rn
         assert abs(d1 - ctl.d1E(r, g) @ eta) < FD_TOL, "T*L_r d_1E"
         assert abs(d2 - ctl.d2E(r, g) @ eta) < FD_TOL, "T*L_gamma d_2E (4.24)"
         # (4.27) left-trivialised: d_2E = -Gamma^* d_1E with Gamma = Ad_{r_e}
-        assert_close(ctl.d2E(r, g), -ctl.transport(r, g).T @ ctl.d1E(r, g), atol=ROUNDOFF, what="(4.27)")
+        np.testing.assert_allclose(ctl.d2E(r, g), -ctl.transport(r, g).T @ ctl.d1E(r, g), rtol=0, atol=ROUNDOFF,
+                                   err_msg="(4.27)")
         # (4.24) with the printed Theta (right-trivialised) is wrong on the SE(3) factor
         r_e, z = ctl.error(r, g)
         sl = out.slices[0]
@@ -114,7 +115,8 @@ def test_transported_velocity_derivative_fixes_the_feedforward_sign(rng):
             return out.Ad(out.error_element(rs, gs)) @ (eta + s * deta)
         fd = (Ad_eta(FD_H) - Ad_eta(-FD_H)) / (2 * FD_H)
         Ad = out.Ad(out.error_element(r, g))
-        assert_close(fd, -lie.ad(xr) @ Ad @ eta + Ad @ deta, atol=FD_TOL, what="d/dt Ad_{r_e} eta")
+        np.testing.assert_allclose(fd, -lie.ad(xr) @ Ad @ eta + Ad @ deta, rtol=0, atol=FD_TOL,
+                                   err_msg="d/dt Ad_{r_e} eta")
         assert np.linalg.norm(fd - (lie.ad(xr) @ Ad @ eta + Ad @ deta)) > 1e-3
 
 
@@ -151,11 +153,12 @@ def test_io_linearized_form_by_finite_differences(which, sc_setup, rover_setup, 
     z, chart = plant.reduce(q0, v0)
     u = rng.normal(size=plant.U.shape[1])
     io, xi_fd, dxi_fd, dtau_fd = _flow_fd(plant, z, chart, u)
-    assert_close(xi_fd, io.xi, atol=FD_TOL, what="r^-1 r' = j tau (5.30)")
-    assert_close(dxi_fd, io.output_acceleration(u), atol=FD_TOL * 10, what="(5.39)")
-    assert_close(dtau_fd, io.dtau_dq_qdot + io.dtau_dp @ (io.pcheck + io.U_red @ u), atol=FD_TOL * 10,
-                 what="tau_check'")
-    assert_close(dxi_fd - io.B @ u, io.drift, atol=FD_TOL * 10, what="input-free part of (5.39)")
+    np.testing.assert_allclose(xi_fd, io.xi, rtol=0, atol=FD_TOL, err_msg="r^-1 r' = j tau (5.30)")
+    np.testing.assert_allclose(dxi_fd, io.output_acceleration(u), rtol=0, atol=FD_TOL * 10, err_msg="(5.39)")
+    np.testing.assert_allclose(dtau_fd, io.dtau_dq_qdot + io.dtau_dp @ (io.pcheck + io.U_red @ u), rtol=0,
+                               atol=FD_TOL * 10, err_msg="tau_check'")
+    np.testing.assert_allclose(dxi_fd - io.B @ u, io.drift, rtol=0, atol=FD_TOL * 10,
+                               err_msg="input-free part of (5.39)")
 
 
 def test_section_velocity_term_equals_the_base_velocity_form(sc_setup):
@@ -171,7 +174,7 @@ def test_section_velocity_term_equals_the_base_velocity_form(sc_setup):
     zeta = sys.bpinv @ (lie.Ad_inv(chart.center) @ T) @ tm.qt1_dot
     m_sec = np.einsum("ija,i,a->j", sys.c, zeta, tm.m)
     m_base = np.einsum("ija,i,a->j", sys.c, tm.xi_b, tm.m)
-    assert_close(m_sec, m_base, atol=ROUNDOFF * max(1, np.abs(m_base).max()), what="m'")
+    np.testing.assert_allclose(m_sec, m_base, rtol=0, atol=ROUNDOFF * max(1, np.abs(m_base).max()), err_msg="m'")
 
 
 def test_jacobian_is_the_printed_block_formula(sc_setup):
@@ -188,7 +191,7 @@ def test_jacobian_is_the_printed_block_formula(sc_setup):
     for jn in range(model.N):
         Tdiag[6 * jn:6 * jn + 6, model.coords(jn)] = kin.T[:, model.coords(jn)]
     printed = lie.Ad_inv(model.r_cm[i]) @ (block_J(model, kin) @ Tdiag)[6 * i:6 * i + 6]
-    assert_close(io.j, printed, atol=ROUNDOFF, what="J_q of (5.29)")
+    np.testing.assert_allclose(io.j, printed, rtol=0, atol=ROUNDOFF, err_msg="J_q of (5.29)")
 
 
 def test_rover_jacobian_is_the_printed_j1(rover_setup):
@@ -201,12 +204,13 @@ def test_rover_jacobian_is_the_printed_j1(rover_setup):
     io = plant.io(z, chart)
     th, l0 = q0[2], PARAMS["l0"]
     j1 = np.array([[np.cos(th), -np.sin(th), -l0 * np.sin(th)], [np.sin(th), np.cos(th), l0 * np.cos(th)]])
-    assert_close(io.j[:2, :3], j1, atol=ROUNDOFF, what="printed j_1^0")
-    assert_close(io.j[:2, 3:], 0.0, atol=0.0, what="j_1^0 has no shape columns")
+    np.testing.assert_allclose(io.j[:2, :3], j1, rtol=0, atol=ROUNDOFF, err_msg="printed j_1^0")
+    np.testing.assert_allclose(io.j[:2, 3:], 0.0, rtol=0, atol=0.0, err_msg="j_1^0 has no shape columns")
     from redham.reduction.model import kinematics
     kin = kinematics(plant.model, plant.sys.lift(z[plant.sl_s]))
     J1 = lie.Ad_inv(kin.g[0]) @ kin.S[:, :3]
-    assert_close(J1.T, [[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, l0, 0, 0, 0, 1]], atol=ROUNDOFF, what="J_1^0")
+    np.testing.assert_allclose(J1.T, [[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, l0, 0, 0, 0, 1]], rtol=0,
+                               atol=ROUNDOFF, err_msg="J_1^0")
 
 
 # --------------------------------------------------------------------------- (5.40), Theorem 3
@@ -222,11 +226,13 @@ def test_inverse_dynamics_reproduces_the_reference_input(which, sc_setup, rover_
     io = plant.io(z, chart)
     ud = setup.u_d(0.3, *plant.actuated_state(z, io))
     target = io.output_acceleration(ud)
-    assert_close(inverse_dynamics(io, target), ud, atol=ROUNDOFF * 1e3 * max(1, np.abs(ud).max()), what="u")
+    np.testing.assert_allclose(inverse_dynamics(io, target), ud, rtol=0, atol=ROUNDOFF * 1e3 * max(1, np.abs(ud).max()),
+                               err_msg="u")
     # (5.40) as printed, in the reduced momentum space (U_red is the identity here)
     B = io.j @ io.dtau_dp
     u_check = np.linalg.solve(B, io.bias + io.j @ io.dtau_dq_qdot - target) + io.pcheck
-    assert_close(u_check, io.paper_input(ud), atol=1e-8 * max(1, np.abs(ud).max()), what="u_check of (5.40)")
+    np.testing.assert_allclose(u_check, io.paper_input(ud), rtol=0, atol=1e-8 * max(1, np.abs(ud).max()),
+                               err_msg="u_check of (5.40)")
 
 
 @pytest.mark.parametrize("ff_sign", [-1.0, +1.0])
@@ -289,8 +295,8 @@ def test_con_checks_refuse_with_clear_errors(sc_setup, rover_setup):
 
 def test_gains_from_roots():
     K_P, K_D, rate = gains_from_roots([(-4, -9), (-4, -10), (-2 + 1j, -2 - 1j)])
-    assert_close(np.diag(K_P), [36, 40, 5], atol=1e-12)
-    assert_close(np.diag(K_D), [13, 14, 4], atol=1e-12)
+    np.testing.assert_allclose(np.diag(K_P), [36, 40, 5], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.diag(K_D), [13, 14, 4], rtol=0, atol=1e-12)
     assert rate == 2.0
     with pytest.raises(ValueError, match="critically damped"):
         gains_from_roots([(-3, -3)])
