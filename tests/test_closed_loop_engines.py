@@ -204,6 +204,7 @@ def test_cli_refuses_a_control_period_that_does_not_apply(tmp_path, capsys, args
     assert not out.exists()
 
 
+@pytest.mark.crosscheck
 def test_cli_control_period_reaches_the_engine_loop(tmp_path):
     """``redham run ... --control-dt`` holds the control over that period (and says so in summary.json)."""
     import json
@@ -220,6 +221,7 @@ def test_cli_control_period_reaches_the_engine_loop(tmp_path):
 
 # --------------------------------------------------------------------------- robustness
 
+@pytest.mark.crosscheck
 def test_an_engine_that_fails_mid_loop_fails_only_its_own_run():
     """A NaN state and a segfault inside the closed loop each fail their own run with the reason;
     the healthy engine's loop beside them in the same worker pool finishes."""

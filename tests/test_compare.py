@@ -54,6 +54,7 @@ def folders(tmp_path_factory):
     return d / "baseline", d / "damped"
 
 
+@pytest.mark.crosscheck
 def test_compare_catches_default_damping(folders, tmp_path, capsys):
     base, damped = folders
     out = tmp_path / "diff.html"
@@ -80,6 +81,7 @@ def test_compare_catches_default_damping(folders, tmp_path, capsys):
     assert 'id="regressions"' in page and page.count('class="change regression"') == len(c.regressions)
 
 
+@pytest.mark.crosscheck
 def test_identical_folders_compare_clean(folders, tmp_path, capsys):
     base, _ = folders
     twin = tmp_path / "twin"
@@ -95,7 +97,7 @@ def test_identical_folders_compare_clean(folders, tmp_path, capsys):
     assert not back.regressions and any(ch.what == "energy_drift_rel" for ch in back.changes)
 
 
-# --------------------------------------------------------------------------- the rules on hand-made folders
+# --------------------------------------------------------------------------- the rules on hand-made folders (no engine)
 
 def _run(rid, engine="mujoco", status="ok", within=None, budget=None, key=None, **metrics):
     m = {"energy_drift_rel": 1e-6, "com_error_max_m": 1e-4, "wall_time_s": 1.0}

@@ -28,6 +28,8 @@ from redham.reduction import joints as J
 from redham.reduction.model import (Joint, MultibodyModel, hamilton_rhs, hamiltonian, kinematics, legendre, link_poses, metric,
                              spatial_momentum)
 
+pytestmark = pytest.mark.crosscheck     # every test here builds or imports an engine
+
 # ------------------------------------------------------------------ tolerances (each says why)
 #: Engines assemble M in float64 (~1e3 flops per entry, relative round-off ~1e-15); the map B^T M B
 #: adds O(1e-15).  1e-8 is issue 4's bound.

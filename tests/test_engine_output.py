@@ -15,6 +15,8 @@ import pytest
 
 from redham.engines.base import ENGINE_MODULES
 
+pytestmark = pytest.mark.crosscheck     # every test here builds or imports an engine
+
 ROOT = Path(__file__).resolve().parents[1]
 
 _SCRIPT = """

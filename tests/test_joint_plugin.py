@@ -36,6 +36,7 @@ def test_the_example_is_registered_and_is_a_product_of_subgroups():
     np.testing.assert_allclose(jt.basis[1, 3:], [0.5, np.sqrt(3) / 2, 0], atol=1e-15)
 
 
+@pytest.mark.crosscheck
 def test_redham_list_shows_it_for_every_engine():
     out = subprocess.run([str(REDHAM), "list"], env=_env(), capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
@@ -43,6 +44,7 @@ def test_redham_list_shows_it_for_every_engine():
     assert "SO(2)_1 x SO(2)_2" in line
 
 
+@pytest.mark.crosscheck
 @pytest.mark.parametrize("engines", ["reference-reduced,reference-full,mujoco"])
 def test_validate_runs_a_urdf_that_uses_it(tmp_path, engines):
     urdf = tmp_path / "skewbot.urdf"

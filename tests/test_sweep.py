@@ -39,6 +39,9 @@ seeds = [0, 1]
 """
 
 
+# Tests that load an engine (get_engine, a sweep, a worker) carry the crosscheck marker; the rest run none.
+
+
 @pytest.fixture(autouse=True)
 def _bounded():
     faulthandler.dump_traceback_later(HARD_TIMEOUT_S, exit=True)
@@ -82,6 +85,7 @@ def _whole(out: Path, summary: dict) -> None:
 
 # --------------------------------------------------------------------------- expansion and keys (no runs)
 
+@pytest.mark.crosscheck
 def test_expansion_and_keys(tmp_path):
     _engines_or_skip("pybullet", "mujoco")
     p = _write(tmp_path, TINY)
@@ -109,26 +113,39 @@ def test_expansion_and_keys(tmp_path):
     assert plan.redham_version == redham_version()
 
 
+def _refused(tmp_path, capsys, text, fragment):
+    p = _write(tmp_path, text)
+    assert cli.main(["sweep", str(p), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("redham: ") and fragment in err, err
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("text, fragment", [
     ("scenarios = [\"spacecraft6dof\"\nengines = 3", "not valid TOML"),
     ("scenarios = [\"no-such-scenario\"]", "unknown scenario 'no-such-scenario'"),
     ("scenarios = [\"spacecraft6dof\"]\nengines = [\"havok\"]", "unknown engine 'havok'"),
     ("scenarios = [\"spacecraft6dof\"]\nengine = [\"mujoco\"]", "unknown key(s) engine"),
-    ("scenarios = [\"spacecraft6dof\"]\nengines = [\"mujoco\"]\nintegrators = [\"leapfrog\"]",
-     "offers none of the integrators leapfrog"),
-    ("scenarios = [\"spacecraft6dof\"]\nengines = [\"mujoco\"]\nsteps = [0.003]", "does not divide"),
     ("scenarios = [\"spacecraft6dof\"]\ndurations = [-1]", "`durations` must be positive"),
     ("scenarios = [\"spacecraft6dof\"]\nseeds = [1.5]", "`seeds` must be a non-empty list of integers"),
     ("[[urdf]]\npath = \"missing.urdf\"", "urdf #1 (missing.urdf)"),
     ("engines = [\"mujoco\"]", "nothing to run"),
 ])
 def test_unusable_input_exits_2_with_one_line(tmp_path, capsys, text, fragment):
+    """Refused before any engine loads."""
+    _refused(tmp_path, capsys, text, fragment)
+
+
+@pytest.mark.crosscheck
+@pytest.mark.parametrize("text, fragment", [
+    ("scenarios = [\"spacecraft6dof\"]\nengines = [\"mujoco\"]\nintegrators = [\"leapfrog\"]",
+     "offers none of the integrators leapfrog"),
+    ("scenarios = [\"spacecraft6dof\"]\nengines = [\"mujoco\"]\nsteps = [0.003]", "does not divide"),
+])
+def test_unusable_engine_configuration_exits_2_with_one_line(tmp_path, capsys, text, fragment):
+    """Refused once the engine says what it offers (its integrators, its default step)."""
     _engines_or_skip("mujoco")
-    p = _write(tmp_path, text)
-    assert cli.main(["sweep", str(p), "--out", str(tmp_path / "out")]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("redham: ") and fragment in err, err
-    assert not (tmp_path / "out").exists()
+    _refused(tmp_path, capsys, text, fragment)
 
 
 def test_unusable_options_exit_2(tmp_path, capsys):
@@ -153,6 +170,7 @@ def local_sweep(tmp_path_factory):
     return p, d / "out", res
 
 
+@pytest.mark.crosscheck
 def test_local_sweep_writes_whole_runs(local_sweep):
     p, out, res = local_sweep
     s = json.loads((out / "summary.json").read_text())
@@ -174,6 +192,7 @@ def test_local_sweep_writes_whole_runs(local_sweep):
         1e-3 * m["spacecraft6dof@0.2s/pybullet-euler-0.001"]["com_error_max_m"]
 
 
+@pytest.mark.crosscheck
 def test_rerun_skips_and_interrupted_sweep_resumes(local_sweep, tmp_path, capsys):
     p, out0, res0 = local_sweep
     out = tmp_path / "out"
@@ -223,6 +242,7 @@ def cluster():
                 os.environ["PYTHONPATH"] = old
 
 
+@pytest.mark.crosscheck
 def test_dask_sweep_equals_local_sweep(local_sweep, cluster, tmp_path, capsys):
     p, out_local, res_local = local_sweep
     c, _ = cluster
@@ -242,6 +262,7 @@ def test_dask_sweep_equals_local_sweep(local_sweep, cluster, tmp_path, capsys):
     assert "no regression" in capsys.readouterr().out
 
 
+@pytest.mark.crosscheck
 def test_killed_worker_loses_no_finished_run(cluster, tmp_path):
     _engines_or_skip("mujoco")
     from redham.engines.base import ENGINE_MODULES, register_engine
@@ -328,6 +349,7 @@ def test_controlled_keys_hold_the_control_period_and_uncontrolled_keys_do_not(mo
     assert f2["control_dt"] == 2 * f["control_dt"] and content_hash(f2) != content_hash(f)
 
 
+@pytest.mark.crosscheck
 @pytest.mark.parametrize("scenario", ["spacecraft6dof-tracking", "rover-tracking"])
 def test_seeds_of_a_controlled_scenario_are_refused(tmp_path, capsys, scenario):
     _engines_or_skip("mujoco")
@@ -350,6 +372,7 @@ def tracking_sweep(tmp_path_factory):
     return p, d / "out", res
 
 
+@pytest.mark.crosscheck
 def test_controlled_scenario_sweeps_closed_loop(tracking_sweep):
     import pandas as pd
     from redham.scenarios.tracking import tracking_setup
@@ -378,6 +401,7 @@ def test_controlled_scenario_sweeps_closed_loop(tracking_sweep):
     assert eng["metrics"]["com_error_max_m"] < 1e-2
 
 
+@pytest.mark.crosscheck
 def test_controlled_rerun_skips_finished_runs(tracking_sweep):
     p, out, res0 = tracking_sweep
     stamps = {f.name: f.stat().st_mtime_ns for f in (out / "runs").iterdir()}

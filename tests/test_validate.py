@@ -71,6 +71,9 @@ def test_kuka_with_a_massless_base_is_refused_naming_the_link(tmp_path, capsys):
     assert not out.exists()
 
 
+# Crosscheck although they run the references only: a written result folder records every engine's version and
+# joint support (redham.harness.runner.versions, joint_support_matrix), which imports all four engines.
+@pytest.mark.crosscheck
 def test_missing_meshes_do_not_matter(tmp_path):
     urdf = tmp_path / "meshy.urdf"
     urdf.write_text(_urdf(_link("a").replace("</link>", '<visual><geometry><mesh filename="nowhere.stl"/></geometry>'
@@ -81,6 +84,7 @@ def test_missing_meshes_do_not_matter(tmp_path):
     assert json.loads((out / "summary.json").read_text())["runs"][0]["status"] == "ok"
 
 
+@pytest.mark.crosscheck
 def test_fixed_base_has_no_reduced_reference(tmp_path):
     urdf = tmp_path / "arm.urdf"
     urdf.write_text(_urdf(*TWO))
@@ -93,6 +97,7 @@ def test_fixed_base_has_no_reduced_reference(tmp_path):
     assert runs["reference-full"]["status"] == "ok"
 
 
+@pytest.mark.crosscheck
 def test_planar_base_keeps_the_symmetry(tmp_path):
     urdf = tmp_path / "cart.urdf"
     urdf.write_text(_urdf(*TWO))
