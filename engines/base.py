@@ -11,6 +11,7 @@ engine makes only its own adapter unavailable, with the reason.
 from __future__ import annotations
 
 import importlib
+import os
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -90,10 +91,18 @@ def register_engine(name: str, module: str) -> None:
 
 
 def get_engine(name: str) -> EngineAdapter:
-    """The adapter for ``name`` (any case); raises EngineUnavailable with the reason, or ValueError."""
+    """The adapter for ``name`` (any case); raises EngineUnavailable with the reason, or ValueError.
+
+    Raises RuntimeError, not EngineUnavailable, while ``REDHAM_FORBID_ENGINES`` is set: the test suite
+    sets it for every test without the ``crosscheck`` marker (tests/conftest.py), and its subprocesses
+    and workers inherit it, so ``pytest -m "not crosscheck"`` loads no engine anywhere.
+    """
     key = name.lower()
     if key not in ENGINE_MODULES:
         raise ValueError(f"unknown engine {name!r}; known engines: {', '.join(sorted(ENGINE_MODULES))}")
+    if os.environ.get("REDHAM_FORBID_ENGINES"):
+        raise RuntimeError(f"engine {name!r} loaded by a test without the crosscheck marker "
+                           "(REDHAM_FORBID_ENGINES is set; see tests/conftest.py)")
     if key not in _cache:
         try:
             _cache[key] = importlib.import_module(ENGINE_MODULES[key]).ADAPTER

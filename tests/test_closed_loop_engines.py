@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import engines_forbidden
 from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
 from redham.harness.budgets import budget_for, load_budgets, within
 from redham.harness.closed_loop import closed_loop_run
@@ -81,6 +82,9 @@ def _folder(tmp_path_factory, scenario: str) -> dict:
 
 
 def _cases():
+    if engines_forbidden():     # crosscheck deselected (tests/conftest.py): no engine loads to list cases not run
+        yield pytest.param(None, None, None, id="engines-not-loaded")
+        return
     for s in SCENARIOS:
         for e in ENGINES:
             try:
