@@ -38,6 +38,7 @@ ENGINE_PACKAGES = ("pydrake", "pybullet", "mujoco", "dartpy")
 FORBID_ENGINES = "REDHAM_FORBID_ENGINES"
 _ENGINES_BEFORE = pytest.StashKey[frozenset]()
 _ENGINE_FREE_SESSION = pytest.StashKey[bool]()
+_ENGINES_IMPORTED = pytest.StashKey[frozenset]()
 
 
 def _engine_packages_loaded() -> frozenset:
@@ -96,11 +97,17 @@ def pytest_sessionfinish(session, exitstatus):
     """A session that selected no crosscheck test must not have imported an engine, not even at collection."""
     loaded = _engine_packages_loaded()
     if session.stash.get(_ENGINE_FREE_SESSION, False) and session.items and loaded:
-        session.config.get_terminal_writer().line(
-            f"ERROR: {', '.join(sorted(loaded))} imported in a session that selected no crosscheck test "
-            "(at collection, or by a test without the marker)", red=True)
+        session.config.stash[_ENGINES_IMPORTED] = loaded
         if session.exitstatus == pytest.ExitCode.OK:
             session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    loaded = config.stash.get(_ENGINES_IMPORTED, None)
+    if loaded:
+        terminalreporter.write_sep("=", "engines imported without the crosscheck marker", red=True)
+        terminalreporter.write_line(f"{', '.join(sorted(loaded))} imported in a session that selected no crosscheck "
+                                    "test (at collection, or by a test without the marker): exit status 1")
 
 from redham.reduction import joints as J  # noqa: E402
 from redham.reduction import lie  # noqa: E402
