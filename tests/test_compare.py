@@ -6,7 +6,6 @@ exit 2 for unusable input; diff.html is self-contained with before/after plots o
 from __future__ import annotations
 
 import copy
-import faulthandler
 import json
 import shutil
 from pathlib import Path
@@ -16,7 +15,7 @@ import pytest
 from redham.harness import cli
 from redham.harness.compare import compare
 
-HARD_TIMEOUT_S = 240
+HARD_TIMEOUT_S = 240          # per test; a hung sweep fails its test (pytest-timeout), the session goes on
 
 SWEEP = """
 scenarios = ["spacecraft6dof"]
@@ -25,11 +24,7 @@ durations = [0.2]
 """
 
 
-@pytest.fixture(autouse=True)
-def _bounded():
-    faulthandler.dump_traceback_later(HARD_TIMEOUT_S, exit=True)
-    yield
-    faulthandler.cancel_dump_traceback_later()
+pytestmark = pytest.mark.timeout(HARD_TIMEOUT_S)
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,6 @@ may differ.
 """
 from __future__ import annotations
 
-import faulthandler
 import json
 import os
 import shutil
@@ -27,7 +26,7 @@ from redham.harness.runner import redham_version
 from redham.harness.sweep import TIMING_KEYS, load_sweep, run_key, run_sweep
 
 TESTS = Path(__file__).resolve().parent
-HARD_TIMEOUT_S = 240          # per test; a hung executor dumps its stacks and ends the session
+HARD_TIMEOUT_S = 240          # per test; a hung executor fails its test (pytest-timeout), the session goes on
 
 TINY = """
 name = "tiny"
@@ -39,14 +38,9 @@ seeds = [0, 1]
 """
 
 
-# Tests that load an engine (get_engine, a sweep, a worker) carry the crosscheck marker; the rest run none.
-
-
-@pytest.fixture(autouse=True)
-def _bounded():
-    faulthandler.dump_traceback_later(HARD_TIMEOUT_S, exit=True)
-    yield
-    faulthandler.cancel_dump_traceback_later()
+# Every test here is bounded; those that load an engine (get_engine, a sweep, a worker) carry the
+# crosscheck marker, the rest load none.
+pytestmark = pytest.mark.timeout(HARD_TIMEOUT_S)
 
 
 def _engines_or_skip(*names):
