@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import engines_forbidden
 from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
 from redham.harness.budgets import budget_for, load_budgets, within
 from redham.harness.closed_loop import closed_loop_run
@@ -81,6 +82,9 @@ def _folder(tmp_path_factory, scenario: str) -> dict:
 
 
 def _cases():
+    if engines_forbidden():     # crosscheck deselected (tests/conftest.py): no engine loads to list cases not run
+        yield pytest.param(None, None, None, id="engines-not-loaded")
+        return
     for s in SCENARIOS:
         for e in ENGINES:
             try:
@@ -204,6 +208,7 @@ def test_cli_refuses_a_control_period_that_does_not_apply(tmp_path, capsys, args
     assert not out.exists()
 
 
+@pytest.mark.crosscheck
 def test_cli_control_period_reaches_the_engine_loop(tmp_path):
     """``redham run ... --control-dt`` holds the control over that period (and says so in summary.json)."""
     import json
@@ -220,6 +225,7 @@ def test_cli_control_period_reaches_the_engine_loop(tmp_path):
 
 # --------------------------------------------------------------------------- robustness
 
+@pytest.mark.crosscheck
 def test_an_engine_that_fails_mid_loop_fails_only_its_own_run():
     """A NaN state and a segfault inside the closed loop each fail their own run with the reason;
     the healthy engine's loop beside them in the same worker pool finishes."""

@@ -6,7 +6,6 @@ exit 2 for unusable input; diff.html is self-contained with before/after plots o
 from __future__ import annotations
 
 import copy
-import faulthandler
 import json
 import shutil
 from pathlib import Path
@@ -16,7 +15,7 @@ import pytest
 from redham.harness import cli
 from redham.harness.compare import compare
 
-HARD_TIMEOUT_S = 240
+HARD_TIMEOUT_S = 240          # per test; a hung sweep fails its test (pytest-timeout), the session goes on
 
 SWEEP = """
 scenarios = ["spacecraft6dof"]
@@ -25,11 +24,7 @@ durations = [0.2]
 """
 
 
-@pytest.fixture(autouse=True)
-def _bounded():
-    faulthandler.dump_traceback_later(HARD_TIMEOUT_S, exit=True)
-    yield
-    faulthandler.cancel_dump_traceback_later()
+pytestmark = pytest.mark.timeout(HARD_TIMEOUT_S)
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +49,7 @@ def folders(tmp_path_factory):
     return d / "baseline", d / "damped"
 
 
+@pytest.mark.crosscheck
 def test_compare_catches_default_damping(folders, tmp_path, capsys):
     base, damped = folders
     out = tmp_path / "diff.html"
@@ -80,6 +76,7 @@ def test_compare_catches_default_damping(folders, tmp_path, capsys):
     assert 'id="regressions"' in page and page.count('class="change regression"') == len(c.regressions)
 
 
+@pytest.mark.crosscheck
 def test_identical_folders_compare_clean(folders, tmp_path, capsys):
     base, _ = folders
     twin = tmp_path / "twin"
@@ -95,7 +92,7 @@ def test_identical_folders_compare_clean(folders, tmp_path, capsys):
     assert not back.regressions and any(ch.what == "energy_drift_rel" for ch in back.changes)
 
 
-# --------------------------------------------------------------------------- the rules on hand-made folders
+# --------------------------------------------------------------------------- the rules on hand-made folders (no engine)
 
 def _run(rid, engine="mujoco", status="ok", within=None, budget=None, key=None, **metrics):
     m = {"energy_drift_rel": 1e-6, "com_error_max_m": 1e-4, "wall_time_s": 1.0}
