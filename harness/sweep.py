@@ -89,7 +89,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from redham import engines, reduction, scenarios
+# `import redham.x`, not `from redham import x`: redham's __getattr__ answers the name `scenarios` by
+# importing redham.api, which imports this module through harness.compare (a cycle in a fresh worker).
+import redham.engines
+import redham.reduction
+import redham.scenarios
 from redham.engines.base import ENGINE_MODULES, register_engine
 from redham.reports.html import render_report
 from redham.scenarios import Scenario, get_scenario
@@ -199,7 +203,8 @@ def source_fingerprint() -> str:
     folders redo a whole sweep, and race with edits made while a sweep runs.
     """
     h = hashlib.sha256()
-    for root in (Path(reduction.__file__).parent, Path(engines.__file__).parent, Path(scenarios.__file__).parent):
+    for root in (Path(redham.reduction.__file__).parent, Path(redham.engines.__file__).parent,
+                 Path(redham.scenarios.__file__).parent):
         for f in sorted(root.rglob("*")):
             if f.is_file() and "__pycache__" not in f.parts and f.suffix != ".pyc":
                 h.update(f"{root.name}/{f.relative_to(root).as_posix()}".encode() + b"\0" + f.read_bytes())
