@@ -1,0 +1,89 @@
+"""The result folder's per-run store: ``DIR/runs/<key>.json`` and its two parquet files.
+
+Each file is written atomically (:mod:`redham.harness.results`) and the json last, so a run is
+either whole or absent, and several processes (pool workers, Dask workers reporting to one client,
+several clients sharing a folder) can add runs to one folder without losing any.  The json is the
+run's record: its summary entry, its key and match key, and ``final`` (False for a run the
+execution machinery lost, which is stored so the summary can show it but retried by the next sweep).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import results
+from .runner import RunOutput, summary_entry
+from .sweep_plan import SCHEMA, RunSpec
+
+def failed_run(spec: RunSpec, reason: str) -> RunOutput:
+    """A run of ``spec`` that did not produce samples, with the one-line ``reason``."""
+    return RunOutput(spec.label, spec.engine, spec.engine_version, spec.integrator, spec.dt, status="failed",
+                     reason=reason)
+
+
+def run_record(spec: RunSpec, run: RunOutput, metrics: dict, final: bool, redham_version: str,
+               extra: dict | None = None) -> dict:
+    """The json of a run: its summary entry in the sweep's form (case, seed, keys, the client's redham
+    version) under ``entry``, and whether it is ``final``; ``extra`` adds top-level sections."""
+    entry = summary_entry(spec.case.scenario, run, metrics, spec.case.duration)
+    entry.update(id=spec.label, case=spec.case.label, seed=spec.case.seed, duration=spec.case.duration,
+                 sample_dt=spec.case.scenario.sample_dt, key=spec.key, match_key=spec.match_key,
+                 redham_version=redham_version)
+    rec = {"schema": SCHEMA, "key": spec.key, "match_key": spec.match_key, "label": spec.label,
+           "case": spec.case.label, "final": final, "entry": entry}
+    if extra:
+        rec.update(extra)
+    return rec
+
+
+class RunStore:
+    """``DIR/runs/<key>.{json,traj.parquet,ts.parquet}``: a run is there iff its json is (written last)."""
+
+    def __init__(self, out: Path):
+        self.dir = Path(out) / "runs"
+        self.records: dict[str, dict] = {}
+
+    def _json(self, key: str) -> Path:
+        return self.dir / f"{key}.json"
+
+    def traj_path(self, key: str) -> Path:
+        return self.dir / f"{key}.traj.parquet"
+
+    def ts_path(self, key: str) -> Path:
+        return self.dir / f"{key}.ts.parquet"
+
+    def load(self, key: str) -> dict | None:
+        """The stored record of a run, or None if absent, unreadable or incomplete."""
+        if key in self.records:
+            return self.records[key]
+        try:
+            rec = json.loads(self._json(key).read_text())
+        except (OSError, ValueError):
+            return None
+        if not isinstance(rec, dict) or rec.get("schema") != SCHEMA or rec.get("key") != key:
+            return None
+        if rec["entry"]["status"] == "ok" and not (self.traj_path(key).is_file() and self.ts_path(key).is_file()):
+            return None
+        self.records[key] = rec
+        return rec
+
+    def done(self, key: str) -> bool:
+        """Finished for good (a rerun skips it); a machinery failure is stored but not done."""
+        rec = self.load(key)
+        return rec is not None and bool(rec.get("final"))
+
+    def write(self, rec: dict, traj=None, ts=None) -> None:
+        key = rec["key"]
+        if traj is not None:
+            results.write_parquet(self.traj_path(key), traj)
+        if ts is not None:
+            results.write_parquet(self.ts_path(key), ts)
+        results.write_json(self._json(key), rec)
+        self.records[key] = json.loads(json.dumps(results._jsonable(rec)))
+
+    def trajectory(self, key: str, n_bodies: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t, com (S, N, 3), quat (S, N, 4)) of a stored run (rows are sample-major, bodies in model order)."""
+        return results.trajectory_arrays(pd.read_parquet(self.traj_path(key)), n_bodies)
