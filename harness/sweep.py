@@ -4,7 +4,7 @@ The pieces: :mod:`redham.harness.sweep_plan` reads the sweep file (its schema is
 docstring) into a :class:`Plan` of runs, each keyed by content (:func:`run_key`);
 :mod:`redham.harness.sweep_store` keeps the runs in the result folder;
 :mod:`redham.harness.sweep_exec` holds the tasks that run in workers and the two executors.  This
-module runs a plan into a folder (:func:`run_sweep`), rebuilds its summary and
+module runs a plan into a folder (:func:`run_sweep`, :class:`SweepRun`), rebuilds its summary and
 is the ``redham sweep`` command; it re-exports the names of the other three that callers use.
 
 A controlled scenario (``Scenario.tracking``, :mod:`redham.scenarios.tracking`) runs closed-loop as
@@ -72,8 +72,7 @@ from . import results
 from .closed_loop import control_summary, controlled_metrics
 from .metrics import METRICS
 from .printing import run_lines
-from .runner import (RunOutput, _timeseries, initial_state, model_summary, run_metrics, summary_document,
-                     summary_entry)
+from .runner import RunOutput, initial_state, model_summary, run_metrics, summary_document, summary_entry
 from .sweep_exec import LostTask, dask_executor, engine_task, local_executor, references_task
 from .sweep_plan import (DEFAULT_PERTURBATION, REFERENCE_INTEGRATOR, SCHEMA, Case, Plan, RunSpec, SweepInputError,
                          content_hash, control_period, is_controlled, key_fields, load_sweep, model_description,
@@ -81,11 +80,12 @@ from .sweep_plan import (DEFAULT_PERTURBATION, REFERENCE_INTEGRATOR, SCHEMA, Cas
 from .sweep_store import RunStore, failed_run, run_record
 
 __all__ = ["DEFAULT_PERTURBATION", "REFERENCE_INTEGRATOR", "SCHEMA", "TIMING_KEYS", "Case", "Plan", "RunSpec",
-           "RunStore", "SweepInputError", "SweepResult", "content_hash", "control_period",
+           "RunStore", "SweepInputError", "SweepResult", "SweepRun", "content_hash", "control_period",
            "engine_task", "key_fields", "load_sweep", "model_description", "references_task", "run_key",
            "run_sweep", "source_fingerprint", "sweep_command"]
 
 TIMING_KEYS = tuple(k for k, m in METRICS.items() if m.timing)
+_RETRIED = " (not kept: the next sweep retries it)"
 
 
 # --------------------------------------------------------------------------- the sweep
@@ -101,75 +101,84 @@ class SweepResult:
     plan: Plan | None = field(default=None, repr=False)
 
 
-def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, workers: int | None = None,
-              timeout: float = 600.0, command: str | None = None, progress: bool = True,
-              render: bool = True) -> SweepResult:
-    """Run every unfinished run of the sweep file ``path`` into the folder ``out``; rebuild its summary."""
-    plan = load_sweep(path)
-    if executor not in ("local", "dask"):
-        raise SweepInputError(f"unknown executor {executor!r}; use local or dask")
-    workers = workers or os.cpu_count() or 1
-    if workers < 1:
-        raise SweepInputError(f"--workers must be at least 1, got {workers}")
-    out = Path(out)
-    store = RunStore(out)
-    rv = plan.redham_version
-    truths: dict[str, tuple] = {}          # case label -> (truth RunOutput, scales)
-    held: dict[str, list] = {}             # case label -> engine results waiting for their references
-    lost_refs: dict[str, str] = {}         # case label -> why its references are missing
+@dataclass
+class _Task:
+    """One task of an invocation: both references of a case, or one engine run."""
 
-    def metrics_of(case: Case, run, truth, scales) -> dict:
+    call: tuple                   # (function, args), run in a worker
+    label: str
+    key: str
+    priority: int
+    target: Case | RunSpec
+
+
+class SweepRun:
+    """One invocation of a sweep into its result folder, and what it has learnt so far.
+
+    The executors report each task when it ends, in any order.  An engine run is measured against
+    its case's truth, so a result that comes back before its case's references is held until they
+    are stored, or lost (then the run is stored as lost too: nothing to measure it against).
+    """
+
+    def __init__(self, plan: Plan, out: Path, executor: str, command: str | None):
+        self.plan, self.out, self.executor, self.command = plan, out, executor, command
+        self.store = RunStore(out)
+        self.truths: dict[str, tuple[RunOutput, dict]] = {}      # case label -> (truth, scales)
+        self.held: dict[str, list[tuple[RunSpec, object]]] = {}  # case label -> engine results waiting
+        self.lost_refs: dict[str, str] = {}                      # case label -> why its references are missing
+        self.source = source_fingerprint()
+        self.tasks: list[_Task] = []
+        self.skipped = self.stale = 0
+        self._summary_at = 0.0
+
+    def measure(self, case: Case, run: RunOutput, truth: RunOutput, scales: dict) -> dict:
         """run_metrics, or for a controlled scenario controlled_metrics (pops the run's tracking metrics)."""
         return (controlled_metrics if is_controlled(case.scenario) else run_metrics)(run, truth, scales)
 
-    def load_truth(case: Case) -> bool:
-        red, full = plan.references(case)
-        rr, rf = store.load(red.key), store.load(full.key)
+    def load_truth(self, case: Case) -> bool:
+        """Read the truth of ``case`` from its stored references; False if they are not both final."""
+        red, full = self.plan.references(case)
+        rr, rf = self.store.load(red.key), self.store.load(full.key)
         if rr is None or rf is None or not rf.get("final"):
             return False
-        spec, rec = (red, rr) if rr["entry"]["status"] == "ok" else (full, rf)
-        t, com, quat = store.trajectory(spec.key, case.scenario.model.N)
-        truths[case.label] = (RunOutput(spec.label, spec.engine, rv, REFERENCE_INTEGRATOR, None, t=t, com=com,
-                                        quat=quat), rf["case_info"]["scales"])
+        spec = red if rr["entry"]["status"] == "ok" else full
+        t, com, quat = self.store.trajectory(spec.key, case.scenario.model.N)
+        self.truths[case.label] = (RunOutput(spec.label, spec.engine, self.plan.redham_version, REFERENCE_INTEGRATOR,
+                                             None, t=t, com=com, quat=quat), rf["case_info"]["scales"])
         return True
 
-    def finish_engine(spec: RunSpec, res) -> None:
-        case = spec.case
-        src = {"redham_source": None if isinstance(res, LostTask) else res["redham_source"]}
+    def _not_kept(self, spec: RunSpec, res) -> str | None:
+        """Why an engine result must be retried by the next sweep, or None to keep it."""
+        rv = self.plan.redham_version
+        if spec.case.label in self.lost_refs:
+            return f"no reference to measure it against: {self.lost_refs[spec.case.label]}"
         if isinstance(res, LostTask):
-            run, final = failed_run(spec, f"{res.reason} (not kept: the next sweep retries it)"), False
-        else:
-            run, final = res["run"], True
-            why = None
-            if res["redham_version"] != rv:
-                why = f"the worker runs redham {res['redham_version']}, the client {rv}"
-            elif run.engine_version != spec.engine_version:
-                why = f"the worker's {spec.engine} is {run.engine_version}, the client's {spec.engine_version}"
-            if why:
-                run, final = failed_run(spec, f"{why} (not kept: the next sweep retries it)"), False
-        if case.label in lost_refs:
-            run = failed_run(spec, f"no reference to measure it against: {lost_refs[case.label]} "
-                                    "(not kept: the next sweep retries it)")
-            final = False
-        run.id = spec.label
-        if run.status == "ok":
-            truth, scales = truths[case.label]
-            m = metrics_of(case, run, truth, scales)
-            bodies = [b.name for b in case.scenario.model.bodies]
-            store.write(run_record(spec, run, m, final, rv, src),
-                        results.trajectory_frame(spec.label, run.t, bodies, run.com, run.quat),
-                        _timeseries(run))
-        else:
-            store.write(run_record(spec, run, {}, final, rv, src))
+            return res.reason
+        if res["redham_version"] != rv:
+            return f"the worker runs redham {res['redham_version']}, the client {rv}"
+        if res["run"].engine_version != spec.engine_version:
+            return f"the worker's {spec.engine} is {res['run'].engine_version}, the client's {spec.engine_version}"
+        return None
 
-    def finish_references(case: Case, res) -> None:
-        red, full = plan.references(case)
+    def finish_engine(self, spec: RunSpec, res) -> None:
+        """Store one engine run's result (or its loss), measured against its case's truth if ok."""
+        why = self._not_kept(spec, res)
+        run, final = (res["run"], True) if why is None else (failed_run(spec, why + _RETRIED), False)
+        metrics = {}
+        if run.status == "ok":
+            truth, scales = self.truths[spec.case.label]
+            metrics = self.measure(spec.case, run, truth, scales)
+        source = None if isinstance(res, LostTask) else res["redham_source"]
+        self.store.write_run(spec, run, metrics, final, self.plan.redham_version, {"redham_source": source})
+
+    def finish_references(self, case: Case, res) -> None:
+        """Store both references of ``case`` (or their loss), then the engine runs held for them."""
+        red, full = self.plan.references(case)
+        rv = self.plan.redham_version
         if isinstance(res, LostTask):
-            lost_refs[case.label] = res.reason
+            self.lost_refs[case.label] = res.reason
             for spec in (red, full):
-                r = failed_run(spec, f"{res.reason} (not kept: the next sweep retries it)")
-                r.id = spec.label
-                store.write(run_record(spec, r, {}, False, rv))
+                self.store.write_run(spec, failed_run(spec, res.reason + _RETRIED), {}, False, rv)
         else:
             runs = {"reference-reduced": res["reduced"], "reference-full": res["full"]}
             truth = runs["reference-reduced"] if runs["reference-reduced"].status == "ok" else runs["reference-full"]
@@ -179,88 +188,120 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
                 "scales": res["scales"]}, "redham_source": res["redham_source"]}
             if is_controlled(case.scenario):
                 info["case_info"]["control"] = control_summary(tracking_setup(case.scenario))
-            bodies = [b.name for b in case.scenario.model.bodies]
             # reference-full last: its json completes the pair (load_truth needs both)
             for spec in (red, full):
-                r = runs[spec.engine]
-                m = metrics_of(case, r, truth, res["scales"])
-                r.id = spec.label
-                if r.status == "ok":
-                    store.write(run_record(spec, r, m, True, rv, info),
-                                results.trajectory_frame(spec.label, r.t, bodies, r.com, r.quat),
-                                _timeseries(r))
-                else:
-                    store.write(run_record(spec, r, m, True, rv, info))
-            load_truth(case)
-        for spec, res_e in held.pop(case.label, []):
-            finish_engine(spec, res_e)
+                run = runs[spec.engine]
+                self.store.write_run(spec, run, self.measure(case, run, truth, res["scales"]), True, rv, info)
+            self.load_truth(case)
+        for spec, res_e in self.held.pop(case.label, []):
+            self.finish_engine(spec, res_e)
 
-    # What is left to do.
-    tasks, labels, keys, kinds, prios = [], [], [], [], []
-    skipped, stale, source = 0, 0, source_fingerprint()
+    def _skip(self, *specs: RunSpec) -> None:
+        self.skipped += len(specs)
+        self.stale += sum(self.store.load(s.key).get("redham_source") != self.source for s in specs)
 
-    def skip(*specs) -> None:
-        nonlocal skipped, stale
-        skipped += len(specs)
-        stale += sum(store.load(s.key).get("redham_source") != source for s in specs)
+    def _pending(self) -> list[_Task]:
+        """The tasks left to do; the runs found finished count as skipped."""
+        tasks = []
+        for case in self.plan.cases:
+            red, full = self.plan.references(case)
+            if self.store.done(red.key) and self.store.done(full.key) and self.load_truth(case):
+                self._skip(red, full)
+            else:          # scheduled first (Dask): every engine run of the case waits for them
+                tasks.append(_Task((references_task, (case.scenario, case.duration, case.fixed_base)),
+                                   f"{case.label}/references", f"{red.key}-refs", 10, case))
+        for spec in self.plan.runs:
+            if spec.reference:
+                continue
+            if self.store.done(spec.key):
+                self._skip(spec)
+                continue
+            tasks.append(_Task((engine_task, (spec.case.scenario, spec.engine, spec.engine_module, spec.integrator,
+                                              spec.dt, spec.case.duration)), spec.label, spec.key, 0, spec))
+        return tasks
 
-    for case in plan.cases:
-        red, full = plan.references(case)
-        if store.done(red.key) and store.done(full.key) and load_truth(case):
-            skip(red, full)
-        else:
-            tasks.append((references_task, (case.scenario, case.duration, case.fixed_base)))
-            labels.append(f"{case.label}/references")
-            keys.append(f"{red.key}-refs")
-            kinds.append(("refs", case))
-            prios.append(10)
-    for spec in plan.runs:
-        if spec.reference:
-            continue
-        if store.done(spec.key):
-            skip(spec)
-            continue
-        tasks.append((engine_task, (spec.case.scenario, spec.engine, spec.engine_module, spec.integrator,
-                                    spec.dt, spec.case.duration)))
-        labels.append(spec.label)
-        keys.append(spec.key)
-        kinds.append(("run", spec))
-        prios.append(0)
-
-    last_write = [0.0]
-
-    def on_done(k: int, res) -> None:
-        kind, obj = kinds[k]
+    def on_done(self, k: int, res) -> None:
+        """The executors' callback: the result of ``self.tasks[k]`` (a :class:`LostTask` if lost)."""
+        target = self.tasks[k].target
+        refs = isinstance(target, Case)
         try:
-            if kind == "refs":
-                finish_references(obj, res)
-            elif obj.case.label in truths or obj.case.label in lost_refs:
-                finish_engine(obj, res)
+            if refs:
+                self.finish_references(target, res)
+            elif target.case.label in self.truths or target.case.label in self.lost_refs:
+                self.finish_engine(target, res)
             else:
-                held.setdefault(obj.case.label, []).append((obj, res))
+                self.held.setdefault(target.case.label, []).append((target, res))
         except Exception as e:   # noqa: BLE001 - a harness bug on one result must not end a long sweep
-            why = LostTask(f"harness error on its result: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
-            if kind == "refs":
-                finish_references(obj, why)
+            msg = str(e).splitlines()[0] if str(e) else ""
+            why = LostTask(f"harness error on its result: {type(e).__name__}: {msg}")
+            if refs:
+                self.finish_references(target, why)
             else:
-                finish_engine(obj, why)
-        if time.monotonic() - last_write[0] > 2.0:      # a summary in progress, at most every 2 s
-            _write_summary(plan, store, out, command, executor, final=False)
-            last_write[0] = time.monotonic()
+                self.finish_engine(target, why)
+        if time.monotonic() - self._summary_at > 2.0:      # a summary in progress, at most every 2 s
+            self.write_summary(final=False)
+            self._summary_at = time.monotonic()
 
-    if tasks:              # (files create their folders: an unreachable scheduler leaves no empty one)
-        if executor == "local":
-            local_executor(tasks, labels, keys, on_done, workers, timeout, progress)
-        else:
-            dask_executor(tasks, labels, keys, on_done, scheduler, workers, progress, prios)
-    for label, pending in list(held.items()):     # references never came back (should not happen)
-        lost_refs[label] = "its references did not finish"
-        for spec, res in pending:
-            finish_engine(spec, res)
-    summary = _write_summary(plan, store, out, command, executor, final=True)
-    if render:
-        render_report(out)
-    return SweepResult(summary, out, len(tasks), skipped, stale, results.exit_status(summary), plan)
+    def run(self, scheduler: str | None, workers: int, timeout: float, progress: bool) -> dict:
+        """Run what is left of the plan on the executor; return the final summary."""
+        self.tasks = self._pending()
+        if self.tasks:         # (files create their folders: an unreachable scheduler leaves no empty one)
+            calls = [t.call for t in self.tasks]
+            labels, keys = [t.label for t in self.tasks], [t.key for t in self.tasks]
+            if self.executor == "local":
+                local_executor(calls, labels, keys, self.on_done, workers, timeout, progress)
+            else:
+                dask_executor(calls, labels, keys, self.on_done, scheduler, workers, progress,
+                              [t.priority for t in self.tasks])
+        for label, pending in list(self.held.items()):     # references never came back (should not happen)
+            self.lost_refs[label] = "its references did not finish"
+            for spec, res in pending:
+                self.finish_engine(spec, res)
+        return self.write_summary(final=True)
+
+    def write_summary(self, final: bool) -> dict:
+        """summary.json from runs/ for this sweep's runs (and, when final, the aggregated parquet files)."""
+        plan, store = self.plan, self.store
+        entries, cases, ok_keys = [], [], []
+        for case in plan.cases:
+            red, full = plan.references(case)
+            rf = store.load(full.key)
+            info = rf.get("case_info", {}) if rf else {}
+            cases.append({"case": case.label, "scenario": case.scenario.name, "seed": case.seed,
+                          "duration": case.duration, "sample_dt": case.scenario.sample_dt,
+                          "model_hash": case.model_hash, **info})
+        for spec in plan.runs:
+            rec = store.load(spec.key)
+            if rec is None:
+                if not final:
+                    continue
+                r = failed_run(spec, "no result: the sweep ended before this run finished")
+                entries.append(run_record(spec, r, {}, False, plan.redham_version)["entry"])
+                continue
+            entries.append(_rebudget(spec, rec["entry"]))
+            if rec["entry"]["status"] == "ok":
+                ok_keys.append(spec.key)
+        scen = sorted({c.scenario.name for c in plan.cases})
+        sections = {"redham_source": source_fingerprint(),
+                    "sweep": {"name": plan.name, "file": str(plan.path),
+                              "sha256": hashlib.sha256(plan.text.encode()).hexdigest(), "executor": self.executor}}
+        if len(cases) == 1:        # the report header of a single-scenario result
+            sections.update(duration=cases[0]["duration"], sample_dt=cases[0]["sample_dt"],
+                            **{k: cases[0][k] for k in ("model", "initial_state", "momentum", "scales", "control")
+                               if k in cases[0]})
+        summary = summary_document(
+            scen[0] if len(scen) == 1 else f"sweep:{plan.name}", self.command or f"redham sweep {plan.path}",
+            f"sweep {plan.name}: {len(plan.cases)} scenario instance(s), {len(plan.runs)} run(s)", entries,
+            [s.label for s in plan.runs], missing=[s.label for s in plan.runs if not store.done(s.key)],
+            **sections, cases=cases)
+        if final:
+            traj = [pd.read_parquet(store.traj_path(k)) for k in ok_keys]
+            ts = [pd.read_parquet(store.ts_path(k)) for k in ok_keys]
+            if traj:
+                results.write_parquet(self.out / "trajectories.parquet", pd.concat(traj, ignore_index=True))
+                results.write_parquet(self.out / "timeseries.parquet", pd.concat(ts, ignore_index=True))
+        results.write_json(self.out / "summary.json", summary)
+        return summary
 
 
 def _rebudget(spec: RunSpec, stored: dict) -> dict:
@@ -272,49 +313,22 @@ def _rebudget(spec: RunSpec, stored: dict) -> dict:
     return {**stored, **fresh, "metrics": stored["metrics"]}
 
 
-def _write_summary(plan: Plan, store: RunStore, out: Path, command: str | None, executor: str, final: bool) -> dict:
-    """summary.json from runs/ for this sweep's runs (and, when final, the aggregated parquet files)."""
-    entries, cases, ok_keys = [], [], []
-    for case in plan.cases:
-        red, full = plan.references(case)
-        rf = store.load(full.key)
-        info = rf.get("case_info", {}) if rf else {}
-        cases.append({"case": case.label, "scenario": case.scenario.name, "seed": case.seed,
-                      "duration": case.duration, "sample_dt": case.scenario.sample_dt, "model_hash": case.model_hash,
-                      **info})
-    for spec in plan.runs:
-        rec = store.load(spec.key)
-        if rec is None:
-            if not final:
-                continue
-            r = failed_run(spec, "no result: the sweep ended before this run finished")
-            r.id = spec.label
-            entries.append(run_record(spec, r, {}, False, plan.redham_version)["entry"])
-            continue
-        entries.append(_rebudget(spec, rec["entry"]))
-        if rec["entry"]["status"] == "ok":
-            ok_keys.append(spec.key)
-    scen = sorted({c.scenario.name for c in plan.cases})
-    sections = {"redham_source": source_fingerprint(),
-                "sweep": {"name": plan.name, "file": str(plan.path),
-                          "sha256": hashlib.sha256(plan.text.encode()).hexdigest(), "executor": executor}}
-    if len(cases) == 1:        # the report header of a single-scenario result
-        sections.update(duration=cases[0]["duration"], sample_dt=cases[0]["sample_dt"],
-                        **{k: cases[0][k] for k in ("model", "initial_state", "momentum", "scales", "control")
-                           if k in cases[0]})
-    summary = summary_document(
-        scen[0] if len(scen) == 1 else f"sweep:{plan.name}", command or f"redham sweep {plan.path}",
-        f"sweep {plan.name}: {len(plan.cases)} scenario instance(s), {len(plan.runs)} run(s)", entries,
-        [s.label for s in plan.runs], missing=[s.label for s in plan.runs if not store.done(s.key)],
-        **sections, cases=cases)
-    if final:
-        traj = [pd.read_parquet(store.traj_path(k)) for k in ok_keys]
-        ts = [pd.read_parquet(store.ts_path(k)) for k in ok_keys]
-        if traj:
-            results.write_parquet(out / "trajectories.parquet", pd.concat(traj, ignore_index=True))
-            results.write_parquet(out / "timeseries.parquet", pd.concat(ts, ignore_index=True))
-    results.write_json(out / "summary.json", summary)
-    return summary
+def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, workers: int | None = None,
+              timeout: float = 600.0, command: str | None = None, progress: bool = True,
+              render: bool = True) -> SweepResult:
+    """Run every unfinished run of the sweep file ``path`` into the folder ``out``; rebuild its summary."""
+    plan = load_sweep(path)
+    if executor not in ("local", "dask"):
+        raise SweepInputError(f"unknown executor {executor!r}; use local or dask")
+    workers = workers or os.cpu_count() or 1
+    if workers < 1:
+        raise SweepInputError(f"--workers must be at least 1, got {workers}")
+    out = Path(out)
+    sweep = SweepRun(plan, out, executor, command)
+    summary = sweep.run(scheduler, workers, timeout, progress)
+    if render:
+        render_report(out)
+    return SweepResult(summary, out, len(sweep.tasks), sweep.skipped, sweep.stale, results.exit_status(summary), plan)
 
 
 # --------------------------------------------------------------------------- command line

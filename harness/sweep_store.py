@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from . import results
-from .runner import RunOutput, summary_entry
+from .runner import RunOutput, _timeseries, summary_entry
 from .sweep_plan import SCHEMA, RunSpec
 
 def failed_run(spec: RunSpec, reason: str) -> RunOutput:
@@ -83,6 +83,20 @@ class RunStore:
             results.write_parquet(self.ts_path(key), ts)
         results.write_json(self._json(key), rec)
         self.records[key] = json.loads(json.dumps(results._jsonable(rec)))
+
+    def write_run(self, spec: RunSpec, run: RunOutput, metrics: dict, final: bool, redham_version: str,
+                  extra: dict | None = None) -> None:
+        """:func:`run_record` of ``run`` as the run of ``spec``, with its trajectory and time series if ok.
+
+        ``metrics`` must be computed first: they add the per-sample series the time series holds.
+        """
+        run.id = spec.label
+        rec = run_record(spec, run, metrics, final, redham_version, extra)
+        if run.status != "ok":
+            self.write(rec)
+            return
+        bodies = [b.name for b in spec.case.scenario.model.bodies]
+        self.write(rec, results.trajectory_frame(spec.label, run.t, bodies, run.com, run.quat), _timeseries(run))
 
     def trajectory(self, key: str, n_bodies: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(t, com (S, N, 3), quat (S, N, 4)) of a stored run (rows are sample-major, bodies in model order)."""
