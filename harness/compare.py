@@ -1,6 +1,6 @@
 """``redham compare BASELINE_DIR NEW_DIR``: run-by-run regressions between two result folders, and diff.html.
 
-Runs are matched by their *match key* (harness/sweep.py: the content hash of
+Runs are matched by their *match key* (harness/sweep_plan.py: the content hash of
 scenario, model, initial state, sample interval, engine, integrator, step and
 duration, without the engine and redham versions), so a new engine release
 lines up with the baseline of the previous one.  A folder written by
@@ -39,7 +39,7 @@ from redham.reports.html import NotAResultFolder, _panel_figure, _Runs, load_res
 
 from .metrics import METRICS, SERIES
 from .results import atomic_write
-from .sweep import content_hash
+from .sweep_plan import content_hash
 
 DEFAULT_RTOL = 0.1
 DEFAULT_ATOL = 1e-12

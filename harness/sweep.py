@@ -12,9 +12,7 @@ A controlled scenario (``Scenario.tracking``, :mod:`redham.scenarios.tracking`) 
 loops, each engine run is :func:`redham.harness.closed_loop.closed_loop_run` at the setup's default
 control period, and every run of it is measured with
 :func:`redham.harness.closed_loop.controlled_metrics` (energy drift null, the tracking metrics added).
-The keys of its runs also hold that control period (``control_dt``); an uncontrolled scenario's
-keys have no such field.  Seeds > 0 are refused for it: the controller is designed at the
-scenario's momentum and desired trajectory, which a velocity perturbation would change.
+Its keys hold that control period, and it refuses seeds > 0 (:mod:`redham.harness.sweep_plan`).
 
 The result folder::
 
@@ -45,12 +43,9 @@ machinery (a worker that died or timed out, a lost Dask worker, a worker whose
 engine or redham version differs from the client's).  Such a run is in the
 summary as ``failed`` with that reason until a sweep completes it.
 
-Executors: ``local`` is :func:`redham.harness.parallel.run_tasks` (crash isolation,
-a per-run timeout); ``dask`` submits the same task functions to a
-``dask.distributed`` scheduler (or a LocalCluster it starts).  Results come
-back to the client, which computes the metrics and writes every file, so
-workers need no shared filesystem.  Metrics are computed on the client from
-the stored reference trajectory either way, so both executors give the same
+Executors (:mod:`redham.harness.sweep_exec`): ``local``, the crash-isolated pool, or ``dask``.
+Results come back to the client, which computes the metrics from the stored reference trajectory
+and writes every file, so workers need no shared filesystem and both executors give the same
 numbers.
 """
 from __future__ import annotations

@@ -1,10 +1,9 @@
-"""The result folder's per-run store: ``DIR/runs/<key>.json`` and its two parquet files.
+"""The result folder's per-run store: ``DIR/runs/<key>.json`` and, for a run that is ok, its two parquet files.
 
-Each file is written atomically (:mod:`redham.harness.results`) and the json last, so a run is
-either whole or absent, and several processes (pool workers, Dask workers reporting to one client,
-several clients sharing a folder) can add runs to one folder without losing any.  The json is the
-run's record: its summary entry, its key and match key, and ``final`` (False for a run the
-execution machinery lost, which is stored so the summary can show it but retried by the next sweep).
+The json is the run's record: its summary entry, its key and match key, and ``final`` (False for
+a run the execution machinery lost: stored so that the summary shows it, retried by the next
+sweep).  It is written last and every file atomically, so a run is either whole or absent
+(:mod:`redham.harness.sweep` says what that gives a sweep).
 """
 from __future__ import annotations
 
