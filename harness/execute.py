@@ -32,8 +32,9 @@ REFERENCE_ORDER = ("reference-reduced", "reference-full")
 class ResultFolder:
     """The runs of one result folder in plan order; :meth:`put` records a run and rewrites the folder."""
 
-    def __init__(self, out, sc: Scenario, command: str, expected: list[str], sections: dict, metrics_of):
-        self.out, self.sc, self.command, self.expected = Path(out), sc, command, expected
+    def __init__(self, out, sc: Scenario, command: str, expected: list[str], engines: list[str], sections: dict,
+                 metrics_of):
+        self.out, self.sc, self.command, self.expected, self.engines = Path(out), sc, command, expected, engines
         self.sections, self.metrics_of, self.duration = sections, metrics_of, sections["duration"]
         self.done: dict[str, tuple[RunOutput, dict]] = {}
 
@@ -44,7 +45,7 @@ class ResultFolder:
     def write(self) -> dict:
         order = [k for k in self.expected if k in self.done]
         summary = summary_document(self.sc.name, self.command, self.sc.description,
-                                   [self.done[k][1] for k in order], self.expected, **self.sections)
+                                   [self.done[k][1] for k in order], self.expected, self.engines, **self.sections)
         return write_result_folder(self.out, summary, [self.done[k][0] for k in order], self.sc)
 
     @contextmanager
@@ -109,6 +110,10 @@ def _references(sc: Scenario, T: float, fixed_base: bool, workers: int, timeout:
     return red[0], full[0], full[1], full[2], red[1]
 
 
+def _engines(plan) -> list[str]:
+    return list(dict.fromkeys(e for e, _ in plan))
+
+
 def _kept(references: list[str], runs) -> list[RunOutput]:
     """The reference runs a folder shows: those named, or both when none is."""
     return [r for name, r in zip(REFERENCE_ORDER, runs) if name in references or not references]
@@ -137,7 +142,7 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
                 "initial_state": initial_state(sc),
                 "momentum": {"mu": mu, "truth": truth.engine, "isotropy_dim": iso}, "scales": scales}
     folder = ResultFolder(out, sc, command, [r.id for r in refs] + [run_id(e, i, dt) for e, (i, dt) in plan],
-                          sections, lambda r: run_metrics(r, truth, scales))
+                          _engines(plan), sections, lambda r: run_metrics(r, truth, scales))
     with folder.kept_on_interrupt(render):
         for r in refs:
             folder.put(r)
@@ -158,7 +163,7 @@ def _execute_controlled(sc: Scenario, references: list[str], plan, out, command:
                 "momentum": {"mu": mu, "truth": reduced.engine, "isotropy_dim": iso},
                 "control": control_summary(tracking_setup(sc), control_dt), "scales": scales}
     folder = ResultFolder(out, sc, command, [r.id for r in refs] + [run_id(e, i, dt) for e, (i, dt) in plan],
-                          sections, lambda r: controlled_metrics(r, reduced, scales))
+                          _engines(plan), sections, lambda r: controlled_metrics(r, reduced, scales))
     with folder.kept_on_interrupt(render):
         for r in refs:
             folder.put(r)

@@ -274,13 +274,14 @@ def fixed_base_reduced() -> RunOutput:
 
 
 def summary_document(scenario: str, command: str, description: str, runs: list[dict], expected: list[str],
-                     missing: list[str] | None = None, **sections) -> dict:
+                     engines: list[str], missing: list[str] | None = None, **sections) -> dict:
     """summary.json (docs/design.md §6.1), the one builder of it for run, validate and sweep.
 
     ``expected`` lists the ids of every planned run: ``complete`` is true only when each has an
     entry, and ``missing_runs`` names those that have none (an interrupted or crashed run), unless
     the caller knows better (``missing``: a sweep's runs without a stored result).
-    ``sections`` are the scenario's (duration, sample_dt, model, initial_state, momentum, scales,
+    ``engines`` (the engines planned, references aside) are the ones whose versions and joint
+    support are recorded.  ``sections`` are the scenario's (duration, sample_dt, model, initial_state, momentum, scales,
     control, ...), in the order given.
     """
     if missing is None:
@@ -288,8 +289,8 @@ def summary_document(scenario: str, command: str, description: str, runs: list[d
         missing = [e for e in expected if e not in have]
     return {"redham_version": redham_version(), "scenario": scenario, "command": command,
             "description": description, "complete": not missing, "expected_runs": list(expected),
-            "missing_runs": missing, **sections, "versions": versions(), "machine": machine(),
-            "joint_support": joint_support_matrix(), "runs": runs}
+            "missing_runs": missing, **sections, "versions": versions(engines), "machine": machine(),
+            "joint_support": joint_support_matrix(engines), "runs": runs}
 
 
 def initial_state(sc: Scenario) -> dict:
@@ -311,9 +312,11 @@ def write_result_folder(out, summary: dict, runs: list[RunOutput], sc: Scenario)
     return summary
 
 
-def versions() -> dict:
+def versions(engines=None) -> dict:
+    """redham's version and each engine's (all registered ones, or those named): an engine is imported
+    only when it is named, so a reference-only run loads none."""
     out = {"redham": redham_version()}
-    for name in sorted(ENGINE_MODULES):
+    for name in sorted(ENGINE_MODULES if engines is None else engines):
         try:
             out[name] = get_engine(name).version()
         except EngineUnavailable as e:
@@ -321,9 +324,10 @@ def versions() -> dict:
     return out
 
 
-def joint_support_matrix() -> dict:
+def joint_support_matrix(engines=None) -> dict:
+    """How each engine (all registered ones, or those named) represents every joint type."""
     out = {}
-    for name in sorted(ENGINE_MODULES):
+    for name in sorted(ENGINE_MODULES if engines is None else engines):
         try:
             sup = get_engine(name).joint_support()
         except EngineUnavailable as e:

@@ -287,7 +287,9 @@ class SweepRun:
         summary = summary_document(
             scen[0] if len(scen) == 1 else f"sweep:{plan.name}", self.command or f"redham sweep {plan.path}",
             f"sweep {plan.name}: {len(plan.cases)} scenario instance(s), {len(plan.runs)} run(s)", entries,
-            [s.label for s in plan.runs], missing=[s.label for s in plan.runs if not store.done(s.key)],
+            [s.label for s in plan.runs],
+            list(dict.fromkeys(s.engine for s in plan.runs if not s.engine.startswith("reference"))),
+            missing=[s.label for s in plan.runs if not store.done(s.key)],
             **sections, cases=cases)
         if final:
             traj = [pd.read_parquet(store.traj_path(k)) for k in ok_keys]

@@ -15,11 +15,11 @@ from __future__ import annotations
 
 from redham.version import __version__
 
-__all__ = ["__version__", "BadInput", "scenarios", "get_scenario", "load_robot", "robot_scenario", "plan", "run",
+__all__ = ["__version__", "BadInput", "list_scenarios", "get_scenario", "load_robot", "robot_scenario", "plan", "run",
            "validate", "report", "compare"]
 
 
-def __getattr__(name: str):
+def __getattr__(name: str):      # the subpackages (redham.scenarios, ...) are not API names: no clash
     if name in __all__:
         from redham import api
         return getattr(api, name)

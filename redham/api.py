@@ -22,7 +22,7 @@ from redham.scenarios.tracking import tracking_setup
 from redham.scenarios.urdf_robot import urdf_scenario
 
 
-def scenarios() -> list[str]:
+def list_scenarios() -> list[str]:
     """The names of the registered scenarios (``redham list`` prints them with their descriptions)."""
     return sorted(SCENARIOS)
 
