@@ -1,0 +1,496 @@
+"""The report's plotly figures: time series, engine-native conservation, slip, tracking, inputs, convergence, speed.
+
+Conventions of the plots: one colour per engine everywhere (:func:`redham.reports.runs.engine_colour`), one line
+dash per run of the same engine, time in seconds, log axes for quantities that span decades. On a log axis a
+value at or below :data:`LOG_FLOOR` (exact zeros included) is drawn at the floor and the caption says how many
+were. Long series are thinned to at most :data:`MAX_POINTS` samples per trace, keeping each bucket's largest
+value so peaks survive.
+
+Each column of timeseries.parquet is plotted when present and has a finite value; a missing one reads
+"not measured"; a column of no known meaning is plotted under its own name.
+
+Controlled scenarios (``summary["control"]``, harness/closed_loop.py): the tracking error and V_L are drawn per
+run on log axes with the designed rate as a dashed guide. Contact slip (``slip_<component>``) is drawn as |slip|
+on a log axis, one panel per component.
+
+Every figure is written with ``include_plotlyjs=False``: the page (:mod:`redham.reports.page`) carries plotly.js.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import plotly.graph_objects as go
+from plotly.subplots import make_subplots
+
+from redham.harness.metrics import SERIES, metric_label
+
+from .fmt import _e, _finite, _sci
+from .load import _control_info, _designed_rate, _fit_window
+from .runs import _DASHES, _Palette, _Runs
+
+LOG_FLOOR = 1e-17          # below double round-off of any relative figure: drawn at the floor
+MAX_POINTS = 2000          # per trace; enough for a screen-wide plot
+SLIP_PREFIX = "slip_"      # slip_<component>: slip speed of that contact row (m/s), signed
+SLIP_TITLE = "|slip| at the contact point (m/s)"
+INPUT_PREFIX = "input_"    # input_<k>: the k-th control input u_k (a generalised force), signed
+GUIDE_COLOUR = "#e7298a"   # the designed-rate guide lines: a colour no engine has
+TIME_TITLE = "time t (s)"
+
+
+def _thin(t: np.ndarray, y: np.ndarray, n: int = MAX_POINTS, keep_max: bool = True):
+    """At most n points: bucket maxima of |y| (log plots) or a plain stride (signed series)."""
+    if len(t) <= n:
+        return t, y
+    if not keep_max:
+        idx = np.unique(np.linspace(0, len(t) - 1, n).astype(int))
+        return t[idx], y[idx]
+    edges = np.linspace(0, len(t), n + 1).astype(int)
+    idx = [a + int(np.nanargmax(y[a:b])) if np.isfinite(y[a:b]).any() else a
+           for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    idx = np.asarray(idx)
+    return t[idx], y[idx]
+
+
+@dataclass
+class _Fig:
+    id: str
+    title: str
+    html: str              # plotly div (empty when not measured)
+    caption: str = ""
+
+
+def _base_layout(title: str, height: int = 420) -> dict:
+    return dict(title=dict(text=title, x=0.01, xanchor="left", font=dict(size=15)),
+                template="plotly_white", height=height, margin=dict(l=70, r=20, t=50, b=55),
+                legend=dict(font=dict(size=11), orientation="v", x=1.02, y=1, xanchor="left"),
+                hovermode="closest")
+
+
+def _fig_html(fig, div_id: str) -> str:
+    return fig.to_html(full_html=False, include_plotlyjs=False, div_id=div_id,
+                       config={"displaylogo": False, "responsive": True})
+
+
+def _series_traces(df, runs: _Runs, column: str, log: bool, row=None, col=None, fig=None,
+                   shown: set | None = None, name_suffix: str = "", legend_key: str = "",
+                   markers: str | None = None, opacity: float = 1.0,
+                   run_suffix: dict | None = None) -> tuple[int, int]:
+    """Add one trace per run of `column`; return (traces added, samples drawn at the floor).
+
+    ``run_suffix`` (run id -> text) is appended to that run's legend name, after ``name_suffix``.
+    """
+    added = floored = 0
+    for rid in runs.ordered(df["run"].unique()):
+        sub = df[df["run"].astype(str) == rid]
+        if column not in sub:
+            continue
+        y = pd.to_numeric(sub[column], errors="coerce").to_numpy(dtype=float)
+        t = pd.to_numeric(sub["t"], errors="coerce").to_numpy(dtype=float)
+        ok = np.isfinite(y) & np.isfinite(t)
+        if not ok.any():
+            continue
+        t, y = t[ok], y[ok]
+        order = np.argsort(t, kind="stable")
+        t, y = t[order], y[order]
+        if log:
+            y = np.abs(y)
+            floored += int((y <= LOG_FLOOR).sum())
+            y = np.maximum(y, LOG_FLOOR)
+        t, y = _thin(t, y, keep_max=log)
+        key = rid + legend_key
+        show = shown is None or key not in shown
+        if shown is not None:
+            shown.add(key)
+        name = rid + name_suffix + (run_suffix or {}).get(rid, "")
+        tr = go.Scatter(x=t, y=y, mode="lines", name=name, legendgroup=key, showlegend=show,
+                        line=dict(color=runs.colour(rid), dash=runs.dash[rid], width=1.8), opacity=opacity,
+                        hovertemplate=f"{_e(name)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>")
+        if markers:     # about 20 markers along the line, whatever its length (size 0 hides the rest)
+            every = max(1, len(t) // 20)
+            tr.update(mode="lines+markers", marker=dict(symbol=markers, color=runs.colour(rid),
+                                                        size=[7 if i % every == 0 else 0 for i in range(len(t))]))
+        if row is None:
+            fig.add_trace(tr)
+        else:
+            fig.add_trace(tr, row=row, col=col)
+        added += 1
+    return added, floored
+
+
+def _floor_note(floored: int) -> str:
+    if not floored:
+        return ""
+    return (f"Log axis: {floored} value(s) at or below {LOG_FLOOR:.0e} (exact zeros included) are drawn at "
+            f"{LOG_FLOOR:.0e} so the axis can show them.")
+
+
+def _has(df, col) -> bool:
+    return df is not None and col in df and pd.to_numeric(df[col], errors="coerce").notna().any()
+
+
+def _panel_figure(fig_id, title, df, runs, panels, log_default=True, height=420) -> _Fig | None:
+    """Side-by-side panels sharing the time axis; panels = [(column, subplot title, log)]."""
+    panels = [p for p in panels if _has(df, p[0])]
+    if not panels:
+        return None
+    fig = make_subplots(rows=1, cols=len(panels), subplot_titles=[p[1] for p in panels] if len(panels) > 1 else None,
+                        horizontal_spacing=0.1 if len(panels) > 1 else 0.0)
+    shown: set = set()
+    floored = 0
+    for k, (column, _, log) in enumerate(panels, start=1):
+        _, f = _series_traces(df, runs, column, log, row=1, col=k, fig=fig, shown=shown)
+        floored += f
+        fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
+        axis = SERIES[column].axis if column in SERIES else column
+        fig.update_yaxes(title_text=axis, type="log" if log else "linear",
+                         exponentformat="power", row=1, col=k)
+    fig.update_layout(**_base_layout(title, height))
+    return _Fig(fig_id, title, _fig_html(fig, fig_id), _floor_note(floored))
+
+
+def _native_figure(df, runs) -> _Fig | None:
+    """Engine-native against reference-computed conservation, per quantity, for runs with both."""
+    quantities = [("energy_error_rel", "energy"), ("momentum_linear_error_rel", "linear momentum"),
+                  ("momentum_angular_error_rel", "angular momentum")]
+    quantities = [(q, n) for q, n in quantities if _has(df, "native_" + q)]
+    if not quantities:
+        return None
+    native_runs = set()
+    for q, _ in quantities:
+        native_runs |= set(df.loc[pd.to_numeric(df["native_" + q], errors="coerce").notna(), "run"].astype(str))
+    sub = df[df["run"].astype(str).isin(native_runs)]
+    fig = make_subplots(rows=1, cols=len(quantities), subplot_titles=[n for _, n in quantities],
+                        horizontal_spacing=0.08)
+    shown: set = set()
+    floored = 0
+    for k, (q, _) in enumerate(quantities, start=1):
+        if q in sub:
+            _, f = _series_traces(sub, runs, q, True, row=1, col=k, fig=fig, shown=shown,
+                                  name_suffix=" (reference-computed)", legend_key="|ref")
+            floored += f
+        _, f = _series_traces(sub, runs, "native_" + q, True, row=1, col=k, fig=fig, shown=shown,
+                              name_suffix=" (engine-native)", legend_key="|native", markers="circle-open",
+                              opacity=0.75)
+        floored += f
+        fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
+        fig.update_yaxes(title_text=SERIES[q].axis, type="log", exponentformat="power", row=1, col=k)
+    title = "Engine-native vs reference-computed conservation"
+    fig.update_layout(**_base_layout(title, 440))
+    cap = ("Plain lines: energy and momentum computed by the reference from the engine's normalized state; "
+           "lines with open circles: the engine's own API (same colour and dash per run). Disagreement "
+           "between them is a finding about the adapter, not noise. "
+           + _floor_note(floored))
+    return _Fig("fig-native", title, _fig_html(fig, "fig-native"), cap)
+
+
+def _slip_figure(df, runs) -> _Fig | None:
+    """|slip| per contact component, one panel each on its own log axis (rolling slip ~1e-8 m/s and
+    sliding ~1e-4 m/s differ by decades; a shared linear axis would show the first as zero)."""
+    cols = [c for c in (df.columns if df is not None else []) if str(c).startswith(SLIP_PREFIX) and _has(df, c)]
+    if not cols:
+        return None
+    fig = make_subplots(rows=1, cols=len(cols), subplot_titles=[c[len(SLIP_PREFIX):].replace("_", " ") for c in cols],
+                        horizontal_spacing=0.07)
+    shown: set = set()
+    floored = below_initial = below_later = 0
+    t_all = pd.to_numeric(df["t"], errors="coerce").to_numpy(dtype=float)
+    first = pd.Series(t_all).groupby(df["run"].astype(str).to_numpy()).transform("min").to_numpy() == t_all
+    for k, c in enumerate(cols, start=1):
+        _, f = _series_traces(df, runs, c, True, row=1, col=k, fig=fig, shown=shown)
+        floored += f
+        fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
+        fig.update_yaxes(type="log", exponentformat="power", row=1, col=k)
+        # The axis spans the samples after each run's first: the initial state rolls without slipping, so its
+        # slip is round-off (or an exact zero) and would spend most of the axis on one sample per run.
+        y = np.abs(pd.to_numeric(df[c], errors="coerce").to_numpy(dtype=float))
+        later = np.isfinite(y) & ~first & (y > LOG_FLOOR)
+        if later.any():
+            lo, hi = float(np.log10(y[later].min())) - 0.3, float(np.log10(np.nanmax(y))) + 0.3
+            fig.update_yaxes(range=[lo, hi], row=1, col=k)
+            off = np.isfinite(y) & (np.maximum(y, LOG_FLOOR) < 10 ** lo)
+            below_initial += int((off & first).sum())
+            below_later += int((off & ~first).sum())
+    fig.update_yaxes(title_text=SLIP_TITLE, row=1, col=1)
+    title = "Slip at the wheel-ground contact over time (one panel per component)"
+    fig.update_layout(**_base_layout(title, 400))
+    no_slip = [rid for rid in runs.ordered(df["run"].unique())
+               if not any(_has(df[df["run"].astype(str) == rid], c) for c in cols)]
+    cap = ("Log axes of |slip| (the sign is dropped), each panel scaled to its own component: the velocity of the "
+           "contact point along the wheel axle (lateral) and along the rolling direction of each wheel, zero for "
+           "rolling without slipping. ")
+    if below_initial or below_later:
+        cap += (f"Each axis spans the samples after a run's first: {below_initial + below_later} sample(s) lie "
+                "below it" + (f" ({below_initial} of them at a run's first sample, the initial state)"
+                              if below_initial else "") + ", where the line leaves the bottom edge. ")
+    if no_slip:
+        cap += f"No slip series for {', '.join(no_slip)} (the ideal rolling constraint holds by construction). "
+    return _Fig("fig-slip", title, _fig_html(fig, "fig-slip"), cap + _floor_note(floored))
+
+
+def _anchor_run(summary: dict, df, runs: _Runs, column: str) -> str | None:
+    """The run the designed-rate guide passes through: the truth of the summary, else a reference, else the first."""
+    have = [rid for rid in runs.ordered(df["run"].unique()) if _has(df[df["run"].astype(str) == rid], column)]
+    for rid in ((summary.get("momentum") or {}).get("truth"), "reference-reduced", "reference-full"):
+        if rid in have:
+            return rid
+    return have[0] if have else None
+
+
+def _tracking_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
+    """Tracking error and V_L per run on log axes, with the designed rate drawn as a dashed guide.
+
+    The guide is ``e_a(t0) exp(-rate (t - t0))`` through the anchor run a (:func:`_anchor_run`) at the start t0
+    of the rate-fit window; on the V_L panel ``V_a(t0) exp(-2 rate (t - t0))`` (V_L is quadratic in the errors).
+    """
+    panels = [(c, n) for c, n in (("tracking_error", "tracking error"), ("lyapunov", "Lyapunov function V_L"))
+              if _has(df, c)]
+    if not panels:
+        return None
+    rate = _designed_rate(summary)
+    t0, t1 = _fit_window(summary)
+    t_all = pd.to_numeric(df["t"], errors="coerce")
+    t_end = float(t_all.max()) if t_all.notna().any() else None
+    fig = make_subplots(rows=1, cols=len(panels), subplot_titles=[n for _, n in panels] if len(panels) > 1 else None,
+                        horizontal_spacing=0.1 if len(panels) > 1 else 0.0)
+    shown: set = set()
+    floored = 0
+    fitted = {rid: _finite((r.get("metrics") or {}).get("tracking_decay_rate")) for rid, r in runs.info.items()}
+    guide_from = None
+    for k, (column, _) in enumerate(panels, start=1):
+        _, f = _series_traces(df, runs, column, True, row=1, col=k, fig=fig, shown=shown,
+                              run_suffix={rid: f" (fit {v:.3g}/s)" for rid, v in fitted.items() if v is not None})
+        floored += f
+        fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
+        fig.update_yaxes(title_text=SERIES[column].axis, type="log", exponentformat="power", row=1, col=k)
+        if t0 is not None and t_end is not None and (t1 or t_end) > t0:
+            note = dict(annotation_text="rate-fit window", annotation_position="top left",
+                        annotation_font=dict(size=11, color="#555")) if k == 1 else {}
+            fig.add_vrect(x0=t0, x1=t1 or t_end, row=1, col=k, fillcolor="#9aa5b1", opacity=0.12, line_width=0,
+                          layer="below", **note)
+        anchor = _anchor_run(summary, df, runs, column)
+        if rate is None or anchor is None or t_end is None:
+            continue
+        sub = df[df["run"].astype(str) == anchor]
+        ts = pd.to_numeric(sub["t"], errors="coerce").to_numpy(dtype=float)
+        ys = np.abs(pd.to_numeric(sub[column], errors="coerce").to_numpy(dtype=float))
+        ok = np.isfinite(ts) & np.isfinite(ys) & (ys > LOG_FLOOR)
+        if ok.sum() < 2:
+            continue
+        ts, ys = ts[ok], ys[ok]
+        order = np.argsort(ts)
+        ts, ys = ts[order], ys[order]
+        ta = t0 if t0 is not None and ts[0] <= t0 <= ts[-1] else float(ts[0])
+        ya = float(np.exp(np.interp(ta, ts, np.log(ys))))
+        r = rate * (2 if column == "lyapunov" else 1)
+        tg = np.linspace(ta, t_end, 50)
+        sym = "V" if column == "lyapunov" else "e"
+        label = (f"designed rate {rate:.3g}/s: {sym}(t0)·exp(−{'2·' if column == 'lyapunov' else ''}{rate:.3g}(t−t0))")
+        fig.add_trace(go.Scatter(x=tg, y=ya * np.exp(-r * (tg - ta)), mode="lines", legendgroup="guide",
+                                 name=f"designed rate {rate:.3g}/s (dashed; 2× on V_L)", showlegend=guide_from is None,
+                                 line=dict(color=GUIDE_COLOUR, dash="dash", width=2), opacity=0.85,
+                                 hovertemplate=f"{_e(label)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>"),
+                      row=1, col=k)
+        guide_from = (anchor, ta)
+    title = "Output tracking: error and Lyapunov function (log axes)"
+    entries = sum(1 for tr in fig.data if tr.showlegend is not False)
+    fig.update_layout(**_base_layout(title, max(440, 150 + 30 * entries)))
+    cap = ("One line per run; the legend gives each run's fitted decay rate (minus the least-squares slope of "
+           "log(tracking error) over the shaded rate-fit window). ")
+    if guide_from is not None:
+        cap += (f"Dashed: the designed rate {rate:.3g}/s (slowest real part of the designed roots) through "
+                f"{guide_from[0]} at t0 = {guide_from[1]:.3g} s; on the V_L panel twice that rate, since V_L is "
+                "quadratic in the errors. A run whose line runs parallel to the dashed one decays at the designed "
+                "rate. ")
+    elif rate is None:
+        cap += "No designed rate recorded (summary.json has no control section), so no guide line. "
+    cap += ("Tracking error: |r − γ| (m) for a position output; for an SE(3) or SO(3) output "
+            "√(|ρ|² + L²|φ|²) with (ρ, φ) = exp⁻¹(r⁻¹γ) and L the report length, a radian counted as L metres. ")
+    return _Fig("fig-tracking", title, _fig_html(fig, "fig-tracking"), cap + _floor_note(floored))
+
+
+def _input_columns(df) -> list[str]:
+    cols = [c for c in (df.columns if df is not None else [])
+            if str(c).startswith(INPUT_PREFIX) and str(c)[len(INPUT_PREFIX):].isdigit() and _has(df, c)]
+    return sorted(cols, key=lambda c: int(str(c)[len(INPUT_PREFIX):]))
+
+
+def _inputs_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
+    """The control inputs u_k (one panel each, linear: they are signed) and the references' dissipation."""
+    panels = [(c, f"u_{str(c)[len(INPUT_PREFIX):]}") for c in _input_columns(df)]
+    if _has(df, "dissipation"):
+        panels.append(("dissipation", "dissipation ∫₀ᵗ v_eᵀ K_D v_e dt"))
+    if not panels:
+        return None
+    ncol = min(4, len(panels))
+    nrow = -(-len(panels) // ncol)
+    fig = make_subplots(rows=nrow, cols=ncol, subplot_titles=[n for _, n in panels], horizontal_spacing=0.06,
+                        vertical_spacing=0.16 if nrow > 1 else 0.0)
+    shown: set = set()
+    for j, (column, _) in enumerate(panels):
+        row, col = j // ncol + 1, j % ncol + 1
+        _series_traces(df, runs, column, False, row=row, col=col, fig=fig, shown=shown)
+        fig.update_xaxes(title_text=TIME_TITLE if row == nrow or j + ncol >= len(panels) else None, row=row, col=col)
+        fig.update_yaxes(exponentformat="power", row=row, col=col)
+    title = "Control inputs u(t)" + (" and dissipation" if _has(df, "dissipation") else "")
+    fig.update_layout(**_base_layout(title, 130 + 270 * nrow))
+    inputs = _control_info(summary).get("inputs")
+    cap = ("Linear axes: each input is a generalised force on its joint coordinate (signed)"
+           + (f"; inputs: {inputs}" if inputs else "") + ". Engines hold each input over a control period "
+           "(steps), the references evaluate it continuously. ")
+    if _has(df, "dissipation"):
+        cap += ("Dissipation ∫₀ᵗ v_eᵀ K_D v_e dt is recorded for the references only; V_L(t) plus it equals V_L(0) "
+                "up to the integrator's error.")
+    return _Fig("fig-inputs", title, _fig_html(fig, "fig-inputs"), cap)
+
+
+def _floored_markers(fig, x, y_raw, colour, name):
+    """Points at or below the floor: an open down-triangle at the floor (the line skips them)."""
+    low = np.abs(y_raw) <= LOG_FLOOR
+    if low.any():
+        fig.add_trace(go.Scatter(x=x[low], y=np.full(int(low.sum()), LOG_FLOOR), mode="markers", showlegend=False,
+                                 legendgroup=name, marker=dict(symbol="triangle-down-open", size=11, color=colour),
+                                 hovertemplate=f"{_e(name)}<br>at or below {LOG_FLOOR:.0e}<extra></extra>"))
+    return int(low.sum())
+
+
+def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
+    conv = summary.get("convergence")
+    if not isinstance(conv, list) or not conv:
+        return None
+    fig = go.Figure()
+    metrics_used = set()
+    floored = 0
+    marker_cycle = ["circle", "square", "diamond", "triangle-up", "x", "star"]
+    per_engine: dict[str, int] = {}
+    for c in conv:
+        if not isinstance(c, dict):
+            continue
+        dts = [_finite(x) for x in c.get("dts") or []]
+        errs = [_finite(x) for x in c.get("errors") or []]
+        pts = [(d, e) for d, e in zip(dts, errs) if d is not None and d > 0 and e is not None]
+        if not pts:
+            continue
+        metrics_used.add(str(c.get("metric", "com_error_max_m")))
+        d, e_raw = map(np.asarray, zip(*pts))
+        e = np.where(np.abs(e_raw) <= LOG_FLOOR, np.nan, np.abs(e_raw))    # floored: a triangle, no line
+        engine = str(c.get("engine"))
+        k = per_engine.get(engine, 0)
+        per_engine[engine] = k + 1
+        p = _finite(c.get("fitted_order"))
+        nominal = c.get("nominal_order")
+        slope = f"slope {p:.2f}" if p is not None else "slope not measurable"
+        if nominal is not None:
+            slope += f", nominal {nominal}"
+        name = f"{engine} {c.get('integrator', '')}: {slope}"
+        fig.add_trace(go.Scatter(
+            x=d, y=e, mode="lines+markers", name=name, legendgroup=name,
+            line=dict(color=palette(engine), dash=_DASHES[k % len(_DASHES)], width=1.8),
+            marker=dict(symbol=marker_cycle[k % len(marker_cycle)], size=8, color=palette(engine)),
+            hovertemplate=f"{_e(engine)} {_e(c.get('integrator'))}<br>dt = %{{x:.3g}} s<br>error %{{y:.3e}}<extra></extra>"))
+        floored += _floored_markers(fig, d, e_raw, palette(engine), name)
+    if not fig.data:
+        return None
+    metric = metrics_used.pop() if len(metrics_used) == 1 else "error"
+    fig.update_xaxes(title_text="step dt (s)", type="log", exponentformat="power")
+    fig.update_yaxes(title_text=metric_label(metric), type="log", exponentformat="power")
+    title = "Convergence: error vs step (log–log)"
+    fig.update_layout(**_base_layout(title, 460))
+    cap = ("Slope = fitted order of log(error) against log(dt), over steps whose errors lie well above the "
+           "reference's own error and below instability (docs/design.md); see the table below for each fit's note. "
+           + _floor_note(floored) + (" They are marked with open down-triangles." if floored else ""))
+    return _Fig("fig-convergence", title, _fig_html(fig, "fig-convergence"), cap)
+
+
+def _speed_figure(summary, palette: _Palette) -> _Fig | None:
+    sa = summary.get("speed_accuracy")
+    if not isinstance(sa, list) or not sa:
+        return None
+    groups: dict[tuple, list] = {}
+    for s in sa:
+        if not isinstance(s, dict):
+            continue
+        x, y = _finite(s.get("wall_time_per_sim_s")), _finite(s.get("com_error_max_m"))
+        if x is None or y is None or x <= 0:
+            continue
+        groups.setdefault((str(s.get("engine")), str(s.get("integrator"))), []).append((x, y, s.get("dt")))
+    if not groups:
+        return None
+    fig = go.Figure()
+    floored = 0
+    marker_cycle = ["circle", "square", "diamond", "triangle-up", "x", "star"]
+    per_engine: dict[str, int] = {}
+    for (engine, integ), pts in groups.items():
+        pts.sort(key=lambda p: p[0])
+        x = np.array([p[0] for p in pts])
+        y_raw = np.array([p[1] for p in pts])
+        y = np.where(np.abs(y_raw) <= LOG_FLOOR, np.nan, np.abs(y_raw))    # floored: a triangle, no line
+        k = per_engine.get(engine, 0)
+        per_engine[engine] = k + 1
+        fig.add_trace(go.Scatter(
+            x=x, y=y, mode="lines+markers", name=f"{engine} {integ}", legendgroup=f"{engine} {integ}",
+            text=[f"dt = {_sci(p[2])} s" for p in pts],
+            line=dict(color=palette(engine), dash=_DASHES[k % len(_DASHES)], width=1.2),
+            marker=dict(symbol=marker_cycle[k % len(marker_cycle)], size=9, color=palette(engine)),
+            hovertemplate=f"{_e(engine)} {_e(integ)}<br>%{{text}}<br>wall %{{x:.3g}} s per sim s<br>COM error %{{y:.3e}} m<extra></extra>"))
+        floored += _floored_markers(fig, x, y_raw, palette(engine), f"{engine} {integ}")
+    fig.update_xaxes(title_text="wall time per simulated second (s/s)", type="log", exponentformat="power")
+    fig.update_yaxes(title_text="COM error max vs reference (m)", type="log", exponentformat="power")
+    title = "Speed vs accuracy (log–log; lower left is better)"
+    fig.update_layout(**_base_layout(title, 460))
+    return _Fig("fig-speed-accuracy", title, _fig_html(fig, "fig-speed-accuracy"),
+                "One point per (engine, integrator, dt); hover for the step. " + _floor_note(floored)
+                + (" They are marked with open down-triangles." if floored else ""))
+
+
+def _timeseries_figures(df, runs, summary: dict | None = None) -> tuple[list[_Fig], list[str]]:
+    """All per-sample plots present in the timeseries; also the names of the ones not measured."""
+    summary = summary or {}
+    figs: list[_Fig] = []
+    missing: list[str] = []
+
+    def add(f, name):
+        (figs.append(f) if f is not None else missing.append(name))
+
+    add(_panel_figure("fig-energy", "Relative energy error vs time", df, runs,
+                      [("energy_error_rel", "energy (reference-computed)", True)]), "energy error")
+    add(_panel_figure("fig-momentum", "Momentum error vs time", df, runs,
+                      [("momentum_linear_error_rel", "linear momentum", True),
+                       ("momentum_angular_error_rel", "angular momentum about the world origin", True)]),
+        "momentum error")
+    add(_panel_figure("fig-trajectory", "Trajectory error vs the reference", df, runs,
+                      [("com_error_m", "COM position", True), ("orientation_error_rad", "link orientation", True)]),
+        "COM and orientation error")
+    add(_native_figure(df, runs), "engine-native conservation")
+    f = _panel_figure("fig-constraint", "Nonholonomic constraint violation vs time", df, runs,
+                      [("constraint_violation", "constraint residual", True)])
+    if f is not None and any(str(c).startswith(SLIP_PREFIX) for c in df.columns):
+        f.caption = ("The residual of the ideal rolling constraint evaluated on each run's state; for an engine with "
+                     "wheel-ground contact it is the largest |slip| component of the plot below. " + f.caption)
+    add(f, "constraint violation")
+    add(_slip_figure(df, runs), "wheel slip")
+    add(_tracking_figure(df, runs, summary), "tracking error and Lyapunov function")
+    f = _inputs_figure(df, runs, summary)
+    if f is not None:           # only controlled runs have inputs: their absence is not "not measured"
+        figs.append(f)
+    # Columns this module has no name for are still shown, titled by the column, so nothing is dropped.
+    inputs = set(_input_columns(df))
+    other = [c for c in df.columns if c not in SERIES and c not in ("run", "t") and c not in inputs
+             and not str(c).startswith(SLIP_PREFIX) and _has(df, c)]
+    for k in range(0, len(other), 2):
+        panels = []
+        for c in other[k:k + 2]:
+            y = pd.to_numeric(df[c], errors="coerce").to_numpy(dtype=float)
+            y = y[np.isfinite(y)]
+            log = bool((y > 0).all() and y.max() > 100 * y.min())
+            panels.append((c, str(c), log))
+        f = _panel_figure(f"fig-other-{k // 2}", "Further per-sample quantities", df, runs, panels)
+        if f is not None:
+            f.caption = ("Columns of timeseries.parquet without a documented meaning, titled by their name; "
+                         "log axis where all values are positive and span over two decades. " + f.caption)
+            figs.append(f)
+    if _control_info(summary):      # a controlled scenario: its tracking leads the time series
+        lead = {"fig-tracking": 0, "fig-inputs": 1}
+        figs.sort(key=lambda f: lead.get(f.id, len(lead)))
+    return figs, missing

@@ -1,0 +1,284 @@
+"""The report's HTML tables: the header, the run table with its badges, verdicts, control, joint support,
+versions, machine, convergence.
+
+A budget key ending in ``_min`` is a lower bound on the metric named without the suffix (:func:`_budget_text`).
+"""
+from __future__ import annotations
+
+import json
+
+from redham.harness.metrics import METRICS, metric_label
+
+from .fmt import _e, _finite, _g3, _order_one, _sci
+from .load import _control_info, _designed_rate, _fit_window
+from .runs import _Palette
+
+
+def _badge(text: str, kind: str, title: str = "") -> str:
+    t = f' title="{_e(title)}"' if title else ""
+    return f'<span class="badge {kind}"{t}>{_e(text)}</span>'
+
+
+def _status_badge(status) -> str:
+    s = str(status)
+    return _badge(s, {"ok": "good", "unsupported": "neutral", "failed": "bad"}.get(s, "neutral"))
+
+
+MIN_SUFFIX = "_min"        # a budget key ending so is a LOWER bound on the metric named without it
+
+
+def _budget_text(budget) -> str:
+    """``name ≤ bound`` per key; a key ending in ``_min`` bounds the metric without the suffix from below."""
+    return "; ".join(_budget_parts(budget)) or "no budget"
+
+
+def _budget_parts(budget) -> list[str]:
+    if not isinstance(budget, dict) or not budget:
+        return []
+    parts = []
+    for k, v in budget.items():
+        k = str(k)
+        metric, op = (k[:-len(MIN_SUFFIX)], "≥") if k.endswith(MIN_SUFFIX) else (k, "≤")
+        value = _g3(v) if _order_one(metric) and _finite(v) is not None else _sci(v, 1)
+        parts.append(f"{metric_label(metric)} {op} {value}")
+    return parts
+
+
+def _budget_badge(run: dict) -> str:
+    wb = run.get("within_budget")
+    btext = _budget_text(run.get("budget")) + (f"; {run['budget_note']}" if run.get("budget_note") else "")
+    if wb is True:
+        return _badge("pass", "good", btext)
+    if wb is False:
+        return _badge("fail", "bad", btext)
+    return _badge("not assessed", "neutral", btext)
+
+
+def _run_table(summary: dict, palette: _Palette) -> str:
+    runs = [r for r in summary.get("runs", []) if isinstance(r, dict)]
+    if not runs:
+        return '<p class="missing">No runs recorded.</p>'
+    valued = {k for k in METRICS if any(_finite((r.get("metrics") or {}).get(k)) is not None for r in runs)}
+    # A column no run has a value of is left out (and named in the caption), unless no run has any value at
+    # all: then the core columns stay so the table still says what was not measured.
+    present = [m for m in METRICS.values() if m.key in valued or (not valued and m.core)]
+    left_out = [m.label for m in METRICS.values() if m.core and m not in present]
+    fixed = ["run", "engine", "integrator", "dt<br><span class=unit>s</span>", "status", "within budget"]
+    groups: list[list] = []
+    for g in (m.group for m in present):
+        if groups and groups[-1][0] == g:
+            groups[-1][1] += 1
+        else:
+            groups.append([g, 1])
+    head1 = "".join(f'<th rowspan="2">{h}</th>' for h in fixed) + \
+        "".join(f'<th colspan="{n}" class="group">{_e(g)}</th>' for g, n in groups)
+    head2 = "".join(f"<th>{_e(m.header)}<br><span class=unit>{_e(m.unit)}</span></th>" for m in present)
+    ncol = len(fixed) + len(present)
+    rows = []
+    for r in runs:
+        m = r.get("metrics") or {}
+        eng = str(r.get("engine"))
+        swatch = f'<span class="swatch" style="background:{palette(eng)}"></span>'
+        cells = [f'<td class="runid">{_e(r.get("id"))}</td>', f'<td class="nowrap">{swatch}{_e(eng)}</td>',
+                 f"<td>{_e(r.get('integrator') or '—')}</td>", f"<td class=num>{_sci(r.get('dt'), 1)}</td>",
+                 f"<td>{_status_badge(r.get('status'))}</td>",
+                 f"<td>{_budget_badge(r)}<div class=\"small budget\">"
+                 f"{'<br>'.join(map(_e, _budget_parts(r.get('budget')))) or 'no budget'}</div></td>"]
+        for k in (p.key for p in present):
+            v = _g3(m.get(k)) if _order_one(k) else _sci(m.get(k), 1)
+            cells.append(f"<td class=num>{v}</td>")
+        status = str(r.get("status"))
+        rows.append(f'<tr class="run status-{_e(status)}" data-run="{_e(r.get("id"))}" data-status="{_e(status)}">'
+                    + "".join(cells) + "</tr>")
+        if r.get("reason") or status != "ok":
+            reason = r.get("reason") or "(no reason recorded)"
+            rows.append(f'<tr class="reason status-{_e(status)}" data-reason-for="{_e(r.get("id"))}">'
+                        f'<td colspan="{ncol}"><b>{_e(status)}</b> — {_e(reason)}</td></tr>')
+    return ('<div class="tablewrap"><table class="runs" id="run-table"><thead>'
+            f"<tr>{head1}</tr><tr>{head2}</tr></thead><tbody>" + "".join(rows) + "</tbody></table></div>"
+            + '<p class="caption">Metrics as defined in docs/design.md: drifts are maxima over samples relative to the '
+              'scales S_E, S_P, S_L above; errors vs the reference are maxima over bodies and samples; '
+              '— means the metric does not apply to the run or was not measured. Hover a budget badge for its '
+              'tolerance.' + (f" No run has a value of: {_e(', '.join(left_out))}, so those columns are left out."
+                              if left_out else "") + "</p>")
+
+
+def _verdict(summary: dict) -> str:
+    runs = [r for r in summary.get("runs", []) if isinstance(r, dict)]
+    count = lambda key, val: sum(1 for r in runs if r.get(key) == val)  # noqa: E731
+    parts = [f"{len(runs)} run(s)", f"{count('status', 'ok')} ok", f"{count('status', 'unsupported')} unsupported",
+             f"{count('status', 'failed')} failed"]
+    if count("within_budget", True) or count("within_budget", False):
+        parts += [f"{count('within_budget', True)} within budget", f"{count('within_budget', False)} outside budget"]
+    else:
+        parts.append("no run assessed against a budget")
+    bad = count("status", "failed") + count("within_budget", False)
+    kind = "bad" if bad else "good"
+    out = f'<p class="verdict {kind}">' + " · ".join(parts) + "</p>"
+    verdicts = summary.get("verdicts")
+    if isinstance(verdicts, dict) and verdicts:
+        rows = []
+        for engine, v in verdicts.items():
+            word = str(v.get("verdict", "?"))
+            cls = {"pass": "good", "fail": "bad"}.get(word, "neutral")
+            rows.append(f"<li>{_badge(word, cls)} <b>{_e(engine)}</b>: {_e(v.get('line', ''))}</li>")
+        out += '<ul class="verdicts">' + "".join(rows) + "</ul>"
+    return out
+
+
+def _kv_table(d: dict, cls="kv") -> str:
+    rows = "".join(f"<tr><th>{_e(k)}</th><td>{_e(v if not isinstance(v, (dict, list)) else json.dumps(v))}</td></tr>"
+                   for k, v in d.items())
+    return f'<table class="{cls}">{rows}</table>'
+
+
+def _joint_support(summary: dict, palette: _Palette) -> str:
+    js = summary.get("joint_support")
+    if not isinstance(js, dict) or not js:
+        return '<p class="missing">Joint support: not measured (summary.json has no joint_support section).</p>'
+    used = [j.get("type") for j in (summary.get("model") or {}).get("joints", []) if isinstance(j, dict)]
+    types = sorted({t for v in js.values() if isinstance(v, dict) for t in v},
+                   key=lambda t: (t not in used, t))
+    head = "".join(f'<th>{_e(t)}{"<sup title=used by this scenario>*</sup>" if t in used else ""}</th>' for t in types)
+    rows = []
+    for eng, sup in js.items():
+        sup = sup if isinstance(sup, dict) else {}
+        cells = []
+        for t in types:
+            v = sup.get(t)
+            if v is None:
+                cells.append('<td class="js-missing">not measured</td>')
+                continue
+            v = str(v)
+            kind = "native" if v == "native" else "composed" if v.startswith("composed") else "unsupported" \
+                if v.startswith("unsupported") else "other"
+            cells.append(f'<td class="js-{kind}">{_e(v)}</td>')
+        rows.append(f'<tr><th><span class="swatch" style="background:{palette(str(eng))}"></span>{_e(eng)}</th>'
+                    + "".join(cells) + "</tr>")
+    note = '<p class="caption">* joint type used by this scenario.</p>' if any(t in used for t in types) else ""
+    return (f'<div class="tablewrap"><table class="matrix" id="joint-support"><thead><tr><th>engine</th>{head}</tr>'
+            f'</thead><tbody>{"".join(rows)}</tbody></table></div>{note}')
+
+
+def _versions(summary: dict) -> str:
+    v = summary.get("versions")
+    if isinstance(v, dict) and v:
+        versions = dict(v)
+    else:
+        versions = {}
+    if "redham" not in versions and summary.get("redham_version"):
+        versions["redham"] = summary["redham_version"]
+    derived = False
+    for r in summary.get("runs", []):
+        if isinstance(r, dict) and r.get("engine") and r.get("engine") not in versions and r.get("engine_version"):
+            versions[r["engine"]] = r["engine_version"]
+            derived = True
+    if not versions:
+        return '<p class="missing">Versions: not recorded.</p>'
+    note = ('<p class="caption">Engine versions not in the versions section are taken from the runs.</p>'
+            if derived and isinstance(v, dict) and v else "")
+    return _kv_table(versions) + note
+
+
+def _machine(summary: dict) -> str:
+    m = summary.get("machine")
+    if not isinstance(m, dict) or not m:
+        return '<p class="missing">Machine: not recorded.</p>'
+    return _kv_table(m)
+
+
+def _convergence_table(summary: dict) -> str:
+    conv = summary.get("convergence")
+    if not isinstance(conv, list) or not conv:
+        return ""
+    rows = []
+    for c in conv:
+        if not isinstance(c, dict):
+            continue
+        p = _finite(c.get("fitted_order"))
+        rows.append(f"<tr><td>{_e(c.get('engine'))}</td><td>{_e(c.get('integrator'))}</td>"
+                    f"<td class=num>{', '.join(_sci(d, 1) for d in c.get('dts') or [])}</td>"
+                    f"<td class=num>{'not measurable' if p is None else f'{p:.2f}'}</td>"
+                    f"<td class=num>{_e(c.get('nominal_order', '—'))}</td><td>{_e(c.get('order_note') or '')}</td></tr>")
+    return ('<div class="tablewrap"><table class="runs" id="convergence-table"><thead><tr><th>engine</th>'
+            '<th>integrator</th><th>steps dt (s)</th><th>fitted order</th><th>nominal order</th><th>note</th>'
+            '</tr></thead><tbody>' + "".join(rows) + "</tbody></table></div>")
+
+
+def _header(summary: dict) -> str:
+    model = summary.get("model") or {}
+    mom = summary.get("momentum") or {}
+    sc = summary.get("scales") or {}
+    bits = []
+    if model:
+        joints = ", ".join(f"{j.get('name')} ({j.get('type')}, {j.get('dof')} dof)"
+                           for j in model.get("joints", []) if isinstance(j, dict))
+        bits.append(f"<tr><th>model</th><td>{_e(model.get('dof'))} dof; bodies {_e(', '.join(map(str, model.get('bodies', []))))}; "
+                    f"joints {_e(joints)}</td></tr>")
+    if mom.get("mu") is not None:
+        mu = ", ".join(_sci(x, 3) for x in mom["mu"])
+        iso = mom.get("isotropy_dim")
+        bits.append(f"<tr><th>momentum μ (linear, angular)</th><td class=num>[{mu}]"
+                    f"{'' if iso is None else f'; isotropy dimension {_e(iso)}'}</td></tr>")
+    if sc:
+        bits.append("<tr><th>scales</th><td class=num>"
+                    f"S_E = {_sci(sc.get('energy'), 3)} J; S_P = {_sci(sc.get('linear_momentum'), 3)} kg·m/s; "
+                    f"S_L = {_sci(sc.get('angular_momentum'), 3)} kg·m²/s</td></tr>")
+    return '<table class="kv">' + "".join(bits) + "</table>" if bits else ""
+
+
+def _control_section(summary: dict) -> str:
+    """Controlled scenarios: how the loop is closed (continuous vs zero-order hold), gains, roots, rate, fit window."""
+    c = _control_info(summary)
+    if not c:
+        return ""
+    dt_c = _finite(c.get("control_dt"))
+    period = f"{dt_c:.3g} s" if dt_c is not None else "(control period not recorded)"
+    dts = sorted({d for d in (_finite(r.get("dt")) for r in summary.get("runs", []) if isinstance(r, dict))
+                  if d and d > 0})
+    per = ("; " + ", ".join(f"{round(dt_c / d)} engine step{'s' if round(dt_c / d) != 1 else ''} of {d:.3g} s"
+                            for d in dts) + " per period") if dts and dt_c else ""
+    own = sorted({v for v in (_finite((r.get("metrics") or {}).get("control_dt_s"))
+                              for r in summary.get("runs", []) if isinstance(r, dict)) if v is not None}
+                 - ({dt_c} if dt_c is not None else set()))
+    if own:      # a run held its input over another period than the summary's (not written by redham run today)
+        per += "; some runs record another control period: " + ", ".join(f"{v:.3g} s" for v in own)
+    zoh = ("<p class=\"zoh\" id=\"control-zoh\"><b>How the loop is closed.</b> The references "
+           "(reference-reduced, reference-full) evaluate the control continuously inside the right-hand side of "
+           "the equations of motion. The engines read their state once per control period "
+           f"<code>control_dt</code> = {_e(period)}, compute the control there and hold it constant over the "
+           f"period (zero-order hold){_e(per)}. A gap between an engine's tracking and the references' therefore "
+           "includes the effect of the hold as well as the engine's own integration error: held inputs leave an "
+           "error floor, so an engine's error falls at the designed rate until it meets the floor, and the rate fitted "
+           "over the window comes out lower. Halving the control period halves the engines' departure from the "
+           "references (first order, checked by the crosscheck tests; docs/tracking.md).</p>")
+    kp, kd, roots = c.get("K_P") or [], c.get("K_D") or [], c.get("roots") or []
+    n = max(len(kp), len(kd), len(roots))
+    rows = []
+    for k in range(n):
+        rk = roots[k] if k < len(roots) else None
+        rtxt = ", ".join(_g3(x) for x in rk) if isinstance(rk, (list, tuple)) else _g3(rk)
+        rows.append(f"<tr><td class=num>{k}</td><td class=num>{_g3(kp[k] if k < len(kp) else None)}</td>"
+                    f"<td class=num>{_g3(kd[k] if k < len(kd) else None)}</td><td class=num>{rtxt}</td></tr>")
+    gains = ('<div class="tablewrap"><table class="runs" id="control-gains"><thead><tr><th>output channel</th>'
+             "<th>K_P<br><span class=unit>1/s²</span></th><th>K_D<br><span class=unit>1/s</span></th>"
+             "<th>designed roots<br><span class=unit>1/s</span></th></tr></thead><tbody>"
+             + "".join(rows) + "</tbody></table></div>") if n else ""
+    rate = _designed_rate(summary)
+    t0, t1 = _fit_window(summary)
+    window = "not recorded" if t0 is None else f"[{t0:.3g} s, {'end of the run' if t1 is None else f'{t1:.3g} s'}]"
+    kv = [("output", c.get("output")), ("inputs", c.get("inputs")),
+          ("control period control_dt", period),
+          ("designed decay rate", "not recorded" if rate is None else
+           f"{rate:.3g} 1/s (slowest real part of the designed roots)"),
+          ("rate-fit window", window + ": the fitted rate is minus the least-squares slope of log(tracking error) "
+                                       "over it"),
+          ("report length L", None if c.get("report_length_m") is None else
+           f"{_g3(c.get('report_length_m'))} m (a radian of orientation error counts as L metres)")]
+    kvt = ('<table class="kv" id="control-info">' + "".join(
+        f"<tr><th>{_e(k)}</th><td>{_e(v)}</td></tr>" for k, v in kv if v is not None) + "</table>")
+    known = {"output", "inputs", "control_dt", "designed_rate", "fit_window_s", "report_length_m", "K_P", "K_D", "roots"}
+    rest = {k: v for k, v in c.items() if k not in known}
+    return (zoh + kvt + gains + ('<p class="caption">Each output channel k is a second-order error system '
+                                 's² + K_D s + K_P with the roots listed.</p>' if n else "")
+            + (_kv_table(rest) if rest else ""))
