@@ -6,6 +6,10 @@ value at or below :data:`LOG_FLOOR` (exact zeros included) is drawn at the floor
 were. Long series are thinned to at most :data:`MAX_POINTS` samples per trace, keeping each bucket's largest
 value so peaks survive.
 
+Curves one cannot tell apart (:func:`_coinciding`: never more than :data:`COINCIDE` of the panel's height apart,
+e.g. four first-order runs of one scheme) each carry a marker symbol of their own, staggered along the line so
+every one shows; the legend says "identical to <run>" and the caption names each group (:class:`_Traces`).
+
 Each column of timeseries.parquet is plotted when present and has a finite value; a missing one reads
 "not measured"; a column of no known meaning is plotted under its own name.
 
@@ -37,6 +41,10 @@ SLIP_TITLE = "|slip| at the contact point (m/s)"
 INPUT_PREFIX = "input_"    # input_<k>: the k-th control input u_k (a generalised force), signed
 GUIDE_COLOUR = "#e7298a"   # the designed-rate guide lines: a colour no engine has
 TIME_TITLE = "time t (s)"
+COINCIDE = 0.004           # curves closer than this fraction of a panel's height coincide on screen (a line's width)
+NATIVE_MARKER = "circle-open"      # engine-native conservation lines
+COINCIDE_SYMBOLS = ["square-open", "diamond-open", "triangle-up-open", "x-thin-open", "star-open", "hexagon-open",
+                    "cross-thin-open", "pentagon-open", "asterisk-open", "hourglass-open"]
 
 
 def _thin(t: np.ndarray, y: np.ndarray, n: int = MAX_POINTS, keep_max: bool = True):
@@ -64,7 +72,7 @@ class _Fig:
 def _base_layout(title: str, height: int = 420) -> dict:
     return dict(title=dict(text=title, x=0.01, xanchor="left", font=dict(size=15)),
                 template="plotly_white", height=height, margin=dict(l=70, r=20, t=50, b=55),
-                legend=dict(font=dict(size=11), orientation="v", x=1.02, y=1, xanchor="left"),
+                legend=dict(font=dict(size=11), orientation="v", x=1.02, y=1, xanchor="left", itemsizing="constant"),
                 hovermode="closest")
 
 
@@ -73,50 +81,160 @@ def _fig_html(fig, div_id: str) -> str:
                        config={"displaylogo": False, "responsive": True})
 
 
-def _series_traces(df, runs: _Runs, column: str, log: bool, row=None, col=None, fig=None,
-                   shown: set | None = None, name_suffix: str = "", legend_key: str = "",
-                   markers: str | None = None, opacity: float = 1.0,
-                   run_suffix: dict | None = None) -> tuple[int, int]:
-    """Add one trace per run of `column`; return (traces added, samples drawn at the floor).
+@dataclass
+class _Curve:
+    """One run's samples of one column in one panel, ready to draw (finite, in time order, |y| on a log axis)."""
 
-    ``run_suffix`` (run id -> text) is appended to that run's legend name, after ``name_suffix``.
-    """
-    added = floored = 0
-    for rid in runs.ordered(df["run"].unique()):
-        sub = df[df["run"].astype(str) == rid]
-        if column not in sub:
-            continue
-        y = pd.to_numeric(sub[column], errors="coerce").to_numpy(dtype=float)
-        t = pd.to_numeric(sub["t"], errors="coerce").to_numpy(dtype=float)
-        ok = np.isfinite(y) & np.isfinite(t)
-        if not ok.any():
-            continue
-        t, y = t[ok], y[ok]
-        order = np.argsort(t, kind="stable")
-        t, y = t[order], y[order]
-        if log:
-            y = np.abs(y)
-            floored += int((y <= LOG_FLOOR).sum())
-            y = np.maximum(y, LOG_FLOOR)
-        t, y = _thin(t, y, keep_max=log)
-        key = rid + legend_key
-        show = shown is None or key not in shown
-        if shown is not None:
-            shown.add(key)
-        name = rid + name_suffix + (run_suffix or {}).get(rid, "")
-        tr = go.Scatter(x=t, y=y, mode="lines", name=name, legendgroup=key, showlegend=show,
-                        line=dict(color=runs.colour(rid), dash=runs.dash[rid], width=1.8), opacity=opacity,
-                        hovertemplate=f"{_e(name)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>")
-        if markers:     # about 20 markers along the line, whatever its length (size 0 hides the rest)
-            every = max(1, len(t) // 20)
-            tr.update(mode="lines+markers", marker=dict(symbol=markers, color=runs.colour(rid),
-                                                        size=[7 if i % every == 0 else 0 for i in range(len(t))]))
-        if row is None:
-            fig.add_trace(tr)
+    rid: str
+    key: str               # legend key: the run, plus a kind ("|native") where a panel draws two per run
+    row: int
+    col: int
+    panel: str             # the panel's title, for the caption
+    t: np.ndarray
+    y: np.ndarray
+    log: bool
+    name: str              # the legend name
+    label: str             # the caption's name: the run and its kind, without per-run notes
+    markers: str | None = None     # a marker symbol the curve always carries (engine-native lines)
+    opacity: float = 1.0
+
+
+def _coinciding(curves: list, log: bool) -> list[list]:
+    """Groups of curves one cannot tell apart on the panel: on their common samples (all of the shorter
+    curve's) they never differ by more than :data:`COINCIDE` of the panel's height (decades on a log axis);
+    each group in drawing order, first its leader. ``curves`` have ``t``, ``y``."""
+    def val(c):
+        return np.log10(c.y) if log else c.y
+    vals = [val(c) for c in curves if len(c.y)]
+    if len(vals) < 2:
+        return []
+    allv = np.concatenate(vals)
+    span = float(allv.max() - allv.min())
+    tol = COINCIDE * span if span > 0 else 0.0
+    groups: list[list] = []
+    for c in curves:
+        for g in groups:
+            lead = g[0]
+            common, ia, ib = np.intersect1d(np.round(lead.t, 9), np.round(c.t, 9), return_indices=True)
+            if len(common) >= 2 and len(common) == min(len(lead.t), len(c.t)) and \
+                    float(np.max(np.abs(val(lead)[ia] - val(c)[ib]))) <= tol:
+                g.append(c)
+                break
         else:
-            fig.add_trace(tr, row=row, col=col)
-        added += 1
-    return added, floored
+            groups.append([c])
+    return [g for g in groups if len(g) > 1]
+
+
+def _coincide_note(groups: list[tuple[str, tuple]], panels: list[str]) -> str:
+    """The caption sentence naming the coinciding curves: groups = [(panel title, (labels))], in order;
+    a group found in several panels is named once, with them (or "every panel")."""
+    if not groups:
+        return ""
+    where: dict[tuple, list[str]] = {}
+    for panel, labels in groups:
+        where.setdefault(labels, []).append(panel)
+    parts = []
+    for labels, ps in where.items():
+        ps = [p for p in dict.fromkeys(ps) if p]
+        at = "" if not ps else " (every panel)" if len(panels) > 1 and set(ps) >= set(panels) else \
+            f" ({_and(ps)})"
+        parts.append(_and(list(labels)) + at)
+    return (f"Curves that coincide on screen (never more than {COINCIDE:.1%} of the panel's height apart) carry a "
+            f"marker symbol per run, staggered so that each shows: {'; '.join(parts)}. ")
+
+
+def _and(names: list[str]) -> str:
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
+class _Traces:
+    """The run traces of one figure, added panel by panel and drawn together.
+
+    A run whose curve coincides with another run's in some panel (:func:`_coinciding`) gets a marker symbol
+    of its own, in every panel of the figure and so in the legend; the legend adds "identical to <run>" when
+    it coincides with the same run in every panel it is drawn in, and the caption names every group.
+    """
+
+    MARKS = 20             # markers along a line, whatever its length
+
+    def __init__(self, df, runs: _Runs):
+        self.df, self.runs = df, runs
+        self.curves: list[_Curve] = []
+        self.floored = 0
+        self._by_run = {str(rid): sub for rid, sub in df.groupby(df["run"].astype(str), sort=False)} \
+            if df is not None else {}
+
+    def add(self, column: str, log: bool, row: int = 1, col: int = 1, panel: str = "", name_suffix: str = "",
+            kind: str = "", markers: str | None = None, opacity: float = 1.0,
+            run_suffix: dict | None = None) -> int:
+        """One curve per run of ``column`` in panel (row, col); return how many runs have one.
+
+        ``run_suffix`` (run id -> text) is appended to that run's legend name, after ``name_suffix``.
+        """
+        added = 0
+        for rid in self.runs.ordered(self._by_run):
+            sub = self._by_run[rid]
+            if column not in sub:
+                continue
+            y = pd.to_numeric(sub[column], errors="coerce").to_numpy(dtype=float)
+            t = pd.to_numeric(sub["t"], errors="coerce").to_numpy(dtype=float)
+            ok = np.isfinite(y) & np.isfinite(t)
+            if not ok.any():
+                continue
+            t, y = t[ok], y[ok]
+            order = np.argsort(t, kind="stable")
+            t, y = t[order], y[order]
+            if log:
+                y = np.abs(y)
+                self.floored += int((y <= LOG_FLOOR).sum())
+                y = np.maximum(y, LOG_FLOOR)
+            name = rid + name_suffix + (run_suffix or {}).get(rid, "")
+            self.curves.append(_Curve(rid, rid + kind, row, col, panel, t, y, log, name, rid + name_suffix,
+                                      markers, opacity))
+            added += 1
+        return added
+
+    def draw(self, fig) -> str:
+        """Add the traces to ``fig``; return the caption sentence on coinciding curves ("" if none)."""
+        panels: dict[tuple, list[_Curve]] = {}
+        for c in self.curves:
+            panels.setdefault((c.row, c.col, c.key[len(c.rid):]), []).append(c)
+        groups = [g for cs in panels.values() for g in _coinciding(cs, cs[0].log)]
+        marked = list(dict.fromkeys(c.key for g in groups for c in g))
+        symbol = {k: COINCIDE_SYMBOLS[j % len(COINCIDE_SYMBOLS)] for j, k in enumerate(marked)}
+        phase = {k: j / len(marked) for j, k in enumerate(marked)}
+        leaders: dict[str, set] = {}        # key -> the leaders it coincides with, one per panel it is drawn in
+        for g in groups:
+            for c in g[1:]:
+                leaders.setdefault(c.key, set()).add(g[0].rid)
+        drawn: dict[str, int] = {}
+        for c in self.curves:
+            drawn[c.key] = drawn.get(c.key, 0) + 1
+        in_groups: dict[str, int] = {}
+        for g in groups:
+            for c in g[1:]:
+                in_groups[c.key] = in_groups.get(c.key, 0) + 1
+        shown: set = set()
+        for c in self.curves:
+            same = leaders.get(c.key, set())
+            note = (f" (identical to {next(iter(same))})" if len(same) == 1 and in_groups.get(c.key) == drawn[c.key]
+                    else "")
+            t, y = _thin(c.t, c.y, keep_max=c.log)
+            tr = go.Scatter(x=t, y=y, mode="lines", name=c.name + note, legendgroup=c.key,
+                            showlegend=c.key not in shown, opacity=c.opacity,
+                            line=dict(color=self.runs.colour(c.rid), dash=self.runs.dash[c.rid], width=1.8),
+                            hovertemplate=f"{_e(c.name)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>")
+            shown.add(c.key)
+            sym = c.markers or symbol.get(c.key)
+            if sym:     # size 0 hides the samples between markers
+                every = max(1, len(t) // self.MARKS)
+                off = int(phase.get(c.key, 0.0) * every)
+                tr.update(mode="lines+markers", marker=dict(
+                    symbol=sym, color=self.runs.colour(c.rid), line=dict(width=1.5, color=self.runs.colour(c.rid)),
+                    size=[8 if i % every == off else 0 for i in range(len(t))]))
+            fig.add_trace(tr, row=c.row, col=c.col)
+        return _coincide_note([(g[0].panel, tuple(c.label for c in g)) for g in groups],
+                              list(dict.fromkeys(c.panel for c in self.curves)))
 
 
 def _floor_note(floored: int) -> str:
@@ -137,17 +255,16 @@ def _panel_figure(fig_id, title, df, runs, panels, log_default=True, height=420)
         return None
     fig = make_subplots(rows=1, cols=len(panels), subplot_titles=[p[1] for p in panels] if len(panels) > 1 else None,
                         horizontal_spacing=0.1 if len(panels) > 1 else 0.0)
-    shown: set = set()
-    floored = 0
-    for k, (column, _, log) in enumerate(panels, start=1):
-        _, f = _series_traces(df, runs, column, log, row=1, col=k, fig=fig, shown=shown)
-        floored += f
+    traces = _Traces(df, runs)
+    for k, (column, name, log) in enumerate(panels, start=1):
+        traces.add(column, log, row=1, col=k, panel=name if len(panels) > 1 else "")
         fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
         axis = SERIES[column].axis if column in SERIES else column
         fig.update_yaxes(title_text=axis, type="log" if log else "linear",
                          exponentformat="power", row=1, col=k)
+    same = traces.draw(fig)
     fig.update_layout(**_base_layout(title, height))
-    return _Fig(fig_id, title, _fig_html(fig, fig_id), _floor_note(floored))
+    return _Fig(fig_id, title, _fig_html(fig, fig_id), same + _floor_note(traces.floored))
 
 
 def _native_figure(df, runs) -> _Fig | None:
@@ -163,26 +280,25 @@ def _native_figure(df, runs) -> _Fig | None:
     sub = df[df["run"].astype(str).isin(native_runs)]
     fig = make_subplots(rows=1, cols=len(quantities), subplot_titles=[n for _, n in quantities],
                         horizontal_spacing=0.08)
-    shown: set = set()
-    floored = 0
-    for k, (q, _) in enumerate(quantities, start=1):
+    traces = _Traces(sub, runs)
+    for k, (q, name) in enumerate(quantities, start=1):
         if q in sub:
-            _, f = _series_traces(sub, runs, q, True, row=1, col=k, fig=fig, shown=shown,
-                                  name_suffix=" (reference-computed)", legend_key="|ref")
-            floored += f
-        _, f = _series_traces(sub, runs, "native_" + q, True, row=1, col=k, fig=fig, shown=shown,
-                              name_suffix=" (engine-native)", legend_key="|native", markers="circle-open",
-                              opacity=0.75)
-        floored += f
+            traces.add(q, True, row=1, col=k, panel=name, name_suffix=" (reference-computed)", kind="|ref")
+        traces.add("native_" + q, True, row=1, col=k, panel=name, name_suffix=" (engine-native)", kind="|native",
+                   markers=NATIVE_MARKER, opacity=0.75)
         fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
         fig.update_yaxes(title_text=SERIES[q].axis, type="log", exponentformat="power", row=1, col=k)
+    same = traces.draw(fig)
     title = "Engine-native vs reference-computed conservation"
     fig.update_layout(**_base_layout(title, 440))
-    cap = ("Plain lines: energy and momentum computed by the reference from the engine's normalized state; "
-           "lines with open circles: the engine's own API (same colour and dash per run). Disagreement "
-           "between them is a finding about the adapter, not noise. "
-           + _floor_note(floored))
+    cap = ("Lines without open circles: energy and momentum computed by the reference from the engine's normalized "
+           "state; lines with open circles: the engine's own API (same colour and dash per run). Disagreement "
+           "between them is a finding about the adapter, not noise. " + same + _floor_note(traces.floored))
     return _Fig("fig-native", title, _fig_html(fig, "fig-native"), cap)
+
+
+def _slip_title(column: str) -> str:
+    return column[len(SLIP_PREFIX):].replace("_", " ")
 
 
 def _slip_figure(df, runs) -> _Fig | None:
@@ -191,15 +307,14 @@ def _slip_figure(df, runs) -> _Fig | None:
     cols = [c for c in (df.columns if df is not None else []) if str(c).startswith(SLIP_PREFIX) and _has(df, c)]
     if not cols:
         return None
-    fig = make_subplots(rows=1, cols=len(cols), subplot_titles=[c[len(SLIP_PREFIX):].replace("_", " ") for c in cols],
+    fig = make_subplots(rows=1, cols=len(cols), subplot_titles=[_slip_title(c) for c in cols],
                         horizontal_spacing=0.07)
-    shown: set = set()
-    floored = below_initial = below_later = 0
+    traces = _Traces(df, runs)
+    below_initial = below_later = 0
     t_all = pd.to_numeric(df["t"], errors="coerce").to_numpy(dtype=float)
     first = pd.Series(t_all).groupby(df["run"].astype(str).to_numpy()).transform("min").to_numpy() == t_all
     for k, c in enumerate(cols, start=1):
-        _, f = _series_traces(df, runs, c, True, row=1, col=k, fig=fig, shown=shown)
-        floored += f
+        traces.add(c, True, row=1, col=k, panel=_slip_title(c))
         fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
         fig.update_yaxes(type="log", exponentformat="power", row=1, col=k)
         # The axis spans the samples after each run's first: the initial state rolls without slipping, so its
@@ -212,6 +327,7 @@ def _slip_figure(df, runs) -> _Fig | None:
             off = np.isfinite(y) & (np.maximum(y, LOG_FLOOR) < 10 ** lo)
             below_initial += int((off & first).sum())
             below_later += int((off & ~first).sum())
+    same = traces.draw(fig)
     fig.update_yaxes(title_text=SLIP_TITLE, row=1, col=1)
     title = "Slip at the wheel-ground contact over time (one panel per component)"
     fig.update_layout(**_base_layout(title, 400))
@@ -219,14 +335,14 @@ def _slip_figure(df, runs) -> _Fig | None:
                if not any(_has(df[df["run"].astype(str) == rid], c) for c in cols)]
     cap = ("Log axes of |slip| (the sign is dropped), each panel scaled to its own component: the velocity of the "
            "contact point along the wheel axle (lateral) and along the rolling direction of each wheel, zero for "
-           "rolling without slipping. ")
+           "rolling without slipping. " + same)
     if below_initial or below_later:
         cap += (f"Each axis spans the samples after a run's first: {below_initial + below_later} sample(s) lie "
                 "below it" + (f" ({below_initial} of them at a run's first sample, the initial state)"
                               if below_initial else "") + ", where the line leaves the bottom edge. ")
     if no_slip:
         cap += f"No slip series for {', '.join(no_slip)} (the ideal rolling constraint holds by construction). "
-    return _Fig("fig-slip", title, _fig_html(fig, "fig-slip"), cap + _floor_note(floored))
+    return _Fig("fig-slip", title, _fig_html(fig, "fig-slip"), cap + _floor_note(traces.floored))
 
 
 def _anchor_run(summary: dict, df, runs: _Runs, column: str) -> str | None:
@@ -254,14 +370,12 @@ def _tracking_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
     t_end = float(t_all.max()) if t_all.notna().any() else None
     fig = make_subplots(rows=1, cols=len(panels), subplot_titles=[n for _, n in panels] if len(panels) > 1 else None,
                         horizontal_spacing=0.1 if len(panels) > 1 else 0.0)
-    shown: set = set()
-    floored = 0
+    traces = _Traces(df, runs)
     fitted = {rid: _finite((r.get("metrics") or {}).get("tracking_decay_rate")) for rid, r in runs.info.items()}
     guide_from = None
-    for k, (column, _) in enumerate(panels, start=1):
-        _, f = _series_traces(df, runs, column, True, row=1, col=k, fig=fig, shown=shown,
-                              run_suffix={rid: f" (fit {v:.3g}/s)" for rid, v in fitted.items() if v is not None})
-        floored += f
+    for k, (column, name) in enumerate(panels, start=1):
+        traces.add(column, True, row=1, col=k, panel=name if len(panels) > 1 else "",
+                   run_suffix={rid: f" (fit {v:.3g}/s)" for rid, v in fitted.items() if v is not None})
         fig.update_xaxes(title_text=TIME_TITLE, row=1, col=k)
         fig.update_yaxes(title_text=SERIES[column].axis, type="log", exponentformat="power", row=1, col=k)
         if t0 is not None and t_end is not None and (t1 or t_end) > t0:
@@ -293,6 +407,7 @@ def _tracking_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
                                  hovertemplate=f"{_e(label)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>"),
                       row=1, col=k)
         guide_from = (anchor, ta)
+    same = traces.draw(fig)
     title = "Output tracking: error and Lyapunov function (log axes)"
     entries = sum(1 for tr in fig.data if tr.showlegend is not False)
     fig.update_layout(**_base_layout(title, max(440, 150 + 30 * entries)))
@@ -307,7 +422,7 @@ def _tracking_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
         cap += "No designed rate recorded (summary.json has no control section), so no guide line. "
     cap += ("Tracking error: |r − γ| (m) for a position output; for an SE(3) or SO(3) output "
             "√(|ρ|² + L²|φ|²) with (ρ, φ) = exp⁻¹(r⁻¹γ) and L the report length, a radian counted as L metres. ")
-    return _Fig("fig-tracking", title, _fig_html(fig, "fig-tracking"), cap + _floor_note(floored))
+    return _Fig("fig-tracking", title, _fig_html(fig, "fig-tracking"), cap + same + _floor_note(traces.floored))
 
 
 def _input_columns(df) -> list[str]:
@@ -327,18 +442,19 @@ def _inputs_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
     nrow = -(-len(panels) // ncol)
     fig = make_subplots(rows=nrow, cols=ncol, subplot_titles=[n for _, n in panels], horizontal_spacing=0.06,
                         vertical_spacing=0.16 if nrow > 1 else 0.0)
-    shown: set = set()
-    for j, (column, _) in enumerate(panels):
+    traces = _Traces(df, runs)
+    for j, (column, name) in enumerate(panels):
         row, col = j // ncol + 1, j % ncol + 1
-        _series_traces(df, runs, column, False, row=row, col=col, fig=fig, shown=shown)
+        traces.add(column, False, row=row, col=col, panel=name)
         fig.update_xaxes(title_text=TIME_TITLE if row == nrow or j + ncol >= len(panels) else None, row=row, col=col)
         fig.update_yaxes(exponentformat="power", row=row, col=col)
+    same = traces.draw(fig)
     title = "Control inputs u(t)" + (" and dissipation" if _has(df, "dissipation") else "")
     fig.update_layout(**_base_layout(title, 130 + 270 * nrow))
     inputs = _control_info(summary).get("inputs")
     cap = ("Linear axes: each input is a generalised force on its joint coordinate (signed)"
            + (f"; inputs: {inputs}" if inputs else "") + ". Engines hold each input over a control period "
-           "(steps), the references evaluate it continuously. ")
+           "(steps), the references evaluate it continuously. " + same)
     if _has(df, "dissipation"):
         cap += ("Dissipation ∫₀ᵗ v_eᵀ K_D v_e dt is recorded for the references only; V_L(t) plus it equals V_L(0) "
                 "up to the integrator's error.")

@@ -292,7 +292,7 @@ def test_tracking_figure_log_axes_and_designed_rate(result_folder):
     runs = [d for d in data if "designed rate" not in d["name"]]
     assert {d["name"].split(" (fit")[0] for d in runs if d.get("yaxis", "y") == "y"} == \
         {"reference-reduced", "reference-full", "mujoco-rk4-0.001", "mujoco-euler-0.001", "drake-runge_kutta3-0.001"}
-    assert any(d["name"] == "mujoco-rk4-0.001 (fit 1.7/s)" for d in runs)             # each run's fitted rate
+    assert any(d["name"].startswith("mujoco-rk4-0.001 (fit 1.7/s)") for d in runs)    # each run's fitted rate
     guides = [d for d in data if "designed rate" in d["name"]]
     assert len(guides) == 2 and all(g["line"]["dash"] == "dash" for g in guides)
     for g in guides:    # e(t0) exp(-rate (t - t0)) through the truth run at t0; V_L decays at twice the rate
@@ -371,3 +371,42 @@ def test_inputs_figure_and_no_unknown_input_panels(result_folder):
     data, layout = _figure_json(text, "fig-inputs")
     assert [a["text"] for a in layout["annotations"]][:2] == ["u_0", "u_1"]
     assert 'id="fig-other-0"' not in text, "input_k and dissipation are known columns"
+
+
+# ---------------------------------------------------------------------------------------------
+# issue 19: identical curves, undocumented columns, run order, model header, page size
+
+def _small_folder(d: Path, runs: list[dict], series: dict[str, dict[str, np.ndarray]], **extra) -> Path:
+    """A result folder of `runs` whose timeseries holds `series` (run id -> column -> values, t = 0 .. 2 s)."""
+    d.mkdir(parents=True, exist_ok=True)
+    summary = {"redham_version": "0.2.0", "scenario": "fixture", "runs": runs, **extra}
+    (d / "summary.json").write_text(json.dumps(summary))
+    t = np.round(np.arange(0, 201) * 0.01, 10)
+    frames = [pd.DataFrame({"run": rid, "t": t, **cols}) for rid, cols in series.items()]
+    pd.concat(frames, ignore_index=True).to_parquet(d / "timeseries.parquet", index=False)
+    return d
+
+
+def test_identical_curves_get_a_marker_each_and_a_note(tmp_path):
+    t = np.arange(0, 201) * 0.01
+    first_order = 1e-3 * t + 1e-9                      # four first-order runs drawing the same curve
+    ids = ["dart-semi-implicit-euler-0.001", "mujoco-euler-0.001", "mujoco-implicitfast-0.001",
+           "pybullet-euler-0.001"]
+    runs = [_run("reference-full", "reference-full", "dop853", None)] + \
+        [_run(i, i.split("-")[0], i.split("-", 1)[1].rsplit("-", 1)[0], 1e-3) for i in ids]
+    series = {"reference-full": {"energy_error_rel": 1e-13 * (1 + t)}}
+    for k, i in enumerate(ids):      # the last differs by 1e-6 relative: visually identical all the same
+        series[i] = {"energy_error_rel": first_order * (1 + 1e-6 * k)}
+    text = render_report(_small_folder(tmp_path / "same", runs, series)).read_text(encoding="utf-8")
+    data, _ = _figure_json(text, "fig-energy")
+    by_run = {d["name"].split(" (")[0]: d for d in data}
+    assert set(by_run) == {"reference-full", *ids}
+    assert "markers" not in by_run["reference-full"]["mode"], "a curve of its own needs no marker"
+    symbols = [by_run[i]["marker"]["symbol"] for i in ids]
+    assert all("markers" in by_run[i]["mode"] for i in ids) and len(set(symbols)) == 4, symbols
+    sizes = [np.asarray(by_run[i]["marker"]["size"]) for i in ids]   # staggered: no two markers on one sample
+    assert all(not ((a > 0) & (b > 0)).any() for k, a in enumerate(sizes) for b in sizes[k + 1:])
+    for i in ids[1:]:
+        assert by_run[i]["name"] == f"{i} (identical to {ids[0]})"
+    caption = re.search(r'data-figure="fig-energy".*?<p class="caption">(.*?)</p>', text, re.S).group(1)
+    assert "coincide" in caption and all(i in caption for i in ids) and "reference-full" not in caption
