@@ -10,8 +10,10 @@ Curves one cannot tell apart (:func:`_coinciding`: never more than :data:`COINCI
 e.g. four first-order runs of one scheme) each carry a marker symbol of their own, staggered along the line so
 every one shows; the legend says "identical to <run>" and the caption names each group (:class:`_Traces`).
 
-Each column of timeseries.parquet is plotted when present and has a finite value; a missing one reads
-"not measured"; a column of no known meaning is plotted under its own name.
+Each column of timeseries.parquet with a registered meaning (:func:`registered_column`: the per-sample
+quantities of :data:`redham.harness.metrics.SERIES`, ``slip_<component>`` and ``input_<k>``) is plotted when
+present and has a finite value; a missing one reads "not measured". A column of no registered meaning is never
+plotted: the page names it in a note (:func:`unregistered_columns`).
 
 Controlled scenarios (``summary["control"]``, harness/closed_loop.py): the tracking error and V_L are drawn per
 run on log axes with the designed rate as a dashed guide. Contact slip (``slip_<component>``) is drawn as |slip|
@@ -427,7 +429,7 @@ def _tracking_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
 
 def _input_columns(df) -> list[str]:
     cols = [c for c in (df.columns if df is not None else [])
-            if str(c).startswith(INPUT_PREFIX) and str(c)[len(INPUT_PREFIX):].isdigit() and _has(df, c)]
+            if str(c).startswith(INPUT_PREFIX) and registered_column(c) and _has(df, c)]
     return sorted(cols, key=lambda c: int(str(c)[len(INPUT_PREFIX):]))
 
 
@@ -560,8 +562,9 @@ def _speed_figure(summary, palette: _Palette) -> _Fig | None:
                 + (" They are marked with open down-triangles." if floored else ""))
 
 
-def _timeseries_figures(df, runs, summary: dict | None = None) -> tuple[list[_Fig], list[str]]:
-    """All per-sample plots present in the timeseries; also the names of the ones not measured."""
+def _timeseries_figures(df, runs, summary: dict | None = None) -> tuple[list[_Fig], list[str], list[str]]:
+    """All per-sample plots present in the timeseries; also the names of the ones not measured and the
+    columns not plotted (:func:`unregistered_columns`)."""
     summary = summary or {}
     figs: list[_Fig] = []
     missing: list[str] = []
@@ -590,23 +593,18 @@ def _timeseries_figures(df, runs, summary: dict | None = None) -> tuple[list[_Fi
     f = _inputs_figure(df, runs, summary)
     if f is not None:           # only controlled runs have inputs: their absence is not "not measured"
         figs.append(f)
-    # Columns this module has no name for are still shown, titled by the column, so nothing is dropped.
-    inputs = set(_input_columns(df))
-    other = [c for c in df.columns if c not in SERIES and c not in ("run", "t") and c not in inputs
-             and not str(c).startswith(SLIP_PREFIX) and _has(df, c)]
-    for k in range(0, len(other), 2):
-        panels = []
-        for c in other[k:k + 2]:
-            y = pd.to_numeric(df[c], errors="coerce").to_numpy(dtype=float)
-            y = y[np.isfinite(y)]
-            log = bool((y > 0).all() and y.max() > 100 * y.min())
-            panels.append((c, str(c), log))
-        f = _panel_figure(f"fig-other-{k // 2}", "Further per-sample quantities", df, runs, panels)
-        if f is not None:
-            f.caption = ("Columns of timeseries.parquet without a documented meaning, titled by their name; "
-                         "log axis where all values are positive and span over two decades. " + f.caption)
-            figs.append(f)
     if _control_info(summary):      # a controlled scenario: its tracking leads the time series
         lead = {"fig-tracking": 0, "fig-inputs": 1}
         figs.sort(key=lambda f: lead.get(f.id, len(lead)))
-    return figs, missing
+    return figs, missing, unregistered_columns(df)
+
+
+def registered_column(column) -> bool:
+    """A per-sample quantity with a registered meaning: :data:`SERIES`, ``slip_<component>``, ``input_<k>``."""
+    c = str(column)
+    return c in SERIES or c.startswith(SLIP_PREFIX) or (c.startswith(INPUT_PREFIX) and c[len(INPUT_PREFIX):].isdigit())
+
+
+def unregistered_columns(df) -> list[str]:
+    """The columns of a timeseries with no registered meaning: never plotted, named in a note instead."""
+    return [str(c) for c in df.columns if c not in ("run", "t") and not registered_column(c)]

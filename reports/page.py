@@ -28,9 +28,9 @@ def render_html(res: Result) -> str:
                 palette.map[str(c["engine"])] = _EXTRA_COLOURS[len(palette.map) % len(_EXTRA_COLOURS)]
 
     if df is not None:
-        ts_figs, ts_missing = _timeseries_figures(df, runs, s)
+        ts_figs, ts_missing, unplotted = _timeseries_figures(df, runs, s)
     else:
-        ts_figs, ts_missing = [], None
+        ts_figs, ts_missing, unplotted = [], None, []
     conv = _convergence_figure(s, palette)
     speed = _speed_figure(s, palette)
 
@@ -60,6 +60,8 @@ def render_html(res: Result) -> str:
         parts += [fig_block(f) for f in ts_figs]
         if ts_missing:
             parts.append('<p class="missing">Not measured in this result: ' + _e(", ".join(ts_missing)) + ".</p>")
+        if unplotted:
+            parts.append(_unplotted_note(unplotted))
     parts.append('<h2 id="convergence">Convergence</h2>')
     parts.append(fig_block(conv) + _convergence_table(s) if conv else
                  '<p class="missing">Convergence: not measured (summary.json has no convergence section).</p>')
@@ -72,6 +74,16 @@ def render_html(res: Result) -> str:
               (f'<pre class="cmd" id="command">{_e(s["command"])}</pre>' if s.get("command")
                else '<p class="missing">Command: not recorded.</p>')]
     return page(title, "\n".join(parts))
+
+
+def _unplotted_note(columns: list[str]) -> str:
+    """Columns of timeseries.parquet the report does not plot, because nothing says what they mean."""
+    names = ", ".join(f"<code>{_e(c)}</code>" for c in columns)
+    one = len(columns) == 1
+    return (f'<p class="missing" id="unplotted">Not plotted: column{"" if one else "s"} {names} of timeseries.parquet '
+            f'ha{"s" if one else "ve"} no registered meaning (the per-sample quantities of harness/metrics.py '
+            "<code>SERIES</code>, <code>slip_&lt;component&gt;</code> and <code>input_&lt;k&gt;</code> are "
+            "plotted).</p>")
 
 
 def page(title: str, body: str) -> str:

@@ -370,7 +370,7 @@ def test_inputs_figure_and_no_unknown_input_panels(result_folder):
     text = render_report(result_folder).read_text(encoding="utf-8")
     data, layout = _figure_json(text, "fig-inputs")
     assert [a["text"] for a in layout["annotations"]][:2] == ["u_0", "u_1"]
-    assert 'id="fig-other-0"' not in text, "input_k and dissipation are known columns"
+    assert 'id="unplotted"' not in text, "input_k and dissipation are registered columns"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -410,3 +410,22 @@ def test_identical_curves_get_a_marker_each_and_a_note(tmp_path):
         assert by_run[i]["name"] == f"{i} (identical to {ids[0]})"
     caption = re.search(r'data-figure="fig-energy".*?<p class="caption">(.*?)</p>', text, re.S).group(1)
     assert "coincide" in caption and all(i in caption for i in ids) and "reference-full" not in caption
+
+
+def test_unregistered_columns_are_named_not_plotted(tmp_path):
+    t = np.arange(0, 201) * 0.01
+    runs = [_run("reference-full", "reference-full", "dop853", None), _run("mujoco-rk4-0.001", "mujoco", "rk4", 1e-3)]
+    series = {rid: {"energy_error_rel": 1e-12 * (k + 1) * (1 + t), "H_reduced": 3.7 + 1e-9 * t,
+                    "mystery_x": np.exp(t) * (k + 1), "input_extra": t, "slip_lateral": 1e-6 * (1 + t)}
+              for k, rid in enumerate(["reference-full", "mujoco-rk4-0.001"])}
+    text = render_report(_small_folder(tmp_path / "cols", runs, series)).read_text(encoding="utf-8")
+    figures = re.findall(r'<div class="figure" data-figure="([^"]+)"', text)
+    assert figures == ["fig-energy", "fig-slip"], figures
+    assert "Further per-sample quantities" not in text
+    plotted = json.dumps([_figure_json(text, f)[0] for f in figures])
+    for c in ("H_reduced", "mystery_x", "input_extra"):
+        assert c not in plotted, c
+    note = re.search(r'<p class="missing" id="unplotted">(.*?)</p>', text, re.S).group(1)
+    assert "Not plotted" in note and "no registered meaning" in note
+    assert [c for c in ("H_reduced", "mystery_x", "input_extra", "energy_error_rel", "slip_lateral")
+            if f"<code>{c}</code>" in note] == ["H_reduced", "mystery_x", "input_extra"]
