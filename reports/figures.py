@@ -34,7 +34,7 @@ from redham.harness.metrics import SERIES, metric_label
 
 from .fmt import _e, _finite, _sci
 from .load import _control_info, _designed_rate, _fit_window
-from .runs import _DASHES, _Palette, _Runs
+from .runs import _Palette, _Runs, engine_order_key, engine_styles, study_order_key
 
 LOG_FLOOR = 1e-17          # below double round-off of any relative figure: drawn at the floor
 MAX_POINTS = 2000          # per trace; enough for a screen-wide plot
@@ -84,6 +84,16 @@ def _fig_html(fig, div_id: str) -> str:
 
 
 @dataclass
+class _XY:
+    """A line to compare with others (:func:`_coinciding`): samples t, y (finite; y > 0 on a log axis)."""
+
+    t: np.ndarray
+    y: np.ndarray
+    label: str = ""
+    data: dict | None = None       # what its figure needs to draw it
+
+
+@dataclass
 class _Curve:
     """One run's samples of one column in one panel, ready to draw (finite, in time order, |y| on a log axis)."""
 
@@ -104,7 +114,7 @@ class _Curve:
 def _coinciding(curves: list, log: bool) -> list[list]:
     """Groups of curves one cannot tell apart on the panel: on their common samples (all of the shorter
     curve's) they never differ by more than :data:`COINCIDE` of the panel's height (decades on a log axis);
-    each group in drawing order, first its leader. ``curves`` have ``t``, ``y``."""
+    each group in drawing order, first its leader. ``curves`` have ``t``, ``y`` (:class:`_XY`, :class:`_Curve`)."""
     def val(c):
         return np.log10(c.y) if log else c.y
     vals = [val(c) for c in curves if len(c.y)]
@@ -480,11 +490,9 @@ def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
     fig = go.Figure()
     metrics_used = set()
     floored = 0
-    marker_cycle = ["circle", "square", "diamond", "triangle-up", "x", "star"]
-    per_engine: dict[str, int] = {}
-    for c in conv:
-        if not isinstance(c, dict):
-            continue
+    conv = sorted((c for c in conv if isinstance(c, dict)), key=study_order_key)
+    lines: list[_XY] = []
+    for c, (dash, marker) in zip(conv, engine_styles([str(c.get("engine")) for c in conv])):
         dts = [_finite(x) for x in c.get("dts") or []]
         errs = [_finite(x) for x in c.get("errors") or []]
         pts = [(d, e) for d, e in zip(dts, errs) if d is not None and d > 0 and e is not None]
@@ -493,21 +501,30 @@ def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
         metrics_used.add(str(c.get("metric", "com_error_max_m")))
         d, e_raw = map(np.asarray, zip(*pts))
         e = np.where(np.abs(e_raw) <= LOG_FLOOR, np.nan, np.abs(e_raw))    # floored: a triangle, no line
-        engine = str(c.get("engine"))
-        k = per_engine.get(engine, 0)
-        per_engine[engine] = k + 1
         p = _finite(c.get("fitted_order"))
         nominal = c.get("nominal_order")
         slope = f"slope {p:.2f}" if p is not None else "slope not measurable"
         if nominal is not None:
             slope += f", nominal {nominal}"
-        name = f"{engine} {c.get('integrator', '')}: {slope}"
+        label = f"{c.get('engine')} {c.get('integrator', '')}"
+        ok = np.isfinite(e)
+        lines.append(_XY(d[ok], e[ok], label, dict(c=c, d=d, e=e, e_raw=e_raw, dash=dash, marker=marker,
+                                                   name=f"{label}: {slope}")))
+    groups = _coinciding(lines, True)
+    nested = {id(x): k for g in groups for k, x in enumerate(g)}       # k-th of its group: a larger open marker
+    leader = {id(x): g[0].label for g in groups for x in g[1:]}
+    for x in lines:
+        c, engine, k = x.data["c"], str(x.data["c"].get("engine")), nested.get(id(x))
+        name = x.data["name"] + (f" (identical to {leader[id(x)]})" if id(x) in leader else "")
         fig.add_trace(go.Scatter(
-            x=d, y=e, mode="lines+markers", name=name, legendgroup=name,
-            line=dict(color=palette(engine), dash=_DASHES[k % len(_DASHES)], width=1.8),
-            marker=dict(symbol=marker_cycle[k % len(marker_cycle)], size=8, color=palette(engine)),
+            x=x.data["d"], y=x.data["e"], mode="lines+markers", name=name, legendgroup=name,
+            line=dict(color=palette(engine), dash=x.data["dash"], width=1.8),
+            marker=dict(symbol=x.data["marker"] + ("" if k is None else "-open"), size=8 + 4 * (k or 0),
+                        color=palette(engine), line=dict(width=1.5, color=palette(engine))),
             hovertemplate=f"{_e(engine)} {_e(c.get('integrator'))}<br>dt = %{{x:.3g}} s<br>error %{{y:.3e}}<extra></extra>"))
-        floored += _floored_markers(fig, d, e_raw, palette(engine), name)
+        floored += _floored_markers(fig, x.data["d"], x.data["e_raw"], palette(engine), name)
+    same = ("" if not groups else "Studies that coincide on screen are drawn with nested open markers: "
+            + "; ".join(_and([x.label for x in g]) for g in groups) + ". ")
     if not fig.data:
         return None
     metric = metrics_used.pop() if len(metrics_used) == 1 else "error"
@@ -517,7 +534,7 @@ def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
     fig.update_layout(**_base_layout(title, 460))
     cap = ("Slope = fitted order of log(error) against log(dt), over steps whose errors lie well above the "
            "reference's own error and below instability (docs/design.md); see the table below for each fit's note. "
-           + _floor_note(floored) + (" They are marked with open down-triangles." if floored else ""))
+           + same + _floor_note(floored) + (" They are marked with open down-triangles." if floored else ""))
     return _Fig("fig-convergence", title, _fig_html(fig, "fig-convergence"), cap)
 
 
@@ -537,20 +554,17 @@ def _speed_figure(summary, palette: _Palette) -> _Fig | None:
         return None
     fig = go.Figure()
     floored = 0
-    marker_cycle = ["circle", "square", "diamond", "triangle-up", "x", "star"]
-    per_engine: dict[str, int] = {}
-    for (engine, integ), pts in groups.items():
-        pts.sort(key=lambda p: p[0])
+    keys = sorted(groups, key=lambda k: (engine_order_key(k[0]), k[1]))
+    for (engine, integ), (dash, marker) in zip(keys, engine_styles([e for e, _ in keys])):
+        pts = sorted(groups[(engine, integ)], key=lambda p: p[0])
         x = np.array([p[0] for p in pts])
         y_raw = np.array([p[1] for p in pts])
         y = np.where(np.abs(y_raw) <= LOG_FLOOR, np.nan, np.abs(y_raw))    # floored: a triangle, no line
-        k = per_engine.get(engine, 0)
-        per_engine[engine] = k + 1
         fig.add_trace(go.Scatter(
             x=x, y=y, mode="lines+markers", name=f"{engine} {integ}", legendgroup=f"{engine} {integ}",
             text=[f"dt = {_sci(p[2])} s" for p in pts],
-            line=dict(color=palette(engine), dash=_DASHES[k % len(_DASHES)], width=1.2),
-            marker=dict(symbol=marker_cycle[k % len(marker_cycle)], size=9, color=palette(engine)),
+            line=dict(color=palette(engine), dash=dash, width=1.2),
+            marker=dict(symbol=marker, size=9, color=palette(engine)),
             hovertemplate=f"{_e(engine)} {_e(integ)}<br>%{{text}}<br>wall %{{x:.3g}} s per sim s<br>COM error %{{y:.3e}} m<extra></extra>"))
         floored += _floored_markers(fig, x, y_raw, palette(engine), f"{engine} {integ}")
     fig.update_xaxes(title_text="wall time per simulated second (s/s)", type="log", exponentformat="power")

@@ -18,6 +18,7 @@ from pathlib import Path
 import pandas as pd
 
 from .fmt import _finite
+from .runs import sorted_runs
 
 
 class NotAResultFolder(Exception):
@@ -81,8 +82,8 @@ def _designed_rate(summary: dict) -> float | None:
 def _fit_window(summary: dict) -> tuple[float | None, float | None]:
     w = _control_info(summary).get("fit_window_s")
     if not isinstance(w, (list, tuple)) or not w:
-        for r in summary.get("runs", []):
-            w = (r.get("metrics") or {}).get("tracking_fit_window_s") if isinstance(r, dict) else None
+        for r in sorted_runs(summary.get("runs", [])):
+            w = (r.get("metrics") or {}).get("tracking_fit_window_s")
             if isinstance(w, (list, tuple)) and w:
                 break
         else:

@@ -10,7 +10,7 @@ from plotly.offline import get_plotlyjs
 from .figures import _convergence_figure, _Fig, _speed_figure, _timeseries_figures
 from .fmt import _e
 from .load import Result, _control_info
-from .runs import _EXTRA_COLOURS, _Runs
+from .runs import _EXTRA_COLOURS, _Runs, engine_order_key
 from .style import CSS
 from .tables import (_control_section, _header, _joint_support, _machine, _run_table, _verdict, _versions,
                      _convergence_table)
@@ -22,10 +22,10 @@ def render_html(res: Result) -> str:
     df = res.timeseries
     runs = _Runs(s, extra_ids=[] if df is None else df["run"].astype(str).unique())
     palette = runs.palette
-    for section in ("convergence", "speed_accuracy"):
-        for c in s.get(section) or []:
-            if isinstance(c, dict) and c.get("engine") is not None and str(c["engine"]) not in palette.map:
-                palette.map[str(c["engine"])] = _EXTRA_COLOURS[len(palette.map) % len(_EXTRA_COLOURS)]
+    studied = {str(c["engine"]) for section in ("convergence", "speed_accuracy") for c in s.get(section) or []
+               if isinstance(c, dict) and c.get("engine") is not None}
+    for engine in sorted(studied - set(palette.map), key=engine_order_key):
+        palette.map[engine] = _EXTRA_COLOURS[len(palette.map) % len(_EXTRA_COLOURS)]
 
     if df is not None:
         ts_figs, ts_missing, unplotted = _timeseries_figures(df, runs, s)

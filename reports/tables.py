@@ -11,7 +11,7 @@ from redham.harness.metrics import METRICS, metric_label
 
 from .fmt import _e, _finite, _g3, _order_one, _sci
 from .load import _control_info, _designed_rate, _fit_window
-from .runs import _Palette
+from .runs import _Palette, engine_order_key, sorted_runs, study_order_key
 
 
 def _badge(text: str, kind: str, title: str = "") -> str:
@@ -55,7 +55,7 @@ def _budget_badge(run: dict) -> str:
 
 
 def _run_table(summary: dict, palette: _Palette) -> str:
-    runs = [r for r in summary.get("runs", []) if isinstance(r, dict)]
+    runs = sorted_runs(summary.get("runs", []))
     if not runs:
         return '<p class="missing">No runs recorded.</p>'
     valued = {k for k in METRICS if any(_finite((r.get("metrics") or {}).get(k)) is not None for r in runs)}
@@ -118,7 +118,7 @@ def _verdict(summary: dict) -> str:
     verdicts = summary.get("verdicts")
     if isinstance(verdicts, dict) and verdicts:
         rows = []
-        for engine, v in verdicts.items():
+        for engine, v in sorted(verdicts.items(), key=lambda kv: engine_order_key(kv[0])):
             word = str(v.get("verdict", "?"))
             cls = {"pass": "good", "fail": "bad"}.get(word, "neutral")
             rows.append(f"<li>{_badge(word, cls)} <b>{_e(engine)}</b>: {_e(v.get('line', ''))}</li>")
@@ -141,7 +141,7 @@ def _joint_support(summary: dict, palette: _Palette) -> str:
                    key=lambda t: (t not in used, t))
     head = "".join(f'<th>{_e(t)}{"<sup title=used by this scenario>*</sup>" if t in used else ""}</th>' for t in types)
     rows = []
-    for eng, sup in js.items():
+    for eng, sup in sorted(js.items(), key=lambda kv: engine_order_key(kv[0])):
         sup = sup if isinstance(sup, dict) else {}
         cells = []
         for t in types:
@@ -169,8 +169,8 @@ def _versions(summary: dict) -> str:
     if "redham" not in versions and summary.get("redham_version"):
         versions["redham"] = summary["redham_version"]
     derived = False
-    for r in summary.get("runs", []):
-        if isinstance(r, dict) and r.get("engine") and r.get("engine") not in versions and r.get("engine_version"):
+    for r in sorted_runs(summary.get("runs", [])):
+        if r.get("engine") and r.get("engine") not in versions and r.get("engine_version"):
             versions[r["engine"]] = r["engine_version"]
             derived = True
     if not versions:
@@ -192,9 +192,7 @@ def _convergence_table(summary: dict) -> str:
     if not isinstance(conv, list) or not conv:
         return ""
     rows = []
-    for c in conv:
-        if not isinstance(c, dict):
-            continue
+    for c in sorted((c for c in conv if isinstance(c, dict)), key=study_order_key):
         p = _finite(c.get("fitted_order"))
         rows.append(f"<tr><td>{_e(c.get('engine'))}</td><td>{_e(c.get('integrator'))}</td>"
                     f"<td class=num>{', '.join(_sci(d, 1) for d in c.get('dts') or [])}</td>"

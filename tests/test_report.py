@@ -429,3 +429,34 @@ def test_unregistered_columns_are_named_not_plotted(tmp_path):
     assert "Not plotted" in note and "no registered meaning" in note
     assert [c for c in ("H_reduced", "mystery_x", "input_extra", "energy_error_rel", "slip_lateral")
             if f"<code>{c}</code>" in note] == ["H_reduced", "mystery_x", "input_extra"]
+
+
+ORDER = ["reference-reduced", "reference-full", "dart-ode-0.001", "drake-runge_kutta3-0.001", "mujoco-euler-0.001",
+         "mujoco-rk4-0.002", "mujoco-rk4-0.001", "pybullet-default-0.001"]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_run_order_does_not_depend_on_the_summary(tmp_path, seed):
+    d = tmp_path / "shuffled"
+    summary = make_result_folder(d)
+    rng = np.random.default_rng(seed)
+    runs = summary["runs"] + [_run("mujoco-rk4-0.002", "mujoco", "rk4", 2e-3, within=True,
+                                   budget={"com_error_max_m": 1e-5})]
+    summary["runs"] = [runs[k] for k in (rng.permutation(len(runs)) if seed else range(len(runs))[::-1])]
+    summary["verdicts"] = {e: {"verdict": "pass", "line": f"{e} line"}
+                           for e in rng.permutation(["pybullet", "dart", "mujoco", "drake"])}
+    summary["convergence"] = [summary["convergence"][k] for k in rng.permutation(len(summary["convergence"]))]
+    (d / "summary.json").write_text(json.dumps(summary))
+    df = pd.read_parquet(d / "timeseries.parquet")
+    df = pd.concat([df, df[df["run"] == "mujoco-rk4-0.001"].assign(run="mujoco-rk4-0.002")])
+    df.sample(frac=1.0, random_state=seed).to_parquet(d / "timeseries.parquet", index=False)
+    text = render_report(d).read_text(encoding="utf-8")
+    assert re.findall(r'<tr class="run [^"]*" data-run="([^"]+)"', text) == ORDER
+    data, _ = _figure_json(text, "fig-energy")
+    assert [t["name"].split(" (")[0] for t in data] == [r for r in ORDER if r not in ("pybullet-default-0.001",
+                                                                                      "dart-ode-0.001")]
+    verdicts = re.search(r'<ul class="verdicts">(.*?)</ul>', text, re.S).group(1)
+    assert re.findall(r"<b>([a-z]+)</b>", verdicts) == ["dart", "drake", "mujoco", "pybullet"]
+    conv = re.search(r'<table class="runs" id="convergence-table">(.*?)</table>', text, re.S).group(1)
+    assert re.findall(r"<tr><td>([a-z]+)</td><td>([a-z_0-9]+)</td>", conv) == \
+        [("drake", "runge_kutta3"), ("mujoco", "euler"), ("mujoco", "rk4")]
