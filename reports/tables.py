@@ -6,6 +6,7 @@ A budget key ending in ``_min`` is a lower bound on the metric named without the
 from __future__ import annotations
 
 import json
+from typing import NamedTuple
 
 from redham.harness.metrics import METRICS, metric_label
 
@@ -27,31 +28,105 @@ def _status_badge(status) -> str:
 MIN_SUFFIX = "_min"        # a budget key ending so is a LOWER bound on the metric named without it
 
 
-def _budget_text(budget) -> str:
-    """``name ≤ bound`` per key; a key ending in ``_min`` bounds the metric without the suffix from below."""
-    return "; ".join(_budget_parts(budget)) or "no budget"
+class _Bound(NamedTuple):
+    label: str             # readable, without its unit
+    unit: str
+    metric: str            # the metric of runs[].metrics it bounds
+    order_one: bool = False
+    note: str = ""         # said after the bound
 
 
-def _budget_parts(budget) -> list[str]:
+# Budget keys that are not metrics of the registry (harness/metrics.py METRICS): those of `redham validate`
+# (harness/validate.py assess), whose run is within budget when EITHER holds: its COM error lies at the
+# reference's round-off level, or it converges at the integrator's nominal order from dt to dt/2.
+VALIDATE_BOUNDS = {
+    "com_error_floor_m": _Bound("COM error vs reference", "m", "com_error_max_m", note="the reference's round-off level"),
+    "order": _Bound("convergence order of the COM error from dt to dt/2", "", "convergence_order", True),
+}
+
+
+def _bound(key: str) -> tuple[_Bound, str]:
+    """The bound a budget key sets and its operator: ``≥`` for a key ending in ``_min``, else ``≤``."""
+    name, op = (key[:-len(MIN_SUFFIX)], "≥") if key.endswith(MIN_SUFFIX) else (key, "≤")
+    if name in VALIDATE_BOUNDS:
+        return VALIDATE_BOUNDS[name], op
+    m = METRICS.get(name)
+    if m is None:
+        return _Bound(metric_label(name), "", name), op
+    label = m.label[:-len(f" ({m.unit})")] if m.label.endswith(f" ({m.unit})") else m.label
+    # a unit that is a ratio ("/ S_E") is already in the label
+    return _Bound(label, m.unit if label != m.label else "", name, m.order_one), op
+
+
+def _value(b: _Bound, v) -> str:
+    text = _g3(v) if b.order_one and _finite(v) is not None else _sci(v, 1)
+    return f"{text} {b.unit}" if b.unit and text != "—" else text
+
+
+def _budget_parts(budget, metrics: dict | None = None) -> list[str]:
+    """Each bound of a budget in words, ``label ≤ value unit``; with ``metrics``, the measured value after it."""
     if not isinstance(budget, dict) or not budget:
         return []
     parts = []
     for k, v in budget.items():
-        k = str(k)
-        metric, op = (k[:-len(MIN_SUFFIX)], "≥") if k.endswith(MIN_SUFFIX) else (k, "≤")
-        value = _g3(v) if _order_one(metric) and _finite(v) is not None else _sci(v, 1)
-        parts.append(f"{metric_label(metric)} {op} {value}")
+        b, op = _bound(str(k))
+        notes = [b.note] if b.note else []
+        if metrics is not None:
+            got = metrics.get(b.metric)
+            notes.append("not measured" if _finite(got) is None else f"measured {_value(b, got)}")
+        parts.append(f"{b.label} {op} {_value(b, v)}" + (f" ({'; '.join(notes)})" if notes else ""))
     return parts
 
 
+def _either(budget) -> bool:
+    """Validate's budget: within when either bound holds (harness/validate.py), not every one."""
+    return isinstance(budget, dict) and len(budget) > 1 and \
+        all(_bound(str(k))[0] in VALIDATE_BOUNDS.values() for k in budget)
+
+
+def _budget_text(budget, metrics: dict | None = None) -> str:
+    """A budget in words: its bounds joined by "; " (all must hold), or by " or " for validate's
+    (:data:`VALIDATE_BOUNDS`); "" for none."""
+    return (" or " if _either(budget) else "; ").join(_budget_parts(budget, metrics))
+
+
 def _budget_badge(run: dict) -> str:
-    wb = run.get("within_budget")
-    btext = _budget_text(run.get("budget")) + (f"; {run['budget_note']}" if run.get("budget_note") else "")
+    """within budget / outside budget / not assessed, with the bounds, measured values and source as tooltip."""
+    wb, budget, status = run.get("within_budget"), run.get("budget"), str(run.get("status"))
+    bounds = _budget_text(budget, run.get("metrics") or {})
+    rule = "either bound holds" if _either(budget) else "every bound holds"
     if wb is True:
-        return _badge("pass", "good", btext)
-    if wb is False:
-        return _badge("fail", "bad", btext)
-    return _badge("not assessed", "neutral", btext)
+        text, kind, why = "within budget", "good", f"Within budget ({rule}): {bounds}."
+    elif wb is False:
+        text, kind, why = "outside budget", "bad", f"Outside budget (within when {rule}): {bounds}."
+    else:
+        text, kind = "not assessed", "neutral"
+        if str(run.get("engine", "")).startswith("reference"):
+            why = "A reference: the truth the engines are measured against, so it is not judged."
+        elif status != "ok":
+            why = f"Not assessed: the run is {status}."
+        elif not bounds:
+            why = ("Not assessed: no tolerance is committed for this scenario, engine and integrator "
+                   "(harness/budgets.json); the run is reported, not judged.")
+        else:
+            why = f"Not assessed: a bounded metric is missing. Bounds: {bounds}."
+    src = run.get("budget_source")
+    src = (src.get("source") or src.get("rule")) if isinstance(src, dict) else None
+    if src:
+        why += f" Budget source: {src}."
+    if run.get("budget_note"):
+        why += f" Note: {run['budget_note']}"
+    return _badge(text, kind, why)
+
+
+def _budget_lines(run: dict) -> str:
+    """The bounds under the badge, one a line (validate's joined by "or")."""
+    budget = run.get("budget")
+    parts = [_e(p) for p in _budget_parts(budget)]
+    if not parts:
+        return ("the reference" if str(run.get("engine", "")).startswith("reference")
+                else "no committed tolerance" if str(run.get("status")) == "ok" else "")
+    return ("<br>or " if _either(budget) else "<br>").join(parts)
 
 
 def _run_table(summary: dict, palette: _Palette) -> str:
@@ -63,7 +138,7 @@ def _run_table(summary: dict, palette: _Palette) -> str:
     # all: then the core columns stay so the table still says what was not measured.
     present = [m for m in METRICS.values() if m.key in valued or (not valued and m.core)]
     left_out = [m.label for m in METRICS.values() if m.core and m not in present]
-    fixed = ["run", "engine", "integrator", "dt<br><span class=unit>s</span>", "status", "within budget"]
+    fixed = ["run", "engine", "integrator", "dt<br><span class=unit>s</span>", "status", "budget"]
     groups: list[list] = []
     for g in (m.group for m in present):
         if groups and groups[-1][0] == g:
@@ -82,8 +157,7 @@ def _run_table(summary: dict, palette: _Palette) -> str:
         cells = [f'<td class="runid">{_e(r.get("id"))}</td>', f'<td class="nowrap">{swatch}{_e(eng)}</td>',
                  f"<td>{_e(r.get('integrator') or '—')}</td>", f"<td class=num>{_sci(r.get('dt'), 1)}</td>",
                  f"<td>{_status_badge(r.get('status'))}</td>",
-                 f"<td>{_budget_badge(r)}<div class=\"small budget\">"
-                 f"{'<br>'.join(map(_e, _budget_parts(r.get('budget')))) or 'no budget'}</div></td>"]
+                 f'<td>{_budget_badge(r)}<div class="small budget">{_budget_lines(r)}</div></td>']
         for k in (p.key for p in present):
             v = _g3(m.get(k)) if _order_one(k) else _sci(m.get(k), 1)
             cells.append(f"<td class=num>{v}</td>")
@@ -98,9 +172,15 @@ def _run_table(summary: dict, palette: _Palette) -> str:
             f"<tr>{head1}</tr><tr>{head2}</tr></thead><tbody>" + "".join(rows) + "</tbody></table></div>"
             + '<p class="caption">Metrics as defined in docs/design.md: drifts are maxima over samples relative to the '
               'scales S_E, S_P, S_L above; errors vs the reference are maxima over bodies and samples; '
-              '— means the metric does not apply to the run or was not measured. Hover a budget badge for its '
-              'tolerance.' + (f" No run has a value of: {_e(', '.join(left_out))}, so those columns are left out."
-                              if left_out else "") + "</p>")
+              '— means the metric does not apply to the run or was not measured. Hover a budget badge for the '
+              'measured values and where the budget comes from.'
+            + (f" No run has a value of: {_e(', '.join(left_out))}, so those columns are left out." if left_out else "")
+            + "</p>")
+
+
+# redham validate's verdict per engine (summary["verdicts"], harness/validate.py) -> badge text, kind
+VERDICT_BADGES = {"pass": ("validation passed", "good"), "fail": ("validation failed", "bad"),
+                  "unsupported": ("unsupported", "neutral")}
 
 
 def _verdict(summary: dict) -> str:
@@ -108,8 +188,10 @@ def _verdict(summary: dict) -> str:
     count = lambda key, val: sum(1 for r in runs if r.get(key) == val)  # noqa: E731
     parts = [f"{len(runs)} run(s)", f"{count('status', 'ok')} ok", f"{count('status', 'unsupported')} unsupported",
              f"{count('status', 'failed')} failed"]
-    if count("within_budget", True) or count("within_budget", False):
-        parts += [f"{count('within_budget', True)} within budget", f"{count('within_budget', False)} outside budget"]
+    assessed = count("within_budget", True) + count("within_budget", False)
+    if assessed:
+        parts += [f"{count('within_budget', True)} within budget", f"{count('within_budget', False)} outside budget",
+                  f"{len(runs) - assessed} not assessed"]
     else:
         parts.append("no run assessed against a budget")
     bad = count("status", "failed") + count("within_budget", False)
@@ -120,8 +202,9 @@ def _verdict(summary: dict) -> str:
         rows = []
         for engine, v in sorted(verdicts.items(), key=lambda kv: engine_order_key(kv[0])):
             word = str(v.get("verdict", "?"))
-            cls = {"pass": "good", "fail": "bad"}.get(word, "neutral")
-            rows.append(f"<li>{_badge(word, cls)} <b>{_e(engine)}</b>: {_e(v.get('line', ''))}</li>")
+            text, cls = VERDICT_BADGES.get(word, (word, "neutral"))
+            rows.append(f"<li>{_badge(text, cls, f'redham validate: {text}')} <b>{_e(engine)}</b>: "
+                        f"{_e(v.get('line', ''))}</li>")
         out += '<ul class="verdicts">' + "".join(rows) + "</ul>"
     return out
 

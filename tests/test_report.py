@@ -348,11 +348,37 @@ def test_uncontrolled_folder_has_no_control_section(tmp_path):
 
 def test_budget_text_lower_bounds():
     from redham.reports.html import _budget_text
-    assert _budget_text(CONTACT_BUDGET) == ("final tracking error (m) ≤ 7.5e-04; fitted decay rate (1/s) ≥ 1.9; "
-                                            "slip / constraint violation (m/s) ≤ 1.3e-03")
-    assert _budget_text({"com_error_max_m": 1e-5}) == "COM error vs reference (m) ≤ 1.0e-05"
+    assert _budget_text(CONTACT_BUDGET) == ("final tracking error ≤ 7.5e-04 m; fitted decay rate ≥ 1.9 1/s; "
+                                            "slip / constraint violation ≤ 1.3e-03 m/s")
+    assert _budget_text({"com_error_max_m": 1e-5}) == "COM error vs reference ≤ 1.0e-05 m"
     assert _budget_text({"some_metric_min": 3e-7}) == "some metric ≥ 3.0e-07"      # unknown keys read as words
-    assert _budget_text(None) == "no budget"
+    assert _budget_text(None) == ""
+    # redham validate's budget (harness/validate.py): within when either bound holds
+    assert _budget_text({"order_min": 3.5, "com_error_floor_m": 1.2e-10}, {"com_error_max_m": 3e-6,
+                                                                            "convergence_order": 3.98}) == (
+        "convergence order of the COM error from dt to dt/2 ≥ 3.5 (measured 3.98) or "
+        "COM error vs reference ≤ 1.2e-10 m (the reference's round-off level; measured 3.0e-06 m)")
+
+
+def test_badges_read_as_words(tmp_path):
+    d = tmp_path / "validated"
+    summary = make_result_folder(d, timeseries=False, sections=False)
+    summary["runs"][2]["budget"] = {"order_min": 3.5, "com_error_floor_m": 1.2e-10}
+    summary["runs"][2]["metrics"]["convergence_order"] = 3.98
+    summary["verdicts"] = {"mujoco": {"verdict": "pass", "line": "mass matrix matches"},
+                           "dart": {"verdict": "fail", "line": "failed"}}
+    (d / "summary.json").write_text(json.dumps(summary))
+    text = render_report(d).read_text(encoding="utf-8")
+    table = re.search(r'<table class="runs" id="run-table">(.*?)</table>', text, re.S).group(1)
+    badges = re.findall(r'<span class="badge [a-z]+"(?: title="([^"]*)")?>([^<]*)</span>', table)
+    words = {w for _, w in badges}
+    assert words == {"ok", "unsupported", "failed", "within budget", "outside budget", "not assessed"}, words
+    for internal in ("com_error_floor_m", "order_min", "com_error_max_m", "no budget", ">pass<", ">fail<"):
+        assert internal not in table, internal
+    assert all(title for title, w in badges if w.endswith("budget") or w == "not assessed")
+    assert "COM error vs reference ≤ 1.2e-10 m (the reference&#x27;s round-off level)" in table
+    verdicts = re.search(r'<ul class="verdicts">(.*?)</ul>', text, re.S).group(1)
+    assert ">validation passed<" in verdicts and ">validation failed<" in verdicts
 
 
 def test_run_table_tracking_columns(result_folder):
@@ -361,7 +387,7 @@ def test_run_table_tracking_columns(result_folder):
     for head in ("error final", "decay rate fitted", "designed"):
         assert f"<th>{head}<br>" in table, head
     row = re.search(r'<tr class="run status-ok" data-run="drake-runge_kutta3-0.001".*?</tr>', table, re.S).group(0)
-    assert "decay rate (1/s) ≥ 1.9" in row and "final tracking error (m) ≤ 7.5e-04" in row
+    assert "decay rate ≥ 1.9 1/s" in row and "final tracking error ≤ 7.5e-04 m" in row
     assert "<td class=num>2.0e-03</td>" in row            # tracking_error_final = 2e-4 * scale 10
     assert "<td class=num>1.7</td><td class=num>2</td>" in row   # fitted, designed
 
