@@ -29,9 +29,14 @@ def _order_one(key: str) -> bool:
     return key in METRICS and METRICS[key].order_one
 
 
-def _g3(x) -> str:
+def _gn(x, digits: int) -> str:
+    """``digits`` significant digits, "—" for a missing or non-finite value."""
     v = _finite(x)
-    return "—" if v is None else f"{v:.3g}"
+    return "—" if v is None else f"{v:.{digits}g}"
+
+
+def _g3(x) -> str:
+    return _gn(x, 3)
 
 
 def _finite(x) -> float | None:

@@ -17,6 +17,7 @@ td.runid{font-family:ui-monospace,"DejaVu Sans Mono",monospace;white-space:nowra
 .unit{font-weight:400;color:#666;font-size:11px}
 .tablewrap{overflow-x:auto}
 table.kv th{background:#eef1f5;width:220px} table.kv td{font-family:ui-monospace,"DejaVu Sans Mono",monospace}
+table.state{margin:2px 0} table.state th, table.state td{padding:2px 6px;font-size:11px;width:auto;background:#fff;font-weight:400}
 tr.reason td{background:#fff8e6;color:#5a4300;font-size:13px;border-top:none}
 tr.reason.status-failed td{background:#fdecec;color:#7a1010}
 tr.run.status-unsupported td, tr.run.status-failed td{border-bottom:none}

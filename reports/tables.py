@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 from redham.harness.metrics import METRICS, metric_label
 
-from .fmt import _e, _finite, _g3, _order_one, _sci
+from .fmt import _e, _finite, _g3, _gn, _order_one, _sci
 from .load import _control_info, _designed_rate, _fit_window
 from .runs import _Palette, engine_order_key, sorted_runs, study_order_key
 
@@ -287,25 +287,82 @@ def _convergence_table(summary: dict) -> str:
 
 
 def _header(summary: dict) -> str:
+    """What was simulated: the scenario, the model, gravity, the initial state, the momentum and the scales.
+
+    Gravity is ``summary["model"]["gravity"]`` (3 floats, m/s², world frame) and the initial state
+    ``summary["initial_state"]`` (``q``, ``v``, optional ``seed`` and ``how``); each reads "not recorded" when absent.
+    """
     model = summary.get("model") or {}
     mom = summary.get("momentum") or {}
     sc = summary.get("scales") or {}
     bits = []
+    run = []
+    if summary.get("description"):
+        run.append(str(summary["description"]))
+    if _finite(summary.get("duration")) is not None:
+        run.append(f"{_g3(summary['duration'])} s simulated"
+                   + (f", sampled every {_g3(summary['sample_dt'])} s" if _finite(summary.get("sample_dt")) else ""))
+    if run:
+        bits.append(f"<tr><th>scenario</th><td>{_e('; '.join(run))}</td></tr>")
     if model:
         joints = ", ".join(f"{j.get('name')} ({j.get('type')}, {j.get('dof')} dof)"
                            for j in model.get("joints", []) if isinstance(j, dict))
-        bits.append(f"<tr><th>model</th><td>{_e(model.get('dof'))} dof; bodies {_e(', '.join(map(str, model.get('bodies', []))))}; "
-                    f"joints {_e(joints)}</td></tr>")
+        bits.append(f"<tr><th>model</th><td>{_e(model.get('dof'))} dof; bodies "
+                    f"{_e(', '.join(map(str, model.get('bodies', []))))}; joints {_e(joints)}</td></tr>")
+    bits.append(f'<tr><th>gravity</th><td id="gravity">{_gravity(model.get("gravity"))}</td></tr>')
+    bits.append(f'<tr><th>initial state</th><td>{_initial_state(summary.get("initial_state"), model)}</td></tr>')
     if mom.get("mu") is not None:
         mu = ", ".join(_sci(x, 3) for x in mom["mu"])
         iso = mom.get("isotropy_dim")
-        bits.append(f"<tr><th>momentum μ (linear, angular)</th><td class=num>[{mu}]"
+        bits.append(f"<tr><th>momentum μ (linear, angular)</th><td>[{mu}]"
                     f"{'' if iso is None else f'; isotropy dimension {_e(iso)}'}</td></tr>")
     if sc:
-        bits.append("<tr><th>scales</th><td class=num>"
+        bits.append("<tr><th>scales</th><td>"
                     f"S_E = {_sci(sc.get('energy'), 3)} J; S_P = {_sci(sc.get('linear_momentum'), 3)} kg·m/s; "
                     f"S_L = {_sci(sc.get('angular_momentum'), 3)} kg·m²/s</td></tr>")
-    return '<table class="kv">' + "".join(bits) + "</table>" if bits else ""
+    return '<table class="kv" id="header">' + "".join(bits) + "</table>"
+
+
+NOT_RECORDED = '<span class="missing">not recorded in summary.json</span>'
+
+
+def _vector(xs, digits: int = 4) -> str:
+    return "(" + ", ".join(_gn(x, digits) for x in xs) + ")"
+
+
+def _gravity(g) -> str:
+    """``model.gravity``: the vector in m/s², world frame, and its magnitude (or "none" when zero)."""
+    if not isinstance(g, (list, tuple)) or len(g) != 3 or any(_finite(x) is None for x in g):
+        return NOT_RECORDED if g is None else _e(g)
+    norm = float(sum(float(x) ** 2 for x in g) ** 0.5)
+    if norm == 0:
+        return "none: g = (0, 0, 0) m/s²"
+    return f"g = {_vector(g)} m/s² in the world frame (|g| = {_gn(norm, 4)} m/s²)"
+
+
+def _initial_state(state, model: dict) -> str:
+    """``initial_state``: q and v per joint when their lengths match the joints' dofs, else as two lists."""
+    if not isinstance(state, dict) or not (state.get("q") or state.get("v")):
+        return NOT_RECORDED
+    q, v = list(state.get("q") or []), list(state.get("v") or [])
+    joints = [j for j in model.get("joints", []) if isinstance(j, dict)]
+    dofs = [int(_finite(j.get("dof")) or 0) for j in joints]
+    rows = []
+    if joints and len(q) == len(v) == sum(dofs):
+        k = 0
+        for j, n in zip(joints, dofs):
+            rows.append((f"{j.get('name')} ({j.get('type')})", q[k:k + n], v[k:k + n]))
+            k += n
+    else:
+        rows.append(("all joints", q, v))
+    how = [str(state["how"])] if state.get("how") else []
+    if state.get("seed") is not None:
+        how.append(f"seed {state['seed']}")
+    return ('<table class="state" id="initial-state"><thead><tr><th>joint</th><th>q (joint coordinates)</th>'
+            '<th>v (joint velocities)</th></tr></thead><tbody>'
+            + "".join(f"<tr><td>{_e(name)}</td><td>{_vector(qs)}</td><td>{_vector(vs)}</td></tr>"
+                      for name, qs, vs in rows) + "</tbody></table>"
+            + (f'<div class="small">{_e("; ".join(how))}</div>' if how else ""))
 
 
 def _control_section(summary: dict) -> str:

@@ -486,3 +486,30 @@ def test_run_order_does_not_depend_on_the_summary(tmp_path, seed):
     conv = re.search(r'<table class="runs" id="convergence-table">(.*?)</table>', text, re.S).group(1)
     assert re.findall(r"<tr><td>([a-z]+)</td><td>([a-z_0-9]+)</td>", conv) == \
         [("drake", "runge_kutta3"), ("mujoco", "euler"), ("mujoco", "rk4")]
+
+
+def test_header_states_gravity_and_initial_state(tmp_path):
+    d = tmp_path / "state"
+    summary = make_result_folder(d, timeseries=False, sections=False)
+    text = render_report(d).read_text(encoding="utf-8")
+    header = re.search(r'<table class="kv" id="header">(.*?)</table>\s*<h2', text, re.S).group(1)
+    assert re.search(r"<th>gravity</th><td[^>]*>.*not recorded", header)
+    assert re.search(r"<th>initial state</th><td>.*not recorded", header)
+    q = [0.1, -0.2, 0.3, 0.01, 0.02, 0.03, 0.5, 0.0, -0.5, 1.25]           # J1 free (6), J2 spherical (3), J3 (1)
+    v = [0.0, 0.0, 0.0, 0.4, 0.0, 0.0, 1.0, 2.0, 3.0, -4.0]
+    summary["model"]["gravity"] = [0.0, 0.0, -9.81]
+    summary["initial_state"] = {"q": q, "v": v, "seed": 7, "how": "seeded generic state: every body moves"}
+    (d / "summary.json").write_text(json.dumps(summary))
+    text = render_report(d).read_text(encoding="utf-8")
+    assert '<td id="gravity">g = (0, 0, -9.81) m/s² in the world frame (|g| = 9.81 m/s²)</td>' in text
+    state = re.search(r'<table class="state" id="initial-state">(.*?)</table>', text, re.S).group(1)
+    rows = re.findall(r"<tr><td>([^<]*)</td><td>([^<]*)</td><td>([^<]*)</td></tr>", state)
+    assert rows == [("J1 (free)", "(0.1, -0.2, 0.3, 0.01, 0.02, 0.03)", "(0, 0, 0, 0.4, 0, 0)"),
+                    ("J2 (spherical)", "(0.5, 0, -0.5)", "(1, 2, 3)"), ("J3 (revolute)", "(1.25)", "(-4)")]
+    assert "seeded generic state: every body moves; seed 7" in text
+    summary["model"]["gravity"] = [0, 0, 0]
+    summary["initial_state"] = {"q": q[:4], "v": v[:4]}           # lengths that do not match the joints
+    (d / "summary.json").write_text(json.dumps(summary))
+    text = render_report(d).read_text(encoding="utf-8")
+    assert '<td id="gravity">none: g = (0, 0, 0) m/s²</td>' in text
+    assert "<tr><td>all joints</td><td>(0.1, -0.2, 0.3, 0.01)</td><td>(0, 0, 0, 0.4)</td></tr>" in text
