@@ -4,7 +4,7 @@ Conventions of the plots: one colour per engine everywhere (:func:`redham.report
 dash per run of the same engine, time in seconds, log axes for quantities that span decades. On a log axis a
 value at or below :data:`LOG_FLOOR` (exact zeros included) is drawn at the floor and the caption says how many
 were. Long series are thinned to at most :data:`MAX_POINTS` samples per trace, keeping each bucket's largest
-value so peaks survive.
+value so peaks survive, and written as float32 (:data:`PLOT_DTYPE`; hovers show 3 or 4 digits).
 
 Curves one cannot tell apart (:func:`_coinciding`: never more than :data:`COINCIDE` of the panel's height apart,
 e.g. four first-order runs of one scheme) each carry a marker symbol of their own, staggered along the line so
@@ -38,6 +38,7 @@ from .runs import _Palette, _Runs, engine_order_key, engine_styles, study_order_
 
 LOG_FLOOR = 1e-17          # below double round-off of any relative figure: drawn at the floor
 MAX_POINTS = 2000          # per trace; enough for a screen-wide plot
+PLOT_DTYPE = np.float32    # the time series as written into the page: half the bytes of float64
 SLIP_PREFIX = "slip_"      # slip_<component>: slip speed of that contact row (m/s), signed
 SLIP_TITLE = "|slip| at the contact point (m/s)"
 INPUT_PREFIX = "input_"    # input_<k>: the k-th control input u_k (a generalised force), signed
@@ -232,6 +233,7 @@ class _Traces:
             note = (f" (identical to {next(iter(same))})" if len(same) == 1 and in_groups.get(c.key) == drawn[c.key]
                     else "")
             t, y = _thin(c.t, c.y, keep_max=c.log)
+            t, y = t.astype(PLOT_DTYPE), y.astype(PLOT_DTYPE)      # 7 digits: the page shows 3 or 4
             tr = go.Scatter(x=t, y=y, mode="lines", name=c.name + note, legendgroup=c.key,
                             showlegend=c.key not in shown, opacity=c.opacity,
                             line=dict(color=self.runs.colour(c.rid), dash=self.runs.dash[c.rid], width=1.8),

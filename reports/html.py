@@ -17,21 +17,24 @@ from redham.harness.results import atomic_write
 
 from .figures import LOG_FLOOR, MAX_POINTS, _panel_figure, _thin
 from .load import NotAResultFolder, Result, load_result
-from .page import page, render_html
+from .page import PLOTLY_ASSET, page, plotly_asset, render_html
 from .runs import _Runs, engine_colour
 from .tables import _budget_text
 
-__all__ = ["LOG_FLOOR", "MAX_POINTS", "NotAResultFolder", "Result", "_Runs", "_budget_text", "_panel_figure",
-           "_thin", "engine_colour", "load_result", "page", "render_html", "render_report"]
+__all__ = ["LOG_FLOOR", "MAX_POINTS", "NotAResultFolder", "PLOTLY_ASSET", "Result", "_Runs", "_budget_text",
+           "_panel_figure", "_thin", "engine_colour", "load_result", "page", "plotly_asset", "render_html",
+           "render_report"]
 
 
 def render_report(result_dir, out_path=None) -> Path:
     """Render `result_dir`'s report.html (or `out_path`) from the folder alone; return the written path.
 
-    Raises :class:`NotAResultFolder` when the folder has no readable summary.json with a runs list.
+    The page loads plotly.js from one shared copy beside it (:func:`plotly_asset`, :data:`PLOTLY_ASSET`), written
+    there if missing or different. Raises :class:`NotAResultFolder` when the folder has no readable summary.json
+    with a runs list.
     """
     res = load_result(result_dir)
     out = Path(out_path) if out_path is not None else res.path / "report.html"
-    text = render_html(res)
+    text = render_html(res, plotly_asset(out.parent))
     atomic_write(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     return out

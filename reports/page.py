@@ -1,11 +1,23 @@
 """The report page: the sections in order, inside one HTML document with the styles and plotly.js.
 
-plotly.js is embedded once, inline, so the page opens offline; every figure is written with
-``include_plotlyjs=False``.
+plotly.js (the full bundle of the installed plotly package, ~4.8 MB: the package ships no partial bundle) is
+carried once per page, never fetched from a CDN, so the page opens offline. A report written into a folder
+(:func:`redham.reports.html.render_report`) references one shared copy beside it, ``plotly-<version>.min.js``
+(:func:`plotly_asset`: written once, checked by size and SHA-256, rewritten when it differs), by a relative
+path, so the folder can be moved or zipped and every report in it loads the same copy; a page built without
+a folder (:func:`page` with no ``plotly_src``, e.g. ``redham compare``'s diff.html) inlines plotly.js instead.
+Every figure is written with ``include_plotlyjs=False``.
 """
 from __future__ import annotations
 
-from plotly.offline import get_plotlyjs
+import hashlib
+import json
+from functools import lru_cache
+from pathlib import Path
+
+from plotly.offline import get_plotlyjs, get_plotlyjs_version
+
+from redham.harness.results import atomic_write
 
 from .figures import _convergence_figure, _Fig, _speed_figure, _timeseries_figures
 from .fmt import _e
@@ -16,8 +28,8 @@ from .tables import (_control_section, _header, _joint_support, _machine, _run_t
                      _convergence_table)
 
 
-def render_html(res: Result) -> str:
-    """The report page of a loaded result folder, as one self-contained HTML string."""
+def render_html(res: Result, plotly_src: str | None = None) -> str:
+    """The report page of a loaded result folder: plotly.js inline, or loaded from ``plotly_src`` (:func:`page`)."""
     s = res.summary
     df = res.timeseries
     runs = _Runs(s, extra_ids=[] if df is None else df["run"].astype(str).unique())
@@ -73,7 +85,7 @@ def render_html(res: Result) -> str:
               "<h3>Machine</h3>", _machine(s), "<h3>Reproduce</h3>",
               (f'<pre class="cmd" id="command">{_e(s["command"])}</pre>' if s.get("command")
                else '<p class="missing">Command: not recorded.</p>')]
-    return page(title, "\n".join(parts))
+    return page(title, "\n".join(parts), plotly_src)
 
 
 def _unplotted_note(columns: list[str]) -> str:
@@ -86,12 +98,45 @@ def _unplotted_note(columns: list[str]) -> str:
             "plotted).</p>")
 
 
-def page(title: str, body: str) -> str:
-    """A self-contained HTML document: this module's styles and plotly.js inlined once, ``body`` in <main>.
+PLOTLY_ASSET = f"plotly-{get_plotlyjs_version()}.min.js"     # beside the reports of a folder
 
-    ``title`` is inserted as HTML (escape it first); ``redham compare``'s diff report uses it too.
+
+@lru_cache(maxsize=1)
+def _plotly_js() -> bytes:
+    return get_plotlyjs().encode("utf-8")
+
+
+def plotly_asset(folder) -> str:
+    """Make sure ``folder`` holds this plotly's :data:`PLOTLY_ASSET` (same size and SHA-256, else it is rewritten,
+    atomically); return the path to reference it by from a page in ``folder``."""
+    js = _plotly_js()
+    path = Path(folder) / PLOTLY_ASSET
+    if not (path.is_file() and path.stat().st_size == len(js)
+            and hashlib.sha256(path.read_bytes()).digest() == hashlib.sha256(js).digest()):
+        atomic_write(path, lambda tmp: Path(tmp).write_bytes(js))
+    return PLOTLY_ASSET
+
+
+def _missing_plotly(src: str) -> str:
+    """A visible note, instead of empty figures, when the page was copied without its plotly.js."""
+    msg = (f"The figures need {src}, which is written beside this report: copy or move the whole folder, "
+           "not report.html alone.")
+    return ('<script>if (typeof Plotly === "undefined") { document.addEventListener("DOMContentLoaded", function () {'
+            ' var n = document.createElement("div"); n.className = "notes"; n.id = "no-plotly";'
+            f' n.textContent = {json.dumps(msg)}; document.querySelector("main").prepend(n); }}); }}</script>')
+
+
+def page(title: str, body: str, plotly_src: str | None = None) -> str:
+    """An HTML document: this module's styles, plotly.js once, ``body`` in <main>.
+
+    plotly.js is inlined (a self-contained page), or, with ``plotly_src`` (a relative path from
+    :func:`plotly_asset`), loaded from that file. ``title`` is inserted as HTML (escape it first);
+    ``redham compare``'s diff report uses it too.
     """
+    js = (f'<script type="text/javascript">{get_plotlyjs()}</script>' if plotly_src is None else
+          f'<script type="text/javascript" charset="utf-8" src="{_e(plotly_src)}"></script>'
+          + _missing_plotly(plotly_src))
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{title}</title>"
-            f"<style>{CSS}</style>\n<script type=\"text/javascript\">{get_plotlyjs()}</script>\n</head>"
+            f"<style>{CSS}</style>\n{js}\n</head>"
             f"<body><main>\n{body}\n</main></body></html>\n")

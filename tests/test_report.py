@@ -137,15 +137,33 @@ def result_folder(tmp_path) -> Path:
     return d
 
 
-def test_html_is_self_contained(result_folder):
-    from plotly.offline import get_plotlyjs
+REPORT_BYTES = 600_000     # the fixture's report.html without plotly.js (it was 5.3 MB with plotly.js inlined)
+
+
+def test_html_works_offline_with_one_shared_plotly(result_folder):
+    from plotly.offline import get_plotlyjs, get_plotlyjs_version
+
+    from redham.reports.html import PLOTLY_ASSET
     out = render_report(result_folder)
     assert out == result_folder / "report.html"
     text = out.read_text(encoding="utf-8")
-    assert text.count(get_plotlyjs()) == 1, "plotly.js must be inlined exactly once"
-    assert text.count("plotly.js v") == get_plotlyjs().count("plotly.js v")
-    assert not re.search(r"<script[^>]*\bsrc\s*=", text, re.I), "no script may be loaded from a file or URL"
+    assert out.stat().st_size < REPORT_BYTES, out.stat().st_size
+    assert "plotly.js v" not in text and get_plotlyjs()[:2000] not in text, "plotly.js is not inlined"
+    assert PLOTLY_ASSET == f"plotly-{get_plotlyjs_version()}.min.js"
+    srcs = re.findall(r"<script[^>]*\bsrc\s*=\s*\"([^\"]*)\"", text, re.I)
+    assert srcs == [PLOTLY_ASSET], "one script, plotly.js, by a path relative to the page"
+    assert not re.search(r"(https?:)?//[^\s\"'<>]*(cdn|plot\.ly|jsdelivr|unpkg)", text, re.I), "no CDN"
     assert not re.search(r"<link[^>]*\bhref\s*=\s*[\"']?\s*(https?:)?//", text, re.I), "no external stylesheet"
+    asset = result_folder / PLOTLY_ASSET
+    assert asset.read_bytes() == get_plotlyjs().encode("utf-8")
+    # one copy per folder: a second report reuses it; a damaged copy is replaced
+    render_report(result_folder, result_folder / "again.html")
+    assert [p.name for p in result_folder.glob("plotly*.js")] == [PLOTLY_ASSET]
+    asset.write_bytes(b"x" * asset.stat().st_size)
+    render_report(result_folder)
+    assert asset.read_bytes() == get_plotlyjs().encode("utf-8")
+    elsewhere = render_report(result_folder, result_folder.parent / "elsewhere" / "r.html")
+    assert (elsewhere.parent / PLOTLY_ASSET).is_file(), "the copy goes beside the page it serves"
     for fid in ALL_FIGURES:
         assert f'id="{fid}"' in text, fid
     assert "redham run fixture --engines all --duration 2 --out results/fixture" in text
@@ -196,7 +214,7 @@ def test_cli_report_exit_2_on_non_result(tmp_path, kind):
 def test_cli_report_writes(result_folder, tmp_path):
     p = _redham("report", str(result_folder))
     assert p.returncode == 0, p.stderr
-    assert (result_folder / "report.html").stat().st_size > 1_000_000
+    assert 10_000 < (result_folder / "report.html").stat().st_size < REPORT_BYTES
     out = tmp_path / "x" / "custom.html"
     p = _redham("report", str(result_folder), "-o", str(out))
     assert p.returncode == 0, p.stderr
@@ -212,12 +230,18 @@ def _chromium() -> str | None:
 
 
 def test_report_in_headless_chromium(result_folder, tmp_path):
+    from redham.reports.html import PLOTLY_ASSET
     sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
     exe = _chromium()
     if exe is None:
         pytest.skip("no Chromium found (/usr/bin/chromium; apt-get install chromium)")
     summary = json.loads((result_folder / "summary.json").read_text())
-    out = render_report(result_folder)
+    render_report(result_folder)
+    # the folder still works once zipped and unpacked elsewhere (plotly.js is found beside the page)
+    archive = shutil.make_archive(str(tmp_path / "zipped"), "zip", result_folder)
+    shutil.rmtree(result_folder)
+    shutil.unpack_archive(archive, tmp_path / "unzipped")
+    out = tmp_path / "unzipped" / "report.html"
     console_errors, page_errors = [], []
     with sync_api.sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
@@ -243,13 +267,19 @@ def test_report_in_headless_chromium(result_folder, tmp_path):
                     reason = page.locator(f'#run-table tr[data-reason-for="{r["id"]}"]')
                     assert reason.is_visible(), r["id"]
                     assert r["reason"] in reason.inner_text()
+            assert page.locator("#no-plotly").count() == 0
             shot = tmp_path / "report.png"
             page.screenshot(path=str(shot), full_page=True)
             print(f"screenshot: {shot}")
+            errors = console_errors + page_errors
+            # report.html copied without its plotly.js: a visible note instead of empty figures
+            (out.parent / PLOTLY_ASSET).unlink()
+            page.reload(wait_until="load")
+            assert page.locator("#no-plotly").is_visible() and "copy or move the whole folder" in \
+                page.locator("#no-plotly").inner_text()
         finally:
             browser.close()
-    assert not page_errors, page_errors
-    assert not console_errors, console_errors
+    assert not errors, errors
     assert shot.stat().st_size > 10_000
 
 
