@@ -6,8 +6,8 @@ value at or below :data:`LOG_FLOOR` (exact zeros included) is drawn at the floor
 were. Long series are thinned to at most :data:`MAX_POINTS` samples per trace, keeping each bucket's largest
 value so peaks survive, and written as float32 (:data:`PLOT_DTYPE`; hovers show 3 or 4 digits).
 
-Curves one cannot tell apart (:func:`_coinciding`: never more than :data:`COINCIDE` of the panel's height apart,
-e.g. four first-order runs of one scheme) each carry a marker symbol of their own, staggered along the line so
+Curves one cannot tell apart (:func:`_coinciding`: within :data:`COINCIDE` of the panel's height of each other
+at nearly every sample, e.g. four first-order runs of one scheme) each carry a marker symbol of their own, staggered along the line so
 every one shows; the legend says "identical to <run>" and the caption names each group (:class:`_Traces`).
 
 Each column of timeseries.parquet with a registered meaning (:func:`registered_column`: the per-sample
@@ -45,6 +45,7 @@ INPUT_PREFIX = "input_"    # input_<k>: the k-th control input u_k (a generalise
 GUIDE_COLOUR = "#e7298a"   # the designed-rate guide lines: a colour no engine has
 TIME_TITLE = "time t (s)"
 COINCIDE = 0.004           # curves closer than this fraction of a panel's height coincide on screen (a line's width)
+COINCIDE_APART = 0.02      # ... at all but this fraction of their samples
 NATIVE_MARKER = "circle-open"      # engine-native conservation lines
 COINCIDE_SYMBOLS = ["square-open", "diamond-open", "triangle-up-open", "x-thin-open", "star-open", "hexagon-open",
                     "cross-thin-open", "pentagon-open", "asterisk-open", "hourglass-open"]
@@ -75,8 +76,23 @@ class _Fig:
 def _base_layout(title: str, height: int = 420) -> dict:
     return dict(title=dict(text=title, x=0.01, xanchor="left", font=dict(size=15)),
                 template="plotly_white", height=height, margin=dict(l=70, r=20, t=50, b=55),
-                legend=dict(font=dict(size=11), orientation="v", x=1.02, y=1, xanchor="left", itemsizing="constant"),
+                legend=dict(font=dict(size=11), orientation="v", x=1.02, y=1, xanchor="left"),
                 hovermode="closest")
+
+
+LEGEND_ROW_PX = 900        # a legend row below the panels: the figure's width at a 1024 px window, about
+LEGEND_ROW_HEIGHT = 21
+
+
+def _legend_below(fig, height: int) -> None:
+    """Put the legend under the panels, in rows (a figure of side-by-side panels keeps the page's width for
+    them), and make the figure taller by the rows it needs at a 1024 px window (plotly makes room for it)."""
+    names = [str(t.name) for t in fig.data if t.showlegend is not False and t.name]
+    width = sum(48 + 6.2 * len(n) for n in names)
+    rows = max(1, -(-int(width) // LEGEND_ROW_PX))
+    fig.update_layout(height=height + LEGEND_ROW_HEIGHT * rows + 20,
+                      legend=dict(orientation="h", x=0, xanchor="left", y=-0.12, yanchor="top", yref="paper"),
+                      margin=dict(b=40))
 
 
 def _fig_html(fig, div_id: str) -> str:
@@ -107,14 +123,16 @@ class _Curve:
     y: np.ndarray
     log: bool
     name: str              # the legend name
-    label: str             # the caption's name: the run and its kind, without per-run notes
+    kind: str              # said after the run id of a panel that draws two curves per run, " (engine-native)"
     markers: str | None = None     # a marker symbol the curve always carries (engine-native lines)
     opacity: float = 1.0
 
 
 def _coinciding(curves: list, log: bool) -> list[list]:
     """Groups of curves one cannot tell apart on the panel: on their common samples (all of the shorter
-    curve's) they never differ by more than :data:`COINCIDE` of the panel's height (decades on a log axis);
+    curve's) they differ by more than :data:`COINCIDE` of the panel's height (decades on a log axis) at no more
+    than :data:`COINCIDE_APART` of them (where a curve rises steeply two nearly equal curves are apart by more
+    at a sample or two, yet drawn on top of each other);
     each group in drawing order, first its leader. ``curves`` have ``t``, ``y`` (:class:`_XY`, :class:`_Curve`)."""
     def val(c):
         return np.log10(c.y) if log else c.y
@@ -130,7 +148,7 @@ def _coinciding(curves: list, log: bool) -> list[list]:
             lead = g[0]
             common, ia, ib = np.intersect1d(np.round(lead.t, 9), np.round(c.t, 9), return_indices=True)
             if len(common) >= 2 and len(common) == min(len(lead.t), len(c.t)) and \
-                    float(np.max(np.abs(val(lead)[ia] - val(c)[ib]))) <= tol:
+                    float(np.mean(np.abs(val(lead)[ia] - val(c)[ib]) > tol)) <= COINCIDE_APART:
                 g.append(c)
                 break
         else:
@@ -138,12 +156,12 @@ def _coinciding(curves: list, log: bool) -> list[list]:
     return [g for g in groups if len(g) > 1]
 
 
-def _coincide_note(groups: list[tuple[str, tuple]], panels: list[str]) -> str:
-    """The caption sentence naming the coinciding curves: groups = [(panel title, (labels))], in order;
-    a group found in several panels is named once, with them (or "every panel")."""
+def _coincide_note(groups: list[tuple[str, str]], panels: list[str]) -> str:
+    """The caption sentence naming the coinciding curves: groups = [(panel title, the group's runs in words)], in
+    order; a group found in several panels is named once, with them (or "every panel")."""
     if not groups:
         return ""
-    where: dict[tuple, list[str]] = {}
+    where: dict[str, list[str]] = {}
     for panel, labels in groups:
         where.setdefault(labels, []).append(panel)
     parts = []
@@ -151,9 +169,10 @@ def _coincide_note(groups: list[tuple[str, tuple]], panels: list[str]) -> str:
         ps = [p for p in dict.fromkeys(ps) if p]
         at = "" if not ps else " (every panel)" if len(panels) > 1 and set(ps) >= set(panels) else \
             f" ({_and(ps)})"
-        parts.append(_and(list(labels)) + at)
-    return (f"Curves that coincide on screen (never more than {COINCIDE:.1%} of the panel's height apart) carry a "
-            f"marker symbol per run, staggered so that each shows: {'; '.join(parts)}. ")
+        parts.append(labels + at)
+    return (f"Curves that coincide on screen (within {COINCIDE:.1%} of the panel's height at "
+            f"{1 - COINCIDE_APART:.0%} of their samples or more) carry a marker symbol per run, staggered so that "
+            f"each shows: {'; '.join(parts)}. ")
 
 
 def _and(names: list[str]) -> str:
@@ -202,7 +221,7 @@ class _Traces:
                 self.floored += int((y <= LOG_FLOOR).sum())
                 y = np.maximum(y, LOG_FLOOR)
             name = rid + name_suffix + (run_suffix or {}).get(rid, "")
-            self.curves.append(_Curve(rid, rid + kind, row, col, panel, t, y, log, name, rid + name_suffix,
+            self.curves.append(_Curve(rid, rid + kind, row, col, panel, t, y, log, name, name_suffix,
                                       markers, opacity))
             added += 1
         return added
@@ -228,18 +247,30 @@ class _Traces:
             for c in g[1:]:
                 in_groups[c.key] = in_groups.get(c.key, 0) + 1
         shown: set = set()
+        # the legend by run, then by kind (a run's reference-computed and engine-native lines side by side)
+        order = list(self.runs.info)
+        kinds = list(dict.fromkeys(c.key[len(c.rid):] for c in self.curves))
+        rank = {c.key: 10 * (order.index(c.rid) if c.rid in order else len(order)) + kinds.index(c.key[len(c.rid):])
+                for c in self.curves}
         for c in self.curves:
+            sym = c.markers or symbol.get(c.key)
             same = leaders.get(c.key, set())
             note = (f" (identical to {next(iter(same))})" if len(same) == 1 and in_groups.get(c.key) == drawn[c.key]
                     else "")
             t, y = _thin(c.t, c.y, keep_max=c.log)
             t, y = t.astype(PLOT_DTYPE), y.astype(PLOT_DTYPE)      # 7 digits: the page shows 3 or 4
-            tr = go.Scatter(x=t, y=y, mode="lines", name=c.name + note, legendgroup=c.key,
-                            showlegend=c.key not in shown, opacity=c.opacity,
-                            line=dict(color=self.runs.colour(c.rid), dash=self.runs.dash[c.rid], width=1.8),
+            line = dict(color=self.runs.colour(c.rid), dash=self.runs.dash[c.rid], width=1.8)
+            if sym and c.key not in shown:      # the legend entry: a trace of no points, its marker at full size
+                fig.add_trace(go.Scatter(x=[None], y=[None], mode="lines+markers", name=c.name + note,
+                                         legendgroup=c.key, legendrank=rank[c.key], opacity=c.opacity, line=line,
+                                         hoverinfo="skip",
+                                         marker=dict(symbol=sym, size=8, color=self.runs.colour(c.rid))),
+                              row=c.row, col=c.col)
+                shown.add(c.key)
+            tr = go.Scatter(x=t, y=y, mode="lines", name=c.name + note, legendgroup=c.key, legendrank=rank[c.key],
+                            showlegend=c.key not in shown, opacity=c.opacity, line=line,
                             hovertemplate=f"{_e(c.name)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>")
             shown.add(c.key)
-            sym = c.markers or symbol.get(c.key)
             if sym:     # size 0 hides the samples between markers
                 every = max(1, len(t) // self.MARKS)
                 off = int(phase.get(c.key, 0.0) * every)
@@ -247,7 +278,7 @@ class _Traces:
                     symbol=sym, color=self.runs.colour(c.rid), line=dict(width=1.5, color=self.runs.colour(c.rid)),
                     size=[8 if i % every == off else 0 for i in range(len(t))]))
             fig.add_trace(tr, row=c.row, col=c.col)
-        return _coincide_note([(g[0].panel, tuple(c.label for c in g)) for g in groups],
+        return _coincide_note([(g[0].panel, _and([c.rid for c in g]) + g[0].kind) for g in groups],
                               list(dict.fromkeys(c.panel for c in self.curves)))
 
 
@@ -278,6 +309,8 @@ def _panel_figure(fig_id, title, df, runs, panels, log_default=True, height=420)
                          exponentformat="power", row=1, col=k)
     same = traces.draw(fig)
     fig.update_layout(**_base_layout(title, height))
+    if len(panels) > 1:
+        _legend_below(fig, height)
     return _Fig(fig_id, title, _fig_html(fig, fig_id), same + _floor_note(traces.floored))
 
 
@@ -305,6 +338,7 @@ def _native_figure(df, runs) -> _Fig | None:
     same = traces.draw(fig)
     title = "Engine-native vs reference-computed conservation"
     fig.update_layout(**_base_layout(title, 440))
+    _legend_below(fig, 440)
     cap = ("Lines without open circles: energy and momentum computed by the reference from the engine's normalized "
            "state; lines with open circles: the engine's own API (same colour and dash per run). Disagreement "
            "between them is a finding about the adapter, not noise. " + same + _floor_note(traces.floored))
@@ -345,6 +379,7 @@ def _slip_figure(df, runs) -> _Fig | None:
     fig.update_yaxes(title_text=SLIP_TITLE, row=1, col=1)
     title = "Slip at the wheel-ground contact over time (one panel per component)"
     fig.update_layout(**_base_layout(title, 400))
+    _legend_below(fig, 400)
     no_slip = [rid for rid in runs.ordered(df["run"].unique())
                if not any(_has(df[df["run"].astype(str) == rid], c) for c in cols)]
     cap = ("Log axes of |slip| (the sign is dropped), each panel scaled to its own component: the velocity of the "
@@ -387,6 +422,7 @@ def _tracking_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
     traces = _Traces(df, runs)
     fitted = {rid: _finite((r.get("metrics") or {}).get("tracking_decay_rate")) for rid, r in runs.info.items()}
     guide_from = None
+    guides = []
     for k, (column, name) in enumerate(panels, start=1):
         traces.add(column, True, row=1, col=k, panel=name if len(panels) > 1 else "",
                    run_suffix={rid: f" (fit {v:.3g}/s)" for rid, v in fitted.items() if v is not None})
@@ -415,16 +451,17 @@ def _tracking_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
         tg = np.linspace(ta, t_end, 50)
         sym = "V" if column == "lyapunov" else "e"
         label = (f"designed rate {rate:.3g}/s: {sym}(t0)·exp(−{'2·' if column == 'lyapunov' else ''}{rate:.3g}(t−t0))")
-        fig.add_trace(go.Scatter(x=tg, y=ya * np.exp(-r * (tg - ta)), mode="lines", legendgroup="guide",
-                                 name=f"designed rate {rate:.3g}/s (dashed; 2× on V_L)", showlegend=guide_from is None,
-                                 line=dict(color=GUIDE_COLOUR, dash="dash", width=2), opacity=0.85,
-                                 hovertemplate=f"{_e(label)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>"),
-                      row=1, col=k)
+        guides.append((go.Scatter(x=tg, y=ya * np.exp(-r * (tg - ta)), mode="lines", legendgroup="guide",
+                                  name=f"designed rate {rate:.3g}/s (dashed; 2× on V_L)", showlegend=guide_from is None,
+                                  line=dict(color=GUIDE_COLOUR, dash="dash", width=2), opacity=0.85,
+                                  hovertemplate=f"{_e(label)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>"), k))
         guide_from = (anchor, ta)
     same = traces.draw(fig)
+    for g, k in guides:         # over the runs' lines
+        fig.add_trace(g, row=1, col=k)
     title = "Output tracking: error and Lyapunov function (log axes)"
-    entries = sum(1 for tr in fig.data if tr.showlegend is not False)
-    fig.update_layout(**_base_layout(title, max(440, 150 + 30 * entries)))
+    fig.update_layout(**_base_layout(title, 440))
+    _legend_below(fig, 440)
     cap = ("One line per run; the legend gives each run's fitted decay rate (minus the least-squares slope of "
            "log(tracking error) over the shaded rate-fit window). ")
     if guide_from is not None:
@@ -465,6 +502,7 @@ def _inputs_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
     same = traces.draw(fig)
     title = "Control inputs u(t)" + (" and dissipation" if _has(df, "dissipation") else "")
     fig.update_layout(**_base_layout(title, 130 + 270 * nrow))
+    _legend_below(fig, 130 + 270 * nrow)
     inputs = _control_info(summary).get("inputs")
     cap = ("Linear axes: each input is a generalised force on its joint coordinate (signed)"
            + (f"; inputs: {inputs}" if inputs else "") + ". Engines hold each input over a control period "

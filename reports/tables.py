@@ -138,38 +138,49 @@ def _run_table(summary: dict, palette: _Palette) -> str:
     # all: then the core columns stay so the table still says what was not measured.
     present = [m for m in METRICS.values() if m.key in valued or (not valued and m.core)]
     left_out = [m.label for m in METRICS.values() if m.core and m not in present]
-    fixed = ["run", "engine", "integrator", "dt<br><span class=unit>s</span>", "status", "budget"]
+    fixed = ['<th rowspan="2" class="runid">run</th>'] + \
+        [f'<th rowspan="2">{h}</th>' for h in ("integrator", "dt<br><span class=unit>s</span>", "status", "budget")]
     groups: list[list] = []
     for g in (m.group for m in present):
         if groups and groups[-1][0] == g:
             groups[-1][1] += 1
         else:
             groups.append([g, 1])
-    head1 = "".join(f'<th rowspan="2">{h}</th>' for h in fixed) + \
+    head1 = "".join(fixed) + \
         "".join(f'<th colspan="{n}" class="group">{_e(g)}</th>' for g, n in groups)
     head2 = "".join(f"<th>{_e(m.header)}<br><span class=unit>{_e(m.unit)}</span></th>" for m in present)
     ncol = len(fixed) + len(present)
     rows = []
+    # An ok run's reason is a note (e.g. its contact model): each distinct note once, under the table
+    notes = list(dict.fromkeys(str(r["reason"]) for r in runs if r.get("reason") and str(r.get("status")) == "ok"))
     for r in runs:
         m = r.get("metrics") or {}
         eng = str(r.get("engine"))
-        swatch = f'<span class="swatch" style="background:{palette(eng)}"></span>'
-        cells = [f'<td class="runid">{_e(r.get("id"))}</td>', f'<td class="nowrap">{swatch}{_e(eng)}</td>',
+        swatch = f'<span class="swatch" style="background:{palette(eng)}" title="{_e(eng)}"></span>'
+        status = str(r.get("status"))
+        ref = (f'<sup class="noteref"><a href="#run-note-{notes.index(str(r["reason"])) + 1}">'
+               f'{notes.index(str(r["reason"])) + 1}</a></sup>' if status == "ok" and r.get("reason") else "")
+        cells = [f'<td class="runid">{swatch}{_e(r.get("id"))}{ref}</td>',
                  f"<td>{_e(r.get('integrator') or '—')}</td>", f"<td class=num>{_sci(r.get('dt'), 1)}</td>",
                  f"<td>{_status_badge(r.get('status'))}</td>",
                  f'<td>{_budget_badge(r)}<div class="small budget">{_budget_lines(r)}</div></td>']
         for k in (p.key for p in present):
             v = _g3(m.get(k)) if _order_one(k) else _sci(m.get(k), 1)
             cells.append(f"<td class=num>{v}</td>")
-        status = str(r.get("status"))
         rows.append(f'<tr class="run status-{_e(status)}" data-run="{_e(r.get("id"))}" data-status="{_e(status)}">'
                     + "".join(cells) + "</tr>")
-        if r.get("reason") or status != "ok":
+        if status != "ok":
             reason = r.get("reason") or "(no reason recorded)"
             rows.append(f'<tr class="reason status-{_e(status)}" data-reason-for="{_e(r.get("id"))}">'
-                        f'<td colspan="{ncol}"><b>{_e(status)}</b> — {_e(reason)}</td></tr>')
+                        f'<td colspan="{ncol}"><div class="reasontext"><b>{_e(status)}</b> — {_e(reason)}</div>'
+                        "</td></tr>")
+    noted = "".join(
+        f'<li id="run-note-{k}"><span class="runid">'
+        f'{_e(", ".join(str(r.get("id")) for r in runs if str(r.get("status")) == "ok" and r.get("reason") == n))}'
+        f"</span>: {_e(n)}</li>" for k, n in enumerate(notes, start=1))
     return ('<div class="tablewrap"><table class="runs" id="run-table"><thead>'
             f"<tr>{head1}</tr><tr>{head2}</tr></thead><tbody>" + "".join(rows) + "</tbody></table></div>"
+            + (f'<ol class="runnotes" id="run-notes">{noted}</ol>' if notes else "")
             + '<p class="caption">Metrics as defined in docs/design.md: drifts are maxima over samples relative to the '
               'scales S_E, S_P, S_L above; errors vs the reference are maxima over bodies and samples; '
               '— means the metric does not apply to the run or was not measured. Hover a budget badge for the '
@@ -233,12 +244,16 @@ def _joint_support(summary: dict, palette: _Palette) -> str:
                 cells.append('<td class="js-missing">not measured</td>')
                 continue
             v = str(v)
-            kind = "native" if v == "native" else "composed" if v.startswith("composed") else "unsupported" \
-                if v.startswith("unsupported") else "other"
-            cells.append(f'<td class="js-{kind}">{_e(v)}</td>')
+            kind = next((k for k in ("native", "composed", "unsupported") if v.startswith(k)), "other")
+            if t in used or kind == "other":        # the scenario's joint types: the engine's note in full
+                cells.append(f'<td class="js-{kind}">{_e(v)}</td>')
+            else:                                   # the others: the word, the note on hover
+                cells.append(f'<td class="js-{kind} js-short" title="{_e(v)}">{kind}</td>')
         rows.append(f'<tr><th><span class="swatch" style="background:{palette(str(eng))}"></span>{_e(eng)}</th>'
                     + "".join(cells) + "</tr>")
-    note = '<p class="caption">* joint type used by this scenario.</p>' if any(t in used for t in types) else ""
+    note = ('<p class="caption">* joint type used by this scenario: each engine\'s note in full. For the other '
+            "joint types hover a cell for the note.</p>" if any(t in used for t in types) else
+            '<p class="caption">Hover a cell for the engine\'s note.</p>')
     return (f'<div class="tablewrap"><table class="matrix" id="joint-support"><thead><tr><th>engine</th>{head}</tr>'
             f'</thead><tbody>{"".join(rows)}</tbody></table></div>{note}')
 

@@ -455,15 +455,18 @@ def test_identical_curves_get_a_marker_each_and_a_note(tmp_path):
         series[i] = {"energy_error_rel": first_order * (1 + 1e-6 * k)}
     text = render_report(_small_folder(tmp_path / "same", runs, series)).read_text(encoding="utf-8")
     data, _ = _figure_json(text, "fig-energy")
-    by_run = {d["name"].split(" (")[0]: d for d in data}
-    assert set(by_run) == {"reference-full", *ids}
+    by_run = {d["name"].split(" (")[0]: d for d in data if d["x"] != [None]}       # the curves ...
+    legend = {d["name"].split(" (")[0]: d for d in data if d.get("showlegend", True)}     # ... and the legend
+    assert set(by_run) == set(legend) == {"reference-full", *ids}
+    for i in ids:       # each legend entry shows its run's marker at full size
+        assert legend[i]["marker"]["symbol"] == by_run[i]["marker"]["symbol"] and legend[i]["marker"]["size"] == 8
     assert "markers" not in by_run["reference-full"]["mode"], "a curve of its own needs no marker"
     symbols = [by_run[i]["marker"]["symbol"] for i in ids]
     assert all("markers" in by_run[i]["mode"] for i in ids) and len(set(symbols)) == 4, symbols
     sizes = [np.asarray(by_run[i]["marker"]["size"]) for i in ids]   # staggered: no two markers on one sample
     assert all(not ((a > 0) & (b > 0)).any() for k, a in enumerate(sizes) for b in sizes[k + 1:])
     for i in ids[1:]:
-        assert by_run[i]["name"] == f"{i} (identical to {ids[0]})"
+        assert legend[i]["name"] == f"{i} (identical to {ids[0]})"
     caption = re.search(r'data-figure="fig-energy".*?<p class="caption">(.*?)</p>', text, re.S).group(1)
     assert "coincide" in caption and all(i in caption for i in ids) and "reference-full" not in caption
 
@@ -509,8 +512,8 @@ def test_run_order_does_not_depend_on_the_summary(tmp_path, seed):
     text = render_report(d).read_text(encoding="utf-8")
     assert re.findall(r'<tr class="run [^"]*" data-run="([^"]+)"', text) == ORDER
     data, _ = _figure_json(text, "fig-energy")
-    assert [t["name"].split(" (")[0] for t in data] == [r for r in ORDER if r not in ("pybullet-default-0.001",
-                                                                                      "dart-ode-0.001")]
+    legend = [t["name"].split(" (")[0] for t in data if t.get("showlegend", True)]
+    assert legend == [r for r in ORDER if r not in ("pybullet-default-0.001", "dart-ode-0.001")]
     verdicts = re.search(r'<ul class="verdicts">(.*?)</ul>', text, re.S).group(1)
     assert re.findall(r"<b>([a-z]+)</b>", verdicts) == ["dart", "drake", "mujoco", "pybullet"]
     conv = re.search(r'<table class="runs" id="convergence-table">(.*?)</table>', text, re.S).group(1)
@@ -543,3 +546,18 @@ def test_header_states_gravity_and_initial_state(tmp_path):
     text = render_report(d).read_text(encoding="utf-8")
     assert '<td id="gravity">none: g = (0, 0, 0) m/s²</td>' in text
     assert "<tr><td>all joints</td><td>(0.1, -0.2, 0.3, 0.01)</td><td>(0, 0, 0, 0.4)</td></tr>" in text
+
+
+def test_notes_of_ok_runs_are_listed_once_under_the_table(tmp_path):
+    d = tmp_path / "notes"
+    summary = make_result_folder(d, timeseries=False, sections=False)
+    contact = "wheel-ground contact (engines/contact.py): spheres r = b on a plane"
+    for r in summary["runs"]:
+        if r["engine"] == "mujoco":
+            r["reason"] = contact
+    (d / "summary.json").write_text(json.dumps(summary))
+    text = render_report(d).read_text(encoding="utf-8")
+    notes = re.search(r'<ol class="runnotes" id="run-notes">(.*?)</ol>', text, re.S).group(1)
+    assert notes.count(contact) == 1 and "mujoco-euler-0.001, mujoco-rk4-0.001" in notes
+    assert 'data-reason-for="mujoco-rk4-0.001"' not in text and 'data-reason-for="dart-ode-0.001"' in text
+    assert text.count('<a href="#run-note-1">1</a>') == 2
