@@ -73,26 +73,20 @@ class _Fig:
     caption: str = ""
 
 
-def _base_layout(title: str, height: int = 420) -> dict:
-    return dict(title=dict(text=title, x=0.01, xanchor="left", font=dict(size=15)),
-                template="plotly_white", height=height, margin=dict(l=70, r=20, t=50, b=55),
-                legend=dict(font=dict(size=11), orientation="v", x=1.02, y=1, xanchor="left"),
-                hovermode="closest")
-
-
-LEGEND_ROW_PX = 900        # a legend row below the panels: the figure's width at a 1024 px window, about
+LEGEND_ROW_PX = 900        # a legend row under the panels: the figure's width at a 1024 px window, about
 LEGEND_ROW_HEIGHT = 21
 
 
-def _legend_below(fig, height: int) -> None:
-    """Put the legend under the panels, in rows (a figure of side-by-side panels keeps the page's width for
-    them), and make the figure taller by the rows it needs at a 1024 px window (plotly makes room for it)."""
+def _layout(fig, title: str, height: int = 420) -> None:
+    """The common layout: the title, white template, and the legend under the panels in rows, so the panels
+    keep the page's width (at 1024 px a legend beside them took 40% of it). The figure is made taller by the
+    rows the legend needs at a 1024 px window; plotly makes room for it under the axes."""
     names = [str(t.name) for t in fig.data if t.showlegend is not False and t.name]
-    width = sum(48 + 6.2 * len(n) for n in names)
-    rows = max(1, -(-int(width) // LEGEND_ROW_PX))
-    fig.update_layout(height=height + LEGEND_ROW_HEIGHT * rows + 20,
-                      legend=dict(orientation="h", x=0, xanchor="left", y=-0.12, yanchor="top", yref="paper"),
-                      margin=dict(b=40))
+    rows = max(1, -(-int(sum(48 + 6.2 * len(n) for n in names)) // LEGEND_ROW_PX))
+    fig.update_layout(title=dict(text=title, x=0.01, xanchor="left", font=dict(size=15)),
+                      template="plotly_white", height=height + LEGEND_ROW_HEIGHT * rows + 20,
+                      margin=dict(l=70, r=20, t=50, b=40), hovermode="closest",
+                      legend=dict(font=dict(size=11), orientation="h", x=0, xanchor="left", y=-0.12, yanchor="top"))
 
 
 def _fig_html(fig, div_id: str) -> str:
@@ -308,9 +302,7 @@ def _panel_figure(fig_id, title, df, runs, panels, log_default=True, height=420)
         fig.update_yaxes(title_text=axis, type="log" if log else "linear",
                          exponentformat="power", row=1, col=k)
     same = traces.draw(fig)
-    fig.update_layout(**_base_layout(title, height))
-    if len(panels) > 1:
-        _legend_below(fig, height)
+    _layout(fig, title, height)
     return _Fig(fig_id, title, _fig_html(fig, fig_id), same + _floor_note(traces.floored))
 
 
@@ -337,8 +329,7 @@ def _native_figure(df, runs) -> _Fig | None:
         fig.update_yaxes(title_text=SERIES[q].axis, type="log", exponentformat="power", row=1, col=k)
     same = traces.draw(fig)
     title = "Engine-native vs reference-computed conservation"
-    fig.update_layout(**_base_layout(title, 440))
-    _legend_below(fig, 440)
+    _layout(fig, title, 440)
     cap = ("Lines without open circles: energy and momentum computed by the reference from the engine's normalized "
            "state; lines with open circles: the engine's own API (same colour and dash per run). Disagreement "
            "between them is a finding about the adapter, not noise. " + same + _floor_note(traces.floored))
@@ -378,8 +369,7 @@ def _slip_figure(df, runs) -> _Fig | None:
     same = traces.draw(fig)
     fig.update_yaxes(title_text=SLIP_TITLE, row=1, col=1)
     title = "Slip at the wheel-ground contact over time (one panel per component)"
-    fig.update_layout(**_base_layout(title, 400))
-    _legend_below(fig, 400)
+    _layout(fig, title, 400)
     no_slip = [rid for rid in runs.ordered(df["run"].unique())
                if not any(_has(df[df["run"].astype(str) == rid], c) for c in cols)]
     cap = ("Log axes of |slip| (the sign is dropped), each panel scaled to its own component: the velocity of the "
@@ -460,8 +450,7 @@ def _tracking_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
     for g, k in guides:         # over the runs' lines
         fig.add_trace(g, row=1, col=k)
     title = "Output tracking: error and Lyapunov function (log axes)"
-    fig.update_layout(**_base_layout(title, 440))
-    _legend_below(fig, 440)
+    _layout(fig, title, 440)
     cap = ("One line per run; the legend gives each run's fitted decay rate (minus the least-squares slope of "
            "log(tracking error) over the shaded rate-fit window). ")
     if guide_from is not None:
@@ -501,8 +490,7 @@ def _inputs_figure(df, runs: _Runs, summary: dict) -> _Fig | None:
         fig.update_yaxes(exponentformat="power", row=row, col=col)
     same = traces.draw(fig)
     title = "Control inputs u(t)" + (" and dissipation" if _has(df, "dissipation") else "")
-    fig.update_layout(**_base_layout(title, 130 + 270 * nrow))
-    _legend_below(fig, 130 + 270 * nrow)
+    _layout(fig, title, 130 + 270 * nrow)
     inputs = _control_info(summary).get("inputs")
     cap = ("Linear axes: each input is a generalised force on its joint coordinate (signed)"
            + (f"; inputs: {inputs}" if inputs else "") + ". Engines hold each input over a control period "
@@ -571,7 +559,7 @@ def _convergence_figure(summary, palette: _Palette) -> _Fig | None:
     fig.update_xaxes(title_text="step dt (s)", type="log", exponentformat="power")
     fig.update_yaxes(title_text=metric_label(metric), type="log", exponentformat="power")
     title = "Convergence: error vs step (log–log)"
-    fig.update_layout(**_base_layout(title, 460))
+    _layout(fig, title, 460)
     cap = ("Slope = fitted order of log(error) against log(dt), over steps whose errors lie well above the "
            "reference's own error and below instability (docs/design.md); see the table below for each fit's note. "
            + same + _floor_note(floored) + (" They are marked with open down-triangles." if floored else ""))
@@ -610,7 +598,7 @@ def _speed_figure(summary, palette: _Palette) -> _Fig | None:
     fig.update_xaxes(title_text="wall time per simulated second (s/s)", type="log", exponentformat="power")
     fig.update_yaxes(title_text="COM error max vs reference (m)", type="log", exponentformat="power")
     title = "Speed vs accuracy (log–log; lower left is better)"
-    fig.update_layout(**_base_layout(title, 460))
+    _layout(fig, title, 460)
     return _Fig("fig-speed-accuracy", title, _fig_html(fig, "fig-speed-accuracy"),
                 "One point per (engine, integrator, dt); hover for the step. " + _floor_note(floored)
                 + (" They are marked with open down-triangles." if floored else ""))
