@@ -137,15 +137,33 @@ def result_folder(tmp_path) -> Path:
     return d
 
 
-def test_html_is_self_contained(result_folder):
-    from plotly.offline import get_plotlyjs
+REPORT_BYTES = 600_000     # the fixture's report.html without plotly.js (it was 5.3 MB with plotly.js inlined)
+
+
+def test_html_works_offline_with_one_shared_plotly(result_folder):
+    from plotly.offline import get_plotlyjs, get_plotlyjs_version
+
+    from redham.reports.html import PLOTLY_ASSET
     out = render_report(result_folder)
     assert out == result_folder / "report.html"
     text = out.read_text(encoding="utf-8")
-    assert text.count(get_plotlyjs()) == 1, "plotly.js must be inlined exactly once"
-    assert text.count("plotly.js v") == get_plotlyjs().count("plotly.js v")
-    assert not re.search(r"<script[^>]*\bsrc\s*=", text, re.I), "no script may be loaded from a file or URL"
+    assert out.stat().st_size < REPORT_BYTES, out.stat().st_size
+    assert "plotly.js v" not in text and get_plotlyjs()[:2000] not in text, "plotly.js is not inlined"
+    assert PLOTLY_ASSET == f"plotly-{get_plotlyjs_version()}.min.js"
+    srcs = re.findall(r"<script[^>]*\bsrc\s*=\s*\"([^\"]*)\"", text, re.I)
+    assert srcs == [PLOTLY_ASSET], "one script, plotly.js, by a path relative to the page"
+    assert not re.search(r"(https?:)?//[^\s\"'<>]*(cdn|plot\.ly|jsdelivr|unpkg)", text, re.I), "no CDN"
     assert not re.search(r"<link[^>]*\bhref\s*=\s*[\"']?\s*(https?:)?//", text, re.I), "no external stylesheet"
+    asset = result_folder / PLOTLY_ASSET
+    assert asset.read_bytes() == get_plotlyjs().encode("utf-8")
+    # one copy per folder: a second report reuses it; a damaged copy is replaced
+    render_report(result_folder, result_folder / "again.html")
+    assert [p.name for p in result_folder.glob("plotly*.js")] == [PLOTLY_ASSET]
+    asset.write_bytes(b"x" * asset.stat().st_size)
+    render_report(result_folder)
+    assert asset.read_bytes() == get_plotlyjs().encode("utf-8")
+    elsewhere = render_report(result_folder, result_folder.parent / "elsewhere" / "r.html")
+    assert (elsewhere.parent / PLOTLY_ASSET).is_file(), "the copy goes beside the page it serves"
     for fid in ALL_FIGURES:
         assert f'id="{fid}"' in text, fid
     assert "redham run fixture --engines all --duration 2 --out results/fixture" in text
@@ -196,7 +214,7 @@ def test_cli_report_exit_2_on_non_result(tmp_path, kind):
 def test_cli_report_writes(result_folder, tmp_path):
     p = _redham("report", str(result_folder))
     assert p.returncode == 0, p.stderr
-    assert (result_folder / "report.html").stat().st_size > 1_000_000
+    assert 10_000 < (result_folder / "report.html").stat().st_size < REPORT_BYTES
     out = tmp_path / "x" / "custom.html"
     p = _redham("report", str(result_folder), "-o", str(out))
     assert p.returncode == 0, p.stderr
@@ -212,12 +230,18 @@ def _chromium() -> str | None:
 
 
 def test_report_in_headless_chromium(result_folder, tmp_path):
+    from redham.reports.html import PLOTLY_ASSET
     sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
     exe = _chromium()
     if exe is None:
         pytest.skip("no Chromium found (/usr/bin/chromium; apt-get install chromium)")
     summary = json.loads((result_folder / "summary.json").read_text())
-    out = render_report(result_folder)
+    render_report(result_folder)
+    # the folder still works once zipped and unpacked elsewhere (plotly.js is found beside the page)
+    archive = shutil.make_archive(str(tmp_path / "zipped"), "zip", result_folder)
+    shutil.rmtree(result_folder)
+    shutil.unpack_archive(archive, tmp_path / "unzipped")
+    out = tmp_path / "unzipped" / "report.html"
     console_errors, page_errors = [], []
     with sync_api.sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=exe, headless=True, args=["--no-sandbox"])
@@ -243,13 +267,19 @@ def test_report_in_headless_chromium(result_folder, tmp_path):
                     reason = page.locator(f'#run-table tr[data-reason-for="{r["id"]}"]')
                     assert reason.is_visible(), r["id"]
                     assert r["reason"] in reason.inner_text()
+            assert page.locator("#no-plotly").count() == 0
             shot = tmp_path / "report.png"
             page.screenshot(path=str(shot), full_page=True)
             print(f"screenshot: {shot}")
+            errors = console_errors + page_errors
+            # report.html copied without its plotly.js: a visible note instead of empty figures
+            (out.parent / PLOTLY_ASSET).unlink()
+            page.reload(wait_until="load")
+            assert page.locator("#no-plotly").is_visible() and "copy or move the whole folder" in \
+                page.locator("#no-plotly").inner_text()
         finally:
             browser.close()
-    assert not page_errors, page_errors
-    assert not console_errors, console_errors
+    assert not errors, errors
     assert shot.stat().st_size > 10_000
 
 
@@ -292,7 +322,7 @@ def test_tracking_figure_log_axes_and_designed_rate(result_folder):
     runs = [d for d in data if "designed rate" not in d["name"]]
     assert {d["name"].split(" (fit")[0] for d in runs if d.get("yaxis", "y") == "y"} == \
         {"reference-reduced", "reference-full", "mujoco-rk4-0.001", "mujoco-euler-0.001", "drake-runge_kutta3-0.001"}
-    assert any(d["name"] == "mujoco-rk4-0.001 (fit 1.7/s)" for d in runs)             # each run's fitted rate
+    assert any(d["name"].startswith("mujoco-rk4-0.001 (fit 1.7/s)") for d in runs)    # each run's fitted rate
     guides = [d for d in data if "designed rate" in d["name"]]
     assert len(guides) == 2 and all(g["line"]["dash"] == "dash" for g in guides)
     for g in guides:    # e(t0) exp(-rate (t - t0)) through the truth run at t0; V_L decays at twice the rate
@@ -348,11 +378,37 @@ def test_uncontrolled_folder_has_no_control_section(tmp_path):
 
 def test_budget_text_lower_bounds():
     from redham.reports.html import _budget_text
-    assert _budget_text(CONTACT_BUDGET) == ("final tracking error (m) ≤ 7.5e-04; fitted decay rate (1/s) ≥ 1.9; "
-                                            "slip / constraint violation (m/s) ≤ 1.3e-03")
-    assert _budget_text({"com_error_max_m": 1e-5}) == "COM error vs reference (m) ≤ 1.0e-05"
+    assert _budget_text(CONTACT_BUDGET) == ("final tracking error ≤ 7.5e-04 m; fitted decay rate ≥ 1.9 1/s; "
+                                            "slip / constraint violation ≤ 1.3e-03 m/s")
+    assert _budget_text({"com_error_max_m": 1e-5}) == "COM error vs reference ≤ 1.0e-05 m"
     assert _budget_text({"some_metric_min": 3e-7}) == "some metric ≥ 3.0e-07"      # unknown keys read as words
-    assert _budget_text(None) == "no budget"
+    assert _budget_text(None) == ""
+    # redham validate's budget (harness/validate.py): within when either bound holds
+    assert _budget_text({"order_min": 3.5, "com_error_floor_m": 1.2e-10}, {"com_error_max_m": 3e-6,
+                                                                            "convergence_order": 3.98}) == (
+        "convergence order of the COM error from dt to dt/2 ≥ 3.5 (measured 3.98) or "
+        "COM error vs reference ≤ 1.2e-10 m (the reference's round-off level; measured 3.0e-06 m)")
+
+
+def test_badges_read_as_words(tmp_path):
+    d = tmp_path / "validated"
+    summary = make_result_folder(d, timeseries=False, sections=False)
+    summary["runs"][2]["budget"] = {"order_min": 3.5, "com_error_floor_m": 1.2e-10}
+    summary["runs"][2]["metrics"]["convergence_order"] = 3.98
+    summary["verdicts"] = {"mujoco": {"verdict": "pass", "line": "mass matrix matches"},
+                           "dart": {"verdict": "fail", "line": "failed"}}
+    (d / "summary.json").write_text(json.dumps(summary))
+    text = render_report(d).read_text(encoding="utf-8")
+    table = re.search(r'<table class="runs" id="run-table">(.*?)</table>', text, re.S).group(1)
+    badges = re.findall(r'<span class="badge [a-z]+"(?: title="([^"]*)")?>([^<]*)</span>', table)
+    words = {w for _, w in badges}
+    assert words == {"ok", "unsupported", "failed", "within budget", "outside budget", "not assessed"}, words
+    for internal in ("com_error_floor_m", "order_min", "com_error_max_m", "no budget", ">pass<", ">fail<"):
+        assert internal not in table, internal
+    assert all(title for title, w in badges if w.endswith("budget") or w == "not assessed")
+    assert "COM error vs reference ≤ 1.2e-10 m (the reference&#x27;s round-off level)" in table
+    verdicts = re.search(r'<ul class="verdicts">(.*?)</ul>', text, re.S).group(1)
+    assert ">validation passed<" in verdicts and ">validation failed<" in verdicts
 
 
 def test_run_table_tracking_columns(result_folder):
@@ -361,7 +417,7 @@ def test_run_table_tracking_columns(result_folder):
     for head in ("error final", "decay rate fitted", "designed"):
         assert f"<th>{head}<br>" in table, head
     row = re.search(r'<tr class="run status-ok" data-run="drake-runge_kutta3-0.001".*?</tr>', table, re.S).group(0)
-    assert "decay rate (1/s) ≥ 1.9" in row and "final tracking error (m) ≤ 7.5e-04" in row
+    assert "decay rate ≥ 1.9 1/s" in row and "final tracking error ≤ 7.5e-04 m" in row
     assert "<td class=num>2.0e-03</td>" in row            # tracking_error_final = 2e-4 * scale 10
     assert "<td class=num>1.7</td><td class=num>2</td>" in row   # fitted, designed
 
@@ -370,4 +426,138 @@ def test_inputs_figure_and_no_unknown_input_panels(result_folder):
     text = render_report(result_folder).read_text(encoding="utf-8")
     data, layout = _figure_json(text, "fig-inputs")
     assert [a["text"] for a in layout["annotations"]][:2] == ["u_0", "u_1"]
-    assert 'id="fig-other-0"' not in text, "input_k and dissipation are known columns"
+    assert 'id="unplotted"' not in text, "input_k and dissipation are registered columns"
+
+
+# ---------------------------------------------------------------------------------------------
+# issue 19: identical curves, undocumented columns, run order, model header, page size
+
+def _small_folder(d: Path, runs: list[dict], series: dict[str, dict[str, np.ndarray]], **extra) -> Path:
+    """A result folder of `runs` whose timeseries holds `series` (run id -> column -> values, t = 0 .. 2 s)."""
+    d.mkdir(parents=True, exist_ok=True)
+    summary = {"redham_version": "0.2.0", "scenario": "fixture", "runs": runs, **extra}
+    (d / "summary.json").write_text(json.dumps(summary))
+    t = np.round(np.arange(0, 201) * 0.01, 10)
+    frames = [pd.DataFrame({"run": rid, "t": t, **cols}) for rid, cols in series.items()]
+    pd.concat(frames, ignore_index=True).to_parquet(d / "timeseries.parquet", index=False)
+    return d
+
+
+def test_identical_curves_get_a_marker_each_and_a_note(tmp_path):
+    t = np.arange(0, 201) * 0.01
+    first_order = 1e-3 * t + 1e-9                      # four first-order runs drawing the same curve
+    ids = ["dart-semi-implicit-euler-0.001", "mujoco-euler-0.001", "mujoco-implicitfast-0.001",
+           "pybullet-euler-0.001"]
+    runs = [_run("reference-full", "reference-full", "dop853", None)] + \
+        [_run(i, i.split("-")[0], i.split("-", 1)[1].rsplit("-", 1)[0], 1e-3) for i in ids]
+    series = {"reference-full": {"energy_error_rel": 1e-13 * (1 + t)}}
+    for k, i in enumerate(ids):      # the last differs by 1e-6 relative: visually identical all the same
+        series[i] = {"energy_error_rel": first_order * (1 + 1e-6 * k)}
+    text = render_report(_small_folder(tmp_path / "same", runs, series)).read_text(encoding="utf-8")
+    data, _ = _figure_json(text, "fig-energy")
+    by_run = {d["name"].split(" (")[0]: d for d in data if d["x"] != [None]}       # the curves ...
+    legend = {d["name"].split(" (")[0]: d for d in data if d.get("showlegend", True)}     # ... and the legend
+    assert set(by_run) == set(legend) == {"reference-full", *ids}
+    for i in ids:       # each legend entry shows its run's marker at full size
+        assert legend[i]["marker"]["symbol"] == by_run[i]["marker"]["symbol"] and legend[i]["marker"]["size"] == 8
+    assert "markers" not in by_run["reference-full"]["mode"], "a curve of its own needs no marker"
+    symbols = [by_run[i]["marker"]["symbol"] for i in ids]
+    assert all("markers" in by_run[i]["mode"] for i in ids) and len(set(symbols)) == 4, symbols
+    sizes = [np.asarray(by_run[i]["marker"]["size"]) for i in ids]   # staggered: no two markers on one sample
+    assert all(not ((a > 0) & (b > 0)).any() for k, a in enumerate(sizes) for b in sizes[k + 1:])
+    for i in ids[1:]:
+        assert legend[i]["name"] == f"{i} (identical to {ids[0]})"
+    caption = re.search(r'data-figure="fig-energy".*?<p class="caption">(.*?)</p>', text, re.S).group(1)
+    assert "coincide" in caption and all(i in caption for i in ids) and "reference-full" not in caption
+
+
+def test_unregistered_columns_are_named_not_plotted(tmp_path):
+    t = np.arange(0, 201) * 0.01
+    runs = [_run("reference-full", "reference-full", "dop853", None), _run("mujoco-rk4-0.001", "mujoco", "rk4", 1e-3)]
+    series = {rid: {"energy_error_rel": 1e-12 * (k + 1) * (1 + t), "H_reduced": 3.7 + 1e-9 * t,
+                    "mystery_x": np.exp(t) * (k + 1), "input_extra": t, "slip_lateral": 1e-6 * (1 + t)}
+              for k, rid in enumerate(["reference-full", "mujoco-rk4-0.001"])}
+    text = render_report(_small_folder(tmp_path / "cols", runs, series)).read_text(encoding="utf-8")
+    figures = re.findall(r'<div class="figure" data-figure="([^"]+)"', text)
+    assert figures == ["fig-energy", "fig-slip"], figures
+    assert "Further per-sample quantities" not in text
+    plotted = json.dumps([_figure_json(text, f)[0] for f in figures])
+    for c in ("H_reduced", "mystery_x", "input_extra"):
+        assert c not in plotted, c
+    note = re.search(r'<p class="missing" id="unplotted">(.*?)</p>', text, re.S).group(1)
+    assert "Not plotted" in note and "no registered meaning" in note
+    assert [c for c in ("H_reduced", "mystery_x", "input_extra", "energy_error_rel", "slip_lateral")
+            if f"<code>{c}</code>" in note] == ["H_reduced", "mystery_x", "input_extra"]
+
+
+ORDER = ["reference-reduced", "reference-full", "dart-ode-0.001", "drake-runge_kutta3-0.001", "mujoco-euler-0.001",
+         "mujoco-rk4-0.002", "mujoco-rk4-0.001", "pybullet-default-0.001"]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_run_order_does_not_depend_on_the_summary(tmp_path, seed):
+    d = tmp_path / "shuffled"
+    summary = make_result_folder(d)
+    rng = np.random.default_rng(seed)
+    runs = summary["runs"] + [_run("mujoco-rk4-0.002", "mujoco", "rk4", 2e-3, within=True,
+                                   budget={"com_error_max_m": 1e-5})]
+    summary["runs"] = [runs[k] for k in (rng.permutation(len(runs)) if seed else range(len(runs))[::-1])]
+    summary["verdicts"] = {e: {"verdict": "pass", "line": f"{e} line"}
+                           for e in rng.permutation(["pybullet", "dart", "mujoco", "drake"])}
+    summary["convergence"] = [summary["convergence"][k] for k in rng.permutation(len(summary["convergence"]))]
+    (d / "summary.json").write_text(json.dumps(summary))
+    df = pd.read_parquet(d / "timeseries.parquet")
+    df = pd.concat([df, df[df["run"] == "mujoco-rk4-0.001"].assign(run="mujoco-rk4-0.002")])
+    df.sample(frac=1.0, random_state=seed).to_parquet(d / "timeseries.parquet", index=False)
+    text = render_report(d).read_text(encoding="utf-8")
+    assert re.findall(r'<tr class="run [^"]*" data-run="([^"]+)"', text) == ORDER
+    data, _ = _figure_json(text, "fig-energy")
+    legend = [t["name"].split(" (")[0] for t in data if t.get("showlegend", True)]
+    assert legend == [r for r in ORDER if r not in ("pybullet-default-0.001", "dart-ode-0.001")]
+    verdicts = re.search(r'<ul class="verdicts">(.*?)</ul>', text, re.S).group(1)
+    assert re.findall(r"<b>([a-z]+)</b>", verdicts) == ["dart", "drake", "mujoco", "pybullet"]
+    conv = re.search(r'<table class="runs" id="convergence-table">(.*?)</table>', text, re.S).group(1)
+    assert re.findall(r"<tr><td>([a-z]+)</td><td>([a-z_0-9]+)</td>", conv) == \
+        [("drake", "runge_kutta3"), ("mujoco", "euler"), ("mujoco", "rk4")]
+
+
+def test_header_states_gravity_and_initial_state(tmp_path):
+    d = tmp_path / "state"
+    summary = make_result_folder(d, timeseries=False, sections=False)
+    text = render_report(d).read_text(encoding="utf-8")
+    header = re.search(r'<table class="kv" id="header">(.*?)</table>\s*<h2', text, re.S).group(1)
+    assert re.search(r"<th>gravity</th><td[^>]*>.*not recorded", header)
+    assert re.search(r"<th>initial state</th><td>.*not recorded", header)
+    q = [0.1, -0.2, 0.3, 0.01, 0.02, 0.03, 0.5, 0.0, -0.5, 1.25]           # J1 free (6), J2 spherical (3), J3 (1)
+    v = [0.0, 0.0, 0.0, 0.4, 0.0, 0.0, 1.0, 2.0, 3.0, -4.0]
+    summary["model"]["gravity"] = [0.0, 0.0, -9.81]
+    summary["initial_state"] = {"q": q, "v": v, "seed": 7, "how": "seeded generic state: every body moves"}
+    (d / "summary.json").write_text(json.dumps(summary))
+    text = render_report(d).read_text(encoding="utf-8")
+    assert '<td id="gravity">g = (0, 0, -9.81) m/s² in the world frame (|g| = 9.81 m/s²)</td>' in text
+    state = re.search(r'<table class="state" id="initial-state">(.*?)</table>', text, re.S).group(1)
+    rows = re.findall(r"<tr><td>([^<]*)</td><td>([^<]*)</td><td>([^<]*)</td></tr>", state)
+    assert rows == [("J1 (free)", "(0.1, -0.2, 0.3, 0.01, 0.02, 0.03)", "(0, 0, 0, 0.4, 0, 0)"),
+                    ("J2 (spherical)", "(0.5, 0, -0.5)", "(1, 2, 3)"), ("J3 (revolute)", "(1.25)", "(-4)")]
+    assert "seeded generic state: every body moves; seed 7" in text
+    summary["model"]["gravity"] = [0, 0, 0]
+    summary["initial_state"] = {"q": q[:4], "v": v[:4]}           # lengths that do not match the joints
+    (d / "summary.json").write_text(json.dumps(summary))
+    text = render_report(d).read_text(encoding="utf-8")
+    assert '<td id="gravity">none: g = (0, 0, 0) m/s²</td>' in text
+    assert "<tr><td>all joints</td><td>(0.1, -0.2, 0.3, 0.01)</td><td>(0, 0, 0, 0.4)</td></tr>" in text
+
+
+def test_notes_of_ok_runs_are_listed_once_under_the_table(tmp_path):
+    d = tmp_path / "notes"
+    summary = make_result_folder(d, timeseries=False, sections=False)
+    contact = "wheel-ground contact (engines/contact.py): spheres r = b on a plane"
+    for r in summary["runs"]:
+        if r["engine"] == "mujoco":
+            r["reason"] = contact
+    (d / "summary.json").write_text(json.dumps(summary))
+    text = render_report(d).read_text(encoding="utf-8")
+    notes = re.search(r'<ol class="runnotes" id="run-notes">(.*?)</ol>', text, re.S).group(1)
+    assert notes.count(contact) == 1 and "mujoco-euler-0.001, mujoco-rk4-0.001" in notes
+    assert 'data-reason-for="mujoco-rk4-0.001"' not in text and 'data-reason-for="dart-ode-0.001"' in text
+    assert text.count('<a href="#run-note-1">1</a>') == 2
