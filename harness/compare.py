@@ -36,6 +36,7 @@ from pathlib import Path
 import pandas as pd
 
 from redham.reports.html import NotAResultFolder, _panel_figure, _Runs, load_result, page
+from redham.reports.page import plotly_asset
 
 from .inputs import output_file
 from .metrics import METRICS, SERIES
@@ -311,7 +312,8 @@ def _run_figures(k: int, b: dict, n: dict, c: Comparison) -> list:
     return figs
 
 
-def render_diff(c: Comparison) -> str:
+def render_diff(c: Comparison, plotly_src: str | None = None) -> str:
+    """diff.html's text; plotly.js inlined, or loaded from ``plotly_src`` (a path relative to the page)."""
     regs = [ch for ch in c.changes if ch.regression]
     others = [ch for ch in c.changes if not ch.regression and ch.kind in ("status", "budget", "metric")]
     unmatched = [ch for ch in c.changes if ch.kind in ("missing", "new")]
@@ -342,12 +344,12 @@ def render_diff(c: Comparison) -> str:
                          'whose per-sample series is drawn (the metric is its maximum).</p>' + cap + "</div>")
     if len(moved) > MAX_PLOTS:
         parts.append(f'<p class="missing">{len(moved) - MAX_PLOTS} further moved run(s) not plotted.</p>')
-    return page("redham compare", "\n".join(parts))
+    return page("redham compare", "\n".join(parts), plotly_src)
 
 
 def write_diff(c: Comparison, out) -> Path:
     out = Path(out)
-    text = render_diff(c)
+    text = render_diff(c, plotly_asset(out.parent))       # one shared plotly.js beside it, as report.html
 
     atomic_write(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     return out

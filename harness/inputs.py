@@ -45,7 +45,7 @@ def number(name: str, x, lo: float | None = None, hi: float | None = None, posit
         raise BadInput(f"{name} must be a number, got {x!r}") from None
     if not math.isfinite(v):
         raise BadInput(f"{name} must be finite, got {v}")
-    if positive and not v > 0:
+    if (positive or (lo is not None and lo > 0)) and not v > 0:
         raise BadInput(f"{name} must be positive, got {v:g}")
     if (lo is not None and v < lo) or (hi is not None and v > hi):
         rng = f"at least {lo:g}" if hi is None else f"at most {hi:g}" if lo is None else f"in [{lo:g}, {hi:g}]"

@@ -127,7 +127,7 @@ def _path_start(s: dict) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(s["theta0"], float) + a * np.sin(ph), c + a * w * np.cos(ph)
 
 
-def _servo(inertia: np.ndarray, s: dict, rate=(), feedforward: str = "") -> JointServo:
+def _servo(inertia: np.ndarray, s: dict, rate=(), feedforward=None) -> JointServo:
     """The reference servo with the reduced metric at the nominal state as its inertia."""
     return JointServo(tuple(s["theta0"]), tuple(s["amplitude"]), tuple(s["omega"]), tuple(s["phase"]),
                       tuple(map(tuple, np.asarray(inertia, float))), float(s["servo_omega"]), tuple(rate), feedforward)

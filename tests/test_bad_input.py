@@ -28,17 +28,18 @@ BAD = 2
 CASES = [
     ("duration-nan", ["run", "free-body", "--duration", "nan"], "--duration must be finite"),
     ("duration-inf", ["run", "free-body", "--duration", "inf"], "--duration must be finite"),
-    ("duration-huge", ["run", "free-body", "--duration", "1e9"], "at most 1000000 samples"),
+    ("duration-huge", ["run", "free-body", "--engines", "reference-full", "--duration", "1e9"],
+     "at most 1000000 samples"),
     ("duration-negative", ["run", "free-body", "--duration", "-1"], "--duration must be positive"),
     ("duration-not-whole-steps", ["run", "free-body", "--engines", "mujoco", "--integrator", "rk4",
                                   "--duration", "0.5005"], "not a whole number of steps of 0.001 s"),
     ("dt-not-dividing", ["run", "free-body", "--dt", "0.003"], "does not divide the 0.01 s sample interval"),
-    ("dt-zero", ["run", "free-body", "--dt", "0"], "--dt must be in"),
-    ("dt-negative", ["run", "free-body", "--dt", "-1"], "--dt must be in"),
+    ("dt-zero", ["run", "free-body", "--dt", "0"], "--dt must be positive"),
+    ("dt-negative", ["run", "free-body", "--dt", "-1"], "--dt must be positive"),
     ("dt-nan", ["run", "free-body", "--dt", "nan"], "--dt must be finite"),
     ("dt-tiny", ["run", "free-body", "--dt", "1e-300"], "--dt must be in [1e-06, 0.01]"),
     ("dt-half-not-dividing", ["validate", URDF, "--dt", "0.004"], "or its half, which validate also runs"),
-    ("validate-dt-zero", ["validate", URDF, "--dt", "0"], "--dt must be in"),
+    ("validate-dt-zero", ["validate", URDF, "--dt", "0"], "--dt must be positive"),
     ("workers-zero", ["run", "free-body", "--workers", "0"], "--workers must be a whole number"),
     ("workers-negative", ["run", "free-body", "--workers", "-1"], "--workers must be a whole number"),
     ("engines-duplicate", ["run", "free-body", "--engines", "mujoco,mujoco"], "more than once"),
@@ -50,8 +51,9 @@ CASES = [
     ("scenario-unknown", ["run", "free-bod"], "unknown scenario"),
     ("control-dt-uncontrolled", ["run", "free-body", "--control-dt", "0.01"], "controlled scenarios only"),
     ("control-dt-not-multiple", ["run", "rover-tracking", "--control-dt", "0.0015"], "not a whole number of steps"),
-    ("out-is-a-file", ["run", "free-body", "--out", "FILE"], "is an existing file, not a folder"),
-    ("out-unwritable", ["run", "free-body", "--out", "/proc/x"], "cannot be written"),
+    ("out-is-a-file", ["run", "free-body", "--engines", "reference-full", "--out", "FILE"],
+     "is an existing file, not a folder"),
+    ("out-unwritable", ["run", "free-body", "--engines", "reference-full", "--out", "/proc/x"], "cannot be written"),
     ("joint-positions-nan", ["validate", URDF, "--joint-positions", "nan"], "--joint-positions: value 1 is nan"),
     ("joint-positions-inf", ["validate", URDF, "--joint-positions", "inf"], "--joint-positions: value 1 is inf"),
     ("joint-rates-nan", ["validate", URDF, "--joint-rates", "nan"], "--joint-rates: value 1 is nan"),
@@ -60,7 +62,8 @@ CASES = [
     ("gravity-nan", ["validate", URDF, "--gravity", "0", "nan", "0"], "--gravity: value 2 is nan"),
     ("gravity-huge", ["validate", URDF, "--gravity", "0", "0", "1e9"], "--gravity: value 3"),
     ("validate-duration-nan", ["validate", URDF, "--duration", "nan"], "--duration must be finite"),
-    ("validate-duration-huge", ["validate", URDF, "--duration", "1e9"], "at most 1000000 samples"),
+    ("validate-duration-huge", ["validate", URDF, "--engines", "reference-full", "--duration", "1e9"],
+     "at most 1000000 samples"),
     ("urdf-missing", ["validate", "/nonexistent/robot.urdf"], "robot.urdf"),
     ("urdf-is-a-folder", ["validate", str(REPO / "tests")], "tests"),
     ("report-not-a-result", ["report", str(REPO / "tests")], "summary.json"),
@@ -81,7 +84,13 @@ def result(tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+#: cases whose rule is about an engine's configuration: planning them asks the engine (crosscheck)
+NEEDS_ENGINE = {"duration-not-whole-steps", "dt-not-dividing", "dt-half-not-dividing", "integrator-unknown",
+                "control-dt-not-multiple"}
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.crosscheck) if c[0] in NEEDS_ENGINE else c
+                                  for c in CASES], ids=[c[0] for c in CASES])
 def test_bad_input_is_refused_in_one_line(case, tmp_path, result, capsys, monkeypatch):
     """In process, through the command line's own entry point: an exception escaping ``main`` (a
     traceback for the user) fails the test as surely as in a subprocess."""

@@ -33,6 +33,7 @@ def test_the_toy_meets_the_protocol():
     assert isinstance(toy_engine.ADAPTER.build(sc.model, "rk4", 1e-3), Simulation)
 
 
+@pytest.mark.crosscheck
 def test_a_plugin_engine_runs_in_the_workers(tmp_path):
     """``redham run --engines toy``: the worker processes load the plugin and the run is checked."""
     r = _redham("run", "free-body-axisymmetric", "--engines", "reference-full,toy", "--duration", "0.2",
@@ -46,6 +47,7 @@ def test_a_plugin_engine_runs_in_the_workers(tmp_path):
     assert toy["within_budget"] is None          # no committed budget: not assessed, and said so
 
 
+@pytest.mark.crosscheck
 def test_validate_measures_a_plugin_engines_order(tmp_path):
     """validate runs dt and dt/2 and fits the toy's order (4); the verdict is a pass."""
     import pybullet_data
