@@ -54,6 +54,7 @@ from redham.scenarios import Scenario, get_scenario
 from redham.scenarios.tracking import tracking_setup
 from redham.scenarios.urdf_robot import urdf_scenario
 
+from . import inputs
 from .inputs import BadInput, engine_configs, parse_engines
 from .runner import redham_version, run_id
 
@@ -231,13 +232,22 @@ def _numbers(d: dict, key: str, default, positive: bool = True, integer: bool = 
     return list(dict.fromkeys(out))
 
 
+#: the lengths and bounds of a [[urdf]] entry's vectors (the command line's, harness/inputs.py)
+_VECTOR_RULES = {"base_twist": (6, inputs.MAX_STATE), "gravity": (3, inputs.MAX_GRAVITY),
+                 "joint_positions": (None, inputs.MAX_STATE), "joint_rates": (None, inputs.MAX_STATE)}
+
+
 def _vector(t: dict, key: str, where: str):
     if key not in t:
         return None
     v = t[key]
     if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
         raise SweepInputError(f"{where}: `{key}` must be a list of numbers, got {v!r}")
-    return [float(x) for x in v]
+    n, bound = _VECTOR_RULES[key]
+    try:
+        return inputs.vector(f"`{key}`", v, n, bound).tolist()
+    except BadInput as e:
+        raise SweepInputError(f"{where}: {e}") from None
 
 
 def _seeded(sc: Scenario, seed: int, amplitude: float) -> Scenario:
@@ -341,13 +351,18 @@ def load_sweep(path) -> Plan:
         sources = _sources(doc, p.parent)
         engines = _engines(doc)
         steps = _numbers(doc, "steps", None)
+        for dt in steps or []:
+            inputs.number("`steps`", dt, lo=inputs.MIN_STEP_S)
         durations = _numbers(doc, "durations", None)
+        for _, sc0, _, own in sources:
+            for T in durations or [own or sc0.duration]:
+                inputs.check_steps([], sc0.sample_dt, T)          # the sample count, before any engine
         seeds = _numbers(doc, "seeds", [0], integer=True)
         amp = _numbers(doc, "perturbation", [DEFAULT_PERTURBATION], positive=False)
         if len(amp) != 1 or amp[0] < 0:
             raise SweepInputError(f"`perturbation` must be one non-negative number, got {doc['perturbation']!r}")
         configs = _configs(engines, doc, steps)
-    except SweepInputError as e:
+    except BadInput as e:           # SweepInputError included
         raise SweepInputError(f"{p}: {e}") from None
     rv = redham_version()
     cases, runs, labels = [], [], {}
@@ -376,10 +391,10 @@ def load_sweep(path) -> Plan:
                     runs.append(RunSpec(case, ref, rv, None, REFERENCE_INTEGRATOR, None, k, mk, f"{label}/{ref}"))
                 for e, (version, module, cfg) in configs.items():
                     for integ, dt in cfg:
-                        n = round(sc.sample_dt / dt)
-                        if n < 1 or abs(n * dt - sc.sample_dt) > 1e-9 * sc.sample_dt:
-                            raise SweepInputError(f"{p}: step {dt:g} s ({e} {integ}) does not divide the sample "
-                                                  f"interval {sc.sample_dt:g} s of {label}")
+                        try:
+                            inputs.check_steps([dt], sc.sample_dt, T, what=f"step ({e} {integ})")
+                        except BadInput as err:
+                            raise SweepInputError(f"{p}: {label}: {err}") from None
                         f = key_fields(sc, T, e, integ, dt, mh)
                         k, mk = run_key(f, version, rv)
                         runs.append(RunSpec(case, e, version, module, integ, dt, k, mk,

@@ -7,7 +7,9 @@ sweep).  It is written last and every file atomically, so a run is either whole 
 """
 from __future__ import annotations
 
+import hashlib
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +40,10 @@ def run_record(spec: RunSpec, run: RunOutput, metrics: dict, final: bool, redham
     return rec
 
 
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 class RunStore:
     """``DIR/runs/<key>.{json,traj.parquet,ts.parquet}``: a run is there iff its json is (written last)."""
 
@@ -64,10 +70,32 @@ class RunStore:
             return None
         if not isinstance(rec, dict) or rec.get("schema") != SCHEMA or rec.get("key") != key:
             return None
-        if rec["entry"]["status"] == "ok" and not (self.traj_path(key).is_file() and self.ts_path(key).is_file()):
+        if rec["entry"]["status"] == "ok" and not self._intact(key, rec):
+            self._set_aside(key)
             return None
         self.records[key] = rec
         return rec
+
+    def _intact(self, key: str, rec: dict) -> bool:
+        """Both parquet files of an ok run are there with the SHA-256 its record holds (a half-written or
+        damaged file is not a result)."""
+        want = rec.get("sha256") or {}
+        for name, path in (("traj", self.traj_path(key)), ("ts", self.ts_path(key))):
+            try:
+                if _sha256(path) != want.get(name):
+                    return False
+            except OSError:
+                return False
+        return True
+
+    def _set_aside(self, key: str) -> None:
+        """Move a damaged run's files to ``runs/corrupt/`` (kept for a look, never read) so it is redone."""
+        aside = self.dir / "corrupt"
+        aside.mkdir(exist_ok=True)
+        stamp = time.strftime("%Y%m%dT%H%M%S")
+        for path in (self._json(key), self.traj_path(key), self.ts_path(key)):
+            if path.exists():
+                path.replace(aside / f"{path.name}.{stamp}")
 
     def done(self, key: str) -> bool:
         """Finished for good (a rerun skips it); a machinery failure is stored but not done."""
@@ -78,8 +106,8 @@ class RunStore:
         key = rec["key"]
         if traj is not None:
             results.write_parquet(self.traj_path(key), traj)
-        if ts is not None:
             results.write_parquet(self.ts_path(key), ts)
+            rec = {**rec, "sha256": {"traj": _sha256(self.traj_path(key)), "ts": _sha256(self.ts_path(key))}}
         results.write_json(self._json(key), rec)
         self.records[key] = json.loads(json.dumps(results._jsonable(rec)))
 

@@ -63,6 +63,7 @@ def unbreak(sample: str) -> str:
 #: Matches that are not references to the papers: {file: [(exact text at the match, why)]}.
 EXCEPTIONS: dict[str, list[tuple[str, str]]] = {
     "scenarios/free_body.py": [(unbreak("(4|.5 deg"), "an angle, 4.5 degrees")],
+    "tests/test_report.py": [(unbreak('(1|.25)", "(-4)")]'), "a joint's rendered coordinate, 1.25 rad")],
 }
 
 

@@ -107,6 +107,9 @@ def test_expansion_and_keys(tmp_path):
     assert plan.redham_version == redham_version()
 
 
+URDF_FILE = str(Path(__file__).resolve().parent / "data" / "merged_root.urdf")
+
+
 def _refused(tmp_path, capsys, text, fragment):
     p = _write(tmp_path, text)
     assert cli.main(["sweep", str(p), "--out", str(tmp_path / "out")]) == 2
@@ -124,6 +127,11 @@ def _refused(tmp_path, capsys, text, fragment):
     ("scenarios = [\"spacecraft6dof\"]\nseeds = [1.5]", "`seeds` must be a non-empty list of integers"),
     ("[[urdf]]\npath = \"missing.urdf\"", "urdf #1 (missing.urdf)"),
     ("engines = [\"mujoco\"]", "nothing to run"),
+    ("scenarios = [\"spacecraft6dof\"]\nsteps = [1e-300]", "`steps` must be at least 1e-06"),
+    ("scenarios = [\"spacecraft6dof\"]\ndurations = [1e9]", "at most 1000000 samples"),
+    (f"[[urdf]]\npath = \"{URDF_FILE}\"\njoint_positions = [nan]", "`joint_positions`: value 1 is nan"),
+    (f"[[urdf]]\npath = \"{URDF_FILE}\"\ngravity = [0.0, 0.0]", "`gravity` needs 3 values, got 2"),
+    (f"[[urdf]]\npath = \"{URDF_FILE}\"\nbase_twist = [0, 0, 0, 0, 0, 1e9]", "`base_twist`: value 6"),
 ])
 def test_unusable_input_exits_2_with_one_line(tmp_path, capsys, text, fragment):
     """Refused before any engine loads."""
@@ -135,6 +143,8 @@ def test_unusable_input_exits_2_with_one_line(tmp_path, capsys, text, fragment):
     ("scenarios = [\"spacecraft6dof\"]\nengines = [\"mujoco\"]\nintegrators = [\"leapfrog\"]",
      "offers none of the integrators leapfrog"),
     ("scenarios = [\"spacecraft6dof\"]\nengines = [\"mujoco\"]\nsteps = [0.003]", "does not divide"),
+    ("scenarios = [\"free-body\"]\nengines = [\"mujoco\"]\ndurations = [0.5005]",
+     "is not a whole number of steps of 0.001 s"),
 ])
 def test_unusable_engine_configuration_exits_2_with_one_line(tmp_path, capsys, text, fragment):
     """Refused once the engine says what it offers (its integrators, its default step)."""
@@ -206,6 +216,15 @@ def test_rerun_skips_and_interrupted_sweep_resumes(local_sweep, tmp_path, capsys
     assert _runs_without_timing(res.summary) == _runs_without_timing(res0.summary)
     changed = {n for n, t in stamps.items() if (out / "runs" / n).stat().st_mtime_ns != t}
     assert changed == {f"{victim['key']}.{s}" for s in ("json", "traj.parquet", "ts.parquet")}
+    # a damaged parquet of a finished run (here: truncated) is detected by its checksum, set aside
+    # in runs/corrupt/ and the run redone; nothing else is touched
+    other = next(r for r in res0.summary["runs"] if r["id"] == "spacecraft6dof@0.2s/pybullet-euler-0.001")
+    traj = out / "runs" / f"{other['key']}.traj.parquet"
+    traj.write_bytes(traj.read_bytes()[:100])
+    res = run_sweep(p, out, workers=2, progress=False)
+    assert res.executed == 1 and res.skipped == 7 and res.exit_code == 0
+    assert _runs_without_timing(res.summary) == _runs_without_timing(res0.summary)
+    assert sorted(f.name.split(".")[0] for f in (out / "runs" / "corrupt").iterdir()) == [other["key"]] * 3
 
 
 # --------------------------------------------------------------------------- Dask executor
