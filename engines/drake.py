@@ -159,8 +159,8 @@ def drake_plant(sim, dt: float):
 
 
 def _drake_approximation():
-    A = DiscreteContactApproximation
-    return {"sap": A.kSap, "tamsi": A.kTamsi, "lagged": A.kLagged, "similar": A.kSimilar}[DRAKE_APPROXIMATION]
+    """The chosen approximation only: Drake drops others between releases (1.58 has no kTamsi)."""
+    return getattr(DiscreteContactApproximation, "k" + DRAKE_APPROXIMATION.capitalize())
 
 
 def drake_add_contact(sim, plant) -> None:

@@ -35,7 +35,10 @@ def _command() -> str:
 def cmd_list(args) -> int:
     print("scenarios:")
     for name in sorted(SCENARIOS):
-        print(f"  {name:<28} {get_scenario(name).description}")
+        try:
+            print(f"  {name:<28} {get_scenario(name).description}")
+        except ValueError as e:                 # a scenario whose data an absent engine ships
+            print(f"  {name:<28} unavailable: {e}")
     print("engines:")
     print("  reference-reduced   reduced Hamiltonian equations (paper 001 Thm 5.4 / paper 002 Thm 1), DOP853 1e-12")
     print("  reference-full      Hamilton's equations in full order (paper 001 (2.8)), DOP853 rtol = atol = 1e-12")

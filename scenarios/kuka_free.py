@@ -33,7 +33,11 @@ BASE_TWIST = np.array([0.05, -0.02, 0.03, 0.10, -0.20, 0.15])
 
 
 def urdf_path() -> Path:
-    import pybullet_data
+    try:
+        import pybullet_data          # the robot file ships with PyBullet, an optional engine
+    except ImportError:
+        raise ValueError("scenario kuka-free reads its URDF from PyBullet's robot data, and PyBullet is not "
+                         "installed (pip install pybullet)") from None
     return Path(pybullet_data.getDataPath()) / "kuka_iiwa" / "model_free_base.urdf"
 
 
