@@ -165,7 +165,10 @@ def test_an_interrupted_run_keeps_what_finished_and_says_what_is_missing(tmp_pat
     assert {r["id"] for r in s["runs"]}.isdisjoint(s["missing_runs"])
     assert (out / "report.html").exists()
     time.sleep(1.0)
-    assert _tagged(tag) == [], "processes of the interrupted run are still alive"
+    left = _tagged(tag)
+    print(f"{sig.name}: {seen} processes of the run before the signal, {len(left)} after; "
+          f"{len(s['runs'])} runs kept, {len(s['missing_runs'])} missing")
+    assert left == [], "processes of the interrupted run are still alive"
 
 
 @pytest.mark.crosscheck
@@ -180,6 +183,8 @@ def test_workers_die_with_a_killed_parent(tmp_path):
     t0 = time.monotonic()
     while _tagged(tag) and time.monotonic() - t0 < 10:
         time.sleep(0.2)
+    print(f"SIGKILL: {len(before)} processes of the run before, {len(_tagged(tag))} after "
+          f"{time.monotonic() - t0:.1f} s")
     assert _tagged(tag) == [], f"{len(_tagged(tag))} of {len(before)} processes outlived the killed run"
 
 
@@ -311,3 +316,19 @@ def test_identical_inputs_give_identical_files(tmp_path):
     assert _untimed(a) == _untimed(b)
     for name in ("trajectories.parquet", "timeseries.parquet"):
         assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
+
+
+@pytest.mark.crosscheck
+def test_the_last_sample_is_at_the_true_final_time(tmp_path):
+    """A duration that is a whole number of steps but not of samples (0.505 s at dt 1e-3, samples every
+    0.01 s): the engine's last sample and the reference's are both at 0.505 s, so MuJoCo RK4 agrees to
+    its own accuracy (2.4e-12 m at 0.5 s, issue 15), not to the 1e-4 m of a sample at the wrong time."""
+    out = tmp_path / "out"
+    assert main(["run", "free-body", "--engines", "reference-full,mujoco", "--integrator", "rk4",
+                 "--duration", "0.505", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    run = next(r for r in s["runs"] if r["engine"] == "mujoco")
+    import pandas as pd
+    t = pd.read_parquet(out / "trajectories.parquet").groupby("run")["t"].max()
+    assert t.to_dict() == {"reference-full": 0.505, "mujoco-rk4-0.001": 0.505}
+    assert run["metrics"]["com_error_max_m"] < 1e-9, run["metrics"]["com_error_max_m"]
