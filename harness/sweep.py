@@ -63,7 +63,7 @@ import pandas as pd
 from redham.reports.html import render_report
 from redham.scenarios.tracking import tracking_setup
 
-from . import results
+from . import inputs, results
 from .closed_loop import control_summary, controlled_metrics
 from .metrics import METRICS
 from .printing import run_lines
@@ -335,10 +335,9 @@ def sweep_command(args) -> int:
     executor = args.executor or ("dask" if args.scheduler else "local")
     if executor == "local" and args.scheduler:
         raise SweepInputError("--scheduler needs --executor dask")
-    if args.workers is not None and args.workers < 1:
-        raise SweepInputError(f"--workers must be at least 1, got {args.workers}")
-    if not (args.timeout > 0):
-        raise SweepInputError(f"--timeout must be positive, got {args.timeout}")
+    if args.workers is not None:
+        inputs.workers(args.workers)
+    inputs.number("--timeout", args.timeout, lo=1.0, hi=inputs.MAX_TIMEOUT_S)
     out = Path(args.out or f"results/sweep-{Path(args.sweep).stem}")
     command = "redham " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     t0 = time.monotonic()

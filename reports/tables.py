@@ -194,6 +194,14 @@ VERDICT_BADGES = {"pass": ("validation passed", "good"), "fail": ("validation fa
                   "unsupported": ("unsupported", "neutral")}
 
 
+def _missing_runs(summary: dict) -> list[str]:
+    """The planned runs a folder has no result of; [] for a whole folder (``complete`` not false)."""
+    if summary.get("complete", True) is not False:
+        return []
+    missing = summary.get("missing_runs")
+    return [str(m) for m in missing] if isinstance(missing, list) and missing else ["(not recorded which)"]
+
+
 def _verdict(summary: dict) -> str:
     runs = [r for r in summary.get("runs", []) if isinstance(r, dict)]
     count = lambda key, val: sum(1 for r in runs if r.get(key) == val)  # noqa: E731
@@ -206,8 +214,12 @@ def _verdict(summary: dict) -> str:
     else:
         parts.append("no run assessed against a budget")
     bad = count("status", "failed") + count("within_budget", False)
-    kind = "bad" if bad else "good"
+    missing = _missing_runs(summary)
+    kind = "bad" if bad or missing else "good"
     out = f'<p class="verdict {kind}">' + " · ".join(parts) + "</p>"
+    if missing:     # an interrupted or crashed run: never shown as if it were whole
+        out += (f'<p class="verdict bad incomplete">INCOMPLETE: {len(missing)} planned run(s) have no result '
+                f'(the run was interrupted or crashed): {_e(", ".join(missing))}</p>')
     verdicts = summary.get("verdicts")
     if isinstance(verdicts, dict) and verdicts:
         rows = []

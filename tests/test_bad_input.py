@@ -332,3 +332,17 @@ def test_the_last_sample_is_at_the_true_final_time(tmp_path):
     t = pd.read_parquet(out / "trajectories.parquet").groupby("run")["t"].max()
     assert t.to_dict() == {"reference-full": 0.505, "mujoco-rk4-0.001": 0.505}
     assert run["metrics"]["com_error_max_m"] < 1e-9, run["metrics"]["com_error_max_m"]
+
+
+def test_the_report_of_an_incomplete_folder_says_so(tmp_path):
+    from redham.reports.html import render_report
+    s = {"scenario": "free-body", "complete": False, "expected_runs": ["reference-full", "mujoco-rk4-0.001"],
+         "missing_runs": ["mujoco-rk4-0.001"],
+         "runs": [{"id": "reference-full", "engine": "reference-full", "status": "ok", "within_budget": None,
+                   "integrator": "dop853", "dt": None, "metrics": {}, "reason": None, "budget": None}]}
+    (tmp_path / "summary.json").write_text(json.dumps(s))
+    text = render_report(tmp_path).read_text()
+    assert "INCOMPLETE: 1 planned run(s) have no result (the run was interrupted or crashed): mujoco-rk4-0.001" in text
+    s["complete"], s["missing_runs"] = True, []
+    (tmp_path / "summary.json").write_text(json.dumps(s))
+    assert "INCOMPLETE" not in render_report(tmp_path).read_text()
