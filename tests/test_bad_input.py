@@ -144,7 +144,8 @@ def _start(tmp_path, tag: str):
     p = subprocess.Popen([sys.executable, "-m", "redham", "run", "spacecraft6dof", "--engines", "all",
                           "--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
-    while len(_tagged(tag)) < 3 and time.monotonic() - t0 < 300:     # the run and its two workers
+    # the references have run (in workers) and written the folder; the engines' workers are busy
+    while not ((out / "summary.json").exists() and len(_tagged(tag)) >= 3) and time.monotonic() - t0 < 300:
         time.sleep(0.2)
     return p, out
 
@@ -346,3 +347,22 @@ def test_the_report_of_an_incomplete_folder_says_so(tmp_path):
     s["complete"], s["missing_runs"] = True, []
     (tmp_path / "summary.json").write_text(json.dumps(s))
     assert "INCOMPLETE" not in render_report(tmp_path).read_text()
+
+
+@pytest.mark.crosscheck
+def test_an_interrupt_before_any_result_leaves_no_folder(tmp_path):
+    """Ctrl-C while the references run: nothing finished, so no result folder is left behind."""
+    tag = f"redham-test-{uuid.uuid4()}"
+    env = {**os.environ, "REDHAM_TEST_TAG": tag}
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "redham", "run", "kuka-free", "--engines", "all", "--out", str(out)],
+                         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while len(_tagged(tag)) < 3 and time.monotonic() - t0 < 300:     # the run and its reference workers
+        time.sleep(0.2)
+    assert not (out / "summary.json").exists()
+    p.send_signal(signal.SIGINT)
+    p.communicate(timeout=120)
+    assert p.returncode == 130 and not out.exists()
+    time.sleep(1.0)
+    assert _tagged(tag) == []
