@@ -159,7 +159,7 @@ def drake_plant(sim, dt: float):
 
 
 def _drake_approximation():
-    """The chosen approximation only: Drake drops others between releases (1.58 has no kTamsi)."""
+    """The chosen approximation only: Drake drops others between releases (Drake 1.58 has no kTamsi)."""
     return getattr(DiscreteContactApproximation, "k" + DRAKE_APPROXIMATION.capitalize())
 
 

@@ -155,7 +155,8 @@ def run_tasks(tasks: list[tuple[Callable, tuple]], workers: int = 2, timeout: fl
                         status, payload = w.conn.recv()
                         finished = payload if status == "ok" else TaskFailure(payload.splitlines()[0])
                         w.task = None
-                    except (EOFError, OSError):
+                    except (EOFError, OSError):     # the pipe closed first: wait for the exit status
+                        w.proc.join(timeout=5)
                         finished = TaskFailure(_describe_exit(w.proc.exitcode))
                 elif not w.proc.is_alive():
                     finished = TaskFailure(_describe_exit(w.proc.exitcode))

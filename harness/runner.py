@@ -304,10 +304,13 @@ def write_result_folder(out, summary: dict, runs: list[RunOutput], sc: Scenario)
     out = Path(out)
     ok = [r for r in runs if r.status == "ok"]
     bodies = [b.name for b in sc.model.bodies]
-    results.write_parquet(out / "trajectories.parquet", pd.concat(
-        [results.trajectory_frame(r.id, r.t, bodies, r.com, r.quat) for r in ok], ignore_index=True))
-    results.write_parquet(out / "timeseries.parquet",
-                          pd.concat([_timeseries(r) for r in ok], ignore_index=True))
+    N = len(bodies)
+    # before the first ok run (e.g. an unsupported reference written first) the tables are empty, with columns
+    traj = [results.trajectory_frame(r.id, r.t, bodies, r.com, r.quat) for r in ok] or [
+        results.trajectory_frame("", np.empty(0), bodies, np.empty((0, N, 3)), np.empty((0, N, 4)))]
+    ts = [_timeseries(r) for r in ok] or [pd.DataFrame({"run": pd.Series(dtype=str), "t": pd.Series(dtype=float)})]
+    results.write_parquet(out / "trajectories.parquet", pd.concat(traj, ignore_index=True))
+    results.write_parquet(out / "timeseries.parquet", pd.concat(ts, ignore_index=True))
     results.write_json(out / "summary.json", summary)
     return summary
 

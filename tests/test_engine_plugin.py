@@ -25,9 +25,15 @@ def _redham(*args, cwd, plugins="toy_engine"):
                           text=True, timeout=600)
 
 
-def test_the_toy_meets_the_protocol():
-    import toy_engine
+def test_the_toy_meets_the_protocol(monkeypatch):
+    """In process; the toy's registration is undone after, so no later test runs it as "all"."""
+    from redham.engines import base
     from redham.scenarios import get_scenario
+    monkeypatch.setattr(base, "ENGINE_MODULES", dict(base.ENGINE_MODULES))
+    monkeypatch.setattr(base, "_cache", dict(base._cache))
+    sys.modules.pop("toy_engine", None)
+    import toy_engine
+    assert "toy" in base.ENGINE_MODULES
     assert isinstance(toy_engine.ADAPTER, EngineAdapter)
     sc = get_scenario("free-body-axisymmetric")
     assert isinstance(toy_engine.ADAPTER.build(sc.model, "rk4", 1e-3), Simulation)
