@@ -213,6 +213,21 @@ def engine_configs(engines: list[str], spec, steps: list[float] | None,
     return out
 
 
+def writable_folder(out) -> Path:
+    """``out`` as a folder that exists (made if need be) and can be written; BadInput otherwise."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"--out {out} is an existing file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".redham-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise BadInput(f"--out {out} cannot be written: {e.strerror or e}") from None
+    return out
+
+
 @contextmanager
 def result_folder_for(out, force: bool):
     """:func:`result_folder`, removed again if the command stops (an error, Ctrl-C) before it wrote
@@ -231,19 +246,11 @@ def result_folder(out, force: bool) -> Path:
     """The output folder of a run, checked before any work: a folder (not a file) that can be
     written, and empty of results unless ``force``, which removes the previous result files."""
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise BadInput(f"--out {out} is an existing file, not a folder")
     existing = [f for f in RESULT_FILES if (out / f).exists()] if out.is_dir() else []
     if existing and not force:
         raise BadInput(f"--out {out} already holds a result ({', '.join(existing)}); pass --force to replace it, "
                        f"or choose another --out")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".redham-write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as e:
-        raise BadInput(f"--out {out} cannot be written: {e.strerror or e}") from None
+    writable_folder(out)
     for f in existing:
         p = out / f
         shutil.rmtree(p) if p.is_dir() else p.unlink()

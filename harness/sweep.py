@@ -320,7 +320,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise SweepInputError(f"--workers must be at least 1, got {workers}")
-    out = Path(out)
+    out = inputs.writable_folder(out)          # after the file is read: a refused sweep leaves no folder
     sweep = SweepRun(plan, out, executor, command)
     summary = sweep.run(scheduler, workers, timeout, progress)
     if render:

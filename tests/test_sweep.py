@@ -422,3 +422,14 @@ def test_controlled_rerun_skips_finished_runs(tracking_sweep):
     assert res.executed == 0 and res.skipped == 3 and res.stale == 0 and res.exit_code == 0
     assert {f.name: f.stat().st_mtime_ns for f in (out / "runs").iterdir()} == stamps
     assert _runs_without_timing(res.summary) == _runs_without_timing(res0.summary)
+
+
+@pytest.mark.parametrize("where, fragment", [("FILE", "is an existing file, not a folder"),
+                                             ("/proc/x", "cannot be written")])
+def test_an_unusable_out_folder_is_refused_before_any_run(tmp_path, capsys, where, fragment):
+    p = _write(tmp_path, "scenarios = [\"free-body\"]\nengines = [\"reference-full\"]\ndurations = [0.05]")
+    (tmp_path / "FILE").write_text("")
+    out = str(tmp_path / "FILE") if where == "FILE" else where
+    assert cli.main(["sweep", str(p), "--out", out]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and fragment in err[0], err
