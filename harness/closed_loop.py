@@ -78,9 +78,10 @@ def _series(run: TrackingRun) -> dict:
     return out
 
 
-def _output(base: dict, run: TrackingRun, setup, wall, extra=None) -> RunOutput:
-    out = RunOutput(**base, t=run.t, com=run.com, quat=run.quat,
-                    energy=run.energy, momentum=run.momentum, wall_time_s=wall, series=_series(run))
+def _output(base: dict, run: TrackingRun, setup, wall, extra=None, native=(None, None)) -> RunOutput:
+    """A closed loop's RunOutput; ``native`` is the engine's own (energy, momentum) samples, if any."""
+    out = RunOutput(**base, t=run.t, com=run.com, quat=run.quat, energy=run.energy, momentum=run.momentum,
+                    native_energy=native[0], native_momentum=native[1], wall_time_s=wall, series=_series(run))
     out.series["_tracking_metrics"] = {**tracking_metrics(run, setup), **(extra or {})}
     return out
 
@@ -174,8 +175,8 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
     run = TrackingRun(ts, ctl.err, ctl.V, np.full(len(ts), np.nan), ctl.us, ctl.zs, ctl.ves, smp.com, smp.quat,
                       smp.energy, smp.momentum)
     return start.attach_slip(_output(start.base, run, setup, smp.wall_time_s,
-                                     {"control_dt_s": float(control_dt), "control_wall_time_s": float(ctl.wall)}),
-                             smp.slip)
+                                     {"control_dt_s": float(control_dt), "control_wall_time_s": float(ctl.wall)},
+                                     (smp.native_energy, smp.native_momentum)), smp.slip)
 
 
 def control_summary(setup, control_dt: float | None = None) -> dict:

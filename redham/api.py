@@ -74,12 +74,19 @@ def plan(engines="all", integrator=None, dt: float | None = None) -> tuple[list[
     a dict engine -> name(s), or the command line's ``mujoco=rk4,drake=rk3``;
     ``dt`` replaces every configuration's step.
     """
+    references, names, configs = _configurations(engines, integrator, dt)
+    return references, [(e, c) for e in names for c in configs[e]]
+
+
+def _configurations(engines, integrator, dt: float | None) -> tuple[list[str], list[str], dict[str, list]]:
+    """(references, engines, engine -> [(integrator, dt)]): the one reading of the engine and integrator
+    choices for run and validate (the forms of :func:`plan`)."""
     references, names = parse_engines(engines)
     spec = parse_integrator_option(integrator) if isinstance(integrator, str) else integrator
     if isinstance(spec, dict):
         spec = {e: [v] if isinstance(v, str) else v for e, v in spec.items()}
     configs = engine_configs(names, spec, [dt] if dt is not None else None)
-    return references, [(e, c) for e in names for c in configs[e][2]]
+    return references, names, {e: c[2] for e, c in configs.items()}
 
 
 def _scenario(scenario) -> Scenario:
@@ -140,13 +147,11 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
                         joint_rates=inputs.vector("--joint-rates", joint_rates),
                         base_twist=inputs.vector("--base-twist", base_twist, 6), duration=T,
                         gravity=inputs.vector("--gravity", gravity, 3, bound=inputs.MAX_GRAVITY))
-    references, names = parse_engines(engines)
-    spec = parse_integrator_option(integrator) if isinstance(integrator, str) else integrator
-    configs = engine_configs(names, spec, [dt] if dt is not None else None)
-    plan_steps = sorted({d for e, (_, d) in plan_for(names, lambda e: configs[e][2])})
+    references, names, configs = _configurations(engines, integrator, dt)
+    plan_steps = sorted({d for e, (_, d) in plan_for(names, configs.__getitem__)})
     inputs.check_steps(plan_steps, sc.sample_dt, T, what="--dt (or its half, which validate also runs)")
     with result_folder_for(out if out is not None else Path("results") / sc.name.split(":", 1)[1], force) as folder:
-        summary = _validate(sc, [*references, *names], references, lambda e: configs[e][2], folder,
+        summary = _validate(sc, [*references, *names], references, configs.__getitem__, folder,
                             command or f"redham.validate({str(robot)!r})", workers=n_workers,
                             fixed_base=base == "fixed", timeout=timeout)
     return {**summary, "out": str(folder)}
