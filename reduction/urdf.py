@@ -24,7 +24,9 @@ about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
   ``planar`` an SE(2) joint in the plane normal to its axis: its joint frame
   is the URDF joint frame turned by the smallest rotation that takes Z onto
   the axis (the child link frame stays the URDF one, ``Body.link_pose``).
-  ``<mimic>`` is refused.  A joint whose ``type`` is the name of a
+  ``<mimic>`` is refused unless ``mimic='independent'``, which keeps each mimic
+  joint as a joint of its own (its coupling dropped; :class:`UrdfImport`
+  lists each).  A joint whose ``type`` is the name of a
   registered redham joint type (``docs/joint_types.md``) becomes that type in
   the URDF joint frame.
 * ``fixed`` joints are merged: a link welded to its parent by a fixed joint
@@ -36,8 +38,8 @@ about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
   inertial frame exactly), otherwise a frame at the combined COM with the
   axes of the head's link frame, holding the parallel-axis sum of the
   members' inertias.  ``Body.link_pose`` is the head's link frame.
-* A root link named ``world`` of mass 0 is the inertial frame (the ROS
-  convention): it is ground whatever ``base`` says, and its children hang
+* A root link named ``world`` is the inertial frame (the ROS and Drake
+  convention; its inertial, if any, is ignored): it is ground whatever ``base`` says, and its children hang
   from it by their own joints (a ``floating`` one gives a free base).
 * ``base='planar'``: the root link (cluster) moves on a planar (SE(2)) joint
   named ``root_joint`` in the world XY plane (coordinates x, y, yaw), with
@@ -64,6 +66,25 @@ about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
   refused too (it is not a physical body); a ground link's inertia is
   irrelevant and is not checked.  Every link of positive mass must have a
   positive definite inertia obeying the triangle inequality.
+
+Vendor realities, each an opt-in that :func:`import_urdf` records as a change
+(:attr:`UrdfImport.changes`, one sentence each), refused with a message that
+names the option otherwise:
+
+* ``repair_inertia``: a principal inertia that violates the triangle
+  inequality (A + B < C) by at most :data:`INERTIA_REPAIR_MAX` of C (CAD
+  exports rounded to a few digits land there) is replaced by the nearest
+  valid one in the Frobenius norm: the principal axes are kept and the
+  principal moments projected onto A + B >= C, i.e. ``d = (C - A - B) / 3``
+  is added to A and B and taken from C.  A larger violation is no rounding
+  and stays refused.
+* ``lenient_xml``: whitespace before the XML declaration, and trailing NUL
+  bytes and whitespace after the document (both are read by PyBullet's
+  parser) are removed before parsing.
+* Drake's convention that a link named ``world`` is the world: a joint whose
+  parent ``world`` is not defined hangs from the world, and a root link named
+  ``world`` is ground whatever its inertial says (Drake ignores it).  This is
+  no change of the robot and is always on.
 
 Gravity: ``gravity=None`` means none for a free base (a free-floating system,
 docs/design.md; also a ``floating`` joint from a ``world`` root) and (0, 0, -9.81)
@@ -99,6 +120,14 @@ DEFAULT_FIXED_BASE_GRAVITY = (0.0, 0.0, -9.81)
 
 _XACRO_NS = "{http://www.ros.org/wiki/xacro}"
 
+#: The largest triangle-inequality violation ``(C - A - B) / C`` that ``repair_inertia`` repairs.  The
+#: vendor files met so far violate it by 0.7 % (xarm6 link2, TwoJointRobot) to 4.2 % (mini_cheetah
+#: thigh_fr): principal moments rounded to three or four digits; 80 % (spherical_joint_limit) is no rounding.
+INERTIA_REPAIR_MAX = 0.05
+
+#: The name of the world link (ROS and Drake): a root link so named, or an undefined parent so named, is ground.
+WORLD_LINK = "world"
+
 
 @dataclass(frozen=True)
 class UrdfLink:
@@ -121,6 +150,8 @@ class UrdfJoint:
     child: str
     origin: np.ndarray            # 4x4, joint frame in the parent link frame
     axis: np.ndarray              # unit 3-vector in the joint frame (movable joints)
+    limits: tuple[float, float] | None = None     # <limit lower upper> of a revolute or prismatic joint
+    mimic: str | None = None      # the joint a <mimic> element couples this one to
 
 
 @dataclass(frozen=True)
@@ -129,6 +160,16 @@ class UrdfRobot:
     links: dict[str, UrdfLink]    # in document order
     joints: list[UrdfJoint]       # in document order
     source: str
+    changes: tuple[str, ...] = ()  # what a lenient reading removed (lenient_xml)
+
+
+@dataclass(frozen=True)
+class UrdfImport:
+    """The model of a URDF file and every change an opt-in made to the file's robot, one sentence each."""
+
+    model: MultibodyModel
+    changes: tuple[str, ...]
+    limits: dict[str, tuple[float, float]]      # joint name -> (lower, upper) where the file gives them
 
 
 def rpy_to_rotation(rpy) -> np.ndarray:
@@ -198,8 +239,8 @@ def _read_joint(el: ET.Element, src: str) -> UrdfJoint:
     if jtype not in URDF_TYPES and jtype.lower() not in J.JOINT_TYPES:
         raise ValueError(f"{src}: {where} has unknown type {jtype!r} (URDF types: {', '.join(URDF_TYPES)}; "
                          f"registered redham joint types: {', '.join(sorted(J.JOINT_TYPES))})")
-    if el.find("mimic") is not None:
-        raise ValueError(f"{src}: {where}: <mimic> couples joints, which the reference does not support")
+    mimic_el = el.find("mimic")
+    mimic = None if mimic_el is None else (mimic_el.get("joint") or "?")
     links = []
     for tag in ("parent", "child"):
         e = el.find(tag)
@@ -213,11 +254,56 @@ def _read_joint(el: ET.Element, src: str) -> UrdfJoint:
         if n < 1e-12:
             raise ValueError(f"{src}: {where} has a zero axis {axis.tolist()}")
         axis = axis / n
-    return UrdfJoint(name, jtype, links[0], links[1], _origin(el.find("origin"), where, src), axis)
+    limits = None
+    limit_el = el.find("limit")
+    if jtype in ("revolute", "prismatic") and limit_el is not None and limit_el.get("lower") is not None \
+            and limit_el.get("upper") is not None:
+        lo = float(_numbers(limit_el.get("lower"), 1, None, f"{where} <limit lower>", src)[0])
+        hi = float(_numbers(limit_el.get("upper"), 1, None, f"{where} <limit upper>", src)[0])
+        limits = (lo, hi) if lo < hi else None      # lower >= upper: no usable range (some files write 0 0)
+    return UrdfJoint(name, jtype, links[0], links[1], _origin(el.find("origin"), where, src), axis, limits, mimic)
 
 
-def read_urdf(path_or_string) -> UrdfRobot:
-    """Parse a URDF file (path) or document (a string starting with ``<``) without interpreting it."""
+def _trailing_nuls(text: bytes | str) -> int:
+    """How many NUL bytes the end of ``text`` holds, among trailing whitespace."""
+    nul, ws = ("\0", " \t\r\n") if isinstance(text, str) else (b"\0", b" \t\r\n")
+    tail = text[len(text.rstrip(nul + ws)):]
+    return tail.count(nul)
+
+
+def _lenient(text: bytes | str, src: str) -> tuple[bytes | str, list[str]]:
+    """``text`` without whitespace before its XML declaration and NUL bytes or whitespace after it, and
+    what was removed (``lenient_xml``)."""
+    nul, ws = ("\0", " \t\r\n") if isinstance(text, str) else (b"\0", b" \t\r\n")
+    changes = []
+    head = text.lstrip(ws)
+    if len(head) < len(text):
+        changes.append(f"{src}: removed {len(text) - len(head)} whitespace character(s) before the document")
+    n_nul = _trailing_nuls(head)
+    if n_nul:
+        head = head.rstrip(nul + ws)
+        changes.append(f"{src}: removed {n_nul} NUL byte(s) at the end of the file")
+    return head, changes
+
+
+def _parse_problem(text: bytes | str, src: str, error: ET.ParseError) -> str:
+    """What to fix in a document the parser refused, where it is one PyBullet reads (``lenient_xml``)."""
+    ws, decl = (" \t\r\n", "<?xml") if isinstance(text, str) else (b" \t\r\n", b"<?xml")
+    lead = len(text) - len(text.lstrip(ws))
+    if lead and text.lstrip(ws).startswith(decl):
+        return (f"{src}: the XML declaration is not at the start of the file ({lead} whitespace character(s) "
+                f"before it): delete them, or pass --lenient-xml to read the file without them")
+    if _trailing_nuls(text):
+        return (f"{src}: the file ends in {_trailing_nuls(text)} NUL byte(s) after the document, which is not "
+                f"XML: delete them, or pass --lenient-xml to read the file without them")
+    return f"{src}: not well-formed XML ({error})"
+
+
+def read_urdf(path_or_string, lenient_xml: bool = False) -> UrdfRobot:
+    """Parse a URDF file (path) or document (a string starting with ``<``) without interpreting it.
+
+    ``lenient_xml`` removes whitespace before the document and NUL bytes after it first (module
+    docstring); the robot's ``changes`` say what was removed."""
     if isinstance(path_or_string, (str, os.PathLike)) and not str(path_or_string).lstrip().startswith("<"):
         path = Path(path_or_string)
         src = path.name
@@ -227,10 +313,13 @@ def read_urdf(path_or_string) -> UrdfRobot:
             raise ValueError(f"{src}: cannot read URDF: {e.strerror}") from None
     else:
         src, text = "<string>", str(path_or_string)
+    changes: list[str] = []
+    if lenient_xml:
+        text, changes = _lenient(text, src)
     try:
         root = ET.fromstring(text)
     except ET.ParseError as e:
-        raise ValueError(f"{src}: not well-formed XML ({e})") from None
+        raise ValueError(_parse_problem(text, src, e)) from None
     if root.tag != "robot":
         raise ValueError(f"{src}: the root element is <{root.tag}>, not <robot>")
     if any(isinstance(e.tag, str) and e.tag.startswith(_XACRO_NS) for e in root.iter()):
@@ -253,7 +342,9 @@ def read_urdf(path_or_string) -> UrdfRobot:
         joints.append(j)
     if not links:
         raise ValueError(f"{src}: no <link> elements")
-    return UrdfRobot(root.get("name") or "robot", links, joints, src)
+    if any(j.parent == WORLD_LINK for j in joints) and WORLD_LINK not in links:
+        links = {WORLD_LINK: UrdfLink(WORLD_LINK, 0.0, np.eye(4), np.zeros((3, 3)), False), **links}
+    return UrdfRobot(root.get("name") or "robot", links, joints, src, tuple(changes))
 
 
 # --------------------------------------------------------------------------- topology
@@ -296,27 +387,69 @@ def _tree(robot: UrdfRobot) -> tuple[str, list[UrdfJoint]]:
 
 # --------------------------------------------------------------------------- bodies
 
-def _cluster_body(robot: UrdfRobot, head: str, members: list[str], world: dict[str, np.ndarray]) -> Body:
+def triangle_violation(I: np.ndarray) -> float:
+    """``(C - A - B) / C`` of the principal moments A <= B <= C: > 0 where the triangle inequality fails."""
+    a, b, c = np.linalg.eigvalsh(0.5 * (I + I.T))
+    return float((c - a - b) / c) if c > 0 else 0.0
+
+
+def nearest_valid_inertia(I: np.ndarray) -> np.ndarray:
+    """The Frobenius-nearest inertia obeying A + B >= C: the principal axes kept, the principal moments
+    projected onto that half-space (``d = (C - A - B) / 3`` added to A and B, taken from C)."""
+    ev, U = np.linalg.eigh(0.5 * (I + I.T))
+    d = max(0.0, (ev[2] - ev[0] - ev[1]) / 3.0)
+    fixed = U @ np.diag(ev + np.array([d, d, -d])) @ U.T
+    return 0.5 * (fixed + fixed.T)
+
+
+def _checked_inertia(robot: UrdfRobot, ln: UrdfLink, repair: bool, changes: list[str]) -> np.ndarray:
+    """A massive link's inertia, valid or repaired (``repair``, within INERTIA_REPAIR_MAX), else refused."""
+    src = robot.source
+    I = ln.inertia
+    viol = triangle_violation(I)
+    if viol > 1e-9 and np.linalg.eigvalsh(0.5 * (I + I.T))[0] > 0:
+        if repair and viol <= INERTIA_REPAIR_MAX:
+            fixed = nearest_valid_inertia(I)
+            changes.append(f"link {ln.name!r}: inertia repaired (triangle inequality violated by {viol:.2%} of "
+                           f"the largest principal moment): moments {np.round(np.linalg.eigvalsh(I), 9).tolist()} "
+                           f"-> {np.round(np.linalg.eigvalsh(fixed), 9).tolist()} kg m^2, axes kept "
+                           f"(Frobenius change {np.linalg.norm(fixed - I):.3g})")
+            return fixed
+        a, b, c = np.linalg.eigvalsh(I)
+        advice = (f"--repair-inertia repairs violations up to {INERTIA_REPAIR_MAX:.0%}; this one is no rounding"
+                  if viol > INERTIA_REPAIR_MAX else
+                  f"--repair-inertia replaces it by the nearest valid inertia (violations up to "
+                  f"{INERTIA_REPAIR_MAX:.0%})")
+        raise ValueError(f"{src}: link {ln.name!r}: inertia violates the triangle inequality "
+                         f"({a:.6g} + {b:.6g} < {c:.6g}, by {viol:.2%}); {advice}")
+    return I
+
+
+def _cluster_body(robot: UrdfRobot, head: str, members: list[str], world: dict[str, np.ndarray],
+                  repair: bool = False, changes: list[str] | None = None) -> Body:
     """One body from a cluster of links welded together (``members[0] == head``)."""
     src = robot.source
+    changes = [] if changes is None else changes
     merged = f" (with the links merged into it by fixed joints: {members[1:]})" if len(members) > 1 else ""
     massive = [robot.links[name] for name in members if robot.links[name].mass > 0]
     if not massive:
         raise ValueError(f"{src}: link {head!r} has zero mass{merged}: the reference cannot represent a "
                          f"massless moving body (PyBullet reads mass 0 as static); give it a mass or weld "
                          f"it to a massive link with a fixed joint")
+    inertia = {}
     for name in members:
         ln = robot.links[name]
         if ln.mass > 0:
+            inertia[name] = _checked_inertia(robot, ln, repair, changes)
             try:
-                validate_inertia(name, ln.mass, ln.inertia)
+                validate_inertia(name, ln.mass, inertia[name])
             except ValueError as e:
                 raise ValueError(f"{src}: link {name!r}: {str(e).split(': ', 1)[-1]}") from None
         elif np.any(ln.inertia != 0):
             raise ValueError(f"{src}: link {name!r} has mass 0 but a non-zero inertia: not a physical body")
     if len(massive) == 1:
         ln = massive[0]
-        return Body(head, ln.mass, ln.inertia.copy(), world[ln.name] @ ln.inertial_origin, world[head])
+        return Body(head, ln.mass, inertia[ln.name].copy(), world[ln.name] @ ln.inertial_origin, world[head])
     R0 = world[head][:3, :3]
     m = sum(ln.mass for ln in massive)
     frames = [world[ln.name] @ ln.inertial_origin for ln in massive]
@@ -325,13 +458,16 @@ def _cluster_body(robot: UrdfRobot, head: str, members: list[str], world: dict[s
     for ln, F in zip(massive, frames):
         Rk = R0.T @ F[:3, :3]                      # member's inertial axes in the new COM frame
         d = R0.T @ (F[:3, 3] - c)
-        Jc += Rk @ ln.inertia @ Rk.T + ln.mass * (d @ d * np.eye(3) - np.outer(d, d))
+        Jc += Rk @ inertia[ln.name] @ Rk.T + ln.mass * (d @ d * np.eye(3) - np.outer(d, d))
     Jc = 0.5 * (Jc + Jc.T)
     try:
         validate_inertia(head, m, Jc)
     except ValueError as e:
         raise ValueError(f"{src}: link {head!r}{merged}: {str(e).split(': ', 1)[-1]}") from None
     return Body(head, m, Jc, lie.se3(R0, c), world[head])
+
+
+MIMIC_MODES = ("refuse", "independent")
 
 
 def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str = "YXZ") -> MultibodyModel:
@@ -341,10 +477,36 @@ def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str 
     or ``'fixed'`` (the root link welded to the world).  Raises ``ValueError``
     naming the problem for any input the reference cannot use.
     """
+    return import_urdf(path_or_string, base, gravity, free_chart).model
+
+
+def _mimic_check(robot: UrdfRobot, mimic: str, changes: list[str]) -> None:
+    coupled = [j for j in robot.joints if j.mimic is not None and j.type != "fixed"]
+    if not coupled:
+        return
+    if mimic != "independent":
+        j = coupled[0]
+        raise ValueError(f"{robot.source}: joint {j.name!r}: <mimic> couples it to joint {j.mimic!r} "
+                         f"({len(coupled)} mimic joint(s) in the file), which the reference does not support; "
+                         f"--mimic-independent treats each mimic joint as an independent joint (the robot then "
+                         f"has {len(coupled)} more d.o.f. than the vendor's, and the coupling is not checked)")
+    for j in coupled:
+        changes.append(f"joint {j.name!r}: <mimic joint={j.mimic!r}> dropped; it moves as an independent joint "
+                       f"(one more d.o.f.; the coupling is not simulated)")
+
+
+def import_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str = "YXZ",
+                repair_inertia: bool = False, mimic: str = "refuse", lenient_xml: bool = False) -> UrdfImport:
+    """:func:`load_urdf` with the vendor-reality opt-ins of the module docstring; returns the model, the
+    changes they made (one sentence each) and the joints' limits."""
     if base not in ("free", "fixed", "planar"):
         raise ValueError(f"base must be 'free', 'fixed' or 'planar', got {base!r}")
-    robot = read_urdf(path_or_string)
+    if mimic not in MIMIC_MODES:
+        raise ValueError(f"mimic must be one of {', '.join(MIMIC_MODES)}, got {mimic!r}")
+    robot = read_urdf(path_or_string, lenient_xml=lenient_xml)
     src = robot.source
+    changes = list(robot.changes)
+    _mimic_check(robot, mimic, changes)
     root, order = _tree(robot)
     world = {root: np.eye(4)}                      # link frames at q = 0, root link at the world identity
     head_of = {root: root}                         # cluster head of every link
@@ -358,11 +520,15 @@ def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str 
     bodies: list[Body] = []
     joints: list[Joint] = []
     index: dict[str, int] = {}
-    world_root = root == "world" and robot.links[root].mass == 0.0
+    world_root = root == WORLD_LINK
     grounded = base == "fixed" or world_root
     if not grounded:
         index[root] = 0
-        bodies.append(_cluster_body(robot, root, members[root], world))
+        if not any(robot.links[n].mass > 0 for n in members[root]):
+            raise ValueError(f"{src}: link {root!r} has zero mass and is the root (with the links fixed to it): PyBullet "
+                             f"reads a massless root as welded to the world; --base fixed does so, a free or "
+                             f"planar base cannot be massless")
+        bodies.append(_cluster_body(robot, root, members[root], world, repair_inertia, changes))
         names = {j.name for j in robot.joints}
         base_name = FREE_JOINT_NAME
         while base_name in names:
@@ -375,7 +541,7 @@ def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str 
                          f"every joint is fixed")
     for j in movable:
         index[j.child] = len(bodies)
-        bodies.append(_cluster_body(robot, j.child, members[j.child], world))
+        bodies.append(_cluster_body(robot, j.child, members[j.child], world, repair_inertia, changes))
     for j in movable:
         parent_head = head_of[j.parent]
         parent = -1 if (grounded and parent_head == root) else index[parent_head]
@@ -387,7 +553,8 @@ def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str 
         free_floating = (base == "free" and not world_root) or any(
             j.type == "floating" and head_of[j.parent] == root for j in movable) and world_root
         gravity = (0.0, 0.0, 0.0) if free_floating else DEFAULT_FIXED_BASE_GRAVITY
-    return MultibodyModel(bodies, joints, gravity=gravity, name=robot.name)
+    model = MultibodyModel(bodies, joints, gravity=gravity, name=robot.name)
+    return UrdfImport(model, tuple(changes), {j.name: j.limits for j in movable if j.limits is not None})
 
 
 def _joint_type(j: UrdfJoint, free_chart: str) -> J.JointType:
