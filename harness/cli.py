@@ -97,8 +97,18 @@ def cmd_validate(args) -> int:
                            duration=args.duration if args.duration is not None else 1.0, gravity=args.gravity,
                            engines="all" if args.engines is None else args.engines,
                            integrator=args.integrator, dt=args.dt, out=args.out,
-                           force=args.force, workers=args.workers, timeout=args.timeout, command=_command())
+                           force=args.force, workers=args.workers, timeout=args.timeout, command=_command(),
+                           seed=args.seed, at_rest=args.at_rest, repair_inertia=args.repair_inertia,
+                           mimic_independent=args.mimic_independent, lenient_xml=args.lenient_xml)
     _print_summary(summary, Path(summary["out"]))
+    st = summary["initial_state"]
+    print(f"initial state: {st.get('how')}" + (f"; seed {st['seed']}" if st.get("seed") is not None else "")
+          + f"; kinetic energy {st.get('kinetic_energy_J', float('nan')):.3g} J")
+    for c in summary["import"]["changes"]:
+        print(f"changed on import: {c}")
+    fl = summary["reference_floor"]
+    print(f"reference floor {fl['floor_m']:.2e} m; the reference moved {fl['motion_m']:.2e} m "
+          f"(at least {fl['motion_min_m']:.2e} m needed)")
     print("verdicts:")
     for e, v in summary["verdicts"].items():
         print(f"  {e:<10} {v['verdict'].upper():<11} {v['line']}")
@@ -126,8 +136,8 @@ _ENGINES_HELP = ("engines to run: a comma list of names (reference-reduced, refe
 _INTEGRATOR_HELP = ("integrator(s): NAME[,NAME] for every engine that offers it, or ENGINE=NAME[,ENGINE=NAME] per "
                     "engine, e.g. mujoco=rk4,drake=rk3 (default: each engine's default configurations, shown by "
                     "`redham list`)")
-_DT_HELP = (f"fixed engine step in seconds; it must divide the {SAMPLE_DT:g} s sample interval "
-            "(default: each integrator's own default step, shown by `redham list`)")
+_DT_HELP = (f"fixed engine step in seconds; it must divide the {SAMPLE_DT:g} s sample interval and the duration, "
+            "checked before any run (default: each integrator's own default step, shown by `redham list`)")
 _OUT_HELP = "result folder (default results/%s); a folder already holding results is refused without --force"
 _FORCE_HELP = "replace the results already in --out; only redham's result files are removed (default off)"
 _WORKERS_HELP = "worker processes; each run, the references included, is crash-isolated in one (default 2)"
@@ -165,19 +175,37 @@ def build_parser() -> argparse.ArgumentParser:
                         "world XY plane under gravity -Z; fixed: the root welded to the world (default free)")
     v.add_argument("--joint-positions", type=float, nargs="+", metavar="Q",
                    help="initial joint coordinates (rad or m), one per coordinate of each movable joint in the "
-                        "file's joint order (default all 0)")
+                        "file's joint order (default all 0 when a state is given, else the default excitation)")
     v.add_argument("--joint-rates", type=float, nargs="+", metavar="QDOT",
-                   help="initial joint rates (rad/s or m/s), in the same order (default all 0)")
+                   help="initial joint rates (rad/s or m/s), in the same order (default all 0 when a state is "
+                        "given, else the default excitation, see --seed)")
     v.add_argument("--base-twist", type=float, nargs=6, metavar=("VX", "VY", "VZ", "WX", "WY", "WZ"),
                    help="initial body twist of the base link, linear (m/s) then angular (rad/s), in the base "
                         "link frame (default 0)")
+    v.add_argument("--seed", type=int, metavar="N",
+                   help="seed of the default excitation, the state drawn when no --joint-positions, --joint-rates "
+                        "or --base-twist is given: joint positions uniform in +-0.5 rad / +-0.05 m (inside the "
+                        "file's limits), every rate a random sign times 0.5-1 rad/s or 0.05-0.1 m/s, so every "
+                        "body moves (default 0)")
+    v.add_argument("--at-rest", action="store_true",
+                   help="start from rest instead of the default excitation; a state in which nothing can move "
+                        "(at rest in zero gravity) is refused (exit 2)")
+    v.add_argument("--repair-inertia", action="store_true",
+                   help="replace an inertia that violates the triangle inequality by at most 5%% by the nearest "
+                        "valid one (principal axes kept), stating each change; larger violations stay refused")
+    v.add_argument("--mimic-independent", action="store_true",
+                   help="treat <mimic> joints as independent joints (each its own d.o.f.; the coupling is not "
+                        "simulated nor checked), stating each; default: refused")
+    v.add_argument("--lenient-xml", action="store_true",
+                   help="read a file with whitespace before its XML declaration or NUL bytes after the document "
+                        "(as PyBullet does), stating what was removed; default: refused, saying what to fix")
     v.add_argument("--duration", type=float, metavar="SECONDS", help="simulated time in seconds (default 1)")
     v.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
                    help="gravity in m/s^2, world frame (default 0 0 0 on a free base, 0 0 -9.81 on a planar one)")
     v.add_argument("--engines", help=_ENGINES_HELP)
     v.add_argument("--integrator", help=_INTEGRATOR_HELP)
     v.add_argument("--dt", type=float, metavar="SECONDS",
-                   help=_DT_HELP + "; fixed-step integrators also run at dt/2, which must divide it too")
+                   help=_DT_HELP + "; fixed-step integrators also run at dt/2, which must divide both too")
     v.add_argument("--out", metavar="DIR", help=_OUT_HELP % "ROBOT")
     v.add_argument("--force", action="store_true", help=_FORCE_HELP)
     v.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)

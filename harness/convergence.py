@@ -81,7 +81,8 @@ class References:
     scales: dict = field(default_factory=dict)
 
 
-def _reference_task(sc: Scenario, duration: float, which: str):
+def reference_run(sc: Scenario, duration: float, which: str):
+    """One reference run in a worker: ``full``, ``full-tight`` (rtol = atol 10x tighter) or ``reduced``."""
     if which == "full":
         out, tr = run_reference_full(sc, duration)
         scales = scenario_scales(sc, tr)
@@ -105,7 +106,7 @@ REFERENCE_KINDS = ("reduced", "full", "full-tight")
 
 def reference_tasks(sc: Scenario, duration: float) -> tuple[list, list[str]]:
     """The worker tasks of :func:`compute_references` (to share a pool with engine runs)."""
-    return ([(_reference_task, (sc, duration, k)) for k in REFERENCE_KINDS],
+    return ([(reference_run, (sc, duration, k)) for k in REFERENCE_KINDS],
             [f"{sc.name} reference-{k}" for k in REFERENCE_KINDS])
 
 
@@ -274,7 +275,7 @@ def result_sections(sc: Scenario, configs: list[tuple[str, str]], duration: floa
     ``truth``/``full`` are the references :func:`redham.harness.execute.execute` already ran; the floor adds the
     10x tighter full-order run (:func:`compute_references`).
     """
-    (tight, _), = run_tasks([(_reference_task, (sc, duration, "full-tight"))], workers=1,
+    (tight, _), = run_tasks([(reference_run, (sc, duration, "full-tight"))], workers=1,
                             labels=[f"{sc.name} reference-full-tight"])
     floor = max(reference_floor(truth, full) if truth is not full else 0.0, reference_floor(truth, tight))
     refs = References(sc.name, duration, truth, full, floor,

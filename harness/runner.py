@@ -294,9 +294,10 @@ def summary_document(scenario: str, command: str, description: str, runs: list[d
 
 
 def initial_state(sc: Scenario) -> dict:
-    """summary.json's ``initial_state``: the state every run starts from, in the reference's charts."""
+    """summary.json's ``initial_state``: the state every run starts from, in the reference's charts, and
+    where a robot's scenario records it, how it was chosen (``seed``, ``how``, ``kinetic_energy_J``, ...)."""
     return {"q": np.asarray(sc.q0, float), "v": np.asarray(sc.v0, float),
-            "coordinates": list(sc.model.coordinate_names)}
+            "coordinates": list(sc.model.coordinate_names), **sc.params.get("initial_state", {})}
 
 
 def write_result_folder(out, summary: dict, runs: list[RunOutput], sc: Scenario) -> dict:

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from redham.harness.compare import CompareInputError, compare as _compare
 from redham.harness.execute import execute
 from redham.harness.inputs import (BadInput, engine_configs, parse_engines, parse_integrator_option,
                                    result_folder_for)
 from redham.harness import inputs
-from redham.harness.validate import plan_for, validate as _validate
+from redham.harness.validate import nothing_moves, plan_for, validate as _validate
 from redham.reduction.urdf import load_urdf
 from redham.reports.html import NotAResultFolder, render_report
 from redham.scenarios import SCENARIOS, Scenario, get_scenario as _get_scenario
@@ -56,13 +58,22 @@ def load_robot(path, base: str = "free", gravity=None):
 
 
 def robot_scenario(path, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
-                   duration: float = 1.0, gravity=None) -> Scenario:
+                   duration: float = 1.0, gravity=None, seed: int | None = None, at_rest: bool = False,
+                   repair_inertia: bool = False, mimic_independent: bool = False,
+                   lenient_xml: bool = False) -> Scenario:
     """A scenario of a robot file with the ``redham validate`` initial-state convention
-    (``docs/design.md``): joint values in the file's joint order, the base twist in the base frame."""
+    (``docs/design.md``): joint values in the file's joint order, the base twist in the base frame;
+    with none given, the default excitation drawn with ``seed`` (default 0), or rest (``at_rest``).
+    ``repair_inertia``, ``mimic_independent`` and ``lenient_xml`` are the import's opt-ins for
+    vendor files (:mod:`redham.reduction.urdf`); the scenario's ``params["changes"]`` lists what they did."""
     _robot_file(path)
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise BadInput(f"--seed must be a whole number >= 0, got {seed!r}")
     try:
         return urdf_scenario(path, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
-                             base_twist=base_twist, duration=duration, gravity=gravity)
+                             base_twist=base_twist, duration=duration, gravity=gravity, seed=seed, at_rest=at_rest,
+                             repair_inertia=repair_inertia, mimic="independent" if mimic_independent else "refuse",
+                             lenient_xml=lenient_xml)
     except (ValueError, OSError) as e:
         raise BadInput(str(e).splitlines()[0]) from None
 
@@ -131,12 +142,15 @@ def run(scenario, engines="all", integrator=None, dt: float | None = None, durat
 def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
              duration: float = 1.0, gravity=None, engines="all", integrator=None, dt: float | None = None,
              out=None, force: bool = False, workers: int = 2, timeout: float = 600.0,
-             command: str | None = None) -> dict:
+             command: str | None = None, seed: int | None = None, at_rest: bool = False,
+             repair_inertia: bool = False, mimic_independent: bool = False, lenient_xml: bool = False) -> dict:
     """Validate a robot file on the engines against the reference; returns the summary with its
     ``verdicts`` (one per engine), also written to ``out`` (default ``results/<robot stem>``).
 
     Fixed-step integrators run at ``dt`` and ``dt / 2``: both must divide the 0.01 s sample
-    interval and the duration.
+    interval and the duration.  Without a given state the robot starts from the default excitation
+    (``seed``); a state in which nothing can move (``at_rest`` in zero gravity) is refused.  The
+    import opt-ins are those of :func:`robot_scenario`.
     """
     T = inputs.number("--duration", duration, positive=True)
     if dt is not None:
@@ -146,10 +160,17 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
     sc = robot_scenario(robot, base=base, joint_positions=inputs.vector("--joint-positions", joint_positions),
                         joint_rates=inputs.vector("--joint-rates", joint_rates),
                         base_twist=inputs.vector("--base-twist", base_twist, 6), duration=T,
-                        gravity=inputs.vector("--gravity", gravity, 3, bound=inputs.MAX_GRAVITY))
+                        gravity=inputs.vector("--gravity", gravity, 3, bound=inputs.MAX_GRAVITY), seed=seed,
+                        at_rest=at_rest, repair_inertia=repair_inertia, mimic_independent=mimic_independent,
+                        lenient_xml=lenient_xml)
+    still = nothing_moves(sc)
+    if still:
+        raise BadInput(still)
     references, names, configs = _configurations(engines, integrator, dt)
-    plan_steps = sorted({d for e, (_, d) in plan_for(names, configs.__getitem__)})
-    inputs.check_steps(plan_steps, sc.sample_dt, T, what="--dt (or its half, which validate also runs)")
+    planned = plan_for(names, configs.__getitem__)
+    steps = sorted({d for e in names for _, d in configs[e]})
+    halved = [d for d in steps if any(abs(h - d / 2) <= 1e-15 for _, (_, h) in planned)]
+    inputs.check_steps(steps, sc.sample_dt, T, halves=halved)
     with result_folder_for(out if out is not None else Path("results") / sc.name.split(":", 1)[1], force) as folder:
         summary = _validate(sc, [*references, *names], references, configs.__getitem__, folder,
                             command or f"redham.validate({str(robot)!r})", workers=n_workers,

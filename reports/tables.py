@@ -41,6 +41,8 @@ class _Bound(NamedTuple):
 # reference's round-off level, or it converges at the integrator's nominal order from dt to dt/2.
 VALIDATE_BOUNDS = {
     "com_error_floor_m": _Bound("COM error vs reference", "m", "com_error_max_m", note="the reference's round-off level"),
+    "pose_error_floor_m": _Bound("pose error vs reference (COM, and orientation x the radius of gyration)", "m",
+                                 "pose_error_max_m", note="100 x the reference's measured floor"),
     "order": _Bound("convergence order of the COM error from dt to dt/2", "", "convergence_order", True),
 }
 
@@ -191,7 +193,7 @@ def _run_table(summary: dict, palette: _Palette) -> str:
 
 # redham validate's verdict per engine (summary["verdicts"], harness/validate.py) -> badge text, kind
 VERDICT_BADGES = {"pass": ("validation passed", "good"), "fail": ("validation failed", "bad"),
-                  "unsupported": ("unsupported", "neutral")}
+                  "unsupported": ("unsupported", "neutral"), "vacuous": ("vacuous: nothing moved", "bad")}
 
 
 def _missing_runs(summary: dict) -> list[str]:
@@ -338,6 +340,15 @@ def _header(summary: dict) -> str:
                     f"{_e(', '.join(map(str, model.get('bodies', []))))}; joints {_e(joints)}</td></tr>")
     bits.append(f'<tr><th>gravity</th><td id="gravity">{_gravity(model.get("gravity"))}</td></tr>')
     bits.append(f'<tr><th>initial state</th><td>{_initial_state(summary.get("initial_state"), model)}</td></tr>')
+    changes = (summary.get("import") or {}).get("changes")
+    if isinstance(changes, list) and changes:        # redham validate's opt-ins (--repair-inertia, ...)
+        bits.append('<tr><th>changes made on import</th><td id="import-changes"><ul>'
+                    + "".join(f"<li>{_e(c)}</li>" for c in changes) + "</ul></td></tr>")
+    floor = summary.get("reference_floor") or {}
+    if _finite(floor.get("floor_m")) is not None:     # redham validate: the measured floor and the motion
+        bits.append(f'<tr><th>reference floor</th><td id="reference-floor">{_sci(floor["floor_m"])} m '
+                    f"({_e(floor.get('how', ''))}); the reference moved {_sci(floor.get('motion_m'))} m "
+                    f"({_e(floor.get('motion_how', ''))})</td></tr>")
     if mom.get("mu") is not None:
         mu = ", ".join(_sci(x, 3) for x in mom["mu"])
         iso = mom.get("isotropy_dim")
@@ -385,6 +396,10 @@ def _initial_state(state, model: dict) -> str:
     how = [str(state["how"])] if state.get("how") else []
     if state.get("seed") is not None:
         how.append(f"seed {state['seed']}")
+    if _finite(state.get("kinetic_energy_J")) is not None:
+        how.append(f"kinetic energy {_sci(state['kinetic_energy_J'])} J")
+    if state.get("slowest_body") is not None and _finite(state.get("slowest_body_twist_norm")) is not None:
+        how.append(f"slowest body {state['slowest_body']} (COM twist norm {_g3(state['slowest_body_twist_norm'])})")
     return ('<table class="state" id="initial-state"><thead><tr><th>joint</th><th>q (joint coordinates)</th>'
             '<th>v (joint velocities)</th></tr></thead><tbody>'
             + "".join(f"<tr><td>{_e(name)}</td><td>{_vector(qs)}</td><td>{_vector(vs)}</td></tr>"

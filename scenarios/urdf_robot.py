@@ -5,6 +5,11 @@ link's body twist (linear, then angular, in the base link frame);
 ``joint_positions`` / ``joint_rates`` give one value per coordinate of each
 movable joint in the URDF's joint order.  A free base means zero gravity
 unless ``gravity`` says otherwise.
+
+When none of the three is given the state is the *default excitation*, drawn
+from ``numpy.random.default_rng(seed)`` so that every body moves
+(:func:`default_excitation`): a validation from rest in zero gravity tests
+nothing.  ``at_rest`` asks for rest explicitly.
 """
 from __future__ import annotations
 
@@ -12,19 +17,93 @@ from pathlib import Path
 
 import numpy as np
 
-from redham.reduction.model import joint_values
-from redham.reduction.urdf import FREE_JOINT_NAME, load_urdf
+from redham.reduction.model import com_body_twists, joint_values, kinematics, kinetic_energy
+from redham.reduction.urdf import FREE_JOINT_NAME, import_urdf
 
 from .base import Scenario
 
+# The default excitation (docs/design.md §5.3).  Positions: uniform in +-ANGLE_RANGE rad / +-LENGTH_RANGE m
+# (inside a joint's <limit> where the file gives one), wide enough to leave the symmetric zero pose and clear of
+# the Euler charts' singular middle angle (pi/2).  Rates: a random sign times a magnitude uniform in
+# RATE_RANGE rad/s (or LINEAR_RATE_RANGE m/s): bounded away from zero, so every joint moves.
+ANGLE_RANGE = 0.5
+LENGTH_RANGE = 0.05
+RATE_RANGE = (0.5, 1.0)
+LINEAR_RATE_RANGE = (0.05, 0.1)
+#: a body moves when its COM twist (m/s, rad/s) has at least this norm; the draws give ~0.5
+MOVING_BODY_MIN = 1e-3
+_REDRAWS = 10
+
+EXCITATION_HOW = (f"default excitation: the base at the world identity; each joint coordinate uniform in "
+                  f"+-{ANGLE_RANGE:g} rad or +-{LENGTH_RANGE:g} m (within the joint's <limit>); every coordinate's "
+                  f"rate, the base's included, a random sign times a magnitude uniform in "
+                  f"[{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}] rad/s or [{LINEAR_RATE_RANGE[0]:g}, "
+                  f"{LINEAR_RATE_RANGE[1]:g}] m/s; numpy default_rng(seed)")
+
+
+def _angular(model) -> np.ndarray:
+    """Per coordinate: True where its generator rotates (an angle), False for a translation."""
+    return np.concatenate([np.any(j.type.basis[:, 3:] != 0, axis=1) for j in model.joints])
+
+
+def _position_range(angular: bool, limits) -> tuple[float, float]:
+    r = ANGLE_RANGE if angular else LENGTH_RANGE
+    if limits is None:
+        return -r, r
+    lo, hi = max(-r, limits[0]), min(r, limits[1])
+    return (lo, hi) if lo < hi else limits       # a limit range clear of zero: draw inside the limits
+
+
+def default_excitation(model, nb: int, limits: dict, seed: int) -> tuple[np.ndarray, np.ndarray, dict]:
+    """(q0, v0, record) of the default excitation (module constants); the record states the draw, the
+    kinetic energy and the slowest body.  Redraws (at most 10 times) while some body is at rest."""
+    rng = np.random.default_rng(seed)
+    angular = _angular(model)
+    starts = np.cumsum([0] + [j.type.dof for j in model.joints])
+    ranges = []
+    for i, j in enumerate(model.joints):
+        lim = limits.get(j.name) if j.type.dof == 1 else None
+        ranges += [_position_range(angular[a], lim) for a in range(starts[i], starts[i + 1])]
+    for _ in range(_REDRAWS):
+        q0 = np.array([rng.uniform(lo, hi) for lo, hi in ranges])
+        q0[:nb] = 0.0                                       # the base starts at the world identity
+        mags = np.where(angular, rng.uniform(*RATE_RANGE, model.D), rng.uniform(*LINEAR_RATE_RANGE, model.D))
+        v0 = rng.choice([-1.0, 1.0], model.D) * mags
+        speeds = np.linalg.norm(com_body_twists(model, kinematics(model, q0), v0), axis=1)
+        if speeds.min() >= MOVING_BODY_MIN:
+            break
+    k = int(np.argmin(speeds))
+    return q0, v0, {"seed": int(seed), "how": EXCITATION_HOW, "kinetic_energy_J": kinetic_energy(model, q0, v0),
+                    "slowest_body": model.bodies[k].name, "slowest_body_twist_norm": float(speeds[k]),
+                    "every_body_moves": bool(speeds.min() >= MOVING_BODY_MIN)}
+
 
 def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
-                  duration: float = 1.0, gravity=None, sample_dt: float = 0.01) -> Scenario:
-    """Raises ValueError with a one-line message for anything unusable (URDF, counts)."""
-    model = load_urdf(path, base=base, gravity=gravity)
+                  duration: float = 1.0, gravity=None, sample_dt: float = 0.01, seed: int | None = None,
+                  at_rest: bool = False, repair_inertia: bool = False, mimic: str = "refuse",
+                  lenient_xml: bool = False) -> Scenario:
+    """Raises ValueError with a one-line message for anything unusable (URDF, counts, a state that
+    is both given and asked at rest or drawn).  ``params`` records the URDF, the base, the state's
+    provenance (``initial_state``: given, at rest, or the draw with its seed) and every change the
+    import opt-ins made (``changes``)."""
+    imported = import_urdf(path, base=base, gravity=gravity, repair_inertia=repair_inertia, mimic=mimic,
+                           lenient_xml=lenient_xml)
+    model = imported.model
     mounted = base in ("free", "planar") and model.joints[0].name.startswith(FREE_JOINT_NAME)
     nb = model.joints[0].type.dof if mounted else 0
     n_joint = model.D - nb
+    given = [n for n, x in (("--joint-positions", joint_positions), ("--joint-rates", joint_rates),
+                            ("--base-twist", base_twist)) if x is not None]
+    if given and at_rest:
+        raise ValueError(f"--at-rest starts from rest; it cannot be combined with {', '.join(given)}")
+    if given and seed is not None:
+        raise ValueError(f"--seed draws the default excitation, which a given state ({', '.join(given)}) replaces")
+    if at_rest and seed is not None:
+        raise ValueError("--seed draws the default excitation; --at-rest starts from rest instead")
+    if not given and not at_rest:
+        q0, v0, record = default_excitation(model, nb, imported.limits, 0 if seed is None else seed)
+        model.check_chart(q0)
+        return _scenario(path, base, model, q0, v0, duration, sample_dt, record, imported.changes)
     jp = np.zeros(n_joint) if joint_positions is None else np.asarray(joint_positions, float)
     jr = np.zeros(n_joint) if joint_rates is None else np.asarray(joint_rates, float)
     for name, arr in (("--joint-positions", jp), ("--joint-rates", jr)):
@@ -44,6 +123,12 @@ def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=No
         if np.abs(Ts[0] @ v0[:nb] - tw).max() > 1e-12 * max(1.0, np.abs(tw).max()):
             raise ValueError("--base-twist leaves the planar base's plane: only vx, vy and wz may be non-zero")
     model.check_chart(q0)                  # a state on a chart's singular set: refused, naming the coordinate
-    name = Path(str(path)).stem
-    return Scenario(f"urdf:{name}", f"{path} on a {base} base", model, q0, v0, duration=duration,
-                    sample_dt=sample_dt, params={"urdf": str(path), "base": base})
+    how = "at rest (--at-rest)" if at_rest else f"given ({', '.join(given)}; the rest 0)"
+    record = {"seed": None, "how": how, "kinetic_energy_J": kinetic_energy(model, q0, v0)}
+    return _scenario(path, base, model, q0, v0, duration, sample_dt, record, imported.changes)
+
+
+def _scenario(path, base, model, q0, v0, duration, sample_dt, record, changes) -> Scenario:
+    return Scenario(f"urdf:{Path(str(path)).stem}", f"{path} on a {base} base", model, q0, v0, duration=duration,
+                    sample_dt=sample_dt, params={"urdf": str(path), "base": base, "initial_state": record,
+                                                 "changes": list(changes)})

@@ -38,7 +38,16 @@ CASES = [
     ("dt-negative", ["run", "free-body", "--dt", "-1"], "--dt must be positive"),
     ("dt-nan", ["run", "free-body", "--dt", "nan"], "--dt must be finite"),
     ("dt-tiny", ["run", "free-body", "--dt", "1e-300"], "--dt must be in [1e-06, 0.01]"),
-    ("dt-half-not-dividing", ["validate", URDF, "--dt", "0.004"], "or its half, which validate also runs"),
+    ("dt-half-not-dividing", ["validate", URDF, "--dt", "0.004"], "validate also runs fixed-step integrators at "
+     "dt/2 = 0.002 s) does not divide the 0.01 s sample interval; the step and its half must divide it (use e.g. "
+     "0.0025 s)"),
+    ("validate-at-rest-nothing-moves", ["validate", URDF, "--at-rest"], "nothing moves: the initial state is at "
+     "rest (kinetic energy 0) in zero gravity"),
+    ("validate-seed-negative", ["validate", URDF, "--seed", "-1"], "--seed must be a whole number >= 0"),
+    ("validate-seed-with-a-state", ["validate", URDF, "--seed", "3", "--joint-rates", "1"],
+     "--seed draws the default excitation, which a given state (--joint-rates) replaces"),
+    ("validate-at-rest-with-a-state", ["validate", URDF, "--at-rest", "--joint-rates", "1"],
+     "--at-rest starts from rest; it cannot be combined with --joint-rates"),
     ("validate-dt-zero", ["validate", URDF, "--dt", "0"], "--dt must be positive"),
     ("workers-zero", ["run", "free-body", "--workers", "0"], "--workers must be a whole number"),
     ("workers-negative", ["run", "free-body", "--workers", "-1"], "--workers must be a whole number"),
