@@ -77,7 +77,8 @@ names the option otherwise:
   valid one in the Frobenius norm: the principal axes are kept and the
   principal moments projected onto A + B >= C, i.e. ``d = (C - A - B) / 3``
   is added to A and B and taken from C.  A larger violation is no rounding
-  and stays refused.
+  and stays refused.  A link of mass 0 with a non-zero inertia (a placeholder
+  some exporters write) gets inertia zero, the nearest physical one.
 * ``lenient_xml``: whitespace before the XML declaration, and trailing NUL
   bytes and whitespace after the document (both are read by PyBullet's
   parser) are removed before parsing.
@@ -254,14 +255,21 @@ def _read_joint(el: ET.Element, src: str) -> UrdfJoint:
         if n < 1e-12:
             raise ValueError(f"{src}: {where} has a zero axis {axis.tolist()}")
         axis = axis / n
-    limits = None
-    limit_el = el.find("limit")
-    if jtype in ("revolute", "prismatic") and limit_el is not None and limit_el.get("lower") is not None \
-            and limit_el.get("upper") is not None:
-        lo = float(_numbers(limit_el.get("lower"), 1, None, f"{where} <limit lower>", src)[0])
-        hi = float(_numbers(limit_el.get("upper"), 1, None, f"{where} <limit upper>", src)[0])
-        limits = (lo, hi) if lo < hi else None      # lower >= upper: no usable range (some files write 0 0)
-    return UrdfJoint(name, jtype, links[0], links[1], _origin(el.find("origin"), where, src), axis, limits, mimic)
+    return UrdfJoint(name, jtype, links[0], links[1], _origin(el.find("origin"), where, src), axis,
+                     _limits(el.find("limit") if jtype in ("revolute", "prismatic") else None), mimic)
+
+
+def _limits(el: ET.Element | None) -> tuple[float, float] | None:
+    """``(lower, upper)`` of a ``<limit>``, or None where absent, empty (lower >= upper, as some files write
+    0 0) or not numbers: limits only bound the default excitation's draw, never the dynamics, so an
+    unreadable one is not a reason to refuse a file."""
+    if el is None:
+        return None
+    try:
+        lo, hi = (float(_numbers(el.get(k), 1, None, k, "")[0]) for k in ("lower", "upper"))
+    except ValueError:
+        return None
+    return (lo, hi) if lo < hi else None
 
 
 def _trailing_nuls(text: bytes | str) -> int:
@@ -446,7 +454,12 @@ def _cluster_body(robot: UrdfRobot, head: str, members: list[str], world: dict[s
             except ValueError as e:
                 raise ValueError(f"{src}: link {name!r}: {str(e).split(': ', 1)[-1]}") from None
         elif np.any(ln.inertia != 0):
-            raise ValueError(f"{src}: link {name!r} has mass 0 but a non-zero inertia: not a physical body")
+            if not repair:
+                raise ValueError(f"{src}: link {name!r} has mass 0 but a non-zero inertia: not a physical body; "
+                                 f"--repair-inertia drops the inertia (a massless link's nearest physical "
+                                 f"inertia is zero)")
+            changes.append(f"link {name!r}: mass 0 with inertia diag {np.diag(ln.inertia).tolist()} kg m^2: the "
+                           f"inertia dropped (a massless link has none)")
     if len(massive) == 1:
         ln = massive[0]
         return Body(head, ln.mass, inertia[ln.name].copy(), world[ln.name] @ ln.inertial_origin, world[head])

@@ -43,7 +43,7 @@ VALIDATE_BOUNDS = {
     "com_error_floor_m": _Bound("COM error vs reference", "m", "com_error_max_m", note="the reference's round-off level"),
     "pose_error_floor_m": _Bound("pose error vs reference (COM, and orientation x the radius of gyration)", "m",
                                  "pose_error_max_m", note="100 x the reference's measured floor"),
-    "order": _Bound("convergence order of the COM error from dt to dt/2", "", "convergence_order", True),
+    "order": _Bound("convergence order of the pose error from dt to dt/2", "", "convergence_order", True),
 }
 
 

@@ -384,16 +384,17 @@ def test_budget_text_lower_bounds():
     assert _budget_text({"some_metric_min": 3e-7}) == "some metric ≥ 3.0e-07"      # unknown keys read as words
     assert _budget_text(None) == ""
     # redham validate's budget (harness/validate.py): within when either bound holds
-    assert _budget_text({"order_min": 3.5, "com_error_floor_m": 1.2e-10}, {"com_error_max_m": 3e-6,
-                                                                            "convergence_order": 3.98}) == (
-        "convergence order of the COM error from dt to dt/2 ≥ 3.5 (measured 3.98) or "
-        "COM error vs reference ≤ 1.2e-10 m (the reference's round-off level; measured 3.0e-06 m)")
+    assert _budget_text({"order_min": 3.5, "pose_error_floor_m": 1.2e-10}, {"pose_error_max_m": 3e-6,
+                                                                             "convergence_order": 3.98}) == (
+        "convergence order of the pose error from dt to dt/2 ≥ 3.5 (measured 3.98) or "
+        "pose error vs reference (COM, and orientation x the radius of gyration) ≤ 1.2e-10 m "
+        "(100 x the reference's measured floor; measured 3.0e-06 m)")
 
 
 def test_badges_read_as_words(tmp_path):
     d = tmp_path / "validated"
     summary = make_result_folder(d, timeseries=False, sections=False)
-    summary["runs"][2]["budget"] = {"order_min": 3.5, "com_error_floor_m": 1.2e-10}
+    summary["runs"][2]["budget"] = {"order_min": 3.5, "pose_error_floor_m": 1.2e-10}
     summary["runs"][2]["metrics"]["convergence_order"] = 3.98
     summary["verdicts"] = {"mujoco": {"verdict": "pass", "line": "mass matrix matches"},
                            "dart": {"verdict": "fail", "line": "failed"}}
@@ -403,10 +404,11 @@ def test_badges_read_as_words(tmp_path):
     badges = re.findall(r'<span class="badge [a-z]+"(?: title="([^"]*)")?>([^<]*)</span>', table)
     words = {w for _, w in badges}
     assert words == {"ok", "unsupported", "failed", "within budget", "outside budget", "not assessed"}, words
-    for internal in ("com_error_floor_m", "order_min", "com_error_max_m", "no budget", ">pass<", ">fail<"):
+    for internal in ("pose_error_floor_m", "order_min", "pose_error_max_m", "no budget", ">pass<", ">fail<"):
         assert internal not in table, internal
     assert all(title for title, w in badges if w.endswith("budget") or w == "not assessed")
-    assert "COM error vs reference ≤ 1.2e-10 m (the reference&#x27;s round-off level)" in table
+    assert ("pose error vs reference (COM, and orientation x the radius of gyration) ≤ 1.2e-10 m (100 x the "
+            "reference&#x27;s measured floor)") in table
     verdicts = re.search(r'<ul class="verdicts">(.*?)</ul>', text, re.S).group(1)
     assert ">validation passed<" in verdicts and ">validation failed<" in verdicts
 

@@ -1,0 +1,320 @@
+"""`redham validate` on every robot file shipped with the installed engines: the table of docs/robots.md.
+
+Sources (:data:`SOURCES`): the URDFs of ``pybullet_data`` and those under ``share/drake`` of the pydrake
+install.  Each file is validated with the default excitation (a seeded state in which every body moves),
+on a free base, and also on a fixed base for arms (:func:`bases_for`); a file refused because of a vendor
+reality is retried with the opt-in the refusal names (``--repair-inertia``, ``--mimic-independent``,
+``--lenient-xml``), and the table says so.  Every validation is its own ``python -m redham validate``
+process, so a crash or a hang costs one row.
+
+Formats are pluggable: :data:`FORMATS` maps a format name to the file suffix and the command that
+validates one file of it; :data:`SOURCES` lists (name, folder, format, how many files of a family to take).
+A new importer (MJCF, SDF) adds its format there and its files join the table.
+
+Refusals are classed by the one line of the refusal (:data:`REFUSALS`): *legitimate* (the file is
+malformed, physically impossible, or has nothing that moves) or a *named redham limitation*.  A refusal
+that matches no rule is listed as *unclassified*, which the table counts separately: the goal is none.
+
+``pybullet_data/random_urdfs`` holds 1000 single-body objects made by one generator; every 100th is taken
+(``--all-random`` takes all).
+
+    nohup .venv/bin/python benchmarks/robot_corpus.py --duration 0.1 > corpus.log 2>&1 &
+
+CPU-heavy (minutes per dozen robots): one validation at a time, ``--workers`` worker processes each.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+ENGINES = ("dart", "drake", "mujoco", "pybullet")
+OPT_INS = ("--repair-inertia", "--mimic-independent", "--lenient-xml")
+
+
+@dataclass(frozen=True)
+class Format:
+    suffix: str
+    command: tuple[str, ...]          # the redham command that validates one file of this format
+
+
+FORMATS = {"urdf": Format(".urdf", ("validate",))}
+
+
+def _pybullet_data() -> Path | None:
+    try:
+        import pybullet_data
+    except ImportError:
+        return None
+    return Path(pybullet_data.getDataPath())
+
+
+def _drake_share() -> Path | None:
+    try:
+        import pydrake
+    except ImportError:
+        return None
+    return Path(pydrake.__file__).parent / "share" / "drake"
+
+
+#: (source name, folder finder, format, {sub-folder: take every n-th file of that family})
+SOURCES = [("pybullet_data", _pybullet_data, "urdf", {"random_urdfs": 100}),
+           ("drake", _drake_share, "urdf", {})]
+
+
+@dataclass(frozen=True)
+class Robot:
+    source: str
+    root: Path
+    path: Path
+    format: str
+
+    @property
+    def name(self) -> str:
+        return str(self.path.relative_to(self.root))
+
+
+def corpus(all_random: bool = False) -> list[Robot]:
+    robots = []
+    for source, find, fmt, thinned in SOURCES:
+        root = find()
+        if root is None:
+            continue
+        files = sorted(root.rglob(f"*{FORMATS[fmt].suffix}"))
+        for family, every in thinned.items():
+            fam = [f for f in files if f.relative_to(root).parts[0] == family]
+            keep = set(fam if all_random else fam[::every])
+            files = [f for f in files if f not in fam or f in keep]
+        robots += [Robot(source, root, f, fmt) for f in files]
+    return robots
+
+
+# --------------------------------------------------------------------------- which bases
+
+#: file-name words of manipulators and pendula, validated on a fixed base as well (their vendors weld them)
+ARM_WORDS = ("kuka", "iiwa", "xarm", "panda", "pendulum", "acrobot", "twojointrobot", "cartpole")
+
+
+def bases_for(robot: Robot, refusal: str | None) -> list[str]:
+    """``free`` (the default), plus ``fixed`` for arms; only ``fixed`` when the free base was refused because
+    the root is massless (PyBullet's reading of a massless root: welded); only ``free`` when the file itself
+    was refused (another base reads the same file)."""
+    if refusal and "is the root" in refusal and "zero mass" in refusal:
+        return ["fixed"]
+    if refusal and not any(o in refusal for o in OPT_INS):
+        return ["free"]                  # refused for the file itself: another base reads the same file
+    arm = any(w in robot.name.lower().replace("_", "") for w in ARM_WORDS)
+    return ["free", "fixed"] if arm else ["free"]
+
+
+# --------------------------------------------------------------------------- refusals
+
+#: (pattern of the refusal's line, class, what the row says)
+REFUSALS = [
+    (r"not a list of numbers|needs \d+ finite numbers", "legitimate", "malformed number list (URDF numbers are "
+     "space-separated; commas, extra values or unexpanded xacro substitutions are not URDF)"),
+    (r"not well-formed XML", "legitimate", "not well-formed XML"),
+    (r"no <link> elements", "legitimate", "no links (not a rigid-body robot: e.g. a deformable)"),
+    (r"nothing moves: the root link .* every joint is fixed", "legitimate", "a static object: every joint is "
+     "fixed, nothing to validate"),
+    (r"violates the triangle inequality .*no rounding", "legitimate", "physically impossible inertia "
+     "(triangle inequality violated beyond rounding)"),
+    (r"has mass 0 but a non-zero inertia", "legitimate", "a massless link with an inertia (not a physical "
+     "body)"),
+    (r"has zero mass: the reference cannot represent a massless moving body", "limitation", "a massless moving "
+     "body: the reference needs a positive mass per moving body"),
+    (r"has zero mass and is the root", "legitimate", "a massless root on a free base (PyBullet welds it: run "
+     "with --base fixed)"),
+    (r"no first-joint symmetry|reference-full failed|timed out", "limitation", "a reference did not finish"),
+]
+
+
+def _degenerate_inertia(line: str) -> bool:
+    """A refused inertia whose smallest principal moment is zero to round-off (a point mass or a thin rod),
+    not negative: a physical idealisation the reference cannot represent."""
+    m = re.search(r"inertia is not positive definite \(eigenvalues \[([^\]]*)\]", line)
+    if not m:
+        return False
+    ev = [float(x) for x in m.group(1).split(",")]
+    return min(ev) >= -1e-12 * max(1e-300, max(abs(x) for x in ev))
+
+
+def classify(line: str) -> tuple[str, str]:
+    if _degenerate_inertia(line):
+        return "limitation", ("a point mass or thin rod (a zero principal moment of inertia): the reference needs "
+                              "a positive definite body inertia")
+    if "inertia is not positive definite" in line:
+        return "legitimate", "inertia with a negative principal moment (physically impossible)"
+    for pattern, kind, what in REFUSALS:
+        if re.search(pattern, line):
+            return kind, what
+    return "unclassified", line
+
+
+def _opt_in_for(line: str) -> str | None:
+    return next((o for o in OPT_INS if o in line and "no rounding" not in line), None)
+
+
+# --------------------------------------------------------------------------- one validation
+
+def validate(robot: Robot, base: str, duration: float, workers: int, timeout: float, opt_ins: tuple = ()) -> dict:
+    """One ``redham validate`` process: the row of the table (verdicts, or the refusal)."""
+    with tempfile.TemporaryDirectory(prefix="redham-corpus-") as tmp:
+        out = Path(tmp) / "out"
+        cmd = [sys.executable, "-m", "redham", *FORMATS[robot.format].command, str(robot.path), "--base", base,
+               "--duration", f"{duration:g}", "--workers", str(workers), "--timeout", f"{timeout / 3:g}",
+               "--out", str(out), *opt_ins]
+        t0 = time.perf_counter()
+        try:
+            p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
+                               env={**os.environ, "REDHAM_PROGRESS": "0"})
+        except subprocess.TimeoutExpired:
+            return {"status": "refused", "line": f"timed out after {timeout:g} s", "wall_s": timeout}
+        wall = time.perf_counter() - t0
+        row = {"exit": p.returncode, "wall_s": wall, "options": list(opt_ins)}
+        if (out / "summary.json").exists():
+            s = json.loads((out / "summary.json").read_text())
+            red = next((r for r in s["runs"] if r["id"] == "reference-reduced"), {})
+            rtf = (red.get("metrics") or {}).get("realtime_factor")
+            return {**row, "status": "validated", "dof": s["model"]["dof"],
+                    "reduced": red.get("status", "—") + (f" {rtf:.2g}x" if rtf else ""),
+                    "joint_types": sorted({j["type"] for j in s["model"]["joints"]}),
+                    "verdicts": {e: v["verdict"] for e, v in s.get("verdicts", {}).items()},
+                    "lines": {e: v["line"] for e, v in s.get("verdicts", {}).items()},
+                    "floor_m": s["reference_floor"]["floor_m"], "motion_m": s["reference_floor"]["motion_m"],
+                    "changes": s["import"]["changes"], "kinetic_energy_J": s["initial_state"].get("kinetic_energy_J")}
+        err = [ln for ln in p.stderr.splitlines() if ln.startswith("redham: ") and not ln.startswith(
+            ("redham: start", "redham: ok", "redham: done", "redham: failed", "redham: initial state",
+             "redham:   ", "redham: changed"))]
+        line = err[-1][len("redham: "):] if err else (p.stderr.strip().splitlines() or ["no output"])[-1]
+        return {**row, "status": "refused", "line": line}
+
+
+def rows_for(robot: Robot, duration: float, workers: int, timeout: float) -> list[dict]:
+    """Every row of one robot: each base it is validated on, retried with a named opt-in where refused."""
+    first = validate(robot, "free", duration, workers, timeout)
+    rows = []
+    for base in bases_for(robot, first.get("line")):
+        row = first if base == "free" else validate(robot, base, duration, workers, timeout)
+        opt_ins: tuple = ()
+        while row["status"] == "refused" and _opt_in_for(row["line"]) and len(opt_ins) < len(OPT_INS):
+            opt_ins += (_opt_in_for(row["line"]),)
+            row = {**validate(robot, base, duration, workers, timeout, opt_ins), "refused_first": row["line"]}
+        rows.append({"robot": robot.name, "source": robot.source, "format": robot.format, "base": base, **row})
+    return rows
+
+
+# --------------------------------------------------------------------------- the table
+
+def _cell(v: str | None) -> str:
+    return {"pass": "pass", "fail": "**FAIL**", "vacuous": "**VACUOUS**", "unsupported": "unsupported"}.get(v, "—")
+
+
+def counts(rows: list[dict]) -> dict:
+    c = {"validated": 0, "refused legitimately": 0, "refused for a redham limitation": 0, "unclassified": 0,
+         "vacuous": 0, "engine verdicts": {}}
+    for r in rows:
+        if r["status"] == "validated":
+            c["validated"] += 1
+            c["vacuous"] += any(v == "vacuous" for v in r["verdicts"].values())
+            for e, v in r["verdicts"].items():
+                c["engine verdicts"].setdefault(v, 0)
+                c["engine verdicts"][v] += 1
+        else:
+            kind = classify(r["line"])[0]
+            c[{"legitimate": "refused legitimately", "limitation": "refused for a redham limitation"}.get(
+                kind, "unclassified")] += 1
+    return c
+
+
+def markdown(rows: list[dict], args, started: str, wall: float) -> str:
+    c = counts(rows)
+    ev = ", ".join(f"{k} {v}" for k, v in sorted(c["engine verdicts"].items()))
+    head = [
+        "# Robot corpus: `redham validate` on the robot files the engines ship",
+        "",
+        "Written by `benchmarks/robot_corpus.py` (do not edit by hand); "
+        f"`--duration {args.duration:g}` s, default excitation (seed 0), `--workers {args.workers}`, "
+        f"started {started}, {wall / 60:.0f} min in all.  Sources: every URDF in the installed `pybullet_data` "
+        "(its `random_urdfs`, 1000 single-body objects of one generator: every 100th) and under `share/drake` "
+        "of the pydrake install (this wheel ships examples only, no manipulation models).  Each file is "
+        "validated on a free base, arms also on a fixed base (a massless root only on a fixed one); a file "
+        "refused for a vendor reality is retried with the opt-in its refusal names, shown under *options*.",
+        "",
+        f"**Rows: {len(rows)}. Validated {c['validated']}; refused legitimately {c['refused legitimately']}; "
+        f"refused for a named redham limitation {c['refused for a redham limitation']}; unclassified "
+        f"{c['unclassified']}. Vacuous validations: {c['vacuous']}.** Engine verdicts over the validated rows: "
+        f"{ev}.",
+        "",
+        "A verdict is `pass` when each fixed-step configuration's pose error converges at its nominal order from "
+        "dt to dt/2 or lies within 100x the reference's measured floor, `unsupported` when the engine cannot "
+        "represent a joint, `vacuous` when the reference moved less than 10^4 x its floor (docs/design.md "
+        "§5.3). *reference-reduced*: its status and realtime factor (a fixed base has none: `unsupported`). "
+        "Wall time is the whole `redham validate` process.",
+        "",
+        "| robot | source | format | base | d.o.f. | joint types | options | " + " | ".join(ENGINES)
+        + " | reference-reduced | wall (s) | refusal |",
+        "|---|---|---|---|---|---|---|" + "---|" * len(ENGINES) + "---|---|---|",
+    ]
+    body = []
+    for r in rows:
+        opts = " ".join(r.get("options") or []) or ""
+        if r["status"] == "validated":
+            cells = [_cell(r["verdicts"].get(e)) for e in ENGINES]
+            body.append(f"| {r['robot']} | {r['source']} | {r['format']} | {r['base']} | {r['dof']} | "
+                        f"{', '.join(r['joint_types'])} | {opts} | " + " | ".join(cells)
+                        + f" | {r['reduced']} | {r['wall_s']:.0f} | |")
+        else:
+            kind, what = classify(r["line"])
+            body.append(f"| {r['robot']} | {r['source']} | {r['format']} | {r['base']} | — | — | {opts} | "
+                        + " | ".join("—" for _ in ENGINES) + f" | — | {r['wall_s']:.0f} | {kind}: {what} "
+                        f"(`{r['line'].replace('|', '/')[:220]}`) |")
+    fails = [r for r in rows if r["status"] == "validated" and any(v in ("fail", "vacuous")
+                                                                    for v in r["verdicts"].values())]
+    tail = ["", "## Failed or vacuous verdicts, in full", ""]
+    for r in fails:
+        for e, v in r["verdicts"].items():
+            if v in ("fail", "vacuous"):
+                tail.append(f"* {r['robot']} ({r['base']}), {e}: {r['lines'][e]}")
+    if not fails:
+        tail.append("None.")
+    return "\n".join(head + body + tail) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=0.1, help="simulated seconds per validation (default 0.1)")
+    ap.add_argument("--workers", type=int, default=2, help="worker processes of each validation (default 2)")
+    ap.add_argument("--timeout", type=float, default=900.0,
+                    help="seconds one validation may take (default 900); each of its runs gets a third of it")
+    ap.add_argument("--only", help="validate only robots whose path contains this text")
+    ap.add_argument("--all-random", action="store_true", help="all 1000 random_urdfs, not every 100th")
+    ap.add_argument("--out", default=str(REPO / "docs" / "robots.md"), help="the table (default docs/robots.md)")
+    ap.add_argument("--rows", help="also write the rows as JSON here")
+    args = ap.parse_args(argv)
+    robots = [r for r in corpus(args.all_random) if not args.only or args.only in r.name]
+    started, t0 = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), time.perf_counter()
+    rows: list[dict] = []
+    for k, robot in enumerate(robots, 1):
+        new = rows_for(robot, args.duration, args.workers, args.timeout)
+        rows += new
+        for r in new:
+            print(f"[{k}/{len(robots)}] {r['robot']} ({r['base']}): {r['status']} "
+                  f"{r.get('verdicts') or r.get('line')} {r['wall_s']:.0f} s", flush=True)
+        Path(args.out).write_text(markdown(rows, args, started, time.perf_counter() - t0))
+        if args.rows:
+            Path(args.rows).write_text(json.dumps(rows, indent=1))
+    print(json.dumps(counts(rows)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
