@@ -21,8 +21,9 @@ of every reference in the folder from a full-order run 10x tighter
 (rtol = atol = 1e-13), and of the two references from each other
 (:func:`measured_floor`), at least the engine's own float64 round-off over its
 steps (:func:`roundoff_floor`).  A validation whose reference moved less than
-MOTION_FACTOR times that floor tested nothing: its verdicts are ``vacuous``
-and the exit status is 1.
+MOTION_FACTOR times that floor (or than MOTION_FACTOR times the float64
+resolution of its positions, ``eps L``, where the two references agree
+exactly) tested nothing: its verdicts are ``vacuous`` and the exit status is 1.
 """
 from __future__ import annotations
 
@@ -158,7 +159,7 @@ def measured_floor(out: Path, summary: dict, tight) -> dict:
     return {"floor_m": floor, "how": how, "parts_m": parts, "rho_m": rho, "size_m": size,
             "motion_m": pose_distance((tight.com, tight.quat), start, rho),
             "motion_how": "max over samples and bodies of the COM displacement and rho x the rotation from t = 0",
-            "motion_min_m": MOTION_FACTOR * floor}
+            "motion_min_m": MOTION_FACTOR * max(floor, EPS * max(size, rho))}
 
 
 def roundoff_floor(floor: dict, duration: float, dt: float) -> float:

@@ -308,3 +308,126 @@ def test_planar_base_keeps_the_first_joint_symmetry():
     assert m.joints[0].type.name == "planar"
     np.testing.assert_allclose(m.gravity, [0, 0, -9.81])
     check_gravity_invariant(m, first_joint_algebra(m))      # gravity normal to the plane: no error
+
+
+# --------------------------------------------------------------------------- vendor realities (opt-ins)
+
+def _vendor(rel: str) -> Path:
+    pybullet_data = pytest.importorskip("pybullet_data")
+    path = Path(pybullet_data.getDataPath()) / rel
+    if not path.exists():
+        pytest.skip(f"{path} is not shipped by this pybullet_data")
+    return path
+
+
+def test_nearest_valid_inertia_reaches_the_spectral_lower_bound(rng):
+    """Any symmetric Y with eigenvalues obeying A + B >= C is at least the distance of the eigenvalue vector
+    from that half-space away (Hoffman-Wielandt: ||X - Y||_F >= ||lambda(X) - lambda(Y)||), i.e.
+    (C - A - B) / sqrt(3); the repair reaches that bound, so it is the nearest, and is valid."""
+    from redham.reduction.model import validate_inertia
+    from redham.reduction.urdf import nearest_valid_inertia, triangle_violation
+    for _ in range(20):
+        U = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        a, b = rng.uniform(0.1, 1.0, 2)
+        c = (a + b) * rng.uniform(1.001, 1.05)
+        X = U @ np.diag([a, b, c]) @ U.T
+        Y = nearest_valid_inertia(X)
+        validate_inertia("repaired", 1.0, Y)
+        # float64 round-off of an eigen-decomposition and its product
+        assert np.linalg.norm(Y - X) == pytest.approx((c - a - b) / np.sqrt(3), rel=1e-9)
+        assert triangle_violation(Y) <= 1e-12
+        assert np.allclose(np.linalg.eigh(Y)[1] @ np.diag(np.linalg.eigvalsh(Y)) @ np.linalg.eigh(Y)[1].T, Y)
+
+
+def test_repair_inertia_is_an_opt_in_that_states_each_change():
+    from redham.reduction.urdf import import_urdf
+    path = _vendor("mini_cheetah/mini_cheetah.urdf")
+    with pytest.raises(ValueError, match=r"thigh_fr'.*by 4\.21%.*--repair-inertia replaces it"):
+        import_urdf(path)
+    got = import_urdf(path, repair_inertia=True)
+    assert len(got.changes) == 4 and all("inertia repaired" in c and "axes kept" in c for c in got.changes)
+    assert {c.split("'")[1] for c in got.changes} == {"thigh_fr", "thigh_fl", "thigh_hr", "thigh_hl"}
+
+
+def test_repair_inertia_refuses_what_is_no_rounding():
+    from redham.reduction.urdf import import_urdf
+    with pytest.raises(ValueError, match=r"'neck'.*by 80\.00%.*up to 5%; this one is no rounding"):
+        import_urdf(_vendor("spherical_joint_limit.urdf"), repair_inertia=True)
+    # xarm6: link2 (0.74 %) is repaired, link3 (13 %) is not a rounding
+    with pytest.raises(ValueError, match=r"'link3'.*by 13\.46%.*no rounding"):
+        import_urdf(_vendor("xarm/xarm6_robot.urdf"), repair_inertia=True)
+    with pytest.raises(ValueError, match=r"'link2'.*by 0\.74%.*--repair-inertia replaces it"):
+        import_urdf(_vendor("xarm/xarm6_robot.urdf"))
+
+
+def test_mimic_joints_refused_with_advice_or_independent():
+    from redham.reduction.urdf import import_urdf
+    path = _vendor("franka_panda/panda.urdf")
+    with pytest.raises(ValueError, match=r"'panda_finger_joint2': <mimic> couples it to joint "
+                                         r"'panda_finger_joint1'.*--mimic-independent.*1 more d\.o\.f\."):
+        import_urdf(path, base="fixed", repair_inertia=True)
+    got = import_urdf(path, base="fixed", repair_inertia=True, mimic="independent")
+    assert got.model.D == 9                     # 7 arm joints and both fingers, each its own coordinate
+    assert any("panda_finger_joint2" in c and "independent joint" in c for c in got.changes)
+    assert any("panda_link8" in c and "inertia dropped" in c for c in got.changes)
+
+
+def test_lenient_xml_is_an_opt_in_and_says_what_to_fix():
+    from redham.reduction.urdf import import_urdf
+    doc = _robot(_link("base"), _joint("j1", "base", "arm"), _link("arm"))
+    with pytest.raises(ValueError, match=r"declaration is not at the start of the file \(3 whitespace character"
+                                         r"\(s\) before it\): delete them, or pass --lenient-xml"):
+        import_urdf("\n\n " + doc)
+    with pytest.raises(ValueError, match=r"ends in 2 NUL byte\(s\) after the document.*--lenient-xml"):
+        import_urdf(doc + "\r\n\0\0")
+    got = import_urdf("\n\n " + doc + "\r\n\0\0", lenient_xml=True)
+    assert got.model.D == 7 and len(got.changes) == 2
+    assert "removed 3 whitespace" in got.changes[0] and "removed 2 NUL" in got.changes[1]
+    humanoid = _vendor("humanoid/humanoid.urdf")
+    with pytest.raises(ValueError, match=r"humanoid\.urdf: the file ends in 1 NUL byte"):
+        import_urdf(humanoid)
+    assert import_urdf(humanoid, lenient_xml=True).changes == ("humanoid.urdf: removed 1 NUL byte(s) at the end "
+                                                                "of the file",)
+    with pytest.raises(ValueError, match=r"biped2d_pybullet\.urdf: the XML declaration is not at the start"):
+        import_urdf(_vendor("biped/biped2d_pybullet.urdf"))
+
+
+def test_an_undefined_world_parent_is_the_world():
+    """Drake's files hang a robot from a ``world`` link they do not define."""
+    m = load_urdf(_robot(_joint("weld", "world", "base", "fixed"), _link("base"), _joint("j1", "base", "arm"),
+                         _link("arm")))
+    assert m.D == 1 and [b.name for b in m.bodies] == ["arm"]
+
+
+# --------------------------------------------------------------------------- the default excitation
+
+def test_default_excitation_is_seeded_moves_every_body_and_respects_limits():
+    from redham.scenarios.urdf_robot import (ANGLE_RANGE, LENGTH_RANGE, LINEAR_RATE_RANGE, MOVING_BODY_MIN,
+                                             RATE_RANGE, urdf_scenario)
+    path = DATA / "merged_root.urdf"
+    a, b, c = urdf_scenario(path), urdf_scenario(path, seed=0), urdf_scenario(path, seed=1)
+    assert np.array_equal(a.q0, b.q0) and np.array_equal(a.v0, b.v0)
+    assert not np.array_equal(a.v0, c.v0)
+    model = a.model
+    rec = a.params["initial_state"]
+    assert rec["seed"] == 0 and rec["every_body_moves"] and rec["kinetic_energy_J"] > 0
+    speeds = np.linalg.norm(com_body_twists(model, kinematics(model, a.q0), a.v0), axis=1)
+    assert speeds.min() >= MOVING_BODY_MIN and rec["slowest_body_twist_norm"] == pytest.approx(speeds.min())
+    names = model.coordinate_names
+    assert np.all(a.q0[:6] == 0)                               # the base at the world identity
+    assert 0.0 <= a.q0[names.index("lift.displacement")] <= LENGTH_RANGE                  # inside the file's <limit lower="0" upper="0.5">
+    angular = np.concatenate([np.any(j.type.basis[:, 3:] != 0, axis=1) for j in model.joints])
+    assert np.all(np.abs(a.q0[6:][angular[6:]]) <= ANGLE_RANGE)
+    mags = np.abs(a.v0)
+    assert np.all((mags[angular] >= RATE_RANGE[0]) & (mags[angular] <= RATE_RANGE[1]))
+    assert np.all((mags[~angular] >= LINEAR_RATE_RANGE[0]) & (mags[~angular] <= LINEAR_RATE_RANGE[1]))
+
+
+def test_at_rest_and_a_given_state_are_not_drawn():
+    from redham.scenarios.urdf_robot import urdf_scenario
+    path = DATA / "merged_root.urdf"
+    rest = urdf_scenario(path, at_rest=True)
+    assert not rest.q0.any() and not rest.v0.any() and rest.params["initial_state"]["how"] == "at rest (--at-rest)"
+    n = rest.model.D - 6
+    given = urdf_scenario(path, joint_rates=[0.1] * n)
+    assert given.params["initial_state"]["seed"] is None and "given (--joint-rates" in given.params["initial_state"]["how"]

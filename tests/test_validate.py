@@ -1,5 +1,8 @@
 """`redham validate`: refused inputs (exit 2, one line, nothing written) and robots nobody here wrote."""
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -113,23 +116,87 @@ def test_planar_base_keeps_the_symmetry(tmp_path):
     assert s["momentum"]["isotropy_dim"] == 1      # non-zero in-plane linear momentum: G_mu = R
 
 
+#: Robots of the corpus (docs/robots.md) validated from the default excitation, free and fixed: (file in
+#: pybullet_data, base, opt-ins).  One fixed-step integrator per engine keeps each near 30 s.
 ROBOTS = {
-    "kuka_iiwa": ("kuka_iiwa/model_free_base.urdf", ["0.1", "0.2", "0.3", "0.4", "0.5", "0.6", "0.7"]),
-    "r2d2": ("r2d2.urdf", ["0.1", "0.2", "0.3", "0.4", "0.5", "0.6", "0.7", "0.05"]),   # continuous + prismatic + fixed
+    "kuka_iiwa-free": ("kuka_iiwa/model_free_base.urdf", "free", []),
+    "r2d2-free": ("r2d2.urdf", "free", []),                        # continuous + prismatic + fixed joints
+    "a1-free": ("a1/a1.urdf", "free", []),
+    "mini_cheetah-free": ("mini_cheetah/mini_cheetah.urdf", "free", ["--repair-inertia"]),
+    "pendulum5-fixed": ("pendulum5.urdf", "fixed", []),
+    "panda-fixed": ("franka_panda/panda.urdf", "fixed", ["--repair-inertia", "--mimic-independent"]),
 }
+ONE_EACH = "drake=rk5-fixed,mujoco=rk4,pybullet=euler,dart=semi-implicit-euler"
+
+
+def _validated(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
 
 
 @pytest.mark.crosscheck
 @pytest.mark.parametrize("robot", sorted(ROBOTS))
-def test_pybullet_data_robots_validate_on_all_four_engines(robot, tmp_path, capsys):
-    rel, positions = ROBOTS[robot]
-    rates = ["0.5", "-0.4"] * 4
+def test_corpus_robots_validate_on_all_four_engines_with_motion(robot, tmp_path, capsys):
+    rel, base, opt_ins = ROBOTS[robot]
     out = tmp_path / "out"
-    code = main(["validate", str(_data(rel)), "--joint-positions", *positions, "--joint-rates",
-                 *rates[:len(positions)], "--base-twist", "0.1", "0", "0", "0", "0.2", "0.1", "--duration", "0.3",
-                 "--out", str(out)])
-    s = json.loads((out / "summary.json").read_text())
+    code = main(["validate", str(_data(rel)), "--base", base, "--integrator", ONE_EACH, "--duration", "0.1",
+                 "--out", str(out), *opt_ins])
+    s = _validated(out)
     assert set(s["verdicts"]) == {"drake", "mujoco", "dart", "pybullet"}
     assert {e: v["verdict"] for e, v in s["verdicts"].items()} == dict.fromkeys(s["verdicts"], "pass"), s["verdicts"]
     assert code == 0
-    assert (out / "report.html").exists() and "verdicts" in (out / "report.html").read_text()
+    st, floor = s["initial_state"], s["reference_floor"]
+    assert st["seed"] == 0 and st["every_body_moves"] and st["kinetic_energy_J"] > 0
+    assert floor["motion_m"] >= floor["motion_min_m"]            # it moved: not vacuous
+    assert bool(s["import"]["changes"]) == bool(opt_ins)          # every opt-in's change is recorded
+    report = (out / "report.html").read_text()
+    assert "verdicts" in report and 'id="initial-state"' in report and 'id="reference-floor"' in report
+    assert ("changes made on import" in report) == bool(opt_ins)
+
+
+@pytest.mark.crosscheck
+def test_kuka_fixed_base_passes_at_the_reference_floor_on_every_engine(tmp_path, capsys):
+    """Issue 14: kuka_iiwa/model_for_sdf.urdf on a fixed base; Drake rk5-fixed and MuJoCo rk4 converge to the
+    reference-full's own error, which is measured (a 10x tighter run), not assumed: no engine is blamed."""
+    out = tmp_path / "out"
+    code = main(["validate", str(_data("kuka_iiwa/model_for_sdf.urdf")), "--base", "fixed", "--duration", "0.3",
+                 "--out", str(out)])
+    err = capsys.readouterr().err
+    s = _validated(out)
+    assert {e: v["verdict"] for e, v in s["verdicts"].items()} == dict.fromkeys(s["verdicts"], "pass"), s["verdicts"]
+    assert code == 0
+    assert "at the reference's floor" in s["verdicts"]["drake"]["line"]
+    floor = s["reference_floor"]
+    assert "vs reference-full at 1e-13" in floor["how"] and floor["floor_m"] > 0
+    assert floor["motion_m"] >= floor["motion_min_m"]
+    assert err.index("redham: initial state: default excitation") < err.index("redham: start")
+
+
+@pytest.mark.crosscheck
+def test_a_broken_adapter_convention_still_fails_on_the_kuka_fixed_base(tmp_path):
+    """tests/flipped_mujoco.py hands MuJoCo one joint rate with the wrong sign: its mass matrix conforms, its
+    error is the size of the motion and does not shrink with the step, so the verdict fails (exit 1)."""
+    out = tmp_path / "out"
+    env = {**os.environ, "REDHAM_PLUGINS": "flipped_mujoco", "PYTHONPATH": str(Path(__file__).parent)}
+    r = subprocess.run([sys.executable, "-m", "redham", "validate", str(_data("kuka_iiwa/model_for_sdf.urdf")),
+                        "--base", "fixed", "--engines", "mujoco-flipped", "--duration", "0.2", "--out", str(out)],
+                       env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1, r.stdout + r.stderr
+    v = _validated(out)["verdicts"]["mujoco-flipped"]
+    assert v["verdict"] == "fail" and "mass matrix matches" in v["line"] and "at the reference's floor" not in v["line"]
+
+
+@pytest.mark.crosscheck
+def test_a_reference_that_barely_moves_is_vacuous_and_exits_1(tmp_path):
+    """At rest under a gravity of 1e-12 m/s^2 the arm (COM 0.3 m off its axis) moves ~2e-15 m in 0.1 s: the
+    pre-run check lets it through (a force acts), the measured motion is below 1e4 x the floor (or the
+    positions' float64 resolution), and no engine may pass."""
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(_urdf(_link("a"), _joint("j", "a", "b").replace('xyz="0 0 1"', 'xyz="1 0 0"'),
+                          _link("b").replace("<inertial>", '<inertial><origin xyz="0 0.3 0"/>')))
+    out = tmp_path / "out"
+    code = main(["validate", str(urdf), "--base", "fixed", "--at-rest", "--gravity", "0", "0", "-0.000000000001",  # argparse reads -1e-12 as an option
+                 "--engines", "mujoco", "--integrator", "rk4", "--duration", "0.1", "--out", str(out)])
+    s = _validated(out)
+    assert s["verdicts"]["mujoco"]["verdict"] == "vacuous", s["verdicts"]
+    assert "nothing was tested" in s["verdicts"]["mujoco"]["line"]
+    assert code == 1
