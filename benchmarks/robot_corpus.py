@@ -299,13 +299,22 @@ def main(argv=None) -> int:
     ap.add_argument("--all-random", action="store_true", help="all 1000 random_urdfs, not every 100th")
     ap.add_argument("--out", default=str(REPO / "docs" / "robots.md"), help="the table (default docs/robots.md)")
     ap.add_argument("--rows", help="also write the rows as JSON here")
+    ap.add_argument("--update", action="store_true",
+                    help="read --rows first and redo only the robots --only selects, keeping the other rows")
     args = ap.parse_args(argv)
-    robots = [r for r in corpus(args.all_random) if not args.only or args.only in r.name]
+    everything = corpus(args.all_random)
+    robots = [r for r in everything if not args.only or args.only in r.name]
     started, t0 = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), time.perf_counter()
+    kept: list[dict] = json.loads(Path(args.rows).read_text()) if args.update else []
+    redo = {r.name for r in robots}
+    kept = [r for r in kept if r["robot"] not in redo]
+    order = {r.name: i for i, r in enumerate(everything)}
+    done: list[dict] = []
     rows: list[dict] = []
     for k, robot in enumerate(robots, 1):
         new = rows_for(robot, args.duration, args.workers, args.timeout)
-        rows += new
+        done += new
+        rows = sorted(kept + done, key=lambda r: order.get(r["robot"], -1))      # stable: free before fixed
         for r in new:
             print(f"[{k}/{len(robots)}] {r['robot']} ({r['base']}): {r['status']} "
                   f"{r.get('verdicts') or r.get('line')} {r['wall_s']:.0f} s", flush=True)

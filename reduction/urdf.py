@@ -18,8 +18,9 @@ about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
 
 * ``revolute`` and ``continuous`` become :func:`redham.reduction.joints.revolute`,
   ``prismatic`` :func:`redham.reduction.joints.prismatic`, about / along the
-  normalised axis (a zero axis is refused); limits and ``<dynamics>``
-  (damping, friction) are read by nobody: the reference is conservative.
+  normalised axis (a zero axis is refused); ``<dynamics>`` (damping,
+  friction) is read by nobody: the reference is conservative; ``<limit>``
+  only bounds the default excitation's draw (:attr:`UrdfImport.limits`).
   ``floating`` becomes a free joint (chart ``free_chart``) in the joint frame;
   ``planar`` an SE(2) joint in the plane normal to its axis: its joint frame
   is the URDF joint frame turned by the smallest rotation that takes Z onto
@@ -76,7 +77,8 @@ names the option otherwise:
   exports rounded to a few digits land there) is replaced by the nearest
   valid one in the Frobenius norm: the principal axes are kept and the
   principal moments projected onto A + B >= C, i.e. ``d = (C - A - B) / 3``
-  is added to A and B and taken from C.  A larger violation is no rounding
+  is added to A and B and taken from C (with a margin of 1e-9 of C, so
+  that the engines' own float64 triangle tests hold too).  A larger violation is no rounding
   and stays refused.  A link of mass 0 with a non-zero inertia (a placeholder
   some exporters write) gets inertia zero, the nearest physical one.
 * ``lenient_xml``: whitespace before the XML declaration, and trailing NUL
@@ -401,11 +403,19 @@ def triangle_violation(I: np.ndarray) -> float:
     return float((c - a - b) / c) if c > 0 else 0.0
 
 
+#: The repaired moments obey A + B >= (1 + margin) C: on the boundary itself, the engines' own float64 tests of
+#: the triangle inequality (on their own eigen-decompositions, ~1e-16 relative) fail half the time (MuJoCo
+#: refuses the model, PyBullet zeroes the inertia); 1e-9 is far above that round-off and moves the moments by
+#: 1e-9 of C more than the exact projection.
+REPAIR_MARGIN = 1e-9
+
+
 def nearest_valid_inertia(I: np.ndarray) -> np.ndarray:
-    """The Frobenius-nearest inertia obeying A + B >= C: the principal axes kept, the principal moments
-    projected onto that half-space (``d = (C - A - B) / 3`` added to A and B, taken from C)."""
+    """The Frobenius-nearest inertia obeying A + B >= (1 + REPAIR_MARGIN) C: the principal axes kept, the
+    principal moments projected onto that half-space (``d`` added to A and B, taken from C)."""
     ev, U = np.linalg.eigh(0.5 * (I + I.T))
-    d = max(0.0, (ev[2] - ev[0] - ev[1]) / 3.0)
+    m = REPAIR_MARGIN
+    d = max(0.0, (ev[2] * (1 + m) - ev[0] - ev[1]) / (3.0 + m))
     fixed = U @ np.diag(ev + np.array([d, d, -d])) @ U.T
     return 0.5 * (fixed + fixed.T)
 

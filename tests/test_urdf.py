@@ -325,7 +325,7 @@ def test_nearest_valid_inertia_reaches_the_spectral_lower_bound(rng):
     from that half-space away (Hoffman-Wielandt: ||X - Y||_F >= ||lambda(X) - lambda(Y)||), i.e.
     (C - A - B) / sqrt(3); the repair reaches that bound, so it is the nearest, and is valid."""
     from redham.reduction.model import validate_inertia
-    from redham.reduction.urdf import nearest_valid_inertia, triangle_violation
+    from redham.reduction.urdf import REPAIR_MARGIN, nearest_valid_inertia, triangle_violation
     for _ in range(20):
         U = np.linalg.qr(rng.normal(size=(3, 3)))[0]
         a, b = rng.uniform(0.1, 1.0, 2)
@@ -333,9 +333,9 @@ def test_nearest_valid_inertia_reaches_the_spectral_lower_bound(rng):
         X = U @ np.diag([a, b, c]) @ U.T
         Y = nearest_valid_inertia(X)
         validate_inertia("repaired", 1.0, Y)
-        # float64 round-off of an eigen-decomposition and its product
-        assert np.linalg.norm(Y - X) == pytest.approx((c - a - b) / np.sqrt(3), rel=1e-9)
-        assert triangle_violation(Y) <= 1e-12
+        # the bound, plus the repair's margin (REPAIR_MARGIN of C) and float64 round-off
+        assert abs(np.linalg.norm(Y - X) - (c - a - b) / np.sqrt(3)) <= REPAIR_MARGIN * c + 1e-13
+        assert triangle_violation(Y) <= -0.5 * REPAIR_MARGIN       # strictly inside, for the engines' own tests
         assert np.allclose(np.linalg.eigh(Y)[1] @ np.diag(np.linalg.eigvalsh(Y)) @ np.linalg.eigh(Y)[1].T, Y)
 
 
