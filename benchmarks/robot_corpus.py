@@ -243,7 +243,7 @@ def markdown(rows: list[dict], args, started: str, wall: float) -> str:
         "",
         "Written by `benchmarks/robot_corpus.py` (do not edit by hand); "
         f"`--duration {args.duration:g}` s, default excitation (seed 0), `--workers {args.workers}`, "
-        f"started {started}, {wall / 60:.0f} min in all.  Sources: every URDF in the installed `pybullet_data` "
+        f"started {started}, {wall / 60:.0f} min of validations in all.  Sources: every URDF in the installed `pybullet_data` "
         "(its `random_urdfs`, 1000 single-body objects of one generator: every 100th) and under `share/drake` "
         "of the pydrake install (this wheel ships examples only, no manipulation models).  Each file is "
         "validated on a free base, arms also on a fixed base (a massless root only on a fixed one); a file "
@@ -301,14 +301,30 @@ def main(argv=None) -> int:
     ap.add_argument("--rows", help="also write the rows as JSON here")
     ap.add_argument("--update", action="store_true",
                     help="read --rows first and redo only the robots --only selects, keeping the other rows")
+    ap.add_argument("--part", metavar="K/N", help="only the K-th of N contiguous parts of the corpus (to run "
+                                                   "parts side by side; --merge joins their rows)")
+    ap.add_argument("--merge", nargs="+", metavar="ROWS.json", help="write the table from these rows files alone")
     args = ap.parse_args(argv)
     everything = corpus(args.all_random)
+    order = {r.name: i for i, r in enumerate(everything)}
+    if args.merge:
+        rows = sorted((r for f in args.merge for r in json.loads(Path(f).read_text())),
+                      key=lambda r: order.get(r["robot"], -1))
+        wall = sum(r["wall_s"] for r in rows)
+        Path(args.out).write_text(markdown(rows, args, "(merged)", wall))
+        if args.rows:
+            Path(args.rows).write_text(json.dumps(rows, indent=1))
+        print(json.dumps(counts(rows)))
+        return 0
     robots = [r for r in everything if not args.only or args.only in r.name]
+    if args.part:
+        k, n = (int(x) for x in args.part.split("/"))
+        size = -(-len(robots) // n)
+        robots = robots[(k - 1) * size:k * size]
     started, t0 = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), time.perf_counter()
     kept: list[dict] = json.loads(Path(args.rows).read_text()) if args.update else []
     redo = {r.name for r in robots}
     kept = [r for r in kept if r["robot"] not in redo]
-    order = {r.name: i for i, r in enumerate(everything)}
     done: list[dict] = []
     rows: list[dict] = []
     for k, robot in enumerate(robots, 1):

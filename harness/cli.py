@@ -189,10 +189,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "body moves (default 0)")
     v.add_argument("--at-rest", action="store_true",
                    help="start from rest instead of the default excitation; a state in which nothing can move "
-                        "(at rest in zero gravity) is refused (exit 2)")
+                        "(at rest in zero gravity) is refused (exit 2) (default off: the default excitation)")
     v.add_argument("--repair-inertia", action="store_true",
                    help="replace an inertia that violates the triangle inequality by at most 5%% by the nearest "
-                        "valid one (principal axes kept), stating each change; larger violations stay refused")
+                        "valid one (principal axes kept) and drop a massless link's inertia, stating each change; "
+                        "larger violations stay refused (default off: refused, naming this option)")
     v.add_argument("--mimic-independent", action="store_true",
                    help="treat <mimic> joints as independent joints (each its own d.o.f.; the coupling is not "
                         "simulated nor checked), stating each; default: refused")
