@@ -108,6 +108,15 @@ def workers(n) -> int:
     return int(n)
 
 
+def seed(n) -> int | None:
+    """``--seed``: a whole number >= 0 (numpy's generators take no negative seed), or None."""
+    if n is None:
+        return None
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise BadInput(f"--seed must be a whole number >= 0, got {n!r}")
+    return int(n)
+
+
 def output_file(path, what: str = "-o") -> Path:
     """A file the command will write: not a folder, in a folder that exists or can be made and written."""
     p = Path(path)

@@ -9,13 +9,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
+from redham.harness import inputs
 from redham.harness.compare import CompareInputError, compare as _compare
 from redham.harness.execute import execute
-from redham.harness.inputs import (BadInput, engine_configs, parse_engines, parse_integrator_option,
-                                   result_folder_for)
-from redham.harness import inputs
+from redham.harness.inputs import BadInput, engine_configs, parse_engines, parse_integrator_option, result_folder_for
 from redham.harness.validate import nothing_moves, plan_for, validate as _validate
 from redham.reduction.urdf import load_urdf
 from redham.reports.html import NotAResultFolder, render_report
@@ -67,8 +64,7 @@ def robot_scenario(path, base: str = "free", joint_positions=None, joint_rates=N
     ``repair_inertia``, ``mimic_independent`` and ``lenient_xml`` are the import's opt-ins for
     vendor files (:mod:`redham.reduction.urdf`); the scenario's ``params["changes"]`` lists what they did."""
     _robot_file(path)
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
-        raise BadInput(f"--seed must be a whole number >= 0, got {seed!r}")
+    seed = inputs.seed(seed)
     try:
         return urdf_scenario(path, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
                              base_twist=base_twist, duration=duration, gravity=gravity, seed=seed, at_rest=at_rest,

@@ -99,16 +99,15 @@ name or ``<string>``) and names the link or joint.
 from __future__ import annotations
 
 import math
-import re
 import os
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from . import joints as J
-from . import lie
+from . import joints as J, lie
 from .model import Body, Joint, MultibodyModel, validate_inertia
 
 #: URDF joint types this importer maps (every type of the URDF specification).

@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 
 from redham.reduction import lie
-from redham.reduction.model import body_twists, com_body_twists, kinematics
-from redham.reduction.urdf import load_urdf, rpy_to_rotation
+from redham.reduction.model import body_twists, com_body_twists, kinematics, validate_inertia
+from redham.reduction.urdf import (REPAIR_MARGIN, import_urdf, load_urdf, nearest_valid_inertia, rpy_to_rotation,
+                                   triangle_violation)
+from redham.scenarios.urdf_robot import (ANGLE_RANGE, LENGTH_RANGE, LINEAR_RATE_RANGE, MOVING_BODY_MIN, RATE_RANGE,
+                                         urdf_scenario)
 
 DATA = Path(__file__).parent / "data"
 #: Quantities computed by the same few float64 operations on both sides: round-off only.
@@ -324,8 +327,6 @@ def test_nearest_valid_inertia_reaches_the_spectral_lower_bound(rng):
     """Any symmetric Y with eigenvalues obeying A + B >= C is at least the distance of the eigenvalue vector
     from that half-space away (Hoffman-Wielandt: ||X - Y||_F >= ||lambda(X) - lambda(Y)||), i.e.
     (C - A - B) / sqrt(3); the repair reaches that bound, so it is the nearest, and is valid."""
-    from redham.reduction.model import validate_inertia
-    from redham.reduction.urdf import REPAIR_MARGIN, nearest_valid_inertia, triangle_violation
     for _ in range(20):
         U = np.linalg.qr(rng.normal(size=(3, 3)))[0]
         a, b = rng.uniform(0.1, 1.0, 2)
@@ -340,7 +341,6 @@ def test_nearest_valid_inertia_reaches_the_spectral_lower_bound(rng):
 
 
 def test_repair_inertia_is_an_opt_in_that_states_each_change():
-    from redham.reduction.urdf import import_urdf
     path = _vendor("mini_cheetah/mini_cheetah.urdf")
     with pytest.raises(ValueError, match=r"thigh_fr'.*by 4\.21%.*--repair-inertia replaces it"):
         import_urdf(path)
@@ -350,7 +350,6 @@ def test_repair_inertia_is_an_opt_in_that_states_each_change():
 
 
 def test_repair_inertia_refuses_what_is_no_rounding():
-    from redham.reduction.urdf import import_urdf
     with pytest.raises(ValueError, match=r"'neck'.*by 80\.00%.*up to 5%; this one is no rounding"):
         import_urdf(_vendor("spherical_joint_limit.urdf"), repair_inertia=True)
     # xarm6: link2 (0.74 %) is repaired, link3 (13 %) is not a rounding
@@ -361,7 +360,6 @@ def test_repair_inertia_refuses_what_is_no_rounding():
 
 
 def test_mimic_joints_refused_with_advice_or_independent():
-    from redham.reduction.urdf import import_urdf
     path = _vendor("franka_panda/panda.urdf")
     with pytest.raises(ValueError, match=r"'panda_finger_joint2': <mimic> couples it to joint "
                                          r"'panda_finger_joint1'.*--mimic-independent.*1 more d\.o\.f\."):
@@ -373,7 +371,6 @@ def test_mimic_joints_refused_with_advice_or_independent():
 
 
 def test_lenient_xml_is_an_opt_in_and_says_what_to_fix():
-    from redham.reduction.urdf import import_urdf
     doc = _robot(_link("base"), _joint("j1", "base", "arm"), _link("arm"))
     with pytest.raises(ValueError, match=r"declaration is not at the start of the file \(3 whitespace character"
                                          r"\(s\) before it\): delete them, or pass --lenient-xml"):
@@ -402,8 +399,6 @@ def test_an_undefined_world_parent_is_the_world():
 # --------------------------------------------------------------------------- the default excitation
 
 def test_default_excitation_is_seeded_moves_every_body_and_respects_limits():
-    from redham.scenarios.urdf_robot import (ANGLE_RANGE, LENGTH_RANGE, LINEAR_RATE_RANGE, MOVING_BODY_MIN,
-                                             RATE_RANGE, urdf_scenario)
     path = DATA / "merged_root.urdf"
     a, b, c = urdf_scenario(path), urdf_scenario(path, seed=0), urdf_scenario(path, seed=1)
     assert np.array_equal(a.q0, b.q0) and np.array_equal(a.v0, b.v0)
@@ -424,7 +419,6 @@ def test_default_excitation_is_seeded_moves_every_body_and_respects_limits():
 
 
 def test_at_rest_and_a_given_state_are_not_drawn():
-    from redham.scenarios.urdf_robot import urdf_scenario
     path = DATA / "merged_root.urdf"
     rest = urdf_scenario(path, at_rest=True)
     assert not rest.q0.any() and not rest.v0.any() and rest.params["initial_state"]["how"] == "at rest (--at-rest)"
