@@ -235,14 +235,14 @@ def counts(rows: list[dict]) -> dict:
     return c
 
 
-def markdown(rows: list[dict], args, started: str, wall: float) -> str:
+def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[str] = ()) -> str:
     c = counts(rows)
     ev = ", ".join(f"{k} {v}" for k, v in sorted(c["engine verdicts"].items()))
     head = [
         "# Robot corpus: `redham validate` on the robot files the engines ship",
         "",
         "Written by `benchmarks/robot_corpus.py` (do not edit by hand); "
-        f"`--duration {args.duration:g}` s, default excitation (seed 0), `--workers {args.workers}`, "
+        f"`--duration {args.duration:g}` s, default excitation (seed 0), "
         f"started {started}, {wall / 60:.0f} min of validations in all.  Sources: every URDF in the installed `pybullet_data` "
         "(its `random_urdfs`, 1000 single-body objects of one generator: every 100th) and under `share/drake` "
         "of the pydrake install (this wheel ships examples only, no manipulation models).  Each file is "
@@ -256,7 +256,7 @@ def markdown(rows: list[dict], args, started: str, wall: float) -> str:
         "",
         "A verdict is `pass` when each fixed-step configuration's pose error converges at its nominal order from "
         "dt to dt/2 or lies within 100x the reference's measured floor, `unsupported` when the engine cannot "
-        "represent a joint, `vacuous` when the reference moved less than 10^4 x its floor (docs/design.md "
+        "represent the model (reasons below), `vacuous` when the reference moved less than 10^4 x its floor (docs/design.md "
         "§5.3). *reference-reduced*: its status and realtime factor (a fixed base has none: `unsupported`). "
         "Wall time is the whole `redham validate` process.",
         "",
@@ -286,6 +286,16 @@ def markdown(rows: list[dict], args, started: str, wall: float) -> str:
                 tail.append(f"* {r['robot']} ({r['base']}), {e}: {r['lines'][e]}")
     if not fails:
         tail.append("None.")
+    tail += ["", "## Unsupported verdicts, with the engine's reason", ""]
+    unsupported = [(r, e) for r in rows if r["status"] == "validated" for e, v in r["verdicts"].items()
+                   if v == "unsupported"]
+    tail += [f"* {r['robot']} ({r['base']}), {e}: {' '.join(r['lines'][e].split())[:300]}" for r, e in unsupported]
+    if not unsupported:
+        tail.append("None.")
+    if not_run:
+        tail += ["", f"## Not run ({len(not_run)} files)", "",
+                 "Files of the corpus this table has no row for (the run was stopped before them):", ""]
+        tail += [f"* {n}" for n in not_run]
     return "\n".join(head + body + tail) + "\n"
 
 
@@ -303,6 +313,7 @@ def main(argv=None) -> int:
                     help="read --rows first and redo only the robots --only selects, keeping the other rows")
     ap.add_argument("--part", metavar="K/N", help="only the K-th of N contiguous parts of the corpus (to run "
                                                    "parts side by side; --merge joins their rows)")
+    ap.add_argument("--range", metavar="A:B", help="only the robots A to B-1 of the corpus order")
     ap.add_argument("--merge", nargs="+", metavar="ROWS.json", help="write the table from these rows files alone")
     args = ap.parse_args(argv)
     everything = corpus(args.all_random)
@@ -311,7 +322,9 @@ def main(argv=None) -> int:
         rows = sorted((r for f in args.merge for r in json.loads(Path(f).read_text())),
                       key=lambda r: order.get(r["robot"], -1))
         wall = sum(r["wall_s"] for r in rows)
-        Path(args.out).write_text(markdown(rows, args, "(merged)", wall))
+        have = {r["robot"] for r in rows}
+        Path(args.out).write_text(markdown(rows, args, "(merged)", wall, [r.name for r in everything
+                                                                           if r.name not in have]))
         if args.rows:
             Path(args.rows).write_text(json.dumps(rows, indent=1))
         print(json.dumps(counts(rows)))
@@ -321,6 +334,9 @@ def main(argv=None) -> int:
         k, n = (int(x) for x in args.part.split("/"))
         size = -(-len(robots) // n)
         robots = robots[(k - 1) * size:k * size]
+    if args.range:
+        a, b = (int(x) for x in args.range.split(":"))
+        robots = robots[a:b]
     started, t0 = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), time.perf_counter()
     kept: list[dict] = json.loads(Path(args.rows).read_text()) if args.update else []
     redo = {r.name for r in robots}
