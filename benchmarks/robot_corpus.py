@@ -314,13 +314,19 @@ def main(argv=None) -> int:
     ap.add_argument("--part", metavar="K/N", help="only the K-th of N contiguous parts of the corpus (to run "
                                                    "parts side by side; --merge joins their rows)")
     ap.add_argument("--range", metavar="A:B", help="only the robots A to B-1 of the corpus order")
-    ap.add_argument("--merge", nargs="+", metavar="ROWS.json", help="write the table from these rows files alone")
+    ap.add_argument("--merge", nargs="+", metavar="ROWS.json",
+                    help="write the table from these rows files alone (a later file's rows of a robot win)")
     args = ap.parse_args(argv)
     everything = corpus(args.all_random)
     order = {r.name: i for i, r in enumerate(everything)}
     if args.merge:
-        rows = sorted((r for f in args.merge for r in json.loads(Path(f).read_text())),
-                      key=lambda r: order.get(r["robot"], -1))
+        by_robot: dict[str, list[dict]] = {}
+        for f in args.merge:                  # a later file's rows of a robot replace an earlier file's
+            fresh: dict[str, list[dict]] = {}
+            for r in json.loads(Path(f).read_text()):
+                fresh.setdefault(r["robot"], []).append(r)
+            by_robot.update(fresh)
+        rows = sorted((r for rs in by_robot.values() for r in rs), key=lambda r: order.get(r["robot"], -1))
         wall = sum(r["wall_s"] for r in rows)
         have = {r["robot"] for r in rows}
         Path(args.out).write_text(markdown(rows, args, "(merged)", wall, [r.name for r in everything
