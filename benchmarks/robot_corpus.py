@@ -243,7 +243,7 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
         "",
         "Written by `benchmarks/robot_corpus.py` (do not edit by hand); "
         f"`--duration {args.duration:g}` s, default excitation (seed 0), "
-        f"started {started}, {wall / 60:.0f} min of validations in all.  Sources: every URDF in the installed `pybullet_data` "
+        f"run {started}; {wall / 60:.0f} min of validations in all.  Sources: every URDF in the installed `pybullet_data` "
         "(its `random_urdfs`, 1000 single-body objects of one generator: every 100th) and under `share/drake` "
         "of the pydrake install (this wheel ships examples only, no manipulation models).  Each file is "
         "validated on a free base, arms also on a fixed base (a massless root only on a fixed one); a file "
@@ -329,7 +329,8 @@ def main(argv=None) -> int:
         rows = sorted((r for rs in by_robot.values() for r in rs), key=lambda r: order.get(r["robot"], -1))
         wall = sum(r["wall_s"] for r in rows)
         have = {r["robot"] for r in rows}
-        Path(args.out).write_text(markdown(rows, args, "(merged)", wall, [r.name for r in everything
+        merged = f"in {len(args.merge)} parts side by side, merged {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+        Path(args.out).write_text(markdown(rows, args, merged, wall, [r.name for r in everything
                                                                            if r.name not in have]))
         if args.rows:
             Path(args.rows).write_text(json.dumps(rows, indent=1))
