@@ -103,16 +103,19 @@ def corpus(all_random: bool = False) -> list[Robot]:
 ARM_WORDS = ("kuka", "iiwa", "xarm", "panda", "pendulum", "acrobot", "twojointrobot", "cartpole")
 
 
-def bases_for(robot: Robot, refusal: str | None) -> list[str]:
-    """``free`` (the default), plus ``fixed`` for arms; only ``fixed`` when the free base was refused because
-    the root is massless (PyBullet's reading of a massless root: welded); only ``free`` when the file itself
-    was refused (another base reads the same file)."""
+def bases_for(robot: Robot, free: dict) -> list[str]:
+    """``free`` (the default), plus ``fixed`` for arms that have a joint (a single body welded to the world
+    has nothing to move); only ``fixed`` when the free base was refused because the root is massless
+    (PyBullet's reading of a massless root: welded); only ``free`` when the file itself was refused
+    (another base reads the same file).  ``free`` is the row of the free-base validation."""
+    refusal = free.get("line") if free["status"] == "refused" else None
     if refusal and "is the root" in refusal and "zero mass" in refusal:
         return ["fixed"]
     if refusal and not any(o in refusal for o in OPT_INS):
-        return ["free"]                  # refused for the file itself: another base reads the same file
+        return ["free"]
+    jointed = refusal is not None or set(free.get("joint_types", [])) - {"free"}
     arm = any(w in robot.name.lower().replace("_", "") for w in ARM_WORDS)
-    return ["free", "fixed"] if arm else ["free"]
+    return ["free", "fixed"] if arm and jointed else ["free"]
 
 
 # --------------------------------------------------------------------------- refusals
@@ -202,7 +205,7 @@ def rows_for(robot: Robot, duration: float, workers: int, timeout: float) -> lis
     """Every row of one robot: each base it is validated on, retried with a named opt-in where refused."""
     first = validate(robot, "free", duration, workers, timeout)
     rows = []
-    for base in bases_for(robot, first.get("line")):
+    for base in bases_for(robot, first):
         row = first if base == "free" else validate(robot, base, duration, workers, timeout)
         opt_ins: tuple = ()
         while row["status"] == "refused" and _opt_in_for(row["line"]) and len(opt_ins) < len(OPT_INS):
@@ -326,6 +329,11 @@ def main(argv=None) -> int:
             for r in json.loads(Path(f).read_text()):
                 fresh.setdefault(r["robot"], []).append(r)
             by_robot.update(fresh)
+        robots = {r.name: r for r in everything}
+        for name, rs in by_robot.items():     # the rows of the bases the rule gives (it may have changed since)
+            free = next((r for r in rs if r["base"] == "free"), None)
+            if free is not None and name in robots:
+                by_robot[name] = [r for r in rs if r["base"] in bases_for(robots[name], free)]
         rows = sorted((r for rs in by_robot.values() for r in rs), key=lambda r: order.get(r["robot"], -1))
         wall = sum(r["wall_s"] for r in rows)
         have = {r["robot"] for r in rows}
