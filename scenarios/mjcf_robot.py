@@ -1,0 +1,222 @@
+"""MJCF import through MuJoCo's own compiler (``mujoco.MjModel.from_xml_path``), into a reference model.
+
+MuJoCo compiles the file, so every number redham uses is the one MuJoCo
+simulates: inertias from geoms and ``density``, default classes, ``fromto``
+capsules and cylinders, ``inertiafromgeom``, ``<include>`` files, joint axes
+and anchors.  Nothing is parsed by hand.  The importer reads the compiled
+model at qpos = 0 (identity quaternions for ball and free joints):
+
+* each body's frame (``xpos``, ``xmat``), its COM frame (``xipos``,
+  ``ximat``, the principal frame MuJoCo diagonalised) and principal inertia
+  (``body_inertia``);
+* a body's joints, in MuJoCo's order, form one product joint: MuJoCo applies
+  them one after the other about the body frame as each previous joint left
+  it, which is the product of exponentials ``exp(q1 xi1) exp(q2 xi2) ...``
+  of their twists in the body's rest frame (docs/design.md §2.3).  The joint
+  frame has the body's axes and its origin at the ball joint's anchor if
+  there is one, else at the first joint's anchor, so hinges through it are
+  rotations about the origin.  One hinge is a ``revolute`` joint, one slide a
+  ``prismatic``, one ball a ``spherical`` (chart R_X R_Y R_Z), a free joint on
+  a top-level body a ``free`` joint; several are a ``product(...)`` of them;
+* a body without joints is welded to its parent; a top-level body without
+  joints is the robot's base, mounted as ``--base`` says (MuJoCo welds it to
+  the world, which is ``--base fixed``); see :mod:`redham.reduction.link_tree`.
+
+Coordinates: for hinge and slide joints redham's coordinates are MuJoCo's
+qpos and qvel (qpos = 0 is the rest frame even where a joint has a ``ref``),
+in MuJoCo's joint order, so ``--joint-positions`` / ``--joint-rates`` take
+values in the file's joint order.  Ball and free joints use redham's Euler
+charts, not MuJoCo's quaternions.
+
+What the conservative reference does not have (``STRIPPED`` and
+``REFUSED``): damping, armature, friction loss, joint springs, joint limits,
+actuators, tendons, contacts, gravity compensation and fluid forces are
+removed, each with a note saying what and how much (validate runs the
+conservative system in free space); equality constraints are refused, since
+they couple or close chains and so change the system itself, as is a
+``ref`` on a body with several joints (its product chart would need an
+offset).  The file's gravity applies to a grounded robot; a free base runs
+without gravity unless ``--gravity`` is given (a note says so).
+
+Every refusal is a ``ValueError`` whose message starts with ``<file> (MJCF):``.
+MuJoCo is imported when a file is loaded, as the adapters import their engines.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from redham.reduction import joints as J
+from redham.reduction.link_tree import Link, TreeJoint, assemble
+from redham.reduction.model import MultibodyModel
+
+FORMAT = "MJCF"
+
+#: The policy per feature, as docs/sim-to-sim.md states it: (feature, why it goes).
+STRIPPED = {
+    "damping": "the reference is conservative",
+    "armature": "rotor inertia is not part of the reference",
+    "frictionloss": "dry friction is not part of the reference",
+    "springs": "joint springs are not part of the reference",
+    "limits": "the reference has no joint limits",
+    "actuators": "validate runs unforced",
+    "tendons": "tendon forces are not part of the reference",
+    "contacts": "validate runs in free space",
+    "gravcomp": "gravity compensation is not part of the reference",
+    "fluid": "fluid forces are not part of the reference",
+}
+REFUSED = {"equality": "equality constraints couple or close chains; the reference is an open chain"}
+
+_HINGE, _SLIDE, _BALL, _FREE = 3, 2, 1, 0
+_KIND = {_HINGE: "hinge", _SLIDE: "slide", _BALL: "ball", _FREE: "free"}
+
+
+def _one_line(err: Exception) -> str:
+    """MuJoCo's multi-line compiler message as one line."""
+    return "; ".join(line.strip() for line in str(err).splitlines() if line.strip())
+
+
+def compile_mjcf(path):
+    """MuJoCo's compiled model of the file; a ``ValueError`` naming the file and format otherwise."""
+    import mujoco
+    src = f"{Path(path).name} ({FORMAT})"
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))
+    except Exception as e:           # MuJoCo raises ValueError for XML and compiler errors alike
+        raise ValueError(f"{src}: MuJoCo {mujoco.__version__} does not compile it: {_one_line(e)}") from None
+
+
+def _name(m, kind, i: int, fallback: str) -> str:
+    import mujoco
+    return mujoco.mj_id2name(m, getattr(mujoco.mjtObj, kind), i) or fallback
+
+
+def _amount(values: np.ndarray) -> str:
+    lo, hi = float(values.min()), float(values.max())
+    return f"{lo:g}" if lo == hi else f"{lo:g} to {hi:g}"
+
+
+def stripped_features(m) -> list[str]:
+    """One note per feature of the compiled model the reference does not have (``STRIPPED``)."""
+    notes = []
+    for feature, values, per in (("damping", m.dof_damping, "dof"), ("armature", m.dof_armature, "dof"),
+                                 ("frictionloss", m.dof_frictionloss, "dof"),
+                                 ("springs", m.jnt_stiffness, "joint")):
+        hit = values[values != 0]
+        if hit.size:
+            what = "spring stiffness" if feature == "springs" else feature
+            notes.append(f"{what} {_amount(hit)} on {hit.size} {per}{'s' if hit.size > 1 else ''} removed: "
+                         f"{STRIPPED[feature]}")
+    limited = int(np.count_nonzero(m.jnt_limited))
+    if limited:
+        notes.append(f"limits on {limited} joint{'s' if limited > 1 else ''} removed: {STRIPPED['limits']}")
+    if m.nu:
+        notes.append(f"{m.nu} actuator{'s' if m.nu > 1 else ''} removed: {STRIPPED['actuators']}")
+    if m.ntendon:
+        notes.append(f"{m.ntendon} tendon{'s' if m.ntendon > 1 else ''} removed: {STRIPPED['tendons']}")
+    colliding = int(np.count_nonzero((m.geom_contype != 0) | (m.geom_conaffinity != 0)))
+    if colliding:
+        notes.append(f"contacts of {colliding} geom{'s' if colliding > 1 else ''} removed: {STRIPPED['contacts']}")
+    comp = m.body_gravcomp[m.body_gravcomp != 0]
+    if comp.size:
+        notes.append(f"gravity compensation {_amount(comp)} on {comp.size} bodies removed: {STRIPPED['gravcomp']}")
+    if m.opt.density or m.opt.viscosity:
+        notes.append(f"fluid density {m.opt.density:g}, viscosity {m.opt.viscosity:g} removed: {STRIPPED['fluid']}")
+    return notes
+
+
+def _refusals(m, src: str) -> None:
+    if m.neq:
+        names = [_name(m, "mjOBJ_EQUALITY", k, f"#{k}") for k in range(m.neq)]
+        raise ValueError(f"{src}: {m.neq} equality constraint{'s' if m.neq > 1 else ''} ({', '.join(names)}): "
+                         f"{REFUSED['equality']}; remove them to validate the open chain")
+
+
+def _rest_data(m):
+    """MuJoCo's kinematics at qpos = 0 (identity quaternions for ball and free joints)."""
+    import mujoco
+    d = mujoco.MjData(m)
+    d.qpos[:] = 0.0
+    for j in range(m.njnt):
+        if m.jnt_type[j] in (_BALL, _FREE):
+            a = m.jnt_qposadr[j] + (3 if m.jnt_type[j] == _FREE else 0)
+            d.qpos[a] = 1.0
+    mujoco.mj_kinematics(m, d)
+    return d
+
+
+def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    g = np.eye(4)
+    g[:3, :3], g[:3, 3] = np.asarray(R, float).reshape(3, 3), p
+    return g
+
+
+def _body_joint(m, b: int, body_pose: np.ndarray, src: str, body: str) -> tuple[J.JointType, np.ndarray] | None:
+    """The product joint of body ``b``'s joints and its frame in the world at q = 0 (None: welded)."""
+    js = list(range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]))
+    if not js:
+        return None
+    kinds = [int(m.jnt_type[j]) for j in js]
+    if _FREE in kinds:
+        if len(js) > 1 or m.body_parentid[b] != 0:
+            raise ValueError(f"{src}: body {body!r}: a free joint must be the only joint of a top-level body")
+        return J.free(), body_pose
+    if len(js) > 1 and any(m.qpos0[m.jnt_qposadr[j]] != 0 for j in js if m.jnt_type[j] in (_HINGE, _SLIDE)):
+        raise ValueError(f"{src}: body {body!r} has several joints and a non-zero joint ref: its product chart "
+                         f"would need an offset; set ref to 0")
+    balls = [j for j in js if m.jnt_type[j] == _BALL]
+    if len({tuple(m.jnt_pos[j]) for j in balls}) > 1:
+        raise ValueError(f"{src}: body {body!r} has ball joints at different anchors")
+    origin = np.array(m.jnt_pos[balls[0] if balls else js[0]], float)
+    frame = body_pose @ _pose(np.eye(3), origin)
+    if len(js) == 1:
+        a = np.array(m.jnt_axis[js[0]], float)
+        single = {_HINGE: lambda: J.revolute(a), _SLIDE: lambda: J.prismatic(a), _BALL: lambda: J.spherical("XYZ")}
+        return single[kinds[0]](), frame
+    factors = []
+    for j in js:
+        a = np.array(m.jnt_axis[j], float) / np.linalg.norm(m.jnt_axis[j])
+        p = np.array(m.jnt_pos[j], float) - origin          # the anchor in the joint frame
+        coordinate = (_name(m, "mjOBJ_JOINT", j, f"joint{j}"),)
+        if m.jnt_type[j] == _BALL:
+            factors.append(J.so3_euler("XYZ"))
+        elif m.jnt_type[j] == _SLIDE:
+            factors.append(J.Subgroup("R", J.twist(v=a)[None], coordinate))
+        else:                                                # a rotation about the line through p along a
+            factors.append(J.Subgroup("SO(2)", J.twist(v=np.cross(p, a), w=a)[None], coordinate))
+    jt = J.JointType(f"product({', '.join(_KIND[k] for k in kinds)})", tuple(factors))
+    return jt, frame
+
+
+def joint_names(m, b: int) -> str:
+    js = range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b])
+    return "+".join(_name(m, "mjOBJ_JOINT", j, f"joint{j}") for j in js)
+
+
+def load_mjcf(path, base: str = "free", gravity=None) -> tuple[MultibodyModel, list[str]]:
+    """The reference model of an MJCF file and the notes on what was stripped (module docstring)."""
+    src = f"{Path(path).name} ({FORMAT})"
+    m = compile_mjcf(path)
+    _refusals(m, src)
+    d = _rest_data(m)
+    links, tree = [], []
+    body_names = [_name(m, "mjOBJ_BODY", b, f"body{b}") for b in range(m.nbody)]
+    for b in range(1, m.nbody):
+        pose = _pose(d.xmat[b], d.xpos[b])
+        links.append(Link(body_names[b], float(m.body_mass[b]), _pose(d.ximat[b], d.xipos[b]),
+                          np.diag(m.body_inertia[b]).astype(float), pose))
+        parent = None if m.body_parentid[b] == 0 else body_names[m.body_parentid[b]]
+        joint = _body_joint(m, b, pose, src, body_names[b])
+        if joint is not None:
+            tree.append(TreeJoint(joint_names(m, b), joint[0], parent, body_names[b], joint[1]))
+        elif parent is not None:
+            tree.append(TreeJoint(f"{body_names[b]}_weld", J.fixed(), parent, body_names[b], pose))
+    notes = stripped_features(m)
+    model = assemble(links, tree, src, Path(path).stem, base=base, gravity=gravity,
+                     grounded_gravity=tuple(float(g) for g in m.opt.gravity))
+    file_gravity = np.array(m.opt.gravity, float)
+    if gravity is None and np.any(file_gravity) and not np.any(model.gravity):
+        notes.append(f"the file's gravity ({' '.join(f'{g:g}' for g in file_gravity)}) is not applied: a free "
+                     f"base runs without gravity unless --gravity is given")
+    return model, notes
