@@ -99,6 +99,9 @@ def cmd_validate(args) -> int:
                            integrator=args.integrator, dt=args.dt, out=args.out,
                            force=args.force, workers=args.workers, timeout=args.timeout, command=_command())
     _print_summary(summary, Path(summary["out"]))
+    imported = summary.get("import") or {}
+    for note in imported.get("notes", []):
+        print(f"{imported['format']} import: {note}")
     print("verdicts:")
     for e, v in summary["verdicts"].items():
         print(f"  {e:<10} {v['verdict'].upper():<11} {v['line']}")
@@ -158,8 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--convergence", action="store_true",
                    help="also run a step sweep per engine and integrator: convergence and speed-accuracy "
                         "sections in summary.json and the report (default off; minutes per engine)")
-    v = sub.add_parser("validate", help="validate a URDF robot on the engines against the reference")
-    v.add_argument("robot", help="the robot's URDF file")
+    v = sub.add_parser("validate", help="validate a robot (URDF, MJCF or SDF) on the engines against the reference")
+    v.add_argument("robot", help="the robot's URDF, MJCF (MuJoCo) or SDF file; the format is read from the "
+                                 "root element, else the extension")
     v.add_argument("--base", choices=["free", "fixed", "planar"], default="free",
                    help="free: a free joint at the root, zero gravity unless --gravity; planar: moves in the "
                         "world XY plane under gravity -Z; fixed: the root welded to the world (default free)")

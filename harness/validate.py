@@ -148,6 +148,8 @@ def validate(sc: Scenario, engines: list[str], references: list[str], configs, o
     summary = execute(sc, references, plan_for(engine_names, configs), out, command, workers=workers,
                       render=False, fixed_base=fixed_base, timeout=timeout)
     assess(summary, conformance)
+    if "import" in sc.params:        # the robot file's format and what its import stripped
+        summary["import"] = sc.params["import"]
     results.write_json(Path(out) / "summary.json", summary)
     render_report(out)
     return summary

@@ -15,11 +15,10 @@ from redham.harness.inputs import (BadInput, engine_configs, parse_engines, pars
                                    result_folder_for)
 from redham.harness import inputs
 from redham.harness.validate import plan_for, validate as _validate
-from redham.reduction.urdf import load_urdf
 from redham.reports.html import NotAResultFolder, render_report
 from redham.scenarios import SCENARIOS, Scenario, get_scenario as _get_scenario
 from redham.scenarios.tracking import tracking_setup
-from redham.scenarios.urdf_robot import urdf_scenario
+from redham.scenarios.robot_files import load_robot_file, robot_file_scenario
 
 
 def list_scenarios() -> list[str]:
@@ -38,11 +37,12 @@ def get_scenario(name: str) -> Scenario:
 def _robot_file(path) -> None:
     p = Path(path)
     if not p.is_file():
-        raise BadInput(f"robot file {path} {'is a folder' if p.is_dir() else 'does not exist'}; give a URDF file")
+        raise BadInput(f"robot file {path} {'is a folder' if p.is_dir() else 'does not exist'}; give a URDF, MJCF or SDF file")
 
 
 def load_robot(path, base: str = "free", gravity=None):
-    """The reference :class:`~redham.reduction.model.MultibodyModel` of a URDF file.
+    """The reference :class:`~redham.reduction.model.MultibodyModel` of a URDF, MJCF or SDF file
+    (the format by content and extension, ``redham.scenarios.robot_files``).
 
     ``base`` is ``free`` (a free joint at the root, zero gravity unless
     ``gravity``), ``planar`` (moves in the world XY plane, gravity -Z) or
@@ -50,7 +50,7 @@ def load_robot(path, base: str = "free", gravity=None):
     """
     _robot_file(path)
     try:
-        return load_urdf(path, base=base, gravity=gravity)
+        return load_robot_file(path, base=base, gravity=gravity).model
     except (ValueError, OSError) as e:
         raise BadInput(str(e).splitlines()[0]) from None
 
@@ -61,8 +61,8 @@ def robot_scenario(path, base: str = "free", joint_positions=None, joint_rates=N
     (``docs/design.md``): joint values in the file's joint order, the base twist in the base frame."""
     _robot_file(path)
     try:
-        return urdf_scenario(path, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
-                             base_twist=base_twist, duration=duration, gravity=gravity)
+        return robot_file_scenario(path, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
+                                   base_twist=base_twist, duration=duration, gravity=gravity)
     except (ValueError, OSError) as e:
         raise BadInput(str(e).splitlines()[0]) from None
 

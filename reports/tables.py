@@ -229,7 +229,18 @@ def _verdict(summary: dict) -> str:
             rows.append(f"<li>{_badge(text, cls, f'redham validate: {text}')} <b>{_e(engine)}</b>: "
                         f"{_e(v.get('line', ''))}</li>")
         out += '<ul class="verdicts">' + "".join(rows) + "</ul>"
-    return out
+    return out + _import_notes(summary)
+
+
+def _import_notes(summary: dict) -> str:
+    """What the robot file's import stripped (summary["import"], scenarios/robot_files.py), one per feature."""
+    imported = summary.get("import")
+    if not isinstance(imported, dict) or not imported.get("notes"):
+        return ""
+    items = "".join(f"<li>{_e(n)}</li>" for n in imported["notes"])
+    return (f'<p class="import">Imported from {_e(imported.get("file", "?"))} ({_e(imported.get("format", "?"))}); '
+            f'what the conservative reference does not have was removed for every run:</p>'
+            f'<ul class="import-notes">{items}</ul>')
 
 
 def _kv_table(d: dict, cls="kv") -> str:

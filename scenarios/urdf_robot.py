@@ -1,9 +1,12 @@
-"""A scenario made from a URDF and the `redham validate` initial-state convention (docs/design.md).
+"""A scenario made from a robot file and the `redham validate` initial-state convention (docs/design.md).
+
+A URDF here; MJCF and SDF through :mod:`redham.scenarios.robot_files`, which
+calls :func:`model_scenario` on the model the engine's parser gave.
 
 The base link frame starts at the world identity; ``base_twist`` is the base
 link's body twist (linear, then angular, in the base link frame);
 ``joint_positions`` / ``joint_rates`` give one value per coordinate of each
-movable joint in the URDF's joint order.  A free base means zero gravity
+movable joint in the file's joint order.  A free base means zero gravity
 unless ``gravity`` says otherwise.
 """
 from __future__ import annotations
@@ -22,6 +25,14 @@ def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=No
                   duration: float = 1.0, gravity=None, sample_dt: float = 0.01) -> Scenario:
     """Raises ValueError with a one-line message for anything unusable (URDF, counts)."""
     model = load_urdf(path, base=base, gravity=gravity)
+    return model_scenario(model, f"urdf:{Path(str(path)).stem}", f"{path} on a {base} base",
+                          {"urdf": str(path), "base": base}, base, joint_positions, joint_rates, base_twist,
+                          duration, sample_dt)
+
+
+def model_scenario(model, name: str, description: str, params: dict, base: str, joint_positions=None,
+                   joint_rates=None, base_twist=None, duration: float = 1.0, sample_dt: float = 0.01) -> Scenario:
+    """The validate initial-state convention on an imported robot model, whatever its file format."""
     mounted = base in ("free", "planar") and model.joints[0].name.startswith(FREE_JOINT_NAME)
     nb = model.joints[0].type.dof if mounted else 0
     n_joint = model.D - nb
@@ -44,6 +55,4 @@ def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=No
         if np.abs(Ts[0] @ v0[:nb] - tw).max() > 1e-12 * max(1.0, np.abs(tw).max()):
             raise ValueError("--base-twist leaves the planar base's plane: only vx, vy and wz may be non-zero")
     model.check_chart(q0)                  # a state on a chart's singular set: refused, naming the coordinate
-    name = Path(str(path)).stem
-    return Scenario(f"urdf:{name}", f"{path} on a {base} base", model, q0, v0, duration=duration,
-                    sample_dt=sample_dt, params={"urdf": str(path), "base": base})
+    return Scenario(name, description, model, q0, v0, duration=duration, sample_dt=sample_dt, params=params)

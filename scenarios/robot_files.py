@@ -1,0 +1,94 @@
+"""Robot files in any format redham reads: URDF, MJCF, SDF; the one place the format is decided.
+
+:func:`detect_format` reads the root element (``<robot>`` URDF, ``<mujoco>``
+MJCF, ``<sdf>`` SDF); the content decides when it names a format, the
+extension (``.urdf``; ``.xml``, ``.mjcf``; ``.sdf``, ``.world``) otherwise,
+so a malformed file still reaches its own format's parser and gets that
+parser's diagnosis.  A file neither identifies is refused.
+
+:func:`load_robot_file` imports it: URDF through redham's own reader
+(:mod:`redham.reduction.urdf`), MJCF through MuJoCo's compiler
+(:mod:`.mjcf_robot`), SDF through Drake's parser (:mod:`.sdf_robot`).  Every
+refusal is one line that starts with ``<file> (<FORMAT>):``; the notes list
+what the import stripped (damping, armature, actuators, ...), one per
+feature, for the terminal, ``summary.json`` and the report.
+"""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+from redham.reduction.model import MultibodyModel
+from redham.reduction.urdf import load_urdf
+
+from .base import Scenario
+from .mjcf_robot import load_mjcf
+from .sdf_robot import load_sdf
+from .urdf_robot import model_scenario
+
+EXTENSIONS = {".urdf": "URDF", ".xml": "MJCF", ".mjcf": "MJCF", ".sdf": "SDF", ".world": "SDF"}
+ROOT_ELEMENTS = {"robot": "URDF", "mujoco": "MJCF", "sdf": "SDF"}
+LOADERS = {"URDF": lambda path, base, gravity: (load_urdf(path, base=base, gravity=gravity), []),
+           "MJCF": load_mjcf, "SDF": load_sdf}
+
+
+@dataclass(frozen=True)
+class RobotImport:
+    """A robot file's reference model, its format and the notes on what its import stripped."""
+
+    model: MultibodyModel
+    format: str
+    notes: tuple[str, ...]
+    source: str
+
+
+def _root_element(path: Path) -> str | None:
+    """The root element's tag, or None when the file is not well-formed XML (or cannot be read)."""
+    try:
+        for _, elem in ET.iterparse(path, events=("start",)):
+            return elem.tag
+    except (ET.ParseError, OSError, UnicodeError):
+        return None
+    return None
+
+
+def detect_format(path) -> str:
+    """``URDF``, ``MJCF`` or ``SDF`` (module docstring); a ``ValueError`` for a file that is none of them."""
+    p = Path(path)
+    by_content = ROOT_ELEMENTS.get(_root_element(p) or "")
+    by_extension = EXTENSIONS.get(p.suffix.lower())
+    if by_content or by_extension:
+        return by_content or by_extension
+    root = _root_element(p)
+    what = f"its root element is <{root}>" if root else "it is not well-formed XML"
+    raise ValueError(f"{p.name}: not a robot file: {what} and its extension {p.suffix or '(none)'!r} names no "
+                     f"format (URDF <robot> .urdf, MJCF <mujoco> .xml, SDF <sdf> .sdf)")
+
+
+def load_robot_file(path, base: str = "free", gravity=None) -> RobotImport:
+    """The reference model of a URDF, MJCF or SDF file; a one-line ``ValueError`` naming the format otherwise."""
+    p = Path(path)
+    fmt = detect_format(p)
+    try:
+        model, notes = LOADERS[fmt](p, base, gravity)
+    except ValueError as e:
+        line = str(e).splitlines()[0] if str(e) else type(e).__name__
+        own = f"{p.name}: "                 # redham's URDF reader names the file only
+        raise ValueError(f"{p.name} ({fmt}): {line[len(own):]}" if line.startswith(own) else line) from None
+    return RobotImport(model, fmt, tuple(notes), p.name)
+
+
+def robot_file_scenario(path, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
+                        duration: float = 1.0, gravity=None, sample_dt: float = 0.01) -> Scenario:
+    """A robot file's scenario with the validate initial-state convention; its params record the format and
+    the import notes (``params["import"]``)."""
+    imp = load_robot_file(path, base=base, gravity=gravity)
+    tag = imp.format.lower()
+    params = {tag: str(path), "base": base, "import": {"format": imp.format, "file": str(path),
+                                                        "notes": list(imp.notes)}}
+    try:
+        return model_scenario(imp.model, f"{tag}:{Path(str(path)).stem}", f"{path} ({imp.format}) on a {base} base",
+                              params, base, joint_positions, joint_rates, base_twist, duration, sample_dt)
+    except ValueError as e:
+        raise ValueError(f"{imp.source} ({imp.format}): {e}") from None

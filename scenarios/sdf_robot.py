@@ -1,0 +1,196 @@
+"""SDF import through Drake's parser (``pydrake.multibody.parsing.Parser``), into a reference model.
+
+Drake parses the file into a ``MultibodyPlant`` (no ``SceneGraph``, so no
+geometry is loaded: meshes and collision shapes are ignored), resolving
+everything SDFormat defines as Drake does: ``<pose relative_to=...>``,
+``<xyz expressed_in=...>``, nested models and frames, ``<include>`` with
+``package://`` and ``model://`` URIs (through the package map, populated
+from the ``package.xml`` files above the file and ``ROS_PACKAGE_PATH``).
+The importer then reads the finalized plant at q = 0:
+
+* each link's pose ``X_WB``, mass, COM ``p_BoBcm`` and rotational inertia
+  about the COM in the link frame (Drake's ``SpatialInertia``);
+* each joint's frame on the child ``M`` in the world (at q = 0 it coincides
+  with the frame on the parent ``F``) and its type: ``revolute`` (and
+  ``continuous``) about the axis in F, ``prismatic`` along it, ``fixed``
+  (Drake's weld), ``ball`` (Drake's BallRpyJoint) a ``spherical`` joint,
+  ``universal`` a ``universal`` joint about F's x then y (Drake's
+  ``R_x(q0) R_y(q1)``), ``screw`` redham's ``helical`` joint (axis and pitch
+  read off Drake's joint at q = 1 rad, so they are Drake's however the file
+  spells them), Drake's ``planar`` a ``planar`` joint;
+* a link without a joint (Drake gives it a floating joint) is the robot's
+  base, mounted as ``--base`` says (:mod:`redham.reduction.link_tree`).
+
+Coordinates: one per joint coordinate in Drake's order for revolute,
+prismatic, screw, universal and planar joints (Drake's q); ball joints use
+redham's Euler chart R_X R_Y R_Z.
+
+What the conservative reference does not have: joint damping, springs, joint
+limits, actuators and collision geometry are removed with a note each;
+constraints (Drake's coupler, distance, ball and weld constraints, SDF
+gearbox joints) are refused.  Gravity: the plant's (Drake's default
+0 0 -9.81) for a grounded robot, none on a free base unless ``--gravity``.
+
+Every refusal is a ``ValueError`` whose message starts with ``<file> (SDF):``.
+Drake is imported when a file is loaded, as the adapters import their engines.
+"""
+from __future__ import annotations
+
+import importlib.metadata
+from pathlib import Path
+
+import numpy as np
+
+from redham.reduction import joints as J
+from redham.reduction import lie
+from redham.reduction.link_tree import Link, TreeJoint, assemble
+from redham.reduction.model import MultibodyModel
+
+FORMAT = "SDF"
+
+STRIPPED = {
+    "damping": "the reference is conservative",
+    "springs": "joint springs are not part of the reference",
+    "limits": "the reference has no joint limits",
+    "actuators": "validate runs unforced",
+    "contacts": "validate runs in free space",
+}
+REFUSED = {"constraints": "constraints couple or close chains; the reference is an open chain"}
+
+
+def _one_line(err: Exception) -> str:
+    return "; ".join(line.strip() for line in str(err).splitlines() if line.strip())
+
+
+def parse_sdf(path):
+    """Drake's finalized plant of the file and the indices of the joints the file declares."""
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+    src = f"{Path(path).name} ({FORMAT})"
+    plant = MultibodyPlant(0.0)
+    parser = Parser(plant)
+    try:
+        _add_packages(parser.package_map(), Path(path))
+        parser.AddModels(str(path))
+    except Exception as e:            # Drake raises RuntimeError (and others) with its own diagnostics
+        raise ValueError(f"{src}: Drake {_drake_version()} does not parse it: {_one_line(e)}") from None
+    declared = plant.num_joints()       # Finalize adds a floating joint to every link without one
+    plant.Finalize()
+    return plant, declared
+
+
+def _add_packages(packages, path: Path) -> None:
+    """``package://`` and ``model://`` roots: the ``package.xml`` files in the file's folder and above it
+    (a ROS package layout), then ``ROS_PACKAGE_PATH``, as Drake's own tools populate the map."""
+    for folder in path.resolve().parents:
+        manifest = folder / "package.xml"
+        if manifest.is_file():
+            try:
+                packages.AddPackageXml(str(manifest))
+            except Exception:         # a package of that name is already known (the nearer one wins)
+                pass
+    packages.PopulateFromRosPackagePath()
+
+
+def _drake_version() -> str:
+    try:
+        return importlib.metadata.version("drake")
+    except importlib.metadata.PackageNotFoundError:
+        return "(version unknown)"
+
+
+def _pose(X) -> np.ndarray:
+    return np.asarray(X.GetAsMatrix4(), float)
+
+
+def _joint_type(plant, joint, ctx, src: str) -> J.JointType:
+    kind = joint.type_name()
+    if kind == "weld":
+        return J.fixed()
+    if kind == "revolute":
+        return J.revolute(np.asarray(joint.revolute_axis(), float))
+    if kind == "prismatic":
+        return J.prismatic(np.asarray(joint.translation_axis(), float))
+    if kind == "ball_rpy":
+        return J.spherical("XYZ")
+    if kind == "universal":
+        return J.universal((1, 0, 0), (0, 1, 0))
+    if kind == "planar":
+        return J.planar()
+    if kind == "screw":
+        return _screw(plant, joint, ctx)
+    raise ValueError(f"{src}: joint {joint.name()!r} is a Drake {kind} joint, which redham does not map")
+
+
+def _screw(plant, joint, ctx) -> J.JointType:
+    """Drake's screw joint as redham's helical joint: its motion at q = 1 rad read off the plant."""
+    probe = plant.CreateDefaultContext()
+    plant.SetPositions(probe, plant.GetPositions(ctx))
+    joint.set_rotation(probe, 1.0)
+    X_FM = _pose(joint.frame_on_child().CalcPose(probe, joint.frame_on_parent()))
+    axis = lie.so3_log(X_FM[:3, :3])                      # a rotation of 1 rad: the unit axis itself
+    return J.helical(axis, pitch=float(axis @ X_FM[:3, 3]))
+
+
+def stripped_features(plant, declared_joints: list, path) -> list[str]:
+    notes = []
+    damped = [float(d) for j in declared_joints for d in j.default_damping_vector() if d != 0]
+    if damped:
+        lo, hi = min(damped), max(damped)
+        amount = f"{lo:g}" if lo == hi else f"{lo:g} to {hi:g}"
+        notes.append(f"damping {amount} on {len(damped)} joint coordinate{'s' if len(damped) > 1 else ''} "
+                     f"removed: {STRIPPED['damping']}")
+    springs = plant.num_force_elements() - 1             # force element 0 is the gravity field
+    if springs:
+        notes.append(f"{springs} spring{'s' if springs > 1 else ''} removed: {STRIPPED['springs']}")
+    limited = [j for j in declared_joints if j.num_positions() and
+               (np.isfinite(j.position_lower_limits()).any() or np.isfinite(j.position_upper_limits()).any())]
+    if limited:
+        notes.append(f"limits on {len(limited)} joint{'s' if len(limited) > 1 else ''} removed: "
+                     f"{STRIPPED['limits']}")
+    if plant.num_actuators():
+        n = plant.num_actuators()
+        notes.append(f"{n} actuator{'s' if n > 1 else ''} removed: {STRIPPED['actuators']}")
+    if "<collision" in Path(path).read_text(encoding="utf-8", errors="replace"):
+        notes.append(f"collision geometry ignored: {STRIPPED['contacts']}")
+    return notes
+
+
+def load_sdf(path, base: str = "free", gravity=None) -> tuple[MultibodyModel, list[str]]:
+    """The reference model of an SDF file and the notes on what was stripped (module docstring)."""
+    from pydrake.multibody.tree import BodyIndex, JointIndex
+    src = f"{Path(path).name} ({FORMAT})"
+    plant, declared = parse_sdf(path)
+    if plant.num_constraints():
+        raise ValueError(f"{src}: {plant.num_constraints()} constraint(s) (couplers, gearbox joints or Drake "
+                         f"constraints): {REFUSED['constraints']}")
+    joints = [plant.get_joint(JointIndex(k)) for k in range(declared)]
+    ctx = plant.CreateDefaultContext()
+    q = plant.GetPositions(ctx)
+    for j in joints:
+        q[j.position_start():j.position_start() + j.num_positions()] = 0.0
+    plant.SetPositions(ctx, q)
+    world = plant.world_body().index()
+    bodies = [plant.get_body(BodyIndex(k)) for k in range(plant.num_bodies()) if k != world]
+    short = [b.name() for b in bodies]
+    unique = len(set(short)) == len(short)              # nested models may reuse a link name: scope it then
+    name_of = {b.index(): (b.name() if unique else b.scoped_name().get_full()) for b in bodies}
+    links, tree = [], []
+    for body in bodies:
+        name = name_of[body.index()]
+        X_WB = _pose(plant.EvalBodyPoseInWorld(ctx, body))
+        M = body.default_spatial_inertia()
+        com = np.asarray(M.get_com(), float)
+        inertia = np.asarray(M.Shift(com).CalcRotationalInertia().CopyToFullMatrix3(), float)
+        links.append(Link(name, float(body.default_mass()), X_WB @ lie.se3(p=com), inertia, X_WB))
+    for j in joints:
+        parent = None if j.parent_body().index() == world else name_of[j.parent_body().index()]
+        tree.append(TreeJoint(j.name(), _joint_type(plant, j, ctx, src), parent, name_of[j.child_body().index()],
+                              _pose(j.frame_on_child().CalcPoseInWorld(ctx))))
+    notes = stripped_features(plant, joints, path)
+    g = np.asarray(plant.gravity_field().gravity_vector(), float)
+    model = assemble(links, tree, src, Path(path).stem, base=base, gravity=gravity, grounded_gravity=tuple(g))
+    if gravity is None and np.any(g) and not np.any(model.gravity):
+        notes.append(f"gravity ({' '.join(f'{x:g}' for x in g)}) is not applied: a free base runs without "
+                     f"gravity unless --gravity is given")
+    return model, notes
