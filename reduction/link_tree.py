@@ -33,8 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import joints as J
-from . import lie
+from . import joints as J, lie
 from .model import Body, Joint, MultibodyModel, validate_inertia
 from .urdf import FREE_JOINT_NAME
 

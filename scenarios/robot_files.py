@@ -29,8 +29,46 @@ from .urdf_robot import model_scenario
 
 EXTENSIONS = {".urdf": "URDF", ".xml": "MJCF", ".mjcf": "MJCF", ".sdf": "SDF", ".world": "SDF"}
 ROOT_ELEMENTS = {"robot": "URDF", "mujoco": "MJCF", "sdf": "SDF"}
-LOADERS = {"URDF": lambda path, base, gravity: (load_urdf(path, base=base, gravity=gravity), []),
-           "MJCF": load_mjcf, "SDF": load_sdf}
+
+
+def _nonzero(text: str | None) -> bool:
+    try:
+        return float(text or 0) != 0
+    except ValueError:              # redham's reader ignores <dynamics>, so an unreadable value is not refused
+        return True
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'s' if n > 1 else ''}"
+
+
+def _urdf_notes(path: Path) -> list[str]:
+    """What redham's URDF reader leaves out (it reads links, inertials and joints only), one note per feature."""
+    root = ET.parse(path).getroot()
+    joints = root.findall("joint")
+    damped = sum(1 for j in joints if any(_nonzero(d.get(k)) for d in j.findall("dynamics")
+                                          for k in ("damping", "friction")))
+    limited = sum(1 for j in joints if j.get("type") in ("revolute", "prismatic") and j.find("limit") is not None)
+    colliding = sum(1 for ln in root.findall("link") if ln.find("collision") is not None)
+    transmissions = len(root.findall("transmission"))
+    notes = []
+    if damped:
+        notes.append(f"damping or friction on {_plural(damped, 'joint')} removed: the reference is conservative")
+    if limited:
+        notes.append(f"limits on {_plural(limited, 'joint')} removed: the reference has no joint limits")
+    if transmissions:
+        notes.append(f"{_plural(transmissions, 'transmission')} removed: validate runs unforced")
+    if colliding:
+        notes.append(f"collision geometry of {_plural(colliding, 'link')} removed: validate runs in free space")
+    return notes
+
+
+def _load_urdf(path: Path, base: str, gravity):
+    model = load_urdf(path, base=base, gravity=gravity)
+    return model, _urdf_notes(path)
+
+
+LOADERS = {"URDF": _load_urdf, "MJCF": load_mjcf, "SDF": load_sdf}
 
 
 @dataclass(frozen=True)

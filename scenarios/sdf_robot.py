@@ -36,13 +36,14 @@ Drake is imported when a file is loaded, as the adapters import their engines.
 """
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
+import logging
 from pathlib import Path
 
 import numpy as np
 
-from redham.reduction import joints as J
-from redham.reduction import lie
+from redham.reduction import joints as J, lie
 from redham.reduction.link_tree import Link, TreeJoint, assemble
 from redham.reduction.model import MultibodyModel
 
@@ -59,7 +60,9 @@ REFUSED = {"constraints": "constraints couple or close chains; the reference is 
 
 
 def _one_line(err: Exception) -> str:
-    return "; ".join(line.strip() for line in str(err).splitlines() if line.strip())
+    """Drake's diagnostics (one ``error: ...`` line each) as one line."""
+    lines = (line.strip() for line in str(err).splitlines())
+    return "; ".join(line[len("error: "):] if line.startswith("error: ") else line for line in lines if line)
 
 
 def parse_sdf(path):
@@ -69,14 +72,39 @@ def parse_sdf(path):
     src = f"{Path(path).name} ({FORMAT})"
     plant = MultibodyPlant(0.0)
     parser = Parser(plant)
-    try:
-        _add_packages(parser.package_map(), Path(path))
-        parser.AddModels(str(path))
-    except Exception as e:            # Drake raises RuntimeError (and others) with its own diagnostics
-        raise ValueError(f"{src}: Drake {_drake_version()} does not parse it: {_one_line(e)}") from None
+    with _drake_warnings() as warnings:
+        try:
+            _add_packages(parser.package_map(), Path(path))
+            parser.AddModels(str(path))
+        except Exception as e:            # Drake raises RuntimeError (and others) with its own diagnostics
+            raise ValueError(f"{src}: Drake {_drake_version()} does not parse it: {_one_line(e)}") from None
     declared = plant.num_joints()       # Finalize adds a floating joint to every link without one
     plant.Finalize()
-    return plant, declared
+    return plant, declared, warnings
+
+
+class _Collect(logging.Handler):
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record):
+        self.messages.append(record.getMessage())
+
+
+@contextlib.contextmanager
+def _drake_warnings():
+    """Drake's parser warnings (sent to Python's ``drake`` logger) collected instead of printed: they become
+    import notes, so the terminal shows them once, in the notes, and a refusal stays one line."""
+    logger, handler = logging.getLogger("drake"), _Collect()
+    propagate = logger.propagate
+    logger.addHandler(handler)
+    logger.propagate = False
+    try:
+        yield handler.messages
+    finally:
+        logger.removeHandler(handler)
+        logger.propagate = propagate
 
 
 def _add_packages(packages, path: Path) -> None:
@@ -125,8 +153,9 @@ def _joint_type(plant, joint, ctx, src: str) -> J.JointType:
 def _screw(plant, joint, ctx) -> J.JointType:
     """Drake's screw joint as redham's helical joint: its motion at q = 1 rad read off the plant."""
     probe = plant.CreateDefaultContext()
-    plant.SetPositions(probe, plant.GetPositions(ctx))
-    joint.set_rotation(probe, 1.0)
+    q = plant.GetPositions(ctx)
+    q[joint.position_start()] = 1.0
+    plant.SetPositions(probe, q)
     X_FM = _pose(joint.frame_on_child().CalcPose(probe, joint.frame_on_parent()))
     axis = lie.so3_log(X_FM[:3, :3])                      # a rotation of 1 rad: the unit axis itself
     return J.helical(axis, pitch=float(axis @ X_FM[:3, 3]))
@@ -160,7 +189,7 @@ def load_sdf(path, base: str = "free", gravity=None) -> tuple[MultibodyModel, li
     """The reference model of an SDF file and the notes on what was stripped (module docstring)."""
     from pydrake.multibody.tree import BodyIndex, JointIndex
     src = f"{Path(path).name} ({FORMAT})"
-    plant, declared = parse_sdf(path)
+    plant, declared, warnings = parse_sdf(path)
     if plant.num_constraints():
         raise ValueError(f"{src}: {plant.num_constraints()} constraint(s) (couplers, gearbox joints or Drake "
                          f"constraints): {REFUSED['constraints']}")
@@ -187,7 +216,7 @@ def load_sdf(path, base: str = "free", gravity=None) -> tuple[MultibodyModel, li
         parent = None if j.parent_body().index() == world else name_of[j.parent_body().index()]
         tree.append(TreeJoint(j.name(), _joint_type(plant, j, ctx, src), parent, name_of[j.child_body().index()],
                               _pose(j.frame_on_child().CalcPoseInWorld(ctx))))
-    notes = stripped_features(plant, joints, path)
+    notes = stripped_features(plant, joints, path) + [f"Drake: {w.split(': warning: ')[-1]}" for w in warnings]
     g = np.asarray(plant.gravity_field().gravity_vector(), float)
     model = assemble(links, tree, src, Path(path).stem, base=base, gravity=gravity, grounded_gravity=tuple(g))
     if gravity is None and np.any(g) and not np.any(model.gravity):

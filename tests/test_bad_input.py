@@ -255,7 +255,7 @@ def test_unusable_robot_files_are_one_line(tmp_path, capsys, text, phrase):
 def test_inline_xml_is_not_a_path(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["validate", _urdf()]) == BAD
-    assert "does not exist; give a URDF file" in capsys.readouterr().err
+    assert "does not exist; give a URDF, MJCF or SDF file" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("encoding", ["ISO-8859-1", "UTF-16"])
