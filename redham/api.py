@@ -9,15 +9,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from redham.harness import inputs
 from redham.harness.compare import CompareInputError, compare as _compare
 from redham.harness.execute import execute
-from redham.harness.inputs import BadInput, engine_configs, parse_engines, parse_integrator_option, result_folder_for
+from redham.harness.inputs import (BadInput, engine_configs, parse_engines, parse_integrator_option,
+                                   result_folder_for)
+from redham.harness import inputs
 from redham.harness.validate import plan_for, validate as _validate
 from redham.reports.html import NotAResultFolder, render_report
 from redham.scenarios import SCENARIOS, Scenario, get_scenario as _get_scenario
-from redham.scenarios.robot_files import load_robot_file, robot_file_scenario
 from redham.scenarios.tracking import tracking_setup
+from redham.scenarios.robot_files import load_robot_file, robot_file_scenario
 
 
 def list_scenarios() -> list[str]:
