@@ -37,7 +37,8 @@ def get_scenario(name: str) -> Scenario:
 def _robot_file(path) -> None:
     p = Path(path)
     if not p.is_file():
-        raise BadInput(f"robot file {path} {'is a folder' if p.is_dir() else 'does not exist'}; give a URDF, MJCF or SDF file")
+        raise BadInput(f"robot file {path} {'is a folder' if p.is_dir() else 'does not exist'}; "
+                       f"give a URDF, MJCF or SDF file")
 
 
 def load_robot(path, base: str = "free", gravity=None):

@@ -305,3 +305,31 @@ def test_validate_passes_shipped_robots_on_every_engine(robot, args, unsupported
     assert summary["import"]["format"] == kind.upper()
     moved = np.abs(np.asarray(summary["initial_state"]["v"], float)).max()
     assert moved > 0
+
+
+@pytest.mark.crosscheck
+def test_mjcf_ball_and_product_joint_energies_are_mujocos():
+    """zoo.xml (a ball joint, then two hinges in one body) in MuJoCo's own chart: the quaternion of redham's
+    Euler angles (R_X R_Y R_Z, scipy's intrinsic 'XYZ') and the body angular velocity from central
+    differences of it; MuJoCo's kinetic and potential energy equal the reference's."""
+    import mujoco
+    from scipy.spatial.transform import Rotation
+    path = FORMATS / "zoo.xml"
+    model = load_robot_file(path).model
+    m = mujoco.MjModel.from_xml_path(str(path))
+    m.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(5)
+    h = 1e-6
+    for _ in range(4):
+        q, v = rng.uniform(-1.0, 1.0, model.D), rng.normal(size=model.D)
+        R = lambda t: Rotation.from_euler("XYZ", q[:3] + t * v[:3]).as_matrix()   # noqa: E731
+        W = R(0.0).T @ (R(h) - R(-h)) / (2 * h)
+        omega = np.array([W[2, 1], W[0, 2], W[1, 0]])
+        x, y, z, w = Rotation.from_euler("XYZ", q[:3]).as_quat()
+        d.qpos[:], d.qvel[:] = [w, x, y, z, *q[3:]], [*omega, *v[3:]]
+        mujoco.mj_forward(m, d)
+        T = 0.5 * v @ metric(model, q) @ v
+        # central differences: O(h^2) ~ 1e-12 relative, plus their round-off ~1e-16 / h = 1e-10
+        assert abs(d.energy[1] - T) <= 1e-8 * T
+        assert abs(d.energy[0] - potential(model, q)) <= 1e-12 * max(1.0, abs(d.energy[0]))   # float64 round-off
