@@ -115,6 +115,8 @@ def main(argv=None) -> int:
             rows.append(row(label, path, args.duration, Path(tmp) / f"r{k}"))
             r = rows[-1]
             print(f"# {label}: {r['refusal'] or {e: v[0] for e, v in r['verdicts'].items()}}", file=sys.stderr)
+            if args.json:                   # after every robot: a long corpus run interrupted keeps its rows
+                args.json.write_text(json.dumps(rows, indent=1))
     print(markdown(rows))
     for r in rows:
         if r["notes"]:
@@ -122,8 +124,6 @@ def main(argv=None) -> int:
         for e, (verdict, line) in r["verdicts"].items():
             if verdict != "pass":
                 print(f"\n{r['robot']} {e} {verdict}: {line.splitlines()[0]}")
-    if args.json:
-        args.json.write_text(json.dumps(rows, indent=1))
     return 0
 
 
