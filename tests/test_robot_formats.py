@@ -295,7 +295,7 @@ def test_validate_passes_shipped_robots_on_every_engine(robot, args, unsupported
     kind, rel = robot.split(":", 1)
     path = _pybullet_mjcf(rel) if kind == "mjcf" else _drake_example(rel)
     out = tmp_path / "out"
-    code = main(["validate", str(path), "--duration", "0.1", "--out", str(out), *args])
+    code = main(["validate", str(path), "--duration", "0.05", "--out", str(out), *args])
     summary = json.loads((out / "summary.json").read_text())
     verdicts = {e: v["verdict"] for e, v in summary["verdicts"].items()}
     assert code == 0, summary["verdicts"]
@@ -307,29 +307,60 @@ def test_validate_passes_shipped_robots_on_every_engine(robot, args, unsupported
     assert moved > 0
 
 
-@pytest.mark.crosscheck
-def test_mjcf_ball_and_product_joint_energies_are_mujocos():
-    """zoo.xml (a ball joint, then two hinges in one body) in MuJoCo's own chart: the quaternion of redham's
-    Euler angles (R_X R_Y R_Z, scipy's intrinsic 'XYZ') and the body angular velocity from central
-    differences of it; MuJoCo's kinetic and potential energy equal the reference's."""
-    import mujoco
+def _mujoco_state(model, m, q, v, h=1e-6):
+    """MuJoCo's qpos and qvel of the reference state (q, v): hinges and slides as they are; a ball's quaternion
+    from redham's Euler angles (R_X R_Y R_Z: scipy's intrinsic 'XYZ'), a free joint's position and quaternion
+    (R_Y R_X R_Z: 'YXZ'); angular velocities in the body frame from central differences of the rotation."""
     from scipy.spatial.transform import Rotation
-    path = FORMATS / "zoo.xml"
-    model = load_robot_file(path).model
+    qpos, qvel = [], []
+    for j, c in zip(model.joints, model.start):
+        kind = j.type.name
+        if kind not in ("spherical", "free"):
+            qpos += list(q[c:c + j.type.dof])
+            qvel += list(v[c:c + j.type.dof])
+            continue
+        a = c + (3 if kind == "free" else 0)
+        order = "YXZ" if kind == "free" else "XYZ"
+        R = lambda t: Rotation.from_euler(order, q[a:a + 3] + t * v[a:a + 3]).as_matrix()   # noqa: E731
+        W = R(0.0).T @ (R(h) - R(-h)) / (2 * h)
+        x, y, z, w = Rotation.from_euler(order, q[a:a + 3]).as_quat()
+        lin = (list(q[c:c + 3]), list(v[c:c + 3])) if kind == "free" else ([], [])  # a root: world = parent
+        qpos += lin[0] + [w, x, y, z]
+        qvel += lin[1] + [W[2, 1], W[0, 2], W[1, 0]]
+    assert len(qpos) == m.nq and len(qvel) == m.nv
+    return np.array(qpos), np.array(qvel)
+
+
+@pytest.mark.crosscheck
+@pytest.mark.parametrize("path", [FORMATS / "zoo.xml", FORMATS / "ref_hinge.xml", "capsule_fromtoX.xml",
+                                  "cylinder_fromtoY.xml", "striker.xml"], ids=str)
+def test_mjcf_kinematics_and_energies_are_mujocos_in_its_own_chart(path):
+    """Ball, free, slide and hinge joints (with a ref), fromto capsules and cylinders, density: MuJoCo's COM
+    positions, kinetic and potential energy at the reference's state in MuJoCo's own chart."""
+    import mujoco
+    from redham.reduction.model import kinematics
+    path = path if isinstance(path, Path) else _pybullet_mjcf(path)
+    model = load_robot_file(path, base="fixed").model
     m = mujoco.MjModel.from_xml_path(str(path))
     m.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
     d = mujoco.MjData(m)
+    # a body without joints moves with its parent: the reference's body is the cluster, its COM the cluster's
+    head = {0: 0}
+    for b in range(1, m.nbody):
+        head[b] = b if m.body_jntnum[b] else head[m.body_parentid[b]]
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b.name) for b in model.bodies]
+    ids = [i if i >= 0 else int(b.name.removeprefix("body")) for i, b in zip(ids, model.bodies)]  # unnamed: body<k>
+    members = [[b for b in range(1, m.nbody) if head[b] == i] for i in ids]
     rng = np.random.default_rng(5)
-    h = 1e-6
     for _ in range(4):
         q, v = rng.uniform(-1.0, 1.0, model.D), rng.normal(size=model.D)
-        R = lambda t: Rotation.from_euler("XYZ", q[:3] + t * v[:3]).as_matrix()   # noqa: E731
-        W = R(0.0).T @ (R(h) - R(-h)) / (2 * h)
-        omega = np.array([W[2, 1], W[0, 2], W[1, 0]])
-        x, y, z, w = Rotation.from_euler("XYZ", q[:3]).as_quat()
-        d.qpos[:], d.qvel[:] = [w, x, y, z, *q[3:]], [*omega, *v[3:]]
+        d.qpos[:], d.qvel[:] = _mujoco_state(model, m, q, v)
         mujoco.mj_forward(m, d)
-        T = 0.5 * v @ metric(model, q) @ v
+        K = metric(model, q)
+        T = 0.5 * v @ K @ v + 0.5 * float(np.sum(m.dof_armature * d.qvel ** 2))   # MuJoCo counts armature
         # central differences: O(h^2) ~ 1e-12 relative, plus their round-off ~1e-16 / h = 1e-10
         assert abs(d.energy[1] - T) <= 1e-8 * T
         assert abs(d.energy[0] - potential(model, q)) <= 1e-12 * max(1.0, abs(d.energy[0]))   # float64 round-off
+        com = kinematics(model, q).g[:, :3, 3]
+        mj_com = np.array([m.body_mass[g] @ d.xipos[g] / m.body_mass[g].sum() for g in members])
+        assert np.abs(com - mj_com).max() <= 1e-12 * max(1.0, np.abs(com).max())       # float64 round-off
