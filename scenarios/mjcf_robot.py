@@ -189,7 +189,7 @@ def _body_joint(m, b: int, body_pose: np.ndarray, src: str, body: str) -> tuple[
     return jt, frame
 
 
-def joint_names(m, b: int) -> str:
+def _joint_names(m, b: int) -> str:
     js = range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b])
     return "+".join(_name(m, "mjOBJ_JOINT", j, f"joint{j}") for j in js)
 
@@ -209,7 +209,7 @@ def load_mjcf(path, base: str = "free", gravity=None) -> tuple[MultibodyModel, l
         parent = None if m.body_parentid[b] == 0 else body_names[m.body_parentid[b]]
         joint = _body_joint(m, b, pose, src, body_names[b])
         if joint is not None:
-            tree.append(TreeJoint(joint_names(m, b), joint[0], parent, body_names[b], joint[1]))
+            tree.append(TreeJoint(_joint_names(m, b), joint[0], parent, body_names[b], joint[1]))
         elif parent is not None:
             tree.append(TreeJoint(f"{body_names[b]}_weld", J.fixed(), parent, body_names[b], pose))
     notes = stripped_features(m)
