@@ -364,3 +364,35 @@ def test_mjcf_kinematics_and_energies_are_mujocos_in_its_own_chart(path):
         com = kinematics(model, q).g[:, :3, 3]
         mj_com = np.array([m.body_mass[g] @ d.xipos[g] / m.body_mass[g].sum() for g in members])
         assert np.abs(com - mj_com).max() <= 1e-12 * max(1.0, np.abs(com).max())       # float64 round-off
+
+
+PACKAGE_XML = ('<?xml version="1.0"?><package format="2"><name>{name}</name><version>0.0.1</version>'
+               '<description>test</description><maintainer email="a@b.c">a</maintainer><license>MIT</license>'
+               '</package>')
+INCLUDING = ('<?xml version="1.0"?><sdf version="1.9"><model name="outer"><include><uri>{uri}</uri>'
+             '<name>arm</name></include></model></sdf>')
+
+
+@pytest.mark.crosscheck
+@pytest.mark.parametrize("scheme", ["package", "model"])
+def test_sdf_includes_resolve_through_the_package_above_the_file(scheme, tmp_path):
+    """``package://`` and ``model://`` URIs as Drake resolves them: the package.xml above the including file."""
+    pkg = tmp_path / "mypkg"
+    (pkg / "models").mkdir(parents=True)
+    (pkg / "package.xml").write_text(PACKAGE_XML.format(name="mypkg"))
+    (pkg / "models" / "arm3.sdf").write_text((FORMATS / "arm3.sdf").read_text())
+    outer = pkg / "models" / "outer.sdf"
+    outer.write_text(INCLUDING.format(uri=f"{scheme}://mypkg/models/arm3.sdf"))
+    included, direct = load_robot_file(outer).model, load_robot_file(FORMATS / "arm3.sdf").model
+    q = np.random.default_rng(6).uniform(-1.0, 1.0, direct.D)
+    assert [b.name for b in included.bodies] == [b.name for b in direct.bodies]
+    assert np.array_equal(metric(included, q), metric(direct, q))      # the same file, parsed the same way
+
+
+@pytest.mark.crosscheck
+def test_an_unknown_package_is_refused_in_one_line(tmp_path, capsys):
+    outer = tmp_path / "outer.sdf"
+    outer.write_text(INCLUDING.format(uri="package://nowhere/arm3.sdf"))
+    assert main(["validate", str(outer), "--engines", "reference-full", "--out", str(tmp_path / "out")]) == BAD
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "outer.sdf (SDF): Drake" in err[0] and "nowhere" in err[0], err
