@@ -38,9 +38,9 @@ def model_scenario(model, name: str, description: str, params: dict, base: str, 
     n_joint = model.D - nb
     jp = np.zeros(n_joint) if joint_positions is None else np.asarray(joint_positions, float)
     jr = np.zeros(n_joint) if joint_rates is None else np.asarray(joint_rates, float)
-    for name, arr in (("--joint-positions", jp), ("--joint-rates", jr)):
+    for option, arr in (("--joint-positions", jp), ("--joint-rates", jr)):
         if arr.shape != (n_joint,):
-            raise ValueError(f"{name} needs {n_joint} values (one per coordinate of each movable joint: "
+            raise ValueError(f"{option} needs {n_joint} values (one per coordinate of each movable joint: "
                              f"{', '.join(model.coordinate_names[nb:])}), got {arr.size}")
     q0 = np.concatenate([np.zeros(nb), jp])
     v0 = np.concatenate([np.zeros(nb), jr])

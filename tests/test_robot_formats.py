@@ -48,6 +48,13 @@ def test_format_by_content_then_extension(tmp_path, name, text, fmt):
     assert detect_format(f) == fmt
 
 
+def test_a_urdf_scenario_is_named_after_its_format_and_stem():
+    sc = robot_file_scenario(FORMATS / "arm3.urdf", joint_rates=[0.1, 0.2, 0.3])
+    assert sc.name == "urdf:arm3" and sc.params["import"]["format"] == "URDF"
+    assert sc.params["import"]["notes"] == ["damping or friction on 1 joint removed: the reference is conservative",
+                                            "limits on 2 joints removed: the reference has no joint limits"]
+
+
 def test_a_file_of_no_format_is_refused_naming_the_formats(tmp_path):
     f = tmp_path / "robot.txt"
     f.write_text("<scene/>")
@@ -204,7 +211,7 @@ def test_every_stripped_feature_of_the_humanoid_is_stated_in_terminal_and_summar
                  "--duration", "0.02", "--joint-rates", *["0.1"] * 21, "--out", str(out)])
     printed = capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
-    assert code == 0 and summary["import"]["format"] == "MJCF"
+    assert code == 0 and summary["import"]["format"] == "MJCF" and summary["scenario"] == "mjcf:humanoid"
     notes = summary["import"]["notes"]
     for feature in ("damping", "armature", "spring", "limits", "actuators", "contacts"):
         line = next(n for n in notes if feature in n)
