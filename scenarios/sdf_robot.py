@@ -66,7 +66,8 @@ def _one_line(err: Exception) -> str:
 
 
 def parse_sdf(path):
-    """Drake's finalized plant of the file and the indices of the joints the file declares."""
+    """Drake's finalized plant of the file, the number of joints the file declares (Drake's joints
+    0 .. n-1; Finalize adds the floating ones after them) and Drake's parser warnings."""
     from pydrake.multibody.parsing import Parser
     from pydrake.multibody.plant import MultibodyPlant
     src = f"{Path(path).name} ({FORMAT})"
@@ -76,10 +77,10 @@ def parse_sdf(path):
         try:
             _add_packages(parser.package_map(), Path(path))
             parser.AddModels(str(path))
+            declared = plant.num_joints()
+            plant.Finalize()
         except Exception as e:            # Drake raises RuntimeError (and others) with its own diagnostics
             raise ValueError(f"{src}: Drake {_drake_version()} does not parse it: {_one_line(e)}") from None
-    declared = plant.num_joints()       # Finalize adds a floating joint to every link without one
-    plant.Finalize()
     return plant, declared, warnings
 
 
