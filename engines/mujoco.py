@@ -5,8 +5,9 @@ Engine model.  Body B_i is a MuJoCo body whose frame is J_i's joint frame
 principal axes of ``J_i`` (numpy's ``eigh``, so MuJoCo receives a diagonal
 inertia and does no diagonalisation of its own).  No geoms, no contacts
 (except for a nonholonomic scenario's wheel-ground contact, ``build(...,
-contact=...)``: a sphere geom per wheel on a ground plane, preloaded, see
-mujoco_add_contact below);
+contact=...)``: the base free (engines/free_base.py), a sphere geom per wheel
+and a frictionless caster sphere on a ground plane, see mujoco_add_contact
+below);
 gravity is the model's; damping, armature, frictionloss and springs are 0 and
 no joint is limited; inertia is never taken from geoms, ``balanceinertia`` is
 off (a body MuJoCo rejects, e.g. for A + B < C, is ``Unsupported`` with
@@ -57,6 +58,7 @@ from redham.reduction.model import MultibodyModel
 
 from . import charts, convert
 from .base import Integrator, JointSupport, Unsupported
+from .free_base import PlanarView, floating_model
 
 #: Relative size below which a twist component counts as zero when classifying
 #: a chart's exponentials (slide / hinge / screw); basis twists are O(1).
@@ -447,17 +449,30 @@ class MujocoSimulation:
 # (redham.scenarios.rover.rover_contact) says where and how hard.
 
 
-#: MuJoCo's stiffest contact (measured on the rover: the lateral slip is ~ v theta' dt, first order in the
-#: step, from the friction frame fixed at the step's start while the base turns; the rolling slip is ~ dt^2;
-#: neither changes with impratio 10..1000 or 20 noslip iterations, so those are left at MuJoCo's defaults): impedance 0.9999 (the documented maximum, kept constant over depth so
-#: force is linear in the preload), solref time constant 2 dt (the smallest MuJoCo accepts without
-#: disabling its safety clamp), critical damping; elliptic friction cone; the Newton solver.
+#: MuJoCo's contact parameters (solref time constant and damping ratio, solimp), constant over depth.
+#: Chosen by measurement on the rover (benchmarks/rover_contact.py's sweep; figures in docs/engines.md):
+#: the stiffest contact MuJoCo accepts without its safety clamp is a time constant of 2 dt; the weight
+#: then sinks the base by ~0.1 mm and the departure is set by that compliance.
+MUJOCO_TIMECONST_STEPS = 2.0
+MUJOCO_DAMPRATIO = 1.0
 MUJOCO_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
-MUJOCO_NOSLIP_ITERATIONS = 0
+
+
+def _mujoco_sphere(parent, name, radius, pos, friction, solref, caster=False):
+    g = parent.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_SPHERE)
+    g.size = [float(radius), 0.0, 0.0]
+    g.pos = np.asarray(pos, float)
+    g.contype, g.conaffinity = 1, 0          # the spheres touch the ground only, never each other
+    # the caster's higher priority makes its condim 1 (normal only: frictionless) the pair's
+    g.condim, g.priority = (1, 1) if caster else (3, 0)
+    g.friction = [float(friction), 0.0, 0.0]
+    g.solref, g.solimp = solref, MUJOCO_SOLIMP
+    g.margin = 0.0
+    g.mass = 0.0
 
 
 def mujoco_add_contact(sim, spec, bodies) -> None:
-    """Add the ground plane and a sphere per wheel to ``spec`` (before compiling) and enable contact."""
+    """Add the ground plane, a sphere per wheel and the caster sphere to ``spec`` (before compiling)."""
     c = sim.contact
     mu = float(c["friction"])
     o = spec.option
@@ -466,8 +481,7 @@ def mujoco_add_contact(sim, spec, bodies) -> None:
     o.solver = mujoco.mjtSolver.mjSOL_NEWTON
     o.iterations = 100
     o.tolerance = 1e-12
-    o.noslip_iterations = MUJOCO_NOSLIP_ITERATIONS
-    solref = (2.0 * sim.dt, 1.0)
+    solref = (MUJOCO_TIMECONST_STEPS * sim.dt, MUJOCO_DAMPRATIO)
     g = spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE)
     g.size = [0.0, 0.0, 1.0]
     g.pos = [0.0, 0.0, float(c["ground_z"])]
@@ -478,49 +492,15 @@ def mujoco_add_contact(sim, spec, bodies) -> None:
     g.margin = 0.0
     for w in c["wheels"]:
         i = sim.model.body_index(w["body"])
-        wg = bodies[i].add_geom(name=f"wheel_{w['body']}", type=mujoco.mjtGeom.mjGEOM_SPHERE)
-        wg.size = [float(w["radius"]), 0.0, 0.0]
-        wg.pos = sim._place[i].com_in_body[:3, 3]
-        wg.contype, wg.conaffinity = 1, 0          # wheels touch the ground only, never each other
-        wg.condim = 3
-        wg.friction = [mu, 0.0, 0.0]
-        wg.solref, wg.solimp = solref, MUJOCO_SOLIMP
-        wg.margin = 0.0
-        wg.mass = 0.0
-    sim._solref = solref
-
-
-def _mujoco_normal_forces(sim) -> np.ndarray:
-    m, d = sim.m, sim.d
-    mujoco.mj_forward(m, d)
-    sim._fresh = False
-    f6 = np.zeros(6)
-    out = []
-    for k in range(d.ncon):
-        mujoco.mj_contactForce(m, d, k, f6)
-        out.append(f6[0])
-    return np.array(out)
-
-
-def mujoco_calibrate(sim, delta0: float = 1e-4) -> None:
-    """Lift the plane by the depth that gives each wheel the scenario's normal load (force is linear in it)."""
-    c = sim.contact
-    gid = mujoco.mj_name2id(sim.m, mujoco.mjtObj.mjOBJ_GEOM, "ground")
-    z0 = float(c["ground_z"])
-    sim.m.geom_pos[gid, 2] = z0 + delta0
-    f0 = _mujoco_normal_forces(sim)
-    if len(f0) != len(c["wheels"]) or not np.all(f0 > 0):
-        raise RuntimeError(f"MuJoCo wheel-ground calibration: {len(f0)} contacts with normal forces {f0}")
-    delta = delta0 * float(c["normal_load_N"]) / float(np.mean(f0))
-    sim.m.geom_pos[gid, 2] = z0 + delta
-    f = _mujoco_normal_forces(sim)
-    sim.contact_depth_m, sim.contact_normal_N = delta, f
+        _mujoco_sphere(bodies[i], f"wheel_{w['body']}", w["radius"], sim._place[i].com_in_body[:3, 3], mu, solref)
+    cs = c["caster"]
+    i = sim.model.body_index(cs["body"])
+    _mujoco_sphere(bodies[i], "caster", cs["radius"], cs["position"], 0.0, solref, caster=True)
     sim.contact_note = (
-        f"wheel-ground contact (engines/mujoco.py): spheres r = b on a plane, condim 3, mu = {c['friction']:g}, "
-        f"elliptic cone, Newton solver, solref ({sim._solref[0]:g} s, 1) = 2 dt, solimp dmax = "
-        f"{MUJOCO_SOLIMP[1]:g}, noslip iterations {MUJOCO_NOSLIP_ITERATIONS}; the planar joint carries the weight, "
-        f"so the normal force is a preload: plane lifted {delta * 1e3:.4g} mm into the wheels, "
-        f"normal force {', '.join(f'{x:.4g}' for x in f)} N (target m_tot g / 2 = {c['normal_load_N']:.4g} N)")
+        f"wheel-ground contact (engines/mujoco.py): free base on a plane; wheels are spheres r = b, condim 3, "
+        f"mu = {mu:g}, elliptic cone; caster a sphere r = {cs['radius']:g} m, condim 1 (frictionless); Newton "
+        f"solver, solref ({solref[0]:g} s, {MUJOCO_DAMPRATIO:g}) = {MUJOCO_TIMECONST_STEPS:g} dt, solimp dmax = "
+        f"{MUJOCO_SOLIMP[1]:g}; the contact carries the weight (no preload)")
 
 
 class MujocoAdapter:
@@ -539,7 +519,7 @@ class MujocoAdapter:
         return charts.support_table(_describe)
 
     def contact_support(self, integrator: str) -> str | None:
-        """Every integrator realises the rover's wheel-ground contact (spheres on a plane, preloaded)."""
+        """Every integrator realises the rover's wheel-ground contact (a free base on a plane)."""
         return None
 
     def build(self, model: MultibodyModel, integrator: str, dt: float,
@@ -549,10 +529,9 @@ class MujocoAdapter:
             raise ValueError(f"unknown MuJoCo integrator {integrator!r}; known: {', '.join(_INTEGRATORS)}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"MuJoCo needs a positive fixed step, got dt = {dt}")
-        sim = MujocoSimulation(model, key, dt, contact)
-        if contact is not None:
-            mujoco_calibrate(sim)
-        return sim
+        if contact is None:
+            return MujocoSimulation(model, key, dt)
+        return PlanarView(MujocoSimulation(floating_model(model), key, dt, contact), model)
 
 
 ADAPTER = MujocoAdapter()

@@ -176,7 +176,7 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
                       smp.energy, smp.momentum)
     return start.attach_slip(_output(start.base, run, setup, smp.wall_time_s,
                                      {"control_dt_s": float(control_dt), "control_wall_time_s": float(ctl.wall)},
-                                     (smp.native_energy, smp.native_momentum)), smp.slip)
+                                     (smp.native_energy, smp.native_momentum)), smp.slip, smp.departure)
 
 
 def control_summary(setup, control_dt: float | None = None) -> dict:

@@ -11,7 +11,9 @@ NaN fails the run at the instant it appears, with its time.
 At a sample the loop records, in the reference's conventions: COM positions
 and link orientations, the energy and the momentum computed by the reference
 from the normalised state, the engine's own energy and momentum where it has
-them, and the slip of the rolling constraints where the scenario has them.
+them, and the slip of the rolling constraints where the scenario has them;
+a simulation with a free base standing in for the reference's planar one
+(engines/free_base.py) also gives the base's departure from the plane.
 """
 from __future__ import annotations
 
@@ -48,6 +50,7 @@ class Samples:
     native_momentum: np.ndarray | None
     slip: np.ndarray | None            # (S, constraints)
     wall_time_s: float
+    departure: np.ndarray | None = None    # (S, 3): the base's (z, roll, pitch) off the plane, if free
 
 
 class EngineFault(RuntimeError):
@@ -65,6 +68,8 @@ def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: 
     energy, mom = np.empty(S), np.empty((S, 6))
     nat_e, nat_m = np.full(S, np.nan), np.full((S, 6), np.nan)
     slip = np.full((S, constraint.count(model.D)), np.nan) if constraint is not None else None
+    read_departure = getattr(sim, "base_departure", None)
+    departure = np.full((S, 3), np.nan) if read_departure is not None else None
     wall, s, tau, n_prev = 0.0, 0, None, 0
     step = sim.step
     sim.set_state(sc.q0, sc.v0)
@@ -91,6 +96,8 @@ def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: 
                 mom[s] = spatial_momentum(model, q, v)
                 if slip is not None:
                     slip[s] = constraint.violation(q, v)
+                if departure is not None:
+                    departure[s] = read_departure()
                 e_n, m_n = sim.energy(), sim.momentum()
                 if e_n is not None:
                     nat_e[s] = e_n
@@ -106,4 +113,4 @@ def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: 
     except Exception as e:
         raise EngineFault(f"{type(e).__name__} at t <= {n * dt:.4g} s: {e}") from e
     return Samples(ts, com, quat, energy, mom, None if np.isnan(nat_e).all() else nat_e,
-                   None if np.isnan(nat_m).all() else nat_m, slip, wall)
+                   None if np.isnan(nat_m).all() else nat_m, slip, wall, departure)

@@ -89,7 +89,7 @@ class Metric:
     header: str               # the run table's (short) column header
     unit: str
     series: str | None = None     # the per-sample column this metric summarises ...
-    reduce: str | None = None     # ... as its "max" or its "final" value (the runner computes it)
+    reduce: str | None = None     # ... as its "max", "absmax" (of a signed series) or "final" value (the runner computes it)
     better: str | None = "lower"  # "lower", "higher", or None: not judged (timings, designed values)
     timing: bool = False          # machine-dependent: shown by compare, never judged
     order_one: bool = False       # an O(1) figure: 3 significant digits instead of e-notation
@@ -107,6 +107,10 @@ SERIES: dict[str, Series] = {s.column: s for s in (
     Series("native_momentum_linear_error_rel", "|P(t) − P(0)| / S_P"),
     Series("native_momentum_angular_error_rel", "|L_O(t) − L_O(0)| / S_L"),
     Series("constraint_violation", "constraint residual |A(q) q̇| (m/s)"),
+    # a free base standing in for the reference's planar one (engines/free_base.py): its departure from the plane
+    Series("base_height_m", "base height off the plane z (m)", log=False),
+    Series("base_roll_rad", "base roll (rad)", log=False),
+    Series("base_pitch_rad", "base pitch (rad)", log=False),
     Series("tracking_error", "tracking error (m; a radian counts as L m)"),
     Series("lyapunov", "Lyapunov function V_L"),
     Series("dissipation", "∫₀ᵗ v_eᵀ K_D v_e dt", log=False),
@@ -127,6 +131,12 @@ METRICS: dict[str, Metric] = {m.key: m for m in (
            "orient.", "rad", series="orientation_error_rad", reduce="max", core=True, printed="orient (rad)"),
     Metric("constraint_violation_max", "slip / constraint violation (m/s)", "constraints", "violation max",
            "m/s", series="constraint_violation", reduce="max"),
+    Metric("base_height_departure_max_m", "base height departure from the plane (m)", "departure from the plane",
+           "height", "m", series="base_height_m", reduce="absmax"),
+    Metric("base_roll_max_rad", "base roll departure (rad)", "departure from the plane", "roll", "rad",
+           series="base_roll_rad", reduce="absmax"),
+    Metric("base_pitch_max_rad", "base pitch departure (rad)", "departure from the plane", "pitch", "rad",
+           series="base_pitch_rad", reduce="absmax"),
     Metric("tracking_error_final", "final tracking error (m)", "tracking", "error final", "m",
            series="tracking_error", reduce="final"),
     Metric("tracking_decay_rate", "fitted decay rate (1/s)", "tracking", "decay rate fitted", "1/s",
@@ -146,11 +156,15 @@ def metric_label(key: str) -> str:
     return m.label if m else key.replace("_", " ")
 
 
+#: How a metric summarises its series (``Metric.reduce``).
+REDUCERS = {"max": np.max, "absmax": lambda y: np.max(np.abs(y)), "final": lambda y: y[-1]}
+
+
 def series_metrics(series: dict[str, np.ndarray]) -> dict[str, float]:
     """Every registered metric that summarises a per-sample quantity present in ``series``."""
     out = {}
     for m in METRICS.values():
         y = series.get(m.series) if m.series else None
         if isinstance(y, np.ndarray) and y.size:
-            out[m.key] = float(np.max(y)) if m.reduce == "max" else float(y[-1])
+            out[m.key] = float(REDUCERS[m.reduce](y))
     return out

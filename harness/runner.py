@@ -170,14 +170,20 @@ class EngineStart:
         except Exception:
             pass
 
-    def attach_slip(self, out: "RunOutput", slip: np.ndarray | None) -> "RunOutput":
+    def attach_slip(self, out: "RunOutput", slip: np.ndarray | None,
+                    departure: np.ndarray | None = None) -> "RunOutput":
         """Per-wheel slip columns (omega_a(qdot) from the engine's state), their max as
-        ``constraint_violation``, and the contact model's description as the run's reason."""
+        ``constraint_violation``, the base's departure columns (height, roll, pitch off the
+        reference's plane) where the engine's base is free, and the contact model's description
+        as the run's reason."""
         if slip is not None:
             for col, a in (self.contact or {}).get("slip_series", {}).items():
                 out.series[col] = slip[:, a]
             out.series["constraint_violation"] = np.abs(slip).max(axis=1)
             out.reason = self.sim.contact_note
+        if departure is not None:
+            for col, a in (self.contact or {}).get("departure_series", {}).items():
+                out.series[col] = departure[:, a]
         return out
 
 
@@ -233,7 +239,8 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
         start.close()
     return start.attach_slip(RunOutput(**start.base, t=smp.t, com=smp.com, quat=smp.quat, energy=smp.energy,
                                        momentum=smp.momentum, native_energy=smp.native_energy,
-                                       native_momentum=smp.native_momentum, wall_time_s=smp.wall_time_s), smp.slip)
+                                       native_momentum=smp.native_momentum, wall_time_s=smp.wall_time_s), smp.slip,
+                              smp.departure)
 
 
 # --------------------------------------------------------------------------- a whole scenario

@@ -169,40 +169,48 @@ def paper_potential(q, p: dict = PARAMS) -> float:
 #: Friction coefficient of the wheel-ground contact of the engine runs (rubber on concrete is ~1; high so
 #: that sliding friction never limits the rolling: the needed tangential forces are < 10 % of mu f_n).
 CONTACT_FRICTION = 1.5
+#: The caster (engine model only): a frictionless ball of radius 5 cm under the front of the box (which
+#: spans x in [-0.2, 0.4] m), at x = 0.35 m.  The rover's COM at q0 is at x = 0.106 m, y = 0.039 m, so the
+#: caster carries ~30 % of the weight and the COM stays > 0.13 m inside the support triangle.
+CASTER = dict(radius=0.05, x=0.35)
 
 
 def rover_contact(p: dict = PARAMS) -> dict:
-    """The wheel-ground contact an engine realises the 002 §7 constraints with (a plain, picklable dict).
+    """The rover as a user builds it in an engine (a plain, picklable dict the adapters read).
 
-    The reference model is kept: the base stays on its planar joint at the axle height z = 0 (it plays
-    the frictionless caster: it holds the base up and upright without any friction), the wheels on their
-    revolute joints, and the ground is the plane z = -b that the wheels' lowest points touch.  Each wheel's
-    collision geometry is a sphere of radius b at its centre (a point contact at the bottom of the wheel,
-    the paper's rolling contact; a cylinder's line contact across the 4 cm width would add a spin torque
-    the ideal constraint does not have), friction ``mu`` (sliding only: rolling and spinning friction 0).
+    The reference keeps the ideal: the base on its planar joint, the 002 §7 rolling constraints.  The
+    engine model (engines/free_base.py) is what a user would build: the base joint is free and gravity
+    pulls the rover onto the ground plane z = -b, which carries the whole weight through contact, with no
+    preload and no calibration.  Three bodies touch the ground:
 
-    The normal load: the planar joint fixes the wheels' height, so the weight goes into that joint and
-    the contact normal's Jacobian is zero (no coordinate moves a wheel vertically).  Weight therefore
-    presses on nothing; the normal force must come from the contact model's compliance, i.e. from a
-    penetration preload.  ``normal_load_N`` (half the whole rover's weight per wheel, what a free rover
-    resting on its two wheels would put on each) is what an adapter sets that preload to (each adapter
-    says how: a lifted plane, a calibrated depth); slip then depends on each engine's tangential
-    compliance and regularisation, which is what the engine runs measure.
+    * each wheel, as a sphere of radius b at its centre (a point contact at the bottom of the wheel, the
+      paper's rolling contact; a cylinder's line contact across the 4 cm width would add a spin torque the
+      ideal constraint does not have), Coulomb friction ``mu`` (sliding only: rolling and spinning friction
+      0);
+    * the caster, a frictionless sphere fixed to the base under the front of the box (:data:`CASTER`),
+      touching the plane at q0 as the wheels do: it holds the base up without resisting any motion.
+
+    At q0 the lowest points of all three spheres are on the plane (zero depth); each engine's contact then
+    settles by its own compliance.  How well the engine's contact realises the plane is measured by the
+    base's departure from it (height, roll, pitch; ``departure_series``) and the slip of the constraints.
     """
     b = p["b"]
-    m_tot = sum(p[f"m{i}"] for i in range(1, 7))
     return {
-        "ground_z": -b, "ground_normal": [0.0, 0.0, 1.0], "friction": CONTACT_FRICTION,
-        "normal_load_N": 0.5 * m_tot * p["g"],
+        "base": "free", "ground_z": -b, "ground_normal": [0.0, 0.0, 1.0], "friction": CONTACT_FRICTION,
         "wheels": [{"body": "B2", "side": "left", "radius": b, "width": p["wheel_width"], "shape": "sphere",
                     "center": "com"},
                    {"body": "B3", "side": "right", "radius": b, "width": p["wheel_width"], "shape": "sphere",
                     "center": "com"}],
+        # in the base's joint frame (the world at q = 0), lowest point on the plane z = -b
+        "caster": {"body": "B1", "radius": CASTER["radius"], "friction": 0.0,
+                   "position": [CASTER["x"], 0.0, -b + CASTER["radius"]]},
         # per-sample slip columns: omega_a(qdot) of rover_constraints(), signed, m/s
         "slip_series": {"slip_lateral": 0, "slip_wheel_left": 1, "slip_wheel_right": 2},
-        "note": ("base on its planar joint at the axle height (no caster needed); wheels are spheres of radius "
-                 "b on the plane z = -b, sliding friction mu only; the weight is carried by the planar joint, "
-                 "so each wheel's normal force is a penetration preload of m_tot g / 2"),
+        # per-sample departure of the base from the reference's plane: (z (m), roll, pitch (rad)), signed
+        "departure_series": {"base_height_m": 0, "base_roll_rad": 1, "base_pitch_rad": 2},
+        "note": ("free base under gravity on the plane z = -b; wheels are spheres of radius b with Coulomb "
+                 f"friction mu = {CONTACT_FRICTION:g}, a frictionless caster sphere of radius "
+                 f"{CASTER['radius']:g} m at x = {CASTER['x']:g} m; the contact carries the weight (no preload)"),
     }
 
 
