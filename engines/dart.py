@@ -58,7 +58,8 @@ import numpy as np
 import dartpy as dart
 
 from redham.engines import charts, convert
-from redham.engines.base import Integrator, JointSupport, Unsupported
+from redham.engines.base import Integrator, JointSupport
+from redham.engines.free_base import PlanarView, floating_model
 from redham.engines.quiet import silenced
 from redham.reduction import lie
 from redham.reduction.joints import JointType
@@ -151,6 +152,62 @@ class _Codec:
 _CODEC = _Codec()
 
 
+# --------------------------------------------------------------------------- wheel-ground contact
+#
+# Engines have no ideal rolling constraint: the rover's base is free and its wheels and caster run in
+# contact with the ground (docs/engines.md, "The rover's wheel-ground contact"; engines/free_base.py), the
+# scenario's contact description (redham.scenarios.rover.rover_contact) says where.
+
+#: DART's own contact: rigid (an LCP on velocities, Dantzig's boxed solver), a pyramid-free box friction
+#: per contact, the friction coefficient of a pair the smaller of its two shapes' (ContactConstraint), so a
+#: caster of friction 0 is frictionless whatever the ground's.  The ground is a static box whose top face
+#: is the plane (a half-space in effect: 1 m thick, 100 m wide).
+DART_GROUND_SIZE = (100.0, 100.0, 1.0)
+#: The collision detector: DART's own (primitive sphere-box), measured against FCL's (docs/engines.md).
+DART_COLLISION_DETECTOR = "dart"
+
+
+def _dart_sphere(node, name: str, radius: float, pos, friction: float) -> None:
+    sn = node.createShapeNode(dart.dynamics.SphereShape(float(radius)), name)
+    sn.setRelativeTranslation(np.asarray(pos, float))
+    sn.createCollisionAspect()
+    sn.createDynamicsAspect()
+    sn.getDynamicsAspect().setFrictionCoeff(float(friction))
+    sn.getDynamicsAspect().setRestitutionCoeff(0.0)
+
+
+def dart_add_contact(sim) -> None:
+    """A collision sphere per wheel at its centre, the caster sphere on the base, and the ground box."""
+    c = sim.contact
+    mu = float(c["friction"])
+    for w in c["wheels"]:
+        i = sim.model.body_index(w["body"])
+        _dart_sphere(sim.nodes[i], f"wheel_{w['body']}", w["radius"], sim.place[i].com_in_body[:3, 3], mu)
+    cs = c["caster"]
+    _dart_sphere(sim.nodes[sim.model.body_index(cs["body"])], "caster", cs["radius"], cs["position"],
+                 float(cs["friction"]))
+    ground = dart.dynamics.Skeleton("ground")
+    joint, node = ground.createWeldJointAndBodyNodePair(None)
+    joint.setTransformFromParentBodyNode(dart.math.Isometry3(
+        lie.se3(p=(0.0, 0.0, float(c["ground_z"]) - DART_GROUND_SIZE[2] / 2))))
+    sn = node.createShapeNode(dart.dynamics.BoxShape(np.array(DART_GROUND_SIZE)), "ground")
+    sn.createCollisionAspect()
+    sn.createDynamicsAspect()
+    sn.getDynamicsAspect().setFrictionCoeff(mu)
+    sn.getDynamicsAspect().setRestitutionCoeff(0.0)
+    ground.setMobile(False)
+    sim.world.addSkeleton(ground)
+    detector = {"dart": dart.collision.DARTCollisionDetector, "fcl": dart.collision.FCLCollisionDetector,
+                "bullet": dart.collision.BulletCollisionDetector}[DART_COLLISION_DETECTOR]()
+    sim.world.getConstraintSolver().setCollisionDetector(detector)
+    sim.ground = ground
+    sim.contact_note = (
+        f"wheel-ground contact (engines/dart.py): free base on a static ground box; wheels are collision "
+        f"spheres r = b, friction mu = {mu:g}; caster a sphere r = {cs['radius']:g} m, friction 0; DART's rigid "
+        f"LCP contact (boxed Dantzig), {DART_COLLISION_DETECTOR} collision detector; the contact carries the weight "
+        f"(no preload)")
+
+
 # --------------------------------------------------------------------------- adapter
 
 class DartAdapter:
@@ -171,36 +228,28 @@ class DartAdapter:
     def joint_support(self) -> dict[str, JointSupport]:
         return charts.support_table(lambda name, jt: _describe(_plan(jt)))
 
-    #: Why the rover's wheel-ground contact is not offered (measured with sphere shapes on a ground box,
-    #: mu 1.5, 0.1 mm preload): the planar base fixes the wheels' height, so the contact normal's Jacobian
-    #: is zero; DART's rigid LCP contact then gives no normal impulse (step 1) and a singular LCP that
-    #: diverges to 1e33 N (step 2).  DART 6.20 has no compliant normal contact for rigid bodies.
-    CONTACT_UNSUPPORTED = (
-        "dart: the rover's wheel-ground contact needs a compliant normal (the planar base holds the wheels at a "
-        "fixed height, so the normal Jacobian is zero and the weight is in the joint); DART's rigid LCP contact "
-        "then gives no normal force and then diverges (measured: 0 N, then 1e33 N at the 2nd step)")
-
     def contact_support(self, integrator: str) -> str | None:
-        return self.CONTACT_UNSUPPORTED
+        """DART's one integrator realises the rover's wheel-ground contact (a free base on a ground box)."""
+        return None
 
     def build(self, model: MultibodyModel, integrator: str, dt: float,
               contact: dict | None = None) -> "DartSimulation":
-        if contact is not None:
-            raise Unsupported(self.CONTACT_UNSUPPORTED)
         if integrator not in self.integrators():
             raise ValueError(f"dart: unknown integrator {integrator!r}; known: {', '.join(self.integrators())}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dart: step must be positive, got {dt}")
-        return DartSimulation(model, integrator, float(dt))
+        if contact is None:
+            return DartSimulation(model, integrator, float(dt))
+        return PlanarView(DartSimulation(floating_model(model), integrator, float(dt), contact), model)
 
 
 class DartSimulation:
     """One DART world holding one skeleton of one reference model."""
 
-    contact_note: str | None = None        # DART runs no wheel-ground contact (DartAdapter.contact_support)
-
-    def __init__(self, model: MultibodyModel, integrator: str, dt: float):
+    def __init__(self, model: MultibodyModel, integrator: str, dt: float, contact: dict | None = None):
         self.model, self.integrator, self.dt = model, integrator, dt
+        self.contact = contact              # wheel-ground contact (dart_add_contact), None: no shapes
+        self.contact_note: str | None = None
         self.place = convert.placements(model)
         self.plans = [_plan(j.type) for j in model.joints]
         self.world = dart.simulation.World()
@@ -238,6 +287,8 @@ class DartSimulation:
             self.seg_joints.append(djs)
         self.world.addSkeleton(skel)
         self.skel = skel
+        if contact is not None:
+            dart_add_contact(self)
         self.slots = []
         for i, segs in enumerate(self.plans):
             for s, dj in zip(segs, self.seg_joints[i]):
