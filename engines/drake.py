@@ -42,8 +42,9 @@ Everything not in the reference is off: gravity is ``model.gravity``, joints
 are built with zero damping and without limits, no actuators (generalised
 forces go through the applied-generalised-force port), no reflected inertia,
 no geometry (except for a nonholonomic scenario's wheel-ground contact,
-``build(..., contact=...)`` on the discrete plant: a sphere per wheel on a
-half-space, point contact, preloaded; drake_add_contact).
+``build(..., contact=...)`` on the discrete plant: the base free
+(engines/free_base.py), a sphere per wheel and a frictionless caster sphere
+on a half-space, point contact, SAP; drake_add_contact).
 """
 from __future__ import annotations
 
@@ -63,6 +64,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
 from redham.engines import charts, convert
 from redham.engines.base import Integrator, JointSupport, Unsupported
+from redham.engines.free_base import PlanarView, floating_model
 from redham.reduction import lie
 from redham.reduction.joints import JointType
 from redham.reduction.model import MultibodyModel
@@ -138,12 +140,12 @@ _CODEC = _Codec()
 # (redham.scenarios.rover.rover_contact) says where and how hard.
 
 
-#: Drake point contact (sphere on half-space): stiffness of each of the two geometries (Drake combines
-#: them in series, k = k1 k2 / (k1 + k2), so the pair's stiffness is half of it), no Hunt-Crossley
-#: dissipation (the normal never moves), discrete contact approximation and stiction tolerance.
-#: Measured on the rover (5 s, dt 1e-3): sap, lagged and tamsi give the same slip to 0.3 % (lateral
-#: 9.3e-5 m/s, rolling 2.0e-5 m/s) and COM error; SAP, Drake's convex solver, is kept.
+#: Drake point contact (spheres on a half-space) on the discrete plant with SAP: stiffness of each geometry
+#: (Drake combines a pair's in series, k = k1 k2 / (k1 + k2), so the pair's is half of it), no
+#: Hunt-Crossley dissipation, SAP's near-rigid regime for friction (stiction tolerance).  Chosen by
+#: measurement on the rover (docs/engines.md): the base sinks by m g / (3 k_pair) ~ 10 um under its weight.
 DRAKE_STIFFNESS = 2e7
+DRAKE_DISSIPATION = 0.0
 DRAKE_APPROXIMATION = "sap"
 DRAKE_STICTION_TOLERANCE = 1e-4
 
@@ -163,42 +165,36 @@ def _drake_approximation():
     return getattr(DiscreteContactApproximation, "k" + DRAKE_APPROXIMATION.capitalize())
 
 
+def _drake_props(mu: float) -> ProximityProperties:
+    p = ProximityProperties()
+    AddContactMaterial(dissipation=DRAKE_DISSIPATION, point_stiffness=DRAKE_STIFFNESS,
+                       friction=CoulombFriction(mu, mu), properties=p)
+    p.AddProperty("material", "relaxation_time", 0.0)
+    return p
+
+
 def drake_add_contact(sim, plant) -> None:
-    """A sphere per wheel at its centre and the half-space z = ground_z + delta (before Finalize)."""
+    """A sphere per wheel at its centre, the caster sphere on the base, the half-space z = ground_z."""
     con = sim.contact
     mu = float(con["friction"])
-    k_pair = DRAKE_STIFFNESS / 2.0
-    delta = float(con["normal_load_N"]) / k_pair
-
-    def props():
-        p = ProximityProperties()
-        AddContactMaterial(dissipation=0.0, point_stiffness=DRAKE_STIFFNESS, friction=CoulombFriction(mu, mu),
-                           properties=p)
-        p.AddProperty("material", "relaxation_time", 0.0)
-        return p
-
-    X_WG = RigidTransform(HalfSpace.MakePose(np.array([0.0, 0.0, 1.0]),
-                                             np.array([0.0, 0.0, float(con["ground_z"]) + delta])))
-    plant.RegisterCollisionGeometry(plant.world_body(), X_WG, HalfSpace(), "ground", props())
+    X_WG = RigidTransform(HalfSpace.MakePose(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, float(con["ground_z"])])))
+    plant.RegisterCollisionGeometry(plant.world_body(), X_WG, HalfSpace(), "ground", _drake_props(mu))
     for w in con["wheels"]:
         i = sim.model.body_index(w["body"])
         X_BG = RigidTransform(sim.place[i].com_in_body[:3, 3])
-        plant.RegisterCollisionGeometry(sim.bodies[i], X_BG,
-                                        Sphere(float(w["radius"])), f"wheel_{w['body']}", props())
-    sim.contact_depth_m = delta
+        plant.RegisterCollisionGeometry(sim.bodies[i], X_BG, Sphere(float(w["radius"])), f"wheel_{w['body']}",
+                                        _drake_props(mu))
+    cs = con["caster"]
+    # Drake combines a pair's friction as 2 mu1 mu2 / (mu1 + mu2): a caster of friction 0 is frictionless
+    plant.RegisterCollisionGeometry(sim.bodies[sim.model.body_index(cs["body"])],
+                                    RigidTransform(np.asarray(cs["position"], float)), Sphere(float(cs["radius"])),
+                                    "caster", _drake_props(float(cs["friction"])))
     sim.contact_note = (
         f"wheel-ground contact (engines/drake.py): discrete plant, {DRAKE_APPROXIMATION} contact approximation, "
-        f"point contact of spheres r = b on a half-space, Coulomb mu = {mu:g}, point stiffness "
-        f"{DRAKE_STIFFNESS:g} N/m per geometry ({k_pair:g} N/m the pair), no dissipation, stiction tolerance "
-        f"{DRAKE_STICTION_TOLERANCE:g} m/s; the planar joint carries the weight, so the normal force is a "
-        f"preload: half-space lifted {delta * 1e3:.4g} mm into the wheels, k x depth = "
-        f"{con['normal_load_N']:.4g} N per wheel (m_tot g / 2)")
-
-
-def drake_normal_forces(sim) -> np.ndarray:
-    res = sim.plant.get_contact_results_output_port().Eval(sim.context)
-    return np.array([res.point_pair_contact_info(k).contact_force()[2]
-                     for k in range(res.num_point_pair_contacts())])
+        f"free base; point contact of spheres on a half-space, wheels r = b with Coulomb mu = {mu:g}, caster "
+        f"r = {cs['radius']:g} m frictionless; point stiffness {DRAKE_STIFFNESS:g} N/m per geometry "
+        f"({DRAKE_STIFFNESS / 2:g} N/m the pair), dissipation {DRAKE_DISSIPATION:g} s/m, stiction tolerance "
+        f"{DRAKE_STICTION_TOLERANCE:g} m/s; the contact carries the weight (no preload)")
 
 
 class DrakeAdapter:
@@ -241,7 +237,9 @@ class DrakeAdapter:
             raise ValueError(f"drake: step must be positive, got {dt}")
         if contact is not None and self.contact_support(integrator):
             raise Unsupported(self.contact_support(integrator))
-        return DrakeSimulation(model, integrator, float(dt), contact)
+        if contact is None:
+            return DrakeSimulation(model, integrator, float(dt))
+        return PlanarView(DrakeSimulation(floating_model(model), integrator, float(dt), contact), model)
 
 
 _SCHEME = {"rk2": "runge_kutta2", "rk3": "runge_kutta3", "rk5": "runge_kutta5"}

@@ -9,8 +9,9 @@ principal axes of ``J_i`` (numpy's ``eigh``), with a diagonal tensor, so
 PyBullet's own diagonalisation is the identity (checked at build).  A root
 free joint is PyBullet's floating base; any other root joint hangs from a
 massless, fixed ``world`` base link.  No collision or visual shapes (except for
-a nonholonomic scenario's wheel-ground contact, ``build(..., contact=...)``: a
-collision sphere per wheel and a ground plane, preloaded, pybullet_add_ground);
+a nonholonomic scenario's wheel-ground contact, ``build(..., contact=...)``: the
+base free (engines/free_base.py), a collision sphere per wheel and a frictionless
+caster sphere on a ground plane, pybullet_add_ground);
 gravity is
 the model's; linear, angular and joint damping are 0 for the base and every
 link; every motor is switched off (velocity motors with force 0; spherical
@@ -98,6 +99,7 @@ from redham.reduction.model import MultibodyModel
 
 from . import charts, convert
 from .base import Integrator, JointSupport, Unsupported
+from .free_base import PlanarView, floating_model
 
 #: Relative size below which a twist component counts as zero when classifying a joint.
 _AXIS_TOL = 1e-12
@@ -805,65 +807,60 @@ class PybulletSimulation:
 # (redham.scenarios.rover.rover_contact) says where and how hard.
 
 
-#: PyBullet contact stiffness (N/m) and damping (N s/m) of the wheels (``changeDynamics``), which turn
-#: the wheel-ground contact into Bullet's soft contact (ERP = h k / (h k + d), CFM = 1 / (h k + d)); with
-#: the normal Jacobian zero, the normal force is k x (depth - contactSlop) whatever the step.  Without
-#: them (Bullet's rigid contact) the normal impulse of a zero-Jacobian row is 0 and there is no friction.
-#: Measured on the rover (5 s, dt 1e-3): k = 1e5 .. 1e8 and d = 0 .. 1e4, 200 or 1000 solver iterations
-#: give the same slip to 1e-15 (friction rows are rigid velocity constraints; only the normal is soft).
+#: PyBullet contact stiffness (N/m) and damping (N s/m) of the wheels and the caster (``changeDynamics``),
+#: which turn their contacts into Bullet's soft contact (ERP = h k / (h k + d), CFM = 1 / (h k + d)).
+#: Chosen by measurement on the rover (docs/engines.md): the base sinks by ~m g / (3 k) ~ 1 um.
 PYBULLET_STIFFNESS = 1e8
 PYBULLET_DAMPING = 1e4
 PYBULLET_SOLVER_ITERATIONS = 200
 
 
+def _pybullet_sphere(radius: float, pos) -> str:
+    return (f'<collision><origin xyz="{float(pos[0])!r} {float(pos[1])!r} {float(pos[2])!r}" rpy="0 0 0"/>'
+            f'<geometry><sphere radius="{float(radius)!r}"/></geometry></collision>')
+
+
 def pybullet_collision(sim, i: int) -> str:
-    """The URDF ``<collision>`` of body i: a sphere of radius b at the wheel centre, or nothing."""
-    for w in sim.contact["wheels"]:
-        if w["body"] == sim.model.bodies[i].name:
-            p = sim._place[i].com_in_body[:3, 3]
-            return (f'<collision><origin xyz="{p[0]!r} {p[1]!r} {p[2]!r}" rpy="0 0 0"/>'
-                    f'<geometry><sphere radius="{float(w["radius"])!r}"/></geometry></collision>')
-    return ""
+    """The URDF ``<collision>`` of body i: a wheel's sphere of radius b at its centre, the caster's sphere
+    on the base, or nothing."""
+    name = sim.model.bodies[i].name
+    out = [_pybullet_sphere(w["radius"], sim._place[i].com_in_body[:3, 3])
+           for w in sim.contact["wheels"] if w["body"] == name]
+    cs = sim.contact["caster"]
+    if cs["body"] == name:
+        out.append(_pybullet_sphere(cs["radius"], cs["position"]))
+    return "".join(out)
 
 
-def _pybullet_wheel_links(sim):
-    out = []
-    for w in sim.contact["wheels"]:
-        i = sim.model.body_index(w["body"])
-        out.append((sim._trees[sim._tree_of[i]].bid, int(sim._body_link[i])))
-    return out
+def _pybullet_link(sim, body: str):
+    i = sim.model.body_index(body)
+    return sim._trees[sim._tree_of[i]].bid, int(sim._body_link[i])
 
 
 def pybullet_add_ground(sim) -> None:
-    """A static ground plane lifted by the preload depth, the wheels' friction and soft-contact parameters."""
+    """A static ground plane, the wheels' friction, the caster's none, and their soft-contact parameters."""
     c, con = sim.cid, sim.contact
     mu, k, d = float(con["friction"]), PYBULLET_STIFFNESS, PYBULLET_DAMPING
-    delta = float(con["normal_load_N"]) / k
     shape = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=c)
     sim.ground = pybullet.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
-                                          basePosition=[0.0, 0.0, float(con["ground_z"]) + delta],
-                                          physicsClientId=c)
-    # Bullet multiplies the two bodies' friction coefficients: the plane's 1 leaves the wheels' mu
+                                          basePosition=[0.0, 0.0, float(con["ground_z"])], physicsClientId=c)
+    # Bullet multiplies the two bodies' friction coefficients: the plane's 1 leaves the wheels' mu, and the
+    # caster's 0 makes it frictionless
     pybullet.changeDynamics(sim.ground, -1, lateralFriction=1.0, rollingFriction=0.0, spinningFriction=0.0,
                             restitution=0.0, physicsClientId=c)
-    for bid, link in _pybullet_wheel_links(sim):
-        pybullet.changeDynamics(bid, link, lateralFriction=mu, rollingFriction=0.0, spinningFriction=0.0,
+    cs = con["caster"]
+    for body, f in [*((w["body"], mu) for w in con["wheels"]), (cs["body"], float(cs["friction"]))]:
+        bid, link = _pybullet_link(sim, body)
+        pybullet.changeDynamics(bid, link, lateralFriction=f, rollingFriction=0.0, spinningFriction=0.0,
                                 restitution=0.0, contactStiffness=k, contactDamping=d, physicsClientId=c)
-    # contactSlop (default 1e-5 m) is subtracted from the depth: 0, so the preload is k x depth exactly
+    # contactSlop (default 1e-5 m) is subtracted from the depth: 0, so the normal force is k x depth
     pybullet.setPhysicsEngineParameter(numSolverIterations=PYBULLET_SOLVER_ITERATIONS, contactSlop=0.0,
                                        physicsClientId=c)
-    sim.contact_depth_m = delta
     sim.contact_note = (
-        f"wheel-ground contact (engines/pybullet.py): collision spheres r = b on a static plane, lateral friction "
-        f"mu = {mu:g}, rolling and spinning friction 0, soft contact k = {k:g} N/m, d = {d:g} N s/m, "
-        f"{PYBULLET_SOLVER_ITERATIONS} solver iterations; the planar joint carries the weight, so the normal "
-        f"force is a preload: plane lifted {delta * 1e3:.4g} mm into the wheels, k x depth = "
-        f"{con['normal_load_N']:.4g} N per wheel (m_tot g / 2)")
-
-
-def pybullet_normal_forces(sim) -> np.ndarray:
-    """Normal force (N) of every wheel-ground contact point of the last step."""
-    return np.array([p[9] for p in pybullet.getContactPoints(bodyA=sim.ground, physicsClientId=sim.cid)])
+        f"wheel-ground contact (engines/pybullet.py): free base on a static plane; wheels are collision spheres "
+        f"r = b, lateral friction mu = {mu:g}; caster a sphere r = {cs['radius']:g} m, friction 0; rolling and "
+        f"spinning friction 0, soft contact k = {k:g} N/m, d = {d:g} N s/m, {PYBULLET_SOLVER_ITERATIONS} solver "
+        f"iterations; the contact carries the weight (no preload)")
 
 
 class PybulletAdapter:
@@ -885,7 +882,7 @@ class PybulletAdapter:
         return charts.support_table(_describe)
 
     def contact_support(self, integrator: str) -> str | None:
-        """PyBullet's one integrator realises the rover's wheel-ground contact (spheres on a plane, preloaded)."""
+        """PyBullet's one integrator realises the rover's wheel-ground contact (a free base on a plane)."""
         return None
 
     def build(self, model: MultibodyModel, integrator: str, dt: float,
@@ -895,7 +892,9 @@ class PybulletAdapter:
             raise ValueError(f"unknown PyBullet integrator {integrator!r}; known: {', '.join(_INTEGRATORS)}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"PyBullet needs a positive fixed step, got dt = {dt}")
-        return PybulletSimulation(model, key, dt, contact)
+        if contact is None:
+            return PybulletSimulation(model, key, dt)
+        return PlanarView(PybulletSimulation(floating_model(model), key, dt, contact), model)
 
 
 ADAPTER = PybulletAdapter()
