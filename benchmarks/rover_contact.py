@@ -5,10 +5,12 @@
     .venv/bin/python benchmarks/rover_contact.py /tmp/rover /tmp/rover1
 
 Contact runs have no nominal convergence order (docs/engines.md, the rover's contact), so the
-budget of each (engine, integrator) is its measured slip max (max over samples
-of max_a |omega_a(qdot)|, m/s) and COM error max against reference-reduced, at
-the measured step and horizon, times :data:`SAFETY`.  Per-wheel slip maxima are
-recorded alongside.  Other entries of the file are kept.
+budget of each (engine, integrator) is, at the measured step and horizon, its measured slip max
+(max over samples of max_a |omega_a(qdot)|, m/s), COM error max against reference-reduced and
+the base's departure from the reference's plane (max |z|, |roll|, |pitch| of the free base),
+times :data:`SAFETY`.  Per-wheel slip maxima are recorded alongside.  Other entries of the file
+are kept; those of an engine these folders ran are replaced, so a configuration of it that no
+longer runs loses its entry.
 """
 import datetime
 import json
@@ -28,6 +30,9 @@ from redham.harness import results  # noqa: E402
 #: doubles an engine's slip or deviation visible.
 SAFETY = 2.0
 SLIP_COLUMNS = ("slip_lateral", "slip_wheel_left", "slip_wheel_right")
+#: The metrics a contact run is held to (harness/metrics.py).
+BOUNDED = ("constraint_violation_max", "com_error_max_m", "base_height_departure_max_m", "base_roll_max_rad",
+           "base_pitch_max_rad")
 
 
 def main(folders: list[str]) -> int:
@@ -35,12 +40,16 @@ def main(folders: list[str]) -> int:
     doc = json.loads(BUDGET_FILE.read_text()) if BUDGET_FILE.exists() else {}
     budgets = doc.setdefault("budgets", {})
     new: dict[str, list] = {}
+    measured = set()               # (scenario, engine) pairs these folders ran
     for folder in folders:
         folder = Path(folder)
         summary = json.loads((folder / "summary.json").read_text())
         ts = pd.read_parquet(folder / "timeseries.parquet")
         for run in summary["runs"]:
-            if run["status"] != "ok" or run["engine"].startswith("reference"):
+            if run["engine"].startswith("reference"):
+                continue
+            measured.add((summary["scenario"], run["engine"]))
+            if run["status"] != "ok":
                 continue
             m = run["metrics"]
             rows = ts[ts["run"] == run["id"]]
@@ -48,23 +57,24 @@ def main(folders: list[str]) -> int:
             key = f"{summary['scenario']}/{run['engine']}/{run['integrator']}"
             new.setdefault(key, []).append({
                 "duration": summary["duration"], "dt": run["dt"],
-                "slip_max": SAFETY * m["constraint_violation_max"],
-                "com_error_max_m": SAFETY * m["com_error_max_m"],
-                "measured": {"constraint_violation_max": m["constraint_violation_max"],
-                             "com_error_max_m": m["com_error_max_m"],
-                             "orientation_error_max_rad": m["orientation_error_max_rad"], "slip_max_per_wheel": slip,
-                             "engine_version": run["engine_version"], "command": summary["command"]},
+                "bounds": {k: SAFETY * m[k] for k in BOUNDED},
+                "measured": {**{k: m[k] for k in BOUNDED}, "orientation_error_max_rad": m["orientation_error_max_rad"],
+                             "slip_max_per_wheel": slip, "engine_version": run["engine_version"],
+                             "command": summary["command"]},
                 "contact": run["reason"]})
+    for key in [k for k, v in budgets.items() if v.get("kind") == "contact" and tuple(k.split("/")[:2]) in measured]:
+        del budgets[key]
     for key, horizons in new.items():
         budgets[key] = {
             "kind": "contact", "safety": SAFETY, "horizons": sorted(horizons, key=lambda h: h["duration"]),
             "date": date,
             "source": (f"measured {date} with `{'; '.join(sorted({h['measured']['command'] for h in horizons}))}` "
                        f"(benchmarks/rover_contact.py): wheel-ground contact runs have no convergence order, so "
-                       f"the budget is the measured slip max (max_a |omega_a(qdot)| over samples) and COM error "
-                       f"max against reference-reduced at the measured step and horizon, times {SAFETY:g}")}
-        print(key, [(h["duration"], f"slip {h['measured']['constraint_violation_max']:.3g}",
-                     f"com {h['measured']['com_error_max_m']:.3g}") for h in horizons])
+                       f"the budget is the measured slip max (max_a |omega_a(qdot)| over samples), COM error "
+                       f"max against reference-reduced and the free base's departure from the plane (height, "
+                       f"roll, pitch) at the measured step and horizon, times {SAFETY:g}")}
+        for h in horizons:
+            print(f"{key:<32} {h['duration']:g} s  " + "  ".join(f"{k} {h['measured'][k]:.3g}" for k in BOUNDED))
     doc["budgets"] = dict(sorted(budgets.items()))
     doc.setdefault("about", "Tolerance budgets per scenario/engine/integrator (harness/budgets.py); tests and "
                             "reports read this file, they never recompute it.")

@@ -158,12 +158,14 @@ _CODEC = _Codec()
 # contact with the ground (docs/engines.md, "The rover's wheel-ground contact"; engines/free_base.py), the
 # scenario's contact description (redham.scenarios.rover.rover_contact) says where.
 
-#: DART's own contact: rigid (an LCP on velocities, Dantzig's boxed solver), a pyramid-free box friction
-#: per contact, the friction coefficient of a pair the smaller of its two shapes' (ContactConstraint), so a
-#: caster of friction 0 is frictionless whatever the ground's.  The ground is a static box whose top face
-#: is the plane (a half-space in effect: 1 m thick, 100 m wide).
+#: DART's own contact: rigid (an LCP on velocities, Dantzig's boxed solver) with a box friction cone per
+#: contact, the friction coefficient of a pair the smaller of its two shapes' (ContactConstraint), so a
+#: caster of friction 0 is frictionless whatever the ground's.  Rigid contact has no stiffness to tune.
+#: The ground is a static box whose top face is the plane (a half-space in effect: 1 m thick, 100 m wide).
 DART_GROUND_SIZE = (100.0, 100.0, 1.0)
-#: The collision detector: DART's own (primitive sphere-box), measured against FCL's (docs/engines.md).
+#: The collision detector: DART's own (primitive sphere-box).  Measured on the rover, 1 s at dt = 1e-3
+#: (benchmarks/rover_contact_sweep.py): DART's, FCL's and Bullet's give the same departure (14 nm, 7.5e-9
+#: and 1.4e-8 rad) and slip to 3e-9 m/s; DART's own is kept, as the issue asks for DART's own contact.
 DART_COLLISION_DETECTOR = "dart"
 
 

@@ -142,9 +142,12 @@ _CODEC = _Codec()
 
 #: Drake point contact (spheres on a half-space) on the discrete plant with SAP: stiffness of each geometry
 #: (Drake combines a pair's in series, k = k1 k2 / (k1 + k2), so the pair's is half of it), no
-#: Hunt-Crossley dissipation, SAP's near-rigid regime for friction (stiction tolerance).  Chosen by
-#: measurement on the rover (docs/engines.md): the base sinks by m g / (3 k_pair) ~ 10 um under its weight.
-DRAKE_STIFFNESS = 2e7
+#: Hunt-Crossley dissipation (SAP's own damps the settling), stiction tolerance.  Chosen by measurement
+#: on the rover, 1 s at dt = 1e-3 (benchmarks/rover_contact_sweep.py, docs/engines.md §7): from 2e6 to
+#: 2e8 N/m the base's sinking falls 140 -> 1.7 um and the slip 1.0e-3 -> 6.6e-5 m/s; 2e9 changes neither
+#: (SAP's near-rigid limit caps the effective stiffness at ~ m / dt^2) and costs 10 % more.  SAP, lagged
+#: and similar agree to 0.2 % in slip and exactly in departure: SAP, Drake's convex solver, is kept.
+DRAKE_STIFFNESS = 2e8
 DRAKE_DISSIPATION = 0.0
 DRAKE_APPROXIMATION = "sap"
 DRAKE_STICTION_TOLERANCE = 1e-4

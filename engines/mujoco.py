@@ -450,9 +450,11 @@ class MujocoSimulation:
 
 
 #: MuJoCo's contact parameters (solref time constant and damping ratio, solimp), constant over depth.
-#: Chosen by measurement on the rover (benchmarks/rover_contact.py's sweep; figures in docs/engines.md):
-#: the stiffest contact MuJoCo accepts without its safety clamp is a time constant of 2 dt; the weight
-#: then sinks the base by ~0.1 mm and the departure is set by that compliance.
+#: Chosen by measurement on the rover, 1 s at dt = 1e-3 (benchmarks/rover_contact_sweep.py, docs/engines.md
+#: §7): the time constant 2 dt is the smallest MuJoCo accepts without its safety clamp, and the stiffest
+#: is best on every figure: from 20 dt to 2 dt the base's height departure falls 73 -> 0.74 um (the
+#: settling transient; it rests ~4 nm deep), roll and pitch 8.5e-7 -> 1e-8 rad and the slip
+#: 5.9e-4 -> 6.5e-5 m/s.  Impedance 0.9999 (the documented maximum), critical damping.
 MUJOCO_TIMECONST_STEPS = 2.0
 MUJOCO_DAMPRATIO = 1.0
 MUJOCO_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)

@@ -809,7 +809,10 @@ class PybulletSimulation:
 
 #: PyBullet contact stiffness (N/m) and damping (N s/m) of the wheels and the caster (``changeDynamics``),
 #: which turn their contacts into Bullet's soft contact (ERP = h k / (h k + d), CFM = 1 / (h k + d)).
-#: Chosen by measurement on the rover (docs/engines.md): the base sinks by ~m g / (3 k) ~ 1 um.
+#: Chosen by measurement on the rover, 1 s at dt = 1e-3 (benchmarks/rover_contact_sweep.py, docs/engines.md
+#: §7): the base sinks ~ m g / (3 k) (95 um at 1e6 N/m, 0.95 um at 1e8) while the slip stays ~1e-3 m/s
+#: whatever k (Bullet's friction rows, not the normal's compliance, set it); above 1e8 the height still
+#: falls as 1/k but the roll saturates at ~2.5e-7 rad and the slip rises 5 %, so 1e8 is kept.
 PYBULLET_STIFFNESS = 1e8
 PYBULLET_DAMPING = 1e4
 PYBULLET_SOLVER_ITERATIONS = 200

@@ -6,18 +6,20 @@ a convergence study (``benchmarks/convergence.py``), the
 safety factor applied, and when and how it was measured.  The bound a run is
 held to is ``safety * C * dt^p`` on ``com_error_max_m``.
 
-Contact runs (the rover's wheels on a ground plane, docs/engines.md) have no
+Contact runs (the rover's free base on a ground plane, docs/engines.md) have no
 nominal convergence order: their entries carry ``horizons``, a list of
-``{duration, dt, slip_max, com_error_max_m}`` (measured maxima times the entry's
-``safety``), and the bound is on ``constraint_violation_max`` (the slip, m/s)
-and ``com_error_max_m`` at the measured step only, from the shortest measured
-horizon that covers the run (benchmarks/rover_contact.py writes them).
+``{duration, dt, bounds}`` whose bounds are measured maxima times the entry's
+``safety`` on ``constraint_violation_max`` (the slip, m/s), ``com_error_max_m``
+and the base's departure from the plane (``base_height_departure_max_m``,
+``base_roll_max_rad``, ``base_pitch_max_rad``), at the measured step only, from
+the shortest measured horizon that covers the run (benchmarks/rover_contact.py
+writes them).
 
 Closed-loop runs (controlled scenarios, harness/closed_loop.py) have entries of
 ``kind: "closed-loop"`` whose ``horizons`` hold the bounds measured at one
 (duration, dt, control_dt) by benchmarks/tracking_budgets.py: the final tracking
 error, the COM error against the reference closed loop and, with contact, the
-slip (measured times ``safety``), and a lower bound on the fitted decay rate
+slip and the base's departure from the plane (measured times ``safety``), and a lower bound on the fitted decay rate
 (measured times ``1 - rate_tolerance``).  They apply at exactly that horizon,
 step and control period: the final error of a shorter or longer run is another
 number.
@@ -77,7 +79,7 @@ def budget_for(scenario: str, engine: str, integrator: str | None, dt: float | N
         if not fits:
             return None
         h = min(fits, key=lambda h: h["duration"])
-        return {"constraint_violation_max": h["slip_max"], "com_error_max_m": h["com_error_max_m"]}
+        return dict(h["bounds"])
     if entry is None or duration > entry["duration"] + 1e-9:
         return None
     return {"com_error_max_m": entry["safety"] * entry["C"] * dt ** entry["p"]}

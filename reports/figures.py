@@ -17,7 +17,7 @@ plotted: the page names it in a note (:func:`unregistered_columns`).
 
 Controlled scenarios (``summary["control"]``, harness/closed_loop.py): the tracking error and V_L are drawn per
 run on log axes with the designed rate as a dashed guide. Contact slip (``slip_<component>``) is drawn as |slip|
-on a log axis, one panel per component.
+on a log axis, one panel per component; beside it, a free base's departure from the plane (height, roll, pitch).
 
 Every figure is written with ``include_plotlyjs=False``: the page (:mod:`redham.reports.page`) carries plotly.js.
 """
@@ -384,6 +384,19 @@ def _slip_figure(df, runs) -> _Fig | None:
     return _Fig("fig-slip", title, _fig_html(fig, "fig-slip"), cap + _floor_note(traces.floored))
 
 
+def _departure_figure(df, runs) -> _Fig | None:
+    """The free base's height, roll and pitch off the reference's plane (signed, linear axes), drawn after
+    the slip: together they say how well an engine's contact realises rolling on the plane."""
+    f = _panel_figure("fig-departure", "Departure of the base from the plane over time", df, runs,
+                      [("base_height_m", "height z", False), ("base_roll_rad", "roll", False),
+                       ("base_pitch_rad", "pitch", False)], height=400)
+    if f is not None:
+        f.caption = ("The engine model's base is free and the ground carries it through contact; the reference "
+                     "holds it on the plane (height, roll and pitch zero). The height is the axle midpoint's, "
+                     "negative where the contact's compliance lets the base sink. " + f.caption)
+    return f
+
+
 def _anchor_run(summary: dict, df, runs: _Runs, column: str) -> str | None:
     """The run the designed-rate guide passes through: the truth of the summary, else a reference, else the first."""
     have = [rid for rid in runs.ordered(df["run"].unique()) if _has(df[df["run"].astype(str) == rid], column)]
@@ -631,6 +644,9 @@ def _timeseries_figures(df, runs, summary: dict | None = None) -> tuple[list[_Fi
                      "wheel-ground contact it is the largest |slip| component of the plot below. " + f.caption)
     add(f, "constraint violation")
     add(_slip_figure(df, runs), "wheel slip")
+    f = _departure_figure(df, runs)
+    if f is not None:           # only a free base departs from the plane: its absence is not "not measured"
+        figs.append(f)
     add(_tracking_figure(df, runs, summary), "tracking error and Lyapunov function")
     f = _inputs_figure(df, runs, summary)
     if f is not None:           # only controlled runs have inputs: their absence is not "not measured"

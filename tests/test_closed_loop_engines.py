@@ -45,8 +45,10 @@ CLOSES = 100.0
 #: Measured 0.81-1.0: the engine's own step error, which does not shrink with the hold, lowers it.
 ORDER_ATOL = 0.5
 #: Where an engine cannot run a scenario, and the words its reason must contain.
-UNSUPPORTED = {("rover-tracking", "dart"): "normal", ("rover-tracking", "drake", "rk3"): "discrete plant",
+UNSUPPORTED = {("rover-tracking", "drake", "rk3"): "discrete plant",
                ("rover-tracking", "drake", "rk5-fixed"): "discrete plant"}
+#: With contact (the rover's free base on the ground): the slip and the base's departure from the plane.
+CONTACT_BOUNDS = {"constraint_violation_max", "base_height_departure_max_m", "base_roll_max_rad", "base_pitch_max_rad"}
 
 _CACHE: dict[tuple, dict] = {}
 
@@ -115,7 +117,7 @@ def test_engine_closed_loop_within_committed_budget(tmp_path_factory, scenario, 
     assert run["budget"] is not None, f"no committed closed-loop budget for {scenario}/{engine}/{integrator}: " \
                                       "run benchmarks/tracking_budgets.py"
     keys = {"tracking_error_final", "com_error_max_m", "tracking_decay_rate_min"}
-    assert set(run["budget"]) == keys | ({"constraint_violation_max"} if scenario == "rover-tracking" else set())
+    assert set(run["budget"]) == keys | (CONTACT_BOUNDS if scenario == "rover-tracking" else set())
     assert run["within_budget"] is True, {k: (m[k.removesuffix("_min")], b) for k, b in run["budget"].items()}
 
 

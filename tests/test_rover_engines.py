@@ -1,10 +1,13 @@
-"""Crosscheck: how well each engine's wheel-ground contact realises the rover's nonholonomic constraint.
+"""Crosscheck: how well each engine's contact realises the rover's rolling on the plane.
 
+The engine model has a free base under gravity on a ground plane, wheels and a
+frictionless caster in contact (engines/free_base.py, scenarios/rover.py).
 Contact runs have no nominal convergence order, so they are held to committed
 budgets from a measured study (harness/budgets.json, ``rover/<engine>/<integrator>``,
-written by benchmarks/rover_contact.py: measured slip max and COM error max
-against reference-reduced at dt = 1e-3, times its stated safety factor 2).
-Horizon 1 s: the budgets' shortest measured horizon, so the file stays short.
+written by benchmarks/rover_contact.py: measured slip max, COM error max
+against reference-reduced and the base's departure from the plane at dt = 1e-3,
+times its stated safety factor 2).  Horizon 1 s: the budgets' shortest measured
+horizon, so the file stays short.
 """
 from __future__ import annotations
 
@@ -20,8 +23,14 @@ pytestmark = pytest.mark.crosscheck
 HORIZON = 1.0
 DT = 1e-3
 CONTACT_CONFIGS = [("mujoco", "euler"), ("mujoco", "implicitfast"), ("mujoco", "rk4"), ("pybullet", "euler"),
-                   ("drake", "discrete")]
+                   ("drake", "discrete"), ("dart", "semi-implicit-euler")]
 SLIP_COLUMNS = ("slip_lateral", "slip_wheel_left", "slip_wheel_right")
+DEPARTURE_COLUMNS = ("base_height_m", "base_roll_rad", "base_pitch_rad")
+BOUNDED = ("constraint_violation_max", "com_error_max_m", "base_height_departure_max_m", "base_roll_max_rad",
+           "base_pitch_max_rad")
+#: Free fall over the horizon, g T^2 / 2 = 4.9 m: a base the contact did not carry would fall this far.
+#: The departure budgets are micrometres, so they cannot pass by accident of the budget's size.
+FREE_FALL_M = 0.5 * 9.81 * HORIZON**2
 
 
 def _adapter_or_skip(engine: str):
@@ -47,21 +56,25 @@ def test_contact_run_within_committed_budget(rover_refs, engine, integrator):
     _adapter_or_skip(engine)
     run = engine_run(sc, engine, integrator, DT, HORIZON)
     assert run.status == "ok", run.reason
-    assert run.reason and "preload" in run.reason, "the run must say how its normal load arises"
+    assert run.reason and "carries the weight" in run.reason, "the run must say how its normal load arises"
     m = run_metrics(run, reduced, scales)
     # slip per wheel: omega_a(qdot) from the engine's own state, signed, one column per constraint
-    for col in SLIP_COLUMNS:
+    for col in SLIP_COLUMNS + DEPARTURE_COLUMNS:
         s = run.series[col]
         assert s.shape == run.t.shape and np.all(np.isfinite(s)), col
     per_wheel_max = max(np.abs(run.series[c]).max() for c in SLIP_COLUMNS)
     assert m["constraint_violation_max"] == pytest.approx(per_wheel_max, rel=1e-12)
+    assert m["base_height_departure_max_m"] == pytest.approx(np.abs(run.series["base_height_m"]).max(), rel=1e-12)
+    # the weight is on the ground, not in a joint: the base starts on the plane and settles by the contact's
+    # compliance, which depresses it (a contact that pulled it down or let it fall would fail here)
+    z = run.series["base_height_m"]
+    assert abs(z[0]) <= 1e-12 and np.median(z[len(z) // 2:]) < 0.0     # 1e-12: the state round trip's round-off
     budget = budget_for("rover", engine, integrator, DT, HORIZON)
     assert budget is not None, f"no committed rover budget for {engine}/{integrator}"
-    assert set(budget) == {"constraint_violation_max", "com_error_max_m"}
-    assert m["constraint_violation_max"] <= budget["constraint_violation_max"], (
-        f"slip max {m['constraint_violation_max']:.3e} m/s > budget {budget['constraint_violation_max']:.3e}")
-    assert m["com_error_max_m"] <= budget["com_error_max_m"], (
-        f"COM error {m['com_error_max_m']:.3e} m > budget {budget['com_error_max_m']:.3e}")
+    assert set(budget) == set(BOUNDED)
+    assert budget["base_height_departure_max_m"] < 1e-3 * FREE_FALL_M
+    for k in BOUNDED:
+        assert m[k] <= budget[k], f"{k} {m[k]:.3e} > budget {budget[k]:.3e}"
     assert within(budget, m) is True
 
 
@@ -79,10 +92,9 @@ def test_contact_budget_holds_only_at_the_measured_step():
     assert budget_for("rover", "mujoco", "euler", DT, 10.0) is None
 
 
-@pytest.mark.parametrize("engine,integrator", [("dart", "semi-implicit-euler"), ("drake", "rk3")])
-def test_engines_without_a_contact_model_say_why(rover_refs, engine, integrator):
+def test_drake_continuous_plant_says_why_it_has_no_contact(rover_refs):
     sc, _, _ = rover_refs
-    _adapter_or_skip(engine)
-    run = engine_run(sc, engine, integrator, DT, HORIZON)
+    _adapter_or_skip("drake")
+    run = engine_run(sc, "drake", "rk3", DT, HORIZON)
     assert run.status == "unsupported"
-    assert run.reason and ("normal" in run.reason or "discrete plant" in run.reason)
+    assert run.reason and "discrete plant" in run.reason
