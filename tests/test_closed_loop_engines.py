@@ -39,7 +39,7 @@ SCENARIOS = ("spacecraft6dof-tracking", "rover-tracking")
 ENGINES = sorted(ENGINE_MODULES)
 #: "The loop closes": the error falls by this factor over 2 s.  The designed decay (rate 4 /s) alone
 #: gives e^-8 ~ 3e3 and the reference loop 1.5e3; the engines' measured 100 Hz loops 190x
-#: (spacecraft) and 500x (rover), their hold's error floor included.
+#: (spacecraft) and 490x - 710x (rover, all four engines, docs/tracking.md), their hold's error floor included.
 CLOSES = 100.0
 #: |fitted - nominal| of the hold's order, as for the integrators' orders (tests/test_crosscheck.py).
 #: Measured 0.81-1.0: the engine's own step error, which does not shrink with the hold, lowers it.
