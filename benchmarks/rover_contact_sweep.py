@@ -12,6 +12,7 @@ in this process only; the values the adapters keep are the ones docs/engines.md 
 this table.
 """
 import argparse
+import importlib
 import sys
 from pathlib import Path
 
@@ -19,8 +20,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from redham.harness.runner import engine_run, run_metrics, run_reference_full, run_reference_reduced  # noqa: E402
-from redham.harness.runner import scenario_scales  # noqa: E402
+from redham.harness.runner import (engine_run, run_metrics, run_reference_full, run_reference_reduced,  # noqa: E402
+                                   scenario_scales)
 from redham.scenarios import get_scenario  # noqa: E402
 
 DT = 1e-3
@@ -53,7 +54,7 @@ def main(argv: list[str]) -> int:
     for engine, integrator, module, name, values in SWEEPS:
         if only is not None and engine not in only:
             continue
-        mod = __import__(module, fromlist=[name])
+        mod = importlib.import_module(module)
         chosen = getattr(mod, name)
         cost0 = None              # the stepping time of the sweep's first value: costs are ratios to it
         for value in values:

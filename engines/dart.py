@@ -205,9 +205,9 @@ def dart_add_contact(sim) -> None:
     sim.ground = ground
     sim.contact_note = (
         f"wheel-ground contact (engines/dart.py): free base on a static ground box; wheels are collision "
-        f"spheres r = b, friction mu = {mu:g}; caster a sphere r = {cs['radius']:g} m, friction 0; DART's rigid "
-        f"LCP contact (boxed Dantzig), {DART_COLLISION_DETECTOR} collision detector; the contact carries the weight "
-        f"(no preload)")
+        f"spheres r = b, friction mu = {mu:g}; caster a sphere r = {cs['radius']:g} m, friction "
+        f"{cs['friction']:g}; DART's rigid LCP contact (boxed Dantzig), {DART_COLLISION_DETECTOR} collision "
+        f"detector; the contact carries the weight (no preload)")
 
 
 # --------------------------------------------------------------------------- adapter

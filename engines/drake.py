@@ -195,7 +195,7 @@ def drake_add_contact(sim, plant) -> None:
     sim.contact_note = (
         f"wheel-ground contact (engines/drake.py): discrete plant, {DRAKE_APPROXIMATION} contact approximation, "
         f"free base; point contact of spheres on a half-space, wheels r = b with Coulomb mu = {mu:g}, caster "
-        f"r = {cs['radius']:g} m frictionless; point stiffness {DRAKE_STIFFNESS:g} N/m per geometry "
+        f"r = {cs['radius']:g} m with mu = {cs['friction']:g}; point stiffness {DRAKE_STIFFNESS:g} N/m per geometry "
         f"({DRAKE_STIFFNESS / 2:g} N/m the pair), dissipation {DRAKE_DISSIPATION:g} s/m, stiction tolerance "
         f"{DRAKE_STICTION_TOLERANCE:g} m/s; the contact carries the weight (no preload)")
 

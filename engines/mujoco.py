@@ -465,8 +465,9 @@ def _mujoco_sphere(parent, name, radius, pos, friction, solref, caster=False):
     g.size = [float(radius), 0.0, 0.0]
     g.pos = np.asarray(pos, float)
     g.contype, g.conaffinity = 1, 0          # the spheres touch the ground only, never each other
-    # the caster's higher priority makes its condim 1 (normal only: frictionless) the pair's
-    g.condim, g.priority = (1, 1) if caster else (3, 0)
+    # the caster's higher priority makes its condim and friction the pair's: condim 1 (normal only) when
+    # frictionless, else its own sliding friction
+    g.condim, g.priority = (1 if caster and friction == 0 else 3), (1 if caster else 0)
     g.friction = [float(friction), 0.0, 0.0]
     g.solref, g.solimp = solref, MUJOCO_SOLIMP
     g.margin = 0.0
@@ -497,10 +498,11 @@ def mujoco_add_contact(sim, spec, bodies) -> None:
         _mujoco_sphere(bodies[i], f"wheel_{w['body']}", w["radius"], sim._place[i].com_in_body[:3, 3], mu, solref)
     cs = c["caster"]
     i = sim.model.body_index(cs["body"])
-    _mujoco_sphere(bodies[i], "caster", cs["radius"], cs["position"], 0.0, solref, caster=True)
+    _mujoco_sphere(bodies[i], "caster", cs["radius"], cs["position"], float(cs["friction"]), solref, caster=True)
     sim.contact_note = (
         f"wheel-ground contact (engines/mujoco.py): free base on a plane; wheels are spheres r = b, condim 3, "
-        f"mu = {mu:g}, elliptic cone; caster a sphere r = {cs['radius']:g} m, condim 1 (frictionless); Newton "
+        f"mu = {mu:g}, elliptic cone; caster a sphere r = {cs['radius']:g} m, friction {cs['friction']:g} (condim 1 "
+        f"when 0: frictionless); Newton "
         f"solver, solref ({solref[0]:g} s, {MUJOCO_DAMPRATIO:g}) = {MUJOCO_TIMECONST_STEPS:g} dt, solimp dmax = "
         f"{MUJOCO_SOLIMP[1]:g}; the contact carries the weight (no preload)")
 

@@ -861,9 +861,9 @@ def pybullet_add_ground(sim) -> None:
                                        physicsClientId=c)
     sim.contact_note = (
         f"wheel-ground contact (engines/pybullet.py): free base on a static plane; wheels are collision spheres "
-        f"r = b, lateral friction mu = {mu:g}; caster a sphere r = {cs['radius']:g} m, friction 0; rolling and "
-        f"spinning friction 0, soft contact k = {k:g} N/m, d = {d:g} N s/m, {PYBULLET_SOLVER_ITERATIONS} solver "
-        f"iterations; the contact carries the weight (no preload)")
+        f"r = b, lateral friction mu = {mu:g}; caster a sphere r = {cs['radius']:g} m, friction "
+        f"{cs['friction']:g}; rolling and spinning friction 0, soft contact k = {k:g} N/m, d = {d:g} N s/m, "
+        f"{PYBULLET_SOLVER_ITERATIONS} solver iterations; the contact carries the weight (no preload)")
 
 
 class PybulletAdapter:

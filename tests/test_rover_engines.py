@@ -11,12 +11,15 @@ horizon, so the file stays short.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from redham.harness.budgets import budget_for, within
 from redham.harness.runner import engine_run, run_metrics, run_reference_reduced, scenario_scales, run_reference_full
 from redham.scenarios import get_scenario
+from redham.scenarios.rover import CONTACT_FRICTION, rover_contact
 
 pytestmark = pytest.mark.crosscheck
 
@@ -76,6 +79,34 @@ def test_contact_run_within_committed_budget(rover_refs, engine, integrator):
     for k in BOUNDED:
         assert m[k] <= budget[k], f"{k} {m[k]:.3e} > budget {budget[k]:.3e}"
     assert within(budget, m) is True
+
+
+def _caster_with_the_wheels_friction() -> dict:
+    contact = rover_contact()
+    contact["caster"]["friction"] = CONTACT_FRICTION
+    return contact
+
+
+#: One configuration per engine: the caster's friction is the contact's, not the integrator's.
+CASTER_CONFIGS = [("mujoco", "euler"), ("pybullet", "euler"), ("drake", "discrete"), ("dart", "semi-implicit-euler")]
+#: Measured (1 s, dt = 1e-3): a caster with the wheels' friction slides sideways while the rover turns and
+#: dissipates 0.67 J in every engine; with the frictionless caster the engine's own energy moves by 4.7e-3 J,
+#: its first-order integrator's drift.  A tenth separates them by more than a decade on either side.
+CASTER_DISSIPATION_RATIO = 0.1
+
+
+@pytest.mark.parametrize("engine,integrator", CASTER_CONFIGS, ids=[e for e, _ in CASTER_CONFIGS])
+def test_the_caster_is_frictionless(rover_refs, engine, integrator):
+    """The ideal rover conserves energy (its constraint forces do no work, 002 §7 has no inputs here): the
+    engine's own energy moves far less with the frictionless caster than with a frictional one."""
+    sc, _, _ = rover_refs
+    _adapter_or_skip(engine)
+    drift = {}
+    for name, s in (("frictionless", sc), ("frictional", replace(sc, contact=_caster_with_the_wheels_friction))):
+        run = engine_run(s, engine, integrator, DT, HORIZON)
+        assert run.status == "ok", run.reason
+        drift[name] = np.ptp(run.native_energy)
+    assert drift["frictionless"] < CASTER_DISSIPATION_RATIO * drift["frictional"], drift
 
 
 def test_within_checks_every_budget_key():
