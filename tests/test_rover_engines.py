@@ -7,7 +7,8 @@ budgets from a measured study (harness/budgets.json, ``rover/<engine>/<integrato
 written by benchmarks/rover_contact.py: measured slip max, COM error max
 against reference-reduced and the base's departure from the plane at dt = 1e-3,
 times its stated safety factor 2).  Horizon 1 s: the budgets' shortest measured
-horizon, so the file stays short.
+horizon, so the file stays short.  The caster's frictionlessness is checked per
+engine against energy conservation, with a frictional caster as the control.
 """
 from __future__ import annotations
 
@@ -90,7 +91,7 @@ def _caster_with_the_wheels_friction() -> dict:
 #: One configuration per engine: the caster's friction is the contact's, not the integrator's.
 CASTER_CONFIGS = [("mujoco", "euler"), ("pybullet", "euler"), ("drake", "discrete"), ("dart", "semi-implicit-euler")]
 #: Measured (1 s, dt = 1e-3): a caster with the wheels' friction slides sideways while the rover turns and
-#: dissipates 0.67 J in every engine; with the frictionless caster the engine's own energy moves by 4.7e-3 J,
+#: dissipates 0.67 - 0.68 J in every engine; with the frictionless caster the engine's own energy moves by 4.7e-3 J,
 #: its first-order integrator's drift.  A tenth separates them by more than a decade on either side.
 CASTER_DISSIPATION_RATIO = 0.1
 
