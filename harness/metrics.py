@@ -108,9 +108,9 @@ SERIES: dict[str, Series] = {s.column: s for s in (
     Series("native_momentum_angular_error_rel", "|L_O(t) − L_O(0)| / S_L"),
     Series("constraint_violation", "constraint residual |A(q) q̇| (m/s)"),
     # a free base standing in for the reference's planar one (engines/free_base.py): its departure from the plane
-    Series("base_height_m", "base height off the plane z (m)", log=False),
-    Series("base_roll_rad", "base roll (rad)", log=False),
-    Series("base_pitch_rad", "base pitch (rad)", log=False),
+    Series("base_height_m", "|base height z| off the plane (m)"),
+    Series("base_roll_rad", "|base roll| (rad)"),
+    Series("base_pitch_rad", "|base pitch| (rad)"),
     Series("tracking_error", "tracking error (m; a radian counts as L m)"),
     Series("lyapunov", "Lyapunov function V_L"),
     Series("dissipation", "∫₀ᵗ v_eᵀ K_D v_e dt", log=False),

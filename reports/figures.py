@@ -385,15 +385,22 @@ def _slip_figure(df, runs) -> _Fig | None:
 
 
 def _departure_figure(df, runs) -> _Fig | None:
-    """The free base's height, roll and pitch off the reference's plane (signed, linear axes), drawn after
-    the slip: together they say how well an engine's contact realises rolling on the plane."""
-    f = _panel_figure("fig-departure", "Departure of the base from the plane over time", df, runs,
-                      [("base_height_m", "height z", False), ("base_roll_rad", "roll", False),
-                       ("base_pitch_rad", "pitch", False)], height=400)
+    """The free base's height, roll and pitch off the reference's plane, drawn after the slip: together they
+    say how well an engine's contact realises rolling on the plane.  Log axes of the magnitudes, as for the
+    slip: the engines' departures differ by decades (rigid contact ~1e-8, compliant ~1e-6)."""
+    if df is None or "t" not in df:
+        return None
+    # every run starts on the plane: its first sample is an exact zero, which a log axis would stretch to the floor
+    t = pd.to_numeric(df["t"], errors="coerce")
+    later = t.to_numpy() != t.groupby(df["run"].astype(str).to_numpy()).transform("min").to_numpy()
+    f = _panel_figure("fig-departure", "Departure of the base from the plane over time", df[later], runs,
+                      [("base_height_m", "|height z| (m)", True), ("base_roll_rad", "|roll| (rad)", True),
+                       ("base_pitch_rad", "|pitch| (rad)", True)], height=400)
     if f is not None:
         f.caption = ("The engine model's base is free and the ground carries it through contact; the reference "
-                     "holds it on the plane (height, roll and pitch zero). The height is the axle midpoint's, "
-                     "negative where the contact's compliance lets the base sink. " + f.caption)
+                     "holds it on the plane (height, roll and pitch zero). Log axes of the magnitudes (the sign is "
+                     "dropped; the height, the axle midpoint's, is negative where the contact's compliance lets "
+                     "the base sink; every run starts on the plane, at zero: that first sample is not drawn). " + f.caption)
     return f
 
 
