@@ -3,7 +3,8 @@ in Drake's ``share/drake/examples``, imported and validated with motion on every
 
     .venv/bin/python benchmarks/robot_corpus_formats.py [--duration 0.05] [--json corpus.json] [--only NAME ...]
 
-Per robot: its format, d.o.f., joint types, the base it ran on, a verdict per engine (or the import's
+Per robot: its format, d.o.f., joint types, the base it ran on (``the file's`` when the file hangs every
+root from the world by its own joints), a verdict per engine (or the import's
 refusal and its reason), the import notes (what was stripped) and the wall time of its validation.
 The state: joint rates drawn from N(0, 0.5^2) per coordinate (seed 0) and, on a free base, a base
 twist of 0.1 m/s and 0.3 rad/s magnitude, so every body moves (until the default seeded excitation
@@ -72,6 +73,8 @@ def row(label: str, path: Path, duration: float, out: Path) -> dict:
             pass
         return r
     m = imp.model
+    if base != "fixed" and not m.joints[0].name.startswith(FREE_JOINT_NAME):
+        r["base"] = "the file's"          # every root hangs from the world by its own joints: --base does not apply
     r.update(format=imp.format, dof=m.D, notes=list(imp.notes),
              joint_types=sorted({j.type.name for j in m.joints}))
     state = _state(m, np.random.default_rng(0))
