@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import joints as J, lie
-from .model import Body, Joint, MultibodyModel, validate_inertia
+from .model import Body, Joint, MultibodyModel, lumped_inertia, validate_inertia
 from .urdf import FREE_JOINT_NAME
 
 
@@ -58,19 +58,6 @@ class TreeJoint:
     parent: str | None
     child: str
     pose: np.ndarray
-
-
-def lumped_inertia(parts: list[tuple[float, np.ndarray, np.ndarray]], axes: np.ndarray):
-    """Mass, COM frame and inertia of rigidly joined parts ``(mass, world COM frame, inertia)``,
-    the inertia about the combined COM in a frame with rotation ``axes`` (parallel-axis sum)."""
-    m = sum(p[0] for p in parts)
-    c = sum(mk * F[:3, 3] for mk, F, _ in parts) / m
-    Jc = np.zeros((3, 3))
-    for mk, F, Jk in parts:
-        Rk = axes.T @ F[:3, :3]
-        d = axes.T @ (F[:3, 3] - c)
-        Jc += Rk @ Jk @ Rk.T + mk * (d @ d * np.eye(3) - np.outer(d, d))
-    return m, lie.se3(axes, c), 0.5 * (Jc + Jc.T)
 
 
 def _cluster_body(head: Link, members: list[Link], src: str) -> Body:

@@ -98,6 +98,19 @@ def validate_inertia(name: str, mass: float, J: np.ndarray) -> None:
                          f"({a:.6g} + {b:.6g} < {c:.6g})")
 
 
+def lumped_inertia(parts: list[tuple[float, np.ndarray, np.ndarray]], axes: np.ndarray):
+    """Mass, COM frame and inertia of rigidly joined parts ``(mass, world COM frame, inertia)``,
+    the inertia about the combined COM in a frame with rotation ``axes`` (parallel-axis sum)."""
+    m = sum(p[0] for p in parts)
+    c = sum(mk * F[:3, 3] for mk, F, _ in parts) / m
+    Jc = np.zeros((3, 3))
+    for mk, F, Jk in parts:
+        Rk = axes.T @ F[:3, :3]
+        d = axes.T @ (F[:3, 3] - c)
+        Jc += Rk @ Jk @ Rk.T + mk * (d @ d * np.eye(3) - np.outer(d, d))
+    return m, lie.se3(axes, c), 0.5 * (Jc + Jc.T)
+
+
 @dataclass
 class Kinematics:
     """Everything position-dependent that the metric and its gradient need, at one configuration."""

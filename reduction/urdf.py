@@ -85,7 +85,7 @@ import numpy as np
 
 from . import joints as J
 from . import lie
-from .model import Body, Joint, MultibodyModel, validate_inertia
+from .model import Body, Joint, MultibodyModel, lumped_inertia, validate_inertia
 
 #: URDF joint types this importer maps (every type of the URDF specification).
 MOVABLE_TYPES = ("revolute", "continuous", "prismatic", "floating", "planar")
@@ -317,21 +317,13 @@ def _cluster_body(robot: UrdfRobot, head: str, members: list[str], world: dict[s
     if len(massive) == 1:
         ln = massive[0]
         return Body(head, ln.mass, ln.inertia.copy(), world[ln.name] @ ln.inertial_origin, world[head])
-    R0 = world[head][:3, :3]
-    m = sum(ln.mass for ln in massive)
-    frames = [world[ln.name] @ ln.inertial_origin for ln in massive]
-    c = sum(ln.mass * F[:3, 3] for ln, F in zip(massive, frames)) / m
-    Jc = np.zeros((3, 3))
-    for ln, F in zip(massive, frames):
-        Rk = R0.T @ F[:3, :3]                      # member's inertial axes in the new COM frame
-        d = R0.T @ (F[:3, 3] - c)
-        Jc += Rk @ ln.inertia @ Rk.T + ln.mass * (d @ d * np.eye(3) - np.outer(d, d))
-    Jc = 0.5 * (Jc + Jc.T)
+    m, frame, Jc = lumped_inertia([(ln.mass, world[ln.name] @ ln.inertial_origin, ln.inertia) for ln in massive],
+                                  world[head][:3, :3])
     try:
         validate_inertia(head, m, Jc)
     except ValueError as e:
         raise ValueError(f"{src}: link {head!r}{merged}: {str(e).split(': ', 1)[-1]}") from None
-    return Body(head, m, Jc, lie.se3(R0, c), world[head])
+    return Body(head, m, Jc, frame, world[head])
 
 
 def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str = "YXZ") -> MultibodyModel:
