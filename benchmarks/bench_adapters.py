@@ -1,0 +1,177 @@
+"""What redham's engine loop costs on top of the engines it drives.
+
+For every engine's default configurations on ``spacecraft6dof`` and ``kuka-free`` (open loop, the
+scenario's initial state, ``--duration`` simulated seconds), in one run, minimum over repeats:
+
+* ``raw``: the engine stepping the same number of steps through its own Python API, one call per
+  step, on the adapter's engine model (MuJoCo ``mj_step(m, d)``, PyBullet ``stepSimulation``,
+  DART ``World.step``, Drake ``Simulator.AdvanceTo`` of the next step's time); no redham code;
+* ``timed``: redham's timed region (``wall_time_s`` of :func:`redham.harness.engine_loop.sample_engine`);
+* ``overhead``: ``timed / raw - 1``;
+* ``read``: the loop's per-sample cost outside the timed region (state normalisation, link poses,
+  COMs, the reference's energy and momentum, the engine's own energy and momentum, the finiteness
+  checks), and its ratio to the raw stepping of one sample interval.
+
+Then the KUKA on a free base stepped *directly* from its URDF, with no redham model, by MuJoCo
+(``MjSpec`` from the URDF, a free joint added to the root, contacts off) and by PyBullet
+(``loadURDF``, damping and motors off) for the scenario's 2 s, against the ``wall_time_s`` redham
+reports for the same run (``engine_run``).
+
+    .venv/bin/python benchmarks/bench_adapters.py [--repeat 5] [--duration 0.5]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from redham.engines.base import EngineUnavailable, get_engine  # noqa: E402
+from redham.harness.engine_loop import sample_engine  # noqa: E402
+from redham.harness.runner import engine_run, start_engine_run  # noqa: E402
+from redham.reduction.integrate import sample_times  # noqa: E402
+from redham.scenarios import get_scenario  # noqa: E402
+from redham.scenarios.kuka_free import urdf_path  # noqa: E402
+
+ENGINES = ("mujoco", "pybullet", "dart", "drake")
+SCENARIOS = ("spacecraft6dof", "kuka-free")
+
+
+def raw_stepper(engine: str, sim):
+    """``steps -> None``: the engine's own single-step call ``steps`` times on the adapter's engine model."""
+    if engine == "mujoco":
+        import mujoco
+        m, d = sim.m, sim.d
+        return lambda steps: [mujoco.mj_step(m, d) for _ in range(steps)]
+    if engine == "pybullet":
+        import pybullet
+        cid = sim.cid
+        return lambda steps: [pybullet.stepSimulation(physicsClientId=cid) for _ in range(steps)]
+    if engine == "dart":
+        world = sim.world
+        return lambda steps: [world.step() for _ in range(steps)]
+    if engine == "drake":
+        simulator, context, dt = sim.simulator, sim.simulator.get_context(), sim.dt
+
+        def advance(steps):
+            t0 = context.get_time()
+            for k in range(1, steps + 1):
+                simulator.AdvanceTo(t0 + k * dt)
+            context.SetTime(t0)            # the adapter's clock goes on from where it was
+        return advance
+    raise ValueError(engine)
+
+
+def measure(sc, engine: str, integrator: str, dt: float, duration: float, repeat: int) -> dict:
+    start = start_engine_run(sc, engine, integrator, dt)
+    sim = start.sim
+    ts = sample_times(duration, sc.sample_dt)
+    steps = int(round(ts[-1] / dt))
+    raw_step = raw_stepper(engine, sim)
+    raw, timed, read = np.inf, np.inf, np.inf
+    try:
+        for _ in range(repeat):        # interleaved, so a slow spell of the machine hits both
+            sim.set_state(sc.q0, sc.v0)
+            t0 = time.perf_counter()
+            raw_step(steps)
+            raw = min(raw, time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            smp = sample_engine(sim, sc, ts, dt, start.constraint)
+            total = time.perf_counter() - t0
+            timed = min(timed, smp.wall_time_s)
+            read = min(read, (total - smp.wall_time_s) / len(ts))
+    finally:
+        start.close()
+    per_sample = int(round(sc.sample_dt / dt))
+    return {"raw": raw, "timed": timed, "steps": steps, "read": read,
+            "read_ratio": read / (raw / steps * per_sample)}
+
+
+def mujoco_direct(duration: float, dt: float, repeat: int) -> float:
+    """MuJoCo stepping the KUKA URDF itself (free joint on the root, zero gravity, contacts off)."""
+    import mujoco
+    spec = mujoco.MjSpec.from_file(str(urdf_path()))
+    spec.worldbody.first_body().add_freejoint()
+    spec.option.timestep = dt
+    spec.option.gravity = [0.0, 0.0, 0.0]
+    spec.option.disableflags = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    m = spec.compile()
+    m.dof_damping[:] = 0.0
+    d = mujoco.MjData(m)
+    steps = int(round(duration / dt))
+    best = np.inf
+    for _ in range(repeat):
+        mujoco.mj_resetData(m, d)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            mujoco.mj_step(m, d)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def pybullet_direct(duration: float, dt: float, repeat: int) -> float:
+    """PyBullet stepping the KUKA URDF itself (floating base, zero gravity, damping and motors off)."""
+    import pybullet
+    cid = pybullet.connect(pybullet.DIRECT)
+    try:
+        bid = pybullet.loadURDF(str(urdf_path()), useFixedBase=False, physicsClientId=cid)
+        pybullet.setGravity(0, 0, 0, physicsClientId=cid)
+        pybullet.setTimeStep(dt, physicsClientId=cid)
+        n = pybullet.getNumJoints(bid, physicsClientId=cid)
+        for k in range(-1, n):
+            pybullet.changeDynamics(bid, k, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                                    physicsClientId=cid)
+        pybullet.setJointMotorControlArray(bid, list(range(n)), pybullet.VELOCITY_CONTROL, forces=[0.0] * n,
+                                           physicsClientId=cid)
+        sid = pybullet.saveState(physicsClientId=cid)
+        steps = int(round(duration / dt))
+        best = np.inf
+        for _ in range(repeat):
+            pybullet.restoreState(sid, physicsClientId=cid)
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                pybullet.stepSimulation(physicsClientId=cid)
+            best = min(best, time.perf_counter() - t0)
+        return best
+    finally:
+        pybullet.disconnect(physicsClientId=cid)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--duration", type=float, default=0.5, help="simulated seconds per timed run")
+    args = ap.parse_args(argv)
+    print(f"open loop, {args.duration:g} s simulated, min over {args.repeat} repeats; "
+          "us/step = time / steps; read = per-sample cost outside the timed region")
+    print(f"{'scenario':16s} {'engine':9s} {'integrator':26s} {'raw us/step':>11s} {'timed us/step':>13s} "
+          f"{'overhead':>9s} {'read us/sample':>14s} {'read/raw interval':>17s}")
+    for name in SCENARIOS:
+        sc = get_scenario(name)
+        for engine in ENGINES:
+            try:
+                configs = get_engine(engine).default_configs()
+            except EngineUnavailable as e:
+                print(f"{name:16s} {engine:9s} unavailable: {e}")
+                continue
+            for integrator, dt in configs:
+                r = measure(sc, engine, integrator, dt, args.duration, args.repeat)
+                print(f"{name:16s} {engine:9s} {integrator + f' dt={dt:g}':26s} {r['raw'] / r['steps'] * 1e6:11.2f} "
+                      f"{r['timed'] / r['steps'] * 1e6:13.2f} {r['timed'] / r['raw'] - 1:9.1%} "
+                      f"{r['read'] * 1e6:14.1f} {r['read_ratio']:17.2f}")
+    sc = get_scenario("kuka-free")
+    print(f"\nkuka-free, {sc.duration:g} s at dt = 1e-3: redham's reported wall_time_s against the engine stepping "
+          "the URDF directly (min over repeats)")
+    for engine, direct in (("mujoco", mujoco_direct), ("pybullet", pybullet_direct)):
+        reported = min(engine_run(sc, engine, "euler", 1e-3, sc.duration).wall_time_s for _ in range(args.repeat))
+        own = direct(sc.duration, 1e-3, args.repeat)
+        print(f"{engine:9s} reported wall_time_s {reported:.4f} s, direct {own:.4f} s, ratio {reported / own:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
