@@ -6,6 +6,9 @@ scenario's initial state, ``--duration`` simulated seconds), in one run, minimum
 * ``raw``: the engine stepping the same number of steps through its own Python API, one call per
   step, on the adapter's engine model (MuJoCo ``mj_step(m, d)``, PyBullet ``stepSimulation``,
   DART ``World.step``, Drake ``Simulator.AdvanceTo`` of the next step's time); no redham code;
+* ``raw/interval``: the same calls one sample interval at a time with the adapter's reads in between,
+  untimed: what the engine's stepping costs when it is interrupted at every sample as in a run (the
+  caches and the shared core are not the engine's alone), the floor of the timed region;
 * ``timed``: redham's timed region (``wall_time_s`` of :func:`redham.harness.engine_loop.sample_engine`);
 * ``overhead``: ``timed / raw - 1``;
 * ``read``: the loop's per-sample cost outside the timed region (state normalisation, link poses,
@@ -61,9 +64,27 @@ def raw_stepper(engine: str, sim):
             t0 = context.get_time()
             for k in range(1, steps + 1):
                 simulator.AdvanceTo(t0 + k * dt)
-            context.SetTime(t0)            # the adapter's clock goes on from where it was
         return advance
     raise ValueError(engine)
+
+
+def restart(engine: str, sim, sc) -> None:
+    """The scenario's initial state, and Drake's clock back where the adapter left it after raw stepping."""
+    if engine == "drake":
+        sim.simulator.get_mutable_context().SetTime(sim.k * sim.dt)
+        sim._ref = None                     # the adapter's cached decoding of the state it last stepped to
+    sim.set_state(sc.q0, sc.v0)
+
+
+def adapter_reads(engine: str, sim) -> None:
+    """The adapter's own per-sample reads (what the loop calls between intervals, less the reference's work)."""
+    if engine in ("drake", "dart"):
+        sim._ref = None                     # raw stepping went past the adapter: decode afresh
+    sim.get_state()
+    sim.link_poses()
+    sim.com_positions()
+    sim.energy()
+    sim.momentum()
 
 
 def measure(sc, engine: str, integrator: str, dt: float, duration: float, repeat: int) -> dict:
@@ -71,14 +92,24 @@ def measure(sc, engine: str, integrator: str, dt: float, duration: float, repeat
     sim = start.sim
     ts = sample_times(duration, sc.sample_dt)
     steps = int(round(ts[-1] / dt))
+    per_sample = int(round(sc.sample_dt / dt))
     raw_step = raw_stepper(engine, sim)
-    raw, timed, read = np.inf, np.inf, np.inf
+    raw, chunked, timed, read = np.inf, np.inf, np.inf, np.inf
     try:
-        for _ in range(repeat):        # interleaved, so a slow spell of the machine hits both
-            sim.set_state(sc.q0, sc.v0)
+        for _ in range(repeat):        # interleaved, so a slow spell of the machine hits all three
+            restart(engine, sim, sc)
             t0 = time.perf_counter()
             raw_step(steps)
             raw = min(raw, time.perf_counter() - t0)
+            restart(engine, sim, sc)
+            wall = 0.0
+            for _ in range(steps // per_sample):
+                t0 = time.perf_counter()
+                raw_step(per_sample)
+                wall += time.perf_counter() - t0
+                adapter_reads(engine, sim)
+            chunked = min(chunked, wall)
+            restart(engine, sim, sc)
             t0 = time.perf_counter()
             smp = sample_engine(sim, sc, ts, dt, start.constraint)
             total = time.perf_counter() - t0
@@ -86,8 +117,7 @@ def measure(sc, engine: str, integrator: str, dt: float, duration: float, repeat
             read = min(read, (total - smp.wall_time_s) / len(ts))
     finally:
         start.close()
-    per_sample = int(round(sc.sample_dt / dt))
-    return {"raw": raw, "timed": timed, "steps": steps, "read": read,
+    return {"raw": raw, "chunked": chunked, "timed": timed, "steps": steps, "read": read,
             "read_ratio": read / (raw / steps * per_sample)}
 
 
@@ -146,10 +176,13 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--duration", type=float, default=0.5, help="simulated seconds per timed run")
     args = ap.parse_args(argv)
-    print(f"open loop, {args.duration:g} s simulated, min over {args.repeat} repeats; "
-          "us/step = time / steps; read = per-sample cost outside the timed region")
-    print(f"{'scenario':16s} {'engine':9s} {'integrator':26s} {'raw us/step':>11s} {'timed us/step':>13s} "
-          f"{'overhead':>9s} {'read us/sample':>14s} {'read/raw interval':>17s}")
+    print(f"open loop, {args.duration:g} s simulated, min over {args.repeat} repeats; us/step = time / steps.\n"
+          "raw: the engine's own step call in one loop; raw/interval: the same calls one sample interval at a "
+          "time, the adapter's reads between (untimed);\ntimed: redham's timed region (wall_time_s); overhead: "
+          "timed / raw - 1; read: the loop's per-sample cost outside the timed region, and its ratio to raw "
+          "stepping of one interval")
+    print(f"{'scenario':16s} {'engine':9s} {'integrator':26s} {'raw us/step':>11s} {'raw/interval':>12s} "
+          f"{'timed us/step':>13s} {'overhead':>9s} {'read us/sample':>14s} {'read/raw interval':>17s}")
     for name in SCENARIOS:
         sc = get_scenario(name)
         for engine in ENGINES:
@@ -160,8 +193,9 @@ def main(argv=None) -> int:
                 continue
             for integrator, dt in configs:
                 r = measure(sc, engine, integrator, dt, args.duration, args.repeat)
-                print(f"{name:16s} {engine:9s} {integrator + f' dt={dt:g}':26s} {r['raw'] / r['steps'] * 1e6:11.2f} "
-                      f"{r['timed'] / r['steps'] * 1e6:13.2f} {r['timed'] / r['raw'] - 1:9.1%} "
+                us = 1e6 / r["steps"]
+                print(f"{name:16s} {engine:9s} {integrator + f' dt={dt:g}':26s} {r['raw'] * us:11.2f} "
+                      f"{r['chunked'] * us:12.2f} {r['timed'] * us:13.2f} {r['timed'] / r['raw'] - 1:9.1%} "
                       f"{r['read'] * 1e6:14.1f} {r['read_ratio']:17.2f}")
     sc = get_scenario("kuka-free")
     print(f"\nkuka-free, {sc.duration:g} s at dt = 1e-3: redham's reported wall_time_s against the engine stepping "

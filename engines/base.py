@@ -58,10 +58,20 @@ class Simulation(Protocol):
     contact_note: str | None
 
     def set_state(self, q: np.ndarray, v: np.ndarray) -> None: ...
-    def get_state(self) -> tuple[np.ndarray, np.ndarray]: ...
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]: ...  # FloatingPointError: non-finite, or the engine warned
     def link_poses(self) -> np.ndarray: ...          # (N, 4, 4) world poses of the link frames
     def com_positions(self) -> np.ndarray: ...       # (N, 3) world COM positions
-    def step(self, tau: np.ndarray | None = None) -> None: ...   # tau: generalised forces, reference coords
+
+    def advance(self, steps: int, tau: np.ndarray | None = None) -> None:
+        """``steps`` engine steps with ``tau`` (generalised forces, reference coordinates) held.
+
+        This is the timed region (``wall_time_s``): one native multi-step call where the engine has
+        one, otherwise a tight loop of its step call, and nothing else per step but re-applying
+        ``tau`` where the engine clears forces after a step or their engine image changes with the
+        state.  It reads and checks nothing: :meth:`get_state` raises for a state that went
+        non-finite or an engine warning in the interval.
+        """
+
     def mass_matrix(self) -> np.ndarray: ...         # engine's own, mapped to reference coordinates
     def accelerations(self, tau: np.ndarray | None = None) -> np.ndarray: ...  # reference-coordinate qddot
     def energy(self) -> float | None: ...            # engine-native, None where the engine has no API

@@ -18,8 +18,9 @@ each for its own (universal joints, other factors).  The state maps
 :func:`reference_accelerations`) run over the segments' :class:`Slot` in the
 engine's vectors: exact segments are scaled reference coordinates; a ball or
 free segment's positions are the adapter's (:class:`Codec`), decoded through
-the reference chart, and its velocities are its twist in a frame the adapter
-names, angular first.
+its rotation factor's :class:`EulerChart` (closed form, the state is read at
+every sample), and its velocities are its twist in a frame the adapter names,
+angular first.
 
 Euler factors (MuJoCo, PyBullet: one engine joint per exponential, a ball for
 a whole Euler factor).  :class:`EulerChart` is the chart of one SO(3) Euler
@@ -35,6 +36,7 @@ registered joint type, and each is kept as its adapters had it.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
@@ -42,7 +44,7 @@ import numpy as np
 
 from redham.engines.base import JointSupport, Unsupported
 from redham.reduction import lie
-from redham.reduction.joints import JOINT_TYPES, JointType, Subgroup, chart_inverse, euler_angles, joint_type
+from redham.reduction.joints import JOINT_TYPES, JointType, Subgroup, euler_angles, joint_type
 
 E6 = np.eye(6)
 I4 = np.eye(4)
@@ -82,12 +84,17 @@ def tangent_rate(T: np.ndarray, thd: np.ndarray) -> np.ndarray:
 
 # --------------------------------------------------------------------------- Euler factors
 
+_TWO_PI = 2.0 * math.pi
+
+
 def axis_rotation(a: np.ndarray, t: float) -> np.ndarray:
     """Rodrigues' rotation about the unit axis ``a`` by ``t`` (scalar arithmetic, no batching)."""
-    c, s = np.cos(t), np.sin(t)
-    x, y, z = a
-    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return c * np.eye(3) + s * K + (1.0 - c) * np.outer(a, a)
+    c, s = math.cos(t), math.sin(t)
+    x, y, z = a.tolist() if isinstance(a, np.ndarray) else a
+    k = 1.0 - c
+    return np.array([[c + k * x * x, k * x * y - s * z, k * x * z + s * y],
+                     [k * x * y + s * z, c + k * y * y, k * y * z - s * x],
+                     [k * x * z - s * y, k * y * z + s * x, c + k * z * z]])
 
 
 def is_euler_factor(f: Subgroup) -> bool:
@@ -117,35 +124,42 @@ class EulerChart:
     def tangent(self, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``R`` and ``T`` (3x3) with body angular velocity ``omega = T thetadot``, column l = (R_{l+1}..R_3)^T a_l."""
         R1, R2, R3 = (axis_rotation(a, t) for a, t in zip(self.axes, th))
-        T = np.column_stack([(R2 @ R3).T @ self.axes[0], R3.T @ self.axes[1], self.axes[2]])
-        return R1 @ R2 @ R3, T
+        R23 = R2 @ R3
+        T = np.column_stack([R23.T @ self.axes[0], R3.T @ self.axes[1], self.axes[2]])
+        return R1 @ R23, T
 
     #: ``Tdot thetadot`` of ``T`` from :meth:`tangent` (Maurer-Cartan).
     rate = staticmethod(tangent_rate)
 
     def inverse(self, R: np.ndarray, guess: np.ndarray) -> np.ndarray:
         """Angles of ``R`` on the branch nearest ``guess`` (closed form, 2 pi unwrapping, Newton polish)."""
+        return self.inverse_with_tangent(R, guess)[0]
+
+    def inverse_with_tangent(self, R: np.ndarray, guess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`inverse` and the tangent ``T`` at the angles found (the Newton polish has it at hand)."""
         guess = np.asarray(guess, float)
         th = guess.copy()
-        if self.order is not None:
-            a, b, c = euler_angles(R, self.order)
-            best = None
-            for cand in (np.array([a, b, c]), np.array([a + np.pi, np.pi - b, c + np.pi])):
-                cand = cand + 2 * np.pi * np.round((guess - cand) / (2 * np.pi))
-                if best is None or np.abs(cand - guess).max() < np.abs(best - guess).max():
-                    best = cand
-            th = best
+        if self.order is not None:         # the branch of the closed form nearest the guess, in scalars
+            g = guess.tolist()
+            a, b, c = euler_angles(R, self.order).tolist()
+            best, gap = None, math.inf
+            for cand in ((a, b, c), (a + math.pi, math.pi - b, c + math.pi)):
+                cand = [x + _TWO_PI * round((y - x) / _TWO_PI) for x, y in zip(cand, g)]
+                d = max(abs(x - y) for x, y in zip(cand, g))
+                if d < gap:
+                    best, gap = cand, d
+            th = np.array(best)
         for _ in range(20):
             Rt, T = self.tangent(th)
             E = Rt.T @ R
             s = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
-            ns = np.linalg.norm(s)
-            ang = np.arctan2(ns, 0.5 * (np.trace(E) - 1.0))
+            ns = math.sqrt(s @ s)
+            ang = math.atan2(ns, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0))
             r = s * (ang / ns) if ns > 1e-300 else s
-            if np.linalg.norm(r) < 1e-15:
-                break
+            if math.sqrt(r @ r) < 1e-15:
+                return th, T
             th = th + np.linalg.solve(T, r)
-        return th
+        return th, self.tangent(th)[1]
 
 
 # --------------------------------------------------------------------------- segments
@@ -161,6 +175,7 @@ class Segment:
     scale: float = 1.0              # engine coordinate = scale * reference coordinate (exact kinds)
     pitch: float = 0.0              # screw: metres per radian of the engine angle
     chart: JointType | None = None  # ball / free: the reference chart of these coordinates
+    euler: EulerChart | None = None  # ball / free: its rotation factor, for the closed-form decoding
 
     @property
     def exact(self) -> bool:
@@ -215,7 +230,7 @@ def plan(jt: JointType, *, universal: Callable[[np.ndarray], Segment | None],
     if jt.dof == 0:
         return []
     if len(F) == 2 and np.array_equal(F[0].basis, E6[:3]) and spans_so3(F[1]):
-        return [Segment("free", tuple(range(6)), chart=jt)]
+        return [Segment("free", tuple(range(6)), chart=jt, euler=EulerChart(F[1]))]
     rows = jt.basis
     if jt.dof == 2 and len(F) == 2 and not np.any(rows[:, :3]):
         seg = universal(rows)
@@ -226,7 +241,8 @@ def plan(jt: JointType, *, universal: Callable[[np.ndarray], Segment | None],
     for f in F:
         b = f.basis
         if spans_so3(f):
-            segs.append(Segment("ball", tuple(range(start, start + 3)), chart=JointType("ball", (f,))))
+            segs.append(Segment("ball", tuple(range(start, start + 3)), chart=JointType("ball", (f,)),
+                                euler=EulerChart(f)))
         elif f.dim == 3 and np.array_equal(b, E6[[0, 1, 5]]):
             segs.append(Segment("planar", (start, start + 1, start + 2)))
         elif f.dim == 4 and np.array_equal(b, E6[[0, 1, 2, 5]]):
@@ -318,10 +334,22 @@ def engine_state(slots: list[Slot], codec: Codec, q: np.ndarray, v: np.ndarray,
     return qe, ue
 
 
+def state_dependent(slots: list[Slot], D: int) -> np.ndarray:
+    """Mask of the reference coordinates whose engine image (of velocities, and dually of forces)
+    changes with the state: those of the ball and free segments."""
+    mask = np.zeros(D, bool)
+    for sl in slots:
+        if not sl.seg.exact:
+            mask[sl.cols] = True
+    return mask
+
+
 def reference_state(slots: list[Slot], codec: Codec, qe: np.ndarray, ue: np.ndarray, D: int,
                     guess: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """Reference ``(q, v)`` of the engine's state; ``guess`` (the previous q) keeps the angles on a
-    continuous branch (``chart_inverse``), velocities by least squares on the chart's tangent map."""
+    continuous branch.  A ball's or free segment's angles come from its rotation in closed form with a
+    Newton polish (:meth:`EulerChart.inverse_with_tangent`), its rates from ``T^-1 omega``; a free
+    segment's translation is ``p`` and its rate ``R v`` (the chart ``y = (R, p)``, ``w = (R^T pdot, omega)``)."""
     q, v = np.zeros(D), np.zeros(D)
     for sl in slots:
         s, c = sl.seg, sl.cols
@@ -330,11 +358,12 @@ def reference_state(slots: list[Slot], codec: Codec, qe: np.ndarray, ue: np.ndar
             v[c] = ue[sl.pv:sl.pv + len(c)] / s.scale
             continue
         R, p = codec.displacement(sl, qe[sl.pq:])
-        y = lie.se3(R=R, p=p)
         w = _segment_twist(s.kind, codec.velocity_frame(sl, R), ue[sl.pv:])
-        q[c] = chart_inverse(s.chart, y, None if guess is None else guess[c])
-        _, T = s.chart.evaluate(q[c])
-        v[c] = np.linalg.lstsq(T, w, rcond=None)[0]
+        ang = c if s.kind == "ball" else c[3:]
+        q[ang], T = s.euler.inverse_with_tangent(R, np.zeros(3) if guess is None else guess[ang])
+        v[ang] = np.linalg.solve(T, w[3:])
+        if s.kind == "free":
+            q[c[:3]], v[c[:3]] = p, R @ w[:3]
     return q, v
 
 

@@ -253,6 +253,7 @@ class DartSimulation:
         self.k = 0
         self._ref: tuple[np.ndarray, np.ndarray] | None = None
         self._guess: np.ndarray | None = None
+        self._state_dependent = charts.state_dependent(self.slots, model.D)
         self.set_state(np.zeros(model.D), np.zeros(model.D))
 
     @staticmethod
@@ -290,9 +291,13 @@ class DartSimulation:
         self._guess = q.copy()
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state in reference coordinates; FloatingPointError if DART's is not finite."""
         if self._ref is None:
-            q, v = charts.reference_state(self.slots, _CODEC, self.skel.getPositions(), self.skel.getVelocities(),
-                                          self.model.D, self._guess)
+            qe, ue = self.skel.getPositions(), self.skel.getVelocities()
+            if not (np.all(np.isfinite(qe)) and np.all(np.isfinite(ue))):
+                raise FloatingPointError(f"dart ({self.integrator}, dt={self.dt:g}): non-finite state at "
+                                         f"t = {self.k * self.dt:g}")
+            q, v = charts.reference_state(self.slots, _CODEC, qe, ue, self.model.D, self._guess)
             self._ref = (q, v)
             self._guess = q.copy()
         return self._ref[0].copy(), self._ref[1].copy()
@@ -351,14 +356,29 @@ class DartSimulation:
         return np.concatenate([P, L])
 
     # ---------------------------------------------------------------- stepping
-    def step(self, tau=None) -> None:
-        self.skel.setForces(self._engine_tau(tau))
-        self.world.step()
-        self.k += 1
-        self._ref = None
-        if not (np.all(np.isfinite(self.skel.getPositions())) and np.all(np.isfinite(self.skel.getVelocities()))):
-            raise FloatingPointError(f"dart ({self.integrator}, dt={self.dt:g}): non-finite state after step "
-                                     f"{self.k} (t = {self.k * self.dt:g})")
+    def advance(self, steps: int, tau=None) -> None:
+        """``steps`` calls of ``World.step`` with ``tau`` held (DART has no multi-step call and clears
+        the forces after each step, so they are set before each; their image is recomputed only where
+        it changes with the state, on a ball or free segment)."""
+        skel, world = self.skel, self.world
+        try:
+            if tau is None:
+                skel.setForces(np.zeros(self.n))
+                for _ in range(steps):
+                    world.step()
+            elif not np.any(np.asarray(tau)[self._state_dependent]):
+                f = self._engine_tau(tau)
+                for _ in range(steps):
+                    skel.setForces(f)
+                    world.step()
+            else:
+                for _ in range(steps):
+                    skel.setForces(self._engine_tau(tau))
+                    world.step()
+                    self._ref = None          # _engine_tau decodes the state it maps through
+        finally:
+            self.k += steps
+            self._ref = None
 
     def close(self) -> None:
         if self.world is not None:

@@ -311,6 +311,7 @@ class DrakeSimulation:
         self.k = 0
         self._ref: tuple[np.ndarray, np.ndarray] | None = None
         self._guess: np.ndarray | None = None
+        self._state_dependent = charts.state_dependent(self.slots, model.D)
         self.set_state(np.zeros(model.D), np.zeros(model.D))
 
     # ---------------------------------------------------------------- construction helpers
@@ -351,8 +352,12 @@ class DrakeSimulation:
         self.simulator.Initialize()
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state in reference coordinates; FloatingPointError if Drake's is not finite."""
         if self._ref is None:
             x = self.plant.GetPositionsAndVelocities(self.context)
+            if not np.all(np.isfinite(x)):
+                raise FloatingPointError(f"drake ({self.integrator}, dt={self.dt:g}): non-finite state at "
+                                         f"t = {self.k * self.dt:g}")
             q, v = charts.reference_state(self.slots, _CODEC, x[:self.nq], x[self.nq:], self.model.D, self._guess)
             self._ref = (q, v)
             self._guess = q.copy()
@@ -417,15 +422,23 @@ class DrakeSimulation:
         return np.concatenate([L.translational(), L.rotational()])
 
     # ---------------------------------------------------------------- stepping
-    def step(self, tau=None) -> None:
-        self._fix_tau(self._engine_tau(tau))
-        self.k += 1
-        self.simulator.AdvanceTo(self.k * self.dt)
-        self._ref = None
-        x = self.plant.GetPositionsAndVelocities(self.context)
-        if not np.all(np.isfinite(x)):
-            raise FloatingPointError(f"drake ({self.integrator}, dt={self.dt:g}): non-finite state after step "
-                                     f"{self.k} (t = {self.k * self.dt:g})")
+    def advance(self, steps: int, tau=None) -> None:
+        """``steps`` steps with ``tau`` held: one ``AdvanceTo`` of the interval's end, unless ``tau`` acts
+        on a ball or free segment, whose engine force changes with the state (then one per step).
+        Error-controlled integrators take their own steps of at most ``dt`` inside the interval."""
+        try:
+            if tau is None or not np.any(np.asarray(tau)[self._state_dependent]):
+                self._fix_tau(self._engine_tau(tau))
+                self.k += steps
+                self.simulator.AdvanceTo(self.k * self.dt)
+            else:
+                for _ in range(steps):
+                    self._fix_tau(self._engine_tau(tau))
+                    self.k += 1
+                    self.simulator.AdvanceTo(self.k * self.dt)
+                    self._ref = None          # _engine_tau decodes the state it maps through
+        finally:
+            self._ref = None
 
     def close(self) -> None:
         self.simulator = self.context = self.plant = None

@@ -174,6 +174,19 @@ class MujocoSimulation:
             for e in els:
                 jid = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, e.name)
                 e.qadr, e.dadr = int(self.m.jnt_qposadr[jid]), int(self.m.jnt_dofadr[jid])
+        # The state read without per-joint loops for hinges and slides (index arrays); balls and free
+        # joints, a few per model, one by one.
+        flat = [(model.joints[i].pose, e) for i, els in enumerate(self._elements) for e in els]
+        scalar = [e for _, e in flat if e.kind in ("hinge", "slide")]
+        self._scalar_coord = np.array([e.coord for e in scalar], int)
+        self._scalar_qadr = np.array([e.qadr for e in scalar], int)
+        self._scalar_dadr = np.array([e.dadr for e in scalar], int)
+        self._scalar_scale = np.array([e.scale for e in scalar], float)
+        self._rotational = [(r0, e) for r0, e in flat if e.kind in ("ball", "free")]
+        #: coordinates whose engine force ``B^-T tau`` changes with the state (an Euler chart's tangent)
+        self._state_dependent = np.zeros(model.D, bool)
+        for _, e in self._rotational:
+            self._state_dependent[e.coord:e.coord + e.ncoord] = True
         self._bid = np.array([mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_BODY, b.name) for b in model.bodies])
         self._link_in_body = np.stack([p.link_in_body for p in self._place])
         self._q_last = np.zeros(model.D)
@@ -264,26 +277,6 @@ class MujocoSimulation:
                     Bdv[a + off:a + off + 3] = e.euler.rate(T, v[c + off:c + off + 3])
         return B, Bdv
 
-    def _engine_joint(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """Joint i's displacement ``y_i`` and twist ``w_i`` from MuJoCo's qpos/qvel (MuJoCo's composition)."""
-        qpos, qvel = self.d.qpos, self.d.qvel
-        els = self._elements[i]
-        if len(els) == 1 and els[0].kind == "free":
-            e = els[0]
-            X = lie.se3(lie.quaternion_to_rotation(qpos[e.qadr + 3:e.qadr + 7]), qpos[e.qadr:e.qadr + 3])
-            y = lie.se3_inv(self.model.joints[i].pose) @ X
-            u = qvel[e.dadr:e.dadr + 6]
-            return y, np.concatenate([X[:3, :3].T @ u[:3], u[3:]])
-        links = []
-        for e in els:
-            if e.kind == "ball":
-                links.append((lie.se3(lie.quaternion_to_rotation(qpos[e.qadr:e.qadr + 4])),
-                              np.eye(6)[:, 3:] @ qvel[e.dadr:e.dadr + 3]))
-            else:
-                xi = e.twist()
-                links.append((lie.se3_exp(qpos[e.qadr] * xi), xi[:, None] @ qvel[e.dadr:e.dadr + 1]))
-        return convert.chain_motion(links)
-
     def _forward(self) -> None:
         if not self._fresh:
             mujoco.mj_forward(self.m, self.d)
@@ -299,30 +292,34 @@ class MujocoSimulation:
             bad = [n for n, k in zip(_WARNING_NAMES, _WARNINGS) if number[k]]
             raise FloatingPointError(f"MuJoCo raised {', '.join(bad)} during {where} at t = {d.time:.6g}")
 
-    def _q_fast(self) -> np.ndarray:
-        """Reference coordinates read off qpos element by element (for ``B`` inside a step).
+    def _decode(self) -> tuple[np.ndarray, np.ndarray]:
+        """Reference ``(q, v)`` from qpos/qvel: ``v = B^-1 qvel`` block by block.
 
-        Hinge and slide values are the chart's coordinates times their scale; Euler angles
-        come from the ball's quaternion by Newton from the last known angles.
+        Hinge and slide values are the chart's coordinates times their scale (vectorised);
+        Euler angles come from the ball's quaternion (closed form, then Newton from the last
+        known angles, which keeps them on a continuous branch).
         """
-        q = self._q_last.copy()
-        qpos = self.d.qpos
-        for i, els in enumerate(self._elements):
-            r0 = self.model.joints[i].pose
-            for e in els:
-                c = e.coord
-                if e.kind in ("hinge", "slide"):
-                    q[c] = qpos[e.qadr] / e.scale
-                    continue
-                a = e.qadr + (3 if e.kind == "free" else 0)
+        qpos, qvel = self._qpos, self._qvel
+        q, v = self._q_last.copy(), np.empty(self.model.D)
+        q[self._scalar_coord] = qpos[self._scalar_qadr] / self._scalar_scale
+        v[self._scalar_coord] = qvel[self._scalar_dadr] / self._scalar_scale
+        for r0, e in self._rotational:
+            c, a, u = e.coord, e.qadr, e.dadr
+            if e.kind == "free":
+                R0 = r0[:3, :3]
+                q[c:c + 3] = R0.T @ (qpos[a:a + 3] - r0[:3, 3])
+                v[c:c + 3] = R0.T @ qvel[u:u + 3]
+                R = R0.T @ lie.quaternion_to_rotation(qpos[a + 3:a + 7])
+                c, u = c + 3, u + 3
+            else:
                 R = lie.quaternion_to_rotation(qpos[a:a + 4])
-                if e.kind == "free":
-                    q[c:c + 3] = r0[:3, :3].T @ (qpos[e.qadr:e.qadr + 3] - r0[:3, 3])
-                    R = r0[:3, :3].T @ R
-                    c += 3
-                q[c:c + 3] = e.euler.inverse(R, q[c:c + 3])
+            q[c:c + 3], T = e.euler.inverse_with_tangent(R, q[c:c + 3])
+            v[c:c + 3] = np.linalg.solve(T, qvel[u:u + 3])
         self._q_last = q
-        return q
+        return q.copy(), v
+
+    def _q_fast(self) -> np.ndarray:
+        return self._decode()[0]
 
     # ---------------------------------------------------------------- Protocol
     def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
@@ -351,10 +348,9 @@ class MujocoSimulation:
         self._fresh = False
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
-        ys, ws = zip(*(self._engine_joint(i) for i in range(self.model.N))) if self.model.N else ((), ())
-        q, v = convert.coordinates_from_joint_poses(self.model, list(ys), list(ws), guess=self._q_last)
-        self._q_last = q
-        return q, v
+        """The state in reference coordinates; FloatingPointError if it is not finite or MuJoCo warned."""
+        self._check("mj_step")
+        return self._decode()
 
     def link_poses(self) -> np.ndarray:
         self._forward()
@@ -376,18 +372,21 @@ class MujocoSimulation:
         B, _ = self._B(q)
         return np.linalg.solve(B.T, np.asarray(tau, float))
 
-    def step(self, tau: np.ndarray | None = None) -> None:
+    def advance(self, steps: int, tau: np.ndarray | None = None) -> None:
+        """``steps`` steps with ``tau`` held: one ``mj_step(m, d, steps)`` unless ``tau`` acts on an Euler
+        chart's coordinates, whose engine force ``B^-T tau`` changes with the state (then step by step)."""
         d = self.d
-        if tau is None:
-            d.qfrc_applied[:] = 0.0
-        else:
-            d.qfrc_applied[:] = self._tau_engine(self._q_fast(), tau)
         try:
-            mujoco.mj_step(self.m, d)
+            if tau is None or not np.any(np.asarray(tau)[self._state_dependent]):
+                d.qfrc_applied[:] = 0.0 if tau is None else self._tau_engine(self._q_fast(), tau)
+                mujoco.mj_step(self.m, d, steps)
+            else:
+                for _ in range(steps):
+                    d.qfrc_applied[:] = self._tau_engine(self._q_fast(), tau)
+                    mujoco.mj_step(self.m, d)
         except Exception as err:
             raise RuntimeError(f"MuJoCo mj_step failed at t = {d.time:.6g}: {err}") from err
         self._fresh = False
-        self._check("mj_step")
 
     def mass_matrix(self) -> np.ndarray:
         q = self._q_fast()
@@ -432,7 +431,7 @@ class MujocoSimulation:
         mujoco.mj_subtreeVel(self.m, self.d)
         d = self.d
         P = self.m.body_subtreemass[0] * d.subtree_linvel[0]
-        L = d.subtree_angmom[0] + np.cross(d.subtree_com[0], P)
+        L = d.subtree_angmom[0] + lie.cross(d.subtree_com[0], P)
         return np.concatenate([P, L])
 
     def close(self) -> None:

@@ -301,6 +301,10 @@ class PybulletSimulation:
             self._els.append(els)
             self._trees[self._tree_of[i]].els.extend(els)
         self._spherical = any(e.kind == "spherical" for els in self._els for e in els)
+        #: coordinates whose engine force ``B^-T tau`` changes with the state (an Euler chart's tangent)
+        self._state_dependent = np.zeros(model.D, bool)
+        for e in (e for els in self._els for e in els if e.kind in ("spherical", "base")):
+            self._state_dependent[e.coord:e.coord + (3 if e.kind == "spherical" else 6)] = True
         self._body_link = np.full(model.N, -1)
         self._dyn: list = [None] * model.N
         self.cid = pybullet.connect(pybullet.DIRECT)
@@ -312,7 +316,11 @@ class PybulletSimulation:
             self.close()
             raise
         self._link_in_body = np.stack([p.link_in_body for p in self._place])
+        self._link_in_com = np.stack([lie.se3_inv(Ib) @ L for Ib, L in zip(self._Ib, self._link_in_body)])
+        self._mass = np.array([m for m, _ in self._dyn])
+        self._principal_moments = np.stack([Id for _, Id in self._dyn])
         self._q_last = np.zeros(model.D)
+        self._links = None                  # _link_states of the current state, once read
         self.set_state(np.zeros(model.D), np.zeros(model.D))
 
     # ---------------------------------------------------------------- build
@@ -514,38 +522,6 @@ class PybulletSimulation:
             us.append(u)
         return pos, us
 
-    def _engine_joints(self, pos, us):
-        """Joint displacements ``y_i`` and twists ``w_i`` from PyBullet's state (its composition of the chain)."""
-        ys, ws = [], []
-        for i, els in enumerate(self._els):
-            u = us[self._tree_of[i]]
-            if els and els[0].kind == "base":
-                e = els[0]
-                bp, bo = pos[id(e)]
-                X = lie.se3(_rot_xyzw(bo), bp) @ lie.se3_inv(e.Ib)          # body frame in world
-                y = lie.se3_inv(self.model.joints[i].pose) @ X
-                E, _ = self._base_E(e, X[:3, :3])
-                ys.append(y)
-                ws.append(np.linalg.solve(E, u[e.u]))
-                continue
-            links = []
-            for e in els:
-                if e.kind == "spherical":
-                    Ib = e.Ib[:3, :3]
-                    links.append((lie.se3(Ib @ _rot_xyzw(pos[id(e)]) @ Ib.T),
-                                  np.concatenate([np.zeros(3), Ib @ u[e.u]])))
-                else:
-                    x = pos[id(e)][0]
-                    if e.kind == "revolute":
-                        links.append((lie.se3(charts.axis_rotation(e.axis, x)),
-                                      np.concatenate([np.zeros(3), e.axis * u[e.u][0]])))
-                    else:
-                        links.append((lie.se3(p=e.axis * x), np.concatenate([e.axis * u[e.u][0], np.zeros(3)])))
-            y, w = convert.chain_motion(links)
-            ys.append(y)
-            ws.append(w)
-        return ys, ws
-
     def _q_fast(self, pos) -> np.ndarray:
         """Reference coordinates from PyBullet's positions in closed form (for the maps inside a step)."""
         q = self._q_last.copy()
@@ -566,19 +542,13 @@ class PybulletSimulation:
         self._q_last = q
         return q
 
-    def _check(self, where: str) -> None:
-        """Raise if any position or velocity PyBullet holds is not finite (a NaN or inf survives the sums)."""
-        c, total = self.cid, 0.0
-        for tree in self._trees:
-            if not tree.fixed_base:
-                bp, bo = pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=c)
-                lv, av = pybullet.getBaseVelocity(tree.bid, physicsClientId=c)
-                total += sum(bp) + sum(bo) + sum(lv) + sum(av)
-            if tree.links:
-                for s in pybullet.getJointStatesMultiDof(tree.bid, tree.links, physicsClientId=c):
-                    total += sum(s[0]) + sum(s[1])
-        if not math.isfinite(total):
-            raise FloatingPointError(f"PyBullet: non-finite state after {where}")
+    @staticmethod
+    def _finite(pos, us) -> bool:
+        """Whether every position and velocity read is finite (a NaN or inf survives the sum)."""
+        total = sum(float(np.sum(u)) for u in us)
+        for p in pos.values():
+            total += float(np.sum(p[0]) + np.sum(p[1])) if isinstance(p, tuple) else float(np.sum(p))
+        return math.isfinite(total)
 
     # ---------------------------------------------------------------- Protocol
     def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
@@ -606,16 +576,26 @@ class PybulletSimulation:
                     pybullet.resetJointState(tree.bid, e.link, float(e.scale * q[k]), float(u[e.u][0]),
                                              physicsClientId=c)
         self._q_last = q
+        self._links = None
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions in closed form (:meth:`_q_fast`), ``v = B(q)^-1 u``; FloatingPointError if not finite."""
         pos, us = self._read()
-        ys, ws = self._engine_joints(pos, us)
-        q, v = convert.coordinates_from_joint_poses(self.model, ys, ws, guess=self._q_last)
-        self._q_last = q
-        return q, v
+        if not self._finite(pos, us):
+            raise FloatingPointError("PyBullet: non-finite state")
+        q = self._q_fast(pos)
+        return q.copy(), np.linalg.solve(self._B(q), np.concatenate(us))
 
     def _link_states(self):
-        """Per body: (COM position, COM-frame quaternion xyzw, COM velocity, angular velocity), world."""
+        """Arrays over bodies: COM positions (N, 3), COM-frame rotations (N, 3, 3), COM velocities and
+        angular velocities (N, 3), world; read once per state (a sample's poses, COMs, energy and
+        momentum share them)."""
+        if self._links is None:
+            p, o, lv, av = (np.array(x, float) for x in zip(*self._read_link_states()))
+            self._links = (p, lie.quaternion_to_rotation(o[:, [3, 0, 1, 2]]), lv, av)
+        return self._links
+
+    def _read_link_states(self):
         c, out = self.cid, [None] * self.model.N
         for tree in self._trees:
             links = [int(self._body_link[i]) for i in tree.bodies if self._body_link[i] >= 0]
@@ -633,21 +613,26 @@ class PybulletSimulation:
         return out
 
     def link_poses(self) -> np.ndarray:
-        out = np.zeros((self.model.N, 4, 4))
-        for i, (p, o, _, _) in enumerate(self._link_states()):
-            W = lie.se3(_rot_xyzw(o), np.array(p))               # COM principal frame, world
-            out[i] = W @ lie.se3_inv(self._Ib[i]) @ self._link_in_body[i]
-        return out
+        p, R, _, _ = self._link_states()
+        W = np.zeros((self.model.N, 4, 4))                    # COM principal frames, world
+        W[:, :3, :3], W[:, :3, 3], W[:, 3, 3] = R, p, 1.0
+        return W @ self._link_in_com
 
     def com_positions(self) -> np.ndarray:
-        return np.array([s[0] for s in self._link_states()], float)
+        return self._link_states()[0].copy()
 
     def _apply(self, q: np.ndarray, tau) -> None:
         """Generalised forces in reference coordinates -> duals of PyBullet's velocities, for one step."""
-        if tau is None:
-            return
+        if tau is not None:
+            self._apply_force(self._engine_force(q, tau))
+
+    def _engine_force(self, q: np.ndarray, tau) -> np.ndarray:
+        """The duals ``f`` of PyBullet's velocities with ``tau_ref = B^T f``."""
+        return np.linalg.solve(self._B(q).T, np.asarray(tau, float))
+
+    def _apply_force(self, f: np.ndarray) -> None:
+        """Apply ``f`` (:meth:`_engine_force`) for the next step: PyBullet clears it after each step."""
         c = self.cid
-        f = np.linalg.solve(self._B(q).T, np.asarray(tau, float))     # tau_ref = B^T f
         r = 0
         for tree in self._trees:
             fu = f[r:r + tree.nu]
@@ -666,15 +651,28 @@ class PybulletSimulation:
                     pybullet.setJointMotorControl2(tree.bid, e.link, pybullet.TORQUE_CONTROL,
                                                    force=float(fu[e.u][0]), physicsClientId=c)
 
-    def step(self, tau: np.ndarray | None = None) -> None:
-        if tau is not None:
-            pos, _ = self._read()
-            self._apply(self._q_fast(pos), tau)
+    def advance(self, steps: int, tau: np.ndarray | None = None) -> None:
+        """``steps`` calls of ``stepSimulation`` with ``tau`` held (PyBullet has no multi-step call, and
+        clears applied forces after each step, so they are re-applied before each; their image is
+        recomputed only where it changes with the state, on an Euler chart's coordinates)."""
+        c = self.cid
         try:
-            pybullet.stepSimulation(physicsClientId=self.cid)
+            if tau is None:
+                for _ in range(steps):
+                    pybullet.stepSimulation(physicsClientId=c)
+            elif not np.any(np.asarray(tau)[self._state_dependent]):
+                f = self._engine_force(self._q_fast(self._read()[0]), tau)
+                for _ in range(steps):
+                    self._apply_force(f)
+                    pybullet.stepSimulation(physicsClientId=c)
+            else:
+                for _ in range(steps):
+                    self._apply(self._q_fast(self._read()[0]), tau)
+                    pybullet.stepSimulation(physicsClientId=c)
         except pybullet.error as err:
             raise RuntimeError(f"PyBullet stepSimulation failed: {err}") from err
-        self._check("stepSimulation")
+        finally:
+            self._links = None
 
     def _probe(self, q: np.ndarray, taus, h: float) -> list[np.ndarray]:
         """``(u+ - u)/h`` of one step of length h per generalised force in ``taus``; the state is restored."""
@@ -697,6 +695,7 @@ class PybulletSimulation:
             pybullet.setTimeStep(self.dt, physicsClientId=c)
             pybullet.restoreState(sid, physicsClientId=c)
             pybullet.removeState(sid, physicsClientId=c)
+            self._links = None
         return out
 
     def accelerations(self, tau: np.ndarray | None = None) -> np.ndarray:
@@ -763,19 +762,13 @@ class PybulletSimulation:
         return K
 
     def _energy_terms(self):
-        T = V = 0.0
-        P, L = np.zeros(3), np.zeros(3)
-        g = self.model.gravity
-        for i, (p, o, lv, av) in enumerate(self._link_states()):
-            m, Id = self._dyn[i]
-            R = _rot_xyzw(o)
-            p, lv, av = np.array(p), np.array(lv), np.array(av)
-            Iw = R @ np.diag(Id) @ R.T
-            T += 0.5 * m * lv @ lv + 0.5 * av @ Iw @ av
-            V -= m * g @ p
-            P += m * lv
-            L += np.cross(p, m * lv) + Iw @ av
-        return T, V, P, L
+        p, R, lv, av = self._link_states()
+        m, Id = self._mass, self._principal_moments
+        Iw_av = np.einsum("nij,nj->ni", R, Id * np.einsum("nji,nj->ni", R, av))    # R diag(I) R^T omega
+        mv = m[:, None] * lv
+        T = 0.5 * float(np.sum(mv * lv) + np.sum(av * Iw_av))
+        V = -float(m @ (p @ self.model.gravity))
+        return T, V, mv.sum(axis=0), (np.cross(p, mv) + Iw_av).sum(axis=0)
 
     def energy(self) -> float:
         """Sum over bodies of 1/2 m |v_COM|^2 + 1/2 w^T I w - m g.p_COM from getLinkState and PyBullet's

@@ -6,7 +6,7 @@
   reading the full state through the reduction map (:func:`redham.reduction.control_sim.simulate_tracking_full`).
 * an engine (:func:`closed_loop_run`): a fixed control rate with zero-order hold -- engine state
   -> ``get_state`` -> reduced state (:meth:`plant.reduce`, at the scenario's momentum) -> control
-  -> generalised forces ``U u`` -> ``step(tau)`` for ``control_dt / dt`` steps.  The controller
+  -> generalised forces ``U u`` -> ``advance(control_dt / dt, tau)``, the whole period in one call.  The controller
   sees only what the adapter reads; the desired trajectory is the reference motion integrated by
   the reference (dense output), sampled at the control instants.
 
@@ -78,10 +78,12 @@ def _series(run: TrackingRun) -> dict:
     return out
 
 
-def _output(base: dict, run: TrackingRun, setup, wall, extra=None, native=(None, None)) -> RunOutput:
-    """A closed loop's RunOutput; ``native`` is the engine's own (energy, momentum) samples, if any."""
+def _output(base: dict, run: TrackingRun, setup, wall, extra=None, native=(None, None), harness=None) -> RunOutput:
+    """A closed loop's RunOutput; ``native`` is the engine's own (energy, momentum) samples, if any,
+    ``harness`` redham's own time in an engine's sampling loop."""
     out = RunOutput(**base, t=run.t, com=run.com, quat=run.quat, energy=run.energy, momentum=run.momentum,
-                    native_energy=native[0], native_momentum=native[1], wall_time_s=wall, series=_series(run))
+                    native_energy=native[0], native_momentum=native[1], wall_time_s=wall, harness_time_s=harness,
+                    series=_series(run))
     out.series["_tracking_metrics"] = {**tracking_metrics(run, setup), **(extra or {})}
     return out
 
@@ -154,7 +156,8 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
 
     Meant to run inside a worker process: an engine exception, a NaN, a singular decoupling
     matrix or an unrepresentable joint becomes the run's status and reason.  ``wall_time_s`` is
-    the engine's stepping only; the controller's time is reported as ``control_wall_time_s``.
+    the engine's stepping only (a whole control period per call, the input held); the controller's
+    time is reported as ``control_wall_time_s``, and is part of ``harness_time_s``.
     """
 
     setup = tracking_setup(sc)
@@ -176,7 +179,7 @@ def closed_loop_run(sc, engine: str, integrator: str, dt: float, duration: float
                       smp.energy, smp.momentum)
     return start.attach_slip(_output(start.base, run, setup, smp.wall_time_s,
                                      {"control_dt_s": float(control_dt), "control_wall_time_s": float(ctl.wall)},
-                                     (smp.native_energy, smp.native_momentum)), smp.slip)
+                                     (smp.native_energy, smp.native_momentum), smp.harness_time_s), smp.slip)
 
 
 def control_summary(setup, control_dt: float | None = None) -> dict:

@@ -4,14 +4,19 @@ The engine steps from the scenario's initial state on its fixed step ``dt``.
 The loop stops at the *instants* it must read the state: every sample of the
 scenario's grid and, in a closed loop, every control instant (a whole number
 of steps apart, the input held in between: zero-order hold).  Between two
-instants it does nothing but call the engine's step; only that is timed
-(``wall_time_s``).  At every instant the state read back must be finite, so a
-NaN fails the run at the instant it appears, with its time.
+instants it makes one call, ``sim.advance(steps, tau)``: the adapter hands the
+whole interval to the engine (one native multi-step call where the engine has
+one, otherwise a tight loop of its step call).  Only that call is timed
+(``wall_time_s``, the engine's stepping); everything else the loop does is
+redham's own time (``harness_time_s``).  At every instant the state read back
+must be finite and the engine must not have warned, so a NaN fails the run at
+the first instant after it appears, with that instant's time.
 
 At a sample the loop records, in the reference's conventions: COM positions
 and link orientations, the energy and the momentum computed by the reference
-from the normalised state, the engine's own energy and momentum where it has
-them, and the slip of the rolling constraints where the scenario has them.
+from the normalised state (one kinematics evaluation for both), the engine's
+own energy and momentum where it has them, and the slip of the rolling
+constraints where the scenario has them.
 """
 from __future__ import annotations
 
@@ -22,7 +27,7 @@ from typing import Protocol
 import numpy as np
 
 from redham.reduction import lie
-from redham.reduction.model import kinetic_energy, potential, spatial_momentum
+from redham.reduction.model import kinematics, kinetic_energy, potential, spatial_momentum
 
 
 class Control(Protocol):
@@ -47,15 +52,28 @@ class Samples:
     native_energy: np.ndarray | None
     native_momentum: np.ndarray | None
     slip: np.ndarray | None            # (S, constraints)
-    wall_time_s: float
+    wall_time_s: float                 # the engine's stepping: the advance calls only
+    harness_time_s: float              # the rest of the loop: reads, conversions, checks, the controller
 
 
 class EngineFault(RuntimeError):
     """The engine failed or returned a non-finite state; ``str(e)`` says what and when."""
 
 
+def _read_state(sim, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """The normalised state at ``t``; the engine's non-finite state or warning is an EngineFault at ``t``."""
+    try:
+        q, v = sim.get_state()
+    except FloatingPointError as e:
+        raise EngineFault(f"the engine returned a non-finite state at t = {t:.6g} s: {e}") from e
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+        raise EngineFault(f"the engine returned a non-finite state at t = {t:.6g} s")
+    return q, v
+
+
 def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: Control | None = None) -> Samples:
     """Step ``sim`` (already built) from the scenario's initial state over the sample times ``ts``."""
+    t_loop = time.perf_counter()
     model = sc.model
     S, N = len(ts), model.N
     sample_step = np.rint(ts / dt).astype(int)
@@ -66,29 +84,26 @@ def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: 
     nat_e, nat_m = np.full(S, np.nan), np.full((S, 6), np.nan)
     slip = np.full((S, constraint.count(model.D)), np.nan) if constraint is not None else None
     wall, s, tau, n_prev = 0.0, 0, None, 0
-    step = sim.step
+    advance = sim.advance
     sim.set_state(sc.q0, sc.v0)
     n = 0
     try:
         for n in instants:
             if n > n_prev:
                 t0 = time.perf_counter()
-                for _ in range(n - n_prev):
-                    step(tau)
+                advance(n - n_prev, tau)
                 wall += time.perf_counter() - t0
                 n_prev = n
-            q, v = sim.get_state()
-            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
-                raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s")
+            q, v = _read_state(sim, n * dt)
             if control is not None:
                 control.observe(q, v, n * dt)
                 if n % every == 0:
                     tau = control.inputs()
             if s < S and n == sample_step[s]:
-                L = sim.link_poses()
-                com[s], quat[s] = sim.com_positions(), lie.rotation_to_quaternion(L[:, :3, :3])
-                energy[s] = kinetic_energy(model, q, v) + potential(model, q)
-                mom[s] = spatial_momentum(model, q, v)
+                com[s], quat[s] = sim.com_positions(), lie.rotation_to_quaternion(sim.link_poses()[:, :3, :3])
+                kin = kinematics(model, q)
+                energy[s] = kinetic_energy(model, q, v, kin=kin) + potential(model, q, kin=kin)
+                mom[s] = spatial_momentum(model, q, v, kin=kin)
                 if slip is not None:
                     slip[s] = constraint.violation(q, v)
                 e_n, m_n = sim.energy(), sim.momentum()
@@ -106,4 +121,4 @@ def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: 
     except Exception as e:
         raise EngineFault(f"{type(e).__name__} at t <= {n * dt:.4g} s: {e}") from e
     return Samples(ts, com, quat, energy, mom, None if np.isnan(nat_e).all() else nat_e,
-                   None if np.isnan(nat_m).all() else nat_m, slip, wall)
+                   None if np.isnan(nat_m).all() else nat_m, slip, wall, time.perf_counter() - t_loop - wall)

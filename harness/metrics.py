@@ -133,8 +133,10 @@ METRICS: dict[str, Metric] = {m.key: m for m in (
            better="higher", order_one=True),
     Metric("tracking_decay_rate_designed", "designed decay rate (1/s)", "tracking", "designed", "1/s",
            better=None, order_one=True),
-    Metric("wall_time_s", "wall time (s)", "cost", "wall time", "s", better=None, timing=True, order_one=True,
+    Metric("wall_time_s", "wall time, engine stepping (s)", "cost", "wall time", "s", better=None, timing=True, order_one=True,
            core=True),
+    Metric("harness_time_s", "redham's own time in the loop (s)", "cost", "harness time", "s", better=None, timing=True,
+           order_one=True, core=True),
     Metric("realtime_factor", "realtime factor (sim s / wall s)", "cost", "realtime factor", "sim s / wall s",
            better=None, timing=True, order_one=True, core=True, printed="RTF"),
 )}

@@ -43,7 +43,8 @@ class RunOutput:
     momentum: np.ndarray | None = None       # (S, 6) reference-computed
     native_energy: np.ndarray | None = None
     native_momentum: np.ndarray | None = None
-    wall_time_s: float | None = None
+    wall_time_s: float | None = None         # engines: their stepping only; references: the whole integration
+    harness_time_s: float | None = None      # engines: redham's own time in the sampling loop
     series: dict = field(default_factory=dict)   # further per-sample quantities (slip, tracking, ...)
 
 
@@ -128,6 +129,7 @@ def run_metrics(run: RunOutput, truth: RunOutput, sc_scales: dict) -> dict:
     out = {k: None for k, m in metrics.METRICS.items() if m.core}
     out.update(metrics.series_metrics(run.series))
     out["wall_time_s"] = run.wall_time_s
+    out["harness_time_s"] = run.harness_time_s
     out["realtime_factor"] = float(run.t[-1] / run.wall_time_s) if run.wall_time_s else None
     return out
 
@@ -233,7 +235,8 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
         start.close()
     return start.attach_slip(RunOutput(**start.base, t=smp.t, com=smp.com, quat=smp.quat, energy=smp.energy,
                                        momentum=smp.momentum, native_energy=smp.native_energy,
-                                       native_momentum=smp.native_momentum, wall_time_s=smp.wall_time_s), smp.slip)
+                                       native_momentum=smp.native_momentum, wall_time_s=smp.wall_time_s,
+                                       harness_time_s=smp.harness_time_s), smp.slip)
 
 
 # --------------------------------------------------------------------------- a whole scenario

@@ -25,6 +25,7 @@ for exact derivatives.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Callable
@@ -185,9 +186,10 @@ def euler_angles(R: np.ndarray, order: str) -> np.ndarray:
     """
     i, j, k = ("XYZ".index(a) for a in order.upper())
     s = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
-    b = np.arcsin(np.clip(s * R[i, k], -1.0, 1.0))
-    a = np.arctan2(-s * R[j, k], R[k, k])
-    c = np.arctan2(-s * R[i, j], R[i, i])
+    sin_b = s * float(R[i, k])          # scalars: numpy's ufuncs cost microseconds each on them
+    b = math.asin(min(1.0, max(-1.0, sin_b))) if sin_b == sin_b else math.nan     # a NaN stays a NaN
+    a = math.atan2(-s * float(R[j, k]), float(R[k, k]))
+    c = math.atan2(-s * float(R[i, j]), float(R[i, i]))
     return np.array([a, b, c])
 
 

@@ -383,8 +383,8 @@ def com_body_twists(model: MultibodyModel, kin: Kinematics, v: np.ndarray) -> np
     return np.einsum("iab,ib->ia", lie.Ad_inv(kin.g), body_twists(model, kin, v))
 
 
-def kinetic_energy(model: MultibodyModel, q, v, centers: Centers | None = None) -> float:
-    kin = kinematics(model, q, centers)
+def kinetic_energy(model: MultibodyModel, q, v, centers: Centers | None = None, kin: Kinematics | None = None) -> float:
+    kin = kinematics(model, q, centers) if kin is None else kin
     Vb = com_body_twists(model, kin, v)
     return 0.5 * float(np.einsum("ia,iab,ib->", Vb, model.h, Vb))
 

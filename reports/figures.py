@@ -595,12 +595,14 @@ def _speed_figure(summary, palette: _Palette) -> _Fig | None:
             marker=dict(symbol=marker, size=9, color=palette(engine)),
             hovertemplate=f"{_e(engine)} {_e(integ)}<br>%{{text}}<br>wall %{{x:.3g}} s per sim s<br>COM error %{{y:.3e}} m<extra></extra>"))
         floored += _floored_markers(fig, x, y_raw, palette(engine), f"{engine} {integ}")
-    fig.update_xaxes(title_text="wall time per simulated second (s/s)", type="log", exponentformat="power")
+    fig.update_xaxes(title_text="engine stepping wall time per simulated second (s/s)", type="log",
+                     exponentformat="power")
     fig.update_yaxes(title_text="COM error max vs reference (m)", type="log", exponentformat="power")
     title = "Speed vs accuracy (log–log; lower left is better)"
     _layout(fig, title, 460)
     return _Fig("fig-speed-accuracy", title, _fig_html(fig, "fig-speed-accuracy"),
-                "One point per (engine, integrator, dt); hover for the step. " + _floor_note(floored)
+                "One point per (engine, integrator, dt); hover for the step. The wall time is the engine's "
+                "stepping only (redham's own time excluded, see the run table). " + _floor_note(floored)
                 + (" They are marked with open down-triangles." if floored else ""))
 
 

@@ -2,7 +2,7 @@
 
 One engine, ``mujoco-faulty`` (redham.engines.base.register_engine(name, "faulty_mujoco")), whose
 "integrators" name the fault: ``nan`` (MuJoCo's semi-implicit Euler, then a NaN velocity from
-step :data:`FAIL_AT_STEP` on) and ``segfault`` (the process dies by SIGSEGV at that step).
+step :data:`FAIL_AT_STEP` on) and ``segfault`` (the process dies by SIGSEGV in the engine call that reaches that step).
 :func:`closed_loop_in_worker` registers it inside a spawned worker before running the loop there,
 as a sweep ships its engine modules.
 """
@@ -24,11 +24,11 @@ class _FaultySim:
     def __getattr__(self, name):
         return getattr(self._sim, name)
 
-    def step(self, tau=None):
-        self._steps += 1
-        if self._fault == "segfault" and self._steps == FAIL_AT_STEP:
+    def advance(self, steps, tau=None):
+        if self._fault == "segfault" and self._steps < FAIL_AT_STEP <= self._steps + steps:
             os.kill(os.getpid(), signal.SIGSEGV)
-        self._sim.step(tau)
+        self._steps += steps
+        self._sim.advance(steps, tau)
 
     def get_state(self):
         q, v = self._sim.get_state()

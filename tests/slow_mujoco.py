@@ -17,9 +17,9 @@ class _SlowSim:
     def __getattr__(self, name):
         return getattr(self._sim, name)
 
-    def step(self, tau=None):
-        time.sleep(SLOW_STEP_S)
-        self._sim.step(tau)
+    def advance(self, steps, tau=None):
+        time.sleep(SLOW_STEP_S * steps)
+        self._sim.advance(steps, tau)
 
 
 class SlowMujoco:

@@ -267,7 +267,7 @@ def test_state_round_trip_and_kinematics(adapter, build, model_name):
     # After engine steps the adapter decodes a state it did not set: the reference's kinematics of that
     # state must reproduce the engine's own poses, and setting it back must change nothing.
     for _ in range(5):
-        sim.step()
+        sim.advance(1)
     q, v = sim.get_state()
     poses, coms = sim.link_poses(), sim.com_positions()
     kin = kinematics(model, q)
@@ -314,10 +314,45 @@ def test_step_applies_generalised_forces(adapter, build, model_name):
     for t in (None, tau):
         sim = build(model, integ, dt)
         sim.set_state(q, v)
-        sim.step(t)
+        sim.advance(1, t)
         after.append(sim.get_state()[1])
     err = rel_norm((after[1] - after[0]) / dt, dv_want)
     assert err <= STEP_FORCE_RTOL, f"{adapter.name}/{integ}: step(tau) changes v by the wrong amount ({err:.3g})"
+
+
+#: advance(n) against n advance(1): the same step sequence, so float64 round-off of O(1) states over
+#: ADVANCE_STEPS steps (the chunked calls may only differ in when the input's image is computed).
+ADVANCE_ATOL = 1e-12
+ADVANCE_STEPS = 20
+
+
+@pytest.mark.parametrize("forces", ["none", "on hinges", "on the ball's Euler angles"])
+def test_advance_takes_the_same_steps_in_one_call(adapter, build, forces):
+    """``advance(10, tau)`` twice is ``advance(1, tau)`` 20 times, for every fixed-step default configuration:
+    the native multi-step call and the input held over the call change nothing but round-off."""
+    from redham.scenarios.spacecraft import spacecraft_model
+    model = spacecraft_model()                      # free base (6), spherical J2 (6:9), revolute J3..J5 (9:12)
+    rng = np.random.default_rng(15)
+    q, v = _random_state(model, rng)
+    tau = None
+    if forces != "none":
+        tau = np.zeros(model.D)
+        cols = slice(9, 12) if forces == "on hinges" else slice(6, 9)
+        tau[cols] = rng.normal(size=3)
+    fixed = [(i, dt) for i, dt in adapter.default_configs() if adapter.integrators()[i].fixed_step]
+    if not fixed:
+        pytest.skip(f"{adapter.name}: no fixed-step default configuration")
+    for integ, dt in fixed:
+        states = []
+        for chunk in (ADVANCE_STEPS // 2, 1):
+            sim = build(model, integ, dt)
+            sim.set_state(q, v)
+            for _ in range(ADVANCE_STEPS // chunk):
+                sim.advance(chunk, tau)
+            states.append(np.concatenate(sim.get_state()))
+        np.testing.assert_allclose(states[0], states[1], rtol=0, atol=ADVANCE_ATOL,
+                                   err_msg=f"{adapter.name}/{integ}: advance({ADVANCE_STEPS // 2}) twice vs "
+                                           f"advance(1) {ADVANCE_STEPS} times, forces {forces}")
 
 
 # ------------------------------------------------------------------ conservation smoke test
@@ -342,7 +377,7 @@ def test_conservation_smoke(adapter, build):
     ref_drift = np.zeros(3)
     nat_drift = np.zeros(3)
     for k in range(1, n + 1):
-        sim.step()
+        sim.advance(1)
         if k % every and k != n:
             continue
         H, M = ref_values()

@@ -36,7 +36,7 @@ model = random_tree(np.random.default_rng(0), types, root="free" if ad.joint_sup
 for integ, dt in ad.default_configs():
     sim = ad.build(model, integ, dt)
     for _ in range(3):
-        sim.step(np.ones(model.D))
+        sim.advance(1, np.ones(model.D))
     sim.get_state(); sim.mass_matrix()
     sim.close()
 """

@@ -40,7 +40,11 @@ class ToySimulation:
     def com_positions(self) -> np.ndarray:
         return kinematics(self.model, self.q).g[:, :3, 3].copy()          # the COM frames' origins
 
-    def step(self, tau=None) -> None:
+    def advance(self, steps: int, tau=None) -> None:
+        for _ in range(steps):
+            self._step(tau)
+
+    def _step(self, tau) -> None:
         def f(q, p):
             return hamilton_rhs(self.model, q, p, tau=tau)
         h, q, p = self.dt, self.q, self.p
