@@ -18,7 +18,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from redham.reduction import lie
-from redham.reduction.joints import chart_inverse
 from redham.reduction.model import MultibodyModel, joint_values
 
 
@@ -45,42 +44,6 @@ def joint_twists(model: MultibodyModel, q: np.ndarray, v: np.ndarray) -> tuple[l
     """Per joint: the displacement ``y_i`` in the joint frame and the twist ``w_i = T^Y_i thetadot_i``."""
     ys, Ts = joint_values(model, q)
     return ys, [Ts[i] @ v[model.coords(i)] for i in range(model.N)]
-
-
-def chain_motion(links) -> tuple[np.ndarray, np.ndarray]:
-    """A joint's ``y_i`` and ``w_i`` from the chain of engine joints that composes it.
-
-    ``links``: per engine joint, in chain order, its displacement ``E_k`` (4x4)
-    and its twist ``xi_k u_k`` in its own moving frame.  Then
-    ``y = E_1 ... E_n`` and ``w = sum_k Ad_{(E_{k+1} ... E_n)^-1} xi_k u_k``,
-    accumulated as suffix products from the last joint back.
-    """
-    y, w = np.eye(4), np.zeros(6)
-    for E, xi_u in reversed(links):
-        w = w + lie.Ad_inv(y) @ xi_u
-        y = E @ y
-    return y, w
-
-
-def coordinates_from_joint_poses(model: MultibodyModel, ys: list[np.ndarray], ws: list[np.ndarray],
-                                 guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Inverse of :func:`joint_twists`: reference ``(q, v)`` from joint displacements and twists.
-
-    ``guess`` (the previous q) keeps the angles on a continuous branch.
-    """
-    q = np.zeros(model.D)
-    v = np.zeros(model.D)
-    for i, j in enumerate(model.joints):
-        sl = model.coords(i)
-        if model.dof_of[i] == 0:
-            continue
-        q[sl] = chart_inverse(j.type, ys[i], None if guess is None else guess[sl])
-    _, Ts = joint_values(model, q)
-    for i in range(model.N):
-        sl = model.coords(i)
-        if model.dof_of[i]:
-            v[sl] = np.linalg.lstsq(Ts[i], ws[i], rcond=None)[0]
-    return q, v
 
 
 def velocity_map(model: MultibodyModel, q: np.ndarray, engine_twist_rows) -> np.ndarray:
