@@ -142,6 +142,21 @@ METRICS: dict[str, Metric] = {m.key: m for m in (
 )}
 
 
+#: summary.json's ``timing``: what an engine run's timings hold (docs/design.md, "The timed region").
+TIMING = {
+    "wall_time_s": "engines: the engine's stepping only, the timed region: per sample interval (in closed loops "
+                   "per control period, the input held) one Simulation.advance call that hands the interval to "
+                   "the engine (a native multi-step call where it has one: MuJoCo mj_step(m, d, n), Drake one "
+                   "AdvanceTo; otherwise a tight loop of its step call), re-applying the input per step only where "
+                   "the engine clears it or its engine image changes with the state; references: their whole "
+                   "integration and reconstruction",
+    "harness_time_s": "engines: redham's own time in the sampling loop, outside the timed region: setting the "
+                      "initial state, reading and normalising the state, link poses, COMs, the reference's and "
+                      "the engine's energy and momentum, finiteness checks, and in closed loops the controller",
+    "realtime_factor": "simulated seconds per second of wall_time_s",
+}
+
+
 def metric_label(key: str) -> str:
     """A metric's readable name (its key, spaced, for one the registry does not know)."""
     m = METRICS.get(key)

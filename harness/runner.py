@@ -293,7 +293,7 @@ def summary_document(scenario: str, command: str, description: str, runs: list[d
     return {"redham_version": redham_version(), "scenario": scenario, "command": command,
             "description": description, "complete": not missing, "expected_runs": list(expected),
             "missing_runs": missing, **sections, "versions": versions(engines), "machine": machine(),
-            "joint_support": joint_support_matrix(engines), "runs": runs}
+            "joint_support": joint_support_matrix(engines), "timing": dict(metrics.TIMING), "runs": runs}
 
 
 def initial_state(sc: Scenario) -> dict:

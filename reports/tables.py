@@ -129,13 +129,12 @@ def _budget_lines(run: dict) -> str:
     return ("<br>or " if _either(budget) else "<br>").join(parts)
 
 
-#: What an engine run's wall time holds (docs/design.md, "The timed region"), said under the run table.
-TIMED_REGION = ("Wall time is the engine's stepping only: per sample interval (in closed loops per control "
-                "period, the input held) one call that hands the interval to the engine (a native multi-step "
-                "call where it has one, else a tight loop of its step call); the realtime factor and the speed vs "
-                "accuracy plot use it. Harness time is redham's own time in the loop: reading and normalising the "
-                "state, poses, energy and momentum, checks and the controller. A reference's wall time is its "
-                "whole integration and reconstruction.")
+def _timing_note(summary: dict) -> str:
+    """What the folder's timings hold, from its summary.json ``timing`` (older folders have none)."""
+    timing = summary.get("timing") or {}
+    parts = [f"{METRICS[k].label if k in METRICS else k}: {timing[k]}." for k in ("wall_time_s", "harness_time_s")
+             if k in timing]
+    return (" " + " ".join(_e(p) for p in parts)) if parts else ""
 
 
 def _run_table(summary: dict, palette: _Palette) -> str:
@@ -193,7 +192,7 @@ def _run_table(summary: dict, palette: _Palette) -> str:
             + '<p class="caption">Metrics as defined in docs/design.md: drifts are maxima over samples relative to the '
               'scales S_E, S_P, S_L above; errors vs the reference are maxima over bodies and samples; '
               '— means the metric does not apply to the run or was not measured. Hover a budget badge for the '
-              'measured values and where the budget comes from. ' + TIMED_REGION
+              'measured values and where the budget comes from.' + _timing_note(summary)
             + (f" No run has a value of: {_e(', '.join(left_out))}, so those columns are left out." if left_out else "")
             + "</p>")
 

@@ -1,6 +1,7 @@
 """reports/: report.html from a manufactured result folder, in plain HTML and in headless Chromium."""
 from __future__ import annotations
 
+import html
 import json
 import re
 import shutil
@@ -12,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from redham.harness.metrics import TIMING
 from redham.reports.html import LOG_FLOOR, NotAResultFolder, render_report
 
 REPO = Path(__file__).resolve().parents[1]
@@ -70,6 +72,7 @@ def make_result_folder(d: Path, timeseries: bool = True, sections: bool = True) 
         "runs": runs,
     }
     if sections:
+        summary["timing"] = dict(TIMING)
         summary["control"] = dict(CONTROL)
         dts = [4e-3, 2e-3, 1e-3, 5e-4]
         summary["convergence"] = [
@@ -366,6 +369,19 @@ def test_control_section_states_zero_order_hold(result_folder):
     info = re.search(r'<table class="kv" id="control-info">(.*?)</table>', text, re.S).group(1)
     assert "2 1/s (slowest real part of the designed roots)" in info
     assert "[0.5 s, end of the run]" in info and CONTROL["output"] in info
+
+
+def test_run_table_says_what_the_timed_region_holds(result_folder, tmp_path):
+    """The caption states summary.json's timing definitions; a folder without them states none."""
+    text = render_report(result_folder).read_text(encoding="utf-8")
+    caption = html.unescape(re.search(r'</table></div>(?:<ol class="runnotes".*?</ol>)?<p class="caption">(.*?)</p>',
+                                      text, re.S).group(1))
+    assert "wall time, engine stepping (s): engines: the engine's stepping only" in caption, caption
+    assert "redham's own time in the loop (s): engines: redham's own time" in caption, caption
+    assert "Simulation.advance" in caption
+    bare = tmp_path / "bare"
+    make_result_folder(bare, timeseries=False, sections=False)
+    assert "Simulation.advance" not in render_report(bare).read_text(encoding="utf-8")
 
 
 def test_uncontrolled_folder_has_no_control_section(tmp_path):
