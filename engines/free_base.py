@@ -82,8 +82,8 @@ class PlanarView:
         q, _ = self.sim.get_state()
         return q[self._departure]
 
-    def step(self, tau: np.ndarray | None = None) -> None:
-        self.sim.step(None if tau is None else self.lift(np.asarray(tau, float)))
+    def advance(self, steps: int, tau: np.ndarray | None = None) -> None:
+        self.sim.advance(steps, None if tau is None else self.lift(np.asarray(tau, float)))
 
     def link_poses(self) -> np.ndarray:
         return self.sim.link_poses()

@@ -143,11 +143,28 @@ METRICS: dict[str, Metric] = {m.key: m for m in (
            better="higher", order_one=True),
     Metric("tracking_decay_rate_designed", "designed decay rate (1/s)", "tracking", "designed", "1/s",
            better=None, order_one=True),
-    Metric("wall_time_s", "wall time (s)", "cost", "wall time", "s", better=None, timing=True, order_one=True,
+    Metric("wall_time_s", "wall time, engine stepping (s)", "cost", "wall time", "s", better=None, timing=True, order_one=True,
            core=True),
+    Metric("harness_time_s", "redham's own time in the loop (s)", "cost", "harness time", "s", better=None, timing=True,
+           order_one=True, core=True),
     Metric("realtime_factor", "realtime factor (sim s / wall s)", "cost", "realtime factor", "sim s / wall s",
            better=None, timing=True, order_one=True, core=True, printed="RTF"),
 )}
+
+
+#: summary.json's ``timing``: what an engine run's timings hold (docs/design.md, "The timed region").
+TIMING = {
+    "wall_time_s": "engines: the engine's stepping only, the timed region: per sample interval (in closed loops "
+                   "per control period, the input held) one Simulation.advance call that hands the interval to "
+                   "the engine (a native multi-step call where it has one: MuJoCo mj_step(m, d, n), Drake one "
+                   "AdvanceTo; otherwise a tight loop of its step call), re-applying the input per step only where "
+                   "the engine clears it or its engine image changes with the state; references: their whole "
+                   "integration and reconstruction",
+    "harness_time_s": "engines: redham's own time in the sampling loop, outside the timed region: setting the "
+                      "initial state, reading and normalising the state, link poses, COMs, the reference's and "
+                      "the engine's energy and momentum, finiteness checks, and in closed loops the controller",
+    "realtime_factor": "simulated seconds per second of wall_time_s",
+}
 
 
 def metric_label(key: str) -> str:

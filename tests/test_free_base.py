@@ -27,7 +27,7 @@ class _Recorder:
     def get_state(self):
         return self.q.copy(), self.v.copy()
 
-    def step(self, tau=None):
+    def advance(self, steps, tau=None):
         self.tau = tau
 
 
@@ -64,7 +64,7 @@ def test_generalised_forces_reach_the_same_coordinates():
     planar = rover_model()
     view = PlanarView(_Recorder(planar.D + 3), planar)
     tau = np.arange(1.0, planar.D + 1)
-    view.step(tau)
+    view.advance(1, tau)
     assert np.array_equal(view.sim.tau[[0, 1, 3, *range(6, planar.D + 3)]], tau)
     assert np.array_equal(view.sim.tau[[2, 4, 5]], np.zeros(3))
     with pytest.raises(ValueError, match="8 coordinates"):
