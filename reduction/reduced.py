@@ -97,14 +97,14 @@ class ReducedSystem:
         self.k = self.b.shape[1]
         self.mu = np.asarray(mu_g, float)
         self.iso = isotropy_algebra(self.b, self.mu)
-        self.comp = complement(self.b, self.iso)
+        self.c = structure_constants(self.b)
+        self._c_mu = self.c @ self.mu                              # <mu, [b_i, b_j]>: the KKS form on g
+        self.comp = complement(self.b, self.iso, self._c_mu)
         self.section = section_chart(self.b, self.comp)
         self.n1 = self.comp.shape[1]
         self.ns = model.D - self.k
-        self.c = structure_constants(self.b)
         self.T1 = lie.Ad_inv(model.joints[0].pose) @ self.b     # joint-1 tangent for b-coordinate velocities
         self.bpinv = np.linalg.pinv(self.b)
-        self._c_mu = self.c @ self.mu                              # <mu, [b_i, b_j]>: the KKS form on g
         self._mu_world = self.bpinv.T @ self.mu                    # mu on se(3): Ad_coords(g)^T mu = b^T Ad_g^T mu_w
         G0 = self._G11(np.zeros(self.n1))
         self.G11_smin0 = np.linalg.svd(G0, compute_uv=False).min() if self.n1 else 1.0

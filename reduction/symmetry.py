@@ -21,6 +21,12 @@ from .model import MultibodyModel
 #: the two means mu is near a non-regular value and the reduction refuses.
 KERNEL_TOL = 1e-10
 RANGE_TOL = 1e-6
+#: A generator joins the section's complement only if the orbit velocities of the chosen ones keep
+#: their smallest singular value at or above this fraction of the KKS matrix's largest (see
+#: :func:`complement`): the section's KKS block is then at worst ~1/0.1^2 = 100x worse conditioned
+#: than the orbit form itself, instead of arbitrarily badly.  The paper's complement for 001 §6
+#: passes with its weakest generator at 0.24.
+COMPLEMENT_CONDITION = 0.1
 
 
 def first_joint_algebra(model: MultibodyModel) -> np.ndarray:
@@ -84,13 +90,24 @@ def isotropy_algebra(b: np.ndarray, mu_g: np.ndarray) -> np.ndarray:
     return Vt[s <= KERNEL_TOL * scale].T
 
 
-def complement(b: np.ndarray, iso: np.ndarray) -> np.ndarray:
+def complement(b: np.ndarray, iso: np.ndarray, kks: np.ndarray | None = None) -> np.ndarray:
     """Coefficients of a complement C~ of g_mu in g, chosen greedily from the basis b in order.
 
     For the free joint this picks from E1..E6 (translations first), e.g.
     {E1, E3, E4, E6} for mu = [0 mu1 0 mu2 0 0], the complement of 001 §6.
+
+    Given the KKS matrix ``kks`` (``C_ab = mu([b_a, b_b])``, whose kernel is g_mu), a generator is
+    taken only if it keeps the section well conditioned: the orbit velocities ``C e`` of the chosen
+    generators (``ad*_e mu``, the columns the KKS block Gamma_11 is made of) must keep their
+    smallest singular value at or above :data:`COMPLEMENT_CONDITION` of C's largest.  A generator
+    that is merely not *in* g_mu can be arbitrarily close to it (the racecar's linear momentum has
+    a vertical part 5e-9 of its size, so E1 and E2 together come within 5e-9 of the isotropy
+    translation), and the section then has a KKS block of condition number ~1e8: its coordinates
+    race and the integrator crawls.  When no remaining generator passes, the best one is taken.
     """
     k = b.shape[1]
+    if kks is not None:
+        return _conditioned_complement(np.asarray(kks, float), k - iso.shape[1])
     chosen = [iso[:, i] for i in range(iso.shape[1])]
     out = []
     for a in range(k):
@@ -101,6 +118,21 @@ def complement(b: np.ndarray, iso: np.ndarray) -> np.ndarray:
             chosen.append(e)
             out.append(e)
     return np.stack(out, axis=1) if out else np.zeros((k, 0))
+
+
+def _conditioned_complement(C: np.ndarray, n: int) -> np.ndarray:
+    """``n`` basis generators, in basis order where they pass the conditioning rule of :func:`complement`."""
+    k = C.shape[0]
+    if n == 0:
+        return np.zeros((k, 0))
+    floor = COMPLEMENT_CONDITION * np.linalg.svd(C, compute_uv=False)[0]
+    chosen: list[int] = []
+    while len(chosen) < n:
+        rest = [a for a in range(k) if a not in chosen]
+        smin = [np.linalg.svd(C[:, chosen + [a]], compute_uv=False)[-1] for a in rest]
+        passing = [a for a, s in zip(rest, smin) if s >= floor]
+        chosen.append(passing[0] if passing else rest[int(np.argmax(smin))])
+    return np.eye(k)[:, sorted(chosen)]
 
 
 def section_chart(b: np.ndarray, comp: np.ndarray) -> J.JointType:
