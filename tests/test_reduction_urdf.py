@@ -16,8 +16,9 @@ pin = pytest.importorskip("pinocchio")
 
 from scipy.integrate import solve_ivp  # noqa: E402
 
-from redham.reduction.reduced import simulate_reduced  # noqa: E402
+from redham.reduction.reduced import reduce_state, simulate_reduced  # noqa: E402
 from redham.reduction.urdf import load_urdf  # noqa: E402
+from redham.scenarios.urdf_robot import urdf_scenario  # noqa: E402
 
 import pinocchio_oracle as po  # noqa: E402
 
@@ -73,3 +74,28 @@ def test_reduced_reference_matches_pinocchio_full_order(name, rng):
     err = np.linalg.norm(tr.com - com_pin, axis=-1).max()
     print(f"{name}: max COM difference reduced reference vs Pinocchio full order over 1 s: {err:.3e} m")
     assert err <= 1e-8
+
+
+def test_racecar_reduced_reference_is_well_conditioned_and_matches_pinocchio():
+    """Issue 14's racecar: its linear momentum is horizontal but for a 5e-9 vertical part, so E1 and E2
+    of the free joint together come within 5e-9 of g_mu.  A section built on both had a KKS block
+    of condition ~1e8 and crawled; the complement must avoid them and stay exact.
+
+    The bound is issue 14's agreement goal, 1e-11 m; DOP853 at 1e-12 on both sides measures 5e-13.
+    """
+    import pybullet_data
+    path = Path(pybullet_data.getDataPath()) / "racecar" / "racecar.urdf"
+    sc = urdf_scenario(path, base="free", joint_rates=[1, 2, 3, 4, 5, 6], base_twist=[1, 0, 0, 0, 0, 0.5])
+    system = reduce_state(sc.model, sc.q0, sc.v0)[0]
+    G11 = system._G11(np.zeros(system.n1))
+    # the orbit form itself has singular values 5.93, 5.92 (x2): a well-chosen section stays within
+    # the 1/COMPLEMENT_CONDITION^2 = 100 of the rule; the old choice was at 2e8
+    assert np.linalg.cond(G11) <= 100
+    tr, system, _ = simulate_reduced(sc.model, sc.q0, sc.v0, 1.0, sample_dt=0.1)
+    side = po.from_urdf(sc.model, path)
+    q_pin = po.configuration(side, sc.model, sc.q0)
+    v_pin = po.velocity_map(side, sc.model, sc.q0, q_pin) @ sc.v0
+    com_pin = pinocchio_trajectory(side, q_pin, v_pin, tr.t)
+    err = np.linalg.norm(tr.com - com_pin, axis=-1).max()
+    print(f"racecar: max COM difference reduced reference vs Pinocchio full order over 1 s: {err:.3e} m")
+    assert err <= 1e-11
