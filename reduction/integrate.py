@@ -148,6 +148,13 @@ def euler_events(model: MultibodyModel, offset: int = 0, skip_joints=()):
     return events, targets
 
 
+def compiled_hamilton_rhs(model: MultibodyModel, q, p, centers=None, tau=None):
+    """:func:`redham.reduction.model.hamilton_rhs` by its compiled kernel; where the metric is not
+    positive definite, the numpy form raises the error that names the singular chart."""
+    out = model.compiled.hamilton_rhs(q, p, centers, tau)
+    return hamilton_rhs(model, q, p, centers, tau) if out is None else out
+
+
 def simulate_full(model: MultibodyModel, q0, v0, duration: float, sample_dt: float = 0.01,
                   rtol: float = RTOL, atol: float = ATOL, tau=None) -> Trajectory:
     """Integrate Hamilton's equations from ``(q0, v0)``; sample every ``sample_dt``.
@@ -161,7 +168,7 @@ def simulate_full(model: MultibodyModel, q0, v0, duration: float, sample_dt: flo
 
     def rhs(t, z):
         c = state["centers"]
-        v, pdot = hamilton_rhs(model, z[:D], z[D:], c, None if tau is None else tau(t, z[:D], None))
+        v, pdot = compiled_hamilton_rhs(model, z[:D], z[D:], c, None if tau is None else tau(t, z[:D], None))
         return np.concatenate([v, pdot])
 
     events, targets = euler_events(model)

@@ -37,12 +37,14 @@ minimises.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg
 from scipy.linalg import lapack
 
 from . import lie
+from .compiled import CompiledTree
 from .joints import JointType
 
 #: |cos| of an Euler chart's middle angle below which the chart is treated as
@@ -213,6 +215,11 @@ class MultibodyModel:
         pseudo_com[:, 3, 3] = self.masses
         self._pseudo_inertia = self._joint_to_com @ pseudo_com @ self._joint_to_com.swapaxes(-1, -2)
         self._gravity_force = self.m_sub[k, None] * self.gravity   # (D, 3): the force on each coordinate's subtree
+
+    @cached_property
+    def compiled(self) -> CompiledTree:
+        """The compiled kernels of the evaluation path on this model (built, and numba loaded, at first use)."""
+        return CompiledTree(self)
 
     # ------------------------------------------------------------------ topology (paper 001 §3.3)
     @property

@@ -39,6 +39,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from . import lie
+from .compiled import CompiledSection
 from .integrate import ATOL, RTOL, Trajectory, euler_events, integrate_segments, recenter_chart, sample_times
 from .model import (MultibodyModel, _cho_solve, _cholesky, _gradient_factors, _joint_arrays, _momentum_jacobians,
                     joint_values, kinematics, kinematics_of_joints, kinetic_gradient_bilinear, link_poses,
@@ -55,6 +56,7 @@ RECONSTRUCTION_RECENTER = 1.0
 #: (sqrt(2 m_tot T), times the system's size for angular components) is round-off:
 #: forming mu from ~D products of O(1) terms leaves ~1e-15 of the scale.
 MOMENTUM_ROUNDOFF = 1e-12
+_IDENTITY = np.eye(4)
 
 
 def _solve(M: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -106,6 +108,7 @@ class ReducedSystem:
         self.T1 = lie.Ad_inv(model.joints[0].pose) @ self.b     # joint-1 tangent for b-coordinate velocities
         self.bpinv = np.linalg.pinv(self.b)
         self._mu_world = self.bpinv.T @ self.mu                    # mu on se(3): Ad_coords(g)^T mu = b^T Ad_g^T mu_w
+        self._compiled_section = CompiledSection(self.section, self.b, self.bpinv, self._mu_world) if self.n1 else None
         G0 = self._G11(np.zeros(self.n1))
         self.G11_smin0 = np.linalg.svd(G0, compute_uv=False).min() if self.n1 else 1.0
 
@@ -130,9 +133,11 @@ class ReducedSystem:
         return zs.T @ self._c_mu @ zs
 
     def section_quality(self, qt1) -> float:
+        """The smallest singular value of the KKS block Gamma_11 at ``q~_1``, relative to the centre's."""
         if not self.n1:
             return 1.0
-        return np.linalg.svd(self._G11(qt1), compute_uv=False).min() / self.G11_smin0
+        zs = self._compiled_section.terms(qt1, _IDENTITY)[2]
+        return np.linalg.svd(zs.T @ self._c_mu @ zs, compute_uv=False).min() / self.G11_smin0
 
     # ------------------------------------------------------------------ shape kinematics at q_1 = e
     def shape_kinematics(self, qbar, centers=None, q1: np.ndarray | None = None):
@@ -146,7 +151,34 @@ class ReducedSystem:
         return kinematics_of_joints(model, Y, T)
 
     # ------------------------------------------------------------------ the reduced vector field
-    def terms(self, qt1, qbar, pbar, centers=None, center=np.eye(4)) -> ReducedTerms:
+    def terms(self, qt1, qbar, pbar, centers=None, center=np.eye(4), compiled: bool = True) -> ReducedTerms:
+        """The reduced vector field 002 (2.7) and everything it is made of at one point.
+
+        The tree-sized part (the metric blocks, H~, dH~/dqbar, Gamma_ss) comes from the compiled
+        kernel :func:`redham.reduction.compiled.reduced_core`, or with ``compiled=False`` from the
+        numpy forms of :mod:`redham.reduction.model` (the specification the tests hold it to).
+        """
+        k = self.k
+        if compiled and self.n1:
+            chi, zb, zs, m = self._compiled_section.terms(qt1, center)
+        else:
+            chi, zb, zs = self.section_at(qt1, center)
+            m = self.b.T @ (lie.Ad(chi).T @ self._mu_world)          # Ad_coords(chi)^T mu
+        core = self.model.compiled.reduced_core(qbar, _IDENTITY, self.T1, m, pbar, centers) if compiled else None
+        if core is None:                       # the numpy forms also name a singular chart
+            core = self._core(qbar, pbar, m, centers)
+        K, A, Kbar, nu, w, H, dHs, Gss = core
+        c_m = self.c @ m                                               # <m, [b_i, b_j]>
+        dH1 = zb.T @ (c_m @ nu)
+        G11 = zs.T @ self._c_mu @ zs
+        G1s = zb.T @ c_m @ A
+        qt1_dot = _solve(G11, dH1 - G1s @ w) if self.n1 else np.zeros(0)
+        pbar_dot = -dHs - G1s.T @ qt1_dot - Gss.T @ w
+        return ReducedTerms(H, K[:k, :k], K[:k, k:], A, Kbar, m, nu, w, dH1, dHs, G11, G1s, Gss, nu - A @ w,
+                            qt1_dot, pbar_dot)
+
+    def _core(self, qbar, pbar, m, centers):
+        """The numpy form of :func:`redham.reduction.compiled.reduced_core`: ``(K, A, Kbar, nu, w, H, dHs, Gss)``."""
         k, model = self.k, self.model
         kin = self.shape_kinematics(qbar, centers)
         K = metric_from_kinematics(model, kin)
@@ -154,8 +186,6 @@ class ReducedSystem:
         c11 = _cholesky(K11)
         A = _cho_solve(c11, K1s)
         Kbar = Kss - K1s.T @ A
-        chi, zb, zs = self.section_at(qt1, center)
-        m = self.b.T @ (lie.Ad(chi).T @ self._mu_world)              # Ad_coords(chi)^T mu
         nu = _cho_solve(c11, m)
         try:
             w = _cho_solve(_cholesky(Kbar), pbar)
@@ -167,22 +197,14 @@ class ReducedSystem:
         # the shape motion) and Vn = (nu, 0): dT/dq at each, and the momentum Jacobian G of Vn,
         # whose rows contracted with the horizontal lifts hl(e_l) = (-A e_l, e_l) give
         # beta_kl = d(Vn^T K hl(e_l)) / dqbar_k.
-        Aw = A @ w
         Z = np.zeros((model.D, 2))                                     # columns Vh, Vn
-        Z[:k, 0], Z[k:, 0], Z[:k, 1] = -Aw, w, nu
+        Z[:k, 0], Z[k:, 0], Z[:k, 1] = -A @ w, w, nu
         Pi, B = _gradient_factors(model, kin, Z)
         dT = np.einsum("ain,ani->an", Pi[k:], B[k:])
         dHs = -dT[:, 0] - dT[:, 1] + potential_gradient(model, kin)[k:]
         G = _momentum_jacobians(model, kin, Pi[:, :, 1:], B[:, 1:])[0]
         beta = G[k:, k:] - G[k:, :k] @ A
-        Gss = beta - beta.T
-        c_m = self.c @ m                                               # <m, [b_i, b_j]>
-        dH1 = zb.T @ (c_m @ nu)
-        G11 = zs.T @ self._c_mu @ zs
-        G1s = zb.T @ c_m @ A
-        qt1_dot = _solve(G11, dH1 - G1s @ w) if self.n1 else np.zeros(0)
-        pbar_dot = -dHs - G1s.T @ qt1_dot - Gss.T @ w
-        return ReducedTerms(H, K11, K1s, A, Kbar, m, nu, w, dH1, dHs, G11, G1s, Gss, nu - Aw, qt1_dot, pbar_dot)
+        return K, A, Kbar, nu, w, H, dHs, beta - beta.T
 
     def reduced_metric(self, qt1, qbar, centers=None, center=np.eye(4)) -> np.ndarray:
         """K~ of 001 Theorem 5.4 in (q~_1, qbar) coordinates: K on the G_mu-horizontal lift of (q~_1', qbar').

@@ -13,13 +13,14 @@
 """
 import numpy as np
 import pytest
-
-from redham.reduction import joints as J
-from redham.reduction import lie
-from redham.reduction.model import (Body, Joint, MultibodyModel, _gradient_factors, hamilton_rhs, joint_values,
-                             kinematics, kinetic_gradient, kinetic_gradient_bilinear, metric, momentum_jacobian)
-
 from conftest import ALL_JOINT_TYPES, random_inertia, random_pose, random_tree
+
+from redham.reduction import joints as J, lie
+from redham.reduction.integrate import compiled_hamilton_rhs
+from redham.reduction.model import (Body, Joint, MultibodyModel, _gradient_factors, hamilton_rhs, joint_values,
+                                    kinematics, kinetic_gradient, kinetic_gradient_bilinear, metric, momentum_jacobian)
+from redham.reduction.reduced import reduce_state
+from redham.scenarios.spacecraft import spacecraft6dof
 
 TYPES = sorted(J.JOINT_TYPES)
 # float64 round-off through a few 4x4 products and trig evaluations of O(1) arguments
@@ -242,3 +243,58 @@ def test_a_single_free_body_has_an_empty_shape(rng):
     sys_, q1, qbar, pbar = reduce_state(model, q, v)
     tm = sys_.terms(np.zeros(sys_.n1), qbar, pbar, None, q1)
     assert tm.w.shape == (0,) and tm.pbar_dot.shape == (0,) and np.all(np.isfinite(tm.xi_b))
+
+
+# The compiled kernels (reduction/compiled.py) against the numpy forms they implement.  Both sum
+# the same products in different orders (round-off of a few 4x4 and 6x6 products, 1e-13); what
+# comes out of a solve carries the backward-stable solve's bound on top, eps x the condition
+# number of the matrices solved with (measured: 1.5e-13 at cond(K) = 7e3 on the random trees).
+COMPILED_ROUNDOFF = 1e-13
+EPS = np.finfo(float).eps
+
+
+def _relative(x, ref) -> float:
+    return float(np.abs(np.asarray(x) - ref).max() / max(np.abs(ref).max(), 1e-300))
+
+
+def test_compiled_hamilton_rhs_equals_the_numpy_form(tree, rng):
+    for centres in ({}, tree_centres(tree, rng)):
+        q, p, tau = rng.uniform(-1, 1, tree.D), rng.normal(size=tree.D), rng.normal(size=tree.D)
+        tol = COMPILED_ROUNDOFF + EPS * np.linalg.cond(metric(tree, q, centres))
+        for force in (None, tau):
+            v, pdot = compiled_hamilton_rhs(tree, q, p, centres, force)
+            v_ref, pdot_ref = hamilton_rhs(tree, q, p, centres, force)
+            assert _relative(v, v_ref) <= tol
+            assert _relative(pdot, pdot_ref) <= tol
+
+
+def test_compiled_hamilton_rhs_refuses_a_singular_chart_by_name():
+    m = MultibodyModel([Body("b", 1.0, np.diag([1.0, 2.0, 3.0]), np.eye(4))],
+                       [Joint("j", J.free("YXZ"), -1, 0, np.eye(4))])
+    q = np.zeros(6)
+    q[4] = np.pi / 2                          # the middle Euler angle: the chart loses rank
+    with pytest.raises(ValueError, match="chart singular"):
+        compiled_hamilton_rhs(m, q, np.ones(6))
+
+
+@pytest.mark.parametrize("which", ["spacecraft", "tree"])
+def test_compiled_reduced_terms_equal_the_numpy_form(which, rng):
+    if which == "spacecraft":
+        sc = spacecraft6dof()
+        model, q0, v0 = sc.model, sc.q0, sc.v0
+    else:
+        model = random_tree(rng, ["revolute", "spherical", "prismatic", "universal"])
+        q0, v0 = rng.uniform(-0.5, 0.5, model.D), rng.normal(size=model.D)
+    system, q1, qbar, pbar = reduce_state(model, q0, v0)
+    centres = {(i, k): factor_centres(j.type, rng)[k] for i, j in enumerate(model.joints) if i
+               for k, _, _ in j.type.singular_coordinates}
+    for c in ({}, centres):
+        qt1 = rng.uniform(-0.3, 0.3, system.n1)
+        fast = system.terms(qt1, qbar, pbar, c, q1)
+        ref = system.terms(qt1, qbar, pbar, c, q1, compiled=False)
+        for name in ("K11", "K1s", "m", "G11"):              # no solve on the way
+            assert _relative(getattr(fast, name), getattr(ref, name)) <= COMPILED_ROUNDOFF, name
+        # after the solves with K11, Kbar (w) and Gamma_11 (q~_1')
+        tol = COMPILED_ROUNDOFF + EPS * np.linalg.cond(ref.K11) * np.linalg.cond(ref.Kbar) * np.linalg.cond(ref.G11)
+        for name in ("H", "A", "Kbar", "nu", "w", "dH1", "dHs", "G1s", "Gss", "xi_b", "qt1_dot", "pbar_dot"):
+            assert _relative(getattr(fast, name), getattr(ref, name)) <= tol, name

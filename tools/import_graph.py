@@ -20,7 +20,7 @@ PACKAGES = {"redham": "redham", "redham.reduction": "reduction", "redham.engines
 #: Imports that may stay inside functions: engines loaded lazily (an engine that is not installed
 #: must not break an import), and the optional Dask executor.
 LAZY_OK = ("pydrake", "pybullet", "pybullet_data", "mujoco", "dartpy", "dask", "distributed", "redham.api",
-           "playwright")
+           "playwright", "numba")
 
 
 def modules() -> dict[str, Path]:

@@ -1,0 +1,651 @@
+"""Compiled kernels of the reference's hot path: the tree's kinematics, metric, exact gradients, solves.
+
+The kernels implement the equations of :mod:`redham.reduction.model` (whose numpy forms stay the
+readable specification and the tests' oracle) as loops over the tree, one call per right-hand
+side: the cost of the numpy forms on these small arrays is per call, not per element, and a
+right-hand side made of ~60 numpy calls spends most of its time between them.
+
+* :func:`full_rhs` is :func:`redham.reduction.model.hamilton_rhs`, 001 (2.8): chart, kinematics,
+  the metric 001 (4.23), ``v = K^-1 p`` by Cholesky, ``pdot = dT/dq|_v - dV/dq``.
+* :func:`reduced_core` is the tree-sized part of :meth:`redham.reduction.reduced.ReducedSystem.terms`,
+  the reduced Hamiltonian 001 (5.36) and the shape blocks of 002 (2.7); the section's small
+  k x k algebra stays in numpy there.
+
+Data layout.  A chart is a sequence of elements per joint (:mod:`redham.reduction.joints`): each
+factor's centre, if any, then its exponentials.  ``seq_coord[s]`` is the coordinate whose
+exponential element ``s`` is, or -1 for a constant (a centre, stored in ``seq_const[s]``);
+joint i's elements are ``seq_start[i]:seq_start[i + 1]``.  Twists are linear first; ``S`` is
+(D, 6) here (row per coordinate), the transpose of the model's (6, D).
+
+Compilation is lazy (at a kernel's first call) and cached on disk by numba (``cache=True``) next
+to this file or, where that is not writable, in numba's user-wide cache directory; where no
+cache location is writable at all the kernels are compiled in memory at each first use.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+#: The kernels by name: :func:`_compile` turns each into a numba dispatcher.
+_KERNELS: list[str] = []
+
+
+def _jit(fn):
+    """Mark ``fn`` as a kernel; it stays plain Python until :func:`_compile` (importing numba costs
+    ~0.6 s, which a process that never integrates a reference should not pay)."""
+    _KERNELS.append(fn.__name__)
+    return fn
+
+
+def _compile() -> None:
+    """Replace every kernel by ``numba.njit(cache=True)`` of it (without the on-disk cache where no
+    cache location is writable); idempotent.  Each is compiled, or loaded from the cache, at its
+    first call."""
+    import numba
+    g = globals()
+    for name in _KERNELS:
+        if isinstance(g[name], numba.core.dispatcher.Dispatcher):
+            continue
+        try:
+            g[name] = numba.njit(cache=True)(g[name])
+        except RuntimeError:                   # "cannot cache function ...: no locator available"
+            g[name] = numba.njit(g[name])
+
+
+# ---------------------------------------------------------------------------- small SE(3) algebra
+
+@_jit
+def _mat4(A, B, out):
+    for i in range(4):
+        for j in range(4):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j] + A[i, 3] * B[3, j]
+
+
+@_jit
+def _copy4(A, out):
+    for i in range(4):
+        for j in range(4):
+            out[i, j] = A[i, j]
+
+
+@_jit
+def _ad_inv_apply(g, xi, out):
+    """``Ad_{g^-1} xi = (R^T (v + w x p), R^T w)`` (docs/design.md §2.1)."""
+    v0 = xi[0] + xi[4] * g[2, 3] - xi[5] * g[1, 3]
+    v1 = xi[1] + xi[5] * g[0, 3] - xi[3] * g[2, 3]
+    v2 = xi[2] + xi[3] * g[1, 3] - xi[4] * g[0, 3]
+    for i in range(3):
+        out[i] = g[0, i] * v0 + g[1, i] * v1 + g[2, i] * v2
+        out[3 + i] = g[0, i] * xi[3] + g[1, i] * xi[4] + g[2, i] * xi[5]
+
+
+@_jit
+def _ad_apply(g, xi, out):
+    """``Ad_g xi = (R v + p x R w, R w)``."""
+    rw = np.empty(3)
+    for i in range(3):
+        rw[i] = g[i, 0] * xi[3] + g[i, 1] * xi[4] + g[i, 2] * xi[5]
+    p = g[:3, 3]
+    out[0] = g[0, 0] * xi[0] + g[0, 1] * xi[1] + g[0, 2] * xi[2] + p[1] * rw[2] - p[2] * rw[1]
+    out[1] = g[1, 0] * xi[0] + g[1, 1] * xi[1] + g[1, 2] * xi[2] + p[2] * rw[0] - p[0] * rw[2]
+    out[2] = g[2, 0] * xi[0] + g[2, 1] * xi[1] + g[2, 2] * xi[2] + p[0] * rw[1] - p[1] * rw[0]
+    out[3], out[4], out[5] = rw[0], rw[1], rw[2]
+
+
+@_jit
+def _bracket(x, y, out):
+    """``[x, y] = ad_x y = (w_x x v_y + v_x x w_y, w_x x w_y)``."""
+    out[0] = x[4] * y[2] - x[5] * y[1] + x[1] * y[5] - x[2] * y[4]
+    out[1] = x[5] * y[0] - x[3] * y[2] + x[2] * y[3] - x[0] * y[5]
+    out[2] = x[3] * y[1] - x[4] * y[0] + x[0] * y[4] - x[1] * y[3]
+    out[3] = x[4] * y[5] - x[5] * y[4]
+    out[4] = x[5] * y[3] - x[3] * y[5]
+    out[5] = x[3] * y[4] - x[4] * y[3]
+
+
+@_jit
+def _mat6_vec(M, x, out):
+    for i in range(6):
+        acc = 0.0
+        for j in range(6):
+            acc += M[i, j] * x[j]
+        out[i] = acc
+
+
+# ---------------------------------------------------------------------------- kinematics
+
+@_jit
+def _chart(q, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, Y, T):
+    """Every joint's ``y_i(theta_i)`` (N, 4, 4) and tangent map ``T^Y`` (rows per coordinate, (D, 6)).
+
+    ``exp(t xi) = sin(phi) E0 + sin^2(phi/2) E1 + t E2 + E3`` from the generator's table
+    (:class:`redham.reduction.lie.FixedTwists`), and with the suffix products ``P_k`` of the
+    joint's sequence, ``y = P_0`` and ``T[:, l] = Ad_{P_{k+1}^-1} xi_l`` (:mod:`redham.reduction.joints`).
+    """
+    N = Y.shape[0]
+    suffix = np.empty((4, 4))
+    nxt = np.empty((4, 4))
+    g = np.empty((4, 4))
+    for i in range(N):
+        for r in range(4):
+            for c in range(4):
+                suffix[r, c] = 1.0 if r == c else 0.0
+        for s in range(seq_start[i + 1] - 1, seq_start[i] - 1, -1):
+            a = seq_coord[s]
+            if a < 0:
+                _copy4(seq_const[s], g)
+            else:
+                _ad_inv_apply(suffix, basis[a], T[a])
+                t = q[a]
+                s0 = np.sin(t * frequencies[a, 0])
+                s1 = np.sin(t * frequencies[a, 1])
+                c0, c1 = s0, s1 * s1
+                for r in range(4):
+                    for c in range(4):
+                        g[r, c] = (c0 * exp_table[a, 0, 4 * r + c] + c1 * exp_table[a, 1, 4 * r + c]
+                                   + t * exp_table[a, 2, 4 * r + c] + exp_table[a, 3, 4 * r + c])
+            _mat4(g, suffix, nxt)
+            _copy4(nxt, suffix)
+        _copy4(suffix, Y[i])
+
+
+@_jit
+def _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com):
+    """World frames ``W_i = W_parent r_rel,i y_i``, ``S_a = Ad_{W_i} T^Y_a``, ``I_s`` and COM positions.
+
+    ``I_s`` from the pseudo-inertia ``P = W P_0 W^T = [[Sigma, m c], [m c^T, m]]`` as
+    ``[[m I, -(m c)^], [(m c)^, tr(Sigma) I - Sigma]]`` (:func:`redham.reduction.model._spatial_inertias`).
+    """
+    N = Y.shape[0]
+    W = np.empty((N, 4, 4))
+    local = np.empty((4, 4))
+    tmp = np.empty((4, 4))
+    P = np.empty((4, 4))
+    for i in range(N):
+        _mat4(rest_from_parent[i], Y[i], local)
+        if parents[i] < 0:
+            _copy4(local, W[i])
+        else:
+            _mat4(W[parents[i]], local, W[i])
+        _mat4(W[i], joint_to_com[i], tmp)
+        com[i, 0], com[i, 1], com[i, 2] = tmp[0, 3], tmp[1, 3], tmp[2, 3]
+        _mat4(W[i], pseudo_inertia[i], tmp)
+        for r in range(4):
+            for c in range(4):
+                P[r, c] = (tmp[r, 0] * W[i, c, 0] + tmp[r, 1] * W[i, c, 1] + tmp[r, 2] * W[i, c, 2]
+                           + tmp[r, 3] * W[i, c, 3])
+        m = P[3, 3]
+        mc0, mc1, mc2 = 0.5 * (P[0, 3] + P[3, 0]), 0.5 * (P[1, 3] + P[3, 1]), 0.5 * (P[2, 3] + P[3, 2])
+        tr = P[0, 0] + P[1, 1] + P[2, 2]
+        I = I_s[i]
+        for r in range(6):
+            for c in range(6):
+                I[r, c] = 0.0
+        I[0, 0] = I[1, 1] = I[2, 2] = m
+        I[0, 4], I[0, 5], I[1, 3], I[1, 5], I[2, 3], I[2, 4] = mc2, -mc1, -mc2, mc0, mc1, -mc0
+        I[3, 1], I[3, 2], I[4, 0], I[4, 2], I[5, 0], I[5, 1] = -mc2, mc1, mc2, -mc0, -mc1, mc0
+        for r in range(3):
+            for c in range(3):
+                I[3 + r, 3 + c] = (tr if r == c else 0.0) - 0.5 * (P[r, c] + P[c, r])
+    for a in range(T.shape[0]):
+        _ad_apply(W[joint_of_coord[a]], T[a], S[a])
+
+
+@_jit
+def _composites(I_s, parents):
+    """``I^c_k``: the sum of ``I_s`` over the subtree of B_k (parents precede children)."""
+    N = I_s.shape[0]
+    Ic = np.empty((N, 6, 6))
+    for i in range(N):
+        for r in range(6):
+            for c in range(6):
+                Ic[i, r, c] = I_s[i, r, c]
+    for i in range(N - 1, -1, -1):
+        if parents[i] >= 0:
+            for r in range(6):
+                for c in range(6):
+                    Ic[parents[i], r, c] += Ic[i, r, c]
+    return Ic
+
+
+@_jit
+def _metric(S, Ic, joint_of_coord, incl, strict_T):
+    """001 (4.23) in composite form: ``K_ab = S_a . I^c S_b`` with I^c of the deeper joint (model.py)."""
+    D = S.shape[0]
+    Wc = np.empty((D, 6))
+    for b in range(D):
+        _mat6_vec(Ic[joint_of_coord[b]], S[b], Wc[b])
+    K = np.zeros((D, D))
+    for a in range(D):
+        for b in range(D):
+            if incl[a, b]:
+                acc = 0.0
+                for r in range(6):
+                    acc += S[a, r] * Wc[b, r]
+                K[a, b] += acc
+            if strict_T[a, b]:
+                acc = 0.0
+                for r in range(6):
+                    acc += S[b, r] * Wc[a, r]
+                K[a, b] += acc
+    return K, Wc
+
+
+@_jit
+def _cholesky(M):
+    """Lower Cholesky factor of M (``ok`` False if a pivot is not positive, NaN included)."""
+    n = M.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = M[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return L, False
+        L[j, j] = np.sqrt(d)
+        for i in range(j + 1, n):
+            acc = M[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = acc / L[j, j]
+    return L, True
+
+
+@_jit
+def _cho_solve(L, B):
+    """``M^-1 B`` for B (n, m) from the lower factor of M."""
+    n, m = B.shape
+    X = np.empty((n, m))
+    for i in range(n):
+        for c in range(m):
+            X[i, c] = B[i, c]
+    for c in range(m):
+        for i in range(n):
+            acc = X[i, c]
+            for k in range(i):
+                acc -= L[i, k] * X[k, c]
+            X[i, c] = acc / L[i, i]
+        for i in range(n - 1, -1, -1):
+            acc = X[i, c]
+            for k in range(i + 1, n):
+                acc -= L[k, i] * X[k, c]
+            X[i, c] = acc / L[i, i]
+    return X
+
+
+@_jit
+def _gradient_factors(S, I_s, Z, parents, joint_of_coord, start, dof):
+    """For velocity columns Z (D, n): subtree momenta ``Pi`` (D, n, 6) and ``B_a = [U_a, S_a]`` (D, n, 6).
+
+    ``V_i = V_parent + sum over joint i's coordinates of S_a z_a``, the subtree momentum of joint k
+    ``Pi_k = sum over its subtree of I_s V`` and ``U_a = V_parent(k) + sum_{l < a in joint k} S_l z_l``
+    (:func:`redham.reduction.model._gradient_factors`).
+    """
+    D, n = Z.shape
+    N = I_s.shape[0]
+    Pi = np.empty((D, n, 6))
+    B = np.empty((D, n, 6))
+    V = np.zeros((N, n, 6))
+    h = np.empty((N, n, 6))
+    for i in range(N):
+        for c in range(n):
+            if parents[i] >= 0:
+                for r in range(6):
+                    V[i, c, r] = V[parents[i], c, r]
+            for a in range(start[i], start[i] + dof[i]):
+                _bracket(V[i, c], S[a], B[a, c])
+                for r in range(6):
+                    V[i, c, r] += S[a, r] * Z[a, c]
+            _mat6_vec(I_s[i], V[i, c], h[i, c])
+    for i in range(N - 1, -1, -1):
+        if parents[i] >= 0:
+            for c in range(n):
+                for r in range(6):
+                    h[parents[i], c, r] += h[i, c, r]
+    for a in range(D):
+        for c in range(n):
+            for r in range(6):
+                Pi[a, c, r] = h[joint_of_coord[a], c, r]
+    return Pi, B
+
+
+@_jit
+def _kinetic_gradient(Pi, B, col):
+    """``dT/dq_a = Pi_k(z) . [U_a(z), S_a]`` of column ``col``."""
+    D = Pi.shape[0]
+    out = np.empty(D)
+    for a in range(D):
+        acc = 0.0
+        for r in range(6):
+            acc += Pi[a, col, r] * B[a, col, r]
+        out[a] = acc
+    return out
+
+
+@_jit
+def _potential(masses, com, gravity):
+    """001 (4.24): ``V = -sum_i m_i <g, p_cm,i>``."""
+    V = 0.0
+    for i in range(masses.shape[0]):
+        V -= masses[i] * (com[i, 0] * gravity[0] + com[i, 1] * gravity[1] + com[i, 2] * gravity[2])
+    return V
+
+
+@_jit
+def _potential_gradient(S, masses, com, gravity, parents, joint_of_coord, m_sub):
+    """``dV/dq_a = -(m_sub g, c_a x g) . S_a``, c_a the sum of ``m_i p_cm,i`` over the subtree it moves."""
+    N, D = masses.shape[0], S.shape[0]
+    mc = np.empty((N, 3))
+    for i in range(N):
+        for r in range(3):
+            mc[i, r] = masses[i] * com[i, r]
+    for i in range(N - 1, -1, -1):
+        if parents[i] >= 0:
+            for r in range(3):
+                mc[parents[i], r] += mc[i, r]
+    out = np.empty(D)
+    for a in range(D):
+        c = mc[joint_of_coord[a]]
+        m = m_sub[a]
+        tx = c[1] * gravity[2] - c[2] * gravity[1]
+        ty = c[2] * gravity[0] - c[0] * gravity[2]
+        tz = c[0] * gravity[1] - c[1] * gravity[0]
+        out[a] = -(m * (gravity[0] * S[a, 0] + gravity[1] * S[a, 1] + gravity[2] * S[a, 2])
+                   + tx * S[a, 3] + ty * S[a, 4] + tz * S[a, 5])
+    return out
+
+
+# ---------------------------------------------------------------------------- right-hand sides
+
+@_jit
+def full_rhs(q, p, tau, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, parents, rest_from_parent,
+             joint_to_com, pseudo_inertia, joint_of_coord, start, dof, incl, strict_T, masses, gravity, m_sub):
+    """Hamilton's equations 001 (2.8): ``qdot = K^-1 p``, ``pdot = dT/dq|_v - dV/dq + tau``.
+
+    Returns ``(v, pdot, ok)``; ``ok`` is False where K is not positive definite (the caller
+    names the singular chart).
+    """
+    N, D = parents.shape[0], q.shape[0]
+    Y = np.empty((N, 4, 4))
+    T = np.empty((D, 6))
+    _chart(q, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, Y, T)
+    S = np.empty((D, 6))
+    I_s = np.empty((N, 6, 6))
+    com = np.empty((N, 3))
+    _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com)
+    K, _ = _metric(S, _composites(I_s, parents), joint_of_coord, incl, strict_T)
+    L, ok = _cholesky(K)
+    v = np.zeros((D, 1))
+    pdot = np.zeros(D)
+    if not ok:
+        return v[:, 0], pdot, False
+    for a in range(D):
+        v[a, 0] = p[a]
+    v = _cho_solve(L, v)
+    Pi, B = _gradient_factors(S, I_s, v, parents, joint_of_coord, start, dof)
+    dT = _kinetic_gradient(Pi, B, 0)
+    dV = _potential_gradient(S, masses, com, gravity, parents, joint_of_coord, m_sub)
+    for a in range(D):
+        pdot[a] = dT[a] - dV[a] + tau[a]
+    return v[:, 0], pdot, True
+
+
+@_jit
+def _block(M, r0, r1, c0, c1):
+    """``M[r0:r1, c0:c1]`` as a new C-ordered array."""
+    out = np.empty((r1 - r0, c1 - c0))
+    for i in range(r1 - r0):
+        for j in range(c1 - c0):
+            out[i, j] = M[r0 + i, c0 + j]
+    return out
+
+
+@_jit
+def reduced_core(qbar, Y0, T1, m, pbar, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, parents,
+                 rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, start, dof, incl, strict_T, before,
+                 masses, gravity, m_sub):
+    """The tree-sized terms of the reduced equations at ``q_1 = Y0`` (joint frame) with base tangent ``T1``.
+
+    With the metric blocks of 001 Lemma 5.2, ``A = K11^-1 K1s`` 001 (5.29), ``Kbar = Kss - K1s^T A``,
+    ``nu = K11^-1 m``, ``w = Kbar^-1 pbar``: the reduced Hamiltonian 001 (5.36) in amended form
+    ``H~ = 1/2 pbar.w + 1/2 m.nu + V``, its shape gradient ``dH~/dqbar = -dT/dq(Vh) - dT/dq(Vn) + dV/dq``
+    at the horizontal velocity ``Vh = (-A w, w)`` and ``Vn = (nu, 0)``, and
+    ``Gamma_ss = beta - beta^T`` with ``beta_kl = (d(Vn^T K)/dq)_k . hl(e_l)`` (reduced.py).
+    Returns ``(K, A, Kbar, nu, w, H, dHs, Gss, ok)``; ``ok`` False if K11 or Kbar is not positive definite.
+    """
+    N = parents.shape[0]
+    k = T1.shape[1]
+    ns = qbar.shape[0]
+    D = k + ns
+    q = np.zeros(D)
+    for a in range(ns):
+        q[k + a] = qbar[a]
+    Y = np.empty((N, 4, 4))
+    T = np.empty((D, 6))
+    _chart(q, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, Y, T)
+    _copy4(Y0, Y[0])
+    for a in range(k):
+        for r in range(6):
+            T[a, r] = T1[r, a]
+    S = np.empty((D, 6))
+    I_s = np.empty((N, 6, 6))
+    com = np.empty((N, 3))
+    _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com)
+    Ic = _composites(I_s, parents)
+    K, Wc = _metric(S, Ic, joint_of_coord, incl, strict_T)
+    A = np.zeros((k, ns))
+    Kbar = np.zeros((ns, ns))
+    nu = np.zeros((k, 1))
+    w = np.zeros((ns, 1))
+    dHs = np.zeros(ns)
+    Gss = np.zeros((ns, ns))
+    L11, ok = _cholesky(_block(K, 0, k, 0, k))
+    if not ok:
+        return K, A, Kbar, nu[:, 0], w[:, 0], 0.0, dHs, Gss, False
+    A = _cho_solve(L11, _block(K, 0, k, k, D))
+    for i in range(ns):
+        for j in range(ns):
+            acc = K[k + i, k + j]
+            for r in range(k):
+                acc -= K[r, k + i] * A[r, j]
+            Kbar[i, j] = acc
+    for r in range(k):
+        nu[r, 0] = m[r]
+    nu = _cho_solve(L11, nu)
+    Lb, ok = _cholesky(Kbar)
+    if not ok:
+        return K, A, Kbar, nu[:, 0], w[:, 0], 0.0, dHs, Gss, False
+    for i in range(ns):
+        w[i, 0] = pbar[i]
+    w = _cho_solve(Lb, w)
+    H = _potential(masses, com, gravity)
+    for i in range(ns):
+        H += 0.5 * pbar[i] * w[i, 0]
+    for r in range(k):
+        H += 0.5 * m[r] * nu[r, 0]
+    Z = np.zeros((D, 2))
+    for r in range(k):
+        acc = 0.0
+        for i in range(ns):
+            acc += A[r, i] * w[i, 0]
+        Z[r, 0] = -acc
+        Z[r, 1] = nu[r, 0]
+    for i in range(ns):
+        Z[k + i, 0] = w[i, 0]
+    Pi, B = _gradient_factors(S, I_s, Z, parents, joint_of_coord, start, dof)
+    dV = _potential_gradient(S, masses, com, gravity, parents, joint_of_coord, m_sub)
+    dT_h, dT_n = _kinetic_gradient(Pi, B, 0), _kinetic_gradient(Pi, B, 1)
+    for i in range(ns):
+        dHs[i] = -dT_h[k + i] - dT_n[k + i] + dV[k + i]
+    G = _momentum_jacobian(S, Ic, Wc, Pi, B, 1, joint_of_coord, incl, strict_T, before)
+    beta = np.empty((ns, ns))
+    for i in range(ns):
+        for j in range(ns):
+            acc = G[k + i, k + j]
+            for r in range(k):
+                acc -= G[k + i, r] * A[r, j]
+            beta[i, j] = acc
+    for i in range(ns):
+        for j in range(ns):
+            Gss[i, j] = beta[i, j] - beta[j, i]
+    return K, A, Kbar, nu[:, 0], w[:, 0], H, dHs, Gss, True
+
+
+@_jit
+def _momentum_jacobian(S, Ic, Wc, Pi, B, col, joint_of_coord, incl, strict_T, before):
+    """``G[a, b] = d(K x)_b / dq_a`` of column ``col`` (:func:`redham.reduction.model._momentum_jacobians`):
+    ``before[a, b] (c_a . S_b) + incl[a, b] (B_a . I^c S_b) + strict_T[a, b] (I^c_{joint(a)} B_a . S_b)``
+    with ``c_a = -ad*_{S_a} Pi_k = (w_a x f, v_a x f + w_a x n)`` for ``Pi_k = (f, n)``."""
+    D = S.shape[0]
+    c = np.empty((D, 6))
+    IcB = np.empty((D, 6))
+    for a in range(D):
+        s, f = S[a], Pi[a, col]
+        c[a, 0] = s[4] * f[2] - s[5] * f[1]
+        c[a, 1] = s[5] * f[0] - s[3] * f[2]
+        c[a, 2] = s[3] * f[1] - s[4] * f[0]
+        c[a, 3] = s[1] * f[2] - s[2] * f[1] + s[4] * f[5] - s[5] * f[4]
+        c[a, 4] = s[2] * f[0] - s[0] * f[2] + s[5] * f[3] - s[3] * f[5]
+        c[a, 5] = s[0] * f[1] - s[1] * f[0] + s[3] * f[4] - s[4] * f[3]
+        _mat6_vec(Ic[joint_of_coord[a]], B[a, col], IcB[a])
+    G = np.zeros((D, D))
+    for a in range(D):
+        for b in range(D):
+            acc = 0.0
+            if before[a, b]:
+                for r in range(6):
+                    acc += c[a, r] * S[b, r]
+            if incl[a, b]:
+                for r in range(6):
+                    acc += B[a, col, r] * Wc[b, r]
+            if strict_T[a, b]:
+                for r in range(6):
+                    acc += IcB[a, r] * S[b, r]
+            G[a, b] = acc
+    return G
+
+
+@_jit
+def section_terms(qt1, center, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, b, bpinv, mu_world):
+    """The section ``chi = chi0(q~_1) c`` (a product of exponentials, :func:`_chart` of one joint),
+    its tangents in b-coordinates ``Z^b = b^+ Ad_{c^-1} T`` and ``Z^s = b^+ Ad_{chi0} T``, and
+    ``m = Ad*_chi mu`` in b-coordinates, ``m_a = mu . Ad_chi b_a`` (reduced.py).
+    """
+    n1, k = qt1.shape[0], b.shape[1]
+    chi0 = np.empty((1, 4, 4))
+    T = np.empty((n1, 6))
+    _chart(qt1, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, chi0, T)
+    chi = np.empty((4, 4))
+    _mat4(chi0[0], center, chi)
+    zb = np.zeros((k, n1))
+    zs = np.zeros((k, n1))
+    tb = np.empty(6)
+    ts = np.empty(6)
+    for l in range(n1):
+        _ad_inv_apply(center, T[l], tb)
+        _ad_apply(chi0[0], T[l], ts)
+        for a in range(k):
+            for r in range(6):
+                zb[a, l] += bpinv[a, r] * tb[r]
+                zs[a, l] += bpinv[a, r] * ts[r]
+    m = np.empty(k)
+    col = np.empty(6)
+    moved = np.empty(6)
+    for a in range(k):
+        for r in range(6):
+            col[r] = b[r, a]
+        _ad_apply(chi, col, moved)
+        acc = 0.0
+        for r in range(6):
+            acc += mu_world[r] * moved[r]
+        m[a] = acc
+    return chi, zb, zs, m
+
+
+# ---------------------------------------------------------------------------- the model's arrays
+
+#: Chart sequences with centres kept per tree (re-centring makes a new one rarely; a run has few).
+_SEQUENCE_CACHE_SIZE = 64
+
+
+class CompiledTree:
+    """A model's constant arrays in the kernels' layout, and the kernels called on them."""
+
+    def __init__(self, model):
+        _compile()
+        D, N = model.D, model.N
+        self.D, self.N = D, N
+        self._model = model
+        self._factors = [[f.dim for f in j.type.factors] for j in model.joints]
+        gen = model.generators
+        self._constants = tuple(np.ascontiguousarray(a) for a in (
+            gen._exp_table.reshape(D, 4, 16), gen._frequencies.reshape(D, 2), model.basis.reshape(D, 6)))
+        self._tree = tuple(np.ascontiguousarray(a) for a in (
+            model.parent.astype(np.int64), model._rest_from_parent.reshape(N, 4, 4),
+            model._joint_to_com.reshape(N, 4, 4), model._pseudo_inertia.reshape(N, 4, 4),
+            model.joint_of_coord.astype(np.int64), model.start.astype(np.int64), model.dof_of.astype(np.int64),
+            model._mask_incl.astype(np.bool_), model._mask_strict_T.astype(np.bool_)))
+        self._before = np.ascontiguousarray(model._before.astype(np.bool_))
+        self._mass = tuple(np.ascontiguousarray(a, dtype=float) for a in (
+            model.masses, model.gravity, model.m_sub[model.joint_of_coord]))
+        self._sequences = {(): self._sequence({})}
+        self._no_force = np.zeros(D)
+
+    def _sequence(self, centers: dict):
+        """``(seq_coord, seq_const, seq_start)`` of the chart with ``centers`` {(joint, factor): element}."""
+        coord, const, start, a = [], [], [0], 0
+        for i, dims in enumerate(self._factors):
+            for f, dim in enumerate(dims):
+                if (i, f) in centers:
+                    coord.append(-1)
+                    const.append(np.asarray(centers[(i, f)], float))
+                for _ in range(dim):
+                    coord.append(a)
+                    const.append(np.zeros((4, 4)))
+                    a += 1
+            start.append(len(coord))
+        return (np.array(coord, np.int64), np.array(const, float).reshape(len(coord), 4, 4),
+                np.array(start, np.int64))
+
+    def sequence(self, centers) -> tuple:
+        if not centers:
+            return self._sequences[()]
+        key = tuple(sorted((i, f, c.tobytes()) for (i, f), c in centers.items()))
+        seq = self._sequences.get(key)
+        if seq is None:
+            if len(self._sequences) > _SEQUENCE_CACHE_SIZE:
+                self._sequences = {(): self._sequences[()]}
+            seq = self._sequences[key] = self._sequence(centers)
+        return seq
+
+    def hamilton_rhs(self, q, p, centers=None, tau=None):
+        """:func:`full_rhs`: ``(v, pdot)``, or ``None`` where the metric is not positive definite."""
+        force = self._no_force if tau is None else np.asarray(tau, float)
+        v, pdot, ok = full_rhs(np.asarray(q, float), np.asarray(p, float), force, *self._constants,
+                               *self.sequence(centers), *self._tree, *self._mass)
+        return (v, pdot) if ok else None
+
+    def reduced_core(self, qbar, Y0, T1, m, pbar, centers=None):
+        """:func:`reduced_core`: ``(K, A, Kbar, nu, w, H, dHs, Gss)``, or ``None`` where K11 or Kbar is not
+        positive definite."""
+        out = reduced_core(np.asarray(qbar, float), np.ascontiguousarray(Y0, float), T1, np.asarray(m, float),
+                           np.asarray(pbar, float), *self._constants, *self.sequence(centers), *self._tree,
+                           self._before, *self._mass)
+        return out[:-1] if out[-1] else None
+
+
+class CompiledSection:
+    """A reduced system's section chart and momentum in the layout of :func:`section_terms`."""
+
+    def __init__(self, section, b, bpinv, mu_world):
+        _compile()
+        n1 = section.dof
+        gen = section.generators
+        self._arrays = tuple(np.ascontiguousarray(a, dtype=float) for a in (
+            gen._exp_table.reshape(n1, 4, 16), gen._frequencies.reshape(n1, 2), section.basis.reshape(n1, 6)))
+        self._sequence = (np.arange(n1, dtype=np.int64), np.zeros((n1, 4, 4)), np.array([0, n1], np.int64))
+        self._algebra = tuple(np.ascontiguousarray(a, dtype=float) for a in (b, bpinv, mu_world))
+
+    def terms(self, qt1, center):
+        """``(chi, Z^b, Z^s, m)`` at ``q~_1`` with the section's centre ``center``."""
+        return section_terms(np.asarray(qt1, float), np.ascontiguousarray(center, dtype=float), *self._arrays,
+                             *self._sequence, *self._algebra)
