@@ -8,8 +8,10 @@ Pinocchio's API (FreeFlyer, Spherical, RX/RY — what its URDF parser makes of
 the same axes).
 
 Timed per call (``timeit`` on CPU time, min over repeats of the mean over an
-auto-ranged number of calls): our ``metric`` and ``hamilton_rhs`` (the full-
-order RHS: kinematics, metric, Cholesky solve, exact gradients) against
+auto-ranged number of calls): our ``metric``, the full-order RHS (kinematics,
+metric, Cholesky solve, exact gradients) in its numpy form ``hamilton_rhs``
+(``rhs_numpy``) and as the reference integrates it, by the compiled kernel
+(``rhs``, :func:`~redham.reduction.integrate.compiled_hamilton_rhs`), against
 Pinocchio's ``crba``, ``aba`` and ``computeABADerivatives``; ratios
 ours/Pinocchio; and the growth exponent in N of every column (least-squares
 slope of log time against log N over the chains).
@@ -33,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from redham.reduction import joints as J  # noqa: E402
 from redham.reduction import lie  # noqa: E402
+from redham.reduction.integrate import compiled_hamilton_rhs  # noqa: E402
 from redham.reduction.model import Body, Joint, MultibodyModel, hamilton_rhs, joint_values, metric  # noqa: E402
 from redham.scenarios.spacecraft import spacecraft_model  # noqa: E402
 
@@ -125,8 +128,10 @@ def measure(ref: MultibodyModel, repeat: int, rng: np.random.Generator) -> dict:
     q = rng.uniform(-0.8, 0.8, ref.D)
     v = rng.normal(size=ref.D)
     p = metric(ref, q) @ v
+    ref.compiled.hamilton_rhs(q, p)                     # compile, or load from the cache, before timing
     row = {"metric": per_call_us(lambda: metric(ref, q), repeat),
-           "rhs": per_call_us(lambda: hamilton_rhs(ref, q, p), repeat)}
+           "rhs_numpy": per_call_us(lambda: hamilton_rhs(ref, q, p), repeat),
+           "rhs": per_call_us(lambda: compiled_hamilton_rhs(ref, q, p), repeat)}
     try:
         import pinocchio as pin
     except ImportError:
@@ -180,7 +185,7 @@ def main(argv=None) -> int:
         rows.append((label, ref, measure(ref, args.repeat, rng)))
     have_pin = "crba" in rows[0][2]
 
-    cols = ["metric", "rhs"] + (["crba", "aba", "aba_deriv"] if have_pin else [])
+    cols = ["metric", "rhs_numpy", "rhs"] + (["crba", "aba", "aba_deriv"] if have_pin else [])
     head = f"{'system':<15}{'N':>4}{'D':>4}" + "".join(f"{c:>12}" for c in cols)
     if have_pin:
         head += f"{'metric/crba':>13}{'rhs/aba':>10}{'rhs/abaD':>10}"

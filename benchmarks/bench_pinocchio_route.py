@@ -69,9 +69,10 @@ def pinocchio_route(side, q0, v0, ts):
     while True:
         sol = solve_ivp(rhs, (t0, ts[-1]), z, method="DOP853", rtol=RTOL, atol=ATOL, events=too_far,
                         t_eval=ts[ts >= t0])
-        z = sol.y[:, -1]
         if sol.status != 1:
+            z = sol.y[:, -1]
             break
+        z = sol.y_events[0][0]
         state["q_ref"] = pin.integrate(m, state["q_ref"], z[:m.nv])
         z = np.concatenate([zero, z[m.nv:]])
         t0 = sol.t_events[0][0]

@@ -5,7 +5,9 @@ free-floating chains of ``bench_metric.py`` (N = 2 ... 32) at the generic
 momentum of a random state (G_mu ~ SO(2) x R, the general case of 001 Thm 5.4).
 Per call, in one run (CPU time, min over repeats): the reduced vector field
 (``ReducedSystem.terms``: H~, its exact gradient, the 2-form blocks and the
-solve of 002 (2.7)), the full-order RHS (``hamilton_rhs``), Pinocchio's
+solve of 002 (2.7)) in its numpy form (``numpy``) and by the compiled kernels
+the reference integrates (``reduced``), the full-order RHS by its compiled
+kernel (``compiled_hamilton_rhs``), Pinocchio's
 ``computeABADerivatives``; ratios; and growth exponents in N.
 
     .venv/bin/python benchmarks/bench_reduced.py [--repeat 5]
@@ -23,7 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench_metric import CHAIN_SIZES, chain_model, growth_exponent, per_call_us, pinocchio_model, pinocchio_state  # noqa: E402
 
-from redham.reduction.model import hamilton_rhs, metric  # noqa: E402
+from redham.reduction.integrate import compiled_hamilton_rhs  # noqa: E402
+from redham.reduction.model import metric  # noqa: E402
 from redham.reduction.reduced import reduce_state  # noqa: E402
 from redham.scenarios.spacecraft import spacecraft6dof  # noqa: E402
 
@@ -33,8 +36,11 @@ def measure(model, q, v, repeat: int) -> dict:
     sys_, q1, qbar, pbar = reduce_state(model, q, v)
     qt1 = np.zeros(sys_.n1)
     p = metric(model, q) @ v
-    row = {"reduced": per_call_us(lambda: sys_.terms(qt1, qbar, pbar, None, q1), repeat),
-           "full": per_call_us(lambda: hamilton_rhs(model, q, p), repeat)}
+    sys_.terms(qt1, qbar, pbar, None, q1)              # compile, or load from the cache, before timing
+    model.compiled.hamilton_rhs(q, p)
+    row = {"reduced_numpy": per_call_us(lambda: sys_.terms(qt1, qbar, pbar, None, q1, compiled=False), repeat),
+           "reduced": per_call_us(lambda: sys_.terms(qt1, qbar, pbar, None, q1), repeat),
+           "full": per_call_us(lambda: compiled_hamilton_rhs(model, q, p), repeat)}
     pm = pinocchio_model(model)
     pd = pm.createData()
     qp, vp = pinocchio_state(model, pm, q, v)
@@ -57,15 +63,16 @@ def main(argv=None) -> int:
         q = rng.uniform(-0.5, 0.5, m.D)
         v = rng.normal(size=m.D)
         rows.append((f"chain N={n}", m.D, measure(m, q, v, args.repeat)))
-    print(f"{'system':<16} {'D':>3} {'dim G_mu':>8} {'reduced us':>11} {'full us':>9} {'ABA-deriv us':>12} "
-          f"{'red/full':>9} {'red/ABAd':>9} {'full/ABAd':>9}")
+    print(f"{'system':<16} {'D':>3} {'dim G_mu':>8} {'numpy us':>9} {'reduced us':>11} {'full us':>9} "
+          f"{'ABA-deriv us':>12} {'red/full':>9} {'red/ABAd':>9} {'full/ABAd':>9}")
     for name, D, r in rows:
-        print(f"{name:<16} {D:>3} {r['iso']:>8} {r['reduced']:>11.1f} {r['full']:>9.1f} {r['aba_deriv']:>12.1f} "
+        print(f"{name:<16} {D:>3} {r['iso']:>8} {r['reduced_numpy']:>9.1f} {r['reduced']:>11.1f} {r['full']:>9.1f} "
+              f"{r['aba_deriv']:>12.1f} "
               f"{r['reduced'] / r['full']:>9.2f} {r['reduced'] / r['aba_deriv']:>9.1f} {r['full'] / r['aba_deriv']:>9.1f}")
     ns = np.array(CHAIN_SIZES, float)
-    for key in ("reduced", "full", "aba_deriv"):
+    for key in ("reduced_numpy", "reduced", "full", "aba_deriv"):
         ts = np.array([r[key] for _, _, r in rows[1:]])
-        print(f"growth exponent in N of {key:<10}: {growth_exponent(ns, ts):.2f}")
+        print(f"growth exponent in N of {key:<13}: {growth_exponent(ns, ts):.2f}")
     return 0
 
 

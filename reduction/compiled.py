@@ -561,7 +561,79 @@ def section_terms(qt1, center, exp_table, frequencies, basis, seq_coord, seq_con
     return chi, zb, zs, m
 
 
+@_jit
+def _mat3(A, B):
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return out
+
+
+@_jit
+def _hat3(x0, x1, x2):
+    out = np.zeros((3, 3))
+    out[0, 1], out[0, 2], out[1, 0], out[1, 2], out[2, 0], out[2, 1] = -x2, x1, x2, -x0, -x1, x0
+    return out
+
+
+@_jit
+def reconstruction_rate(zeta, xi_b, b, bpinv, small_angle):
+    """``zeta' = b^+ Theta(-b zeta)^-1 b xi_b``: the reconstruction 002 (3.18) ``q_1' = q_1 xi_b`` in the
+    exponential coordinates ``q_1 = q1_ref exp(b zeta)``, with ``Theta^-1 = [[J^-1, -J^-1 Q J^-1], [0, J^-1]]``
+    (:func:`redham.reduction.lie.se3_left_jacobian_inv`, the same series below ``small_angle``)."""
+    k = zeta.shape[0]
+    x = np.zeros(6)
+    y = np.zeros(6)
+    for r in range(6):
+        for a in range(k):
+            x[r] -= b[r, a] * zeta[a]
+            y[r] += b[r, a] * xi_b[a]
+    t = np.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5])
+    t2 = t * t
+    if t < small_angle:
+        D = 1 / 12 + t2 / 720 + t2 * t2 / 30240 + t2 ** 3 / 1209600
+        c1 = (1 - t2 / 20 * (1 - t2 / 42 * (1 - t2 / 72 * (1 - t2 / 110)))) / 6
+        c2 = 1 / 24 - t2 / 720 + t2 ** 2 / 40320 - t2 ** 3 / 3628800 + t2 ** 4 / 479001600
+        c3 = 1 / 120 - t2 / 2520 + t2 ** 2 / 120960 - t2 ** 3 / 9979200
+    else:
+        sn, cs = np.sin(t), np.cos(t)
+        D = (1 - (sn / t) / (2 * (1 - cs) / t ** 2)) / t ** 2
+        c1 = (t - sn) / t ** 3
+        c2 = (t ** 2 / 2 + cs - 1) / t ** 4
+        c3 = (2 * t - 3 * sn + t * cs) / (2 * t ** 5)
+    P, F = _hat3(x[0], x[1], x[2]), _hat3(x[3], x[4], x[5])
+    F2 = _mat3(F, F)
+    FP, PF = _mat3(F, P), _mat3(P, F)
+    FPF = _mat3(FP, F)
+    FFP, PFF, FPFF, FFPF = _mat3(F, FP), _mat3(PF, F), _mat3(FPF, F), _mat3(F, FPF)
+    Ji = np.empty((3, 3))
+    Q = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            Ji[i, j] = (1.0 if i == j else 0.0) - 0.5 * F[i, j] + D * F2[i, j]
+            Q[i, j] = (0.5 * P[i, j] + c1 * (FP[i, j] + PF[i, j] + FPF[i, j])
+                       + c2 * (FFP[i, j] + PFF[i, j] - 3 * FPF[i, j]) + c3 * (FPFF[i, j] + FFPF[i, j]))
+    JQJ = _mat3(_mat3(Ji, Q), Ji)
+    u = np.zeros(6)
+    for i in range(3):
+        for j in range(3):
+            u[i] += Ji[i, j] * y[j] - JQJ[i, j] * y[3 + j]
+            u[3 + i] += Ji[i, j] * y[3 + j]
+    out = np.zeros(k)
+    for a in range(k):
+        for r in range(6):
+            out[a] += bpinv[a, r] * u[r]
+    return out
+
+
 # ---------------------------------------------------------------------------- the model's arrays
+
+def compiled_kernel(name: str):
+    """The kernel ``name`` compiled (:func:`_compile`)."""
+    _compile()
+    return globals()[name]
+
 
 #: Chart sequences with centres kept per tree (re-centring makes a new one rarely; a run has few).
 _SEQUENCE_CACHE_SIZE = 64

@@ -39,7 +39,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from . import lie
-from .compiled import CompiledSection
+from .compiled import CompiledSection, compiled_kernel
 from .integrate import ATOL, RTOL, Trajectory, euler_events, integrate_segments, recenter_chart, sample_times
 from .model import (MultibodyModel, _cho_solve, _cholesky, _gradient_factors, _joint_arrays, _momentum_jacobians,
                     joint_values, kinematics, kinematics_of_joints, kinetic_gradient_bilinear, link_poses,
@@ -120,8 +120,11 @@ class ReducedSystem:
         """Ad_g restricted to g, in b-coordinates (k, k)."""
         return self.bpinv @ lie.Ad(g) @ self.b
 
-    def section_at(self, qt1, center):
-        """chi = chi0(q~_1) c, its left-trivialised (Z^b) and right-trivialised (Z^s) tangents in b-coords."""
+    def section_at(self, qt1, center, compiled: bool = True):
+        """chi = chi0(q~_1) c, its left-trivialised (Z^b) and right-trivialised (Z^s) tangents in b-coords
+        (by :func:`redham.reduction.compiled.section_terms`, or with ``compiled=False`` the numpy form)."""
+        if compiled and self.n1:
+            return self._compiled_section.terms(qt1, center)[:3]
         chi0, T = self.section.evaluate(np.asarray(qt1, float))
         chi = chi0 @ center
         zb = self.bpinv @ (lie.Ad_inv(center) @ T)
@@ -136,7 +139,7 @@ class ReducedSystem:
         """The smallest singular value of the KKS block Gamma_11 at ``q~_1``, relative to the centre's."""
         if not self.n1:
             return 1.0
-        zs = self._compiled_section.terms(qt1, _IDENTITY)[2]
+        zs = self.section_at(qt1, _IDENTITY)[2]
         return np.linalg.svd(zs.T @ self._c_mu @ zs, compute_uv=False).min() / self.G11_smin0
 
     # ------------------------------------------------------------------ shape kinematics at q_1 = e
@@ -162,7 +165,7 @@ class ReducedSystem:
         if compiled and self.n1:
             chi, zb, zs, m = self._compiled_section.terms(qt1, center)
         else:
-            chi, zb, zs = self.section_at(qt1, center)
+            chi, zb, zs = self.section_at(qt1, center, compiled)
             m = self.b.T @ (lie.Ad(chi).T @ self._mu_world)          # Ad_coords(chi)^T mu
         core = self.model.compiled.reduced_core(qbar, _IDENTITY, self.T1, m, pbar, centers) if compiled else None
         if core is None:                       # the numpy forms also name a singular chart
@@ -329,13 +332,14 @@ def simulate_reduced(model: MultibodyModel, q0, v0, duration: float, sample_dt: 
     """
     sys, q1_0, qbar0, pbar0 = reduce_state(model, q0, v0)
     n1, ns, k = sys.n1, sys.ns, sys.k
+    reconstruction_rate = compiled_kernel("reconstruction_rate")
     st = {"center": q1_0.copy(), "centers": {}, "q1_ref": q1_0.copy()}
     o_s, o_p, o_z = n1, n1 + ns, n1 + 2 * ns
 
     def rhs(t, z):
         tm = sys.terms(z[:n1], z[o_s:o_p], z[o_p:o_z], st["centers"], st["center"])
         zeta = z[o_z:]
-        zeta_dot = sys.bpinv @ lie.se3_left_jacobian_inv(-(sys.b @ zeta)) @ (sys.b @ tm.xi_b)
+        zeta_dot = reconstruction_rate(zeta, tm.xi_b, sys.b, sys.bpinv, lie.SMALL_ANGLE)
         return np.concatenate([tm.qt1_dot, tm.w, tm.pbar_dot, zeta_dot])
 
     shape_events, targets = euler_events(model, offset=n1 - k, skip_joints=(0,))
@@ -385,21 +389,26 @@ def _recenter_shape(sys: ReducedSystem, qt1, qbar, pbar, centers, center, joint,
 
 
 def _reconstruct(sys: ReducedSystem, ts, out, snaps, recharts):
+    """Every body's pose, the energy and momentum of the reconstructed state, and the G_mu check, per sample.
+
+    The group operations on q_1 (its exponential, and the log of ``h = q_1 chi^-1``) are batched
+    over the samples: each is one numpy call whatever their number.
+    """
     model = sys.model
     n1, ns, k = sys.n1, sys.ns, sys.k
     S, N = len(ts), model.N
     com, link = np.empty((S, N, 3)), np.empty((S, N, 4, 4))
     energy, mom = np.empty(S), np.empty((S, 6))
     qs, vs = np.empty((S, model.D)), np.empty((S, model.D))
-    iso_residual = np.empty(S)
     H_red = np.empty(S)
+    chis = np.empty((S, 4, 4))
     P = sys.iso @ np.linalg.pinv(sys.iso) if sys.iso.shape[1] else np.zeros((k, k))   # projector onto g_mu
+    q1s = np.array([sn["q1_ref"] for sn in snaps]) @ lie.se3_exp(out[:, n1 + 2 * ns:] @ sys.b.T)
     for s in range(S):
         z, sn = out[s], snaps[s]
-        qt1, qbar, pbar, zeta = z[:n1], z[n1:n1 + ns], z[n1 + ns:n1 + 2 * ns], z[n1 + 2 * ns:]
+        qt1, qbar, pbar = z[:n1], z[n1:n1 + ns], z[n1 + ns:n1 + 2 * ns]
         tm = sys.terms(qt1, qbar, pbar, sn["centers"], sn["center"])
-        q1 = sn["q1_ref"] @ lie.se3_exp(sys.b @ zeta)
-        kin = sys.shape_kinematics(qbar, sn["centers"], q1)
+        kin = sys.shape_kinematics(qbar, sn["centers"], q1s[s])
         L = link_poses(model, kin)
         com[s], link[s] = kin.g[:, :3, 3], L
         v = np.concatenate([tm.xi_b, tm.w])
@@ -409,10 +418,10 @@ def _reconstruct(sys: ReducedSystem, ts, out, snaps, recharts):
         H_red[s] = tm.H
         qs[s, :k], qs[s, k:] = np.nan, qbar
         vs[s, :k], vs[s, k:] = tm.xi_b, tm.w
-        # h = q_1 chi(q~_1)^-1 must lie in G_mu: its log's component outside g_mu
-        chi, _, _ = sys.section_at(qt1, sn["center"])
-        eta = sys.bpinv @ lie.se3_log(q1 @ lie.se3_inv(chi))
-        iso_residual[s] = np.linalg.norm(eta - P @ eta)
+        chis[s] = sys.section_at(qt1, sn["center"])[0]
+    # h = q_1 chi(q~_1)^-1 must lie in G_mu: its log's component outside g_mu
+    eta = lie.se3_log(q1s @ lie.se3_inv(chis)) @ sys.bpinv.T
+    iso_residual = np.linalg.norm(eta - eta @ P.T, axis=1)
     quat = lie.rotation_to_quaternion(link[:, :, :3, :3])
     tr = Trajectory(np.asarray(ts), qs, vs, out[:, n1 + ns:n1 + 2 * ns], [sn["centers"] for sn in snaps],
                     com, quat, link, energy, mom, list(recharts))

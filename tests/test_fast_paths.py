@@ -16,6 +16,7 @@ import pytest
 from conftest import ALL_JOINT_TYPES, random_inertia, random_pose, random_tree
 
 from redham.reduction import joints as J, lie
+from redham.reduction.compiled import compiled_kernel
 from redham.reduction.integrate import compiled_hamilton_rhs
 from redham.reduction.model import (Body, Joint, MultibodyModel, _gradient_factors, hamilton_rhs, joint_values,
                                     kinematics, kinetic_gradient, kinetic_gradient_bilinear, metric, momentum_jacobian)
@@ -298,3 +299,17 @@ def test_compiled_reduced_terms_equal_the_numpy_form(which, rng):
         tol = COMPILED_ROUNDOFF + EPS * np.linalg.cond(ref.K11) * np.linalg.cond(ref.Kbar) * np.linalg.cond(ref.G11)
         for name in ("H", "A", "Kbar", "nu", "w", "dH1", "dHs", "G1s", "Gss", "xi_b", "qt1_dot", "pbar_dot"):
             assert _relative(getattr(fast, name), getattr(ref, name)) <= tol, name
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 0.0999999, 0.1000001, 0.7, 3.0])
+def test_compiled_reconstruction_rate_equals_the_numpy_form(angle, rng):
+    """``b^+ Theta(-b zeta)^-1 b xi`` on both sides of lie.SMALL_ANGLE, for a free and a planar first joint."""
+    for jt in (J.free("YXZ"), J.planar()):
+        b = lie.Ad(random_pose(rng)) @ jt.basis.T
+        bpinv = np.linalg.pinv(b)
+        axis = rng.normal(size=3)
+        zeta = bpinv @ np.concatenate([rng.normal(size=3), angle * axis / np.linalg.norm(axis)])
+        xi = rng.normal(size=b.shape[1])
+        ref = bpinv @ lie.se3_left_jacobian_inv(-(b @ zeta)) @ (b @ xi)
+        fast = compiled_kernel("reconstruction_rate")(zeta, xi, b, bpinv, lie.SMALL_ANGLE)
+        assert _relative(fast, ref) <= COMPILED_ROUNDOFF
