@@ -23,7 +23,7 @@ def test_imports_inside_functions_only_load_engines_lazily():
 
 
 def test_the_mathematics_depends_on_nothing_above_it():
-    """reduction/ imports only reduction/ (and numpy, scipy), and names no other package in a string
+    """reduction/ imports only reduction/ (and numpy, scipy, numba), and names no other package in a string
     (no "module:function" pointers resolved at run time)."""
     edges, _ = import_graph.graph()
     for m, targets in edges.items():
