@@ -149,14 +149,13 @@ def _chart(q, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, Y,
 
 
 @_jit
-def _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com):
+def _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com, W):
     """World frames ``W_i = W_parent r_rel,i y_i``, ``S_a = Ad_{W_i} T^Y_a``, ``I_s`` and COM positions.
 
     ``I_s`` from the pseudo-inertia ``P = W P_0 W^T = [[Sigma, m c], [m c^T, m]]`` as
     ``[[m I, -(m c)^], [(m c)^, tr(Sigma) I - Sigma]]`` (:func:`redham.reduction.model._spatial_inertias`).
     """
     N = Y.shape[0]
-    W = np.empty((N, 4, 4))
     local = np.empty((4, 4))
     tmp = np.empty((4, 4))
     P = np.empty((4, 4))
@@ -371,7 +370,8 @@ def full_rhs(q, p, tau, exp_table, frequencies, basis, seq_coord, seq_const, seq
     S = np.empty((D, 6))
     I_s = np.empty((N, 6, 6))
     com = np.empty((N, 3))
-    _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com)
+    _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com,
+                     np.empty((N, 4, 4)))
     K, _ = _metric(S, _composites(I_s, parents), joint_of_coord, incl, strict_T)
     L, ok = _cholesky(K)
     v = np.zeros((D, 1))
@@ -429,7 +429,8 @@ def reduced_core(qbar, Y0, T1, m, pbar, exp_table, frequencies, basis, seq_coord
     S = np.empty((D, 6))
     I_s = np.empty((N, 6, 6))
     com = np.empty((N, 3))
-    _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com)
+    _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com,
+                     np.empty((N, 4, 4)))
     Ic = _composites(I_s, parents)
     K, Wc = _metric(S, Ic, joint_of_coord, incl, strict_T)
     A = np.zeros((k, ns))
@@ -562,6 +563,68 @@ def section_terms(qt1, center, exp_table, frequencies, basis, seq_coord, seq_con
 
 
 @_jit
+def state_outputs(q, x, momenta, Y0, T1, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, parents,
+                  rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, start, dof, incl, strict_T, masses,
+                  gravity, m_sub, joint_to_link):
+    """What a reference reports at one state: velocities, COM positions, link poses, energy, momentum.
+
+    With ``momenta`` ``x`` is p and ``v = K^-1 p``; otherwise ``x`` is v.  Where ``T1`` has columns,
+    joint 1 is at ``Y0`` with base tangent ``T1`` (the reconstructed state of the reduced reference).
+    Energy ``1/2 v.K v + V`` (001 (4.25), ``1/2 p.v + V`` from momenta), momentum ``sum_i I_s V_i``
+    about the world origin, link poses ``W_i r_{i,0}^-1 (link pose at rest)``.
+    Returns ``(v, com, link, energy, momentum, ok)``; ``ok`` False where K is not positive definite.
+    """
+    N, D = parents.shape[0], q.shape[0]
+    k = T1.shape[1]
+    Y = np.empty((N, 4, 4))
+    T = np.empty((D, 6))
+    _chart(q, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, Y, T)
+    if k:
+        _copy4(Y0, Y[0])
+        for a in range(k):
+            for r in range(6):
+                T[a, r] = T1[r, a]
+    S = np.empty((D, 6))
+    I_s = np.empty((N, 6, 6))
+    com = np.empty((N, 3))
+    W = np.empty((N, 4, 4))
+    _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com, W)
+    link = np.empty((N, 4, 4))
+    for i in range(N):
+        _mat4(W[i], joint_to_link[i], link[i])
+    K, _ = _metric(S, _composites(I_s, parents), joint_of_coord, incl, strict_T)
+    v = np.empty((D, 1))
+    for a in range(D):
+        v[a, 0] = x[a]
+    if momenta:
+        L, ok = _cholesky(K)
+        if not ok:
+            return v[:, 0], com, link, 0.0, np.zeros(6), False
+        v = _cho_solve(L, v)
+    energy = _potential(masses, com, gravity)
+    for a in range(D):
+        if momenta:
+            energy += 0.5 * x[a] * v[a, 0]
+        else:
+            for b in range(D):
+                energy += 0.5 * v[a, 0] * K[a, b] * v[b, 0]
+    momentum = np.zeros(6)
+    V = np.zeros((N, 6))
+    h = np.empty(6)
+    for i in range(N):
+        if parents[i] >= 0:
+            for r in range(6):
+                V[i, r] = V[parents[i], r]
+        for a in range(start[i], start[i] + dof[i]):
+            for r in range(6):
+                V[i, r] += S[a, r] * v[a, 0]
+        _mat6_vec(I_s[i], V[i], h)
+        for r in range(6):
+            momentum[r] += h[r]
+    return v[:, 0], com, link, energy, momentum, True
+
+
+@_jit
 def _mat3(A, B):
     out = np.empty((3, 3))
     for i in range(3):
@@ -661,6 +724,8 @@ class CompiledTree:
             model.masses, model.gravity, model.m_sub[model.joint_of_coord]))
         self._sequences = {(): self._sequence({})}
         self._no_force = np.zeros(D)
+        self._no_base = (np.eye(4), np.zeros((6, 0)))
+        self._joint_to_link = np.ascontiguousarray((model.r0_inv @ model.link_pose).reshape(N, 4, 4))
 
     def _sequence(self, centers: dict):
         """``(seq_coord, seq_const, seq_start)`` of the chart with ``centers`` {(joint, factor): element}."""
@@ -695,6 +760,15 @@ class CompiledTree:
         v, pdot, ok = full_rhs(np.asarray(q, float), np.asarray(p, float), force, *self._constants,
                                *self.sequence(centers), *self._tree, *self._mass)
         return (v, pdot) if ok else None
+
+    def outputs(self, q, x, momenta: bool, centers=None, base=None):
+        """:func:`state_outputs`: ``(v, com, link, energy, momentum)``, or ``None`` where K is not positive
+        definite; ``base = (Y0, T1)`` places joint 1 (the reduced reference's reconstruction)."""
+        Y0, T1 = self._no_base if base is None else base
+        out = state_outputs(np.asarray(q, float), np.asarray(x, float), momenta, np.ascontiguousarray(Y0, float),
+                            T1, *self._constants, *self.sequence(centers), *self._tree, *self._mass,
+                            self._joint_to_link)
+        return out[:-1] if out[-1] else None
 
     def reduced_core(self, qbar, Y0, T1, m, pbar, centers=None):
         """:func:`reduced_core`: ``(K, A, Kbar, nu, w, H, dHs, Gss)``, or ``None`` where K11 or Kbar is not

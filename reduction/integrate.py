@@ -16,8 +16,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from . import lie
-from .model import (MultibodyModel, _cho, _cho_solve, hamilton_rhs, joint_values, kinematics, legendre,
-                    legendre_inverse, link_poses, metric_from_kinematics, potential, spatial_momentum)
+from .model import (MultibodyModel, _cho, hamilton_rhs, joint_values, kinematics, legendre, legendre_inverse,
+                    link_poses, metric, spatial_momentum)
 
 #: |cos(middle Euler angle)| at which a chart is re-centred: 0.3 is 72.5 deg,
 #: far enough from the singular set that the metric's conditioning is at most
@@ -187,8 +187,9 @@ def simulate_full(model: MultibodyModel, q0, v0, duration: float, sample_dt: flo
 def finish_trajectory(model: MultibodyModel, ts, qs, ps, cs, recharts=()) -> Trajectory:
     """Evaluate velocities, poses, energy and momentum at every sample.
 
-    One kinematics pass per sample serves all of them (``legendre_inverse``, ``state_outputs``
-    and ``hamiltonian`` would make three); the quaternions are converted in one batch.
+    One compiled kinematics pass per sample serves all of them
+    (:func:`redham.reduction.compiled.state_outputs`; in numpy forms ``legendre_inverse``,
+    ``state_outputs`` and ``hamiltonian``); the quaternions are converted in one batch.
     """
     S, N = len(ts), model.N
     vs = np.empty_like(qs)
@@ -197,10 +198,9 @@ def finish_trajectory(model: MultibodyModel, ts, qs, ps, cs, recharts=()) -> Tra
     for s in range(S):
         q, p = qs[s], ps[s]
         model.check_chart(q)
-        kin = kinematics(model, q, cs[s])
-        vs[s] = v = _cho_solve(_cho(model, metric_from_kinematics(model, kin), q)[0], p)
-        com[s], link[s] = kin.g[:, :3, 3], link_poses(model, kin)
-        mom[s] = spatial_momentum(model, q, v, kin=kin)
-        energy[s] = 0.5 * float(p @ v) + potential(model, q, kin=kin)
+        out = model.compiled.outputs(q, p, True, cs[s])
+        if out is None:                                   # the numpy form names what is singular
+            _cho(model, metric(model, q, cs[s]), q)
+        vs[s], com[s], link[s], energy[s], mom[s] = out
     quat = lie.rotation_to_quaternion(link[:, :, :3, :3])
     return Trajectory(np.asarray(ts), qs, vs, ps, list(cs), com, quat, link, energy, mom, list(recharts))

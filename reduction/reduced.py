@@ -42,8 +42,7 @@ from . import lie
 from .compiled import CompiledSection, compiled_kernel
 from .integrate import ATOL, RTOL, Trajectory, euler_events, integrate_segments, recenter_chart, sample_times
 from .model import (MultibodyModel, _cho_solve, _cholesky, _gradient_factors, _joint_arrays, _momentum_jacobians,
-                    joint_values, kinematics, kinematics_of_joints, kinetic_gradient_bilinear, link_poses,
-                    metric_from_kinematics, potential, potential_gradient, spatial_momentum)
+                    joint_values, kinematics, kinematics_of_joints, kinetic_gradient_bilinear, metric_from_kinematics, potential, potential_gradient, spatial_momentum)
 from .symmetry import (check_gravity_invariant, complement, first_joint_algebra, isotropy_algebra, section_chart,
                        structure_constants)
 
@@ -389,7 +388,8 @@ def _recenter_shape(sys: ReducedSystem, qt1, qbar, pbar, centers, center, joint,
 
 
 def _reconstruct(sys: ReducedSystem, ts, out, snaps, recharts):
-    """Every body's pose, the energy and momentum of the reconstructed state, and the G_mu check, per sample.
+    """Every body's pose, the energy and momentum of the reconstructed state (by the compiled
+    :func:`redham.reduction.compiled.state_outputs`), and the G_mu check, per sample.
 
     The group operations on q_1 (its exponential, and the log of ``h = q_1 chi^-1``) are batched
     over the samples: each is one numpy call whatever their number.
@@ -404,17 +404,16 @@ def _reconstruct(sys: ReducedSystem, ts, out, snaps, recharts):
     chis = np.empty((S, 4, 4))
     P = sys.iso @ np.linalg.pinv(sys.iso) if sys.iso.shape[1] else np.zeros((k, k))   # projector onto g_mu
     q1s = np.array([sn["q1_ref"] for sn in snaps]) @ lie.se3_exp(out[:, n1 + 2 * ns:] @ sys.b.T)
+    r0 = model.joints[0].pose
+    r0_inv, zero_base = lie.se3_inv(r0), np.zeros(k)
     for s in range(S):
         z, sn = out[s], snaps[s]
         qt1, qbar, pbar = z[:n1], z[n1:n1 + ns], z[n1 + ns:n1 + 2 * ns]
         tm = sys.terms(qt1, qbar, pbar, sn["centers"], sn["center"])
-        kin = sys.shape_kinematics(qbar, sn["centers"], q1s[s])
-        L = link_poses(model, kin)
-        com[s], link[s] = kin.g[:, :3, 3], L
         v = np.concatenate([tm.xi_b, tm.w])
-        K = metric_from_kinematics(model, kin)
-        energy[s] = 0.5 * v @ K @ v + potential(model, None, kin=kin)
-        mom[s] = spatial_momentum(model, None, v, kin=kin)
+        base = (r0_inv @ q1s[s] @ r0, sys.T1)                         # joint 1's element in its joint frame
+        _, com[s], link[s], energy[s], mom[s] = model.compiled.outputs(np.concatenate([zero_base, qbar]), v,
+                                                                       False, sn["centers"], base)
         H_red[s] = tm.H
         qs[s, :k], qs[s, k:] = np.nan, qbar
         vs[s, :k], vs[s, k:] = tm.xi_b, tm.w

@@ -19,7 +19,8 @@ from redham.reduction import joints as J, lie
 from redham.reduction.compiled import compiled_kernel
 from redham.reduction.integrate import compiled_hamilton_rhs
 from redham.reduction.model import (Body, Joint, MultibodyModel, _gradient_factors, hamilton_rhs, joint_values,
-                                    kinematics, kinetic_gradient, kinetic_gradient_bilinear, metric, momentum_jacobian)
+                                    kinematics, kinetic_gradient, kinetic_gradient_bilinear, link_poses, metric,
+                             metric_from_kinematics, momentum_jacobian, potential, spatial_momentum)
 from redham.reduction.reduced import reduce_state
 from redham.scenarios.spacecraft import spacecraft6dof
 
@@ -313,3 +314,36 @@ def test_compiled_reconstruction_rate_equals_the_numpy_form(angle, rng):
         ref = bpinv @ lie.se3_left_jacobian_inv(-(b @ zeta)) @ (b @ xi)
         fast = compiled_kernel("reconstruction_rate")(zeta, xi, b, bpinv, lie.SMALL_ANGLE)
         assert _relative(fast, ref) <= COMPILED_ROUNDOFF
+
+
+def test_compiled_state_outputs_equal_the_numpy_forms(tree, rng):
+    """Velocities, COMs, link poses, energy and momentum of a state, from momenta and from velocities."""
+    for centres in ({}, tree_centres(tree, rng)):
+        q, v = rng.uniform(-1, 1, tree.D), rng.normal(size=tree.D)
+        K = metric(tree, q, centres)
+        p = K @ v
+        kin = kinematics(tree, q, centres)
+        energy = 0.5 * v @ K @ v + potential(tree, q, centres, kin=kin)
+        for x, momenta in ((p, True), (v, False)):
+            vv, com, link, E, mom = tree.compiled.outputs(q, x, momenta, centres)
+            tol = COMPILED_ROUNDOFF + (EPS * np.linalg.cond(K) if momenta else 0.0)   # v from a solve
+            assert _relative(vv, v) <= tol
+            assert _relative(com, kin.g[:, :3, 3]) <= COMPILED_ROUNDOFF
+            assert _relative(link, link_poses(tree, kin)) <= COMPILED_ROUNDOFF
+            assert abs(E - energy) <= tol * max(abs(energy), 0.5 * v @ K @ v)
+            assert _relative(mom, spatial_momentum(tree, q, v, centres, kin=kin)) <= tol
+
+
+def test_compiled_outputs_place_the_first_joint_as_the_reduced_reference_does(rng):
+    sc = spacecraft6dof()
+    system, q1, qbar, pbar = reduce_state(sc.model, sc.q0, sc.v0)
+    v = rng.normal(size=sc.model.D)
+    r0 = sc.model.joints[0].pose
+    kin = system.shape_kinematics(qbar, None, q1)
+    _, com, link, E, mom = sc.model.compiled.outputs(np.concatenate([np.zeros(system.k), qbar]), v, False, None,
+                                                     (lie.se3_inv(r0) @ q1 @ r0, system.T1))
+    K = metric_from_kinematics(sc.model, kin)
+    assert _relative(com, kin.g[:, :3, 3]) <= COMPILED_ROUNDOFF
+    assert _relative(link, link_poses(sc.model, kin)) <= COMPILED_ROUNDOFF
+    assert abs(E - 0.5 * v @ K @ v) <= COMPILED_ROUNDOFF * 0.5 * v @ K @ v      # zero gravity
+    assert _relative(mom, spatial_momentum(sc.model, None, v, kin=kin)) <= COMPILED_ROUNDOFF
