@@ -11,8 +11,8 @@ its joint rates and base twist) over 5 s, sampled every 0.01 s.
   end to end (integration, re-centring, and every body's pose, energy and momentum at every
   sample, which the Pinocchio route does not compute).
 
-Printed in one run: wall time (min over ``--repeat`` runs, after one warm-up run that also
-loads the compiled kernels), the ratios to the Pinocchio route, the number of right-hand-side
+Printed in one run: CPU time (min over ``--repeat`` runs, after a warm-up that loads the
+compiled kernels), the ratios to the Pinocchio route, the number of right-hand-side
 evaluations, and the agreement of the final COM of every body between the three.  The first-call
 cost of the compiled kernels (compile, or load from numba's on-disk cache) is printed apart.
 
@@ -91,18 +91,20 @@ def counted(fn):
 
 
 def timed(fn, repeat: int):
+    """``(seconds, result)`` of ``fn``: the minimum over ``repeat`` runs of this process's CPU time, which
+    other load on a shared machine does not inflate as it does wall time (every route is single-threaded)."""
     best, out = np.inf, None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best, out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=5.0)
-    ap.add_argument("--repeat", type=int, default=3, help="runs per route (the minimum wall time is reported)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per route (the minimum CPU time is reported)")
     ap.add_argument("--numpy", action="store_true",
                     help="run the references on the numpy forms of their right-hand sides (the specification, "
                          "and the code before the compiled kernels) instead of the compiled kernels")
@@ -136,8 +138,8 @@ def main(argv=None) -> int:
 
     print(f"{'numpy forms' if args.numpy else 'compiled kernels'}: "
           f"{T:g} s of {sc.name} ({model.D} coordinates), DOP853 at rtol = atol = {RTOL:g}, "
-          f"wall time min over {args.repeat} runs")
-    print(f"{'route':<32}{'wall s':>9}{'x Pinocchio':>13}{'RHS calls':>11}{'realtime x':>12}")
+          f"CPU time min over {args.repeat} runs")
+    print(f"{'route':<32}{'CPU s':>9}{'x Pinocchio':>13}{'RHS calls':>11}{'realtime x':>12}")
     for name, t, n in (("Pinocchio ABA + DOP853 (Lie group)", t_pin, n_pin), ("reference-full", t_full, n_full),
                        ("reference-reduced", t_red, n_red)):
         print(f"{name:<32}{t:>9.3f}{t / t_pin:>13.2f}{n:>11d}{T / t:>12.1f}")
