@@ -106,8 +106,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--repeat", type=int, default=3, help="runs per route (the minimum CPU time is reported)")
     ap.add_argument("--numpy", action="store_true",
-                    help="run the references on the numpy forms of their right-hand sides (the specification, "
-                         "and the code before the compiled kernels) instead of the compiled kernels")
+                    help="run the references' right-hand sides in their numpy forms (the specification) instead "
+                         "of the compiled kernels; the outputs per sample and the reconstruction rate stay compiled")
     args = ap.parse_args(argv)
     if args.numpy:
         integrate.compiled_hamilton_rhs = hamilton_rhs
