@@ -8,8 +8,10 @@ right-hand side made of ~60 numpy calls spends most of its time between them.
 * :func:`full_rhs` is :func:`redham.reduction.model.hamilton_rhs`, 001 (2.8): chart, kinematics,
   the metric 001 (4.23), ``v = K^-1 p`` by Cholesky, ``pdot = dT/dq|_v - dV/dq``.
 * :func:`reduced_core` is the tree-sized part of :meth:`redham.reduction.reduced.ReducedSystem.terms`,
-  the reduced Hamiltonian 001 (5.36) and the shape blocks of 002 (2.7); the section's small
-  k x k algebra stays in numpy there.
+  the reduced Hamiltonian 001 (5.36) and the shape blocks of 002 (2.7); :func:`section_terms` the
+  section and ``Ad*_chi mu``; the k x k algebra that joins them stays in numpy there.
+* :func:`reconstruction_rate` is the reconstruction 002 (3.18) in exponential coordinates, and
+  :func:`state_outputs` what a reference reports per sample (poses, energy, momentum).
 
 Data layout.  A chart is a sequence of elements per joint (:mod:`redham.reduction.joints`): each
 factor's centre, if any, then its exponentials.  ``seq_coord[s]`` is the coordinate whose
@@ -709,7 +711,6 @@ class CompiledTree:
         _compile()
         D, N = model.D, model.N
         self.D, self.N = D, N
-        self._model = model
         self._factors = [[f.dim for f in j.type.factors] for j in model.joints]
         gen = model.generators
         self._constants = tuple(np.ascontiguousarray(a) for a in (
