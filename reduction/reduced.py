@@ -39,10 +39,10 @@ import numpy as np
 from scipy.linalg import lapack
 
 from . import lie
+from .compiled import CompiledSection, compiled_kernel
 from .integrate import ATOL, RTOL, Trajectory, euler_events, integrate_segments, recenter_chart, sample_times
 from .model import (MultibodyModel, _cho_solve, _cholesky, _gradient_factors, _joint_arrays, _momentum_jacobians,
-                    joint_values, kinematics, kinematics_of_joints, kinetic_gradient_bilinear, link_poses,
-                    metric_from_kinematics, potential, potential_gradient, spatial_momentum)
+                    joint_values, kinematics, kinematics_of_joints, kinetic_gradient_bilinear, metric_from_kinematics, potential, potential_gradient, spatial_momentum)
 from .symmetry import (check_gravity_invariant, complement, first_joint_algebra, isotropy_algebra, section_chart,
                        structure_constants)
 
@@ -55,6 +55,7 @@ RECONSTRUCTION_RECENTER = 1.0
 #: (sqrt(2 m_tot T), times the system's size for angular components) is round-off:
 #: forming mu from ~D products of O(1) terms leaves ~1e-15 of the scale.
 MOMENTUM_ROUNDOFF = 1e-12
+_IDENTITY = np.eye(4)
 
 
 def _solve(M: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -97,15 +98,16 @@ class ReducedSystem:
         self.k = self.b.shape[1]
         self.mu = np.asarray(mu_g, float)
         self.iso = isotropy_algebra(self.b, self.mu)
-        self.comp = complement(self.b, self.iso)
+        self.c = structure_constants(self.b)
+        self._c_mu = self.c @ self.mu                              # <mu, [b_i, b_j]>: the KKS form on g
+        self.comp = complement(self.b, self.iso, self._c_mu)
         self.section = section_chart(self.b, self.comp)
         self.n1 = self.comp.shape[1]
         self.ns = model.D - self.k
-        self.c = structure_constants(self.b)
         self.T1 = lie.Ad_inv(model.joints[0].pose) @ self.b     # joint-1 tangent for b-coordinate velocities
         self.bpinv = np.linalg.pinv(self.b)
-        self._c_mu = self.c @ self.mu                              # <mu, [b_i, b_j]>: the KKS form on g
         self._mu_world = self.bpinv.T @ self.mu                    # mu on se(3): Ad_coords(g)^T mu = b^T Ad_g^T mu_w
+        self._compiled_section = CompiledSection(self.section, self.b, self.bpinv, self._mu_world) if self.n1 else None
         G0 = self._G11(np.zeros(self.n1))
         self.G11_smin0 = np.linalg.svd(G0, compute_uv=False).min() if self.n1 else 1.0
 
@@ -117,8 +119,11 @@ class ReducedSystem:
         """Ad_g restricted to g, in b-coordinates (k, k)."""
         return self.bpinv @ lie.Ad(g) @ self.b
 
-    def section_at(self, qt1, center):
-        """chi = chi0(q~_1) c, its left-trivialised (Z^b) and right-trivialised (Z^s) tangents in b-coords."""
+    def section_at(self, qt1, center, compiled: bool = True):
+        """chi = chi0(q~_1) c, its left-trivialised (Z^b) and right-trivialised (Z^s) tangents in b-coords
+        (by :func:`redham.reduction.compiled.section_terms`, or with ``compiled=False`` the numpy form)."""
+        if compiled and self.n1:
+            return self._compiled_section.terms(qt1, center)[:3]
         chi0, T = self.section.evaluate(np.asarray(qt1, float))
         chi = chi0 @ center
         zb = self.bpinv @ (lie.Ad_inv(center) @ T)
@@ -130,9 +135,11 @@ class ReducedSystem:
         return zs.T @ self._c_mu @ zs
 
     def section_quality(self, qt1) -> float:
+        """The smallest singular value of the KKS block Gamma_11 at ``q~_1``, relative to the centre's."""
         if not self.n1:
             return 1.0
-        return np.linalg.svd(self._G11(qt1), compute_uv=False).min() / self.G11_smin0
+        zs = self.section_at(qt1, _IDENTITY)[2]
+        return np.linalg.svd(zs.T @ self._c_mu @ zs, compute_uv=False).min() / self.G11_smin0
 
     # ------------------------------------------------------------------ shape kinematics at q_1 = e
     def shape_kinematics(self, qbar, centers=None, q1: np.ndarray | None = None):
@@ -146,7 +153,34 @@ class ReducedSystem:
         return kinematics_of_joints(model, Y, T)
 
     # ------------------------------------------------------------------ the reduced vector field
-    def terms(self, qt1, qbar, pbar, centers=None, center=np.eye(4)) -> ReducedTerms:
+    def terms(self, qt1, qbar, pbar, centers=None, center=np.eye(4), compiled: bool = True) -> ReducedTerms:
+        """The reduced vector field 002 (2.7) and everything it is made of at one point.
+
+        The tree-sized part (the metric blocks, H~, dH~/dqbar, Gamma_ss) comes from the compiled
+        kernel :func:`redham.reduction.compiled.reduced_core`, or with ``compiled=False`` from the
+        numpy forms of :mod:`redham.reduction.model` (the specification the tests hold it to).
+        """
+        k = self.k
+        if compiled and self.n1:
+            chi, zb, zs, m = self._compiled_section.terms(qt1, center)
+        else:
+            chi, zb, zs = self.section_at(qt1, center, compiled)
+            m = self.b.T @ (lie.Ad(chi).T @ self._mu_world)          # Ad_coords(chi)^T mu
+        core = self.model.compiled.reduced_core(qbar, _IDENTITY, self.T1, m, pbar, centers) if compiled else None
+        if core is None:                       # the numpy forms also name a singular chart
+            core = self._core(qbar, pbar, m, centers)
+        K, A, Kbar, nu, w, H, dHs, Gss = core
+        c_m = self.c @ m                                               # <m, [b_i, b_j]>
+        dH1 = zb.T @ (c_m @ nu)
+        G11 = zs.T @ self._c_mu @ zs
+        G1s = zb.T @ c_m @ A
+        qt1_dot = _solve(G11, dH1 - G1s @ w) if self.n1 else np.zeros(0)
+        pbar_dot = -dHs - G1s.T @ qt1_dot - Gss.T @ w
+        return ReducedTerms(H, K[:k, :k], K[:k, k:], A, Kbar, m, nu, w, dH1, dHs, G11, G1s, Gss, nu - A @ w,
+                            qt1_dot, pbar_dot)
+
+    def _core(self, qbar, pbar, m, centers):
+        """The numpy form of :func:`redham.reduction.compiled.reduced_core`: ``(K, A, Kbar, nu, w, H, dHs, Gss)``."""
         k, model = self.k, self.model
         kin = self.shape_kinematics(qbar, centers)
         K = metric_from_kinematics(model, kin)
@@ -154,8 +188,6 @@ class ReducedSystem:
         c11 = _cholesky(K11)
         A = _cho_solve(c11, K1s)
         Kbar = Kss - K1s.T @ A
-        chi, zb, zs = self.section_at(qt1, center)
-        m = self.b.T @ (lie.Ad(chi).T @ self._mu_world)              # Ad_coords(chi)^T mu
         nu = _cho_solve(c11, m)
         try:
             w = _cho_solve(_cholesky(Kbar), pbar)
@@ -167,22 +199,14 @@ class ReducedSystem:
         # the shape motion) and Vn = (nu, 0): dT/dq at each, and the momentum Jacobian G of Vn,
         # whose rows contracted with the horizontal lifts hl(e_l) = (-A e_l, e_l) give
         # beta_kl = d(Vn^T K hl(e_l)) / dqbar_k.
-        Aw = A @ w
         Z = np.zeros((model.D, 2))                                     # columns Vh, Vn
-        Z[:k, 0], Z[k:, 0], Z[:k, 1] = -Aw, w, nu
+        Z[:k, 0], Z[k:, 0], Z[:k, 1] = -A @ w, w, nu
         Pi, B = _gradient_factors(model, kin, Z)
         dT = np.einsum("ain,ani->an", Pi[k:], B[k:])
         dHs = -dT[:, 0] - dT[:, 1] + potential_gradient(model, kin)[k:]
         G = _momentum_jacobians(model, kin, Pi[:, :, 1:], B[:, 1:])[0]
         beta = G[k:, k:] - G[k:, :k] @ A
-        Gss = beta - beta.T
-        c_m = self.c @ m                                               # <m, [b_i, b_j]>
-        dH1 = zb.T @ (c_m @ nu)
-        G11 = zs.T @ self._c_mu @ zs
-        G1s = zb.T @ c_m @ A
-        qt1_dot = _solve(G11, dH1 - G1s @ w) if self.n1 else np.zeros(0)
-        pbar_dot = -dHs - G1s.T @ qt1_dot - Gss.T @ w
-        return ReducedTerms(H, K11, K1s, A, Kbar, m, nu, w, dH1, dHs, G11, G1s, Gss, nu - Aw, qt1_dot, pbar_dot)
+        return K, A, Kbar, nu, w, H, dHs, beta - beta.T
 
     def reduced_metric(self, qt1, qbar, centers=None, center=np.eye(4)) -> np.ndarray:
         """K~ of 001 Theorem 5.4 in (q~_1, qbar) coordinates: K on the G_mu-horizontal lift of (q~_1', qbar').
@@ -307,13 +331,14 @@ def simulate_reduced(model: MultibodyModel, q0, v0, duration: float, sample_dt: 
     """
     sys, q1_0, qbar0, pbar0 = reduce_state(model, q0, v0)
     n1, ns, k = sys.n1, sys.ns, sys.k
+    reconstruction_rate = compiled_kernel("reconstruction_rate")
     st = {"center": q1_0.copy(), "centers": {}, "q1_ref": q1_0.copy()}
     o_s, o_p, o_z = n1, n1 + ns, n1 + 2 * ns
 
     def rhs(t, z):
         tm = sys.terms(z[:n1], z[o_s:o_p], z[o_p:o_z], st["centers"], st["center"])
         zeta = z[o_z:]
-        zeta_dot = sys.bpinv @ lie.se3_left_jacobian_inv(-(sys.b @ zeta)) @ (sys.b @ tm.xi_b)
+        zeta_dot = reconstruction_rate(zeta, tm.xi_b, sys.b, sys.bpinv, lie.SMALL_ANGLE)
         return np.concatenate([tm.qt1_dot, tm.w, tm.pbar_dot, zeta_dot])
 
     shape_events, targets = euler_events(model, offset=n1 - k, skip_joints=(0,))
@@ -363,34 +388,39 @@ def _recenter_shape(sys: ReducedSystem, qt1, qbar, pbar, centers, center, joint,
 
 
 def _reconstruct(sys: ReducedSystem, ts, out, snaps, recharts):
+    """Every body's pose, the energy and momentum of the reconstructed state (by the compiled
+    :func:`redham.reduction.compiled.state_outputs`), and the G_mu check, per sample.
+
+    The group operations on q_1 (its exponential, and the log of ``h = q_1 chi^-1``) are batched
+    over the samples: each is one numpy call whatever their number.
+    """
     model = sys.model
     n1, ns, k = sys.n1, sys.ns, sys.k
     S, N = len(ts), model.N
     com, link = np.empty((S, N, 3)), np.empty((S, N, 4, 4))
     energy, mom = np.empty(S), np.empty((S, 6))
     qs, vs = np.empty((S, model.D)), np.empty((S, model.D))
-    iso_residual = np.empty(S)
     H_red = np.empty(S)
+    chis = np.empty((S, 4, 4))
     P = sys.iso @ np.linalg.pinv(sys.iso) if sys.iso.shape[1] else np.zeros((k, k))   # projector onto g_mu
+    q1s = np.array([sn["q1_ref"] for sn in snaps]) @ lie.se3_exp(out[:, n1 + 2 * ns:] @ sys.b.T)
+    r0 = model.joints[0].pose
+    r0_inv, zero_base = lie.se3_inv(r0), np.zeros(k)
     for s in range(S):
         z, sn = out[s], snaps[s]
-        qt1, qbar, pbar, zeta = z[:n1], z[n1:n1 + ns], z[n1 + ns:n1 + 2 * ns], z[n1 + 2 * ns:]
+        qt1, qbar, pbar = z[:n1], z[n1:n1 + ns], z[n1 + ns:n1 + 2 * ns]
         tm = sys.terms(qt1, qbar, pbar, sn["centers"], sn["center"])
-        q1 = sn["q1_ref"] @ lie.se3_exp(sys.b @ zeta)
-        kin = sys.shape_kinematics(qbar, sn["centers"], q1)
-        L = link_poses(model, kin)
-        com[s], link[s] = kin.g[:, :3, 3], L
         v = np.concatenate([tm.xi_b, tm.w])
-        K = metric_from_kinematics(model, kin)
-        energy[s] = 0.5 * v @ K @ v + potential(model, None, kin=kin)
-        mom[s] = spatial_momentum(model, None, v, kin=kin)
+        base = (r0_inv @ q1s[s] @ r0, sys.T1)                         # joint 1's element in its joint frame
+        _, com[s], link[s], energy[s], mom[s] = model.compiled.outputs(np.concatenate([zero_base, qbar]), v,
+                                                                       False, sn["centers"], base)
         H_red[s] = tm.H
         qs[s, :k], qs[s, k:] = np.nan, qbar
         vs[s, :k], vs[s, k:] = tm.xi_b, tm.w
-        # h = q_1 chi(q~_1)^-1 must lie in G_mu: its log's component outside g_mu
-        chi, _, _ = sys.section_at(qt1, sn["center"])
-        eta = sys.bpinv @ lie.se3_log(q1 @ lie.se3_inv(chi))
-        iso_residual[s] = np.linalg.norm(eta - P @ eta)
+        chis[s] = sys.section_at(qt1, sn["center"])[0]
+    # h = q_1 chi(q~_1)^-1 must lie in G_mu: its log's component outside g_mu
+    eta = lie.se3_log(q1s @ lie.se3_inv(chis)) @ sys.bpinv.T
+    iso_residual = np.linalg.norm(eta - eta @ P.T, axis=1)
     quat = lie.rotation_to_quaternion(link[:, :, :3, :3])
     tr = Trajectory(np.asarray(ts), qs, vs, out[:, n1 + ns:n1 + 2 * ns], [sn["centers"] for sn in snaps],
                     com, quat, link, energy, mom, list(recharts))
