@@ -9,8 +9,9 @@ principal axes of ``J_i`` (numpy's ``eigh``), with a diagonal tensor, so
 PyBullet's own diagonalisation is the identity (checked at build).  A root
 free joint is PyBullet's floating base; any other root joint hangs from a
 massless, fixed ``world`` base link.  No collision or visual shapes (except for
-a nonholonomic scenario's wheel-ground contact, ``build(..., contact=...)``: a
-collision sphere per wheel and a ground plane, preloaded, pybullet_add_ground);
+a nonholonomic scenario's wheel-ground contact, ``build(..., contact=...)``: the
+base free (engines/free_base.py), a collision sphere per wheel and a frictionless
+caster sphere on a ground plane, pybullet_add_ground);
 gravity is
 the model's; linear, angular and joint damping are 0 for the base and every
 link; every motor is switched off (velocity motors with force 0; spherical
@@ -98,6 +99,7 @@ from redham.reduction.model import MultibodyModel
 
 from . import charts, convert
 from .base import Integrator, JointSupport, Unsupported
+from .free_base import PlanarView, floating_model
 
 #: Relative size below which a twist component counts as zero when classifying a joint.
 _AXIS_TOL = 1e-12
@@ -301,6 +303,10 @@ class PybulletSimulation:
             self._els.append(els)
             self._trees[self._tree_of[i]].els.extend(els)
         self._spherical = any(e.kind == "spherical" for els in self._els for e in els)
+        #: coordinates whose engine force ``B^-T tau`` changes with the state (an Euler chart's tangent)
+        self._state_dependent = np.zeros(model.D, bool)
+        for e in (e for els in self._els for e in els if e.kind in ("spherical", "base")):
+            self._state_dependent[e.coord:e.coord + (3 if e.kind == "spherical" else 6)] = True
         self._body_link = np.full(model.N, -1)
         self._dyn: list = [None] * model.N
         self.cid = pybullet.connect(pybullet.DIRECT)
@@ -312,7 +318,11 @@ class PybulletSimulation:
             self.close()
             raise
         self._link_in_body = np.stack([p.link_in_body for p in self._place])
+        self._link_in_com = np.stack([lie.se3_inv(Ib) @ L for Ib, L in zip(self._Ib, self._link_in_body)])
+        self._mass = np.array([m for m, _ in self._dyn])
+        self._principal_moments = np.stack([Id for _, Id in self._dyn])
         self._q_last = np.zeros(model.D)
+        self._links = None                  # _link_states of the current state, once read
         self.set_state(np.zeros(model.D), np.zeros(model.D))
 
     # ---------------------------------------------------------------- build
@@ -514,38 +524,6 @@ class PybulletSimulation:
             us.append(u)
         return pos, us
 
-    def _engine_joints(self, pos, us):
-        """Joint displacements ``y_i`` and twists ``w_i`` from PyBullet's state (its composition of the chain)."""
-        ys, ws = [], []
-        for i, els in enumerate(self._els):
-            u = us[self._tree_of[i]]
-            if els and els[0].kind == "base":
-                e = els[0]
-                bp, bo = pos[id(e)]
-                X = lie.se3(_rot_xyzw(bo), bp) @ lie.se3_inv(e.Ib)          # body frame in world
-                y = lie.se3_inv(self.model.joints[i].pose) @ X
-                E, _ = self._base_E(e, X[:3, :3])
-                ys.append(y)
-                ws.append(np.linalg.solve(E, u[e.u]))
-                continue
-            links = []
-            for e in els:
-                if e.kind == "spherical":
-                    Ib = e.Ib[:3, :3]
-                    links.append((lie.se3(Ib @ _rot_xyzw(pos[id(e)]) @ Ib.T),
-                                  np.concatenate([np.zeros(3), Ib @ u[e.u]])))
-                else:
-                    x = pos[id(e)][0]
-                    if e.kind == "revolute":
-                        links.append((lie.se3(charts.axis_rotation(e.axis, x)),
-                                      np.concatenate([np.zeros(3), e.axis * u[e.u][0]])))
-                    else:
-                        links.append((lie.se3(p=e.axis * x), np.concatenate([e.axis * u[e.u][0], np.zeros(3)])))
-            y, w = convert.chain_motion(links)
-            ys.append(y)
-            ws.append(w)
-        return ys, ws
-
     def _q_fast(self, pos) -> np.ndarray:
         """Reference coordinates from PyBullet's positions in closed form (for the maps inside a step)."""
         q = self._q_last.copy()
@@ -566,19 +544,13 @@ class PybulletSimulation:
         self._q_last = q
         return q
 
-    def _check(self, where: str) -> None:
-        """Raise if any position or velocity PyBullet holds is not finite (a NaN or inf survives the sums)."""
-        c, total = self.cid, 0.0
-        for tree in self._trees:
-            if not tree.fixed_base:
-                bp, bo = pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=c)
-                lv, av = pybullet.getBaseVelocity(tree.bid, physicsClientId=c)
-                total += sum(bp) + sum(bo) + sum(lv) + sum(av)
-            if tree.links:
-                for s in pybullet.getJointStatesMultiDof(tree.bid, tree.links, physicsClientId=c):
-                    total += sum(s[0]) + sum(s[1])
-        if not math.isfinite(total):
-            raise FloatingPointError(f"PyBullet: non-finite state after {where}")
+    @staticmethod
+    def _finite(pos, us) -> bool:
+        """Whether every position and velocity read is finite (a NaN or inf survives the sum)."""
+        total = sum(float(np.sum(u)) for u in us)
+        for p in pos.values():
+            total += float(np.sum(p[0]) + np.sum(p[1])) if isinstance(p, tuple) else float(np.sum(p))
+        return math.isfinite(total)
 
     # ---------------------------------------------------------------- Protocol
     def set_state(self, q: np.ndarray, v: np.ndarray) -> None:
@@ -606,16 +578,26 @@ class PybulletSimulation:
                     pybullet.resetJointState(tree.bid, e.link, float(e.scale * q[k]), float(u[e.u][0]),
                                              physicsClientId=c)
         self._q_last = q
+        self._links = None
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions in closed form (:meth:`_q_fast`), ``v = B(q)^-1 u``; FloatingPointError if not finite."""
         pos, us = self._read()
-        ys, ws = self._engine_joints(pos, us)
-        q, v = convert.coordinates_from_joint_poses(self.model, ys, ws, guess=self._q_last)
-        self._q_last = q
-        return q, v
+        if not self._finite(pos, us):
+            raise FloatingPointError("PyBullet: non-finite state")
+        q = self._q_fast(pos)
+        return q.copy(), np.linalg.solve(self._B(q), np.concatenate(us))
 
     def _link_states(self):
-        """Per body: (COM position, COM-frame quaternion xyzw, COM velocity, angular velocity), world."""
+        """Arrays over bodies: COM positions (N, 3), COM-frame rotations (N, 3, 3), COM velocities and
+        angular velocities (N, 3), world; read once per state (a sample's poses, COMs, energy and
+        momentum share them)."""
+        if self._links is None:
+            p, o, lv, av = (np.array(x, float) for x in zip(*self._read_link_states()))
+            self._links = (p, lie.quaternion_to_rotation(o[:, [3, 0, 1, 2]]), lv, av)
+        return self._links
+
+    def _read_link_states(self):
         c, out = self.cid, [None] * self.model.N
         for tree in self._trees:
             links = [int(self._body_link[i]) for i in tree.bodies if self._body_link[i] >= 0]
@@ -633,21 +615,26 @@ class PybulletSimulation:
         return out
 
     def link_poses(self) -> np.ndarray:
-        out = np.zeros((self.model.N, 4, 4))
-        for i, (p, o, _, _) in enumerate(self._link_states()):
-            W = lie.se3(_rot_xyzw(o), np.array(p))               # COM principal frame, world
-            out[i] = W @ lie.se3_inv(self._Ib[i]) @ self._link_in_body[i]
-        return out
+        p, R, _, _ = self._link_states()
+        W = np.zeros((self.model.N, 4, 4))                    # COM principal frames, world
+        W[:, :3, :3], W[:, :3, 3], W[:, 3, 3] = R, p, 1.0
+        return W @ self._link_in_com
 
     def com_positions(self) -> np.ndarray:
-        return np.array([s[0] for s in self._link_states()], float)
+        return self._link_states()[0].copy()
 
     def _apply(self, q: np.ndarray, tau) -> None:
         """Generalised forces in reference coordinates -> duals of PyBullet's velocities, for one step."""
-        if tau is None:
-            return
+        if tau is not None:
+            self._apply_force(self._engine_force(q, tau))
+
+    def _engine_force(self, q: np.ndarray, tau) -> np.ndarray:
+        """The duals ``f`` of PyBullet's velocities with ``tau_ref = B^T f``."""
+        return np.linalg.solve(self._B(q).T, np.asarray(tau, float))
+
+    def _apply_force(self, f: np.ndarray) -> None:
+        """Apply ``f`` (:meth:`_engine_force`) for the next step: PyBullet clears it after each step."""
         c = self.cid
-        f = np.linalg.solve(self._B(q).T, np.asarray(tau, float))     # tau_ref = B^T f
         r = 0
         for tree in self._trees:
             fu = f[r:r + tree.nu]
@@ -666,15 +653,28 @@ class PybulletSimulation:
                     pybullet.setJointMotorControl2(tree.bid, e.link, pybullet.TORQUE_CONTROL,
                                                    force=float(fu[e.u][0]), physicsClientId=c)
 
-    def step(self, tau: np.ndarray | None = None) -> None:
-        if tau is not None:
-            pos, _ = self._read()
-            self._apply(self._q_fast(pos), tau)
+    def advance(self, steps: int, tau: np.ndarray | None = None) -> None:
+        """``steps`` calls of ``stepSimulation`` with ``tau`` held (PyBullet has no multi-step call, and
+        clears applied forces after each step, so they are re-applied before each; their image is
+        recomputed only where it changes with the state, on an Euler chart's coordinates)."""
+        c = self.cid
         try:
-            pybullet.stepSimulation(physicsClientId=self.cid)
+            if tau is None:
+                for _ in range(steps):
+                    pybullet.stepSimulation(physicsClientId=c)
+            elif not np.any(np.asarray(tau)[self._state_dependent]):
+                f = self._engine_force(self._q_fast(self._read()[0]), tau)
+                for _ in range(steps):
+                    self._apply_force(f)
+                    pybullet.stepSimulation(physicsClientId=c)
+            else:
+                for _ in range(steps):
+                    self._apply(self._q_fast(self._read()[0]), tau)
+                    pybullet.stepSimulation(physicsClientId=c)
         except pybullet.error as err:
             raise RuntimeError(f"PyBullet stepSimulation failed: {err}") from err
-        self._check("stepSimulation")
+        finally:
+            self._links = None
 
     def _probe(self, q: np.ndarray, taus, h: float) -> list[np.ndarray]:
         """``(u+ - u)/h`` of one step of length h per generalised force in ``taus``; the state is restored."""
@@ -697,6 +697,7 @@ class PybulletSimulation:
             pybullet.setTimeStep(self.dt, physicsClientId=c)
             pybullet.restoreState(sid, physicsClientId=c)
             pybullet.removeState(sid, physicsClientId=c)
+            self._links = None
         return out
 
     def accelerations(self, tau: np.ndarray | None = None) -> np.ndarray:
@@ -763,19 +764,13 @@ class PybulletSimulation:
         return K
 
     def _energy_terms(self):
-        T = V = 0.0
-        P, L = np.zeros(3), np.zeros(3)
-        g = self.model.gravity
-        for i, (p, o, lv, av) in enumerate(self._link_states()):
-            m, Id = self._dyn[i]
-            R = _rot_xyzw(o)
-            p, lv, av = np.array(p), np.array(lv), np.array(av)
-            Iw = R @ np.diag(Id) @ R.T
-            T += 0.5 * m * lv @ lv + 0.5 * av @ Iw @ av
-            V -= m * g @ p
-            P += m * lv
-            L += np.cross(p, m * lv) + Iw @ av
-        return T, V, P, L
+        p, R, lv, av = self._link_states()
+        m, Id = self._mass, self._principal_moments
+        Iw_av = np.einsum("nij,nj->ni", R, Id * np.einsum("nji,nj->ni", R, av))    # R diag(I) R^T omega
+        mv = m[:, None] * lv
+        T = 0.5 * float(np.sum(mv * lv) + np.sum(av * Iw_av))
+        V = -float(m @ (p @ self.model.gravity))
+        return T, V, mv.sum(axis=0), (np.cross(p, mv) + Iw_av).sum(axis=0)
 
     def energy(self) -> float:
         """Sum over bodies of 1/2 m |v_COM|^2 + 1/2 w^T I w - m g.p_COM from getLinkState and PyBullet's
@@ -805,65 +800,63 @@ class PybulletSimulation:
 # (redham.scenarios.rover.rover_contact) says where and how hard.
 
 
-#: PyBullet contact stiffness (N/m) and damping (N s/m) of the wheels (``changeDynamics``), which turn
-#: the wheel-ground contact into Bullet's soft contact (ERP = h k / (h k + d), CFM = 1 / (h k + d)); with
-#: the normal Jacobian zero, the normal force is k x (depth - contactSlop) whatever the step.  Without
-#: them (Bullet's rigid contact) the normal impulse of a zero-Jacobian row is 0 and there is no friction.
-#: Measured on the rover (5 s, dt 1e-3): k = 1e5 .. 1e8 and d = 0 .. 1e4, 200 or 1000 solver iterations
-#: give the same slip to 1e-15 (friction rows are rigid velocity constraints; only the normal is soft).
+#: PyBullet contact stiffness (N/m) and damping (N s/m) of the wheels and the caster (``changeDynamics``),
+#: which turn their contacts into Bullet's soft contact (ERP = h k / (h k + d), CFM = 1 / (h k + d)).
+#: Chosen by measurement on the rover, 1 s at dt = 1e-3 (benchmarks/rover_contact_sweep.py, docs/engines.md
+#: §7): the base sinks ~ m g / (3 k) (95 um at 1e6 N/m, 0.95 um at 1e8) while the slip stays ~1e-3 m/s
+#: whatever k (Bullet's friction rows, not the normal's compliance, set it); above 1e8 the height still
+#: falls as 1/k but the roll saturates at ~2.5e-7 rad and the slip rises 5 %, so 1e8 is kept.
 PYBULLET_STIFFNESS = 1e8
 PYBULLET_DAMPING = 1e4
 PYBULLET_SOLVER_ITERATIONS = 200
 
 
+def _pybullet_sphere(radius: float, pos) -> str:
+    return (f'<collision><origin xyz="{float(pos[0])!r} {float(pos[1])!r} {float(pos[2])!r}" rpy="0 0 0"/>'
+            f'<geometry><sphere radius="{float(radius)!r}"/></geometry></collision>')
+
+
 def pybullet_collision(sim, i: int) -> str:
-    """The URDF ``<collision>`` of body i: a sphere of radius b at the wheel centre, or nothing."""
-    for w in sim.contact["wheels"]:
-        if w["body"] == sim.model.bodies[i].name:
-            p = sim._place[i].com_in_body[:3, 3]
-            return (f'<collision><origin xyz="{p[0]!r} {p[1]!r} {p[2]!r}" rpy="0 0 0"/>'
-                    f'<geometry><sphere radius="{float(w["radius"])!r}"/></geometry></collision>')
-    return ""
+    """The URDF ``<collision>`` of body i: a wheel's sphere of radius b at its centre, the caster's sphere
+    on the base, or nothing."""
+    name = sim.model.bodies[i].name
+    out = [_pybullet_sphere(w["radius"], sim._place[i].com_in_body[:3, 3])
+           for w in sim.contact["wheels"] if w["body"] == name]
+    cs = sim.contact["caster"]
+    if cs["body"] == name:
+        out.append(_pybullet_sphere(cs["radius"], cs["position"]))
+    return "".join(out)
 
 
-def _pybullet_wheel_links(sim):
-    out = []
-    for w in sim.contact["wheels"]:
-        i = sim.model.body_index(w["body"])
-        out.append((sim._trees[sim._tree_of[i]].bid, int(sim._body_link[i])))
-    return out
+def _pybullet_link(sim, body: str):
+    i = sim.model.body_index(body)
+    return sim._trees[sim._tree_of[i]].bid, int(sim._body_link[i])
 
 
 def pybullet_add_ground(sim) -> None:
-    """A static ground plane lifted by the preload depth, the wheels' friction and soft-contact parameters."""
+    """A static ground plane, the wheels' friction, the caster's none, and their soft-contact parameters."""
     c, con = sim.cid, sim.contact
     mu, k, d = float(con["friction"]), PYBULLET_STIFFNESS, PYBULLET_DAMPING
-    delta = float(con["normal_load_N"]) / k
     shape = pybullet.createCollisionShape(pybullet.GEOM_PLANE, physicsClientId=c)
     sim.ground = pybullet.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape,
-                                          basePosition=[0.0, 0.0, float(con["ground_z"]) + delta],
-                                          physicsClientId=c)
-    # Bullet multiplies the two bodies' friction coefficients: the plane's 1 leaves the wheels' mu
+                                          basePosition=[0.0, 0.0, float(con["ground_z"])], physicsClientId=c)
+    # Bullet multiplies the two bodies' friction coefficients: the plane's 1 leaves the wheels' mu, and the
+    # caster's 0 makes it frictionless
     pybullet.changeDynamics(sim.ground, -1, lateralFriction=1.0, rollingFriction=0.0, spinningFriction=0.0,
                             restitution=0.0, physicsClientId=c)
-    for bid, link in _pybullet_wheel_links(sim):
-        pybullet.changeDynamics(bid, link, lateralFriction=mu, rollingFriction=0.0, spinningFriction=0.0,
+    cs = con["caster"]
+    for body, f in [*((w["body"], mu) for w in con["wheels"]), (cs["body"], float(cs["friction"]))]:
+        bid, link = _pybullet_link(sim, body)
+        pybullet.changeDynamics(bid, link, lateralFriction=f, rollingFriction=0.0, spinningFriction=0.0,
                                 restitution=0.0, contactStiffness=k, contactDamping=d, physicsClientId=c)
-    # contactSlop (default 1e-5 m) is subtracted from the depth: 0, so the preload is k x depth exactly
+    # contactSlop (default 1e-5 m) is subtracted from the depth: 0, so the normal force is k x depth
     pybullet.setPhysicsEngineParameter(numSolverIterations=PYBULLET_SOLVER_ITERATIONS, contactSlop=0.0,
                                        physicsClientId=c)
-    sim.contact_depth_m = delta
     sim.contact_note = (
-        f"wheel-ground contact (engines/pybullet.py): collision spheres r = b on a static plane, lateral friction "
-        f"mu = {mu:g}, rolling and spinning friction 0, soft contact k = {k:g} N/m, d = {d:g} N s/m, "
-        f"{PYBULLET_SOLVER_ITERATIONS} solver iterations; the planar joint carries the weight, so the normal "
-        f"force is a preload: plane lifted {delta * 1e3:.4g} mm into the wheels, k x depth = "
-        f"{con['normal_load_N']:.4g} N per wheel (m_tot g / 2)")
-
-
-def pybullet_normal_forces(sim) -> np.ndarray:
-    """Normal force (N) of every wheel-ground contact point of the last step."""
-    return np.array([p[9] for p in pybullet.getContactPoints(bodyA=sim.ground, physicsClientId=sim.cid)])
+        f"wheel-ground contact (engines/pybullet.py): free base on a static plane; wheels are collision spheres "
+        f"r = b, lateral friction mu = {mu:g}; caster a sphere r = {cs['radius']:g} m, friction "
+        f"{cs['friction']:g}; rolling and spinning friction 0, soft contact k = {k:g} N/m, d = {d:g} N s/m, "
+        f"{PYBULLET_SOLVER_ITERATIONS} solver iterations; the contact carries the weight (no preload)")
 
 
 class PybulletAdapter:
@@ -885,7 +878,7 @@ class PybulletAdapter:
         return charts.support_table(_describe)
 
     def contact_support(self, integrator: str) -> str | None:
-        """PyBullet's one integrator realises the rover's wheel-ground contact (spheres on a plane, preloaded)."""
+        """PyBullet's one integrator realises the rover's wheel-ground contact (a free base on a plane)."""
         return None
 
     def build(self, model: MultibodyModel, integrator: str, dt: float,
@@ -895,7 +888,9 @@ class PybulletAdapter:
             raise ValueError(f"unknown PyBullet integrator {integrator!r}; known: {', '.join(_INTEGRATORS)}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"PyBullet needs a positive fixed step, got dt = {dt}")
-        return PybulletSimulation(model, key, dt, contact)
+        if contact is None:
+            return PybulletSimulation(model, key, dt)
+        return PlanarView(PybulletSimulation(floating_model(model), key, dt, contact), model)
 
 
 ADAPTER = PybulletAdapter()

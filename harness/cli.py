@@ -101,10 +101,13 @@ def cmd_validate(args) -> int:
                            seed=args.seed, at_rest=args.at_rest, repair_inertia=args.repair_inertia,
                            mimic_independent=args.mimic_independent, lenient_xml=args.lenient_xml)
     _print_summary(summary, Path(summary["out"]))
+    imported = summary.get("import") or {}
+    for note in imported.get("notes", []):
+        print(f"{imported['format']} import: {note}")
     st = summary["initial_state"]
     print(f"initial state: {st.get('how')}" + (f"; seed {st['seed']}" if st.get("seed") is not None else "")
           + f"; kinetic energy {st.get('kinetic_energy_J', float('nan')):.3g} J")
-    for c in summary["import"]["changes"]:
+    for c in imported.get("changes", []):
         print(f"changed on import: {c}")
     fl = summary["reference_floor"]
     print(f"reference floor {fl['floor_m']:.2e} m; the reference moved {fl['motion_m']:.2e} m "
@@ -168,8 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--convergence", action="store_true",
                    help="also run a step sweep per engine and integrator: convergence and speed-accuracy "
                         "sections in summary.json and the report (default off; minutes per engine)")
-    v = sub.add_parser("validate", help="validate a URDF robot on the engines against the reference")
-    v.add_argument("robot", help="the robot's URDF file")
+    v = sub.add_parser("validate", help="validate a robot (URDF, MJCF or SDF) on the engines against the reference")
+    v.add_argument("robot", help="the robot's URDF, MJCF (MuJoCo) or SDF file; the format is read from the "
+                                 "root element, else the extension")
     v.add_argument("--base", choices=["free", "fixed", "planar"], default="free",
                    help="free: a free joint at the root, zero gravity unless --gravity; planar: moves in the "
                         "world XY plane under gravity -Z; fixed: the root welded to the world (default free)")

@@ -89,7 +89,7 @@ class Metric:
     header: str               # the run table's (short) column header
     unit: str
     series: str | None = None     # the per-sample column this metric summarises ...
-    reduce: str | None = None     # ... as its "max" or its "final" value (the runner computes it)
+    reduce: str | None = None     # ... as its "max", "absmax" (of a signed series) or "final" value (the runner computes it)
     better: str | None = "lower"  # "lower", "higher", or None: not judged (timings, designed values)
     timing: bool = False          # machine-dependent: shown by compare, never judged
     order_one: bool = False       # an O(1) figure: 3 significant digits instead of e-notation
@@ -107,6 +107,10 @@ SERIES: dict[str, Series] = {s.column: s for s in (
     Series("native_momentum_linear_error_rel", "|P(t) − P(0)| / S_P"),
     Series("native_momentum_angular_error_rel", "|L_O(t) − L_O(0)| / S_L"),
     Series("constraint_violation", "constraint residual |A(q) q̇| (m/s)"),
+    # a free base standing in for the reference's planar one (engines/free_base.py): its departure from the plane
+    Series("base_height_m", "|base height z| off the plane (m)"),
+    Series("base_roll_rad", "|base roll| (rad)"),
+    Series("base_pitch_rad", "|base pitch| (rad)"),
     Series("tracking_error", "tracking error (m; a radian counts as L m)"),
     Series("lyapunov", "Lyapunov function V_L"),
     Series("dissipation", "∫₀ᵗ v_eᵀ K_D v_e dt", log=False),
@@ -127,17 +131,40 @@ METRICS: dict[str, Metric] = {m.key: m for m in (
            "orient.", "rad", series="orientation_error_rad", reduce="max", core=True, printed="orient (rad)"),
     Metric("constraint_violation_max", "slip / constraint violation (m/s)", "constraints", "violation max",
            "m/s", series="constraint_violation", reduce="max"),
+    Metric("base_height_departure_max_m", "base height departure from the plane (m)", "departure from the plane",
+           "height", "m", series="base_height_m", reduce="absmax"),
+    Metric("base_roll_max_rad", "base roll departure (rad)", "departure from the plane", "roll", "rad",
+           series="base_roll_rad", reduce="absmax"),
+    Metric("base_pitch_max_rad", "base pitch departure (rad)", "departure from the plane", "pitch", "rad",
+           series="base_pitch_rad", reduce="absmax"),
     Metric("tracking_error_final", "final tracking error (m)", "tracking", "error final", "m",
            series="tracking_error", reduce="final"),
     Metric("tracking_decay_rate", "fitted decay rate (1/s)", "tracking", "decay rate fitted", "1/s",
            better="higher", order_one=True),
     Metric("tracking_decay_rate_designed", "designed decay rate (1/s)", "tracking", "designed", "1/s",
            better=None, order_one=True),
-    Metric("wall_time_s", "wall time (s)", "cost", "wall time", "s", better=None, timing=True, order_one=True,
+    Metric("wall_time_s", "wall time, engine stepping (s)", "cost", "wall time", "s", better=None, timing=True, order_one=True,
            core=True),
+    Metric("harness_time_s", "redham's own time in the loop (s)", "cost", "harness time", "s", better=None, timing=True,
+           order_one=True, core=True),
     Metric("realtime_factor", "realtime factor (sim s / wall s)", "cost", "realtime factor", "sim s / wall s",
            better=None, timing=True, order_one=True, core=True, printed="RTF"),
 )}
+
+
+#: summary.json's ``timing``: what an engine run's timings hold (docs/design.md, "The timed region").
+TIMING = {
+    "wall_time_s": "engines: the engine's stepping only, the timed region: per sample interval (in closed loops "
+                   "per control period, the input held) one Simulation.advance call that hands the interval to "
+                   "the engine (a native multi-step call where it has one: MuJoCo mj_step(m, d, n), Drake one "
+                   "AdvanceTo; otherwise a tight loop of its step call), re-applying the input per step only where "
+                   "the engine clears it or its engine image changes with the state; references: their whole "
+                   "integration and reconstruction",
+    "harness_time_s": "engines: redham's own time in the sampling loop, outside the timed region: setting the "
+                      "initial state, reading and normalising the state, link poses, COMs, the reference's and "
+                      "the engine's energy and momentum, finiteness checks, and in closed loops the controller",
+    "realtime_factor": "simulated seconds per second of wall_time_s",
+}
 
 
 def metric_label(key: str) -> str:
@@ -146,11 +173,15 @@ def metric_label(key: str) -> str:
     return m.label if m else key.replace("_", " ")
 
 
+#: How a metric summarises its series (``Metric.reduce``).
+REDUCERS = {"max": np.max, "absmax": lambda y: np.max(np.abs(y)), "final": lambda y: y[-1]}
+
+
 def series_metrics(series: dict[str, np.ndarray]) -> dict[str, float]:
     """Every registered metric that summarises a per-sample quantity present in ``series``."""
     out = {}
     for m in METRICS.values():
         y = series.get(m.series) if m.series else None
         if isinstance(y, np.ndarray) and y.size:
-            out[m.key] = float(np.max(y)) if m.reduce == "max" else float(y[-1])
+            out[m.key] = float(REDUCERS[m.reduce](y))
     return out

@@ -286,8 +286,8 @@ def validate(sc: Scenario, engines: list[str], references: list[str], configs, o
     summary = execute(sc, references, plan_for(engine_names, configs), out, command, workers=workers,
                       render=False, fixed_base=fixed_base, timeout=timeout)
     summary["reference_floor"] = measured_floor(Path(out), summary, res[-1][0])
-    summary["import"] = {"urdf": sc.params.get("urdf"), "base": sc.params.get("base"),
-                         "changes": list(sc.params.get("changes", []))}
+    # the robot file's format, what its import stripped (notes) and what the opt-ins changed
+    summary["import"] = {**sc.params.get("import", {}), "changes": list(sc.params.get("changes", []))}
     assess(summary, conformance)
     results.write_json(Path(out) / "summary.json", summary)
     render_report(out)

@@ -14,11 +14,10 @@ from redham.harness.compare import CompareInputError, compare as _compare
 from redham.harness.execute import execute
 from redham.harness.inputs import BadInput, engine_configs, parse_engines, parse_integrator_option, result_folder_for
 from redham.harness.validate import nothing_moves, plan_for, validate as _validate
-from redham.reduction.urdf import load_urdf
 from redham.reports.html import NotAResultFolder, render_report
 from redham.scenarios import SCENARIOS, Scenario, get_scenario as _get_scenario
 from redham.scenarios.tracking import tracking_setup
-from redham.scenarios.urdf_robot import urdf_scenario
+from redham.scenarios.robot_files import load_robot_file, robot_file_scenario
 
 
 def list_scenarios() -> list[str]:
@@ -37,11 +36,13 @@ def get_scenario(name: str) -> Scenario:
 def _robot_file(path) -> None:
     p = Path(path)
     if not p.is_file():
-        raise BadInput(f"robot file {path} {'is a folder' if p.is_dir() else 'does not exist'}; give a URDF file")
+        raise BadInput(f"robot file {path} {'is a folder' if p.is_dir() else 'does not exist'}; "
+                       f"give a URDF, MJCF or SDF file")
 
 
 def load_robot(path, base: str = "free", gravity=None):
-    """The reference :class:`~redham.reduction.model.MultibodyModel` of a URDF file.
+    """The reference :class:`~redham.reduction.model.MultibodyModel` of a URDF, MJCF or SDF file
+    (the format by content and extension, ``redham.scenarios.robot_files``).
 
     ``base`` is ``free`` (a free joint at the root, zero gravity unless
     ``gravity``), ``planar`` (moves in the world XY plane, gravity -Z) or
@@ -49,7 +50,7 @@ def load_robot(path, base: str = "free", gravity=None):
     """
     _robot_file(path)
     try:
-        return load_urdf(path, base=base, gravity=gravity)
+        return load_robot_file(path, base=base, gravity=gravity).model
     except (ValueError, OSError) as e:
         raise BadInput(str(e).splitlines()[0]) from None
 
@@ -66,10 +67,10 @@ def robot_scenario(path, base: str = "free", joint_positions=None, joint_rates=N
     _robot_file(path)
     seed = inputs.seed(seed)
     try:
-        return urdf_scenario(path, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
-                             base_twist=base_twist, duration=duration, gravity=gravity, seed=seed, at_rest=at_rest,
-                             repair_inertia=repair_inertia, mimic="independent" if mimic_independent else "refuse",
-                             lenient_xml=lenient_xml)
+        return robot_file_scenario(path, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
+                                   base_twist=base_twist, duration=duration, gravity=gravity, seed=seed,
+                                   at_rest=at_rest, repair_inertia=repair_inertia,
+                                   mimic="independent" if mimic_independent else "refuse", lenient_xml=lenient_xml)
     except (ValueError, OSError) as e:
         raise BadInput(str(e).splitlines()[0]) from None
 

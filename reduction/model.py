@@ -37,12 +37,14 @@ minimises.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg
 from scipy.linalg import lapack
 
 from . import lie
+from .compiled import CompiledTree
 from .joints import JointType
 
 #: |cos| of an Euler chart's middle angle below which the chart is treated as
@@ -96,6 +98,19 @@ def validate_inertia(name: str, mass: float, J: np.ndarray) -> None:
     if a + b < c * (1 - 1e-9):
         raise ValueError(f"body {name!r}: inertia violates the triangle inequality "
                          f"({a:.6g} + {b:.6g} < {c:.6g})")
+
+
+def lumped_inertia(parts: list[tuple[float, np.ndarray, np.ndarray]], axes: np.ndarray):
+    """Mass, COM frame and inertia of rigidly joined parts ``(mass, world COM frame, inertia)``,
+    the inertia about the combined COM in a frame with rotation ``axes`` (parallel-axis sum)."""
+    m = sum(p[0] for p in parts)
+    c = sum(mk * F[:3, 3] for mk, F, _ in parts) / m
+    Jc = np.zeros((3, 3))
+    for mk, F, Jk in parts:
+        Rk = axes.T @ F[:3, :3]
+        d = axes.T @ (F[:3, 3] - c)
+        Jc += Rk @ Jk @ Rk.T + mk * (d @ d * np.eye(3) - np.outer(d, d))
+    return m, lie.se3(axes, c), 0.5 * (Jc + Jc.T)
 
 
 @dataclass
@@ -213,6 +228,11 @@ class MultibodyModel:
         pseudo_com[:, 3, 3] = self.masses
         self._pseudo_inertia = self._joint_to_com @ pseudo_com @ self._joint_to_com.swapaxes(-1, -2)
         self._gravity_force = self.m_sub[k, None] * self.gravity   # (D, 3): the force on each coordinate's subtree
+
+    @cached_property
+    def compiled(self) -> CompiledTree:
+        """The compiled kernels of the evaluation path on this model (built, and numba loaded, at first use)."""
+        return CompiledTree(self)
 
     # ------------------------------------------------------------------ topology (paper 001 §3.3)
     @property
@@ -383,8 +403,8 @@ def com_body_twists(model: MultibodyModel, kin: Kinematics, v: np.ndarray) -> np
     return np.einsum("iab,ib->ia", lie.Ad_inv(kin.g), body_twists(model, kin, v))
 
 
-def kinetic_energy(model: MultibodyModel, q, v, centers: Centers | None = None) -> float:
-    kin = kinematics(model, q, centers)
+def kinetic_energy(model: MultibodyModel, q, v, centers: Centers | None = None, kin: Kinematics | None = None) -> float:
+    kin = kinematics(model, q, centers) if kin is None else kin
     Vb = com_body_twists(model, kin, v)
     return 0.5 * float(np.einsum("ia,iab,ib->", Vb, model.h, Vb))
 

@@ -131,6 +131,14 @@ def _budget_lines(run: dict) -> str:
     return ("<br>or " if _either(budget) else "<br>").join(parts)
 
 
+def _timing_note(summary: dict) -> str:
+    """What the folder's timings hold, from its summary.json ``timing`` (older folders have none)."""
+    timing = summary.get("timing") or {}
+    parts = [f"{METRICS[k].label if k in METRICS else k}: {timing[k]}." for k in ("wall_time_s", "harness_time_s")
+             if k in timing]
+    return (" " + " ".join(_e(p) for p in parts)) if parts else ""
+
+
 def _run_table(summary: dict, palette: _Palette) -> str:
     runs = sorted_runs(summary.get("runs", []))
     if not runs:
@@ -186,7 +194,7 @@ def _run_table(summary: dict, palette: _Palette) -> str:
             + '<p class="caption">Metrics as defined in docs/design.md: drifts are maxima over samples relative to the '
               'scales S_E, S_P, S_L above; errors vs the reference are maxima over bodies and samples; '
               '— means the metric does not apply to the run or was not measured. Hover a budget badge for the '
-              'measured values and where the budget comes from.'
+              'measured values and where the budget comes from.' + _timing_note(summary)
             + (f" No run has a value of: {_e(', '.join(left_out))}, so those columns are left out." if left_out else "")
             + "</p>")
 
@@ -231,7 +239,18 @@ def _verdict(summary: dict) -> str:
             rows.append(f"<li>{_badge(text, cls, f'redham validate: {text}')} <b>{_e(engine)}</b>: "
                         f"{_e(v.get('line', ''))}</li>")
         out += '<ul class="verdicts">' + "".join(rows) + "</ul>"
-    return out
+    return out + _import_notes(summary)
+
+
+def _import_notes(summary: dict) -> str:
+    """What the robot file's import stripped (summary["import"], scenarios/robot_files.py), one per feature."""
+    imported = summary.get("import")
+    if not isinstance(imported, dict) or not imported.get("notes"):
+        return ""
+    items = "".join(f"<li>{_e(n)}</li>" for n in imported["notes"])
+    return (f'<p class="import">Imported from {_e(imported.get("file", "?"))} ({_e(imported.get("format", "?"))}); '
+            f'what the conservative reference does not have was removed for every run:</p>'
+            f'<ul class="import-notes">{items}</ul>')
 
 
 def _kv_table(d: dict, cls="kv") -> str:

@@ -1,9 +1,12 @@
-"""A scenario made from a URDF and the `redham validate` initial-state convention (docs/design.md).
+"""A scenario made from a robot file and the `redham validate` initial-state convention (docs/design.md).
+
+A URDF here; MJCF and SDF through :mod:`redham.scenarios.robot_files`, which
+calls :func:`model_scenario` on the model the engine's parser gave.
 
 The base link frame starts at the world identity; ``base_twist`` is the base
 link's body twist (linear, then angular, in the base link frame);
 ``joint_positions`` / ``joint_rates`` give one value per coordinate of each
-movable joint in the URDF's joint order.  A free base means zero gravity
+movable joint in the file's joint order.  A free base means zero gravity
 unless ``gravity`` says otherwise.
 
 When none of the three is given the state is the *default excitation*, drawn
@@ -82,13 +85,22 @@ def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=No
                   duration: float = 1.0, gravity=None, sample_dt: float = 0.01, seed: int | None = None,
                   at_rest: bool = False, repair_inertia: bool = False, mimic: str = "refuse",
                   lenient_xml: bool = False) -> Scenario:
-    """Raises ValueError with a one-line message for anything unusable (URDF, counts, a state that
-    is both given and asked at rest or drawn).  ``params`` records the URDF, the base, the state's
-    provenance (``initial_state``: given, at rest, or the draw with its seed) and every change the
-    import opt-ins made (``changes``)."""
-    imported = import_urdf(path, base=base, gravity=gravity, repair_inertia=repair_inertia, mimic=mimic,
-                           lenient_xml=lenient_xml)
-    model = imported.model
+    """Raises ValueError with a one-line message for anything unusable (URDF, counts, a state that is both
+    given and asked at rest or drawn); the import opt-ins are :func:`redham.reduction.urdf.import_urdf`'s."""
+    got = import_urdf(path, base=base, gravity=gravity, repair_inertia=repair_inertia, mimic=mimic,
+                      lenient_xml=lenient_xml)
+    return model_scenario(got.model, f"urdf:{Path(str(path)).stem}", f"{path} on a {base} base",
+                          {"urdf": str(path), "base": base}, base, joint_positions, joint_rates, base_twist,
+                          duration, sample_dt, seed=seed, at_rest=at_rest, limits=got.limits, changes=got.changes)
+
+
+def model_scenario(model, name: str, description: str, params: dict, base: str, joint_positions=None,
+                   joint_rates=None, base_twist=None, duration: float = 1.0, sample_dt: float = 0.01,
+                   seed: int | None = None, at_rest: bool = False, limits: dict | None = None,
+                   changes=()) -> Scenario:
+    """The validate initial-state convention on a robot model, whatever its file format: a given state,
+    rest (``at_rest``) or the default excitation (``seed``, inside ``limits``: joint name -> (lower,
+    upper)).  ``params`` gains the state's provenance (``initial_state``) and the import's ``changes``."""
     mounted = base in ("free", "planar") and model.joints[0].name.startswith(FREE_JOINT_NAME)
     nb = model.joints[0].type.dof if mounted else 0
     n_joint = model.D - nb
@@ -101,14 +113,14 @@ def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=No
     if at_rest and seed is not None:
         raise ValueError("--seed draws the default excitation; --at-rest starts from rest instead")
     if not given and not at_rest:
-        q0, v0, record = default_excitation(model, nb, imported.limits, 0 if seed is None else seed)
+        q0, v0, record = default_excitation(model, nb, limits or {}, 0 if seed is None else seed)
         model.check_chart(q0)
-        return _scenario(path, base, model, q0, v0, duration, sample_dt, record, imported.changes)
+        return _scenario(name, description, params, model, q0, v0, duration, sample_dt, record, changes)
     jp = np.zeros(n_joint) if joint_positions is None else np.asarray(joint_positions, float)
     jr = np.zeros(n_joint) if joint_rates is None else np.asarray(joint_rates, float)
-    for name, arr in (("--joint-positions", jp), ("--joint-rates", jr)):
+    for option, arr in (("--joint-positions", jp), ("--joint-rates", jr)):
         if arr.shape != (n_joint,):
-            raise ValueError(f"{name} needs {n_joint} values (one per coordinate of each movable joint: "
+            raise ValueError(f"{option} needs {n_joint} values (one per coordinate of each movable joint: "
                              f"{', '.join(model.coordinate_names[nb:])}), got {arr.size}")
     q0 = np.concatenate([np.zeros(nb), jp])
     v0 = np.concatenate([np.zeros(nb), jr])
@@ -125,10 +137,9 @@ def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=No
     model.check_chart(q0)                  # a state on a chart's singular set: refused, naming the coordinate
     how = "at rest (--at-rest)" if at_rest else f"given ({', '.join(given)}; the rest 0)"
     record = {"seed": None, "how": how, "kinetic_energy_J": kinetic_energy(model, q0, v0)}
-    return _scenario(path, base, model, q0, v0, duration, sample_dt, record, imported.changes)
+    return _scenario(name, description, params, model, q0, v0, duration, sample_dt, record, changes)
 
 
-def _scenario(path, base, model, q0, v0, duration, sample_dt, record, changes) -> Scenario:
-    return Scenario(f"urdf:{Path(str(path)).stem}", f"{path} on a {base} base", model, q0, v0, duration=duration,
-                    sample_dt=sample_dt, params={"urdf": str(path), "base": base, "initial_state": record,
-                                                 "changes": list(changes)})
+def _scenario(name, description, params, model, q0, v0, duration, sample_dt, record, changes) -> Scenario:
+    return Scenario(name, description, model, q0, v0, duration=duration, sample_dt=sample_dt,
+                    params={**params, "initial_state": record, "changes": list(changes)})

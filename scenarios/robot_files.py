@@ -1,0 +1,149 @@
+"""Robot files in any format redham reads: URDF, MJCF, SDF; the one place the format is decided.
+
+:func:`detect_format` reads the root element (``<robot>`` URDF, ``<mujoco>``
+MJCF, ``<sdf>`` SDF); the content decides when it names a format, the
+extension (``.urdf``; ``.xml``, ``.mjcf``; ``.sdf``, ``.world``) otherwise,
+so a malformed file still reaches its own format's parser and gets that
+parser's diagnosis.  A file neither identifies is refused.
+
+:func:`load_robot_file` imports it: URDF through redham's own reader
+(:mod:`redham.reduction.urdf`), MJCF through MuJoCo's compiler
+(:mod:`.mjcf_robot`), SDF through Drake's parser (:mod:`.sdf_robot`).  Every
+refusal is one line that starts with ``<file> (<FORMAT>):``; the notes list
+what the import stripped (damping, armature, actuators, ...), one per
+feature, for the terminal, ``summary.json`` and the report.
+"""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from redham.reduction.model import MultibodyModel
+from redham.reduction.urdf import import_urdf
+
+from .base import Scenario
+from .mjcf_robot import load_mjcf
+from .sdf_robot import load_sdf
+from .urdf_robot import model_scenario
+
+EXTENSIONS = {".urdf": "URDF", ".xml": "MJCF", ".mjcf": "MJCF", ".sdf": "SDF", ".world": "SDF"}
+ROOT_ELEMENTS = {"robot": "URDF", "mujoco": "MJCF", "sdf": "SDF"}
+
+
+def _nonzero(text: str | None) -> bool:
+    try:
+        return float(text or 0) != 0
+    except ValueError:              # redham's reader ignores <dynamics>, so an unreadable value is not refused
+        return True
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'s' if n > 1 else ''}"
+
+
+def _urdf_notes(path: Path, changes=()) -> list[str]:
+    """What redham's URDF reader leaves out (it reads links, inertials and joints only), one note per feature.
+    ``changes`` non-empty: the file was read leniently (lenient_xml), so it is parsed from its text the same way."""
+    text = path.read_bytes()
+    root = ET.fromstring(text.strip(b" \t\r\n\0") if changes else text)
+    joints = root.findall("joint")
+    damped = sum(1 for j in joints if any(_nonzero(d.get(k)) for d in j.findall("dynamics")
+                                          for k in ("damping", "friction")))
+    limited = sum(1 for j in joints if j.get("type") in ("revolute", "prismatic") and j.find("limit") is not None)
+    colliding = sum(1 for ln in root.findall("link") if ln.find("collision") is not None)
+    transmissions = len(root.findall("transmission"))
+    notes = []
+    if damped:
+        notes.append(f"damping or friction on {_plural(damped, 'joint')} removed: the reference is conservative")
+    if limited:
+        notes.append(f"limits on {_plural(limited, 'joint')} removed: the reference has no joint limits")
+    if transmissions:
+        notes.append(f"{_plural(transmissions, 'transmission')} removed: validate runs unforced")
+    if colliding:
+        notes.append(f"collision geometry of {_plural(colliding, 'link')} removed: validate runs in free space")
+    return notes
+
+
+def _load_urdf(path: Path, base: str, gravity, **opt_ins):
+    """The model and notes; ``opt_ins`` (repair_inertia, mimic, lenient_xml) are :func:`import_urdf`'s."""
+    got = import_urdf(path, base=base, gravity=gravity, **opt_ins)
+    return got.model, _urdf_notes(path, got.changes), got.limits, got.changes
+
+
+#: The engine-parsed formats (URDF goes through redham's own reader, :func:`_load_urdf`, with its opt-ins)
+LOADERS = {"MJCF": load_mjcf, "SDF": load_sdf}
+
+
+@dataclass(frozen=True)
+class RobotImport:
+    """A robot file's reference model, its format and the notes on what its import stripped."""
+
+    model: MultibodyModel
+    format: str
+    notes: tuple[str, ...]
+    source: str
+    limits: dict = field(default_factory=dict)        # joint name -> (lower, upper): bounds the default excitation
+    changes: tuple[str, ...] = ()                      # what the URDF opt-ins changed (--repair-inertia, ...)
+
+
+def _root_element(path: Path) -> str | None:
+    """The root element's tag, or None when the file is not well-formed XML (or cannot be read)."""
+    try:
+        for _, elem in ET.iterparse(path, events=("start",)):
+            return elem.tag
+    except (ET.ParseError, OSError, UnicodeError):
+        return None
+    return None
+
+
+def detect_format(path) -> str:
+    """``URDF``, ``MJCF`` or ``SDF`` (module docstring); a ``ValueError`` for a file that is none of them."""
+    p = Path(path)
+    by_content = ROOT_ELEMENTS.get(_root_element(p) or "")
+    by_extension = EXTENSIONS.get(p.suffix.lower())
+    if by_content or by_extension:
+        return by_content or by_extension
+    root = _root_element(p)
+    what = f"its root element is <{root}>" if root else "it is not well-formed XML"
+    raise ValueError(f"{p.name}: not a robot file: {what} and its extension {p.suffix or '(none)'!r} names no "
+                     f"format (URDF <robot> .urdf, MJCF <mujoco> .xml, SDF <sdf> .sdf)")
+
+
+def load_robot_file(path, base: str = "free", gravity=None, **opt_ins) -> RobotImport:
+    """The reference model of a URDF, MJCF or SDF file; a one-line ``ValueError`` naming the format otherwise.
+    ``opt_ins`` are the URDF reader's vendor-file opt-ins (:func:`redham.reduction.urdf.import_urdf`)."""
+    p = Path(path)
+    fmt = detect_format(p)
+    asked = sorted(k for k, v in opt_ins.items() if v not in (False, None, "refuse"))
+    if asked and fmt != "URDF":
+        raise ValueError(f"{p.name} ({fmt}): {', '.join(asked)} applies to URDF files only")
+    limits, changes = {}, ()
+    try:
+        if fmt == "URDF":
+            model, notes, limits, changes = _load_urdf(p, base, gravity, **opt_ins)
+        else:
+            model, notes = LOADERS[fmt](p, base, gravity)
+    except ValueError as e:
+        line = str(e).splitlines()[0] if str(e) else type(e).__name__
+        own = f"{p.name}: "                 # redham's URDF reader names the file only
+        raise ValueError(f"{p.name} ({fmt}): {line[len(own):]}" if line.startswith(own) else line) from None
+    return RobotImport(model, fmt, tuple(notes), p.name, limits, tuple(changes))
+
+
+def robot_file_scenario(path, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
+                        duration: float = 1.0, gravity=None, sample_dt: float = 0.01, seed: int | None = None,
+                        at_rest: bool = False, **opt_ins) -> Scenario:
+    """A robot file's scenario with the validate initial-state convention (a given state, rest, or the default
+    excitation drawn with ``seed``); its params record the format and the import notes (``params["import"]``),
+    the state's provenance and the opt-ins' changes (:func:`redham.scenarios.urdf_robot.model_scenario`)."""
+    imp = load_robot_file(path, base=base, gravity=gravity, **opt_ins)
+    tag = imp.format.lower()
+    params = {tag: str(path), "base": base, "import": {"format": imp.format, "file": str(path),
+                                                        "notes": list(imp.notes)}}
+    try:
+        return model_scenario(imp.model, f"{tag}:{Path(str(path)).stem}", f"{path} ({imp.format}) on a {base} base",
+                              params, base, joint_positions, joint_rates, base_twist, duration, sample_dt,
+                              seed=seed, at_rest=at_rest, limits=imp.limits, changes=imp.changes)
+    except ValueError as e:
+        raise ValueError(f"{imp.source} ({imp.format}): {e}") from None
