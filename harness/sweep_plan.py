@@ -12,8 +12,9 @@ The sweep file (read with :mod:`tomllib`; docs/sweeps.md has a full example)::
     seeds = [0, 1, 2]                      # optional; 0 is the scenario's own initial state, n > 0 adds
     perturbation = 0.05                    #   perturbation * N(0, 1) (numpy default_rng(n)) to every q0, v0
 
-    [[urdf]]                               # URDF robots, the redham validate initial-state convention
-    path = "robots/arm.urdf"               # relative to the sweep file
+    [[urdf]]                               # robot files (URDF, MJCF or SDF: the format is read from the
+    path = "robots/arm.urdf"               #   file), the redham validate initial-state convention; the
+                                           #   path is relative to the sweep file
     base = "free"                          # free | fixed | planar
     joint_positions = [0.1, -0.2]          # optional: joint_rates, base_twist, gravity, duration, name
 
@@ -51,8 +52,8 @@ import redham.engines
 import redham.reduction
 import redham.scenarios
 from redham.scenarios import Scenario, get_scenario
+from redham.scenarios.robot_files import robot_file_scenario
 from redham.scenarios.tracking import tracking_setup
-from redham.scenarios.urdf_robot import urdf_scenario
 
 from . import inputs
 from .inputs import BadInput, engine_configs, parse_engines
@@ -297,17 +298,17 @@ def _sources(doc: dict, base_dir: Path) -> list[tuple[str, Scenario, bool, float
             raise SweepInputError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}; "
                                   f"known: {', '.join(sorted(_URDF_KEYS))}")
         if not isinstance(u.get("path"), str):
-            raise SweepInputError(f"{where}: needs `path`, the URDF file (relative to the sweep file)")
+            raise SweepInputError(f"{where}: needs `path`, the robot file (relative to the sweep file)")
         path = (base_dir / u["path"]).resolve() if not Path(u["path"]).is_absolute() else Path(u["path"])
         base = u.get("base", "free")
         if base not in ("free", "fixed", "planar"):
             raise SweepInputError(f"{where}: `base` must be free, fixed or planar, got {base!r}")
         own = _numbers(u, "duration", None)
         try:
-            sc = urdf_scenario(path, base=base, joint_positions=_vector(u, "joint_positions", where),
-                               joint_rates=_vector(u, "joint_rates", where),
-                               base_twist=_vector(u, "base_twist", where),
-                               duration=own[0] if own else 1.0, gravity=_vector(u, "gravity", where))
+            sc = robot_file_scenario(path, base=base, joint_positions=_vector(u, "joint_positions", where),
+                                     joint_rates=_vector(u, "joint_rates", where),
+                                     base_twist=_vector(u, "base_twist", where),
+                                     duration=own[0] if own else 1.0, gravity=_vector(u, "gravity", where))
         except (ValueError, OSError) as e:
             raise SweepInputError(f"{where} ({u['path']}): {str(e).splitlines()[0]}") from None
         label = u.get("name", sc.name)

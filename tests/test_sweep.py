@@ -19,11 +19,13 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from redham.harness import cli
 from redham.harness.runner import redham_version
 from redham.harness.sweep import TIMING_KEYS, load_sweep, run_key, run_sweep
+from redham.reduction.model import metric
 
 TESTS = Path(__file__).resolve().parent
 HARD_TIMEOUT_S = 240          # per test; a hung executor fails its test (pytest-timeout), the session goes on
@@ -158,6 +160,29 @@ def test_unusable_options_exit_2(tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
     assert cli.main(["sweep", str(p), "--executor", "local", "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert "--scheduler needs --executor dask" in capsys.readouterr().err
+
+
+@pytest.mark.crosscheck
+def test_a_sweep_takes_mjcf_and_sdf_files_and_each_is_the_same_robot(tmp_path):
+    """[[urdf]] entries go through the format-detecting reader: the arm written in MJCF (MuJoCo's compiler)
+    and SDF (Drake's parser) becomes the same model as its URDF, and each case gets the default excitation."""
+    _engines_or_skip("mujoco", "drake")
+    arm = Path(__file__).resolve().parent / "data" / "formats" / "arm3"
+    text = "engines = [\"mujoco\"]\ndurations = [0.1]\n" + "".join(
+        f"[[urdf]]\npath = \"{arm}.{ext}\"\nbase = \"fixed\"\n" for ext in ("urdf", "xml", "sdf"))
+    plan = load_sweep(_write(tmp_path, text))
+    cases = {c.scenario.name: c.scenario for c in plan.cases}
+    assert sorted(cases) == ["mjcf:arm3", "sdf:arm3", "urdf:arm3"]
+    assert [cases[n].params["import"]["format"] for n in ("urdf:arm3", "mjcf:arm3", "sdf:arm3")] == [
+        "URDF", "MJCF", "SDF"]
+    ref = cases["urdf:arm3"]
+    q = np.asarray(ref.q0, float)
+    for name in ("mjcf:arm3", "sdf:arm3"):
+        K, K0 = metric(cases[name].model, q), metric(ref.model, q)
+        # each parser's own trigonometry: measured 1.6e-15 for arm3 on a fixed base (docs/sim-to-sim.md §6)
+        assert np.linalg.norm(K - K0) / np.linalg.norm(K0) <= 1e-12
+        assert cases[name].params["initial_state"]["how"] == ref.params["initial_state"]["how"]
+        assert np.linalg.norm(cases[name].v0) > 0
 
 
 # --------------------------------------------------------------------------- local executor
@@ -349,6 +374,7 @@ def test_controlled_keys_hold_the_control_period_and_uncontrolled_keys_do_not(mo
     from redham.harness.sweep import content_hash, key_fields
     from redham.scenarios import get_scenario
     from redham.scenarios.tracking import tracking_setup
+
     # an uncontrolled scenario's fields (and so its keys, which hash nothing else) have no control entry
     for name in ("spacecraft6dof", "rover"):
         f = key_fields(get_scenario(name), 0.2, "mujoco", "euler", 1e-3)
@@ -388,6 +414,7 @@ def tracking_sweep(tmp_path_factory):
 @pytest.mark.crosscheck
 def test_controlled_scenario_sweeps_closed_loop(tracking_sweep):
     import pandas as pd
+
     from redham.scenarios.tracking import tracking_setup
     p, out, res = tracking_sweep
     s = res.summary
