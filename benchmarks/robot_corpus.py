@@ -1,15 +1,19 @@
 """`redham validate` on every robot file shipped with the installed engines: the table of docs/robots.md.
 
-Sources (:data:`SOURCES`): the URDFs of ``pybullet_data`` and those under ``share/drake`` of the pydrake
-install.  Each file is validated with the default excitation (a seeded state in which every body moves),
-on a free base, and also on a fixed base for arms (:func:`bases_for`); a file refused because of a vendor
+Sources (:data:`SOURCES`): the URDFs of ``pybullet_data`` and its MJCF (``mjcf/``), and the URDFs and SDFs
+under ``share/drake`` of the pydrake install.  Each file is validated with the default excitation (a seeded
+state in which every body moves), on a free base, and also on a fixed base for arms (:func:`bases_for`); a
+file whose own joints hold it to the world is validated once (*the file's* base: ``--base`` does not apply);
+a file with several jointless roots is validated on a fixed base, as its engine welds them; a file refused
+because of a vendor
 reality is retried with the opt-in the refusal names (``--repair-inertia``, ``--mimic-independent``,
 ``--lenient-xml``), and the table says so.  Every validation is its own ``python -m redham validate``
 process, so a crash or a hang costs one row.
 
 Formats are pluggable: :data:`FORMATS` maps a format name to the file suffix and the command that
-validates one file of it; :data:`SOURCES` lists (name, folder, format, how many files of a family to take).
-A new importer (MJCF, SDF) adds its format there and its files join the table.
+validates one file of it; :data:`SOURCES` lists (name, folder, format, sub-folder, how many files of a family
+to take).  MJCF is compiled by MuJoCo, SDF parsed by Drake (:mod:`redham.scenarios.robot_files`); the table
+lists what each import stripped (damping, actuators, contacts, ...) under the rows.
 
 Refusals are classed by the one line of the refusal (:data:`REFUSALS`): *legitimate* (the file is
 malformed, physically impossible, or has nothing that moves) or a *named redham limitation*.  A refusal
@@ -35,6 +39,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from redham.scenarios.robot_files import load_robot_file
+
 REPO = Path(__file__).resolve().parents[1]
 ENGINES = ("dart", "drake", "mujoco", "pybullet")
 OPT_INS = ("--repair-inertia", "--mimic-independent", "--lenient-xml")
@@ -46,7 +52,8 @@ class Format:
     command: tuple[str, ...]          # the redham command that validates one file of this format
 
 
-FORMATS = {"urdf": Format(".urdf", ("validate",))}
+FORMATS = {"urdf": Format(".urdf", ("validate",)), "mjcf": Format(".xml", ("validate",)),
+           "sdf": Format(".sdf", ("validate",))}
 
 
 def _pybullet_data() -> Path | None:
@@ -65,9 +72,12 @@ def _drake_share() -> Path | None:
     return Path(pydrake.__file__).parent / "share" / "drake"
 
 
-#: (source name, folder finder, format, {sub-folder: take every n-th file of that family})
-SOURCES = [("pybullet_data", _pybullet_data, "urdf", {"random_urdfs": 100}),
-           ("drake", _drake_share, "urdf", {})]
+#: (source name, folder finder, format, the sub-folder searched ("" the whole folder),
+#: {sub-folder: take every n-th file of that family})
+SOURCES = [("pybullet_data", _pybullet_data, "urdf", "", {"random_urdfs": 100}),
+           ("pybullet_data", _pybullet_data, "mjcf", "mjcf", {}),
+           ("drake", _drake_share, "urdf", "", {}),
+           ("drake", _drake_share, "sdf", "", {})]
 
 
 @dataclass(frozen=True)
@@ -84,11 +94,11 @@ class Robot:
 
 def corpus(all_random: bool = False) -> list[Robot]:
     robots = []
-    for source, find, fmt, thinned in SOURCES:
+    for source, find, fmt, under, thinned in SOURCES:
         root = find()
         if root is None:
             continue
-        files = sorted(root.rglob(f"*{FORMATS[fmt].suffix}"))
+        files = sorted((root / under).rglob(f"*{FORMATS[fmt].suffix}"))
         for family, every in thinned.items():
             fam = [f for f in files if f.relative_to(root).parts[0] == family]
             keep = set(fam if all_random else fam[::every])
@@ -111,6 +121,10 @@ def bases_for(robot: Robot, free: dict) -> list[str]:
     refusal = free.get("line") if free["status"] == "refused" else None
     if refusal and "is the root" in refusal and "zero mass" in refusal:
         return ["fixed"]
+    if refusal and "have no joint" in refusal and "--base fixed" in refusal:
+        return ["fixed"]                  # several jointless roots (MJCF, SDF): their engine's examples weld them
+    if refusal is None and "free" not in free.get("joint_types", []):
+        return ["free"]                   # the file's own joints hold the robot: --base does not apply
     if refusal and not any(o in refusal for o in OPT_INS):
         return ["free"]
     jointed = refusal is not None or set(free.get("joint_types", [])) - {"free"}
@@ -137,6 +151,25 @@ REFUSALS = [
     (r"has zero mass and is the root", "legitimate", "a massless root on a free base (PyBullet welds it: run "
      "with --base fixed)"),
     (r"no first-joint symmetry|reference-full failed|timed out", "limitation", "a reference did not finish"),
+    # MJCF is MuJoCo's format: a file the installed MuJoCo's compiler rejects is not valid MJCF for it
+    (r"MuJoCo \S+ does not compile it: .*global coordinates no longer supported", "legitimate", "global "
+     "coordinates (`<compiler coordinate=\"global\">`), removed from MJCF in MuJoCo 2.3.3: invalid for the "
+     "installed MuJoCo (loading and saving it once in MuJoCo <= 2.3.3 converts it)"),
+    (r"MuJoCo \S+ does not compile it: .*(material|mesh|texture|class) '[^']*' not found", "legitimate",
+     "a reference to an asset or class the file does not define: MuJoCo's compiler rejects it"),
+    (r"MuJoCo \S+ does not compile it: .*[Uu]nrecognized attribute", "legitimate", "an attribute that is not "
+     "in the installed MuJoCo's MJCF schema (dropped from MJCF since the file was written)"),
+    (r"MuJoCo \S+ does not compile it: .*(required attribute missing|attribute missing)", "legitimate",
+     "an element lacks an attribute the installed MuJoCo's MJCF requires (e.g. `<inertial>` without `pos`)"),
+    (r"MuJoCo \S+ does not compile it", "legitimate", "MuJoCo's own compiler rejects the file"),
+    (r"Drake \S+ does not parse it", "legitimate", "Drake's own SDF parser rejects the file"),
+    (r"nothing moves: every link is welded to the world", "legitimate", "a static object: every link is "
+     "welded to the world, nothing to validate"),
+    (r"equality constraints? |constraint\(s\) \(couplers", "limitation", "equality constraints, couplers or "
+     "gearboxes couple or close chains: the reference is an open chain"),
+    (r"is a Drake \S+ joint, which redham does not map", "limitation", "a Drake joint type redham does not map"),
+    (r"links have no joint .*--base fixed", "legitimate", "several jointless roots cannot share one free base "
+     "(validated on a fixed base instead)"),
 ]
 
 
@@ -217,6 +250,30 @@ def rows_for(robot: Robot, duration: float, workers: int, timeout: float) -> lis
 
 # --------------------------------------------------------------------------- the table
 
+def _base_cell(r: dict) -> str:
+    """``the file's`` for a free-base row whose model has no free joint: the file's joints hold it to the world."""
+    held = r["base"] == "free" and r["status"] == "validated" and "free" not in r["joint_types"]
+    return "the file's" if held else r["base"]
+
+
+def import_notes(rows: list[dict]) -> list[str]:
+    """What the MJCF and SDF imports stripped, one line per validated file (read from the file again: the
+    import is a parse, not a simulation)."""
+    paths = {(r.source, r.name): r.path for r in corpus(all_random=True) if r.format != "urdf"}
+    out = []
+    for r in rows:
+        path = paths.get((r["source"], r["robot"]))
+        if path is None or r["status"] != "validated" or r["base"] == "fixed" and any(
+                o["robot"] == r["robot"] and o["base"] == "free" and o["status"] == "validated" for o in rows):
+            continue
+        try:
+            notes = load_robot_file(path, base=r["base"]).notes
+        except ValueError as e:
+            notes = (f"(not re-imported: {e})",)
+        out.append(f"* {r['robot']} ({r['format'].upper()}): " + "; ".join(n.replace("|", "/") for n in notes))
+    return out
+
+
 def _cell(v: str | None) -> str:
     return {"pass": "pass", "fail": "**FAIL**", "vacuous": "**VACUOUS**", "unsupported": "unsupported"}.get(v, "—")
 
@@ -246,11 +303,14 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
         "",
         "Written by `benchmarks/robot_corpus.py` (do not edit by hand); "
         f"`--duration {args.duration:g}` s, default excitation (seed 0), "
-        f"run {started}; {wall / 60:.0f} min of validations in all.  Sources: every URDF in the installed `pybullet_data` "
-        "(its `random_urdfs`, 1000 single-body objects of one generator: every 100th) and under `share/drake` "
-        "of the pydrake install (this wheel ships examples only, no manipulation models).  Each file is "
-        "validated on a free base, arms also on a fixed base (a massless root only on a fixed one); a file "
-        "refused for a vendor reality is retried with the opt-in its refusal names, shown under *options*.",
+        f"run {started}; {wall / 60:.0f} min of validations in all.  Sources: every URDF in the installed "
+        "`pybullet_data` (its `random_urdfs`, 1000 single-body objects of one generator: every 100th) and every "
+        "MJCF in its `mjcf/` (compiled by MuJoCo); every URDF and SDF (parsed by Drake) under `share/drake` of "
+        "the pydrake install (this wheel ships examples only, no manipulation models).  Each file is "
+        "validated on a free base, arms also on a fixed base (a massless root, or several jointless roots, "
+        "only on a fixed one); *the file's* base: the file's own joints hold the robot to the world, so "
+        "`--base` does not apply.  A file refused for a vendor reality is retried with the opt-in its refusal "
+        "names, shown under *options*.",
         "",
         f"**Rows: {len(rows)}. Validated {c['validated']}; refused legitimately {c['refused legitimately']}; "
         f"refused for a named redham limitation {c['refused for a redham limitation']}; unclassified "
@@ -272,7 +332,7 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
         opts = " ".join(r.get("options") or []) or ""
         if r["status"] == "validated":
             cells = [_cell(r["verdicts"].get(e)) for e in ENGINES]
-            body.append(f"| {r['robot']} | {r['source']} | {r['format']} | {r['base']} | {r['dof']} | "
+            body.append(f"| {r['robot']} | {r['source']} | {r['format']} | {_base_cell(r)} | {r['dof']} | "
                         f"{', '.join(r['joint_types'])} | {opts} | " + " | ".join(cells)
                         + f" | {r['reduced']} | {r['wall_s']:.0f} | |")
         else:
@@ -295,6 +355,10 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
     tail += [f"* {r['robot']} ({r['base']}), {e}: {' '.join(r['lines'][e].split())[:300]}" for r, e in unsupported]
     if not unsupported:
         tail.append("None.")
+    tail += ["", "## What the MJCF and SDF imports stripped", "",
+             "The notes `redham validate` prints and stores (`summary.json` `import.notes`) for each validated "
+             "MJCF and SDF file; the reference is a conservative open chain in free space.", ""]
+    tail += import_notes(rows) or ["None validated."]
     if not_run:
         tail += ["", f"## Not run ({len(not_run)} files)", "",
                  "Files of the corpus this table has no row for (the run was stopped before them):", ""]
@@ -337,7 +401,8 @@ def main(argv=None) -> int:
         rows = sorted((r for rs in by_robot.values() for r in rs), key=lambda r: order.get(r["robot"], -1))
         wall = sum(r["wall_s"] for r in rows)
         have = {r["robot"] for r in rows}
-        merged = f"in {len(args.merge)} parts side by side, merged {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+        merged = (f"from {len(args.merge)} row files (parts run side by side), merged "
+                  f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
         Path(args.out).write_text(markdown(rows, args, merged, wall, [r.name for r in everything
                                                                            if r.name not in have]))
         if args.rows:
