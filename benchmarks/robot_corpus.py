@@ -155,8 +155,10 @@ REFUSALS = [
     (r"MuJoCo \S+ does not compile it: .*global coordinates no longer supported", "legitimate", "global "
      "coordinates (`<compiler coordinate=\"global\">`), removed from MJCF in MuJoCo 2.3.3: invalid for the "
      "installed MuJoCo (loading and saving it once in MuJoCo <= 2.3.3 converts it)"),
-    (r"MuJoCo \S+ does not compile it: .*(material|mesh|texture|class) '[^']*' not found", "legitimate",
-     "a reference to an asset or class the file does not define: MuJoCo's compiler rejects it"),
+    (r"MuJoCo \S+ does not compile it: .*'[^']*' not found", "legitimate", "a reference to an element the file "
+     "does not define (a material, a joint of a tendon): a broken file in any MuJoCo version"),
+    (r"MuJoCo \S+ does not compile it: .*plane size\(3\) must be positive", "legitimate", "a plane geom whose "
+     "third size (its grid spacing) is 0, e.g. no `size` given: the installed MuJoCo requires it positive"),
     (r"MuJoCo \S+ does not compile it: .*[Uu]nrecognized attribute", "legitimate", "an attribute that is not "
      "in the installed MuJoCo's MJCF schema (dropped from MJCF since the file was written)"),
     (r"MuJoCo \S+ does not compile it: .*(required attribute missing|attribute missing)", "legitimate",
