@@ -163,6 +163,9 @@ REFUSALS = [
      "in the installed MuJoCo's MJCF schema (dropped from MJCF since the file was written)"),
     (r"MuJoCo \S+ does not compile it: .*(required attribute missing|attribute missing)", "legitimate",
      "an element lacks an attribute the installed MuJoCo's MJCF requires (e.g. `<inertial>` without `pos`)"),
+    (r"MuJoCo \S+ does not compile it: .*invalid keyword: 'fixed'; Element 'joint'", "legitimate", "`<joint "
+     "type=\"fixed\">`, which MJCF has never had (its joint types are free, ball, slide, hinge; a body without "
+     "a joint is welded)"),
     (r"MuJoCo \S+ does not compile it", "legitimate", "MuJoCo's own compiler rejects the file"),
     (r"Drake \S+ does not parse it", "legitimate", "Drake's own SDF parser rejects the file"),
     (r"nothing moves: every link is welded to the world", "legitimate", "a static object: every link is "
