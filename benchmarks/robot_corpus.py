@@ -325,7 +325,9 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
         "A verdict is `pass` when each fixed-step configuration's pose error converges at its nominal order from "
         "dt to dt/2 or lies within 100x the reference's measured floor, `unsupported` when the engine cannot "
         "represent the model (reasons below), `vacuous` when the reference moved less than 10^4 x its floor (docs/design.md "
-        "§5.3). *reference-reduced*: its status and realtime factor (a fixed base has none: `unsupported`). "
+        "§5.3). *reference-reduced*: its status and realtime factor (a fixed base has none: `unsupported`); over a "
+        "0.1 s run in a fresh worker on a shared machine, that factor includes loading the compiled kernels "
+        "(about 1 s), so it is no measure of the reference's speed: `benchmarks/bench_pinocchio_route.py` is. "
         "Wall time is the whole `redham validate` process.",
         "",
         "| robot | source | format | base | d.o.f. | joint types | options | " + " | ".join(ENGINES)
