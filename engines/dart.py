@@ -53,9 +53,8 @@ from __future__ import annotations
 
 import importlib.metadata
 
-import numpy as np
-
 import dartpy as dart
+import numpy as np
 
 from redham.engines import charts, convert
 from redham.engines.base import Integrator, JointSupport
@@ -354,6 +353,15 @@ class DartSimulation:
             self._ref = (q, v)
             self._guess = q.copy()
         return self._ref[0].copy(), self._ref[1].copy()
+
+    def raw_state(self) -> np.ndarray:
+        """DART's positions and velocities, copied (the loop checks them)."""
+        return np.concatenate((self.skel.getPositions(), self.skel.getVelocities()))
+
+    def restore_raw(self, raw: np.ndarray) -> None:
+        self.skel.setPositions(raw[:self.n])
+        self.skel.setVelocities(raw[self.n:])
+        self._ref = None
 
     def velocity_map(self) -> np.ndarray:
         """``B`` with ``u_dart = B thetadot`` at the current state (rows in DART's d.o.f. order)."""

@@ -51,16 +51,15 @@ from __future__ import annotations
 import importlib.metadata
 
 import numpy as np
-
-from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.geometry import AddContactMaterial, HalfSpace, ProximityProperties, Sphere
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import (AddMultibodyPlantSceneGraph, ContactModel, CoulombFriction,
                                      DiscreteContactApproximation, MultibodyPlant)
-from pydrake.systems.framework import DiagramBuilder
 from pydrake.multibody.tree import (BallRpyJoint, FixedOffsetFrame, PlanarJoint, PrismaticJoint,
                                     QuaternionFloatingJoint, RevoluteJoint, RotationalInertia, ScrewJoint,
                                     SpatialInertia, UniversalJoint, WeldJoint)
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.framework import DiagramBuilder
 
 from redham.engines import charts, convert
 from redham.engines.base import Integrator, JointSupport, Unsupported
@@ -363,6 +362,14 @@ class DrakeSimulation:
             self._ref = (q, v)
             self._guess = q.copy()
         return self._ref[0].copy(), self._ref[1].copy()
+
+    def raw_state(self) -> np.ndarray:
+        """The plant's positions and velocities, copied (the loop checks them)."""
+        return self.plant.GetPositionsAndVelocities(self.context)
+
+    def restore_raw(self, raw: np.ndarray) -> None:
+        self.plant.SetPositionsAndVelocities(self.context, raw)
+        self._ref = None
 
     def velocity_map(self) -> np.ndarray:
         """``B`` with ``u_drake = B thetadot`` at the current state (rows in Drake's velocity order)."""

@@ -82,6 +82,12 @@ class PlanarView:
         q, _ = self.sim.get_state()
         return q[self._departure]
 
+    def raw_state(self) -> np.ndarray:
+        return self.sim.raw_state()
+
+    def restore_raw(self, raw: np.ndarray) -> None:
+        self.sim.restore_raw(raw)
+
     def advance(self, steps: int, tau: np.ndarray | None = None) -> None:
         self.sim.advance(steps, None if tau is None else self.lift(np.asarray(tau, float)))
 

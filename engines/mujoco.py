@@ -48,9 +48,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 import mujoco
+import numpy as np
 
 from redham.reduction import lie
 from redham.reduction.joints import JointType, Subgroup
@@ -353,6 +352,17 @@ class MujocoSimulation:
         """The state in reference coordinates; FloatingPointError if it is not finite or MuJoCo warned."""
         self._check("mj_step")
         return self._decode()
+
+    def raw_state(self) -> np.ndarray:
+        """qpos and qvel, copied; FloatingPointError if MuJoCo warned (it resets a non-finite state)."""
+        if self._warning.number[_WARNINGS].any():
+            self._check("mj_step")
+        return np.concatenate((self._qpos, self._qvel))
+
+    def restore_raw(self, raw: np.ndarray) -> None:
+        nq = self.m.nq
+        self._qpos[:], self._qvel[:] = raw[:nq], raw[nq:]
+        self._fresh = False
 
     def link_poses(self) -> np.ndarray:
         self._forward()

@@ -524,6 +524,38 @@ class PybulletSimulation:
             us.append(u)
         return pos, us
 
+    def raw_state(self) -> np.ndarray:
+        """Per tree: the moving base's position, orientation (xyzw) and twist, then every moving joint's
+        positions and velocities, as PyBullet returns them (three calls a tree), in one array."""
+        c, flat = self.cid, []
+        for tree in self._trees:
+            if not tree.fixed_base:
+                (bp, bo), (lv, av) = (pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=c),
+                                      pybullet.getBaseVelocity(tree.bid, physicsClientId=c))
+                flat += bp + bo + lv + av
+            if tree.links:
+                for js in pybullet.getJointStatesMultiDof(tree.bid, tree.links, physicsClientId=c):
+                    flat += js[0] + js[1]
+        return np.array(flat)
+
+    def restore_raw(self, raw: np.ndarray) -> None:
+        """The state :meth:`raw_state` read, put back through PyBullet's reset calls."""
+        c, k = self.cid, 0
+        for tree in self._trees:
+            if not tree.fixed_base:
+                pybullet.resetBasePositionAndOrientation(tree.bid, raw[k:k + 3].tolist(), raw[k + 3:k + 7].tolist(),
+                                                         physicsClientId=c)
+                pybullet.resetBaseVelocity(tree.bid, raw[k + 7:k + 10].tolist(), raw[k + 10:k + 13].tolist(),
+                                           physicsClientId=c)
+                k += 13
+            sizes = {e.link: (4, 3) if e.kind == "spherical" else (1, 1) for e in tree.els if e.link >= 0}
+            for link in tree.links:
+                n_pos, n_vel = sizes[link]
+                pybullet.resetJointStateMultiDof(tree.bid, link, raw[k:k + n_pos].tolist(),
+                                                 raw[k + n_pos:k + n_pos + n_vel].tolist(), physicsClientId=c)
+                k += n_pos + n_vel
+        self._links = None
+
     def _q_fast(self, pos) -> np.ndarray:
         """Reference coordinates from PyBullet's positions in closed form (for the maps inside a step)."""
         q = self._q_last.copy()

@@ -22,6 +22,7 @@ the base's departure from the plane.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Protocol
@@ -74,59 +75,115 @@ def _read_state(sim, t: float) -> tuple[np.ndarray, np.ndarray]:
     return q, v
 
 
+def _raw_fault(raw: np.ndarray, ones: np.ndarray) -> bool:
+    """Whether a recorded engine state holds a NaN or an inf: one dot product, which propagates both
+    (a finite state overflows it only beyond 1e308 / size, itself no state of a run)."""
+    return not math.isfinite(raw @ ones)
+
+
 def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: Control | None = None) -> Samples:
-    """Step ``sim`` (already built) from the scenario's initial state over the sample times ``ts``."""
+    """Step ``sim`` (already built) from the scenario's initial state over the sample times ``ts``.
+
+    Open loop on a simulation with ``raw_state`` (engines/base.py), the run records only the engine's
+    raw state per sample, and decodes the samples after the last step (:func:`_decode_samples`); a
+    closed loop, or a simulation without ``raw_state``, reads every sample as it passes.
+    """
     t_loop = time.perf_counter()
     model = sc.model
     S, N = len(ts), model.N
     sample_step = np.rint(ts / dt).astype(int)
     every = control.period_steps if control is not None else None
     instants = sorted(set(sample_step.tolist()) | (set(range(0, int(sample_step[-1]) + 1, every)) if every else set()))
-    com, quat = np.empty((S, N, 3)), np.empty((S, N, 4))
-    energy, mom = np.empty(S), np.empty((S, 6))
-    nat_e, nat_m = np.full(S, np.nan), np.full((S, 6), np.nan)
-    slip = np.full((S, constraint.count(model.D)), np.nan) if constraint is not None else None
-    read_departure = getattr(sim, "base_departure", None)
-    departure = np.full((S, 3), np.nan) if read_departure is not None else None
+    rows = _Rows(S, N, constraint.count(model.D) if constraint is not None else None,
+                 getattr(sim, "base_departure", None) is not None)
+    record = getattr(sim, "raw_state", None) if control is None else None
+    raw: list[np.ndarray] = []
     wall, s, tau, n_prev = 0.0, 0, None, 0
     advance = sim.advance
     sim.set_state(sc.q0, sc.v0)
     n = 0
     try:
-        for n in instants:
-            if n > n_prev:
-                t0 = time.perf_counter()
-                advance(n - n_prev, tau)
-                wall += time.perf_counter() - t0
-                n_prev = n
-            q, v = _read_state(sim, n * dt)
-            if control is not None:
-                control.observe(q, v, n * dt)
-                if n % every == 0:
-                    tau = control.inputs()
-            if s < S and n == sample_step[s]:
-                com[s], quat[s] = sim.com_positions(), lie.rotation_to_quaternion(sim.link_poses()[:, :3, :3])
-                kin = kinematics(model, q)
-                energy[s] = kinetic_energy(model, q, v, kin=kin) + potential(model, q, kin=kin)
-                mom[s] = spatial_momentum(model, q, v, kin=kin)
-                if slip is not None:
-                    slip[s] = constraint.violation(q, v)
-                if departure is not None:
-                    departure[s] = read_departure()
-                e_n, m_n = sim.energy(), sim.momentum()
-                if e_n is not None:
-                    nat_e[s] = e_n
-                if m_n is not None:
-                    nat_m[s] = m_n
+        if record is not None:
+            ones = None
+            for n in instants:
+                if n > n_prev:
+                    t0 = time.perf_counter()
+                    advance(n - n_prev, None)
+                    wall += time.perf_counter() - t0
+                    n_prev = n
+                try:
+                    x = record()
+                except FloatingPointError as e:
+                    raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s: {e}") from e
+                if ones is None:
+                    ones = np.ones(len(x))
+                if _raw_fault(x, ones):
+                    raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s")
+                raw.append(x)
+            n = 0
+            sim.set_state(sc.q0, sc.v0)          # the decoding starts from the run's start, as the run did
+            for s, x in enumerate(raw):
+                n = sample_step[s]
+                sim.restore_raw(x)
+                _read_sample(sim, model, rows, s, _read_state(sim, n * dt), constraint)
+                _check_sample(rows, s, ts)
+        else:
+            for n in instants:
+                if n > n_prev:
+                    t0 = time.perf_counter()
+                    advance(n - n_prev, tau)
+                    wall += time.perf_counter() - t0
+                    n_prev = n
+                q, v = _read_state(sim, n * dt)
                 if control is not None:
-                    control.record(s)
-                if not (np.all(np.isfinite(com[s])) and np.isfinite(energy[s])):
-                    raise EngineFault(f"non-finite state at t = {ts[s]:.6g} s")
-                s += 1
+                    control.observe(q, v, n * dt)
+                    if n % every == 0:
+                        tau = control.inputs()
+                if s < S and n == sample_step[s]:
+                    _read_sample(sim, model, rows, s, (q, v), constraint)
+                    if control is not None:
+                        control.record(s)
+                    _check_sample(rows, s, ts)
+                    s += 1
     except EngineFault:
         raise
     except Exception as e:
         raise EngineFault(f"{type(e).__name__} at t <= {n * dt:.4g} s: {e}") from e
-    return Samples(ts, com, quat, energy, mom, None if np.isnan(nat_e).all() else nat_e,
-                   None if np.isnan(nat_m).all() else nat_m, slip, wall, time.perf_counter() - t_loop - wall,
-                   departure)
+    return Samples(ts, rows.com, rows.quat, rows.energy, rows.momentum,
+                   None if np.isnan(rows.native_energy).all() else rows.native_energy,
+                   None if np.isnan(rows.native_momentum).all() else rows.native_momentum, rows.slip, wall,
+                   time.perf_counter() - t_loop - wall, rows.departure)
+
+
+class _Rows:
+    """The per-sample arrays of :class:`Samples`, filled one sample at a time."""
+
+    def __init__(self, S: int, N: int, constraints: int | None, departure: bool):
+        self.com, self.quat = np.empty((S, N, 3)), np.empty((S, N, 4))
+        self.energy, self.momentum = np.empty(S), np.empty((S, 6))
+        self.native_energy, self.native_momentum = np.full(S, np.nan), np.full((S, 6), np.nan)
+        self.slip = np.full((S, constraints), np.nan) if constraints is not None else None
+        self.departure = np.full((S, 3), np.nan) if departure else None
+
+
+def _read_sample(sim, model, rows: _Rows, s: int, state, constraint) -> None:
+    """Sample ``s`` of the simulation's current state ``(q, v)`` (already read) into ``rows``."""
+    q, v = state
+    rows.com[s], rows.quat[s] = sim.com_positions(), lie.rotation_to_quaternion(sim.link_poses()[:, :3, :3])
+    kin = kinematics(model, q)
+    rows.energy[s] = kinetic_energy(model, q, v, kin=kin) + potential(model, q, kin=kin)
+    rows.momentum[s] = spatial_momentum(model, q, v, kin=kin)
+    if rows.slip is not None:
+        rows.slip[s] = constraint.violation(q, v)
+    if rows.departure is not None:
+        rows.departure[s] = sim.base_departure()
+    e_n, m_n = sim.energy(), sim.momentum()
+    if e_n is not None:
+        rows.native_energy[s] = e_n
+    if m_n is not None:
+        rows.native_momentum[s] = m_n
+
+
+def _check_sample(rows: _Rows, s: int, ts: np.ndarray) -> None:
+    if not (np.all(np.isfinite(rows.com[s])) and np.isfinite(rows.energy[s])):
+        raise EngineFault(f"non-finite state at t = {ts[s]:.6g} s")
