@@ -12,6 +12,14 @@ redham's own time (``harness_time_s``).  At every instant the state read back
 must be finite and the engine must not have warned, so a NaN fails the run at
 the first instant after it appears, with that instant's time.
 
+Open loop, the run itself records at a sample only the engine's raw state
+(``sim.raw_state()``: its own position and velocity arrays, copied, and its
+warnings checked) and whether it is finite; after the last step every
+recorded state is put back into the engine (``sim.restore_raw``) and read as
+below (``decode_time_s``, part of ``harness_time_s``).  A closed loop reads
+the state at every control instant for its controller, and a simulation
+without ``raw_state`` (a plugin's) is read at every sample as it passes.
+
 At a sample the loop records, in the reference's conventions: COM positions
 and link orientations, the energy and the momentum computed by the reference
 from the normalised state (one kinematics evaluation for both), the engine's
@@ -58,6 +66,7 @@ class Samples:
     wall_time_s: float                 # the engine's stepping: the advance calls only
     harness_time_s: float              # the rest of the loop: reads, conversions, checks, the controller
     departure: np.ndarray | None = None    # (S, 3): the base's (z, roll, pitch) off the plane, if free
+    decode_time_s: float = 0.0         # the part of harness_time_s spent decoding the raw states after the run
 
 
 class EngineFault(RuntimeError):
@@ -120,14 +129,16 @@ def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: 
                 if _raw_fault(x, ones):
                     raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s")
                 raw.append(x)
-            n = 0
+            n, t_decode = 0, time.perf_counter()
             sim.set_state(sc.q0, sc.v0)          # the decoding starts from the run's start, as the run did
             for s, x in enumerate(raw):
                 n = sample_step[s]
                 sim.restore_raw(x)
                 _read_sample(sim, model, rows, s, _read_state(sim, n * dt), constraint)
                 _check_sample(rows, s, ts)
+            t_decode = time.perf_counter() - t_decode
         else:
+            t_decode = 0.0
             for n in instants:
                 if n > n_prev:
                     t0 = time.perf_counter()
@@ -152,7 +163,7 @@ def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: 
     return Samples(ts, rows.com, rows.quat, rows.energy, rows.momentum,
                    None if np.isnan(rows.native_energy).all() else rows.native_energy,
                    None if np.isnan(rows.native_momentum).all() else rows.native_momentum, rows.slip, wall,
-                   time.perf_counter() - t_loop - wall, rows.departure)
+                   time.perf_counter() - t_loop - wall, rows.departure, t_decode)
 
 
 class _Rows:

@@ -1,8 +1,9 @@
-"""MuJoCo going wrong mid-run, as an engine release can, for the closed-loop robustness tests.
+"""MuJoCo going wrong mid-run, as an engine release can, for the robustness tests.
 
 One engine, ``mujoco-faulty`` (redham.engines.base.register_engine(name, "faulty_mujoco")), whose
 "integrators" name the fault: ``nan`` (MuJoCo's semi-implicit Euler, then a NaN velocity from
-step :data:`FAIL_AT_STEP` on) and ``segfault`` (the process dies by SIGSEGV in the engine call that reaches that step).
+step :data:`FAIL_AT_STEP` on, in the state read and in the raw state an open loop records) and
+``segfault`` (the process dies by SIGSEGV in the engine call that reaches that step).
 :func:`closed_loop_in_worker` registers it inside a spawned worker before running the loop there,
 as a sweep ships its engine modules.
 """
@@ -35,6 +36,12 @@ class _FaultySim:
         if self._fault == "nan" and self._steps >= FAIL_AT_STEP:
             v = np.full_like(v, np.nan)
         return q, v
+
+    def raw_state(self):
+        raw = self._sim.raw_state()
+        if self._fault == "nan" and self._steps >= FAIL_AT_STEP:
+            raw = np.full_like(raw, np.nan)
+        return raw
 
 
 class FaultyMujoco:

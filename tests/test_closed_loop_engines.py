@@ -24,15 +24,16 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import engines_forbidden
-from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+
+from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine, register_engine
 from redham.harness.budgets import budget_for, load_budgets, within
 from redham.harness.closed_loop import closed_loop_run
+from redham.harness.execute import execute
 from redham.harness.metrics import trajectory_errors
 from redham.harness.parallel import TaskFailure, run_tasks
 from redham.harness.results import trajectory_arrays
-from redham.harness.execute import execute
+from redham.harness.runner import engine_run
 from redham.scenarios import get_scenario
 
 SCENARIOS = ("spacecraft6dof-tracking", "rover-tracking")
@@ -214,6 +215,7 @@ def test_cli_refuses_a_control_period_that_does_not_apply(tmp_path, capsys, args
 def test_cli_control_period_reaches_the_engine_loop(tmp_path):
     """``redham run ... --control-dt`` holds the control over that period (and says so in summary.json)."""
     import json
+
     from redham.harness.cli import main
     out = tmp_path / "out"
     code = main(["run", "rover-tracking", "--engines", "mujoco", "--integrator", "euler", "--duration", "0.3",
@@ -239,3 +241,16 @@ def test_an_engine_that_fails_mid_loop_fails_only_its_own_run():
     assert isinstance(segv, TaskFailure) and "SIGSEGV" in segv.reason, segv
     assert healthy.status == "ok", healthy.reason
     assert healthy.series["tracking_error"][-1] < healthy.series["tracking_error"][0]
+
+
+@pytest.mark.crosscheck
+def test_a_nan_in_an_open_loop_fails_the_run_at_the_sample_it_appears():
+    """The open loop records only the engine's raw state during the run: a NaN there still fails the
+    run at the first sample after it appears (step 150 = 0.15 s), with that time."""
+    import faulty_mujoco as F
+    register_engine(F.NAME, "faulty_mujoco")
+    try:
+        out = engine_run(get_scenario("spacecraft6dof"), F.NAME, "nan", 1e-3, 0.3)
+    finally:
+        ENGINE_MODULES.pop(F.NAME, None)
+    assert out.status == "failed" and "non-finite state at t = 0.15 s" in out.reason, out.reason
