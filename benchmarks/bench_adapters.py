@@ -6,14 +6,17 @@ scenario's initial state, ``--duration`` simulated seconds), in one run, minimum
 * ``raw``: the engine stepping the same number of steps through its own Python API, one call per
   step, on the adapter's engine model (MuJoCo ``mj_step(m, d)``, PyBullet ``stepSimulation``,
   DART ``World.step``, Drake ``Simulator.AdvanceTo`` of the next step's time); no redham code;
-* ``raw/interval``: the same calls one sample interval at a time with the adapter's reads in between,
-  untimed: what the engine's stepping costs when it is interrupted at every sample as in a run (the
-  caches and the shared core are not the engine's alone), the floor of the timed region;
+* ``raw/interval``: the same calls one sample interval at a time with the run's per-sample read in
+  between (the adapter's ``raw_state``), untimed: what the engine's stepping costs when it is
+  interrupted at every sample as in a run, the floor of the timed region;
 * ``timed``: redham's timed region (``wall_time_s`` of :func:`redham.harness.engine_loop.sample_engine`);
 * ``overhead``: ``timed / raw - 1``;
-* ``read``: the loop's per-sample cost outside the timed region (state normalisation, link poses,
-  COMs, the reference's energy and momentum, the engine's own energy and momentum, the finiteness
-  checks), and its ratio to the raw stepping of one sample interval.
+* ``read``: the loop's per-sample cost during the run, outside the timed region (the engine's raw
+  state copied, its warnings and finiteness checked), and its ratio to the raw stepping of one sample
+  interval (the issue's goal: at most 0.10 on spacecraft6dof at dt = 1e-3);
+* ``decode``: per sample, the decoding after the run (``decode_time_s``: each raw state put back into
+  the engine, then state normalisation, link poses, COMs, the reference's and the engine's energy and
+  momentum).  ``read + decode`` is the whole of ``harness_time_s`` per sample.
 
 Then the KUKA on a free base stepped *directly* from its URDF, with no redham model, by MuJoCo
 (``MjSpec`` from the URDF, a free joint added to the root, contacts off) and by PyBullet
@@ -76,15 +79,6 @@ def restart(engine: str, sim, sc) -> None:
     sim.set_state(sc.q0, sc.v0)
 
 
-def adapter_reads(engine: str, sim) -> None:
-    """The adapter's own per-sample reads (what the loop calls between intervals, less the reference's work)."""
-    if engine in ("drake", "dart"):
-        sim._ref = None                     # raw stepping went past the adapter: decode afresh
-    sim.get_state()
-    sim.link_poses()
-    sim.com_positions()
-    sim.energy()
-    sim.momentum()
 
 
 def measure(sc, engine: str, integrator: str, dt: float, duration: float, repeat: int) -> dict:
@@ -94,7 +88,7 @@ def measure(sc, engine: str, integrator: str, dt: float, duration: float, repeat
     steps = int(round(ts[-1] / dt))
     per_sample = int(round(sc.sample_dt / dt))
     raw_step = raw_stepper(engine, sim)
-    raw, chunked, timed, read = np.inf, np.inf, np.inf, np.inf
+    raw, chunked, timed, read, decode = np.inf, np.inf, np.inf, np.inf, np.inf
     try:
         for _ in range(repeat):        # interleaved, so a slow spell of the machine hits all three
             restart(engine, sim, sc)
@@ -107,17 +101,16 @@ def measure(sc, engine: str, integrator: str, dt: float, duration: float, repeat
                 t0 = time.perf_counter()
                 raw_step(per_sample)
                 wall += time.perf_counter() - t0
-                adapter_reads(engine, sim)
+                sim.raw_state()
             chunked = min(chunked, wall)
             restart(engine, sim, sc)
-            t0 = time.perf_counter()
             smp = sample_engine(sim, sc, ts, dt, start.constraint)
-            total = time.perf_counter() - t0
             timed = min(timed, smp.wall_time_s)
-            read = min(read, (total - smp.wall_time_s) / len(ts))
+            read = min(read, smp.read_time_s / len(ts))
+            decode = min(decode, smp.decode_time_s / len(ts))
     finally:
         start.close()
-    return {"raw": raw, "chunked": chunked, "timed": timed, "steps": steps, "read": read,
+    return {"raw": raw, "chunked": chunked, "timed": timed, "steps": steps, "read": read, "decode": decode,
             "read_ratio": read / (raw / steps * per_sample)}
 
 
@@ -178,11 +171,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     print(f"open loop, {args.duration:g} s simulated, min over {args.repeat} repeats; us/step = time / steps.\n"
           "raw: the engine's own step call in one loop; raw/interval: the same calls one sample interval at a "
-          "time, the adapter's reads between (untimed);\ntimed: redham's timed region (wall_time_s); overhead: "
-          "timed / raw - 1; read: the loop's per-sample cost outside the timed region, and its ratio to raw "
-          "stepping of one interval")
+          "time, the run's raw-state read between (untimed);\ntimed: redham's timed region (wall_time_s); overhead: "
+          "timed / raw - 1; read: the run's per-sample cost outside the timed region, and its ratio to raw "
+          "stepping of one interval;\ndecode: per sample, the decoding of the recorded states after the run")
     print(f"{'scenario':16s} {'engine':9s} {'integrator':26s} {'raw us/step':>11s} {'raw/interval':>12s} "
-          f"{'timed us/step':>13s} {'overhead':>9s} {'read us/sample':>14s} {'read/raw interval':>17s}")
+          f"{'timed us/step':>13s} {'overhead':>9s} {'read us/sample':>14s} {'read/raw interval':>17s} "
+          f"{'decode us/sample':>16s}")
     for name in SCENARIOS:
         sc = get_scenario(name)
         for engine in ENGINES:
@@ -196,7 +190,7 @@ def main(argv=None) -> int:
                 us = 1e6 / r["steps"]
                 print(f"{name:16s} {engine:9s} {integrator + f' dt={dt:g}':26s} {r['raw'] * us:11.2f} "
                       f"{r['chunked'] * us:12.2f} {r['timed'] * us:13.2f} {r['timed'] / r['raw'] - 1:9.1%} "
-                      f"{r['read'] * 1e6:14.1f} {r['read_ratio']:17.2f}")
+                      f"{r['read'] * 1e6:14.1f} {r['read_ratio']:17.3f} {r['decode'] * 1e6:16.1f}")
     sc = get_scenario("kuka-free")
     print(f"\nkuka-free, {sc.duration:g} s at dt = 1e-3: redham's reported wall_time_s against the engine stepping "
           "the URDF directly (min over repeats)")

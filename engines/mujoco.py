@@ -355,7 +355,7 @@ class MujocoSimulation:
 
     def raw_state(self) -> np.ndarray:
         """qpos and qvel, copied; FloatingPointError if MuJoCo warned (it resets a non-finite state)."""
-        if self._warning.number[_WARNINGS].any():
+        if self._warning.number.any():          # the cheap test first: no warning of any kind, the usual case
             self._check("mj_step")
         return np.concatenate((self._qpos, self._qvel))
 

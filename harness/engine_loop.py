@@ -66,6 +66,7 @@ class Samples:
     wall_time_s: float                 # the engine's stepping: the advance calls only
     harness_time_s: float              # the rest of the loop: reads, conversions, checks, the controller
     departure: np.ndarray | None = None    # (S, 3): the base's (z, roll, pitch) off the plane, if free
+    read_time_s: float = 0.0           # the part of harness_time_s spent reading at the instants, during the run
     decode_time_s: float = 0.0         # the part of harness_time_s spent decoding the raw states after the run
 
 
@@ -84,18 +85,57 @@ def _read_state(sim, t: float) -> tuple[np.ndarray, np.ndarray]:
     return q, v
 
 
-def _raw_fault(raw: np.ndarray, ones: np.ndarray) -> bool:
-    """Whether a recorded engine state holds a NaN or an inf: one dot product, which propagates both
-    (a finite state overflows it only beyond 1e308 / size, itself no state of a run)."""
-    return not math.isfinite(raw @ ones)
+def _record_raw(sim, record, instants: list[int], dt: float) -> tuple[list[np.ndarray], float, float]:
+    """Step over ``instants`` recording the raw state at each: (raw states, the engine's stepping time,
+    the recording's own time).  A NaN or an inf is caught by one dot product with ones, which
+    propagates both (a finite state overflows it only beyond 1e308 / size, itself no state of a run)."""
+    t_start = time.perf_counter()
+    ones = np.ones(len(record()))
+    raw, wall, n_prev, advance, isfinite, clock = [], 0.0, 0, sim.advance, math.isfinite, time.perf_counter
+    n = 0
+    try:
+        for n in instants:
+            if n > n_prev:
+                t0 = clock()
+                advance(n - n_prev, None)
+                wall += clock() - t0
+                n_prev = n
+            x = record()
+            if not isfinite(x @ ones):
+                raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s")
+            raw.append(x)
+    except FloatingPointError as e:
+        raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s: {e}") from e
+    except EngineFault:
+        raise
+    except Exception as e:
+        raise EngineFault(f"{type(e).__name__} at t <= {n * dt:.4g} s: {e}") from e
+    return raw, wall, time.perf_counter() - t_start - wall
+
+
+def _decode_samples(sim, sc, rows: "_Rows", raw: list[np.ndarray], ts: np.ndarray, constraint) -> None:
+    """Every recorded raw state put back into the engine and read as a sample, in order, from the
+    run's initial state (an adapter continues its angle branches from the state it decoded last)."""
+    sim.set_state(sc.q0, sc.v0)
+    s = 0
+    try:
+        for s, x in enumerate(raw):
+            sim.restore_raw(x)
+            _read_sample(sim, sc.model, rows, s, _read_state(sim, ts[s]), constraint)
+            _check_sample(rows, s, ts)
+    except EngineFault:
+        raise
+    except Exception as e:
+        raise EngineFault(f"{type(e).__name__} decoding the sample at t = {ts[s]:.4g} s: {e}") from e
 
 
 def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: Control | None = None) -> Samples:
     """Step ``sim`` (already built) from the scenario's initial state over the sample times ``ts``.
 
     Open loop on a simulation with ``raw_state`` (engines/base.py), the run records only the engine's
-    raw state per sample, and decodes the samples after the last step (:func:`_decode_samples`); a
-    closed loop, or a simulation without ``raw_state``, reads every sample as it passes.
+    raw state per sample (:func:`_record_raw`), and decodes the samples after the last step
+    (:func:`_decode_samples`); a closed loop, or a simulation without ``raw_state``, reads every
+    sample as it passes.
     """
     t_loop = time.perf_counter()
     model = sc.model
@@ -106,45 +146,24 @@ def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: 
     rows = _Rows(S, N, constraint.count(model.D) if constraint is not None else None,
                  getattr(sim, "base_departure", None) is not None)
     record = getattr(sim, "raw_state", None) if control is None else None
-    raw: list[np.ndarray] = []
-    wall, s, tau, n_prev = 0.0, 0, None, 0
+    wall, s, tau, n_prev, t_read, t_decode = 0.0, 0, None, 0, 0.0, 0.0
     advance = sim.advance
     sim.set_state(sc.q0, sc.v0)
     n = 0
     try:
         if record is not None:
-            ones = None
-            for n in instants:
-                if n > n_prev:
-                    t0 = time.perf_counter()
-                    advance(n - n_prev, None)
-                    wall += time.perf_counter() - t0
-                    n_prev = n
-                try:
-                    x = record()
-                except FloatingPointError as e:
-                    raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s: {e}") from e
-                if ones is None:
-                    ones = np.ones(len(x))
-                if _raw_fault(x, ones):
-                    raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s")
-                raw.append(x)
-            n, t_decode = 0, time.perf_counter()
-            sim.set_state(sc.q0, sc.v0)          # the decoding starts from the run's start, as the run did
-            for s, x in enumerate(raw):
-                n = sample_step[s]
-                sim.restore_raw(x)
-                _read_sample(sim, model, rows, s, _read_state(sim, n * dt), constraint)
-                _check_sample(rows, s, ts)
-            t_decode = time.perf_counter() - t_decode
+            raw, wall, t_read = _record_raw(sim, record, instants, dt)
+            t0 = time.perf_counter()
+            _decode_samples(sim, sc, rows, raw, ts, constraint)
+            t_decode = time.perf_counter() - t0
         else:
-            t_decode = 0.0
             for n in instants:
                 if n > n_prev:
                     t0 = time.perf_counter()
                     advance(n - n_prev, tau)
                     wall += time.perf_counter() - t0
                     n_prev = n
+                t1 = time.perf_counter()
                 q, v = _read_state(sim, n * dt)
                 if control is not None:
                     control.observe(q, v, n * dt)
@@ -156,6 +175,7 @@ def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: 
                         control.record(s)
                     _check_sample(rows, s, ts)
                     s += 1
+                t_read += time.perf_counter() - t1
     except EngineFault:
         raise
     except Exception as e:
@@ -163,7 +183,7 @@ def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: 
     return Samples(ts, rows.com, rows.quat, rows.energy, rows.momentum,
                    None if np.isnan(rows.native_energy).all() else rows.native_energy,
                    None if np.isnan(rows.native_momentum).all() else rows.native_momentum, rows.slip, wall,
-                   time.perf_counter() - t_loop - wall, rows.departure, t_decode)
+                   time.perf_counter() - t_loop - wall, rows.departure, t_read, t_decode)
 
 
 class _Rows:
