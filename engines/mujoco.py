@@ -83,6 +83,7 @@ _INTEGRATORS = {
 
 _WARNING_NAMES = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_INERTIA")
 _WARNINGS = np.array([int(getattr(mujoco.mjtWarning, n)) for n in _WARNING_NAMES])
+_WARNING_MASK = np.isin(np.arange(int(mujoco.mjtWarning.mjNWARNING)), _WARNINGS).astype(np.int32)
 
 # --------------------------------------------------------------------------- joints
 
@@ -169,6 +170,7 @@ class MujocoSimulation:
         self.m = self._compile()
         self.d = mujoco.MjData(self.m)
         self._qpos, self._qvel, self._warning = self.d.qpos, self.d.qvel, self.d.warning   # views, cached
+        self._warning_count = self._warning.number            # a view too: the binding's getter costs µs a call
         if self.m.nv != model.D:
             raise RuntimeError(f"MuJoCo model has nv = {self.m.nv}, the reference D = {model.D}")
         for els in self._elements:
@@ -355,7 +357,7 @@ class MujocoSimulation:
 
     def raw_state(self) -> np.ndarray:
         """qpos and qvel, copied; FloatingPointError if MuJoCo warned (it resets a non-finite state)."""
-        if self._warning.number.any():          # the cheap test first: no warning of any kind, the usual case
+        if self._warning_count.dot(_WARNING_MASK):
             self._check("mj_step")
         return np.concatenate((self._qpos, self._qvel))
 

@@ -81,6 +81,7 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass, field
+from itertools import chain
 from importlib.metadata import PackageNotFoundError, version
 from xml.sax.saxutils import quoteattr
 
@@ -530,12 +531,12 @@ class PybulletSimulation:
         c, flat = self.cid, []
         for tree in self._trees:
             if not tree.fixed_base:
-                (bp, bo), (lv, av) = (pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=c),
-                                      pybullet.getBaseVelocity(tree.bid, physicsClientId=c))
-                flat += bp + bo + lv + av
+                flat += chain(*pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=c),
+                              *pybullet.getBaseVelocity(tree.bid, physicsClientId=c))
             if tree.links:
-                for js in pybullet.getJointStatesMultiDof(tree.bid, tree.links, physicsClientId=c):
-                    flat += js[0] + js[1]
+                for pos, vel, _, _ in pybullet.getJointStatesMultiDof(tree.bid, tree.links, physicsClientId=c):
+                    flat += pos
+                    flat += vel
         return np.array(flat)
 
     def restore_raw(self, raw: np.ndarray) -> None:
