@@ -78,6 +78,13 @@ class Simulation(Protocol):
     def momentum(self) -> np.ndarray | None: ...     # engine-native spatial momentum about the world origin
     def close(self) -> None: ...
 
+    # Optional (harness/engine_loop.py reads a simulation without them at every sample as it passes):
+    # an open loop records ``raw_state()`` per sample and, after the run, puts each back with
+    # ``restore_raw`` before the reads above (docs/engines.md §8.1).
+    # def raw_state(self) -> np.ndarray: the engine's own state, copied, one float array;
+    #     FloatingPointError if the engine warned (the loop tests finiteness itself)
+    # def restore_raw(self, raw: np.ndarray) -> None: that state back into the engine, exactly
+
 
 @runtime_checkable
 class EngineAdapter(Protocol):

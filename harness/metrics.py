@@ -162,7 +162,8 @@ TIMING = {
                    "integration and reconstruction",
     "harness_time_s": "engines: redham's own time in the sampling loop, outside the timed region: setting the "
                       "initial state, reading and normalising the state, link poses, COMs, the reference's and "
-                      "the engine's energy and momentum, finiteness checks, and in closed loops the controller",
+                      "the engine's energy and momentum, finiteness checks, and in closed loops the controller "
+                      "(open loop, the engine's raw state is recorded during the run and decoded after it)",
     "realtime_factor": "simulated seconds per second of wall_time_s",
 }
 
