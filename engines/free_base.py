@@ -82,11 +82,12 @@ class PlanarView:
         q, _ = self.sim.get_state()
         return q[self._departure]
 
-    def raw_state(self) -> np.ndarray:
-        return self.sim.raw_state()
-
-    def restore_raw(self, raw: np.ndarray) -> None:
-        self.sim.restore_raw(raw)
+    def __getattr__(self, name):
+        """The wrapped simulation's optional ``raw_state`` and ``restore_raw``, where it has them (the
+        raw state is the engine's own, free base included)."""
+        if name in ("raw_state", "restore_raw"):
+            return getattr(self.sim, name)
+        raise AttributeError(name)
 
     def advance(self, steps: int, tau: np.ndarray | None = None) -> None:
         self.sim.advance(steps, None if tau is None else self.lift(np.asarray(tau, float)))

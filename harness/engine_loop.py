@@ -90,10 +90,10 @@ def _record_raw(sim, record, instants: list[int], dt: float) -> tuple[list[np.nd
     the recording's own time).  A NaN or an inf is caught by one dot product with ones, which
     propagates both (a finite state overflows it only beyond 1e308 / size, itself no state of a run)."""
     t_start = time.perf_counter()
-    ones = np.ones(len(record()))
     raw, wall, n_prev, advance, isfinite, clock = [], 0.0, 0, sim.advance, math.isfinite, time.perf_counter
     n = 0
     try:
+        ones = np.ones(len(record()))
         for n in instants:
             if n > n_prev:
                 t0 = clock()
