@@ -101,7 +101,7 @@ def _record_raw(sim, record, instants: list[int], dt: float) -> tuple[list[np.nd
                 wall += clock() - t0
                 n_prev = n
             x = record()
-            if not isfinite(x @ ones):
+            if not isfinite(x.dot(ones)):
                 raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s")
             raw.append(x)
     except FloatingPointError as e:
