@@ -12,6 +12,14 @@ redham's own time (``harness_time_s``).  At every instant the state read back
 must be finite and the engine must not have warned, so a NaN fails the run at
 the first instant after it appears, with that instant's time.
 
+Open loop, the run itself records at a sample only the engine's raw state
+(``sim.raw_state()``: its own position and velocity arrays, copied, and its
+warnings checked) and whether it is finite; after the last step every
+recorded state is put back into the engine (``sim.restore_raw``) and read as
+below (``decode_time_s``, part of ``harness_time_s``).  A closed loop reads
+the state at every control instant for its controller, and a simulation
+without ``raw_state`` (a plugin's) is read at every sample as it passes.
+
 At a sample the loop records, in the reference's conventions: COM positions
 and link orientations, the energy and the momentum computed by the reference
 from the normalised state (one kinematics evaluation for both), the engine's
@@ -22,6 +30,7 @@ the base's departure from the plane.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Protocol
@@ -57,6 +66,8 @@ class Samples:
     wall_time_s: float                 # the engine's stepping: the advance calls only
     harness_time_s: float              # the rest of the loop: reads, conversions, checks, the controller
     departure: np.ndarray | None = None    # (S, 3): the base's (z, roll, pitch) off the plane, if free
+    read_time_s: float = 0.0           # the part of harness_time_s spent reading at the instants, during the run
+    decode_time_s: float = 0.0         # the part of harness_time_s spent decoding the raw states after the run
 
 
 class EngineFault(RuntimeError):
@@ -74,59 +85,136 @@ def _read_state(sim, t: float) -> tuple[np.ndarray, np.ndarray]:
     return q, v
 
 
+def _record_raw(sim, record, instants: list[int], dt: float) -> tuple[list[np.ndarray], float, float]:
+    """Step over ``instants`` recording the raw state at each: (raw states, the engine's stepping time,
+    the recording's own time).  A NaN or an inf is caught by one dot product with ones, which
+    propagates both (a finite state overflows it only beyond 1e308 / size, itself no state of a run)."""
+    t_start = time.perf_counter()
+    raw, wall, n_prev, advance, isfinite, clock = [], 0.0, 0, sim.advance, math.isfinite, time.perf_counter
+    n = 0
+    try:
+        ones = np.ones(len(record()))
+        for n in instants:
+            if n > n_prev:
+                t0 = clock()
+                advance(n - n_prev, None)
+                wall += clock() - t0
+                n_prev = n
+            x = record()
+            if not isfinite(x.dot(ones)):
+                raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s")
+            raw.append(x)
+    except FloatingPointError as e:
+        raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s: {e}") from e
+    except EngineFault:
+        raise
+    except Exception as e:
+        raise EngineFault(f"{type(e).__name__} at t <= {n * dt:.4g} s: {e}") from e
+    return raw, wall, time.perf_counter() - t_start - wall
+
+
+def _decode_samples(sim, sc, rows: "_Rows", raw: list[np.ndarray], ts: np.ndarray, constraint) -> None:
+    """Every recorded raw state put back into the engine and read as a sample, in order, from the
+    run's initial state (an adapter continues its angle branches from the state it decoded last)."""
+    sim.set_state(sc.q0, sc.v0)
+    s = 0
+    try:
+        for s, x in enumerate(raw):
+            sim.restore_raw(x)
+            _read_sample(sim, sc.model, rows, s, _read_state(sim, ts[s]), constraint)
+            _check_sample(rows, s, ts)
+    except EngineFault:
+        raise
+    except Exception as e:
+        raise EngineFault(f"{type(e).__name__} decoding the sample at t = {ts[s]:.4g} s: {e}") from e
+
+
 def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: Control | None = None) -> Samples:
-    """Step ``sim`` (already built) from the scenario's initial state over the sample times ``ts``."""
+    """Step ``sim`` (already built) from the scenario's initial state over the sample times ``ts``.
+
+    Open loop on a simulation with ``raw_state`` (engines/base.py), the run records only the engine's
+    raw state per sample (:func:`_record_raw`), and decodes the samples after the last step
+    (:func:`_decode_samples`); a closed loop, or a simulation without ``raw_state``, reads every
+    sample as it passes.
+    """
     t_loop = time.perf_counter()
     model = sc.model
     S, N = len(ts), model.N
     sample_step = np.rint(ts / dt).astype(int)
     every = control.period_steps if control is not None else None
     instants = sorted(set(sample_step.tolist()) | (set(range(0, int(sample_step[-1]) + 1, every)) if every else set()))
-    com, quat = np.empty((S, N, 3)), np.empty((S, N, 4))
-    energy, mom = np.empty(S), np.empty((S, 6))
-    nat_e, nat_m = np.full(S, np.nan), np.full((S, 6), np.nan)
-    slip = np.full((S, constraint.count(model.D)), np.nan) if constraint is not None else None
-    read_departure = getattr(sim, "base_departure", None)
-    departure = np.full((S, 3), np.nan) if read_departure is not None else None
-    wall, s, tau, n_prev = 0.0, 0, None, 0
+    rows = _Rows(S, N, constraint.count(model.D) if constraint is not None else None,
+                 getattr(sim, "base_departure", None) is not None)
+    record = getattr(sim, "raw_state", None) if control is None else None
+    wall, s, tau, n_prev, t_read, t_decode = 0.0, 0, None, 0, 0.0, 0.0
     advance = sim.advance
     sim.set_state(sc.q0, sc.v0)
     n = 0
     try:
-        for n in instants:
-            if n > n_prev:
-                t0 = time.perf_counter()
-                advance(n - n_prev, tau)
-                wall += time.perf_counter() - t0
-                n_prev = n
-            q, v = _read_state(sim, n * dt)
-            if control is not None:
-                control.observe(q, v, n * dt)
-                if n % every == 0:
-                    tau = control.inputs()
-            if s < S and n == sample_step[s]:
-                com[s], quat[s] = sim.com_positions(), lie.rotation_to_quaternion(sim.link_poses()[:, :3, :3])
-                kin = kinematics(model, q)
-                energy[s] = kinetic_energy(model, q, v, kin=kin) + potential(model, q, kin=kin)
-                mom[s] = spatial_momentum(model, q, v, kin=kin)
-                if slip is not None:
-                    slip[s] = constraint.violation(q, v)
-                if departure is not None:
-                    departure[s] = read_departure()
-                e_n, m_n = sim.energy(), sim.momentum()
-                if e_n is not None:
-                    nat_e[s] = e_n
-                if m_n is not None:
-                    nat_m[s] = m_n
+        if record is not None:
+            raw, wall, t_read = _record_raw(sim, record, instants, dt)
+            t0 = time.perf_counter()
+            _decode_samples(sim, sc, rows, raw, ts, constraint)
+            t_decode = time.perf_counter() - t0
+        else:
+            for n in instants:
+                if n > n_prev:
+                    t0 = time.perf_counter()
+                    advance(n - n_prev, tau)
+                    wall += time.perf_counter() - t0
+                    n_prev = n
+                t1 = time.perf_counter()
+                q, v = _read_state(sim, n * dt)
                 if control is not None:
-                    control.record(s)
-                if not (np.all(np.isfinite(com[s])) and np.isfinite(energy[s])):
-                    raise EngineFault(f"non-finite state at t = {ts[s]:.6g} s")
-                s += 1
+                    control.observe(q, v, n * dt)
+                    if n % every == 0:
+                        tau = control.inputs()
+                if s < S and n == sample_step[s]:
+                    _read_sample(sim, model, rows, s, (q, v), constraint)
+                    if control is not None:
+                        control.record(s)
+                    _check_sample(rows, s, ts)
+                    s += 1
+                t_read += time.perf_counter() - t1
     except EngineFault:
         raise
     except Exception as e:
         raise EngineFault(f"{type(e).__name__} at t <= {n * dt:.4g} s: {e}") from e
-    return Samples(ts, com, quat, energy, mom, None if np.isnan(nat_e).all() else nat_e,
-                   None if np.isnan(nat_m).all() else nat_m, slip, wall, time.perf_counter() - t_loop - wall,
-                   departure)
+    return Samples(ts, rows.com, rows.quat, rows.energy, rows.momentum,
+                   None if np.isnan(rows.native_energy).all() else rows.native_energy,
+                   None if np.isnan(rows.native_momentum).all() else rows.native_momentum, rows.slip, wall,
+                   time.perf_counter() - t_loop - wall, rows.departure, t_read, t_decode)
+
+
+class _Rows:
+    """The per-sample arrays of :class:`Samples`, filled one sample at a time."""
+
+    def __init__(self, S: int, N: int, constraints: int | None, departure: bool):
+        self.com, self.quat = np.empty((S, N, 3)), np.empty((S, N, 4))
+        self.energy, self.momentum = np.empty(S), np.empty((S, 6))
+        self.native_energy, self.native_momentum = np.full(S, np.nan), np.full((S, 6), np.nan)
+        self.slip = np.full((S, constraints), np.nan) if constraints is not None else None
+        self.departure = np.full((S, 3), np.nan) if departure else None
+
+
+def _read_sample(sim, model, rows: _Rows, s: int, state, constraint) -> None:
+    """Sample ``s`` of the simulation's current state ``(q, v)`` (already read) into ``rows``."""
+    q, v = state
+    rows.com[s], rows.quat[s] = sim.com_positions(), lie.rotation_to_quaternion(sim.link_poses()[:, :3, :3])
+    kin = kinematics(model, q)
+    rows.energy[s] = kinetic_energy(model, q, v, kin=kin) + potential(model, q, kin=kin)
+    rows.momentum[s] = spatial_momentum(model, q, v, kin=kin)
+    if rows.slip is not None:
+        rows.slip[s] = constraint.violation(q, v)
+    if rows.departure is not None:
+        rows.departure[s] = sim.base_departure()
+    e_n, m_n = sim.energy(), sim.momentum()
+    if e_n is not None:
+        rows.native_energy[s] = e_n
+    if m_n is not None:
+        rows.native_momentum[s] = m_n
+
+
+def _check_sample(rows: _Rows, s: int, ts: np.ndarray) -> None:
+    if not (np.all(np.isfinite(rows.com[s])) and np.isfinite(rows.energy[s])):
+        raise EngineFault(f"non-finite state at t = {ts[s]:.6g} s")
