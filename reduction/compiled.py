@@ -192,6 +192,37 @@ def _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inert
 
 
 @_jit
+def _tree_at(q, Y0, T1, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, parents, rest_from_parent,
+             joint_to_com, pseudo_inertia, joint_of_coord):
+    """The tree's kinematics at chart coordinates ``q``: ``(S, I_s, com, W)`` of :func:`_tree_kinematics`.
+
+    Where ``T1`` (6, k) has columns, joint 1 is not the chart's: it sits at ``Y0`` (joint frame) with
+    base tangent ``T1`` (the section of the reduced reference, 001 Lemma 5.2); ``q[:k]`` is then unused.
+    """
+    N, D = parents.shape[0], q.shape[0]
+    Y = np.empty((N, 4, 4))
+    T = np.empty((D, 6))
+    _chart(q, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, Y, T)
+    k = T1.shape[1]
+    if k:
+        _copy4(Y0, Y[0])
+        for a in range(k):
+            for r in range(6):
+                T[a, r] = T1[r, a]
+    S = np.empty((D, 6))
+    I_s = np.empty((N, 6, 6))
+    com = np.empty((N, 3))
+    W = np.empty((N, 4, 4))
+    _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com, W)
+    return S, I_s, com, W
+
+
+#: joint 1 as the chart has it (no section): the arguments of :func:`_tree_at` for the full order
+_NO_SECTION_POSE = np.eye(4)
+_NO_SECTION_TANGENT = np.empty((6, 0))
+
+
+@_jit
 def _composites(I_s, parents):
     """``I^c_k``: the sum of ``I_s`` over the subtree of B_k (parents precede children)."""
     N = I_s.shape[0]
@@ -365,15 +396,10 @@ def full_rhs(q, p, tau, exp_table, frequencies, basis, seq_coord, seq_const, seq
     Returns ``(v, pdot, ok)``; ``ok`` is False where K is not positive definite (the caller
     names the singular chart).
     """
-    N, D = parents.shape[0], q.shape[0]
-    Y = np.empty((N, 4, 4))
-    T = np.empty((D, 6))
-    _chart(q, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, Y, T)
-    S = np.empty((D, 6))
-    I_s = np.empty((N, 6, 6))
-    com = np.empty((N, 3))
-    _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com,
-                     np.empty((N, 4, 4)))
+    D = q.shape[0]
+    S, I_s, com, _ = _tree_at(q, _NO_SECTION_POSE, _NO_SECTION_TANGENT, exp_table, frequencies, basis, seq_coord,
+                              seq_const, seq_start, parents, rest_from_parent, joint_to_com, pseudo_inertia,
+                              joint_of_coord)
     K, _ = _metric(S, _composites(I_s, parents), joint_of_coord, incl, strict_T)
     L, ok = _cholesky(K)
     v = np.zeros((D, 1))
@@ -414,25 +440,14 @@ def reduced_core(qbar, Y0, T1, m, pbar, exp_table, frequencies, basis, seq_coord
     ``Gamma_ss = beta - beta^T`` with ``beta_kl = (d(Vn^T K)/dq)_k . hl(e_l)`` (reduced.py).
     Returns ``(K, A, Kbar, nu, w, H, dHs, Gss, ok)``; ``ok`` False if K11 or Kbar is not positive definite.
     """
-    N = parents.shape[0]
     k = T1.shape[1]
     ns = qbar.shape[0]
     D = k + ns
     q = np.zeros(D)
     for a in range(ns):
         q[k + a] = qbar[a]
-    Y = np.empty((N, 4, 4))
-    T = np.empty((D, 6))
-    _chart(q, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, Y, T)
-    _copy4(Y0, Y[0])
-    for a in range(k):
-        for r in range(6):
-            T[a, r] = T1[r, a]
-    S = np.empty((D, 6))
-    I_s = np.empty((N, 6, 6))
-    com = np.empty((N, 3))
-    _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com,
-                     np.empty((N, 4, 4)))
+    S, I_s, com, _ = _tree_at(q, Y0, T1, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, parents,
+                              rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord)
     Ic = _composites(I_s, parents)
     K, Wc = _metric(S, Ic, joint_of_coord, incl, strict_T)
     A = np.zeros((k, ns))
@@ -577,20 +592,8 @@ def state_outputs(q, x, momenta, Y0, T1, exp_table, frequencies, basis, seq_coor
     Returns ``(v, com, link, energy, momentum, ok)``; ``ok`` False where K is not positive definite.
     """
     N, D = parents.shape[0], q.shape[0]
-    k = T1.shape[1]
-    Y = np.empty((N, 4, 4))
-    T = np.empty((D, 6))
-    _chart(q, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, Y, T)
-    if k:
-        _copy4(Y0, Y[0])
-        for a in range(k):
-            for r in range(6):
-                T[a, r] = T1[r, a]
-    S = np.empty((D, 6))
-    I_s = np.empty((N, 6, 6))
-    com = np.empty((N, 3))
-    W = np.empty((N, 4, 4))
-    _tree_kinematics(Y, T, parents, rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, S, I_s, com, W)
+    S, I_s, com, W = _tree_at(q, Y0, T1, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, parents,
+                              rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord)
     link = np.empty((N, 4, 4))
     for i in range(N):
         _mat4(W[i], joint_to_link[i], link[i])
