@@ -28,7 +28,7 @@ in MuJoCo's joint order, so ``--joint-positions`` / ``--joint-rates`` take
 values in the file's joint order.  Ball and free joints use redham's Euler
 charts, not MuJoCo's quaternions.
 
-What the conservative reference does not have (``STRIPPED`` and
+What the conservative reference does not have (:mod:`.stripped`, and
 ``REFUSED``): damping, armature, friction loss, joint springs, joint limits,
 actuators, tendons, contacts, gravity compensation and fluid forces are
 removed, each with a note saying what and how much (validate runs the
@@ -51,21 +51,10 @@ from redham.reduction import joints as J
 from redham.reduction.link_tree import Link, TreeJoint, assemble
 from redham.reduction.model import MultibodyModel
 
+from .stripped import amount, plural, removed
+
 FORMAT = "MJCF"
 
-#: The policy per feature, as docs/sim-to-sim.md states it: (feature, why it goes).
-STRIPPED = {
-    "damping": "the reference is conservative",
-    "armature": "rotor inertia is not part of the reference",
-    "frictionloss": "dry friction is not part of the reference",
-    "springs": "joint springs are not part of the reference",
-    "limits": "the reference has no joint limits",
-    "actuators": "validate runs unforced",
-    "tendons": "tendon forces are not part of the reference",
-    "contacts": "validate runs in free space",
-    "gravcomp": "gravity compensation is not part of the reference",
-    "fluid": "fluid forces are not part of the reference",
-}
 REFUSED = {"equality": "equality constraints couple or close chains; the reference is an open chain"}
 
 _HINGE, _SLIDE, _BALL, _FREE = 3, 2, 1, 0
@@ -92,13 +81,8 @@ def _name(m, kind, i: int, fallback: str) -> str:
     return mujoco.mj_id2name(m, getattr(mujoco.mjtObj, kind), i) or fallback
 
 
-def _amount(values: np.ndarray) -> str:
-    lo, hi = float(values.min()), float(values.max())
-    return f"{lo:g}" if lo == hi else f"{lo:g} to {hi:g}"
-
-
 def stripped_features(m) -> list[str]:
-    """One note per feature of the compiled model the reference does not have (``STRIPPED``)."""
+    """One note per feature of the compiled model the reference does not have (:mod:`.stripped`)."""
     notes = []
     for feature, values, per in (("damping", m.dof_damping, "dof"), ("armature", m.dof_armature, "dof"),
                                  ("frictionloss", m.dof_frictionloss, "dof"),
@@ -106,23 +90,23 @@ def stripped_features(m) -> list[str]:
         hit = values[values != 0]
         if hit.size:
             what = "spring stiffness" if feature == "springs" else feature
-            notes.append(f"{what} {_amount(hit)} on {hit.size} {per}{'s' if hit.size > 1 else ''} removed: "
-                         f"{STRIPPED[feature]}")
+            notes.append(removed(f"{what} {amount(hit)} on {plural(hit.size, per)}", feature))
     limited = int(np.count_nonzero(m.jnt_limited))
     if limited:
-        notes.append(f"limits on {limited} joint{'s' if limited > 1 else ''} removed: {STRIPPED['limits']}")
+        notes.append(removed(f"limits on {plural(limited, 'joint')}", "limits"))
     if m.nu:
-        notes.append(f"{m.nu} actuator{'s' if m.nu > 1 else ''} removed: {STRIPPED['actuators']}")
+        notes.append(removed(plural(m.nu, "actuator"), "actuators"))
     if m.ntendon:
-        notes.append(f"{m.ntendon} tendon{'s' if m.ntendon > 1 else ''} removed: {STRIPPED['tendons']}")
+        notes.append(removed(plural(m.ntendon, "tendon"), "tendons"))
     colliding = int(np.count_nonzero((m.geom_contype != 0) | (m.geom_conaffinity != 0)))
     if colliding:
-        notes.append(f"contacts of {colliding} geom{'s' if colliding > 1 else ''} removed: {STRIPPED['contacts']}")
+        notes.append(removed(f"contacts of {plural(colliding, 'geom')}", "contacts"))
     comp = m.body_gravcomp[m.body_gravcomp != 0]
     if comp.size:
-        notes.append(f"gravity compensation {_amount(comp)} on {comp.size} bodies removed: {STRIPPED['gravcomp']}")
+        bodies = "1 body" if comp.size == 1 else f"{comp.size} bodies"
+        notes.append(removed(f"gravity compensation {amount(comp)} on {bodies}", "gravcomp"))
     if m.opt.density or m.opt.viscosity:
-        notes.append(f"fluid density {m.opt.density:g}, viscosity {m.opt.viscosity:g} removed: {STRIPPED['fluid']}")
+        notes.append(removed(f"fluid density {m.opt.density:g}, viscosity {m.opt.viscosity:g}", "fluid"))
     return notes
 
 

@@ -25,6 +25,7 @@ from redham.reduction.urdf import import_urdf
 from .base import Scenario
 from .mjcf_robot import load_mjcf
 from .sdf_robot import load_sdf
+from .stripped import plural, removed
 from .urdf_robot import model_scenario
 
 EXTENSIONS = {".urdf": "URDF", ".xml": "MJCF", ".mjcf": "MJCF", ".sdf": "SDF", ".world": "SDF"}
@@ -36,10 +37,6 @@ def _nonzero(text: str | None) -> bool:
         return float(text or 0) != 0
     except ValueError:              # redham's reader ignores <dynamics>, so an unreadable value is not refused
         return True
-
-
-def _plural(n: int, word: str) -> str:
-    return f"{n} {word}{'s' if n > 1 else ''}"
 
 
 def _urdf_notes(path: Path, changes=()) -> list[str]:
@@ -55,13 +52,13 @@ def _urdf_notes(path: Path, changes=()) -> list[str]:
     transmissions = len(root.findall("transmission"))
     notes = []
     if damped:
-        notes.append(f"damping or friction on {_plural(damped, 'joint')} removed: the reference is conservative")
+        notes.append(removed(f"damping or friction on {plural(damped, 'joint')}", "damping"))
     if limited:
-        notes.append(f"limits on {_plural(limited, 'joint')} removed: the reference has no joint limits")
+        notes.append(removed(f"limits on {plural(limited, 'joint')}", "limits"))
     if transmissions:
-        notes.append(f"{_plural(transmissions, 'transmission')} removed: validate runs unforced")
+        notes.append(removed(plural(transmissions, "transmission"), "actuators"))
     if colliding:
-        notes.append(f"collision geometry of {_plural(colliding, 'link')} removed: validate runs in free space")
+        notes.append(removed(f"collision geometry of {plural(colliding, 'link')}", "contacts"))
     return notes
 
 

@@ -47,15 +47,10 @@ from redham.reduction import joints as J, lie
 from redham.reduction.link_tree import Link, TreeJoint, assemble
 from redham.reduction.model import MultibodyModel
 
+from .stripped import STRIPPED, amount, plural, removed
+
 FORMAT = "SDF"
 
-STRIPPED = {
-    "damping": "the reference is conservative",
-    "springs": "joint springs are not part of the reference",
-    "limits": "the reference has no joint limits",
-    "actuators": "validate runs unforced",
-    "contacts": "validate runs in free space",
-}
 REFUSED = {"constraints": "constraints couple or close chains; the reference is an open chain"}
 
 
@@ -166,21 +161,16 @@ def stripped_features(plant, declared_joints: list, path) -> list[str]:
     notes = []
     damped = [float(d) for j in declared_joints for d in j.default_damping_vector() if d != 0]
     if damped:
-        lo, hi = min(damped), max(damped)
-        amount = f"{lo:g}" if lo == hi else f"{lo:g} to {hi:g}"
-        notes.append(f"damping {amount} on {len(damped)} joint coordinate{'s' if len(damped) > 1 else ''} "
-                     f"removed: {STRIPPED['damping']}")
+        notes.append(removed(f"damping {amount(damped)} on {plural(len(damped), 'joint coordinate')}", "damping"))
     springs = plant.num_force_elements() - 1             # force element 0 is the gravity field
     if springs:
-        notes.append(f"{springs} spring{'s' if springs > 1 else ''} removed: {STRIPPED['springs']}")
+        notes.append(removed(plural(springs, "spring"), "springs"))
     limited = [j for j in declared_joints if j.num_positions() and
                (np.isfinite(j.position_lower_limits()).any() or np.isfinite(j.position_upper_limits()).any())]
     if limited:
-        notes.append(f"limits on {len(limited)} joint{'s' if len(limited) > 1 else ''} removed: "
-                     f"{STRIPPED['limits']}")
+        notes.append(removed(f"limits on {plural(len(limited), 'joint')}", "limits"))
     if plant.num_actuators():
-        n = plant.num_actuators()
-        notes.append(f"{n} actuator{'s' if n > 1 else ''} removed: {STRIPPED['actuators']}")
+        notes.append(removed(plural(plant.num_actuators(), "actuator"), "actuators"))
     if "<collision" in Path(path).read_text(encoding="utf-8", errors="replace"):
         notes.append(f"collision geometry ignored: {STRIPPED['contacts']}")
     return notes
