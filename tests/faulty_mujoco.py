@@ -13,65 +13,40 @@ import os
 import signal
 
 import numpy as np
+from mujoco_variant import MujocoVariant, SimWrapper
 
 NAME = "mujoco-faulty"
 FAIL_AT_STEP = 150          # 0.15 s at dt = 1e-3: after several control periods
 
 
-class _FaultySim:
-    def __init__(self, sim, fault: str):
-        self._sim, self._fault, self._steps = sim, fault, 0
+class _FaultySim(SimWrapper):
+    """``self._integrator`` names the fault."""
 
-    def __getattr__(self, name):
-        return getattr(self._sim, name)
+    def __init__(self, sim, integrator: str):
+        super().__init__(sim, integrator)
+        self._steps = 0
 
     def advance(self, steps, tau=None):
-        if self._fault == "segfault" and self._steps < FAIL_AT_STEP <= self._steps + steps:
+        if self._integrator == "segfault" and self._steps < FAIL_AT_STEP <= self._steps + steps:
             os.kill(os.getpid(), signal.SIGSEGV)
         self._steps += steps
         self._sim.advance(steps, tau)
 
     def get_state(self):
         q, v = self._sim.get_state()
-        if self._fault == "nan" and self._steps >= FAIL_AT_STEP:
+        if self._integrator == "nan" and self._steps >= FAIL_AT_STEP:
             v = np.full_like(v, np.nan)
         return q, v
 
     def raw_state(self):
         raw = self._sim.raw_state()
-        if self._fault == "nan" and self._steps >= FAIL_AT_STEP:
+        if self._integrator == "nan" and self._steps >= FAIL_AT_STEP:
             raw = np.full_like(raw, np.nan)
         return raw
 
 
-class FaultyMujoco:
-    name = NAME
-
-    def __init__(self):
-        from redham.engines.mujoco import ADAPTER
-        self._base = ADAPTER
-
-    def version(self) -> str:
-        return self._base.version() + "+faulty"
-
-    def integrators(self):
-        euler = self._base.integrators()["euler"]
-        return {"nan": euler, "segfault": euler}
-
-    def default_configs(self):
-        return [("nan", 1e-3), ("segfault", 1e-3)]
-
-    def joint_support(self):
-        return self._base.joint_support()
-
-    def contact_support(self, integrator):
-        return self._base.contact_support("euler")
-
-    def build(self, model, integrator, dt, contact=None):
-        return _FaultySim(self._base.build(model, "euler", dt, contact), integrator)
-
-
-ADAPTER = FaultyMujoco()
+ADAPTER = MujocoVariant(NAME, "+faulty", {"nan": "euler", "segfault": "euler"},
+                        [("nan", 1e-3), ("segfault", 1e-3)], _FaultySim)
 
 
 def closed_loop_in_worker(scenario: str, engine: str, integrator: str, dt: float, duration: float):

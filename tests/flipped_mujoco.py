@@ -10,49 +10,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from mujoco_variant import MujocoVariant, SimWrapper
+
 from redham.engines.base import register_engine
 
 NAME = "mujoco-flipped"
 
 
-class _FlippedSim:
-    def __init__(self, sim):
-        self._sim = sim
-
-    def __getattr__(self, name):
-        return getattr(self._sim, name)
-
+class _FlippedSim(SimWrapper):
     def set_state(self, q, v):
         v = np.array(v, float)
         v[-1] = -v[-1]
         self._sim.set_state(q, v)
 
 
-class FlippedMujoco:
-    name = NAME
-
-    def __init__(self):
-        from redham.engines.mujoco import ADAPTER
-        self._base = ADAPTER
-
-    def version(self) -> str:
-        return self._base.version() + "+flipped-axis"
-
-    def integrators(self):
-        return {"rk4": self._base.integrators()["rk4"]}
-
-    def default_configs(self):
-        return [("rk4", 1e-3)]
-
-    def joint_support(self):
-        return self._base.joint_support()
-
-    def contact_support(self, integrator):
-        return self._base.contact_support(integrator)
-
-    def build(self, model, integrator, dt, contact=None):
-        return _FlippedSim(self._base.build(model, integrator, dt, contact))
-
-
-ADAPTER = FlippedMujoco()
+ADAPTER = MujocoVariant(NAME, "+flipped-axis", {"rk4": "rk4"}, [("rk4", 1e-3)], _FlippedSim)
 register_engine(NAME, __name__)
