@@ -21,7 +21,7 @@ from redham.scenarios.tracking import tracking_setup
 
 from .closed_loop import closed_loop_run, control_summary, controlled_metrics, reference_closed_loop
 from .convergence import result_sections, system_size
-from .parallel import TaskFailure, run_tasks
+from .parallel import TaskFailure, run_tasks, shared_workers
 from .runner import (RunOutput, engine_run, fixed_base_reduced, initial_state, model_summary, run_id, run_metrics,
                      run_reference_full, run_reference_reduced, scenario_scales, summary_document, summary_entry,
                      write_result_folder)
@@ -119,6 +119,7 @@ def _kept(references: list[str], runs) -> list[RunOutput]:
     return [r for name, r in zip(REFERENCE_ORDER, runs) if name in references or not references]
 
 
+@shared_workers()
 def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str, float]]], out, command: str,
             duration: float | None = None, workers: int = 2, render: bool = True, fixed_base: bool = False,
             convergence: bool = False, control_dt: float | None = None, timeout: float = 600.0) -> dict:

@@ -5,6 +5,11 @@ a time.  A task that raises returns its exception as a result; a worker that
 dies (segfault, abort) or exceeds the timeout is killed, its task is reported
 as failed with the reason, and a fresh worker takes its place, so the rest of
 the sweep goes on.
+
+A pipeline of several phases (validate: conformance, references, engines)
+runs inside :func:`shared_workers`, so its workers start once: each start is
+an interpreter importing the engines, about a second, and the phases would
+otherwise pay it again for every worker.
 """
 from __future__ import annotations
 
@@ -16,6 +21,7 @@ import sys
 import threading
 import time
 import traceback
+from contextlib import contextmanager
 from multiprocessing.connection import wait
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -69,8 +75,9 @@ def _worker(conn, parent: int) -> None:
             msg = conn.recv()
         except EOFError:
             return
-        if msg is None:
-            return
+        if msg is None:             # results are sent: skip the teardown of the engines' modules (~0.7 s)
+            sys.stderr.flush()
+            os._exit(0)
         fn, args = msg
         if plugin_error:
             conn.send(("error", plugin_error))
@@ -120,6 +127,35 @@ def _describe_exit(code: int | None) -> str:
     return f"the engine process exited with status {code}"
 
 
+_idle: list[_Worker] | None = None      # inside shared_workers(): live workers no run_tasks call is using
+
+
+@contextmanager
+def shared_workers():
+    """Within this block, the workers a :func:`run_tasks` call leaves alive serve the next call; they
+    stop when the outermost block ends.  Re-entrant."""
+    global _idle
+    if _idle is not None:
+        yield
+        return
+    _idle = []
+    try:
+        yield
+    finally:
+        idle, _idle = _idle, None
+        for w in idle:
+            w.stop()
+
+
+def _take_idle() -> _Worker | None:
+    while _idle:
+        w = _idle.pop()
+        if w.proc.is_alive():
+            return w
+        w.kill()
+    return None
+
+
 def run_tasks(tasks: list[tuple[Callable, tuple]], workers: int = 2, timeout: float = 600.0,
               on_done: Callable[[int, Any], None] | None = None, labels: list[str] | None = None,
               progress: bool = True) -> list[Any]:
@@ -140,7 +176,7 @@ def run_tasks(tasks: list[tuple[Callable, tuple]], workers: int = 2, timeout: fl
             while pending and len([w for w in pool if w.task is not None]) < workers:
                 w = next((w for w in pool if w.task is None), None)
                 if w is None:
-                    w = _Worker()
+                    w = _take_idle() or _Worker()
                     pool.append(w)
                 i = pending.pop()
                 w.submit(i, *tasks[i])
@@ -180,7 +216,10 @@ def run_tasks(tasks: list[tuple[Callable, tuple]], workers: int = 2, timeout: fl
         raise
     finally:
         for w in pool:
-            w.stop()
+            if _idle is not None and w.task is None and w.proc.is_alive():
+                _idle.append(w)
+            else:
+                w.stop()
         bar.close()
     return results
 

@@ -41,7 +41,7 @@ from redham.scenarios import Scenario
 from . import metrics, results
 from .convergence import reference_run
 from .execute import ReferenceFailed, execute
-from .parallel import TaskFailure, run_tasks
+from .parallel import TaskFailure, run_tasks, shared_workers
 
 CONFORMANCE_STATES = 5
 MASS_MATRIX_TOL = 1e-8      # issue 4: ||M_engine - M_ref|| / ||M_ref||
@@ -270,6 +270,7 @@ def state_lines(sc: Scenario) -> list[str]:
     return lines
 
 
+@shared_workers()
 def validate(sc: Scenario, engines: list[str], references: list[str], configs, out, command: str,
              workers: int = 2, fixed_base: bool = False, timeout: float = 600.0) -> dict:
     for line in state_lines(sc):

@@ -22,3 +22,7 @@ def hangs(x):
 
 def aborts(x):
     os.abort()
+
+
+def pid(x):
+    return os.getpid()
