@@ -96,12 +96,12 @@ def measure(sc, engine: str, integrator: str, dt: float, duration: float, repeat
             raw_step(steps)
             raw = min(raw, time.perf_counter() - t0)
             restart(engine, sim, sc)
-            wall = 0.0
+            wall, row = 0.0, sim.raw_state()
             for _ in range(steps // per_sample):
                 t0 = time.perf_counter()
                 raw_step(per_sample)
                 wall += time.perf_counter() - t0
-                sim.raw_state()
+                sim.raw_state(row)
             chunked = min(chunked, wall)
             restart(engine, sim, sc)
             smp = sample_engine(sim, sc, ts, dt, start.constraint)

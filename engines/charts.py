@@ -27,8 +27,9 @@ a whole Euler factor).  :class:`EulerChart` is the chart of one SO(3) Euler
 factor in scalar closed forms.  The reference's kernels
 (``JointType.evaluate``, ``chart_inverse``, ``lie.so3_exp`` / ``so3_log``) are
 batched and cost several times more per call, too much inside a step; this
-reuses ``euler_angles`` for the closed-form inverse, :func:`tangent_rate` for
-the rate and ``lie.cross`` (same bits as ``np.cross``, less overhead).
+inverts through the compiled kernel ``euler_inverse`` (``euler_angles``'
+closed form, then Newton), and uses :func:`tangent_rate` for the rate and
+``lie.cross`` (same bits as ``np.cross``, less overhead).
 
 The two families detect an SO(3) factor differently (:func:`spans_so3`: by
 geometry; :func:`is_euler_factor`: a flagged Euler chart); both agree on every
@@ -44,7 +45,8 @@ import numpy as np
 
 from redham.engines.base import JointSupport, Unsupported
 from redham.reduction import lie
-from redham.reduction.joints import JOINT_TYPES, JointType, Subgroup, euler_angles, joint_type
+from redham.reduction.compiled import compiled_kernel
+from redham.reduction.joints import JOINT_TYPES, JointType, Subgroup, joint_type
 
 E6 = np.eye(6)
 I4 = np.eye(4)
@@ -84,9 +86,6 @@ def tangent_rate(T: np.ndarray, thd: np.ndarray) -> np.ndarray:
 
 # --------------------------------------------------------------------------- Euler factors
 
-_TWO_PI = 2.0 * math.pi
-
-
 def axis_rotation(a: np.ndarray, t: float) -> np.ndarray:
     """Rodrigues' rotation about the unit axis ``a`` by ``t`` (scalar arithmetic, no batching)."""
     c, s = math.cos(t), math.sin(t)
@@ -120,6 +119,11 @@ class EulerChart:
         self.order = name[name.index("[") + 1:-1] if "[" in name else None
         if self.order is None or not np.allclose(self.axes, np.eye(3)[["XYZ".index(c) for c in self.order]]):
             self.order = None   # not a canonical sequence: inverse by Newton from the guess only
+            self._ijk = np.array([-1, -1, -1, 0], dtype=np.int64)
+        else:                   # joints.euler_angles' closed form: axis indices and the order's sign
+            i, j, k = ("XYZ".index(c) for c in self.order.upper())
+            self._ijk = np.array([i, j, k, 1 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1], np.int64)
+        self._inverse = None
 
     def tangent(self, th: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``R`` and ``T`` (3x3) with body angular velocity ``omega = T thetadot``, column l = (R_{l+1}..R_3)^T a_l."""
@@ -133,33 +137,19 @@ class EulerChart:
 
     def inverse(self, R: np.ndarray, guess: np.ndarray) -> np.ndarray:
         """Angles of ``R`` on the branch nearest ``guess`` (closed form, 2 pi unwrapping, Newton polish)."""
-        return self.inverse_with_tangent(R, guess)[0]
+        return self.decode(R, _NO_SPIN, guess)[0]
 
-    def inverse_with_tangent(self, R: np.ndarray, guess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`inverse` and the tangent ``T`` at the angles found (the Newton polish has it at hand)."""
-        guess = np.asarray(guess, float)
-        th = guess.copy()
-        if self.order is not None:         # the branch of the closed form nearest the guess, in scalars
-            g = guess.tolist()
-            a, b, c = euler_angles(R, self.order).tolist()
-            best, gap = None, math.inf
-            for cand in ((a, b, c), (a + math.pi, math.pi - b, c + math.pi)):
-                cand = [x + _TWO_PI * round((y - x) / _TWO_PI) for x, y in zip(cand, g)]
-                d = max(abs(x - y) for x, y in zip(cand, g))
-                if d < gap:
-                    best, gap = cand, d
-            th = np.array(best)
-        for _ in range(20):
-            Rt, T = self.tangent(th)
-            E = Rt.T @ R
-            s = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
-            ns = math.sqrt(s @ s)
-            ang = math.atan2(ns, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0))
-            r = s * (ang / ns) if ns > 1e-300 else s
-            if math.sqrt(r @ r) < 1e-15:
-                return th, T
-            th = th + np.linalg.solve(T, r)
-        return th, self.tangent(th)[1]
+    def decode(self, R: np.ndarray, omega: np.ndarray, guess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`inverse` and the rates ``T^-1 omega`` of the body angular velocity ``omega`` there:
+        the compiled kernel :func:`redham.reduction.compiled.euler_inverse`, a few us a call where these
+        steps in numpy took a hundred (every engine state read decodes its balls and free joints here)."""
+        if self._inverse is None:
+            self._inverse = compiled_kernel("euler_inverse")
+        return self._inverse(self.axes, self._ijk, np.ascontiguousarray(R, dtype=float),
+                             np.asarray(omega, dtype=float), np.asarray(guess, dtype=float))
+
+
+_NO_SPIN = np.zeros(3)
 
 
 # --------------------------------------------------------------------------- segments
@@ -348,7 +338,7 @@ def reference_state(slots: list[Slot], codec: Codec, qe: np.ndarray, ue: np.ndar
                     guess: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """Reference ``(q, v)`` of the engine's state; ``guess`` (the previous q) keeps the angles on a
     continuous branch.  A ball's or free segment's angles come from its rotation in closed form with a
-    Newton polish (:meth:`EulerChart.inverse_with_tangent`), its rates from ``T^-1 omega``; a free
+    Newton polish, and its rates ``T^-1 omega`` (:meth:`EulerChart.decode`); a free
     segment's translation is ``p`` and its rate ``R v`` (the chart ``y = (R, p)``, ``w = (R^T pdot, omega)``)."""
     q, v = np.zeros(D), np.zeros(D)
     for sl in slots:
@@ -360,8 +350,7 @@ def reference_state(slots: list[Slot], codec: Codec, qe: np.ndarray, ue: np.ndar
         R, p = codec.displacement(sl, qe[sl.pq:])
         w = _segment_twist(s.kind, codec.velocity_frame(sl, R), ue[sl.pv:])
         ang = c if s.kind == "ball" else c[3:]
-        q[ang], T = s.euler.inverse_with_tangent(R, np.zeros(3) if guess is None else guess[ang])
-        v[ang] = np.linalg.solve(T, w[3:])
+        q[ang], v[ang] = s.euler.decode(R, w[3:], np.zeros(3) if guess is None else guess[ang])
         if s.kind == "free":
             q[c[:3]], v[c[:3]] = p, R @ w[:3]
     return q, v

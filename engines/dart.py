@@ -304,6 +304,7 @@ class DartSimulation:
                 raise RuntimeError(f"dart: body node {node.getName()!r} should be {model.bodies[i].name!r}")
         self.k = 0
         self._ref: tuple[np.ndarray, np.ndarray] | None = None
+        self._poses: np.ndarray | None = None
         self._guess: np.ndarray | None = None
         self._state_dependent = charts.state_dependent(self.slots, model.D)
         self.set_state(np.zeros(model.D), np.zeros(model.D))
@@ -340,6 +341,7 @@ class DartSimulation:
         self.skel.setPositions(qe)
         self.skel.setVelocities(ue)
         self._ref = None          # the next get_state decodes the engine's state (an honest round trip)
+        self._poses = None
         self._guess = q.copy()
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -354,14 +356,18 @@ class DartSimulation:
             self._guess = q.copy()
         return self._ref[0].copy(), self._ref[1].copy()
 
-    def raw_state(self) -> np.ndarray:
-        """DART's positions and velocities, copied (the loop checks them)."""
-        return np.concatenate((self.skel.getPositions(), self.skel.getVelocities()))
+    def raw_state(self, out: np.ndarray | None = None) -> np.ndarray:
+        """DART's positions and velocities, copied into ``out`` (or a new array; the loop checks them)."""
+        if out is None:
+            return np.concatenate((self.skel.getPositions(), self.skel.getVelocities()))
+        out[:self.n] = self.skel.getPositions()
+        out[self.n:] = self.skel.getVelocities()
+        return out
 
     def restore_raw(self, raw: np.ndarray) -> None:
         self.skel.setPositions(raw[:self.n])
         self.skel.setVelocities(raw[self.n:])
-        self._ref = None
+        self._ref = self._poses = None
 
     def velocity_map(self) -> np.ndarray:
         """``B`` with ``u_dart = B thetadot`` at the current state (rows in DART's d.o.f. order)."""
@@ -370,7 +376,11 @@ class DartSimulation:
 
     # ---------------------------------------------------------------- outputs
     def _body_poses(self) -> np.ndarray:
-        return np.stack([n.getWorldTransform().matrix() for n in self.nodes])
+        """The nodes' world transforms, read once per state (a sample's poses and momentum share them:
+        DART's getter costs 4 us a node); every call that changes the state clears them."""
+        if self._poses is None:
+            self._poses = np.stack([n.getWorldTransform().matrix() for n in self.nodes])
+        return self._poses
 
     def link_poses(self) -> np.ndarray:
         return np.stack([X @ p.link_in_body for X, p in zip(self._body_poses(), self.place)])
@@ -407,14 +417,11 @@ class DartSimulation:
     def momentum(self) -> np.ndarray:
         """Sum over body nodes of DART's own momenta (body coordinates, about the node origin), moved to
         world coordinates about the world origin."""
-        P, L = np.zeros(3), np.zeros(3)
-        for n in self.nodes:          # the massless nodes carry no momentum
-            X = n.getWorldTransform().matrix()
-            R, p = X[:3, :3], X[:3, 3]
-            lin = R @ n.getLinearMomentum()
-            P += lin
-            L += R @ n.getAngularMomentum() + np.cross(p, lin)
-        return np.concatenate([P, L])
+        X = self._body_poses()        # the massless nodes carry no momentum
+        R, p = X[:, :3, :3], X[:, :3, 3]
+        lin = np.einsum("nij,nj->ni", R, [n.getLinearMomentum() for n in self.nodes])
+        ang = np.einsum("nij,nj->ni", R, [n.getAngularMomentum() for n in self.nodes])
+        return np.concatenate([lin.sum(axis=0), (ang + np.cross(p, lin)).sum(axis=0)])
 
     # ---------------------------------------------------------------- stepping
     def advance(self, steps: int, tau=None) -> None:
@@ -439,7 +446,7 @@ class DartSimulation:
                     self._ref = None          # _engine_tau decodes the state it maps through
         finally:
             self.k += steps
-            self._ref = None
+            self._ref = self._poses = None
 
     def close(self) -> None:
         if self.world is not None:

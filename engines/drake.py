@@ -363,9 +363,13 @@ class DrakeSimulation:
             self._guess = q.copy()
         return self._ref[0].copy(), self._ref[1].copy()
 
-    def raw_state(self) -> np.ndarray:
-        """The plant's positions and velocities, copied (the loop checks them)."""
-        return self.plant.GetPositionsAndVelocities(self.context)
+    def raw_state(self, out: np.ndarray | None = None) -> np.ndarray:
+        """The plant's positions and velocities, copied into ``out`` (or a new array; the loop checks them)."""
+        x = self.plant.GetPositionsAndVelocities(self.context)
+        if out is None:
+            return x
+        out[:] = x
+        return out
 
     def restore_raw(self, raw: np.ndarray) -> None:
         self.plant.SetPositionsAndVelocities(self.context, raw)

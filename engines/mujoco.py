@@ -83,7 +83,6 @@ _INTEGRATORS = {
 
 _WARNING_NAMES = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_INERTIA")
 _WARNINGS = np.array([int(getattr(mujoco.mjtWarning, n)) for n in _WARNING_NAMES])
-_WARNING_MASK = np.isin(np.arange(int(mujoco.mjtWarning.mjNWARNING)), _WARNINGS).astype(np.int32)
 
 # --------------------------------------------------------------------------- joints
 
@@ -170,7 +169,9 @@ class MujocoSimulation:
         self.m = self._compile()
         self.d = mujoco.MjData(self.m)
         self._qpos, self._qvel, self._warning = self.d.qpos, self.d.qvel, self.d.warning   # views, cached
-        self._warning_count = self._warning.number            # a view too: the binding's getter costs µs a call
+        self._warning_bytes = memoryview(self._warning.number)   # the counts' buffer: the getter costs µs a call
+        self._warnings_seen = self._warning_bytes.tobytes()
+        self._nq = self.m.nq
         if self.m.nv != model.D:
             raise RuntimeError(f"MuJoCo model has nv = {self.m.nv}, the reference D = {model.D}")
         for els in self._elements:
@@ -316,8 +317,7 @@ class MujocoSimulation:
                 c, u = c + 3, u + 3
             else:
                 R = lie.quaternion_to_rotation(qpos[a:a + 4])
-            q[c:c + 3], T = e.euler.inverse_with_tangent(R, q[c:c + 3])
-            v[c:c + 3] = np.linalg.solve(T, qvel[u:u + 3])
+            q[c:c + 3], v[c:c + 3] = e.euler.decode(R, qvel[u:u + 3], q[c:c + 3])
         self._q_last = q
         return q.copy(), v
 
@@ -355,11 +355,20 @@ class MujocoSimulation:
         self._check("mj_step")
         return self._decode()
 
-    def raw_state(self) -> np.ndarray:
-        """qpos and qvel, copied; FloatingPointError if MuJoCo warned (it resets a non-finite state)."""
-        if self._warning_count.dot(_WARNING_MASK):
+    def raw_state(self, out: np.ndarray | None = None) -> np.ndarray:
+        """qpos and qvel, copied into ``out`` (or a new array); FloatingPointError if MuJoCo warned.
+
+        The warning counts are compared as bytes with those last found harmless: 0.2 us, where any
+        numpy reduction over them costs over 1 us, a tenth of what an Euler step takes here."""
+        if self._warning_bytes.tobytes() != self._warnings_seen:
             self._check("mj_step")
-        return np.concatenate((self._qpos, self._qvel))
+            self._warnings_seen = self._warning_bytes.tobytes()
+        if out is None:
+            return np.concatenate((self._qpos, self._qvel))
+        nq = self._nq
+        out[:nq] = self._qpos
+        out[nq:] = self._qvel
+        return out
 
     def restore_raw(self, raw: np.ndarray) -> None:
         nq = self.m.nq

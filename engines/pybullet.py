@@ -81,7 +81,6 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass, field
-from itertools import chain
 from importlib.metadata import PackageNotFoundError, version
 from xml.sax.saxutils import quoteattr
 
@@ -324,6 +323,7 @@ class PybulletSimulation:
         self._principal_moments = np.stack([Id for _, Id in self._dyn])
         self._q_last = np.zeros(model.D)
         self._links = None                  # _link_states of the current state, once read
+        self._terms = None                  # (_links, _energy_terms of them)
         self.set_state(np.zeros(model.D), np.zeros(model.D))
 
     # ---------------------------------------------------------------- build
@@ -525,19 +525,27 @@ class PybulletSimulation:
             us.append(u)
         return pos, us
 
-    def raw_state(self) -> np.ndarray:
+    def raw_state(self, out: np.ndarray | None = None) -> np.ndarray:
         """Per tree: the moving base's position, orientation (xyzw) and twist, then every moving joint's
-        positions and velocities, as PyBullet returns them (three calls a tree), in one array."""
+        positions and velocities, as PyBullet returns them (three calls a tree), copied into ``out`` (or a
+        new array).  The calls are the floor: PyBullet has no call returning a floating base's state."""
         c, flat = self.cid, []
         for tree in self._trees:
             if not tree.fixed_base:
-                flat += chain(*pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=c),
-                              *pybullet.getBaseVelocity(tree.bid, physicsClientId=c))
+                (p, o), (lv, av) = (pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=c),
+                                    pybullet.getBaseVelocity(tree.bid, physicsClientId=c))
+                flat += p
+                flat += o
+                flat += lv
+                flat += av
             if tree.links:
                 for pos, vel, _, _ in pybullet.getJointStatesMultiDof(tree.bid, tree.links, physicsClientId=c):
                     flat += pos
                     flat += vel
-        return np.array(flat)
+        if out is None:
+            return np.array(flat)
+        out[:] = flat
+        return out
 
     def restore_raw(self, raw: np.ndarray) -> None:
         """The state :meth:`raw_state` read, put back through PyBullet's reset calls."""
@@ -797,7 +805,13 @@ class PybulletSimulation:
         return K
 
     def _energy_terms(self):
-        p, R, lv, av = self._link_states()
+        """(T, V, P, L) of the current state, computed once per state (energy and momentum share them)."""
+        links = self._link_states()
+        if self._terms is None or self._terms[0] is not links:
+            self._terms = (links, self._energy_terms_of(*links))
+        return self._terms[1]
+
+    def _energy_terms_of(self, p, R, lv, av):
         m, Id = self._mass, self._principal_moments
         Iw_av = np.einsum("nij,nj->ni", R, Id * np.einsum("nji,nj->ni", R, av))    # R diag(I) R^T omega
         mv = m[:, None] * lv

@@ -38,7 +38,6 @@ from typing import Protocol
 import numpy as np
 
 from redham.reduction import lie
-from redham.reduction.model import kinematics, kinetic_energy, potential, spatial_momentum
 
 
 class Control(Protocol):
@@ -85,35 +84,63 @@ def _read_state(sim, t: float) -> tuple[np.ndarray, np.ndarray]:
     return q, v
 
 
-def _record_raw(sim, record, instants: list[int], dt: float) -> tuple[list[np.ndarray], float, float]:
-    """Step over ``instants`` recording the raw state at each: (raw states, the engine's stepping time,
-    the recording's own time).  A NaN or an inf is caught by one dot product with ones, which
-    propagates both (a finite state overflows it only beyond 1e308 / size, itself no state of a run)."""
+#: Samples per finiteness check of the recorded raw states: one sum over the block instead of a check per
+#: sample; a non-finite block is searched for its first bad row, so the fault keeps its sample's time.
+CHECK_BLOCK = 16
+
+
+def _first_bad(block: np.ndarray) -> int | None:
+    """The first row of ``block`` with a NaN or an inf, or None.  One sum over the block propagates both
+    (a finite block overflows it only beyond 1e308 / its size, itself no state of a run: then the rows
+    are searched and none is returned)."""
+    if math.isfinite(block.sum()):
+        return None
+    bad = np.flatnonzero(~np.isfinite(block).all(axis=1))
+    return int(bad[0]) if bad.size else None
+
+
+def _record_raw(sim, record, instants: list[int], dt: float) -> tuple[np.ndarray, float, float]:
+    """Step over ``instants`` recording the raw state at each into one array (a row per instant):
+    (raw states, the engine's stepping time, the recording's own time).  ``record(row)`` copies the
+    engine's arrays into ``row`` and raises FloatingPointError if the engine warned; finiteness is
+    checked per :data:`CHECK_BLOCK` rows, so a NaN fails the run at its own sample, at most that many
+    samples later."""
     t_start = time.perf_counter()
-    raw, wall, n_prev, advance, isfinite, clock = [], 0.0, 0, sim.advance, math.isfinite, time.perf_counter
-    n = 0
+    wall, n_prev, advance, clock = 0.0, 0, sim.advance, time.perf_counter
+    n, k, checked, raw = 0, 0, 0, None
     try:
-        ones = np.ones(len(record()))
-        for n in instants:
+        first = record(None)
+        raw = np.empty((len(instants), first.size))
+        for k, n in enumerate(instants):
             if n > n_prev:
                 t0 = clock()
                 advance(n - n_prev, None)
                 wall += clock() - t0
                 n_prev = n
-            x = record()
-            if not isfinite(x.dot(ones)):
-                raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s")
-            raw.append(x)
-    except FloatingPointError as e:
-        raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s: {e}") from e
+            record(raw[k])
+            if k - checked == CHECK_BLOCK - 1:
+                bad = _first_bad(raw[checked:k + 1])
+                if bad is not None:
+                    raise EngineFault(f"the engine returned a non-finite state at t = "
+                                      f"{instants[checked + bad] * dt:.6g} s")
+                checked = k + 1
+        bad = _first_bad(raw[checked:])
+        if bad is not None:
+            raise EngineFault(f"the engine returned a non-finite state at t = {instants[checked + bad] * dt:.6g} s")
     except EngineFault:
         raise
     except Exception as e:
+        bad = _first_bad(raw[checked:k]) if raw is not None and k > checked else None
+        if bad is not None:                 # a NaN the engine then failed on: the fault is the NaN's
+            raise EngineFault(f"the engine returned a non-finite state at t = "
+                              f"{instants[checked + bad] * dt:.6g} s") from e
+        if isinstance(e, FloatingPointError):
+            raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s: {e}") from e
         raise EngineFault(f"{type(e).__name__} at t <= {n * dt:.4g} s: {e}") from e
     return raw, wall, time.perf_counter() - t_start - wall
 
 
-def _decode_samples(sim, sc, rows: "_Rows", raw: list[np.ndarray], ts: np.ndarray, constraint) -> None:
+def _decode_samples(sim, sc, rows: "_Rows", raw: np.ndarray, ts: np.ndarray, constraint) -> None:
     """Every recorded raw state put back into the engine and read as a sample, in order, from the
     run's initial state (an adapter continues its angle branches from the state it decoded last)."""
     sim.set_state(sc.q0, sc.v0)
@@ -187,23 +214,35 @@ def sample_engine(sim, sc, ts: np.ndarray, dt: float, constraint=None, control: 
 
 
 class _Rows:
-    """The per-sample arrays of :class:`Samples`, filled one sample at a time."""
+    """The per-sample arrays of :class:`Samples`, filled one sample at a time; the link orientations as
+    rotation matrices, turned into quaternions in one batch at the end (:attr:`quat`)."""
 
     def __init__(self, S: int, N: int, constraints: int | None, departure: bool):
-        self.com, self.quat = np.empty((S, N, 3)), np.empty((S, N, 4))
+        self.com, self.rotation = np.empty((S, N, 3)), np.empty((S, N, 3, 3))
         self.energy, self.momentum = np.empty(S), np.empty((S, 6))
         self.native_energy, self.native_momentum = np.full(S, np.nan), np.full((S, 6), np.nan)
         self.slip = np.full((S, constraints), np.nan) if constraints is not None else None
         self.departure = np.full((S, 3), np.nan) if departure else None
 
+    @property
+    def quat(self) -> np.ndarray:
+        return lie.rotation_to_quaternion(self.rotation)
+
 
 def _read_sample(sim, model, rows: _Rows, s: int, state, constraint) -> None:
-    """Sample ``s`` of the simulation's current state ``(q, v)`` (already read) into ``rows``."""
+    """Sample ``s`` of the simulation's current state ``(q, v)`` (already read) into ``rows``.
+
+    The reference's energy and momentum of the engine's state come from the compiled kernel that
+    reports the references' own samples (reduction/compiled.py ``state_outputs``): 1/2 v.K v + V and
+    sum_i I_s V_i, as :func:`redham.reduction.model.kinetic_energy` and ``spatial_momentum`` (tested
+    equal to round-off); ``None`` from it (K not positive definite) is a non-finite sample."""
     q, v = state
-    rows.com[s], rows.quat[s] = sim.com_positions(), lie.rotation_to_quaternion(sim.link_poses()[:, :3, :3])
-    kin = kinematics(model, q)
-    rows.energy[s] = kinetic_energy(model, q, v, kin=kin) + potential(model, q, kin=kin)
-    rows.momentum[s] = spatial_momentum(model, q, v, kin=kin)
+    rows.com[s], rows.rotation[s] = sim.com_positions(), sim.link_poses()[:, :3, :3]
+    out = model.compiled.outputs(q, v, False)
+    if out is None:
+        rows.energy[s], rows.momentum[s] = math.nan, math.nan
+    else:
+        rows.energy[s], rows.momentum[s] = out[3], out[4]
     if rows.slip is not None:
         rows.slip[s] = constraint.violation(q, v)
     if rows.departure is not None:

@@ -11,7 +11,9 @@ right-hand side made of ~60 numpy calls spends most of its time between them.
   the reduced Hamiltonian 001 (5.36) and the shape blocks of 002 (2.7); :func:`section_terms` the
   section and ``Ad*_chi mu``; the k x k algebra that joins them stays in numpy there.
 * :func:`reconstruction_rate` is the reconstruction 002 (3.18) in exponential coordinates, and
-  :func:`state_outputs` what a reference reports per sample (poses, energy, momentum).
+  :func:`state_outputs` what a reference reports per sample (poses, energy, momentum);
+  :func:`euler_inverse` the inverse of one Euler factor's chart, which the engine adapters decode
+  every ball and free joint through (engines/charts.py ``EulerChart``).
 
 Data layout.  A chart is a sequence of elements per joint (:mod:`redham.reduction.joints`): each
 factor's centre, if any, then its exponentials.  ``seq_coord[s]`` is the coordinate whose
@@ -693,6 +695,109 @@ def reconstruction_rate(zeta, xi_b, b, bpinv, small_angle):
         for r in range(6):
             out[a] += bpinv[a, r] * u[r]
     return out
+
+
+@_jit
+def _axis_rotation(a, t):
+    """Rodrigues' rotation about the unit axis ``a`` by ``t``."""
+    c, s = np.cos(t), np.sin(t)
+    k = 1.0 - c
+    x, y, z = a[0], a[1], a[2]
+    out = np.empty((3, 3))
+    out[0, 0], out[0, 1], out[0, 2] = c + k * x * x, k * x * y - s * z, k * x * z + s * y
+    out[1, 0], out[1, 1], out[1, 2] = k * x * y + s * z, c + k * y * y, k * y * z - s * x
+    out[2, 0], out[2, 1], out[2, 2] = k * x * z - s * y, k * y * z + s * x, c + k * z * z
+    return out
+
+
+@_jit
+def _euler_tangent(axes, th):
+    """``R = R_{a0}(t0) R_{a1}(t1) R_{a2}(t2)`` and ``T`` with body angular velocity ``T thetadot``:
+    column l is ``(R_{l+1}..R_2)^T a_l``."""
+    R1, R2, R3 = _axis_rotation(axes[0], th[0]), _axis_rotation(axes[1], th[1]), _axis_rotation(axes[2], th[2])
+    R23 = _mat3(R2, R3)
+    T = np.empty((3, 3))
+    for r in range(3):
+        T[r, 0] = R23[0, r] * axes[0, 0] + R23[1, r] * axes[0, 1] + R23[2, r] * axes[0, 2]
+        T[r, 1] = R3[0, r] * axes[1, 0] + R3[1, r] * axes[1, 1] + R3[2, r] * axes[1, 2]
+        T[r, 2] = axes[2, r]
+    return _mat3(R1, R23), T
+
+
+@_jit
+def _solve3(A, b):
+    """``A^-1 b`` for a 3x3 ``A`` (partial pivoting)."""
+    M = A.copy()
+    x = b.copy()
+    for c in range(3):
+        p = c
+        for r in range(c + 1, 3):
+            if abs(M[r, c]) > abs(M[p, c]):
+                p = r
+        if p != c:
+            for j in range(3):
+                M[c, j], M[p, j] = M[p, j], M[c, j]
+            x[c], x[p] = x[p], x[c]
+        for r in range(c + 1, 3):
+            f = M[r, c] / M[c, c]
+            for j in range(c, 3):
+                M[r, j] -= f * M[c, j]
+            x[r] -= f * x[c]
+    for c in range(2, -1, -1):
+        acc = x[c]
+        for j in range(c + 1, 3):
+            acc -= M[c, j] * x[j]
+        x[c] = acc / M[c, c]
+    return x
+
+
+@_jit
+def euler_inverse(axes, ijk, R, omega, guess):
+    """Angles ``theta`` of ``R`` in the Euler chart ``R = R_{a0}(t0) R_{a1}(t1) R_{a2}(t2)`` on the branch
+    nearest ``guess``, and the rates ``thetadot = T^-1 omega`` of the body angular velocity ``omega``
+    there (the inverse of the chart of :mod:`redham.reduction.joints` for one SO(3) Euler factor, as
+    ``chart_inverse`` with a guess, and of its tangent map).
+
+    For a canonical sequence, ``ijk = (i, j, k, s)`` (the axis indices, ``s = +1`` for a cyclic order,
+    else -1; ``i < 0``: none) gives the closed form ``b = asin(s R_ik)``, ``a = atan2(-s R_jk, R_kk)``,
+    ``c = atan2(-s R_ij, R_ii)`` (``joints.euler_angles``) and its twin ``(a + pi, pi - b, c + pi)``,
+    each moved by whole turns to the guess; the nearer is kept.  Newton's method on the group,
+    ``theta += T^-1 log(R(theta)^T R)``, then polishes it (or, without a closed form, starts from the
+    guess) until the residual is below 1e-15 rad.
+    """
+    th = guess.copy()
+    if ijk[0] >= 0:
+        i, j, k, s = ijk[0], ijk[1], ijk[2], float(ijk[3])
+        sin_b = s * R[i, k]
+        b = np.arcsin(min(1.0, max(-1.0, sin_b))) if sin_b == sin_b else np.nan
+        a = np.arctan2(-s * R[j, k], R[k, k])
+        c = np.arctan2(-s * R[i, j], R[i, i])
+        gap = np.inf
+        for twin in range(2):
+            cand = np.array([a, b, c]) if twin == 0 else np.array([a + np.pi, np.pi - b, c + np.pi])
+            d = 0.0
+            for r in range(3):
+                cand[r] += 2.0 * np.pi * round((guess[r] - cand[r]) / (2.0 * np.pi))
+                d = max(d, abs(cand[r] - guess[r]))
+            if d < gap:
+                th, gap = cand, d
+    res = np.empty(3)
+    for _ in range(20):
+        Rt, T = _euler_tangent(axes, th)
+        E = np.empty((3, 3))
+        for r in range(3):
+            for c2 in range(3):
+                E[r, c2] = Rt[0, r] * R[0, c2] + Rt[1, r] * R[1, c2] + Rt[2, r] * R[2, c2]
+        res[0], res[1], res[2] = 0.5 * (E[2, 1] - E[1, 2]), 0.5 * (E[0, 2] - E[2, 0]), 0.5 * (E[1, 0] - E[0, 1])
+        ns = np.sqrt(res[0] * res[0] + res[1] * res[1] + res[2] * res[2])
+        ang = np.arctan2(ns, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0))
+        if ns > 1e-300:
+            for r in range(3):
+                res[r] *= ang / ns
+        if np.sqrt(res[0] * res[0] + res[1] * res[1] + res[2] * res[2]) < 1e-15:
+            return th, _solve3(T, omega)
+        th = th + _solve3(T, res)
+    return th, _solve3(_euler_tangent(axes, th)[1], omega)
 
 
 # ---------------------------------------------------------------------------- the model's arrays

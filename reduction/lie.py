@@ -132,6 +132,11 @@ def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
 def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
     """Rotation matrix of a quaternion (w, x, y, z) (normalised first)."""
     q = np.asarray(q, dtype=float)
+    if q.shape == (4,):         # in scalars: the engine adapters convert one quaternion at a time, per read
+        w, x, y, z = (q / math.sqrt(q @ q)).tolist()
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     R = np.empty(q.shape[:-1] + (3, 3))

@@ -38,10 +38,10 @@ class _FaultySim(SimWrapper):
             v = np.full_like(v, np.nan)
         return q, v
 
-    def raw_state(self):
-        raw = self._sim.raw_state()
+    def raw_state(self, out=None):
+        raw = self._sim.raw_state(out)
         if self._integrator == "nan" and self._steps >= FAIL_AT_STEP:
-            raw = np.full_like(raw, np.nan)
+            raw[:] = np.nan
         return raw
 
 

@@ -347,3 +347,42 @@ def test_compiled_outputs_place_the_first_joint_as_the_reduced_reference_does(rn
     assert _relative(link, link_poses(sc.model, kin)) <= COMPILED_ROUNDOFF
     assert abs(E - 0.5 * v @ K @ v) <= COMPILED_ROUNDOFF * 0.5 * v @ K @ v      # zero gravity
     assert _relative(mom, spatial_momentum(sc.model, None, v, kin=kin)) <= COMPILED_ROUNDOFF
+
+
+# --------------------------------------------------------------------------- the engines' Euler decoding
+
+def _euler_charts():
+    """Every registered Euler factor (canonical axis sequences: closed form, then Newton) and one with
+    rotated axes (no closed form: Newton from the guess alone)."""
+    from types import SimpleNamespace
+
+    from redham.engines.charts import EulerChart, is_euler_factor
+    out = [EulerChart(f) for n in TYPES for f in J.joint_type(n).factors if is_euler_factor(f)]
+    Q = lie.so3_exp(np.array([0.3, -0.5, 0.2]))
+    out.append(EulerChart(SimpleNamespace(basis=np.hstack([np.zeros((3, 3)), np.eye(3) @ Q.T]), name="SO(3)")))
+    assert out[-1].order is None and all(c.order for c in out[:-1])
+    return out
+
+
+@pytest.mark.parametrize("chart", _euler_charts(), ids=lambda c: c.order or "rotated-axes")
+def test_euler_decode_inverts_the_chart_and_keeps_the_branch(chart):
+    """``EulerChart.decode`` (the compiled ``euler_inverse``) against the chart's own forward map
+    (``EulerChart.tangent``: R(theta) and T(theta) by Rodrigues in numpy): the angles and the rates
+    ``T^-1 omega`` come back from a guess near them, with whole turns added to the guess kept, and,
+    for a closed form, from a guess far off on the same branch, and near the singular middle angle."""
+    rng = np.random.default_rng(7)
+    for k in range(200):
+        th = rng.uniform(-np.pi, np.pi, 3)
+        th[1] = rng.uniform(-1.5, 1.5) if k % 4 else np.pi / 2 - 10.0 ** -rng.uniform(2, 5)
+        thd = rng.normal(size=3)
+        R, T = chart.tangent(th)
+        turns = 2 * np.pi * rng.integers(-2, 3, 3)
+        guess = th + turns + (rng.normal(scale=0.05, size=3) if chart.order or k % 4 else 1e-6)
+        got, rate = chart.decode(R, T @ thd, guess)
+        # the middle angle's distance from the singularity amplifies round-off in the others and the rates
+        cond = 1.0 / abs(np.cos(th[1]))
+        np.testing.assert_allclose(got, th + turns, rtol=0, atol=ROUNDOFF * cond)
+        np.testing.assert_allclose(rate, thd, rtol=0, atol=ROUNDOFF * cond ** 2 * (1 + np.abs(thd).max()))
+        if chart.order:
+            far = chart.decode(R, T @ thd, th + turns + rng.uniform(-0.8, 0.8, 3))[0]
+            np.testing.assert_allclose(far, th + turns, rtol=0, atol=ROUNDOFF * cond)
