@@ -14,6 +14,11 @@ scenario's initial state, ``--duration`` simulated seconds), in one run, minimum
 * ``read``: the loop's per-sample cost during the run, outside the timed region (the engine's raw
   state copied, its warnings and finiteness checked), and its ratio to the raw stepping of one sample
   interval (the issue's goal: at most 0.10 on spacecraft6dof at dt = 1e-3);
+* ``floor``: the engine's own getters of the state a read copies, nothing copied, converted or
+  checked (MuJoCo a copy of ``qpos`` and ``qvel``, PyBullet ``getBasePositionAndOrientation``,
+  ``getBaseVelocity`` and ``getJointStatesMultiDof``, DART ``getPositions`` and ``getVelocities``,
+  Drake ``GetPositionsAndVelocities``), and its ratio to the raw stepping of one interval: what the
+  read cannot go below through the engine's Python API;
 * ``decode``: per sample, the decoding after the run (``decode_time_s``: each raw state put back into
   the engine, then state normalisation, link poses, COMs, the reference's and the engine's energy and
   momentum).  ``read + decode`` is the whole of ``harness_time_s`` per sample.
@@ -71,6 +76,32 @@ def raw_stepper(engine: str, sim):
     raise ValueError(engine)
 
 
+def state_getters(engine: str, sim):
+    """``() -> None``: the engine's own calls for the state :meth:`raw_state` copies (the read's floor)."""
+    if engine == "mujoco":
+        qpos, qvel = sim.d.qpos, sim.d.qvel
+        return lambda: (qpos.copy(), qvel.copy())
+    if engine == "pybullet":
+        import pybullet
+        cid, trees = sim.cid, sim._trees
+
+        def calls():
+            for tree in trees:
+                if not tree.fixed_base:
+                    pybullet.getBasePositionAndOrientation(tree.bid, physicsClientId=cid)
+                    pybullet.getBaseVelocity(tree.bid, physicsClientId=cid)
+                if tree.links:
+                    pybullet.getJointStatesMultiDof(tree.bid, tree.links, physicsClientId=cid)
+        return calls
+    if engine == "dart":
+        skel = sim.skel
+        return lambda: (skel.getPositions(), skel.getVelocities())
+    if engine == "drake":
+        plant, context = sim.plant, sim.context
+        return lambda: plant.GetPositionsAndVelocities(context)
+    raise ValueError(engine)
+
+
 def restart(engine: str, sim, sc) -> None:
     """The scenario's initial state, and Drake's clock back where the adapter left it after raw stepping."""
     if engine == "drake":
@@ -87,8 +118,8 @@ def measure(sc, engine: str, integrator: str, dt: float, duration: float, repeat
     ts = sample_times(duration, sc.sample_dt)
     steps = int(round(ts[-1] / dt))
     per_sample = int(round(sc.sample_dt / dt))
-    raw_step = raw_stepper(engine, sim)
-    raw, chunked, timed, read, decode = np.inf, np.inf, np.inf, np.inf, np.inf
+    raw_step, getters = raw_stepper(engine, sim), state_getters(engine, sim)
+    raw, chunked, timed, read, decode, floor = np.inf, np.inf, np.inf, np.inf, np.inf, np.inf
     try:
         for _ in range(repeat):        # interleaved, so a slow spell of the machine hits all three
             restart(engine, sim, sc)
@@ -108,10 +139,15 @@ def measure(sc, engine: str, integrator: str, dt: float, duration: float, repeat
             timed = min(timed, smp.wall_time_s)
             read = min(read, smp.read_time_s / len(ts))
             decode = min(decode, smp.decode_time_s / len(ts))
+            t0 = time.perf_counter()
+            for _ in range(len(ts)):
+                getters()
+            floor = min(floor, (time.perf_counter() - t0) / len(ts))
     finally:
         start.close()
+    interval = raw / steps * per_sample
     return {"raw": raw, "chunked": chunked, "timed": timed, "steps": steps, "read": read, "decode": decode,
-            "read_ratio": read / (raw / steps * per_sample)}
+            "read_ratio": read / interval, "floor": floor, "floor_ratio": floor / interval}
 
 
 def mujoco_direct(duration: float, dt: float, repeat: int) -> float:
@@ -173,10 +209,10 @@ def main(argv=None) -> int:
           "raw: the engine's own step call in one loop; raw/interval: the same calls one sample interval at a "
           "time, the run's raw-state read between (untimed);\ntimed: redham's timed region (wall_time_s); overhead: "
           "timed / raw - 1; read: the run's per-sample cost outside the timed region, and its ratio to raw "
-          "stepping of one interval;\ndecode: per sample, the decoding of the recorded states after the run")
+          "stepping of one interval;\nfloor: the engine's own getters of that state alone, and its ratio; decode: per sample, the decoding of the recorded states after the run")
     print(f"{'scenario':16s} {'engine':9s} {'integrator':26s} {'raw us/step':>11s} {'raw/interval':>12s} "
           f"{'timed us/step':>13s} {'overhead':>9s} {'read us/sample':>14s} {'read/raw interval':>17s} "
-          f"{'decode us/sample':>16s}")
+          f"{'floor us':>8s} {'floor/raw interval':>18s} {'decode us/sample':>16s}")
     for name in SCENARIOS:
         sc = get_scenario(name)
         for engine in ENGINES:
@@ -190,7 +226,8 @@ def main(argv=None) -> int:
                 us = 1e6 / r["steps"]
                 print(f"{name:16s} {engine:9s} {integrator + f' dt={dt:g}':26s} {r['raw'] * us:11.2f} "
                       f"{r['chunked'] * us:12.2f} {r['timed'] * us:13.2f} {r['timed'] / r['raw'] - 1:9.1%} "
-                      f"{r['read'] * 1e6:14.1f} {r['read_ratio']:17.3f} {r['decode'] * 1e6:16.1f}")
+                      f"{r['read'] * 1e6:14.1f} {r['read_ratio']:17.3f} {r['floor'] * 1e6:8.1f} "
+                      f"{r['floor_ratio']:18.3f} {r['decode'] * 1e6:16.1f}")
     sc = get_scenario("kuka-free")
     print(f"\nkuka-free, {sc.duration:g} s at dt = 1e-3: redham's reported wall_time_s against the engine stepping "
           "the URDF directly (min over repeats)")

@@ -246,6 +246,9 @@ class _Traces:
         kinds = list(dict.fromkeys(c.key[len(c.rid):] for c in self.curves))
         rank = {c.key: 10 * (order.index(c.rid) if c.rid in order else len(order)) + kinds.index(c.key[len(c.rid):])
                 for c in self.curves}
+        # plain dicts added in one call: a go.Scatter and an add_trace each per curve cost ~5 ms in plotly's
+        # validation, a report's seconds; the figure validates the dicts once (the same JSON)
+        data, rows, cols = [], [], []
         for c in self.curves:
             sym = c.markers or symbol.get(c.key)
             same = leaders.get(c.key, set())
@@ -255,15 +258,15 @@ class _Traces:
             t, y = t.astype(PLOT_DTYPE), y.astype(PLOT_DTYPE)      # 7 digits: the page shows 3 or 4
             line = dict(color=self.runs.colour(c.rid), dash=self.runs.dash[c.rid], width=1.8)
             if sym and c.key not in shown:      # the legend entry: a trace of no points, its marker at full size
-                fig.add_trace(go.Scatter(x=[None], y=[None], mode="lines+markers", name=c.name + note,
-                                         legendgroup=c.key, legendrank=rank[c.key], opacity=c.opacity, line=line,
-                                         hoverinfo="skip",
-                                         marker=dict(symbol=sym, size=8, color=self.runs.colour(c.rid))),
-                              row=c.row, col=c.col)
+                data.append(dict(type="scatter", x=[None], y=[None], mode="lines+markers", name=c.name + note,
+                                 legendgroup=c.key, legendrank=rank[c.key], opacity=c.opacity, line=line,
+                                 hoverinfo="skip", marker=dict(symbol=sym, size=8, color=self.runs.colour(c.rid))))
+                rows.append(c.row)
+                cols.append(c.col)
                 shown.add(c.key)
-            tr = go.Scatter(x=t, y=y, mode="lines", name=c.name + note, legendgroup=c.key, legendrank=rank[c.key],
-                            showlegend=c.key not in shown, opacity=c.opacity, line=line,
-                            hovertemplate=f"{_e(c.name)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>")
+            tr = dict(type="scatter", x=t, y=y, mode="lines", name=c.name + note, legendgroup=c.key,
+                      legendrank=rank[c.key], showlegend=c.key not in shown, opacity=c.opacity, line=line,
+                      hovertemplate=f"{_e(c.name)}<br>t = %{{x:.4g}} s<br>%{{y:.3e}}<extra></extra>")
             shown.add(c.key)
             if sym:     # size 0 hides the samples between markers
                 every = max(1, len(t) // self.MARKS)
@@ -271,7 +274,11 @@ class _Traces:
                 tr.update(mode="lines+markers", marker=dict(
                     symbol=sym, color=self.runs.colour(c.rid), line=dict(width=1.5, color=self.runs.colour(c.rid)),
                     size=[8 if i % every == off else 0 for i in range(len(t))]))
-            fig.add_trace(tr, row=c.row, col=c.col)
+            data.append(tr)
+            rows.append(c.row)
+            cols.append(c.col)
+        if data:
+            fig.add_traces(data, rows=rows, cols=cols)
         return _coincide_note([(g[0].panel, _and([c.rid for c in g]) + g[0].kind) for g in groups],
                               list(dict.fromkeys(c.panel for c in self.curves)))
 
