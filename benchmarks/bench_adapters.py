@@ -6,9 +6,9 @@ scenario's initial state, ``--duration`` simulated seconds), in one run, minimum
 * ``raw``: the engine stepping the same number of steps through its own Python API, one call per
   step, on the adapter's engine model (MuJoCo ``mj_step(m, d)``, PyBullet ``stepSimulation``,
   DART ``World.step``, Drake ``Simulator.AdvanceTo`` of the next step's time); no redham code;
-* ``raw/interval``: the same calls one sample interval at a time with the run's per-sample read in
-  between (the adapter's ``raw_state``), untimed: what the engine's stepping costs when it is
-  interrupted at every sample as in a run, the floor of the timed region;
+* ``raw/interval``: the same calls one sample interval at a time with the engine's state getters
+  (``floor`` below) in between, untimed: what the engine's stepping costs when it is interrupted at
+  every sample as in a run, the floor of the timed region;
 * ``timed``: redham's timed region (``wall_time_s`` of :func:`redham.harness.engine_loop.sample_engine`);
 * ``overhead``: ``timed / raw - 1``;
 * ``read``: the loop's per-sample cost during the run, outside the timed region (the engine's raw
@@ -17,8 +17,9 @@ scenario's initial state, ``--duration`` simulated seconds), in one run, minimum
 * ``floor``: the engine's own getters of the state a read copies, nothing copied, converted or
   checked (MuJoCo a copy of ``qpos`` and ``qvel``, PyBullet ``getBasePositionAndOrientation``,
   ``getBaseVelocity`` and ``getJointStatesMultiDof``, DART ``getPositions`` and ``getVelocities``,
-  Drake ``GetPositionsAndVelocities``), and its ratio to the raw stepping of one interval: what the
-  read cannot go below through the engine's Python API;
+  Drake ``GetPositionsAndVelocities``), timed where a run reads, after each interval of the
+  ``raw/interval`` loop (the engine's caches as the stepping left them), and its ratio to the raw
+  stepping of one interval: what the read cannot go below through the engine's Python API;
 * ``decode``: per sample, the decoding after the run (``decode_time_s``: each raw state put back into
   the engine, then state normalisation, link poses, COMs, the reference's and the engine's energy and
   momentum).  ``read + decode`` is the whole of ``harness_time_s`` per sample.
@@ -127,22 +128,20 @@ def measure(sc, engine: str, integrator: str, dt: float, duration: float, repeat
             raw_step(steps)
             raw = min(raw, time.perf_counter() - t0)
             restart(engine, sim, sc)
-            wall, row = 0.0, sim.raw_state()
+            wall, got = 0.0, 0.0
             for _ in range(steps // per_sample):
                 t0 = time.perf_counter()
                 raw_step(per_sample)
-                wall += time.perf_counter() - t0
-                sim.raw_state(row)
+                t1 = time.perf_counter()
+                getters()
+                wall, got = wall + t1 - t0, got + time.perf_counter() - t1
             chunked = min(chunked, wall)
+            floor = min(floor, got / (steps // per_sample))
             restart(engine, sim, sc)
             smp = sample_engine(sim, sc, ts, dt, start.constraint)
             timed = min(timed, smp.wall_time_s)
             read = min(read, smp.read_time_s / len(ts))
             decode = min(decode, smp.decode_time_s / len(ts))
-            t0 = time.perf_counter()
-            for _ in range(len(ts)):
-                getters()
-            floor = min(floor, (time.perf_counter() - t0) / len(ts))
     finally:
         start.close()
     interval = raw / steps * per_sample
