@@ -84,19 +84,18 @@ def _read_state(sim, t: float) -> tuple[np.ndarray, np.ndarray]:
     return q, v
 
 
-#: Samples per finiteness check of the recorded raw states: one sum over the block instead of a check per
-#: sample; a non-finite block is searched for its first bad row, so the fault keeps its sample's time.
+#: Samples per finiteness check of the recorded raw states: one test over the block instead of one per
+#: sample (numpy's fixed cost per call is most of it); a block that is not finite is searched for its first
+#: bad row, so the fault keeps its sample's time.
 CHECK_BLOCK = 16
 
 
 def _first_bad(block: np.ndarray) -> int | None:
-    """The first row of ``block`` with a NaN or an inf, or None.  One sum over the block propagates both
-    (a finite block overflows it only beyond 1e308 / its size, itself no state of a run: then the rows
-    are searched and none is returned)."""
-    if math.isfinite(block.sum()):
+    """The first row of ``block`` with a NaN or an inf, or None."""
+    finite = np.isfinite(block)
+    if finite.all():
         return None
-    bad = np.flatnonzero(~np.isfinite(block).all(axis=1))
-    return int(bad[0]) if bad.size else None
+    return int(np.flatnonzero(~finite.all(axis=1))[0])
 
 
 def _record_raw(sim, record, instants: list[int], dt: float) -> tuple[np.ndarray, float, float]:
