@@ -90,12 +90,12 @@ def _read_state(sim, t: float) -> tuple[np.ndarray, np.ndarray]:
 CHECK_BLOCK = 16
 
 
-def _first_bad(block: np.ndarray) -> int | None:
-    """The first row of ``block`` with a NaN or an inf, or None."""
-    finite = np.isfinite(block)
-    if finite.all():
-        return None
-    return int(np.flatnonzero(~finite.all(axis=1))[0])
+def _check_rows(raw: np.ndarray, lo: int, hi: int, instants: list[int], dt: float) -> None:
+    """EngineFault at the first row of ``raw[lo:hi]`` with a NaN or an inf, with its instant's time."""
+    finite = np.isfinite(raw[lo:hi])
+    if not finite.all():
+        bad = lo + int(np.flatnonzero(~finite.all(axis=1))[0])
+        raise EngineFault(f"the engine returned a non-finite state at t = {instants[bad] * dt:.6g} s")
 
 
 def _record_raw(sim, record, instants: list[int], dt: float) -> tuple[np.ndarray, float, float]:
@@ -118,21 +118,14 @@ def _record_raw(sim, record, instants: list[int], dt: float) -> tuple[np.ndarray
                 n_prev = n
             record(raw[k])
             if k - checked == CHECK_BLOCK - 1:
-                bad = _first_bad(raw[checked:k + 1])
-                if bad is not None:
-                    raise EngineFault(f"the engine returned a non-finite state at t = "
-                                      f"{instants[checked + bad] * dt:.6g} s")
+                _check_rows(raw, checked, k + 1, instants, dt)
                 checked = k + 1
-        bad = _first_bad(raw[checked:])
-        if bad is not None:
-            raise EngineFault(f"the engine returned a non-finite state at t = {instants[checked + bad] * dt:.6g} s")
+        _check_rows(raw, checked, len(raw), instants, dt)
     except EngineFault:
         raise
     except Exception as e:
-        bad = _first_bad(raw[checked:k]) if raw is not None and k > checked else None
-        if bad is not None:                 # a NaN the engine then failed on: the fault is the NaN's
-            raise EngineFault(f"the engine returned a non-finite state at t = "
-                              f"{instants[checked + bad] * dt:.6g} s") from e
+        if raw is not None:                 # a NaN the engine then failed on: the fault is the NaN's
+            _check_rows(raw, checked, k, instants, dt)
         if isinstance(e, FloatingPointError):
             raise EngineFault(f"the engine returned a non-finite state at t = {n * dt:.6g} s: {e}") from e
         raise EngineFault(f"{type(e).__name__} at t <= {n * dt:.4g} s: {e}") from e
