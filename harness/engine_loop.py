@@ -30,7 +30,6 @@ the base's departure from the plane.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Protocol
@@ -227,14 +226,10 @@ def _read_sample(sim, model, rows: _Rows, s: int, state, constraint) -> None:
     The reference's energy and momentum of the engine's state come from the compiled kernel that
     reports the references' own samples (reduction/compiled.py ``state_outputs``): 1/2 v.K v + V and
     sum_i I_s V_i, as :func:`redham.reduction.model.kinetic_energy` and ``spatial_momentum`` (tested
-    equal to round-off); ``None`` from it (K not positive definite) is a non-finite sample."""
+    equal to round-off)."""
     q, v = state
     rows.com[s], rows.rotation[s] = sim.com_positions(), sim.link_poses()[:, :3, :3]
-    out = model.compiled.outputs(q, v, False)
-    if out is None:
-        rows.energy[s], rows.momentum[s] = math.nan, math.nan
-    else:
-        rows.energy[s], rows.momentum[s] = out[3], out[4]
+    _, _, _, rows.energy[s], rows.momentum[s] = model.compiled.outputs(q, v, False)
     if rows.slip is not None:
         rows.slip[s] = constraint.violation(q, v)
     if rows.departure is not None:

@@ -589,9 +589,11 @@ def state_outputs(q, x, momenta, Y0, T1, exp_table, frequencies, basis, seq_coor
 
     With ``momenta`` ``x`` is p and ``v = K^-1 p``; otherwise ``x`` is v.  Where ``T1`` has columns,
     joint 1 is at ``Y0`` with base tangent ``T1`` (the reconstructed state of the reduced reference).
-    Energy ``1/2 v.K v + V`` (001 (4.25), ``1/2 p.v + V`` from momenta), momentum ``sum_i I_s V_i``
-    about the world origin, link poses ``W_i r_{i,0}^-1 (link pose at rest)``.
-    Returns ``(v, com, link, energy, momentum, ok)``; ``ok`` False where K is not positive definite.
+    Energy ``1/2 p.v + V`` from momenta, else ``1/2 sum_i V_i . I_s V_i + V`` (001 (4.25): the same
+    ``1/2 v.K v`` without forming K), momentum ``sum_i I_s V_i`` about the world origin, with ``V_i``
+    the spatial twists; link poses ``W_i r_{i,0}^-1 (link pose at rest)``.
+    Returns ``(v, com, link, energy, momentum, ok)``; ``ok`` False where K is not positive definite
+    (momenta only: from velocities K is not formed).
     """
     N, D = parents.shape[0], q.shape[0]
     S, I_s, com, W = _tree_at(q, Y0, T1, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, parents,
@@ -599,22 +601,18 @@ def state_outputs(q, x, momenta, Y0, T1, exp_table, frequencies, basis, seq_coor
     link = np.empty((N, 4, 4))
     for i in range(N):
         _mat4(W[i], joint_to_link[i], link[i])
-    K, _ = _metric(S, _composites(I_s, parents), joint_of_coord, incl, strict_T)
     v = np.empty((D, 1))
     for a in range(D):
         v[a, 0] = x[a]
+    energy = _potential(masses, com, gravity)
     if momenta:
+        K, _ = _metric(S, _composites(I_s, parents), joint_of_coord, incl, strict_T)
         L, ok = _cholesky(K)
         if not ok:
             return v[:, 0], com, link, 0.0, np.zeros(6), False
         v = _cho_solve(L, v)
-    energy = _potential(masses, com, gravity)
-    for a in range(D):
-        if momenta:
+        for a in range(D):
             energy += 0.5 * x[a] * v[a, 0]
-        else:
-            for b in range(D):
-                energy += 0.5 * v[a, 0] * K[a, b] * v[b, 0]
     momentum = np.zeros(6)
     V = np.zeros((N, 6))
     h = np.empty(6)
@@ -628,6 +626,8 @@ def state_outputs(q, x, momenta, Y0, T1, exp_table, frequencies, basis, seq_coor
         _mat6_vec(I_s[i], V[i], h)
         for r in range(6):
             momentum[r] += h[r]
+            if not momenta:
+                energy += 0.5 * V[i, r] * h[r]
     return v[:, 0], com, link, energy, momentum, True
 
 
@@ -715,40 +715,10 @@ def _euler_tangent(axes, th):
     """``R = R_{a0}(t0) R_{a1}(t1) R_{a2}(t2)`` and ``T`` with body angular velocity ``T thetadot``:
     column l is ``(R_{l+1}..R_2)^T a_l``."""
     R1, R2, R3 = _axis_rotation(axes[0], th[0]), _axis_rotation(axes[1], th[1]), _axis_rotation(axes[2], th[2])
-    R23 = _mat3(R2, R3)
+    R23 = R2 @ R3
     T = np.empty((3, 3))
-    for r in range(3):
-        T[r, 0] = R23[0, r] * axes[0, 0] + R23[1, r] * axes[0, 1] + R23[2, r] * axes[0, 2]
-        T[r, 1] = R3[0, r] * axes[1, 0] + R3[1, r] * axes[1, 1] + R3[2, r] * axes[1, 2]
-        T[r, 2] = axes[2, r]
-    return _mat3(R1, R23), T
-
-
-@_jit
-def _solve3(A, b):
-    """``A^-1 b`` for a 3x3 ``A`` (partial pivoting)."""
-    M = A.copy()
-    x = b.copy()
-    for c in range(3):
-        p = c
-        for r in range(c + 1, 3):
-            if abs(M[r, c]) > abs(M[p, c]):
-                p = r
-        if p != c:
-            for j in range(3):
-                M[c, j], M[p, j] = M[p, j], M[c, j]
-            x[c], x[p] = x[p], x[c]
-        for r in range(c + 1, 3):
-            f = M[r, c] / M[c, c]
-            for j in range(c, 3):
-                M[r, j] -= f * M[c, j]
-            x[r] -= f * x[c]
-    for c in range(2, -1, -1):
-        acc = x[c]
-        for j in range(c + 1, 3):
-            acc -= M[c, j] * x[j]
-        x[c] = acc / M[c, c]
-    return x
+    T[:, 0], T[:, 1], T[:, 2] = R23.T @ axes[0], R3.T @ axes[1], axes[2]
+    return R1 @ R23, T
 
 
 @_jit
@@ -781,23 +751,17 @@ def euler_inverse(axes, ijk, R, omega, guess):
                 d = max(d, abs(cand[r] - guess[r]))
             if d < gap:
                 th, gap = cand, d
-    res = np.empty(3)
     for _ in range(20):
         Rt, T = _euler_tangent(axes, th)
-        E = np.empty((3, 3))
-        for r in range(3):
-            for c2 in range(3):
-                E[r, c2] = Rt[0, r] * R[0, c2] + Rt[1, r] * R[1, c2] + Rt[2, r] * R[2, c2]
-        res[0], res[1], res[2] = 0.5 * (E[2, 1] - E[1, 2]), 0.5 * (E[0, 2] - E[2, 0]), 0.5 * (E[1, 0] - E[0, 1])
-        ns = np.sqrt(res[0] * res[0] + res[1] * res[1] + res[2] * res[2])
-        ang = np.arctan2(ns, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0))
-        if ns > 1e-300:
-            for r in range(3):
-                res[r] *= ang / ns
-        if np.sqrt(res[0] * res[0] + res[1] * res[1] + res[2] * res[2]) < 1e-15:
-            return th, _solve3(T, omega)
-        th = th + _solve3(T, res)
-    return th, _solve3(_euler_tangent(axes, th)[1], omega)
+        E = Rt.T @ R
+        res = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+        ns = np.sqrt(res @ res)
+        if ns > 1e-300:             # log of E: the skew part's axis times the angle
+            res *= np.arctan2(ns, 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)) / ns
+        if np.sqrt(res @ res) < 1e-15:
+            return th, np.linalg.solve(T, omega)
+        th = th + np.linalg.solve(T, res)
+    return th, np.linalg.solve(_euler_tangent(axes, th)[1], omega)
 
 
 # ---------------------------------------------------------------------------- the model's arrays
@@ -871,8 +835,8 @@ class CompiledTree:
         return (v, pdot) if ok else None
 
     def outputs(self, q, x, momenta: bool, centers=None, base=None):
-        """:func:`state_outputs`: ``(v, com, link, energy, momentum)``, or ``None`` where K is not positive
-        definite; ``base = (Y0, T1)`` places joint 1 (the reduced reference's reconstruction)."""
+        """:func:`state_outputs`: ``(v, com, link, energy, momentum)``, or ``None`` from momenta where K is
+        not positive definite; ``base = (Y0, T1)`` places joint 1 (the reduced reference's reconstruction)."""
         Y0, T1 = self._no_base if base is None else base
         out = state_outputs(np.asarray(q, float), np.asarray(x, float), momenta, np.ascontiguousarray(Y0, float),
                             T1, *self._constants, *self.sequence(centers), *self._tree, *self._mass,
