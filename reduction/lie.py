@@ -130,26 +130,24 @@ def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
 
 
 def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a quaternion (w, x, y, z) (normalised first)."""
+    """Rotation matrix of a quaternion (w, x, y, z) (normalised first), of one or of a batch (..., 4).
+
+    One quaternion is converted in Python floats: the engine adapters convert one at a time, per state
+    read, where numpy's fixed cost per operation is most of the work."""
     q = np.asarray(q, dtype=float)
-    if q.shape == (4,):         # in scalars: the engine adapters convert one quaternion at a time, per read
-        w, x, y, z = (q / math.sqrt(q @ q)).tolist()
-        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    if q.shape == (4,):
+        rows = _quaternion_rows(*(q / math.sqrt(q @ q)).tolist())
+        return np.array(rows)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    R = np.empty(q.shape[:-1] + (3, 3))
-    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    R[..., 0, 1] = 2 * (x * y - w * z)
-    R[..., 0, 2] = 2 * (x * z + w * y)
-    R[..., 1, 0] = 2 * (x * y + w * z)
-    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    R[..., 1, 2] = 2 * (y * z - w * x)
-    R[..., 2, 0] = 2 * (x * z - w * y)
-    R[..., 2, 1] = 2 * (y * z + w * x)
-    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return R
+    rows = _quaternion_rows(q[..., 0], q[..., 1], q[..., 2], q[..., 3])
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def _quaternion_rows(w, x, y, z):
+    """The rows of the rotation of the unit quaternion (w, x, y, z), of floats or of arrays alike."""
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
