@@ -340,8 +340,7 @@ class DartSimulation:
         qe, ue = charts.engine_state(self.slots, _CODEC, q, v, self.n, self.n)
         self.skel.setPositions(qe)
         self.skel.setVelocities(ue)
-        self._ref = None          # the next get_state decodes the engine's state (an honest round trip)
-        self._poses = None
+        self._ref = self._poses = None    # the next reads decode the engine's state (an honest round trip)
         self._guess = q.copy()
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:

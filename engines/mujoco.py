@@ -371,7 +371,7 @@ class MujocoSimulation:
         return out
 
     def restore_raw(self, raw: np.ndarray) -> None:
-        nq = self.m.nq
+        nq = self._nq
         self._qpos[:], self._qvel[:] = raw[:nq], raw[nq:]
         self._fresh = False
 
