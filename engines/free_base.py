@@ -56,6 +56,7 @@ class PlanarView:
         self.sim, self.model = sim, model
         self._planar, self._departure = _index_maps(model.D)
         self._D = model.D + 3
+        self._engine_q: np.ndarray | None = None   # the engine coordinates get_state last read, until the state changes
 
     @property
     def contact_note(self) -> str | None:
@@ -71,25 +72,35 @@ class PlanarView:
         q, v = np.asarray(q, float), np.asarray(v, float)
         if q.shape != (self.model.D,) or v.shape != (self.model.D,):
             raise ValueError(f"{self.model.name}: state must have {self.model.D} coordinates and velocities")
+        self._engine_q = None
         self.sim.set_state(self.lift(q), self.lift(v))
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
         q, v = self.sim.get_state()
+        self._engine_q = q
         return q[self._planar], v[self._planar]
 
     def base_departure(self) -> np.ndarray:
-        """(z, roll, pitch) of the base: its height above the reference's plane (m) and its tilt (rad)."""
-        q, _ = self.sim.get_state()
-        return q[self._departure]
+        """(z, roll, pitch) of the base: its height above the reference's plane (m) and its tilt (rad), from
+        the state :meth:`get_state` decoded (a sample reads both; the engine decodes it once)."""
+        if self._engine_q is None:
+            self._engine_q = self.sim.get_state()[0]
+        return self._engine_q[self._departure]
 
     def __getattr__(self, name):
-        """The wrapped simulation's optional ``raw_state`` and ``restore_raw``, where it has them (the
-        raw state is the engine's own, free base included)."""
-        if name in ("raw_state", "restore_raw"):
+        """The wrapped simulation's optional ``raw_state``, where it has it (the raw state is the engine's
+        own, free base included)."""
+        if name == "raw_state":
             return getattr(self.sim, name)
         raise AttributeError(name)
 
+    def restore_raw(self, raw: np.ndarray) -> None:
+        """The wrapped simulation's (called only where it has ``raw_state``)."""
+        self._engine_q = None
+        self.sim.restore_raw(raw)
+
     def advance(self, steps: int, tau: np.ndarray | None = None) -> None:
+        self._engine_q = None
         self.sim.advance(steps, None if tau is None else self.lift(np.asarray(tau, float)))
 
     def link_poses(self) -> np.ndarray:
