@@ -42,7 +42,8 @@ from . import lie
 from .compiled import CompiledSection, compiled_kernel
 from .integrate import ATOL, RTOL, Trajectory, euler_events, integrate_segments, recenter_chart, sample_times
 from .model import (MultibodyModel, _cho_solve, _cholesky, _gradient_factors, _joint_arrays, _momentum_jacobians,
-                    joint_values, kinematics, kinematics_of_joints, kinetic_gradient_bilinear, metric_from_kinematics, potential, potential_gradient, spatial_momentum)
+                    joint_values, kinematics, kinematics_of_joints, kinetic_gradient_bilinear, metric_from_kinematics,
+                    potential, potential_gradient, spatial_momentum)
 from .symmetry import (check_gravity_invariant, complement, first_joint_algebra, isotropy_algebra, section_chart,
                        structure_constants)
 
@@ -131,15 +132,15 @@ class ReducedSystem:
         return chi, zb, zs
 
     def _G11(self, qt1):
-        _, _, zs = self.section_at(qt1, np.eye(4))
+        """The KKS block Gamma_11 = Z^s^T <mu, [., .]> Z^s at ``q~_1`` (section centre at the identity)."""
+        _, _, zs = self.section_at(qt1, _IDENTITY)
         return zs.T @ self._c_mu @ zs
 
     def section_quality(self, qt1) -> float:
         """The smallest singular value of the KKS block Gamma_11 at ``q~_1``, relative to the centre's."""
         if not self.n1:
             return 1.0
-        zs = self.section_at(qt1, _IDENTITY)[2]
-        return np.linalg.svd(zs.T @ self._c_mu @ zs, compute_uv=False).min() / self.G11_smin0
+        return np.linalg.svd(self._G11(qt1), compute_uv=False).min() / self.G11_smin0
 
     # ------------------------------------------------------------------ shape kinematics at q_1 = e
     def shape_kinematics(self, qbar, centers=None, q1: np.ndarray | None = None):
