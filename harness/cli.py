@@ -13,6 +13,7 @@ import numpy as np
 from redham import api
 from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine, load_user_plugins
 from redham.reduction.joints import JOINT_TYPES, joint_type
+from redham.reduction.plugins import ENV_VAR as PLUGINS_ENV_VAR
 from redham.scenarios import SCENARIOS, get_scenario
 from redham.version import __version__
 
@@ -20,12 +21,14 @@ from . import results
 from .budgets import BudgetFileMissing, load_budgets
 from .compare import CompareInputError, compare_command
 from .execute import ReferenceFailed
+from . import inputs
 from .inputs import BadInput
 from .printing import run_lines
 from .sweep import sweep_command
 
 EXIT_OK, EXIT_OUT_OF_BUDGET, EXIT_BAD_INPUT = 0, 1, 2
-SAMPLE_DT = 0.01      # the sample interval of every scenario (docs/design.md): steps must divide it
+SAMPLE_DT = inputs.SAMPLE_DT
+DEFAULT_TIMEOUT_S = 600.0
 
 
 def _command() -> str:
@@ -144,11 +147,20 @@ _DT_HELP = (f"fixed engine step in seconds; it must divide the {SAMPLE_DT:g} s s
 _OUT_HELP = "result folder (default results/%s); a folder already holding results is refused without --force"
 _FORCE_HELP = "replace the results already in --out; only redham's result files are removed (default off)"
 _WORKERS_HELP = "worker processes; each run, the references included, is crash-isolated in one (default 2)"
-_TIMEOUT_HELP = "seconds one run (a reference or an engine run) may take before it is failed (default 600)"
+_TIMEOUT_HELP = ("seconds one run (a reference or an engine run) may take before it is failed; it also bounds the "
+                 "robot import and the loading of plugins, refused (exit 2) if they take longer (default 600)")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (docs/design.md: unusable input, exit 2) with a pointer
+    to ``--help``, not argparse's usage block; its sub-command parsers are of this class too."""
+
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f"redham: {message.splitlines()[0]} (see `{self.prog} --help`)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="redham", description=__doc__.splitlines()[0],
+    p = _Parser(prog="redham", description=__doc__.splitlines()[0],
                                 epilog="Exit status: 0 every run within its budget, 1 a run outside it or failed, "
                                        "2 unusable input (one line, no traceback).")
     p.add_argument("--version", action="version", version=f"redham {__version__}")
@@ -164,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", metavar="DIR", help=_OUT_HELP % "SCENARIO")
     r.add_argument("--force", action="store_true", help=_FORCE_HELP)
     r.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
-    r.add_argument("--timeout", type=float, default=600.0, metavar="SECONDS", help=_TIMEOUT_HELP)
+    r.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="SECONDS", help=_TIMEOUT_HELP)
     r.add_argument("--control-dt", type=float, metavar="SECONDS",
                    help="controlled scenarios only: the engines' control period in seconds (zero-order hold; "
                         "default the scenario's, 0.01 s); a multiple of --dt")
@@ -214,7 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", metavar="DIR", help=_OUT_HELP % "ROBOT")
     v.add_argument("--force", action="store_true", help=_FORCE_HELP)
     v.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
-    v.add_argument("--timeout", type=float, default=600.0, metavar="SECONDS", help=_TIMEOUT_HELP)
+    v.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="SECONDS", help=_TIMEOUT_HELP)
     rep = sub.add_parser("report", help="render report.html from a result folder alone")
     rep.add_argument("dir", help="result folder (holds summary.json)")
     rep.add_argument("-o", "--output", metavar="FILE", help="output HTML file (default DIR/report.html)")
@@ -228,7 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", metavar="DIR",
                     help="result folder (default results/sweep-<SWEEP stem>); an existing sweep folder is resumed")
     sw.add_argument("--workers", type=int, help="local worker processes / LocalCluster workers (default: CPU count)")
-    sw.add_argument("--timeout", type=float, default=600.0, metavar="SECONDS",
+    sw.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="SECONDS",
                     help="per-run timeout in seconds of the local executor (default 600)")
     cp = sub.add_parser("compare", help="compare two result folders run by run; exit 1 on a regression")
     cp.add_argument("baseline", metavar="BASELINE_DIR")
@@ -261,8 +273,13 @@ def main(argv=None) -> int:
 
 def _dispatch(args) -> int:
     try:
+        timeout = getattr(args, "timeout", None)        # the commands without --timeout: its default bounds it
+        limit = inputs.number("--timeout", timeout, lo=1.0, hi=inputs.MAX_TIMEOUT_S) if timeout is not None \
+            else DEFAULT_TIMEOUT_S
         try:
-            load_user_plugins()
+            with inputs.bounded(limit, f"loading the plugins ({PLUGINS_ENV_VAR})",
+                                "--timeout" if timeout is not None else "the default --timeout"):
+                load_user_plugins()
         except ValueError as e:
             raise BadInput(str(e)) from None
         try:

@@ -7,8 +7,13 @@ the rule; the command line turns it into exit status 2 with no traceback.
 """
 from __future__ import annotations
 
+import errno
 import math
+import os
 import shutil
+import signal
+import stat
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -33,12 +38,16 @@ MAX_SAMPLES = 1_000_000       # samples of a run (10^4 s at 0.01 s): a run's arr
 MAX_STATE = 1e4               # |q| (rad or m) and |qdot| (rad/s or m/s) of an initial state
 MAX_GRAVITY = 1e3             # |g| (m/s^2): 100 g
 MAX_WORKERS = 256
+SAMPLE_DT = 0.01              # the sample interval of every scenario (docs/design.md): steps must divide it
 MAX_TIMEOUT_S = 7 * 24 * 3600.0  # a week: a per-run timeout beyond it is no timeout
 STEP_RTOL = 1e-9              # a step "divides" an interval when the quotient is an integer to this
 
 
 def number(name: str, x, lo: float | None = None, hi: float | None = None, positive: bool = False) -> float:
-    """``x`` as a finite float in [lo, hi] (and > 0 if ``positive``), else BadInput naming ``name``."""
+    """``x`` as a finite float in [lo, hi] (and > 0 if ``positive``), else BadInput naming ``name``.
+    A bool or a string is not a number (the Python API's callers pass numbers; the command line parses them)."""
+    if isinstance(x, (bool, np.bool_, str, bytes)):
+        raise BadInput(f"{name} must be a number, got {x!r}")
     try:
         v = float(x)
     except (TypeError, ValueError):
@@ -57,7 +66,12 @@ def vector(name: str, values, n: int | None = None, bound: float = MAX_STATE) ->
     """A finite vector (of ``n`` values when given) with every |entry| <= bound; None stays None."""
     if values is None:
         return None
-    a = np.asarray(values, dtype=float).ravel()
+    try:
+        if isinstance(values, (str, bytes, dict)) or any(isinstance(v, (bool, str, bytes)) for v in values):
+            raise TypeError
+        a = np.asarray(values, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise BadInput(f"{name} must be a list of numbers, got {values!r}") from None
     if n is not None and a.size != n:
         raise BadInput(f"{name} needs {n} values, got {a.size}")
     bad = ~np.isfinite(a) | (np.abs(a) > bound)
@@ -102,6 +116,19 @@ def check_steps(steps: list[float], sample_dt: float, duration: float, what: str
                                f"last sample must be at the true final time: use a multiple of {d:g} s")
 
 
+def flag(name: str, x) -> bool:
+    """An on/off option of the Python API: True or False only (``force="no"`` would count as true)."""
+    if not isinstance(x, (bool, np.bool_)):
+        raise BadInput(f"{name} must be True or False, got {x!r}")
+    return bool(x)
+
+
+def choice(name: str, x, options: tuple[str, ...]) -> str:
+    if not isinstance(x, str) or x not in options:
+        raise BadInput(f"{name} must be one of {', '.join(options)}, got {x!r}")
+    return x
+
+
 def workers(n) -> int:
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_WORKERS:
         raise BadInput(f"--workers must be a whole number from 1 to {MAX_WORKERS}, got {n!r}")
@@ -115,6 +142,114 @@ def seed(n) -> int | None:
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
         raise BadInput(f"--seed must be a whole number >= 0, got {n!r}")
     return int(n)
+
+
+def as_path(x, what: str) -> Path:
+    """``x`` (a str or a path) as a Path; anything else (None, bytes, a number) is BadInput naming ``what``."""
+    if isinstance(x, os.PathLike):
+        x = os.fspath(x)
+    if not isinstance(x, str) or not x:
+        raise BadInput(f"{what} must be a path (a non-empty string), got {x!r}")
+    if "\0" in x:
+        raise BadInput(f"{what} {x!r} holds a NUL byte, which no path can")
+    return Path(x)
+
+
+def _path_error(p: Path, e: OSError) -> str:
+    """Why ``p`` cannot be looked at, from the error of a stat of it: what the user can act on."""
+    if e.errno == errno.ENOENT:
+        return "does not exist"
+    if e.errno == errno.ELOOP:
+        return "is a loop of symbolic links (too many levels of symbolic links)"
+    if e.errno == errno.ENAMETOOLONG:
+        longest = max(len(os.fsencode(c)) for c in p.parts)
+        if longest > 255:
+            return f"has a name over the file system's limit (a component of {longest} bytes; at most 255)"
+        return f"has a name over the system's limit ({len(os.fsencode(str(p)))} bytes in all; at most 4095)"
+    if e.errno == errno.ENOTDIR:
+        return "is under a path component that is a file, not a folder"
+    if e.errno == errno.EACCES:
+        return "cannot be read: permission denied"
+    return f"cannot be read: {e.strerror or e}"
+
+
+def _kind(mode: int) -> str | None:
+    """What a non-regular, non-folder file is, in words (None for a regular file or a folder)."""
+    for test, name in ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return None
+
+
+def regular_file(x, what: str) -> Path:
+    """``x`` as a regular file (a symbolic link to one is followed), checked by its status alone,
+    before anything opens it: a FIFO, a device or a socket would block a reader forever or stream
+    without end, so they are refused with a folder, a symlink loop, a missing file or a name over
+    the file system's limit, in one line that says which (BadInput naming ``what``).
+    The import checks of included files call this too."""
+    p = as_path(x, what)
+    try:
+        st = os.stat(p)
+    except OSError as e:
+        raise BadInput(f"{what} {p} {_path_error(p, e)}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise BadInput(f"{what} {p} is a folder, not a file")
+    kind = _kind(st.st_mode)
+    if kind:
+        raise BadInput(f"{what} {p} is {kind}, not a regular file")
+    return p
+
+
+def existing_folder(x, what: str) -> Path:
+    """``x`` as an existing folder (a result folder to read), with :func:`regular_file`'s reasons."""
+    p = as_path(x, what)
+    try:
+        st = os.stat(p)
+    except OSError as e:
+        raise BadInput(f"{what} {p} {_path_error(p, e)}") from None
+    if not stat.S_ISDIR(st.st_mode):
+        raise BadInput(f"{what} {p} is {_kind(st.st_mode) or 'a file'}, not a folder")
+    return p
+
+
+class _TimedOut(BaseException):
+    """Raised by the alarm of :func:`bounded` (a BaseException: a plugin's ``except Exception`` must not
+    swallow it)."""
+
+
+@contextmanager
+def bounded(seconds: float, what: str, limit: str = "--timeout"):
+    """Bound the work inside to ``seconds`` of wall time: BadInput saying ``what`` did not finish, and
+    that ``limit`` (the option that set the bound) is what stopped it.
+
+    For work that reads user files or user code before any run starts (a robot import, the plugins), which
+    a FIFO among the files or a plugin that hangs would otherwise block forever.  SIGALRM interrupts a
+    blocking read (the call fails with EINTR) and Python code; it works in the main thread only, and so
+    elsewhere (a caller's thread) the work runs unbounded as before.
+    """
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
+        yield
+        return
+    fired = []
+
+    def alarm(signum, frame):
+        fired.append(True)
+        raise _TimedOut()
+
+    previous = signal.signal(signal.SIGALRM, alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    except BaseException:
+        if not fired:
+            raise
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+    if fired:
+        raise BadInput(f"{what} did not finish within {seconds:g} s ({limit}); a file it reads may be a "
+                       f"FIFO or a device, or code it runs may hang")
 
 
 def output_file(path, what: str = "-o") -> Path:

@@ -33,11 +33,18 @@ def get_scenario(name: str) -> Scenario:
         raise BadInput(str(e)) from None
 
 
-def _robot_file(path) -> None:
-    p = Path(path)
-    if not p.is_file():
-        raise BadInput(f"robot file {path} {'is a folder' if p.is_dir() else 'does not exist'}; "
-                       f"give a URDF, MJCF or SDF file")
+def _robot_file(path) -> Path:
+    """The robot file, refused before anything opens it unless it is a regular file (inputs.regular_file)."""
+    try:
+        return inputs.regular_file(path, "robot file")
+    except BadInput as e:
+        raise BadInput(f"{e}; give a URDF, MJCF or SDF file") from None
+
+
+def _import_options(base, gravity) -> tuple[str, object]:
+    """The base and gravity of an import, checked as the command line checks them."""
+    return inputs.choice("--base", base, ("free", "fixed", "planar")), \
+        inputs.vector("--gravity", gravity, 3, bound=inputs.MAX_GRAVITY)
 
 
 def load_robot(path, base: str = "free", gravity=None):
@@ -48,7 +55,8 @@ def load_robot(path, base: str = "free", gravity=None):
     ``gravity``), ``planar`` (moves in the world XY plane, gravity -Z) or
     ``fixed``.
     """
-    _robot_file(path)
+    path = _robot_file(path)
+    base, gravity = _import_options(base, gravity)
     try:
         return load_robot_file(path, base=base, gravity=gravity).model
     except (ValueError, OSError) as e:
@@ -64,13 +72,21 @@ def robot_scenario(path, base: str = "free", joint_positions=None, joint_rates=N
     with none given, the default excitation drawn with ``seed`` (default 0), or rest (``at_rest``).
     ``repair_inertia``, ``mimic_independent`` and ``lenient_xml`` are the import's opt-ins for
     vendor files (:mod:`redham.reduction.urdf`); the scenario's ``params["changes"]`` lists what they did."""
-    _robot_file(path)
+    path = _robot_file(path)
+    base, gravity = _import_options(base, gravity)
     seed = inputs.seed(seed)
+    duration = inputs.number("--duration", duration, positive=True)
+    flags = {k: inputs.flag(f"--{k.replace('_', '-')}", v) for k, v in
+             (("at_rest", at_rest), ("repair_inertia", repair_inertia), ("mimic_independent", mimic_independent),
+              ("lenient_xml", lenient_xml))}
     try:
-        return robot_file_scenario(path, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
-                                   base_twist=base_twist, duration=duration, gravity=gravity, seed=seed,
-                                   at_rest=at_rest, repair_inertia=repair_inertia,
-                                   mimic="independent" if mimic_independent else "refuse", lenient_xml=lenient_xml)
+        return robot_file_scenario(path, base=base, joint_positions=inputs.vector("--joint-positions", joint_positions),
+                                 joint_rates=inputs.vector("--joint-rates", joint_rates),
+                                 base_twist=inputs.vector("--base-twist", base_twist, 6), duration=duration,
+                                 gravity=gravity, seed=seed, at_rest=flags["at_rest"],
+                                 repair_inertia=flags["repair_inertia"],
+                                 mimic="independent" if flags["mimic_independent"] else "refuse",
+                                 lenient_xml=flags["lenient_xml"])
     except (ValueError, OSError) as e:
         raise BadInput(str(e).splitlines()[0]) from None
 
@@ -82,6 +98,8 @@ def plan(engines="all", integrator=None, dt: float | None = None) -> tuple[list[
     a dict engine -> name(s), or the command line's ``mujoco=rk4,drake=rk3``;
     ``dt`` replaces every configuration's step.
     """
+    if dt is not None:
+        inputs.number("--dt", dt, lo=inputs.MIN_STEP_S, hi=inputs.SAMPLE_DT)
     references, names, configs = _configurations(engines, integrator, dt)
     return references, [(e, c) for e in names for c in configs[e]]
 
@@ -111,6 +129,10 @@ def run(scenario, engines="all", integrator=None, dt: float | None = None, durat
     folder is refused unless ``force``.
     """
     sc = _scenario(scenario)
+    force = inputs.flag("--force", force)
+    for name, v in (("--convergence", convergence), ("report", report)):
+        inputs.flag(name, v)
+    out = None if out is None else inputs.as_path(out, "--out")
     T = sc.duration if duration is None else inputs.number("--duration", duration, positive=True)
     if dt is not None:
         inputs.number("--dt", dt, lo=inputs.MIN_STEP_S, hi=sc.sample_dt)
@@ -151,15 +173,16 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
     """
     T = inputs.number("--duration", duration, positive=True)
     if dt is not None:
-        inputs.number("--dt", dt, lo=2 * inputs.MIN_STEP_S, hi=0.01)
+        inputs.number("--dt", dt, lo=2 * inputs.MIN_STEP_S, hi=inputs.SAMPLE_DT)
     n_workers = inputs.workers(workers)
     timeout = inputs.number("--timeout", timeout, lo=1.0, hi=inputs.MAX_TIMEOUT_S)
-    sc = robot_scenario(robot, base=base, joint_positions=inputs.vector("--joint-positions", joint_positions),
-                        joint_rates=inputs.vector("--joint-rates", joint_rates),
-                        base_twist=inputs.vector("--base-twist", base_twist, 6), duration=T,
-                        gravity=inputs.vector("--gravity", gravity, 3, bound=inputs.MAX_GRAVITY), seed=seed,
-                        at_rest=at_rest, repair_inertia=repair_inertia, mimic_independent=mimic_independent,
-                        lenient_xml=lenient_xml)
+    force = inputs.flag("--force", force)
+    out = None if out is None else inputs.as_path(out, "--out")
+    with inputs.bounded(timeout, f"the import of {robot}"):
+        sc = robot_scenario(robot, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
+                            base_twist=base_twist, duration=T, gravity=gravity, seed=seed, at_rest=at_rest,
+                            repair_inertia=repair_inertia, mimic_independent=mimic_independent,
+                            lenient_xml=lenient_xml)
     still = nothing_moves(sc)
     if still:
         raise BadInput(still)
@@ -177,8 +200,9 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
 
 def report(result_dir, out=None) -> Path:
     """Render ``report.html`` (or ``out``) from a result folder alone; returns the written path."""
+    result_dir = inputs.existing_folder(result_dir, "result folder")
     try:
-        return render_report(result_dir, None if out is None else inputs.output_file(out))
+        return render_report(result_dir, None if out is None else inputs.output_file(inputs.as_path(out, "-o")))
     except NotAResultFolder as e:
         raise BadInput(str(e)) from None
 
@@ -186,6 +210,7 @@ def report(result_dir, out=None) -> Path:
 def compare(baseline_dir, new_dir, rtol: float | None = None, atol: float | None = None):
     """Compare two result folders run by run: a :class:`~redham.harness.compare.Comparison` whose
     ``regressions`` list what got worse (``write_diff`` renders it)."""
+    baseline_dir, new_dir = (inputs.existing_folder(d, "result folder") for d in (baseline_dir, new_dir))
     try:
         return _compare(baseline_dir, new_dir, rtol=rtol, atol=atol)
     except CompareInputError as e:

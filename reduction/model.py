@@ -125,6 +125,21 @@ class Kinematics:
     I_s: np.ndarray      # (N, 6, 6) spatial inertias about the world origin
 
 
+#: the largest |translation| of a rest pose (m): 1000 km, far beyond any mechanism, and far inside what the
+#: squares and products of lengths in the metric hold (a file's ``pos="1e308 0 0"`` overflows them)
+MAX_PLACEMENT_M = 1e6
+
+
+def validate_placement(who: str, what: str, pose) -> None:
+    """Raise ``ValueError`` naming ``who`` if a rest pose (a world pose at q = 0) is not a finite 4x4
+    transform within :data:`MAX_PLACEMENT_M` of the world origin."""
+    t = np.asarray(pose, float)
+    if t.shape != (4, 4) or not np.isfinite(t).all() or np.abs(t[:3, 3]).max() > MAX_PLACEMENT_M:
+        at = " ".join(f"{v:g}" for v in t[:3, 3]) if t.shape == (4, 4) else f"shape {t.shape}"
+        raise ValueError(f"{who}: its {what} is at ({at}) m; a rest pose must be finite and within "
+                         f"{MAX_PLACEMENT_M:g} m of the world origin")
+
+
 class MultibodyModel:
     """An immutable open-chain multibody system: topology as flat arrays, bodies, joints, gravity."""
 
@@ -158,6 +173,12 @@ class MultibodyModel:
                 raise ValueError(f"bodies {stuck} are not connected to the ground by a tree (cycle or missing parent)")
             order.append(ready)
             placed.add(ready)
+        for b in bodies:                        # before any product of lengths can overflow
+            validate_placement(f"body {b.name!r}", "COM frame", b.com_pose)
+            if b.link_pose is not None:
+                validate_placement(f"body {b.name!r}", "link frame", b.link_pose)
+        for j in joints:
+            validate_placement(f"joint {j.name!r}", "frame", j.pose)
         new = {old: k for k, old in enumerate(order)}
         self.bodies: tuple[Body, ...] = tuple(bodies[i] for i in order)
         self.joints: tuple[Joint, ...] = tuple(

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
+import threading
 from importlib.metadata import entry_points
 
 from .joints import JOINT_TYPES, register_joint_type
@@ -25,6 +27,55 @@ from .joints import JOINT_TYPES, register_joint_type
 ENTRY_POINT_GROUP = "redham.joint_types"
 ENV_VAR = "REDHAM_PLUGINS"
 _loaded = False
+
+
+class _PluginExit(Exception):
+    """``os._exit`` called by a plugin while it is imported (it would end the process with no word)."""
+
+
+def _exit_instead(status=0):
+    raise _PluginExit(status)
+
+
+def _import_plugin(mod: str) -> str | None:
+    """Import a plugin module; None if it imported, else what it did, in one line.
+
+    A plugin's own error is the user's input: an exception, ``sys.exit`` and ``os._exit`` (replaced
+    while the module imports, so the process does not end with the plugin's status and no word) are
+    said as what the plugin did, and so is a KeyboardInterrupt it raises itself.  A real Ctrl-C or
+    SIGTERM (seen on its way to its handler) stays an interrupt.
+    """
+    interrupted, previous = [], {}
+    if threading.current_thread() is threading.main_thread():
+        # a signal whose Python handler raises (SIGINT's default, the command line's SIGTERM) is recorded
+        # on its way, so that its KeyboardInterrupt is told from one the plugin raises itself
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            handler = signal.getsignal(sig)
+            if callable(handler):
+                def recording(signum, frame, handler=handler):
+                    interrupted.append(signum)
+                    handler(signum, frame)
+                previous[sig] = signal.signal(sig, recording)
+    real_exit, os._exit = os._exit, _exit_instead
+    try:
+        importlib.import_module(mod)
+        return None
+    except _PluginExit as e:
+        return f"called os._exit({e.args[0]!r}) while it was imported"
+    except SystemExit as e:
+        return f"called sys.exit({e.code!r}) while it was imported"
+    except KeyboardInterrupt:
+        if interrupted:
+            raise
+        return "raised KeyboardInterrupt while it was imported (no Ctrl-C was pressed)"
+    except Exception as e:
+        lines = str(e).strip().splitlines()
+        more = f" (and {len(lines) - 1} more line{'s' if len(lines) > 2 else ''})" if len(lines) > 1 else ""
+        return f"failed to import: {type(e).__name__}" + (f": {lines[0]}{more}" if lines else "")
+    finally:
+        os._exit = real_exit
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def load_plugins() -> list[str]:
@@ -36,9 +87,8 @@ def load_plugins() -> list[str]:
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         register_joint_type(ep.name, ep.load())
     for mod in filter(None, (m.strip() for m in os.environ.get(ENV_VAR, "").split(","))):
-        try:
-            importlib.import_module(mod)
-        except Exception as e:              # a plugin's own error is the user's input, said in one line
-            raise ValueError(f"{ENV_VAR}: plugin module {mod!r} failed to import: {type(e).__name__}: {e}") from None
+        failure = _import_plugin(mod)
+        if failure:
+            raise ValueError(f"{ENV_VAR}: plugin module {mod!r} {failure}")
     _loaded = True
     return sorted(set(JOINT_TYPES) - before)

@@ -68,6 +68,9 @@ def _load_urdf(path: Path, base: str, gravity, **opt_ins):
     return got.model, _urdf_notes(path, got.changes), got.limits, got.changes
 
 
+#: the command-line option of each opt-in, for messages (the user knows the options, not the parameters)
+OPT_IN_OPTIONS = {"repair_inertia": "--repair-inertia", "mimic": "--mimic-independent", "lenient_xml": "--lenient-xml"}
+
 #: The engine-parsed formats (URDF goes through redham's own reader, :func:`_load_urdf`, with its opt-ins)
 LOADERS = {"MJCF": load_mjcf, "SDF": load_sdf}
 
@@ -114,7 +117,9 @@ def load_robot_file(path, base: str = "free", gravity=None, **opt_ins) -> RobotI
     fmt = detect_format(p)
     asked = sorted(k for k, v in opt_ins.items() if v not in (False, None, "refuse"))
     if asked and fmt != "URDF":
-        raise ValueError(f"{p.name} ({fmt}): {', '.join(asked)} applies to URDF files only")
+        options = [OPT_IN_OPTIONS.get(k, k) for k in asked]
+        raise ValueError(f"{p.name} ({fmt}): {', '.join(options)} appl{'y' if len(options) > 1 else 'ies'} "
+                         f"to URDF files only")
     limits, changes = {}, ()
     try:
         if fmt == "URDF":
@@ -124,7 +129,8 @@ def load_robot_file(path, base: str = "free", gravity=None, **opt_ins) -> RobotI
     except ValueError as e:
         line = str(e).splitlines()[0] if str(e) else type(e).__name__
         own = f"{p.name}: "                 # redham's URDF reader names the file only
-        raise ValueError(f"{p.name} ({fmt}): {line[len(own):]}" if line.startswith(own) else line) from None
+        line = line[len(own):] if line.startswith(own) else line      # (the model's own checks name no file)
+        raise ValueError(line if line.startswith(f"{p.name} ({fmt})") else f"{p.name} ({fmt}): {line}") from None
     return RobotImport(model, fmt, tuple(notes), p.name, limits, tuple(changes))
 
 
