@@ -111,13 +111,10 @@ def load_side(path) -> Side:
         res = load_result(path)
     except NotAResultFolder as e:
         raise CompareInputError(str(e)) from None
-    runs = [r for r in res.summary["runs"] if isinstance(r, dict)]
+    runs = res.summary["runs"]                # its shape checked on reading (reports/load.py)
     for r in runs:
         if not isinstance(r.get("id"), str) or "status" not in r:
             raise CompareInputError(f"{res.path}/summary.json has a run without an id or a status")
-        if not isinstance(r.get("metrics") or {}, dict):
-            raise CompareInputError(f"{res.path}/summary.json: the metrics of run {r['id']!r} are not a table "
-                                    f"(a {type(r['metrics']).__name__}); the file was edited or damaged")
     return Side(res.path, res.summary, res.timeseries, {str(i): r for i, r in enumerate(runs)})
 
 

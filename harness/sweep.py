@@ -314,7 +314,7 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
               timeout: float = 600.0, command: str | None = None, progress: bool = True,
               render: bool = True) -> SweepResult:
     """Run every unfinished run of the sweep file ``path`` into the folder ``out``; rebuild its summary."""
-    plan = load_sweep(path)
+    plan = load_sweep(path, timeout)
     if executor not in ("local", "dask"):
         raise SweepInputError(f"unknown executor {executor!r}; use local or dask")
     workers = workers or os.cpu_count() or 1
@@ -352,5 +352,7 @@ def sweep_command(args) -> int:
               f"current {s['redham_source']}; a fresh --out redoes them")
     for line in run_lines(s["runs"], id_width=52, reasons="failed"):
         print(line)
-    print(f"wrote {out}/summary.json, trajectories.parquet, timeseries.parquet, report.html")
+    written = [f for f in ("summary.json", "trajectories.parquet", "timeseries.parquet", "report.html")
+               if (out / f).exists()]
+    print(f"wrote {out}/{', '.join(written)}")
     return res.exit_code

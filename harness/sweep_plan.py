@@ -41,6 +41,7 @@ import hashlib
 import json
 import math
 import tomllib
+from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -61,6 +62,10 @@ from .runner import redham_version, run_id
 
 SCHEMA = 1
 DEFAULT_PERTURBATION = 0.05
+#: the most runs a sweep may plan (the two references of each instance count as two): 10^5 runs at the ~1 s
+#: a short run takes is more than a day on a workstation's cores; the product of the lists is counted before
+#: any run is expanded, so a mistyped sweep of 10^9 points is refused at once
+MAX_SWEEP_RUNS = 100_000
 REFERENCE_INTEGRATOR = "dop853"
 _SIG_DIGITS = 12
 _ZERO = 1e-13
@@ -251,6 +256,14 @@ def _vector(t: dict, key: str, where: str):
         raise SweepInputError(f"{where}: {e}") from None
 
 
+def _label(name, what: str) -> str:
+    """A sweep or case name: a non-empty one-line string without '/' (it names files and progress lines)."""
+    if not isinstance(name, str) or not name or "/" in name or not name.isprintable():
+        raise SweepInputError(f"{what} must be a non-empty string without '/', newlines or control characters, "
+                              f"got {name!r}")
+    return name
+
+
 def _seeded(sc: Scenario, seed: int, amplitude: float) -> Scenario:
     if seed == 0:
         return sc
@@ -264,6 +277,11 @@ def _seeded(sc: Scenario, seed: int, amplitude: float) -> Scenario:
     rng = np.random.default_rng(seed)
     q0 = np.asarray(sc.q0, float) + amplitude * rng.standard_normal(sc.model.D)
     v0 = np.asarray(sc.v0, float) + amplitude * rng.standard_normal(sc.model.D)
+    try:                                     # the command line's bound on an initial state
+        inputs.vector(f"seed {seed}'s initial positions", q0)
+        inputs.vector(f"seed {seed}'s initial velocities", v0)
+    except BadInput as e:
+        raise SweepInputError(f"scenario {sc.name!r}: {e} (lower `perturbation`)") from None
     try:
         sc.model.check_chart(q0)
     except ValueError as e:
@@ -272,8 +290,9 @@ def _seeded(sc: Scenario, seed: int, amplitude: float) -> Scenario:
     return replace(sc, q0=q0, v0=v0, params={**sc.params, "seed": seed, "perturbation": amplitude})
 
 
-def _sources(doc: dict, base_dir: Path) -> list[tuple[str, Scenario, bool, float | None]]:
-    """(label stem, scenario, fixed base?, the source's own duration or None) per scenario and URDF."""
+def _sources(doc: dict, base_dir: Path, timeout: float | None = None) -> list[tuple[str, Scenario, bool, float | None]]:
+    """(label stem, scenario, fixed base?, the source's own duration or None) per scenario and URDF;
+    each robot file is checked before it is opened and its import bounded by ``timeout`` (s) if given."""
     out = []
     names = doc.get("scenarios", [])
     if isinstance(names, str):
@@ -300,20 +319,25 @@ def _sources(doc: dict, base_dir: Path) -> list[tuple[str, Scenario, bool, float
         if not isinstance(u.get("path"), str):
             raise SweepInputError(f"{where}: needs `path`, the robot file (relative to the sweep file)")
         path = (base_dir / u["path"]).resolve() if not Path(u["path"]).is_absolute() else Path(u["path"])
+        try:
+            inputs.regular_file(path, "robot file")
+        except BadInput as e:
+            raise SweepInputError(f"{where} ({u['path']}): {e}") from None
         base = u.get("base", "free")
         if base not in ("free", "fixed", "planar"):
             raise SweepInputError(f"{where}: `base` must be free, fixed or planar, got {base!r}")
         own = _numbers(u, "duration", None)
+        state = {k: _vector(u, k, where) for k in ("joint_positions", "joint_rates", "base_twist", "gravity")}
+        if "name" in u:
+            _label(u["name"], f"{where}: `name`")
         try:
-            sc = robot_file_scenario(path, base=base, joint_positions=_vector(u, "joint_positions", where),
-                                     joint_rates=_vector(u, "joint_rates", where),
-                                     base_twist=_vector(u, "base_twist", where),
-                                     duration=own[0] if own else 1.0, gravity=_vector(u, "gravity", where))
+            with inputs.bounded(timeout, f"{where}: the import of {u['path']}") if timeout else nullcontext():
+                sc = robot_file_scenario(path, base=base, duration=own[0] if own else 1.0, **state)
+        except BadInput as e:
+            raise SweepInputError(str(e)) from None
         except (ValueError, OSError) as e:
             raise SweepInputError(f"{where} ({u['path']}): {str(e).splitlines()[0]}") from None
         label = u.get("name", sc.name)
-        if not isinstance(label, str) or not label or "/" in label:
-            raise SweepInputError(f"{where}: `name` must be a non-empty string without '/', got {label!r}")
         out.append((label, sc, base == "fixed", sc.duration))
     if not out:
         raise SweepInputError("the sweep names no `scenarios` and no [[urdf]]: nothing to run")
@@ -330,11 +354,13 @@ def _configs(engines: list[str], doc: dict, steps: list[float] | None) -> dict[s
     return engine_configs(engines, doc.get("integrators"), steps, where="`integrators`")
 
 
-def load_sweep(path) -> Plan:
-    """Read and expand a sweep file; :class:`SweepInputError` with one line for anything unusable."""
-    p = Path(path)
-    if not p.is_file():
-        raise SweepInputError(f"{p}: no such file" if not p.exists() else f"{p} is not a file")
+def load_sweep(path, timeout: float | None = None) -> Plan:
+    """Read and expand a sweep file; :class:`SweepInputError` with one line for anything unusable.
+    ``timeout`` (s) bounds each robot file's import (``redham sweep --timeout``)."""
+    try:
+        p = inputs.regular_file(path, "sweep file")
+    except BadInput as e:
+        raise SweepInputError(str(e)) from None
     try:
         text = p.read_text()
         doc = tomllib.loads(text)
@@ -346,10 +372,9 @@ def load_sweep(path) -> Plan:
     if unknown:
         raise SweepInputError(f"{p}: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(_TOP_KEYS))}")
     name = doc.get("name", p.stem)
-    if not isinstance(name, str) or not name:
-        raise SweepInputError(f"`name` must be a non-empty string, got {name!r}")
     try:
-        sources = _sources(doc, p.parent)
+        _label(name, "`name`")
+        sources = _sources(doc, p.parent, timeout)
         engines = _engines(doc)
         steps = _numbers(doc, "steps", None)
         for dt in steps or []:
@@ -360,9 +385,16 @@ def load_sweep(path) -> Plan:
                 inputs.check_steps([], sc0.sample_dt, T)          # the sample count, before any engine
         seeds = _numbers(doc, "seeds", [0], integer=True)
         amp = _numbers(doc, "perturbation", [DEFAULT_PERTURBATION], positive=False)
-        if len(amp) != 1 or amp[0] < 0:
-            raise SweepInputError(f"`perturbation` must be one non-negative number, got {doc['perturbation']!r}")
+        if len(amp) != 1:
+            raise SweepInputError(f"`perturbation` must be one number, got {doc['perturbation']!r}")
+        inputs.number("`perturbation`", amp[0], lo=0.0, hi=inputs.MAX_STATE)
         configs = _configs(engines, doc, steps)
+        n_cases = sum(len(durations or [own or sc0.duration]) for _, sc0, _, own in sources) * len(seeds)
+        n_runs = n_cases * (2 + sum(len(cfg) for _, _, cfg in configs.values()))
+        if n_runs > MAX_SWEEP_RUNS:
+            raise SweepInputError(f"the sweep plans {n_runs:.3g} runs ({n_cases:.3g} scenario instances, each with "
+                                  f"its two references and the engine runs); at most {MAX_SWEEP_RUNS} are allowed: "
+                                  f"shorten its lists or split it")
     except BadInput as e:           # SweepInputError included
         raise SweepInputError(f"{p}: {e}") from None
     rv = redham_version()

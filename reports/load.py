@@ -25,6 +25,89 @@ class NotAResultFolder(Exception):
     """The folder has no readable summary.json with a runs list (``redham report`` exits 2)."""
 
 
+# The shape of summary.json as the report and ``redham compare`` read it (docs/design.md §6), checked when a
+# folder is read so that a hand-edited or damaged file is refused in one line instead of failing deep in the
+# rendering.  A spec is a JSON type (a tuple of Python types), a dict of the fields that are read (each
+# optional; other fields are not looked at), or ("list", spec) / ("table", spec) for a list or a name ->
+# value table of spec.  null stands for absent everywhere: the report says "not recorded".
+_NUM, _STR, _BOOL = (int, float), (str,), (bool,)
+_NUMS = ("list", _NUM)
+_RUN = {"id": _STR, "scenario": _STR, "engine": _STR, "engine_version": _STR, "integrator": _STR, "dt": _NUM,
+        "status": _STR, "reason": _STR, "within_budget": _BOOL, "budget": (dict,), "budget_note": _STR,
+        "metrics": (dict,), "match_key": _STR, "key": _STR, "seed": _NUM, "duration": _NUM}
+SUMMARY_SCHEMA = {
+    "runs": ("list", _RUN), "redham_version": _STR, "scenario": _STR, "command": _STR, "description": _STR,
+    "complete": _BOOL, "expected_runs": ("list", _STR), "missing_runs": ("list", _STR), "duration": _NUM,
+    "sample_dt": _NUM,
+    "model": {"dof": _NUM, "gravity": _NUMS, "bodies": ("list", (str, dict)),
+              "joints": ("list", {"name": _STR, "type": _STR, "dof": _NUM})},
+    "initial_state": {"q": _NUMS, "v": _NUMS, "coordinates": ("list", _STR), "seed": _NUM, "how": _STR,
+                      "kinetic_energy_J": _NUM},
+    "momentum": {"mu": _NUMS, "isotropy_dim": _NUM},
+    "scales": {"energy": _NUM, "linear_momentum": _NUM, "angular_momentum": _NUM},
+    "versions": ("table", (str, int, float)), "machine": (dict,), "timing": (dict,),
+    "joint_support": ("table", (dict,)), "control": (dict,),
+    "reference_floor": {"floor_m": _NUM, "how": _STR, "motion_m": _NUM, "motion_how": _STR, "motion_min_m": _NUM},
+    "import": {"format": _STR, "file": _STR, "notes": ("list", _STR), "changes": ("list", _STR)},
+    "verdicts": ("table", {"verdict": _STR, "line": _STR}),
+    "convergence": ("list", (dict,)), "speed_accuracy": ("list", (dict,)), "conformance": ("list", (dict,)),
+}
+MAX_DEPTH = 32      # nesting of summary.json: redham writes 5 levels (a sweep's, 6); json itself recurses
+
+
+def _depth_over(x, limit: int) -> bool:
+    """Whether ``x`` nests deeper than ``limit`` (iteratively: no recursion of its own)."""
+    stack = [(x, 1)]
+    while stack:
+        v, d = stack.pop()
+        if isinstance(v, (dict, list)):
+            if d > limit:
+                return True
+            stack.extend((c, d + 1) for c in (v.values() if isinstance(v, dict) else v))
+    return False
+
+
+_JSON_NAMES = {int: "number", float: "number", str: "string", bool: "true/false", dict: "table", list: "list"}
+
+
+def _a(v) -> str:
+    """The JSON kind of a value, with its article: "a string", "a list", "true/false"."""
+    name = _JSON_NAMES.get(type(v), type(v).__name__)
+    return name if name == "true/false" else f"a {name}"
+
+
+def _shape_error(v, spec, where: str) -> str | None:
+    """Where and how ``v`` departs from ``spec`` (see :data:`SUMMARY_SCHEMA`), or None."""
+    if v is None:
+        return None
+    if isinstance(spec, tuple) and spec and spec[0] in ("list", "table"):
+        kind, inner = spec
+        if kind == "list" and not isinstance(v, list) or kind == "table" and not isinstance(v, dict):
+            return f"{where} is {_a(v)}, not a {'list' if kind == 'list' else 'table'}"
+        items = enumerate(v) if kind == "list" else v.items()
+        return next((e for k, x in items if (e := _shape_error(x, inner, f"{where}[{k!r}]"))), None)
+    if isinstance(spec, dict):
+        if not isinstance(v, dict):
+            return f"{where} is {_a(v)}, not a table"
+        return next((e for k, sub in spec.items() if (e := _shape_error(v.get(k), sub, f"{where}.{k}"))), None)
+    if not isinstance(v, spec) or (isinstance(v, bool) and bool not in spec):
+        return f"{where} is {_a(v)}, not {' or '.join(dict.fromkeys(_a(t()) for t in spec))}"
+    return None
+
+
+def check_summary(summary, where: str) -> None:
+    """Raise :class:`NotAResultFolder` (one line, naming the field) unless ``summary`` has the shape that
+    :data:`SUMMARY_SCHEMA` states."""
+    if not isinstance(summary, dict) or not isinstance(summary.get("runs"), list):
+        raise NotAResultFolder(f"{where} is not a redham summary: it has no 'runs' list")
+    if _depth_over(summary, MAX_DEPTH):
+        raise NotAResultFolder(f"{where} nests deeper than {MAX_DEPTH} levels; redham writes 6 at most: the file "
+                               f"was edited or damaged")
+    problem = _shape_error(summary, SUMMARY_SCHEMA, "summary")
+    if problem:
+        raise NotAResultFolder(f"{where}: {problem}; the file was edited or damaged")
+
+
 @dataclass
 class Result:
     """A result folder as read from disk."""
@@ -48,8 +131,10 @@ def load_result(result_dir) -> Result:
         summary = json.loads(sj.read_text())
     except (OSError, UnicodeDecodeError, ValueError) as e:
         raise NotAResultFolder(f"{sj} is unreadable: {str(e).splitlines()[0]}") from None
-    if not isinstance(summary, dict) or not isinstance(summary.get("runs"), list):
-        raise NotAResultFolder(f"{sj} is not a redham summary: it has no 'runs' list")
+    except RecursionError:
+        raise NotAResultFolder(f"{sj} nests deeper than {MAX_DEPTH} levels; redham writes 6 at most: the file "
+                               f"was edited or damaged") from None
+    check_summary(summary, str(sj))
     res = Result(d, summary)
     ts = d / "timeseries.parquet"
     if ts.is_file():

@@ -293,7 +293,7 @@ def test_compare_refuses_damaged_metrics(tmp_path, result, capsys):
     s["runs"][0]["metrics"] = "energy 1e-3"
     (bad / "summary.json").write_text(json.dumps(s))
     assert main(["compare", str(result), str(bad)]) == BAD
-    assert "are not a table (a str)" in capsys.readouterr().err
+    assert "summary.runs[0].metrics is a string, not a table" in capsys.readouterr().err
 
 
 # --------------------------------------------------------------------------- determinism

@@ -157,7 +157,7 @@ def test_unusable_engine_configuration_exits_2_with_one_line(tmp_path, capsys, t
 def test_unusable_options_exit_2(tmp_path, capsys):
     p = _write(tmp_path, TINY)
     assert cli.main(["sweep", str(tmp_path / "none.toml")]) == 2
-    assert "no such file" in capsys.readouterr().err
+    assert "none.toml does not exist" in capsys.readouterr().err
     assert cli.main(["sweep", str(p), "--executor", "local", "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert "--scheduler needs --executor dask" in capsys.readouterr().err
 
