@@ -498,6 +498,20 @@ def _mimic_check(robot: UrdfRobot, mimic: str, changes: list[str]) -> None:
     coupled = [j for j in robot.joints if j.mimic is not None and j.type != "fixed"]
     if not coupled:
         return
+    by_name = {j.name: j for j in robot.joints}
+    for j in coupled:                   # a coupling that names no coordinate is a broken file, in either mode
+        target = by_name.get(j.mimic)
+        if target is None or target.type == "fixed" or j.mimic == j.name:
+            why = ("itself" if j.mimic == j.name else f"joint {j.mimic!r}, which " +
+                   ("does not exist" if target is None else "is fixed"))
+            raise ValueError(f"{robot.source}: joint {j.name!r}: <mimic> couples it to {why}: fix the file")
+        seen = [j.name]
+        while target is not None and target.mimic is not None and target.type != "fixed":
+            if target.name in seen:
+                raise ValueError(f"{robot.source}: joint {j.name!r}: <mimic> couplings form a cycle "
+                                 f"({' -> '.join(seen[seen.index(target.name):] + [target.name])}): fix the file")
+            seen.append(target.name)
+            target = by_name.get(target.mimic)
     if mimic != "independent":
         j = coupled[0]
         raise ValueError(f"{robot.source}: joint {j.name!r}: <mimic> couples it to joint {j.mimic!r} "

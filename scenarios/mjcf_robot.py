@@ -43,6 +43,7 @@ MuJoCo is imported when a file is loaded, as the adapters import their engines.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +52,7 @@ from redham.reduction import joints as J
 from redham.reduction.link_tree import Link, TreeJoint, assemble
 from redham.reduction.model import MultibodyModel
 
+from .provenance import regular_file, xml_root
 from .stripped import amount, plural, removed
 
 FORMAT = "MJCF"
@@ -59,6 +61,7 @@ REFUSED = {"equality": "equality constraints couple or close chains; the referen
 
 _HINGE, _SLIDE, _BALL, _FREE = 3, 2, 1, 0
 _KIND = {_HINGE: "hinge", _SLIDE: "slide", _BALL: "ball", _FREE: "free"}
+_DISABLE_GRAVITY = 1 << 7                # mujoco.mjtDisableBit.mjDSBL_GRAVITY
 
 
 def _one_line(err: Exception) -> str:
@@ -74,6 +77,40 @@ def compile_mjcf(path):
         return mujoco.MjModel.from_xml_path(str(path))
     except Exception as e:           # MuJoCo raises ValueError for XML and compiler errors alike
         raise ValueError(f"{src}: MuJoCo {mujoco.__version__} does not compile it: {_one_line(e)}") from None
+
+
+def read_files(path) -> list[Path]:
+    """The files MuJoCo reads to compile the file, each checked a regular file before MuJoCo opens it
+    (:mod:`.provenance`): the file, its ``<include>`` files (resolved against the main file's folder first,
+    then the including file's, as MuJoCo does), then the mesh, height-field, skin and texture files of the
+    parsed model (``meshdir`` / ``texturedir`` against the main file's folder).  References that do not
+    resolve are left to MuJoCo's own diagnosis."""
+    import mujoco
+    main = Path(path)
+    folder = main.resolve().parent
+    files, todo = [main], [main]
+    while todo:
+        including = todo.pop(0)
+        root = xml_root(including)
+        for inc in [] if root is None else root.iter("include"):
+            name = inc.get("file") or ""
+            found = next((c for c in (folder / name, including.resolve().parent / name)
+                          if name and os.path.exists(c)), None)
+            if found is not None and found.resolve() not in {f.resolve() for f in files}:
+                files.append(regular_file(found, f"{main.name} ({FORMAT}): included file"))
+                todo.append(found)
+    try:
+        spec = mujoco.MjSpec.from_file(str(main))
+    except Exception:                    # MuJoCo's compile gives the diagnosis, in compile_mjcf
+        return files
+    assets = [(spec.meshdir, a.file) for a in (*spec.meshes, *spec.hfields, *spec.skins)]
+    assets += [(spec.texturedir, f) for t in spec.textures for f in (t.file, *t.cubefiles)]
+    for where, name in assets:
+        if name:
+            f = folder / where / (Path(name).name if spec.strippath else name)
+            if os.path.exists(f):
+                files.append(regular_file(f, f"{main.name} ({FORMAT}): asset file"))
+    return files
 
 
 def _name(m, kind, i: int, fallback: str) -> str:
@@ -101,6 +138,8 @@ def stripped_features(m) -> list[str]:
     colliding = int(np.count_nonzero((m.geom_contype != 0) | (m.geom_conaffinity != 0)))
     if colliding:
         notes.append(removed(f"contacts of {plural(colliding, 'geom')}", "contacts"))
+    if m.npair:                     # <contact><pair> collides geoms whatever their contype and conaffinity
+        notes.append(removed(f"{plural(m.npair, 'contact pair')} (<contact><pair>)", "contacts"))
     comp = m.body_gravcomp[m.body_gravcomp != 0]
     if comp.size:
         bodies = "1 body" if comp.size == 1 else f"{comp.size} bodies"
@@ -184,7 +223,7 @@ def load_mjcf(path, base: str = "free", gravity=None) -> tuple[MultibodyModel, l
     m = compile_mjcf(path)
     _refusals(m, src)
     d = _rest_data(m)
-    links, tree = [], []
+    links, tree, mocap = [], [], []
     body_names = [_name(m, "mjOBJ_BODY", b, f"body{b}") for b in range(m.nbody)]
     for b in range(1, m.nbody):
         pose = _pose(d.xmat[b], d.xpos[b])
@@ -192,14 +231,26 @@ def load_mjcf(path, base: str = "free", gravity=None) -> tuple[MultibodyModel, l
                           np.diag(m.body_inertia[b]).astype(float), pose))
         parent = None if m.body_parentid[b] == 0 else body_names[m.body_parentid[b]]
         joint = _body_joint(m, b, pose, src, body_names[b])
-        if joint is not None:
+        if m.body_mocapid[b] >= 0:      # MuJoCo moves it only through mocap_pos, which validate leaves still
+            tree.append(TreeJoint(f"{body_names[b]}_mocap", J.fixed(), None, body_names[b], pose))
+            mocap.append(body_names[b])
+        elif joint is not None:
             tree.append(TreeJoint(_joint_names(m, b), joint[0], parent, body_names[b], joint[1]))
         elif parent is not None:
             tree.append(TreeJoint(f"{body_names[b]}_weld", J.fixed(), parent, body_names[b], pose))
     notes = stripped_features(m)
-    model = assemble(links, tree, src, Path(path).stem, base=base, gravity=gravity,
-                     grounded_gravity=tuple(float(g) for g in m.opt.gravity))
+    if mocap:
+        notes.append(f"mocap {'body' if len(mocap) == 1 else 'bodies'} {', '.join(map(repr, mocap))} welded to "
+                     f"the world where the file places {'it' if len(mocap) == 1 else 'them'}: MuJoCo moves a "
+                     f"mocap body only through mocap_pos and mocap_quat, which validate does not drive")
     file_gravity = np.array(m.opt.gravity, float)
+    if m.opt.disableflags & _DISABLE_GRAVITY:      # MuJoCo keeps opt.gravity but applies none
+        notes.append(f"the file disables gravity (<flag gravity=\"disable\"/>; its gravity "
+                     f"{' '.join(f'{g:g}' for g in file_gravity)} is not used): the model has none unless "
+                     f"--gravity is given")
+        file_gravity = np.zeros(3)
+    model = assemble(links, tree, src, Path(path).stem, base=base, gravity=gravity,
+                     grounded_gravity=tuple(float(g) for g in file_gravity))
     if gravity is None and np.any(file_gravity) and not np.any(model.gravity):
         notes.append(f"the file's gravity ({' '.join(f'{g:g}' for g in file_gravity)}) is not applied: a free "
                      f"base runs without gravity unless --gravity is given")

@@ -15,6 +15,7 @@ feature, for the terminal, ``summary.json`` and the report.
 """
 from __future__ import annotations
 
+import io
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,8 +24,9 @@ from redham.reduction.model import MultibodyModel
 from redham.reduction.urdf import import_urdf
 
 from .base import Scenario
-from .mjcf_robot import load_mjcf
-from .sdf_robot import load_sdf
+from .mjcf_robot import load_mjcf, read_files as read_mjcf_files
+from .provenance import outside_note, records
+from .sdf_robot import load_sdf, survey as survey_sdf
 from .stripped import plural, removed
 from .urdf_robot import model_scenario
 
@@ -73,6 +75,9 @@ OPT_IN_OPTIONS = {"repair_inertia": "--repair-inertia", "mimic": "--mimic-indepe
 
 #: The engine-parsed formats (URDF goes through redham's own reader, :func:`_load_urdf`, with its opt-ins)
 LOADERS = {"MJCF": load_mjcf, "SDF": load_sdf}
+#: format -> the files its parser reads, checked regular before it runs, and notes on what the file leaves to
+#: the format's defaults (:mod:`.provenance`); redham's URDF reader reads the file alone
+SURVEYS = {"URDF": lambda p: ([p], []), "MJCF": lambda p: (read_mjcf_files(p), []), "SDF": survey_sdf}
 
 
 @dataclass(frozen=True)
@@ -85,12 +90,18 @@ class RobotImport:
     source: str
     limits: dict = field(default_factory=dict)        # joint name -> (lower, upper): bounds the default excitation
     changes: tuple[str, ...] = ()                      # what the URDF opt-ins changed (--repair-inertia, ...)
+    files: tuple[dict, ...] = ()                       # every file the import read: path, sha256, bytes
 
 
 def _root_element(path: Path) -> str | None:
-    """The root element's tag, or None when the file is not well-formed XML (or cannot be read)."""
+    """The root element's tag, or None when the file is not well-formed XML (or cannot be read).  Whitespace,
+    a byte-order mark or NULs before the document are skipped first (a file redham's URDF reader refuses unless
+    --lenient-xml, PyBullet reads), so such a URDF named ``.xml`` is still sniffed as URDF, not taken for MJCF;
+    the XML declaration and comments before the root are the parser's to skip."""
     try:
-        for _, elem in ET.iterparse(path, events=("start",)):
+        head = path.read_bytes().lstrip(b" \t\r\n\0")
+        head = head[3:] if head.startswith(b"\xef\xbb\xbf") else head
+        for _, elem in ET.iterparse(io.BytesIO(head.lstrip(b" \t\r\n\0")), events=("start",)):
             return elem.tag
     except (ET.ParseError, OSError, UnicodeError):
         return None
@@ -122,16 +133,18 @@ def load_robot_file(path, base: str = "free", gravity=None, **opt_ins) -> RobotI
                          f"to URDF files only")
     limits, changes = {}, ()
     try:
+        files, defaults = SURVEYS[fmt](p)
         if fmt == "URDF":
             model, notes, limits, changes = _load_urdf(p, base, gravity, **opt_ins)
         else:
             model, notes = LOADERS[fmt](p, base, gravity)
+        notes = [*defaults, *notes, *outside_note(p, files)]
     except ValueError as e:
         line = str(e).splitlines()[0] if str(e) else type(e).__name__
         own = f"{p.name}: "                 # redham's URDF reader names the file only
         line = line[len(own):] if line.startswith(own) else line      # (the model's own checks name no file)
         raise ValueError(line if line.startswith(f"{p.name} ({fmt})") else f"{p.name} ({fmt}): {line}") from None
-    return RobotImport(model, fmt, tuple(notes), p.name, limits, tuple(changes))
+    return RobotImport(model, fmt, tuple(notes), p.name, limits, tuple(changes), tuple(records(files)))
 
 
 def robot_file_scenario(path, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
@@ -143,7 +156,7 @@ def robot_file_scenario(path, base: str = "free", joint_positions=None, joint_ra
     imp = load_robot_file(path, base=base, gravity=gravity, **opt_ins)
     tag = imp.format.lower()
     params = {tag: str(path), "base": base, "import": {"format": imp.format, "file": str(path),
-                                                        "notes": list(imp.notes)}}
+                                                        "notes": list(imp.notes), "files": list(imp.files)}}
     try:
         return model_scenario(imp.model, f"{tag}:{Path(str(path)).stem}", f"{path} ({imp.format}) on a {base} base",
                               params, base, joint_positions, joint_rates, base_twist, duration, sample_dt,

@@ -39,6 +39,8 @@ from __future__ import annotations
 import contextlib
 import importlib.metadata
 import logging
+import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -47,11 +49,14 @@ from redham.reduction import joints as J, lie
 from redham.reduction.link_tree import Link, TreeJoint, assemble
 from redham.reduction.model import MultibodyModel
 
+from .provenance import regular_file, xml_root
 from .stripped import STRIPPED, amount, plural, removed
 
 FORMAT = "SDF"
 
 REFUSED = {"constraints": "constraints couple or close chains; the reference is an open chain"}
+
+_INVALID_INERTIA = re.compile(r"A link named (\S+) has invalid inertia")
 
 
 def _one_line(err: Exception) -> str:
@@ -116,6 +121,79 @@ def _add_packages(packages, path: Path) -> None:
     packages.PopulateFromRosPackagePath()
 
 
+#: SDFormat's inertial where the file gives none (``<inertial>``, ``<mass>`` or ``<inertia>`` absent)
+SDF_DEFAULT_INERTIAL = "mass 1 kg, ixx = iyy = izz = 1 kg m^2 at the link origin"
+
+
+def _include_target(uri: str, including: Path, packages) -> Path | None:
+    """The path Drake resolves an ``<include><uri>`` to (``file://``, ``package://`` and ``model://`` through
+    the package map, other URIs against the including file's folder); None where it does not resolve."""
+    if "://" in uri and not uri.startswith(("file://", "package://", "model://")):
+        return None
+    try:
+        resolved = packages.ResolveUrl(uri) if "://" in uri else str(including.resolve().parent / uri)
+    except Exception:                    # an unknown package: Drake's own parse gives the diagnosis
+        return None
+    target = Path(resolved)
+    if target.is_dir():                  # a model folder: model.config names the model file
+        config = target / "model.config"
+        root = xml_root(config) if config.is_file() else None
+        entries = [] if root is None else root.findall("sdf")
+        best = max(entries, key=lambda e: tuple(int(x) for x in re.findall(r"\d+", e.get("version", "0"))),
+                   default=None)
+        target = target / (best.text.strip() if best is not None and best.text else "model.sdf")
+    return target if os.path.exists(target) else None
+
+
+def survey(path) -> tuple[list[Path], list[str]]:
+    """The files Drake reads to parse the file (it and its ``<include>`` targets, recursively; no geometry
+    is loaded), each checked a regular file before Drake opens it (:mod:`.provenance`), and the notes on what
+    the file leaves to SDFormat's defaults.  Refused: an include that is not an SDF, URDF or MJCF file (Drake
+    would drop it without a word), and ``<mimic>`` (Drake's continuous plant ignores the coupling, so the
+    joints would move independently)."""
+    from pydrake.multibody.parsing import PackageMap
+    main = Path(path)
+    src = f"{main.name} ({FORMAT})"
+    packages = PackageMap()
+    _add_packages(packages, main)
+    files, todo, defaults = [main], [main], []
+    while todo:
+        f = todo.pop(0)
+        root = xml_root(f)
+        if root is None or root.tag != "sdf":            # a URDF or MJCF include: Drake's own readers
+            continue
+        for joint in root.iter("joint"):
+            mimic = next((m for tag in ("mimic", "drake_mimic") for m in joint.iter(tag)), None)
+            if mimic is not None:
+                raise ValueError(f"{src}: joint {joint.get('name')!r}: <mimic> couples it to joint "
+                                 f"{mimic.get('joint')!r}, which the reference does not support (and Drake's "
+                                 f"continuous plant drops); remove the <mimic> to validate independent joints")
+        for link in root.iter("link"):
+            inertial = link.find("inertial")
+            if inertial is None or (inertial.get("auto", "false").strip().lower() not in ("true", "1") and
+                                    (inertial.find("mass") is None or inertial.find("inertia") is None)):
+                defaults.append(link.get("name") or "?")
+        for inc in root.iter("include"):
+            uri = (inc.findtext("uri") or "").strip()
+            target = _include_target(uri, f, packages) if uri else None
+            if target is None or target.resolve() in {g.resolve() for g in files}:
+                continue
+            regular_file(target, f"{src}: included file")
+            kind = getattr(xml_root(target), "tag", None)
+            if kind not in ("sdf", "robot", "mujoco"):
+                what = f"its root element is <{kind}>" if kind else "it is not well-formed XML"
+                raise ValueError(f"{src}: <include> {uri!r} ({target}) is not an SDF, URDF or MJCF file ({what}); "
+                                 f"Drake would drop it without a word")
+            files.append(target)
+            todo.append(target)
+    notes = []
+    if defaults:
+        notes.append(f"{plural(len(defaults), 'link')} ({', '.join(map(repr, defaults))}) without a full "
+                     f"<inertial> (<mass> and <inertia>) {'gets' if len(defaults) == 1 else 'get'} SDFormat's "
+                     f"default ({SDF_DEFAULT_INERTIAL})")
+    return files, notes
+
+
 def _drake_version() -> str:
     try:
         return importlib.metadata.version("drake")
@@ -169,8 +247,16 @@ def stripped_features(plant, declared_joints: list, path) -> list[str]:
                (np.isfinite(j.position_lower_limits()).any() or np.isfinite(j.position_upper_limits()).any())]
     if limited:
         notes.append(removed(f"limits on {plural(len(limited), 'joint')}", "limits"))
-    if plant.num_actuators():
-        notes.append(removed(plural(plant.num_actuators(), "actuator"), "actuators"))
+    # Drake gives every joint an actuator unless its <effort> is 0; one with a finite effort limit is the
+    # file's motor, one with an unlimited effort (SDFormat's default) is no more than Drake's bookkeeping
+    actuators = [plant.get_joint_actuator(k) for k in plant.GetJointActuatorIndices()]
+    motors = [a for a in actuators if np.isfinite(a.effort_limit())]
+    if motors:
+        notes.append(removed(f"{plural(len(motors), 'actuator')} (<effort> limits)", "actuators"))
+    reflected = [a.default_rotor_inertia() * a.default_gear_ratio() ** 2 for a in actuators]
+    if any(reflected):
+        hit = [r for r in reflected if r]
+        notes.append(removed(f"reflected rotor inertia {amount(hit)} on {plural(len(hit), 'joint')}", "armature"))
     if "<collision" in Path(path).read_text(encoding="utf-8", errors="replace"):
         notes.append(f"collision geometry ignored: {STRIPPED['contacts']}")
     return notes
@@ -181,6 +267,16 @@ def load_sdf(path, base: str = "free", gravity=None) -> tuple[MultibodyModel, li
     from pydrake.multibody.tree import BodyIndex, JointIndex
     src = f"{Path(path).name} ({FORMAT})"
     plant, declared, warnings = parse_sdf(path)
+    invalid = [w for w in warnings if _INVALID_INERTIA.search(w)]
+    if invalid:                       # Drake puts its default inertia in the place of each: refuse, as URDF does
+        names = [_INVALID_INERTIA.search(w).group(1) for w in invalid]
+        detail = next((" ".join(w.split(": warning: ")[-1].split()) for w in warnings
+                       if "inertia" in w and w not in invalid), "")
+        detail = re.sub(r"Failure at \S+ in \w+\(\): ", "", detail)
+        raise ValueError(f"{src}: link{'s' if len(names) > 1 else ''} {', '.join(map(repr, names))}: invalid "
+                         f"<inertial> (negative, zero or NaN mass, negative moments or moments violating the "
+                         f"triangle inequality), which Drake would replace by its default inertia (mass 1 kg)"
+                         + (f"; Drake: {detail}" if detail else ""))
     if plant.num_constraints():
         raise ValueError(f"{src}: {plant.num_constraints()} constraint(s) (couplers, gearbox joints or Drake "
                          f"constraints): {REFUSED['constraints']}")
