@@ -141,5 +141,5 @@ def _parents_first(joints: list[TreeJoint], roots: list[str], src: str) -> list[
         for j in ready:
             placed.add(j.child)
             out.append(j)
-        left = [j for j in left if j not in ready]
+        left = [j for j in left if not any(j is r for r in ready)]    # identity: joints may share a name
     return out

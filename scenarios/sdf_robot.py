@@ -121,28 +121,36 @@ def _add_packages(packages, path: Path) -> None:
     packages.PopulateFromRosPackagePath()
 
 
-#: SDFormat's inertial where the file gives none (``<inertial>``, ``<mass>`` or ``<inertia>`` absent)
-SDF_DEFAULT_INERTIAL = "mass 1 kg, ixx = iyy = izz = 1 kg m^2 at the link origin"
+#: SDFormat's inertial values where the file gives none (no ``<inertial>``, or one without them)
+SDF_DEFAULT = {"mass": "mass 1 kg", "inertia": "ixx = iyy = izz = 1 kg m^2, no products"}
 
 
-def _include_target(uri: str, including: Path, packages) -> Path | None:
-    """The path Drake resolves an ``<include><uri>`` to (``file://``, ``package://`` and ``model://`` through
-    the package map, other URIs against the including file's folder); None where it does not resolve."""
+def _include_target(uri: str, packages, src: str) -> list[Path]:
+    """The files Drake reads for an ``<include><uri>`` (a model folder's model.config, then the model file);
+    none where it does not resolve.  ``file://``,
+    ``package://`` and ``model://`` go through the package map; SDFormat looks a plain path up in the working
+    directory, then in ``SDF_PATH`` (not in the including file's folder: measured with Drake 1.51)."""
     if "://" in uri and not uri.startswith(("file://", "package://", "model://")):
-        return None
-    try:
-        resolved = packages.ResolveUrl(uri) if "://" in uri else str(including.resolve().parent / uri)
-    except Exception:                    # an unknown package: Drake's own parse gives the diagnosis
-        return None
-    target = Path(resolved)
-    if target.is_dir():                  # a model folder: model.config names the model file
-        config = target / "model.config"
-        root = xml_root(config) if config.is_file() else None
-        entries = [] if root is None else root.findall("sdf")
-        best = max(entries, key=lambda e: tuple(int(x) for x in re.findall(r"\d+", e.get("version", "0"))),
-                   default=None)
-        target = target / (best.text.strip() if best is not None and best.text else "model.sdf")
-    return target if os.path.exists(target) else None
+        return []
+    if "://" in uri:
+        try:
+            target = Path(packages.ResolveUrl(uri))
+        except Exception:                # an unknown package: Drake's own parse gives the diagnosis
+            return []
+    else:
+        folders = [Path.cwd(), *(Path(d) for d in os.environ.get("SDF_PATH", "").split(os.pathsep) if d)]
+        target = next((d / uri for d in folders if os.path.exists(d / uri)), None)
+        if target is None:
+            return []
+    if not target.is_dir():
+        return [target] if os.path.exists(target) else []
+    config = target / "model.config"     # a model folder: its model.config names the model file, else model.sdf
+    found = [regular_file(config, f"{src}: model file")] if os.path.exists(config) else []
+    entries = [] if not found or (root := xml_root(config)) is None else root.findall("sdf")
+    best = max(entries, key=lambda e: tuple(int(x) for x in re.findall(r"\d+", e.get("version", "0"))),
+               default=None)
+    target = target / (best.text.strip() if best is not None and best.text else "model.sdf")
+    return found + [target] if os.path.exists(target) else []
 
 
 def survey(path) -> tuple[list[Path], list[str]]:
@@ -156,7 +164,7 @@ def survey(path) -> tuple[list[Path], list[str]]:
     src = f"{main.name} ({FORMAT})"
     packages = PackageMap()
     _add_packages(packages, main)
-    files, todo, defaults = [main], [main], []
+    files, todo, defaults = [main], [main], {"mass": [], "inertia": []}
     while todo:
         f = todo.pop(0)
         root = xml_root(f)
@@ -170,14 +178,18 @@ def survey(path) -> tuple[list[Path], list[str]]:
                                  f"continuous plant drops); remove the <mimic> to validate independent joints")
         for link in root.iter("link"):
             inertial = link.find("inertial")
-            if inertial is None or (inertial.get("auto", "false").strip().lower() not in ("true", "1") and
-                                    (inertial.find("mass") is None or inertial.find("inertia") is None)):
-                defaults.append(link.get("name") or "?")
+            if inertial is not None and inertial.get("auto", "false").strip().lower() in ("true", "1"):
+                continue                 # SDFormat computes it from the collision geometry
+            for tag in ("mass", "inertia"):
+                if inertial is None or inertial.find(tag) is None:
+                    defaults[tag].append(link.get("name") or "?")
         for inc in root.iter("include"):
             uri = (inc.findtext("uri") or "").strip()
-            target = _include_target(uri, f, packages) if uri else None
-            if target is None or target.resolve() in {g.resolve() for g in files}:
+            found = _include_target(uri, packages, src) if uri else []
+            if not found or found[-1].resolve() in {g.resolve() for g in files}:
                 continue
+            *config, target = found
+            files.extend(config)
             regular_file(target, f"{src}: included file")
             kind = getattr(xml_root(target), "tag", None)
             if kind not in ("sdf", "robot", "mujoco"):
@@ -186,12 +198,9 @@ def survey(path) -> tuple[list[Path], list[str]]:
                                  f"Drake would drop it without a word")
             files.append(target)
             todo.append(target)
-    notes = []
-    if defaults:
-        notes.append(f"{plural(len(defaults), 'link')} ({', '.join(map(repr, defaults))}) without a full "
-                     f"<inertial> (<mass> and <inertia>) {'gets' if len(defaults) == 1 else 'get'} SDFormat's "
-                     f"default ({SDF_DEFAULT_INERTIAL})")
-    return files, notes
+    parts = [f"{SDF_DEFAULT[tag]} for {plural(len(names), 'link')} without <{tag}> ({', '.join(map(repr, names))})"
+             for tag, names in defaults.items() if names]
+    return files, [f"SDFormat's defaults stand in where the file gives none: {'; '.join(parts)}"] if parts else []
 
 
 def _drake_version() -> str:
