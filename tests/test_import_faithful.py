@@ -187,12 +187,16 @@ _URDF = ('<robot name="r"><link name="a"><inertial><mass value="1"/><inertia ixx
          '</inertial></link><joint name="j" type="continuous"><parent link="a"/><child link="b"/></joint></robot>')
 
 
-@pytest.mark.parametrize("lead", ["  \n", "\n<!-- exported -->\n", '\ufeff\n<?xml version="1.0"?>\n<!-- c -->\n'])
+@pytest.mark.parametrize("lead", ['  \n<?xml version="1.0"?>\n', '\n\t<?xml version="1.0"?>\n<!-- exported -->\n',
+                                  '\r\n<?xml version="1.0" encoding="utf-8"?>\r\n<!-- c -->\r\n'])
 def test_a_urdf_named_xml_behind_whitespace_is_urdf(tmp_path, lead):
-    """Not MJCF (whose URDF reader would lose the base link): the root element decides."""
+    """Not MJCF (whose URDF reader would lose the base link): the root element decides, though whitespace
+    before the XML declaration makes the document ill-formed (redham's URDF reader then asks for --lenient-xml)."""
     f = tmp_path / "robot.xml"
     f.write_text(lead + _URDF, encoding="utf-8")
     assert detect_format(f) == "URDF"
+    imp = load_robot_file(f, base="fixed", lenient_xml=True)
+    assert imp.format == "URDF" and [b.name for b in imp.model.bodies] == ["b"]   # link 'a' is the welded base
 
 
 def _mimic_urdf(couplings: dict[str, str]) -> str:
