@@ -164,7 +164,7 @@ def survey(path) -> tuple[list[Path], list[str]]:
     src = f"{main.name} ({FORMAT})"
     packages = PackageMap()
     _add_packages(packages, main)
-    files, todo, defaults = [main], [main], {"mass": [], "inertia": []}
+    files, todo, defaults = [main], [main], {}
     while todo:
         f = todo.pop(0)
         root = xml_root(f)
@@ -180,9 +180,9 @@ def survey(path) -> tuple[list[Path], list[str]]:
             inertial = link.find("inertial")
             if inertial is not None and inertial.get("auto", "false").strip().lower() in ("true", "1"):
                 continue                 # SDFormat computes it from the collision geometry
-            for tag in ("mass", "inertia"):
-                if inertial is None or inertial.find(tag) is None:
-                    defaults[tag].append(link.get("name") or "?")
+            lacks = tuple(t for t in ("mass", "inertia") if inertial is None or inertial.find(t) is None)
+            if lacks:
+                defaults.setdefault(lacks, []).append(link.get("name") or "?")
         for inc in root.iter("include"):
             uri = (inc.findtext("uri") or "").strip()
             found = _include_target(uri, packages, src) if uri else []
@@ -198,8 +198,9 @@ def survey(path) -> tuple[list[Path], list[str]]:
                                  f"Drake would drop it without a word")
             files.append(target)
             todo.append(target)
-    parts = [f"{SDF_DEFAULT[tag]} for {plural(len(names), 'link')} without <{tag}> ({', '.join(map(repr, names))})"
-             for tag, names in defaults.items() if names]
+    parts = [f"{' and '.join(SDF_DEFAULT[t] for t in lacks)} for {plural(len(names), 'link')} without "
+             f"{'<inertial>' if len(lacks) == 2 else f'<{lacks[0]}>'} ({', '.join(map(repr, names))})"
+             for lacks, names in sorted(defaults.items())]
     return files, [f"SDFormat's defaults stand in where the file gives none: {'; '.join(parts)}"] if parts else []
 
 
@@ -256,17 +257,18 @@ def stripped_features(plant, declared_joints: list, path) -> list[str]:
                (np.isfinite(j.position_lower_limits()).any() or np.isfinite(j.position_upper_limits()).any())]
     if limited:
         notes.append(removed(f"limits on {plural(len(limited), 'joint')}", "limits"))
-    # Drake gives every joint an actuator unless its <effort> is 0; one with a finite effort limit is the
-    # file's motor, one with an unlimited effort (SDFormat's default) is no more than Drake's bookkeeping
+    # Drake actuates every joint whose <effort> is not 0.  In a file that names no <effort> (nor Drake's
+    # actuator tags) those actuators are Drake's default, not the file's, and go without a note
+    text = Path(path).read_text(encoding="utf-8", errors="replace")
     actuators = [plant.get_joint_actuator(k) for k in plant.GetJointActuatorIndices()]
-    motors = [a for a in actuators if np.isfinite(a.effort_limit())]
-    if motors:
-        notes.append(removed(f"{plural(len(motors), 'actuator')} (<effort> limits)", "actuators"))
+    if actuators and any(tag in text for tag in ("<effort", "controller_gains", "rotor_inertia", "gear_ratio")):
+        notes.append(removed(f"{plural(len(actuators), 'actuator')} (Drake actuates each joint whose <effort> "
+                             f"is not 0)", "actuators"))
     reflected = [a.default_rotor_inertia() * a.default_gear_ratio() ** 2 for a in actuators]
-    if any(reflected):
+    if any(reflected):                   # Drake adds it to the mass matrix
         hit = [r for r in reflected if r]
         notes.append(removed(f"reflected rotor inertia {amount(hit)} on {plural(len(hit), 'joint')}", "armature"))
-    if "<collision" in Path(path).read_text(encoding="utf-8", errors="replace"):
+    if "<collision" in text:
         notes.append(f"collision geometry ignored: {STRIPPED['contacts']}")
     return notes
 

@@ -98,19 +98,23 @@ def test_sdf_default_inertial_is_stated_with_the_values_drake_used(tmp_path, ine
     Parser(plant).AddModels(str(tmp_path / "robot.sdf"))
     body = plant.GetBodyByName("base")
     # the note's values are the ones Drake used: mass 1 where <mass> is absent, I = diag(1, 1, 1) without <inertia>
-    assert ("mass 1 kg for 1 link without <mass> ('base')" in notes[0]) == (inertial == "")
+    assert notes[0].endswith("mass 1 kg and ixx = iyy = izz = 1 kg m^2, no products for 1 link without <inertial> "
+                             "('base')" if inertial == "" else
+                             "ixx = iyy = izz = 1 kg m^2, no products for 1 link without <inertia> ('base')"), notes
     assert body.default_mass() == (1.0 if inertial == "" else 2.0)
-    assert "ixx = iyy = izz = 1 kg m^2, no products for 1 link without <inertia> ('base')" in notes[0]
     np.testing.assert_array_equal(body.default_rotational_inertia().CopyToFullMatrix3(), np.eye(3))
 
 
 @pytest.mark.crosscheck
-def test_sdf_actuators_are_only_those_with_an_effort_limit(tmp_path):
-    """Drake makes an actuator of every joint whose <effort> is not 0; the unlimited default is no motor."""
+def test_sdf_actuators_are_stated_where_the_file_speaks_of_effort(tmp_path):
+    """Drake actuates every joint whose <effort> is not 0; a file that names no <effort> has no actuator of
+    its own, one that marks a joint unactuated (<effort>0</effort>) means the others (Drake's Acrobot.sdf)."""
     plain = load_robot_file(_sdf(tmp_path), base="fixed")
     assert not [n for n in plain.notes if "actuator" in n], plain.notes
-    limited = load_robot_file(_sdf(tmp_path, axis_extra="<limit><effort>5</effort></limit>"), base="fixed")
-    assert "1 actuator (<effort> limits) removed: validate runs unforced" in limited.notes
+    for effort, n in (("5", "2 actuators"), ("0", "1 actuator")):
+        imp = load_robot_file(_sdf(tmp_path, axis_extra=f"<limit><effort>{effort}</effort></limit>"), base="fixed")
+        assert f"{n} (Drake actuates each joint whose <effort> is not 0) removed: validate runs unforced" \
+            in imp.notes, imp.notes
 
 
 @pytest.mark.crosscheck
