@@ -7,7 +7,6 @@ the rule; the command line turns it into exit status 2 with no traceback.
 """
 from __future__ import annotations
 
-import errno
 import math
 import os
 import shutil
@@ -20,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+from redham.scenarios import provenance
 
 REFERENCE_ENGINES = ("reference-reduced", "reference-full")
 
@@ -155,50 +155,15 @@ def as_path(x, what: str) -> Path:
     return Path(x)
 
 
-def _path_error(p: Path, e: OSError) -> str:
-    """Why ``p`` cannot be looked at, from the error of a stat of it: what the user can act on."""
-    if e.errno == errno.ENOENT:
-        return "does not exist"
-    if e.errno == errno.ELOOP:
-        return "is a loop of symbolic links (too many levels of symbolic links)"
-    if e.errno == errno.ENAMETOOLONG:
-        longest = max(len(os.fsencode(c)) for c in p.parts)
-        if longest > 255:
-            return f"has a name over the file system's limit (a component of {longest} bytes; at most 255)"
-        return f"has a name over the system's limit ({len(os.fsencode(str(p)))} bytes in all; at most 4095)"
-    if e.errno == errno.ENOTDIR:
-        return "is under a path component that is a file, not a folder"
-    if e.errno == errno.EACCES:
-        return "cannot be read: permission denied"
-    return f"cannot be read: {e.strerror or e}"
-
-
-def _kind(mode: int) -> str | None:
-    """What a non-regular, non-folder file is, in words (None for a regular file or a folder)."""
-    for test, name in ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
-        if test(mode):
-            return name
-    return None
-
-
 def regular_file(x, what: str) -> Path:
-    """``x`` as a regular file (a symbolic link to one is followed), checked by its status alone,
-    before anything opens it: a FIFO, a device or a socket would block a reader forever or stream
-    without end, so they are refused with a folder, a symlink loop, a missing file or a name over
-    the file system's limit, in one line that says which (BadInput naming ``what``).
-    The import checks of included files call this too."""
+    """``x`` as a regular file (a symbolic link to one is followed), checked by its status alone, before
+    anything opens it (:func:`redham.scenarios.provenance.regular_file`, which the imports' checks of
+    included files call too), as BadInput naming ``what``."""
     p = as_path(x, what)
     try:
-        st = os.stat(p)
-    except OSError as e:
-        raise BadInput(f"{what} {p} {_path_error(p, e)}") from None
-    if stat.S_ISDIR(st.st_mode):
-        raise BadInput(f"{what} {p} is a folder, not a file")
-    kind = _kind(st.st_mode)
-    if kind:
-        raise BadInput(f"{what} {p} is {kind}, not a regular file")
-    return p
+        return provenance.regular_file(p, what)
+    except ValueError as e:
+        raise BadInput(str(e)) from None
 
 
 def existing_folder(x, what: str) -> Path:
@@ -207,9 +172,9 @@ def existing_folder(x, what: str) -> Path:
     try:
         st = os.stat(p)
     except OSError as e:
-        raise BadInput(f"{what} {p} {_path_error(p, e)}") from None
+        raise BadInput(f"{what} {p} {provenance.path_error(p, e)}") from None
     if not stat.S_ISDIR(st.st_mode):
-        raise BadInput(f"{what} {p} is {_kind(st.st_mode) or 'a file'}, not a folder")
+        raise BadInput(f"{what} {p} is {provenance.file_kind(st.st_mode) or 'a file'}, not a folder")
     return p
 
 

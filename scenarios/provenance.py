@@ -4,15 +4,16 @@ Each format's importer lists the files its parser will read (the robot file,
 then MJCF ``<include>`` files and assets, SDF ``<include>`` targets) by
 following the references the way that parser resolves them
 (:func:`redham.scenarios.mjcf_robot.read_files`,
-:func:`redham.scenarios.sdf_robot.read_files`).  :func:`regular_file`
-refuses anything but a regular file among them (a FIFO would block the
-parser for ever, a device would feed it without end) before any is opened;
+:func:`redham.scenarios.sdf_robot.survey`).  :func:`regular_file` refuses
+anything but a regular file among them (a FIFO would block the parser for
+ever, a device would feed it without end) before any is opened;
 :func:`records` gives ``summary.json`` ``import.files`` (path, SHA-256,
 size), which makes a validation reproducible, and :func:`outside_note` says
 in one line when one of them lies outside the robot's folder.
 """
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 import re
@@ -21,20 +22,50 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 
+def path_error(p: Path, e: OSError) -> str:
+    """Why ``p`` cannot be looked at, from the error of a stat of it: what the user can act on."""
+    if e.errno == errno.ENOENT:
+        return "does not exist"
+    if e.errno == errno.ELOOP:
+        return "is a loop of symbolic links (too many levels of symbolic links)"
+    if e.errno == errno.ENAMETOOLONG:
+        longest = max(len(os.fsencode(c)) for c in p.parts)
+        if longest > 255:
+            return f"has a name over the file system's limit (a component of {longest} bytes; at most 255)"
+        return f"has a name over the system's limit ({len(os.fsencode(str(p)))} bytes in all; at most 4095)"
+    if e.errno == errno.ENOTDIR:
+        return "is under a path component that is a file, not a folder"
+    if e.errno == errno.EACCES:
+        return "cannot be read: permission denied"
+    return f"cannot be read: {e.strerror or e}"
+
+
+def file_kind(mode: int) -> str | None:
+    """What a non-regular, non-folder file is, in words (None for a regular file or a folder)."""
+    for test, name in ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return None
+
+
 def regular_file(path, what: str) -> Path:
-    """``path`` (symlinks followed) if it is a regular file; a one-line ``ValueError`` naming ``what`` and
-    the kind of file otherwise.  It uses ``os.stat`` only, so a FIFO is refused without being opened."""
+    """``path`` as a regular file (a symbolic link to one is followed), checked by its status alone, before
+    anything opens it: a FIFO, a device or a socket would block a reader for ever or stream without end, so
+    they are refused with a folder, a symlink loop, a missing file or a name over the file system's limit,
+    in one ``ValueError`` line that names ``what`` and says which (the robot path's check,
+    :func:`redham.harness.inputs.regular_file`, is this one)."""
     p = Path(path)
     try:
-        mode = os.stat(p).st_mode
+        st = os.stat(p)
     except OSError as e:
-        raise ValueError(f"{what} {p}: cannot be read ({e.strerror or type(e).__name__})") from None
-    if stat.S_ISREG(mode):
-        return p
-    kind = ("a folder" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else
-            "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode) else
-            "not a regular file")
-    raise ValueError(f"{what} {p} is {kind}, not a regular file: redham reads robot files from regular files only")
+        raise ValueError(f"{what} {p} {path_error(p, e)}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise ValueError(f"{what} {p} is a folder, not a file")
+    kind = file_kind(st.st_mode)
+    if kind:
+        raise ValueError(f"{what} {p} is {kind}, not a regular file")
+    return p
 
 
 def xml_root(path: Path) -> ET.Element | None:

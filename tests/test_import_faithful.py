@@ -301,7 +301,7 @@ def test_an_included_fifo_or_device_is_refused_before_it_is_opened(tmp_path, fmt
     r = subprocess.run([sys.executable, "-m", "redham", "validate", str(f), "--engines", "reference-full",
                         "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
     err = r.stderr.strip().splitlines()
-    what = "a FIFO" if kind == "fifo" else "a device"
+    what = "a FIFO (named pipe)" if kind == "fifo" else "a character device"
     assert r.returncode == BAD and len(err) == 1 and "Traceback" not in r.stderr, r.stderr
     assert f"included file {target} is {what}, not a regular file" in err[0], err
 
