@@ -11,10 +11,11 @@ its joint rates and base twist) over 5 s, sampled every 0.01 s.
   end to end (integration, re-centring, and every body's pose, energy and momentum at every
   sample, which the Pinocchio route does not compute).
 
-Printed in one run: CPU time (min over ``--repeat`` runs, after a warm-up that loads the
-compiled kernels), the ratios to the Pinocchio route, the number of right-hand-side
-evaluations, and the agreement of the final COM of every body between the three.  The first-call
-cost of the compiled kernels (compile, or load from numba's on-disk cache) is printed apart.
+Printed in one run: CPU time (min over ``--repeat`` runs, after :func:`load_kernels` has compiled or
+loaded the kernels), the ratios to the Pinocchio route, the number of right-hand-side evaluations
+during the integration (the reduced reference's reconstruction of the samples is one further
+kernel call per chart of the shape), and the agreement of the final COM of every body between the
+three.  The kernels' load (compile, or load from numba's on-disk cache) is printed apart.
 
     .venv/bin/python benchmarks/bench_pinocchio_route.py [--duration 5] [--repeat 3]
 """
@@ -35,6 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import pinocchio_oracle as po  # noqa: E402
 
 from redham.reduction import integrate, reduced  # noqa: E402
+from redham.reduction.compiled import load_kernels  # noqa: E402
 from redham.reduction.integrate import ATOL, RTOL, sample_times, simulate_full  # noqa: E402
 from redham.reduction.model import hamilton_rhs  # noqa: E402
 from redham.reduction.reduced import simulate_reduced  # noqa: E402
@@ -111,18 +113,13 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.numpy:
         integrate.compiled_hamilton_rhs = hamilton_rhs
-        reduced.ReducedSystem.terms = functools.partialmethod(reduced.ReducedSystem.terms, compiled=False)
+        reduced.ReducedSystem.rhs = functools.partialmethod(reduced.ReducedSystem.rhs, compiled=False)
 
     sc = kuka_free()
     model, q0, v0, T = sc.model, sc.q0, sc.v0, args.duration
     ts = sample_times(T, sc.sample_dt)
 
-    t0 = time.perf_counter()
-    model.compiled.hamilton_rhs(q0, v0)
-    first_full = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    simulate_reduced(model, q0, v0, 0.01, sc.sample_dt)
-    first_reduced = time.perf_counter() - t0
+    load = load_kernels()
 
     side = po.from_urdf(model, str(urdf_path()))
     q_pin = po.configuration(side, model, q0)
@@ -132,9 +129,9 @@ def main(argv=None) -> int:
     integrate.compiled_hamilton_rhs = counted(integrate.compiled_hamilton_rhs)
     t_full, full = timed(lambda: simulate_full(model, q0, v0, T, sc.sample_dt), args.repeat)
     n_full = integrate.compiled_hamilton_rhs.calls // args.repeat
-    reduced.ReducedSystem.terms = counted(reduced.ReducedSystem.terms)
+    reduced.ReducedSystem.rhs = counted(reduced.ReducedSystem.rhs)
     t_red, (red, _, _) = timed(lambda: simulate_reduced(model, q0, v0, T, sc.sample_dt), args.repeat)
-    n_red = reduced.ReducedSystem.terms.calls // args.repeat      # the reconstruction's calls included
+    n_red = reduced.ReducedSystem.rhs.calls // args.repeat
 
     print(f"{'numpy forms' if args.numpy else 'compiled kernels'}: "
           f"{T:g} s of {sc.name} ({model.D} coordinates), DOP853 at rtol = atol = {RTOL:g}, "
@@ -147,8 +144,8 @@ def main(argv=None) -> int:
     print(f"final COM of every body: reference-full vs Pinocchio {err(full.com[-1], com_pin):.1e} m, "
           f"reference-reduced vs reference-full {err(red.com[-1], full.com[-1]):.1e} m "
           f"(over the whole run {err(red.com, full.com):.1e} m)")
-    print(f"first call of the compiled kernels in this process (compile, or load from the cache): "
-          f"full-order {first_full:.2f} s, reduced {first_reduced:.2f} s")
+    print(f"the compiled kernels' load in this process, before any clock (compile, or load from the cache): "
+          f"{load:.2f} s")
     return 0
 
 

@@ -50,8 +50,8 @@ from .budgets import BUDGET_FILE, budget_key, load_budgets
 from .order_fit import FLOOR_FACTOR, GROWTH_MARGIN, SIZE_FRACTION, OrderFit, default_sweep, fit_order
 from .order_fit import envelope, sweep_steps  # noqa: F401  (the tests name them here)
 from .parallel import TaskFailure, run_tasks
-from .runner import (RunOutput, engine_run, run_id, run_metrics, run_reference_full, run_reference_reduced,
-                     scenario_scales)
+from .runner import (RunOutput, engine_run, load_kernels, run_id, run_metrics, run_reference_full,
+                     run_reference_reduced, scenario_scales)
 
 
 # --------------------------------------------------------------------------- references
@@ -88,6 +88,7 @@ def reference_run(sc: Scenario, duration: float, which: str):
         scales = scenario_scales(sc, tr)
         return out, {"size": system_size(sc, tr, scales), "scales": scales}
     if which == "full-tight":
+        load_kernels()                      # outside the run, as the references' (this run is not timed)
         tr = simulate_full(sc.model, sc.q0, sc.v0, duration, sc.sample_dt, rtol=RTOL / 10, atol=ATOL / 10)
         return RunOutput("reference-full-tight", "reference-full", "", "dop853", None, t=tr.t, com=tr.com,
                          quat=tr.quat, energy=tr.energy, momentum=tr.momentum), None

@@ -149,6 +149,8 @@ METRICS: dict[str, Metric] = {m.key: m for m in (
            order_one=True, core=True),
     Metric("realtime_factor", "realtime factor (sim s / wall s)", "cost", "realtime factor", "sim s / wall s",
            better=None, timing=True, order_one=True, core=True, printed="RTF"),
+    Metric("kernel_load_s", "compiled kernels' load, before the clock (s)", "cost", "kernel load", "s",
+           better=None, timing=True, order_one=True),
 )}
 
 
@@ -159,12 +161,16 @@ TIMING = {
                    "the engine (a native multi-step call where it has one: MuJoCo mj_step(m, d, n), Drake one "
                    "AdvanceTo; otherwise a tight loop of its step call), re-applying the input per step only where "
                    "the engine clears it or its engine image changes with the state; references: their whole "
-                   "integration and reconstruction",
+                   "integration and reconstruction, the compiled kernels already loaded (kernel_load_s)",
     "harness_time_s": "engines: redham's own time in the sampling loop, outside the timed region: setting the "
                       "initial state, reading and normalising the state, link poses, COMs, the reference's and "
                       "the engine's energy and momentum, finiteness checks, and in closed loops the controller "
                       "(open loop, the engine's raw state is recorded during the run and decoded after it)",
     "realtime_factor": "simulated seconds per second of wall_time_s",
+    "kernel_load_s": "the reference's compiled kernels (numba) compiled, on a first run after installing, or "
+                     "loaded from numba's on-disk cache in the run's worker process before the run's clock "
+                     "starts, so in neither wall_time_s nor harness_time_s; 0 where an earlier run in the same "
+                     "process had loaded them",
 }
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import platform
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from redham.engines.base import ENGINE_MODULES, EngineUnavailable, Unsupported, get_engine
+from redham.reduction import compiled
 from redham.reduction.chaplygin import simulate_chaplygin
 from redham.reduction.constrained import simulate_constrained
 from redham.reduction.integrate import Trajectory, sample_times, simulate_full
@@ -45,6 +47,7 @@ class RunOutput:
     native_momentum: np.ndarray | None = None
     wall_time_s: float | None = None         # engines: their stepping only; references: the whole integration
     harness_time_s: float | None = None      # engines: redham's own time in the sampling loop
+    kernel_load_s: float | None = None       # the compiled kernels' compile or cache load, before the clock
     series: dict = field(default_factory=dict)   # further per-sample quantities (slip, tracking, ...)
 
 
@@ -52,9 +55,18 @@ def redham_version() -> str:
     return __version__
 
 
-def _from_trajectory(run_id: str, engine: str, integrator: str, tr: Trajectory, wall: float) -> RunOutput:
+def load_kernels() -> float:
+    """The reference's compiled kernels loaded in this process before a run's clock starts, compiled first
+    where numba's cache lacks them (saying so on stderr: a first run after installing); the seconds it
+    took, 0 where this process had loaded them already (:func:`redham.reduction.compiled.load_kernels`)."""
+    return compiled.load_kernels(lambda s: print(f"redham: compiling the reference's kernels, once per install: "
+                                                 f"~{s:.0f} s", file=sys.stderr, flush=True))
+
+
+def _from_trajectory(run_id: str, engine: str, integrator: str, tr: Trajectory, wall: float,
+                     load: float) -> RunOutput:
     return RunOutput(run_id, engine, redham_version(), integrator, None, t=tr.t, com=tr.com, quat=tr.quat,
-                     energy=tr.energy, momentum=tr.momentum, wall_time_s=wall,
+                     energy=tr.energy, momentum=tr.momentum, wall_time_s=wall, kernel_load_s=load,
                      series={"recharts": len(tr.recharts)})
 
 
@@ -73,13 +85,14 @@ def _with_violation(out: RunOutput, tr) -> RunOutput:
 def run_reference_full(sc: Scenario, duration: float | None = None) -> tuple[RunOutput, Trajectory]:
     """Full-order Hamilton's equations 001 (2.8), or with multipliers 002 (3.14) for a nonholonomic scenario."""
     T = sc.duration if duration is None else duration
+    load = load_kernels()
     t0 = time.perf_counter()
     constraint = scenario_constraint(sc)
     if constraint is None:
         tr = simulate_full(sc.model, sc.q0, sc.v0, T, sc.sample_dt)
     else:
         tr = simulate_constrained(sc.model, constraint, sc.q0, sc.v0, T, sc.sample_dt)
-    out = _from_trajectory("reference-full", "reference-full", "dop853", tr, time.perf_counter() - t0)
+    out = _from_trajectory("reference-full", "reference-full", "dop853", tr, time.perf_counter() - t0, load)
     return _with_violation(out, tr), tr
 
 
@@ -130,6 +143,7 @@ def run_metrics(run: RunOutput, truth: RunOutput, sc_scales: dict) -> dict:
     out.update(metrics.series_metrics(run.series))
     out["wall_time_s"] = run.wall_time_s
     out["harness_time_s"] = run.harness_time_s
+    out["kernel_load_s"] = run.kernel_load_s
     out["realtime_factor"] = float(run.t[-1] / run.wall_time_s) if run.wall_time_s else None
     return out
 
@@ -137,6 +151,7 @@ def run_metrics(run: RunOutput, truth: RunOutput, sc_scales: dict) -> dict:
 def run_reference_reduced(sc: Scenario, duration: float | None = None):
     """The reduced reference, or an ``unsupported`` run with the reason (e.g. a fixed base)."""
     T = sc.duration if duration is None else duration
+    load = load_kernels()
     t0 = time.perf_counter()
     constraint = scenario_constraint(sc)
     try:
@@ -147,7 +162,7 @@ def run_reference_reduced(sc: Scenario, duration: float | None = None):
     except ValueError as e:
         return RunOutput("reference-reduced", "reference-reduced", redham_version(), "dop853", None,
                          status="unsupported", reason=str(e)), None, None
-    out = _from_trajectory("reference-reduced", "reference-reduced", "dop853", tr, time.perf_counter() - t0)
+    out = _from_trajectory("reference-reduced", "reference-reduced", "dop853", tr, time.perf_counter() - t0, load)
     out.series["H_reduced"] = extra["H_reduced"]
     return _with_violation(out, tr), tr, system
 
@@ -233,6 +248,7 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
     start = start_engine_run(sc, engine, integrator, dt)
     if isinstance(start, RunOutput):
         return start
+    load = load_kernels()          # the reference's energy of each sample is a compiled kernel's (harness time)
     try:
         smp = sample_engine(start.sim, sc, sample_times(duration, sc.sample_dt), dt, start.constraint)
     except EngineFault as e:
@@ -242,7 +258,8 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
     return start.attach_slip(RunOutput(**start.base, t=smp.t, com=smp.com, quat=smp.quat, energy=smp.energy,
                                        momentum=smp.momentum, native_energy=smp.native_energy,
                                        native_momentum=smp.native_momentum, wall_time_s=smp.wall_time_s,
-                                       harness_time_s=smp.harness_time_s), smp.slip, smp.departure)
+                                       harness_time_s=smp.harness_time_s, kernel_load_s=load), smp.slip,
+                             smp.departure)
 
 
 # --------------------------------------------------------------------------- a whole scenario

@@ -22,10 +22,16 @@ joint i's elements are ``seq_start[i]:seq_start[i + 1]``.  Twists are linear fir
 (D, 6) here (row per coordinate), the transpose of the model's (6, D).
 
 Compilation is lazy (at a kernel's first call) and cached on disk by numba (``cache=True``) next
-to this file or, where that is not writable, in numba's user-wide cache directory; where no
-cache location is writable at all the kernels are compiled in memory at each first use.
+to this file or, where that is not writable, in numba's user-wide cache directory (``NUMBA_CACHE_DIR``
+where set); where no cache location is writable at all the kernels are compiled in memory at each
+first use.  :func:`load_kernels` does it for every kernel at once, so that a run can start its clock
+after it: compiling from an empty cache takes seconds, loading from the cache a fraction of one.
 """
 from __future__ import annotations
+
+import os
+import time
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -53,6 +59,85 @@ def _compile() -> None:
             g[name] = numba.njit(cache=True)(g[name])
         except RuntimeError:                   # "cannot cache function ...: no locator available"
             g[name] = numba.njit(g[name])
+
+
+#: The kernels Python calls (the others are compiled into them); the cache holds these or nothing.
+_ENTRY_POINTS = ("full_rhs", "reduced_rhs", "reduced_samples", "section_kks_smin", "reduced_core", "section_terms", "state_outputs", "reconstruction_rate",
+                 "euler_inverse")
+#: Compiling every kernel from an empty cache: 9.2 s of CPU (14 s wall) on the development machine (2 shared
+#: cores, numba 0.68), measured with an empty NUMBA_CACHE_DIR; loading them from the cache: 0.2 s of CPU.
+COMPILE_ESTIMATE_S = 10.0
+#: Seconds this process took to load the kernels (None: not yet loaded).
+_loaded_in: float | None = None
+
+
+def kernels_cached() -> bool | None:
+    """Whether numba's on-disk cache holds every entry point compiled from this source (None: the kernels
+    have no cache location).  Numba 0.68's cache index, which is stamped with the source's modification time."""
+    _compile()
+    try:
+        return all(globals()[name]._cache._cache_file._load_index() for name in _ENTRY_POINTS)
+    except AttributeError:                  # numba's NullCache: compiled in memory, nothing on disk
+        return None
+
+
+@contextmanager
+def _cache_lock():
+    """One process compiles at a time: the others wait, then load what it cached (worker processes started
+    together would otherwise each compile every kernel, on the same cores)."""
+    try:
+        import fcntl
+        path = globals()["full_rhs"]._cache.cache_path
+        os.makedirs(path, exist_ok=True)
+        f = open(os.path.join(path, "redham-compile.lock"), "a")
+    except (ImportError, AttributeError, OSError):    # no cache location, or no flock (not POSIX)
+        yield
+        return
+    with f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def load_kernels(on_compile=None) -> float:
+    """Compile, or load from the on-disk cache, every kernel at the argument types the references and the
+    engine adapters call it with, once per process; returns the seconds this call took (0 once loaded).
+
+    ``on_compile(seconds)`` is called first where the cache lacks them (a first run after installing, or
+    after the source changed), with the expected duration.  The kernels are exercised by both references
+    over 1 ms of a free body carrying a hinged one (every entry point, at the types of every call site).
+    """
+    global _loaded_in
+    if _loaded_in is not None:
+        return 0.0
+    t0 = time.perf_counter()
+    _compile()
+    with _cache_lock():
+        if on_compile is not None and kernels_cached() is False:
+            on_compile(COMPILE_ESTIMATE_S)
+        _exercise()
+    _loaded_in = time.perf_counter() - t0
+    return _loaded_in
+
+
+def _exercise() -> None:
+    """Both references over 1 ms of a free body with a hinged child, and one Euler-chart inverse."""
+    from . import joints
+    from .integrate import simulate_full
+    from .model import Body, Joint, MultibodyModel
+    from .reduced import simulate_reduced
+    at = np.eye(4)
+    at[:3, 3] = (0.3, 0.0, 0.1)
+    J = np.diag([0.02, 0.03, 0.04])
+    model = MultibodyModel([Body("base", 1.0, J, np.eye(4)), Body("arm", 0.5, J, at)],
+                           [Joint("free", joints.free(), -1, 0, np.eye(4)),
+                            Joint("hinge", joints.revolute((0, 1, 0)), 0, 1, at)])
+    q0, v0 = np.full(model.D, 0.1), np.linspace(0.2, 0.9, model.D)
+    simulate_full(model, q0, v0, 1e-3, 1e-3)
+    simulate_reduced(model, q0, v0, 1e-3, 1e-3)
+    euler_inverse(np.eye(3), np.array([0, 1, 2, 1], np.int64), np.eye(3), np.zeros(3), np.zeros(3))
 
 
 # ---------------------------------------------------------------------------- small SE(3) algebra
@@ -496,13 +581,13 @@ def reduced_core(qbar, Y0, T1, m, pbar, exp_table, frequencies, basis, seq_coord
     dT_h, dT_n = _kinetic_gradient(Pi, B, 0), _kinetic_gradient(Pi, B, 1)
     for i in range(ns):
         dHs[i] = -dT_h[k + i] - dT_n[k + i] + dV[k + i]
-    G = _momentum_jacobian(S, Ic, Wc, Pi, B, 1, joint_of_coord, incl, strict_T, before)
+    G = _momentum_jacobian(S, Ic, Wc, Pi, B, 1, k, joint_of_coord, incl, strict_T, before)   # the shape rows
     beta = np.empty((ns, ns))
     for i in range(ns):
         for j in range(ns):
-            acc = G[k + i, k + j]
+            acc = G[i, k + j]
             for r in range(k):
-                acc -= G[k + i, r] * A[r, j]
+                acc -= G[i, r] * A[r, j]
             beta[i, j] = acc
     for i in range(ns):
         for j in range(ns):
@@ -511,14 +596,15 @@ def reduced_core(qbar, Y0, T1, m, pbar, exp_table, frequencies, basis, seq_coord
 
 
 @_jit
-def _momentum_jacobian(S, Ic, Wc, Pi, B, col, joint_of_coord, incl, strict_T, before):
-    """``G[a, b] = d(K x)_b / dq_a`` of column ``col`` (:func:`redham.reduction.model._momentum_jacobians`):
+def _momentum_jacobian(S, Ic, Wc, Pi, B, col, row0, joint_of_coord, incl, strict_T, before):
+    """``G[a - row0, b] = d(K x)_b / dq_a`` for ``a >= row0``, of column ``col``
+    (:func:`redham.reduction.model._momentum_jacobians`):
     ``before[a, b] (c_a . S_b) + incl[a, b] (B_a . I^c S_b) + strict_T[a, b] (I^c_{joint(a)} B_a . S_b)``
     with ``c_a = -ad*_{S_a} Pi_k = (w_a x f, v_a x f + w_a x n)`` for ``Pi_k = (f, n)``."""
     D = S.shape[0]
     c = np.empty((D, 6))
     IcB = np.empty((D, 6))
-    for a in range(D):
+    for a in range(row0, D):
         s, f = S[a], Pi[a, col]
         c[a, 0] = s[4] * f[2] - s[5] * f[1]
         c[a, 1] = s[5] * f[0] - s[3] * f[2]
@@ -527,8 +613,8 @@ def _momentum_jacobian(S, Ic, Wc, Pi, B, col, joint_of_coord, incl, strict_T, be
         c[a, 4] = s[2] * f[0] - s[0] * f[2] + s[5] * f[3] - s[3] * f[5]
         c[a, 5] = s[0] * f[1] - s[1] * f[0] + s[3] * f[4] - s[4] * f[3]
         _mat6_vec(Ic[joint_of_coord[a]], B[a, col], IcB[a])
-    G = np.zeros((D, D))
-    for a in range(D):
+    G = np.zeros((D - row0, D))
+    for a in range(row0, D):
         for b in range(D):
             acc = 0.0
             if before[a, b]:
@@ -540,7 +626,7 @@ def _momentum_jacobian(S, Ic, Wc, Pi, B, col, joint_of_coord, incl, strict_T, be
             if strict_T[a, b]:
                 for r in range(6):
                     acc += IcB[a, r] * S[b, r]
-            G[a, b] = acc
+            G[a - row0, b] = acc
     return G
 
 
@@ -579,6 +665,95 @@ def section_terms(qt1, center, exp_table, frequencies, basis, seq_coord, seq_con
             acc += mu_world[r] * moved[r]
         m[a] = acc
     return chi, zb, zs, m
+
+
+@_jit
+def reduced_rhs(z, n1, center, s_exp_table, s_frequencies, s_basis, s_coord, s_const, s_start, b, bpinv, mu_world, c,
+                c_mu, T1, small_angle, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, parents,
+                rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, start, dof, incl, strict_T, before,
+                masses, gravity, m_sub):
+    """The vector field of the reduced reference's state ``z = (q~_1, qbar, pbar, zeta)`` in one call: 002 (2.7)
+    from :func:`section_terms` and :func:`reduced_core` joined by the k x k algebra of
+    :meth:`redham.reduction.reduced.ReducedSystem.terms` (``dH~/dq~_1 = Z^b^T <m, [., nu]>``,
+    ``Gamma_11 = Z^s^T <mu, [., .]> Z^s``, ``Gamma_1s = Z^b^T <m, [., A]>``), and the reconstruction 002 (3.18)
+    of ``zeta`` (:func:`reconstruction_rate`) at ``xi_b = nu - A qbar'``.  ``c[i, j, a]`` are the structure
+    constants on b, ``c_mu = c . mu``.  Returns ``(zdot, ok)``; ``ok`` False if K11 or Kbar is not positive
+    definite.
+    """
+    k = b.shape[1]
+    ns = (z.shape[0] - n1 - k) // 2
+    o_p, o_z = n1 + ns, n1 + 2 * ns
+    chi, zb, zs, m = section_terms(z[:n1], center, s_exp_table, s_frequencies, s_basis, s_coord, s_const, s_start,
+                                   b, bpinv, mu_world)
+    _, A, _, nu, w, _, dHs, Gss, ok = reduced_core(z[n1:o_p], _NO_SECTION_POSE, T1, m, z[o_p:o_z], exp_table,
+                                                    frequencies, basis, seq_coord, seq_const, seq_start, parents,
+                                                    rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord,
+                                                    start, dof, incl, strict_T, before, masses, gravity, m_sub)
+    zdot = np.zeros(z.shape[0])
+    if not ok:
+        return zdot, False
+    c_m = np.zeros((k, k))
+    for i in range(k):
+        for j in range(k):
+            for a in range(k):
+                c_m[i, j] += c[i, j, a] * m[a]
+    w, nu = np.ascontiguousarray(w), np.ascontiguousarray(nu)
+    G1s = zb.T @ (c_m @ A)
+    qt1_dot = np.linalg.solve(zs.T @ c_mu @ zs, zb.T @ (c_m @ nu) - G1s @ w) if n1 else np.zeros(0)
+    zdot[:n1] = qt1_dot
+    zdot[n1:o_p] = w
+    zdot[o_p:o_z] = -dHs - G1s.T @ qt1_dot - Gss.T @ w
+    zdot[o_z:] = reconstruction_rate(z[o_z:], nu - A @ w, b, bpinv, small_angle)
+    return zdot, True
+
+
+@_jit
+def section_kks_smin(qt1, s_exp_table, s_frequencies, s_basis, s_coord, s_const, s_start, b, bpinv, mu_world, c_mu):
+    """The smallest singular value of the KKS block ``Gamma_11 = Z^s^T <mu, [., .]> Z^s`` at ``q~_1``
+    (:func:`section_terms`; ``Z^s`` does not depend on the section's centre)."""
+    _, _, zs, _ = section_terms(qt1, _NO_SECTION_POSE, s_exp_table, s_frequencies, s_basis, s_coord, s_const,
+                                s_start, b, bpinv, mu_world)
+    return np.linalg.svd(zs.T @ c_mu @ zs)[1].min()
+
+
+@_jit
+def reduced_samples(Z, n1, section_centers, Y0s, s_exp_table, s_frequencies, s_basis, s_coord, s_const, s_start, b,
+                    bpinv, mu_world, T1, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, parents,
+                    rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, start, dof, incl, strict_T,
+                    before, masses, gravity, m_sub, joint_to_link):
+    """The reconstructed samples of the reduced reference, one row of ``Z = (q~_1, qbar, pbar, zeta)`` each with
+    the section's centre ``section_centers[s]`` and joint 1 at ``Y0s[s]`` (its joint frame), in one chart of the
+    shape: the base velocity ``xi_b = nu - A qbar'`` and ``qbar' = w`` (:func:`reduced_core`), ``H~``, ``chi``
+    (:func:`section_terms`) and what :func:`state_outputs` reports of the reconstructed state.
+    Returns ``(xi_b, w, H, chi, com, link, energy, momentum, bad)``; ``bad`` is the first row where K11 or Kbar
+    is not positive definite (the rows from it on are not filled), or -1.
+    """
+    S, k, N = Z.shape[0], b.shape[1], parents.shape[0]
+    ns = (Z.shape[1] - n1 - k) // 2
+    xi, W, H, chi = np.zeros((S, k)), np.zeros((S, ns)), np.zeros(S), np.zeros((S, 4, 4))
+    com, link, energy, mom = np.zeros((S, N, 3)), np.zeros((S, N, 4, 4)), np.zeros(S), np.zeros((S, 6))
+    q, v = np.zeros(k + ns), np.zeros(k + ns)
+    for s in range(S):
+        z = Z[s]
+        chi[s], _, _, m = section_terms(z[:n1], section_centers[s], s_exp_table, s_frequencies, s_basis, s_coord,
+                                        s_const, s_start, b, bpinv, mu_world)
+        _, A, _, nu, w, H[s], _, _, ok = reduced_core(z[n1:n1 + ns], _NO_SECTION_POSE, T1, m, z[n1 + ns:n1 + 2 * ns],
+                                                       exp_table, frequencies, basis, seq_coord, seq_const, seq_start,
+                                                       parents, rest_from_parent, joint_to_com, pseudo_inertia,
+                                                       joint_of_coord, start, dof, incl, strict_T, before, masses,
+                                                       gravity, m_sub)
+        if not ok:
+            return xi, W, H, chi, com, link, energy, mom, s
+        w = np.ascontiguousarray(w)
+        xi[s] = nu - A @ w
+        W[s] = w
+        q[k:], v[:k], v[k:] = z[n1:n1 + ns], xi[s], w
+        _, com[s], link[s], energy[s], mom[s], _ = state_outputs(q, v, False, Y0s[s], T1, exp_table, frequencies,
+                                                                 basis, seq_coord, seq_const, seq_start, parents,
+                                                                 rest_from_parent, joint_to_com, pseudo_inertia,
+                                                                 joint_of_coord, start, dof, incl, strict_T,
+                                                                 masses, gravity, m_sub, joint_to_link)
+    return xi, W, H, chi, com, link, energy, mom, -1
 
 
 @_jit
@@ -852,19 +1027,46 @@ class CompiledTree:
         return out[:-1] if out[-1] else None
 
 
-class CompiledSection:
-    """A reduced system's section chart and momentum in the layout of :func:`section_terms`."""
+class CompiledReduced:
+    """A reduced system's section chart, momentum and algebra in the layout of :func:`section_terms` and
+    :func:`reduced_rhs`, on the arrays of its model's :class:`CompiledTree`."""
 
-    def __init__(self, section, b, bpinv, mu_world):
+    def __init__(self, tree: CompiledTree, section, b, bpinv, mu_world, c, c_mu, T1, small_angle: float):
         _compile()
         n1 = section.dof
-        gen = section.generators
-        self._arrays = tuple(np.ascontiguousarray(a, dtype=float) for a in (
-            gen._exp_table.reshape(n1, 4, 16), gen._frequencies.reshape(n1, 2), section.basis.reshape(n1, 6)))
+        self.n1, self._tree = n1, tree
+        if n1:
+            gen = section.generators
+            arrays = (gen._exp_table.reshape(n1, 4, 16), gen._frequencies.reshape(n1, 2), section.basis.reshape(n1, 6))
+        else:                              # g_mu is all of g: no section coordinates, chi is its centre
+            arrays = (np.zeros((0, 4, 16)), np.zeros((0, 2)), np.zeros((0, 6)))
+        self._arrays = tuple(np.ascontiguousarray(a, dtype=float) for a in arrays)
         self._sequence = (np.arange(n1, dtype=np.int64), np.zeros((n1, 4, 4)), np.array([0, n1], np.int64))
         self._algebra = tuple(np.ascontiguousarray(a, dtype=float) for a in (b, bpinv, mu_world))
+        self._rest = tuple(np.ascontiguousarray(a, dtype=float) for a in (c, c_mu, T1)) + (float(small_angle),)
 
     def terms(self, qt1, center):
         """``(chi, Z^b, Z^s, m)`` at ``q~_1`` with the section's centre ``center``."""
-        return section_terms(np.asarray(qt1, float), np.ascontiguousarray(center, dtype=float), *self._arrays,
-                             *self._sequence, *self._algebra)
+        return section_terms(np.ascontiguousarray(qt1, float), np.ascontiguousarray(center, dtype=float),
+                             *self._arrays, *self._sequence, *self._algebra)
+
+    def kks_smin(self, qt1) -> float:
+        """:func:`section_kks_smin` at ``q~_1``."""
+        return section_kks_smin(np.ascontiguousarray(qt1, float), *self._arrays, *self._sequence, *self._algebra,
+                                self._rest[1])
+
+    def samples(self, Z, centers, section_centers, Y0s):
+        """:func:`reduced_samples` of the rows of ``Z`` in one chart of the shape (``centers``)."""
+        tree = self._tree
+        return reduced_samples(np.ascontiguousarray(Z, float), self.n1, np.ascontiguousarray(section_centers, float),
+                               np.ascontiguousarray(Y0s, float), *self._arrays, *self._sequence, *self._algebra,
+                               self._rest[2], *tree._constants, *tree.sequence(centers), *tree._tree, tree._before,
+                               *tree._mass, tree._joint_to_link)
+
+    def rhs(self, z, centers, center):
+        """:func:`reduced_rhs`: ``zdot``, or ``None`` where K11 or Kbar is not positive definite."""
+        tree = self._tree
+        zdot, ok = reduced_rhs(np.ascontiguousarray(z, float), self.n1, np.ascontiguousarray(center, dtype=float),
+                               *self._arrays, *self._sequence, *self._algebra, *self._rest, *tree._constants,
+                               *tree.sequence(centers), *tree._tree, tree._before, *tree._mass)
+        return zdot if ok else None

@@ -39,7 +39,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from . import lie
-from .compiled import CompiledSection, compiled_kernel
+from .compiled import CompiledReduced, compiled_kernel
 from .integrate import ATOL, RTOL, Trajectory, euler_events, integrate_segments, recenter_chart, sample_times
 from .model import (MultibodyModel, _cho_solve, _cholesky, _gradient_factors, _joint_arrays, _momentum_jacobians,
                     joint_values, kinematics, kinematics_of_joints, kinetic_gradient_bilinear, metric_from_kinematics,
@@ -108,7 +108,8 @@ class ReducedSystem:
         self.T1 = lie.Ad_inv(model.joints[0].pose) @ self.b     # joint-1 tangent for b-coordinate velocities
         self.bpinv = np.linalg.pinv(self.b)
         self._mu_world = self.bpinv.T @ self.mu                    # mu on se(3): Ad_coords(g)^T mu = b^T Ad_g^T mu_w
-        self._compiled_section = CompiledSection(self.section, self.b, self.bpinv, self._mu_world) if self.n1 else None
+        self._compiled = CompiledReduced(model.compiled, self.section, self.b, self.bpinv, self._mu_world, self.c,
+                                         self._c_mu, self.T1, lie.SMALL_ANGLE)
         G0 = self._G11(np.zeros(self.n1))
         self.G11_smin0 = np.linalg.svd(G0, compute_uv=False).min() if self.n1 else 1.0
 
@@ -124,7 +125,7 @@ class ReducedSystem:
         """chi = chi0(q~_1) c, its left-trivialised (Z^b) and right-trivialised (Z^s) tangents in b-coords
         (by :func:`redham.reduction.compiled.section_terms`, or with ``compiled=False`` the numpy form)."""
         if compiled and self.n1:
-            return self._compiled_section.terms(qt1, center)[:3]
+            return self._compiled.terms(qt1, center)[:3]
         chi0, T = self.section.evaluate(np.asarray(qt1, float))
         chi = chi0 @ center
         zb = self.bpinv @ (lie.Ad_inv(center) @ T)
@@ -137,10 +138,11 @@ class ReducedSystem:
         return zs.T @ self._c_mu @ zs
 
     def section_quality(self, qt1) -> float:
-        """The smallest singular value of the KKS block Gamma_11 at ``q~_1``, relative to the centre's."""
+        """The smallest singular value of the KKS block Gamma_11 at ``q~_1``, relative to the centre's (by the
+        compiled :func:`redham.reduction.compiled.section_kks_smin`)."""
         if not self.n1:
             return 1.0
-        return np.linalg.svd(self._G11(qt1), compute_uv=False).min() / self.G11_smin0
+        return self._compiled.kks_smin(qt1) / self.G11_smin0
 
     # ------------------------------------------------------------------ shape kinematics at q_1 = e
     def shape_kinematics(self, qbar, centers=None, q1: np.ndarray | None = None):
@@ -163,7 +165,7 @@ class ReducedSystem:
         """
         k = self.k
         if compiled and self.n1:
-            chi, zb, zs, m = self._compiled_section.terms(qt1, center)
+            chi, zb, zs, m = self._compiled.terms(qt1, center)
         else:
             chi, zb, zs = self.section_at(qt1, center, compiled)
             m = self.b.T @ (lie.Ad(chi).T @ self._mu_world)          # Ad_coords(chi)^T mu
@@ -179,6 +181,20 @@ class ReducedSystem:
         pbar_dot = -dHs - G1s.T @ qt1_dot - Gss.T @ w
         return ReducedTerms(H, K[:k, :k], K[:k, k:], A, Kbar, m, nu, w, dH1, dHs, G11, G1s, Gss, nu - A @ w,
                             qt1_dot, pbar_dot)
+
+    def rhs(self, z, centers=None, center=np.eye(4), compiled: bool = True) -> np.ndarray:
+        """The vector field of ``z = (q~_1, qbar, pbar, zeta)``: 002 (2.7) and the reconstruction rate of ``zeta``
+        (``q_1 = q1_ref exp(b zeta)``, :func:`simulate_reduced`), by the one kernel
+        :func:`redham.reduction.compiled.reduced_rhs`; with ``compiled=False``, or where the kernel finds K11
+        or Kbar not positive definite, by :meth:`terms` in numpy forms (which name a singular chart)."""
+        zdot = self._compiled.rhs(z, centers, center) if compiled else None
+        if zdot is not None:
+            return zdot
+        n1, ns = self.n1, self.ns
+        tm = self.terms(z[:n1], z[n1:n1 + ns], z[n1 + ns:n1 + 2 * ns], centers, center, compiled=False)
+        zeta_dot = compiled_kernel("reconstruction_rate")(np.ascontiguousarray(z[n1 + 2 * ns:]), tm.xi_b, self.b,
+                                                          self.bpinv, lie.SMALL_ANGLE)
+        return np.concatenate([tm.qt1_dot, tm.w, tm.pbar_dot, zeta_dot])
 
     def _core(self, qbar, pbar, m, centers):
         """The numpy form of :func:`redham.reduction.compiled.reduced_core`: ``(K, A, Kbar, nu, w, H, dHs, Gss)``."""
@@ -332,15 +348,11 @@ def simulate_reduced(model: MultibodyModel, q0, v0, duration: float, sample_dt: 
     """
     sys, q1_0, qbar0, pbar0 = reduce_state(model, q0, v0)
     n1, ns, k = sys.n1, sys.ns, sys.k
-    reconstruction_rate = compiled_kernel("reconstruction_rate")
     st = {"center": q1_0.copy(), "centers": {}, "q1_ref": q1_0.copy()}
     o_s, o_p, o_z = n1, n1 + ns, n1 + 2 * ns
 
     def rhs(t, z):
-        tm = sys.terms(z[:n1], z[o_s:o_p], z[o_p:o_z], st["centers"], st["center"])
-        zeta = z[o_z:]
-        zeta_dot = reconstruction_rate(zeta, tm.xi_b, sys.b, sys.bpinv, lie.SMALL_ANGLE)
-        return np.concatenate([tm.qt1_dot, tm.w, tm.pbar_dot, zeta_dot])
+        return sys.rhs(z, st["centers"], st["center"])
 
     shape_events, targets = euler_events(model, offset=n1 - k, skip_joints=(0,))
     events = list(shape_events)
@@ -389,11 +401,12 @@ def _recenter_shape(sys: ReducedSystem, qt1, qbar, pbar, centers, center, joint,
 
 
 def _reconstruct(sys: ReducedSystem, ts, out, snaps, recharts):
-    """Every body's pose, the energy and momentum of the reconstructed state (by the compiled
-    :func:`redham.reduction.compiled.state_outputs`), and the G_mu check, per sample.
+    """Every body's pose, the energy and momentum of the reconstructed state, and the G_mu check, per sample.
 
-    The group operations on q_1 (its exponential, and the log of ``h = q_1 chi^-1``) are batched
-    over the samples: each is one numpy call whatever their number.
+    The samples in one chart of the shape go to the compiled :func:`redham.reduction.compiled.reduced_samples`
+    in one call (:meth:`ReducedSystem.terms` and :func:`redham.reduction.compiled.state_outputs` per row);
+    the group operations on q_1 (its exponential, and the log of ``h = q_1 chi^-1``) are batched over all the
+    samples: each is one numpy call whatever their number.
     """
     model = sys.model
     n1, ns, k = sys.n1, sys.ns, sys.k
@@ -406,19 +419,24 @@ def _reconstruct(sys: ReducedSystem, ts, out, snaps, recharts):
     P = sys.iso @ np.linalg.pinv(sys.iso) if sys.iso.shape[1] else np.zeros((k, k))   # projector onto g_mu
     q1s = np.array([sn["q1_ref"] for sn in snaps]) @ lie.se3_exp(out[:, n1 + 2 * ns:] @ sys.b.T)
     r0 = model.joints[0].pose
-    r0_inv, zero_base = lie.se3_inv(r0), np.zeros(k)
-    for s in range(S):
-        z, sn = out[s], snaps[s]
-        qt1, qbar, pbar = z[:n1], z[n1:n1 + ns], z[n1 + ns:n1 + 2 * ns]
-        tm = sys.terms(qt1, qbar, pbar, sn["centers"], sn["center"])
-        v = np.concatenate([tm.xi_b, tm.w])
-        base = (r0_inv @ q1s[s] @ r0, sys.T1)                         # joint 1's element in its joint frame
-        _, com[s], link[s], energy[s], mom[s] = model.compiled.outputs(np.concatenate([zero_base, qbar]), v,
-                                                                       False, sn["centers"], base)
-        H_red[s] = tm.H
-        qs[s, :k], qs[s, k:] = np.nan, qbar
-        vs[s, :k], vs[s, k:] = tm.xi_b, tm.w
-        chis[s] = sys.section_at(qt1, sn["center"])[0]
+    Y0s = lie.se3_inv(r0) @ q1s @ r0                                   # joint 1's element in its joint frame
+    section_centers = np.array([sn["center"] for sn in snaps])
+    charts = [model.compiled.sequence(sn["centers"]) for sn in snaps]     # one object per chart of the shape
+    s = 0
+    while s < S:                                  # runs of samples in one chart of the shape
+        e = s + 1
+        while e < S and charts[e] is charts[s]:
+            e += 1
+        got = sys._compiled.samples(out[s:e], snaps[s]["centers"], section_centers[s:e], Y0s[s:e])
+        bad = got[-1]
+        if bad >= 0:                              # the numpy forms name the singular chart
+            z = out[s + bad]
+            sys.terms(z[:n1], z[n1:n1 + ns], z[n1 + ns:n1 + 2 * ns], snaps[s + bad]["centers"],
+                      snaps[s + bad]["center"], compiled=False)
+            raise ValueError(f"the reduced metric is not positive definite at t = {ts[s + bad]:.6g}")
+        vs[s:e, :k], vs[s:e, k:], H_red[s:e], chis[s:e], com[s:e], link[s:e], energy[s:e], mom[s:e] = got[:-1]
+        s = e
+    qs[:, :k], qs[:, k:] = np.nan, out[:, n1:n1 + ns]
     # h = q_1 chi(q~_1)^-1 must lie in G_mu: its log's component outside g_mu
     eta = lie.se3_log(q1s @ lie.se3_inv(chis)) @ sys.bpinv.T
     iso_residual = np.linalg.norm(eta - eta @ P.T, axis=1)

@@ -298,7 +298,7 @@ def test_compare_refuses_damaged_metrics(tmp_path, result, capsys):
 
 # --------------------------------------------------------------------------- determinism
 
-TIMING = {"wall_time_s", "harness_time_s", "realtime_factor", "control_wall_time_s"}
+TIMING = {"wall_time_s", "harness_time_s", "realtime_factor", "control_wall_time_s", "kernel_load_s"}
 
 
 def _untimed(x):
