@@ -89,7 +89,7 @@ def divides(step: float, interval: float) -> bool:
 
 def suggested_step(dt: float, interval: float) -> float:
     """The largest ``interval / n`` at most ``dt`` with n = 2^a 5^b: a step that divides the interval, and so
-    does its half, with a short decimal form."""
+    do its half and quarter, with a short decimal form."""
     ns = sorted(2 ** a * 5 ** b for a in range(21) for b in range(9))
     return next(interval / n for n in ns if interval / n <= dt * (1 + STEP_RTOL))
 
@@ -98,18 +98,20 @@ def check_steps(steps: list[float], sample_dt: float, duration: float, what: str
                 halves: tuple | list = ()) -> None:
     """Every fixed step must divide the sample interval and the duration (so the last sample is taken at
     the true final time), and the run must fit :data:`MAX_SAMPLES` samples.  A step in ``halves`` is also
-    run at half its size (``redham validate``'s order check): the half must divide both too."""
+    run at a half and a quarter of its size (``redham validate``'s limit test): they must divide both too."""
     if duration / sample_dt > MAX_SAMPLES:
         raise BadInput(f"--duration {duration:g} s is {duration / sample_dt:.3g} samples of {sample_dt:g} s; "
                        f"at most {MAX_SAMPLES} samples ({MAX_SAMPLES * sample_dt:g} s) are allowed")
     for dt in steps:
-        runs = [dt, dt / 2] if dt in halves else [dt]
-        also = f" (validate also runs fixed-step integrators at dt/2 = {dt / 2:g} s)" if dt in halves else ""
+        runs = [dt, dt / 2, dt / 4] if dt in halves else [dt]
+        also = (f" (validate also runs fixed-step integrators at dt/2 and dt/4 = {dt / 2:g}, {dt / 4:g} s)"
+                if dt in halves else "")
         for d in runs:
             if not divides(d, sample_dt):
-                which = f"{what} {dt:g} s" + (f"{also}: its half {d:g} s" if d != dt else also)
+                which = f"{what} {dt:g} s" + (f"{also}: its {'half' if d == dt / 2 else 'quarter'} {d:g} s"
+                                          if d != dt else also)
                 raise BadInput(f"{which} does not divide the {sample_dt:g} s sample interval; the step"
-                               f"{' and its half' if also else ''} must divide it (use e.g. "
+                               f"{' and its half and quarter' if also else ''} must divide it (use e.g. "
                                f"{suggested_step(dt, sample_dt):g} s)")
             if not divides(d, duration):
                 raise BadInput(f"--duration {duration:g} s is not a whole number of steps of {d:g} s{also}; the "

@@ -192,3 +192,118 @@ def envelope(dts, errors, p_fixed: float | None, p_max: float, dt_ref: float) ->
         if best is None or bound < best[0] * (1 - 1e-12):
             best = (bound, C, float(p))
     return best[1], best[2]
+
+
+# --------------------------------------------------------------------------- the limit test (issue 30)
+#
+# A fixed-step configuration run at h, h/2 and h/4 gives three trajectories x(h) = x0 + a h^p + b h^(p+1) + ...
+# (the asymptotic expansion of a one-step method's global error).  Richardson's extrapolation of the two finest,
+# ``L = x(h/4) + (x(h/4) - x(h/2)) / (2^p - 1)``, is x0 to O(h^(p+1)); the same of the two coarsest, ``Lc``, too,
+# and ``|L - Lc| / (2^(p+1) - 1)`` estimates the next-order term left in L.  The engine's own dt -> 0 limit must
+# then agree with the reference: a defect that does not vanish with dt (a clock, a state-handling slip, a wrong
+# force) shows as a distance of L from the reference far beyond that estimate, whatever the integrator's order.
+
+#: Safety factor on the next-order estimate: Roache's grid convergence index uses 3 for a study whose observed
+#: order is not verified closely (P. J. Roache, J. Fluids Eng. 116 (1994) 405-413; 1.25 when it is); ours is
+#: verified only to ORDER_TOL, so 3.  The measured ratio of a correct engine's |L - reference| to the estimate is
+#: in docs/convergence.md ("The limit test").
+LIMIT_SAFETY = 3.0
+#: The observed order log2(|x(h) - x(h/2)| / |x(h/2) - x(h/4)|) must lie within this of the nominal order for the
+#: steps to count as asymptotic (issue 5's tolerance on a measured order).
+ORDER_TOL = 0.5
+#: Shorter horizons tried (prefixes of the same runs, so they cost nothing) when the whole one is not asymptotic:
+#: T / 2, T / 4, T / 8.  A chaotic system's discretisation error grows ~exponentially in time, so halving the
+#: horizon shrinks it far more than halving the step would.
+HORIZON_HALVINGS = 3
+#: A horizon holds at least this many sample intervals (so that it is a trajectory, not a point).
+MIN_HORIZON_SAMPLES = 2
+
+
+def pose_norm(x: np.ndarray) -> np.ndarray:
+    """The pose norm of deviations (..., 6) = (COM in m, rho x rotation vector in m): the larger of the two parts
+    (docs/design.md §4.1, as the validate pose error)."""
+    return np.maximum(np.linalg.norm(x[..., :3], axis=-1), np.linalg.norm(x[..., 3:], axis=-1))
+
+
+def richardson_limit(x_h: np.ndarray, x_h2: np.ndarray, x_h4: np.ndarray, p: float):
+    """``(L, E)``: the extrapolated h -> 0 limit of three trajectories at h, h/2, h/4 of a method of order p
+    (arrays of the same shape) and, per element, the next-order estimate of L's remaining error (module notes)."""
+    r = 2.0 ** p - 1.0
+    L = x_h4 + (x_h4 - x_h2) / r
+    Lc = x_h2 + (x_h2 - x_h) / r
+    return L, (L - Lc) / (2.0 ** (p + 1) - 1.0)
+
+
+@dataclass
+class LimitTest:
+    """The outcome of :func:`limit_test` over the horizon it settled on (all lengths in m)."""
+
+    outcome: str                  # "pass" | "fail" | "inconclusive"
+    samples: int                  # the horizon: samples 0 .. samples - 1 of the runs
+    order: float | None           # observed order of the self-convergence (None: step-independent at the floor)
+    change_m: float               # max |x(h) - x(h/2)|: the coarse run's discretisation error, to O(2^-p)
+    limit_m: float                # max |L - reference|: the engine's extrapolated limit against the reference
+    estimate_m: float             # max |E|: the next-order estimate of L's error
+    allowed_m: float              # LIMIT_SAFETY x estimate + the resolution: a larger limit_m fails
+    bias_power_m: float           # the smallest bias of the engine's limit the test would surely have caught
+    note: str
+    tried: list                   # (samples, why not asymptotic) of the longer horizons given up
+
+
+def limit_test(dev_h: np.ndarray, dev_h2: np.ndarray, dev_h4: np.ndarray, nominal_order: float,
+               resolution: float, motion: np.ndarray, motion_min: float) -> LimitTest:
+    """The limit test of three runs at h, h/2, h/4, given as deviations from the reference (S, N, 6) in pose
+    coordinates (COM in m, rho x rotation vector in m; :func:`pose_norm`).
+
+    ``resolution`` (m) is what float64 leaves unresolved: ROUNDOFF_FACTOR x the larger of the reference's
+    measured floor and the engine's round-off (harness/validate.py); ``motion[k]`` the reference's pose distance
+    from its start at sample k; a horizon whose motion is below ``motion_min`` tests nothing.  The horizons are
+    the whole run and its prefixes of 1/2, 1/4, 1/8 (:data:`HORIZON_HALVINGS`); the longest on which the steps
+    are asymptotic is judged:
+
+    * asymptotic: the finest change ``max |x(h/2) - x(h/4)|`` is within ``resolution`` (the trajectory no longer
+      depends on the step: step-independent at the floor), or the observed order is within ORDER_TOL of the
+      nominal one and the coarse run's error ``max |x(h) - x(h/2)| / (1 - 2^-p)`` is at most SIZE_FRACTION of the
+      motion over the horizon;
+    * pass when ``max |L| <= LIMIT_SAFETY max |E| + resolution``, else fail.
+
+    None asymptotic: ``inconclusive``, with why for each horizon tried.  The power: the engine's limit may be
+    off its computed L by LIMIT_SAFETY x the estimate and the reference off the truth by up to ``resolution``, so
+    a bias of the engine's limit larger than ``allowed + LIMIT_SAFETY max |E| + resolution`` is surely caught.
+    """
+    S = dev_h.shape[0]
+    L, E = richardson_limit(dev_h, dev_h2, dev_h4, nominal_order)
+    dL, dE = pose_norm(L), pose_norm(E)
+    d_c, d_f = pose_norm(dev_h - dev_h2), pose_norm(dev_h2 - dev_h4)
+    tried = []
+    for k in range(HORIZON_HALVINGS + 1):
+        n = (S - 1) // 2 ** k + 1
+        if n - 1 < MIN_HORIZON_SAMPLES:
+            break
+        change, fine, mot = float(d_c[:n].max()), float(d_f[:n].max()), float(motion[:n].max())
+        if mot < motion_min:
+            tried.append((n, f"the reference moved {mot:.1e} m, below {motion_min:.1e} m"))
+            break
+        at_floor = fine <= resolution
+        order = None if at_floor else (float(np.log2(change / fine)) if fine > 0 else float("inf"))
+        error = change / (1 - 2.0 ** -nominal_order)
+        why = None
+        if not at_floor and abs(order - nominal_order) > ORDER_TOL:
+            why = f"observed order {order:.2f}, not {nominal_order} +- {ORDER_TOL:g}"
+        elif not at_floor and error > SIZE_FRACTION * mot:
+            why = f"the error at h, {error:.1e} m, exceeds {SIZE_FRACTION:g} of the motion ({mot:.1e} m)"
+        if why:
+            tried.append((n, why))
+            continue
+        lim, est = float(dL[:n].max()), float(dE[:n].max())
+        allowed = LIMIT_SAFETY * est + resolution
+        power = allowed + LIMIT_SAFETY * est + resolution       # the docstring's bound
+        how = ("step-independent at the floor (change h/2 -> h/4 " f"{fine:.1e} m <= {resolution:.1e} m)"
+               if at_floor else f"observed order {order:.2f}")
+        note = (f"limit {lim:.1e} m from the reference, allowed {allowed:.1e} m (3 x the next-order estimate "
+                f"{est:.1e} m + {resolution:.1e} m); {how}")
+        return LimitTest("pass" if lim <= allowed else "fail", n, order, change, lim, est, allowed, power, note,
+                         tried)
+    return LimitTest("inconclusive", tried[-1][0] if tried else S, None, float(d_c.max()), float(dL.max()),
+                     float(dE.max()), float("nan"), float("nan"),
+                     "; ".join(f"over {n - 1} samples: {why}" for n, why in tried), tried)

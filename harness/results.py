@@ -39,9 +39,10 @@ def atomic_write(path: Path, write) -> None:
 
 def exit_status(summary: dict) -> int:
     """The exit status of ``run``, ``validate`` and ``sweep`` (docs/design.md): 1 when some run failed
-    or fell outside its budget, or some verdict failed or is vacuous (nothing moved); else 0.  (2, unusable input, never gets here.)"""
+    or fell outside its budget, or some verdict failed, is vacuous (nothing moved) or inconclusive (not resolved);
+    else 0.  (2, unusable input, never gets here.)"""
     bad = any(r["status"] == "failed" or r["within_budget"] is False for r in summary["runs"])
-    bad = bad or any(v["verdict"] in ("fail", "vacuous") for v in summary.get("verdicts", {}).values())
+    bad = bad or any(v["verdict"] in ("fail", "vacuous", "inconclusive") for v in summary.get("verdicts", {}).values())
     return 1 if bad else 0
 
 

@@ -28,6 +28,7 @@ exactly) tested nothing: its verdicts are ``vacuous`` and the exit status is 1.
 from __future__ import annotations
 
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -38,14 +39,18 @@ from redham.reduction.model import kinematics, kinetic_energy, metric, potential
 from redham.reports.html import render_report
 from redham.scenarios import Scenario
 
+from redham.reduction import lie
+
 from . import metrics, results
 from .convergence import reference_run
 from .execute import ReferenceFailed, execute
+from .order_fit import limit_test
 from .parallel import TaskFailure, run_tasks, shared_workers
 
 CONFORMANCE_STATES = 5
 MASS_MATRIX_TOL = 1e-8      # issue 4: ||M_engine - M_ref|| / ||M_ref||
-ORDER_TOL = 0.5             # issue 5: measured order within 0.5 of nominal
+#: The steps of the limit test, dt / k (harness/order_fit.py limit_test).
+LIMIT_STEPS = (1, 2, 4)
 ROUNDOFF_FACTOR = 100.0     # errors below 100x the reference's measured floor are the reference's, not the engine's
 #: A run "at the floor" (error <= ROUNDOFF_FACTOR x floor) must still mean an error below 1 % of the motion, so the
 #: reference must move at least 100 x ROUNDOFF_FACTOR x its floor; below that nothing was tested (``vacuous``).
@@ -100,18 +105,23 @@ def conformance_run(model, engine: str, n_states: int = CONFORMANCE_STATES, seed
 
 
 def plan_for(engines: list[str], configs) -> list[tuple[str, tuple[str, float]]]:
-    """Every configuration at dt and, for fixed-step integrators, at dt / 2 (the order check)."""
+    """Every configuration at dt and, for fixed-step integrators, at dt / 2 and dt / 4 (the limit test)."""
     plan = []
     for e in engines:
         for integ, dt in configs(e):
             plan.append((e, (integ, dt)))
-            try:
-                info = get_engine(e).integrators().get(integ)
-            except EngineUnavailable:
-                info = None
-            if info is not None and info.fixed_step:
-                plan.append((e, (integ, dt / 2)))
+            if _fixed_step(e, integ) is not None:
+                plan += [(e, (integ, dt / k)) for k in LIMIT_STEPS[1:]]
     return plan
+
+
+def _fixed_step(engine: str, integrator: str):
+    """The engine's Integrator record of a fixed-step integrator, else None (error-controlled, or unknown)."""
+    try:
+        info = get_engine(engine).integrators().get(integrator)
+    except EngineUnavailable:
+        return None
+    return info if info is not None and info.fixed_step else None
 
 
 # --------------------------------------------------------------------------- the floor and the motion
@@ -124,20 +134,36 @@ def gyration_radius(scales: dict) -> float:
 
 def pose_distance(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray], rho: float) -> float:
     """max over samples and bodies of the COM distance and rho x the orientation angle, of (com, quat) pairs."""
+    return float(_pose_distances(a, b, rho).max())
+
+
+def _pose_distances(a, b, rho: float) -> np.ndarray:
+    """Per sample, :func:`pose_distance` over the bodies."""
     ce, oe = metrics.trajectory_errors(a[0], a[1], b[0], b[1])
-    return float(max(ce.max(), rho * oe.max()))
+    return np.maximum(ce, rho * oe)
 
 
-def _stored_references(out: Path, n_bodies: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """(com, quat) of each reference run stored in the folder's trajectories.parquet."""
+def pose_deviation(run: tuple[np.ndarray, np.ndarray], ref: tuple[np.ndarray, np.ndarray], rho: float) -> np.ndarray:
+    """(S, N, 6): per sample and body, the COM's offset from the reference's and rho x the rotation vector of
+    R_ref^T R (:func:`redham.reduction.lie.so3_log`), both in m.  Smooth in the step wherever the run is, so its
+    Richardson extrapolation is the run's own (harness/order_fit.py, the limit test); its :func:`pose_norm` is the
+    pose error."""
+    R, Rr = lie.quaternion_to_rotation(run[1]), lie.quaternion_to_rotation(ref[1])
+    return np.concatenate([run[0] - ref[0], rho * lie.so3_log(np.swapaxes(Rr, -1, -2) @ R)], axis=-1)
+
+
+def _stored(out: Path, n_bodies: int, names=None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """(com, quat) of each run stored in the folder's trajectories.parquet (those of ``names``, or all)."""
     df = pd.read_parquet(Path(out) / "trajectories.parquet")
     got = {}
-    for name in ("reference-reduced", "reference-full"):
-        rows = df[df["run"] == name]
-        if len(rows):
+    for name, rows in df.groupby("run", sort=False):
+        if names is None or name in names:
             _, com, quat = results.trajectory_arrays(rows, n_bodies)
-            got[name] = (com, quat)
+            got[str(name)] = (com, quat)
     return got
+
+
+REFERENCES = ("reference-reduced", "reference-full")
 
 
 def measured_floor(out: Path, summary: dict, tight) -> dict:
@@ -145,7 +171,11 @@ def measured_floor(out: Path, summary: dict, tight) -> dict:
     reference moved (the motion of the 10x tighter run: max over samples and bodies of the COM displacement
     and rho x the rotation from t = 0)."""
     rho = gyration_radius(summary["scales"])
-    stored = _stored_references(out, len(summary["model"]["bodies"]))
+    stored = _stored(out, len(summary["model"]["bodies"]), REFERENCES)
+    if not stored:
+        raise ReferenceFailed("no reference trajectory is in the folder (" + "; ".join(
+            f"{r['id']} {r['status']}: {r.get('reason')}" for r in summary["runs"] if r["id"] in REFERENCES)
+            + "), so the reference's floor cannot be measured and no engine can be judged")
     tight_pose = (tight.com, tight.quat)
     parts = {f"{name} vs reference-full at 1e-13": pose_distance(p, tight_pose, rho) for name, p in stored.items()}
     if len(stored) == 2:
@@ -159,13 +189,18 @@ def measured_floor(out: Path, summary: dict, tight) -> dict:
     return {"floor_m": floor, "how": how, "parts_m": parts, "rho_m": rho, "size_m": size,
             "motion_m": pose_distance((tight.com, tight.quat), start, rho),
             "motion_how": "max over samples and bodies of the COM displacement and rho x the rotation from t = 0",
-            "motion_min_m": MOTION_FACTOR * max(floor, EPS * max(size, rho))}
+            "motion_min_m": MOTION_FACTOR * max(floor, _resolution(size, rho))}
 
 
-def roundoff_floor(floor: dict, duration: float, dt: float) -> float:
-    """The larger of the measured floor and an engine's own float64 round-off over its steps at dt / 2:
-    ``(T / (dt/2)) eps L``, L the largest COM distance from the origin (the size of the numbers carried)."""
-    return max(floor["floor_m"], duration / (dt / 2) * EPS * max(floor["size_m"], floor["rho_m"]))
+def _resolution(size: float, rho: float) -> float:
+    """The float64 resolution of the positions carried, eps L (L: the larger of the system's size and rho)."""
+    return EPS * max(size, rho)
+
+
+def roundoff_floor(floor: dict, duration: float, h: float) -> float:
+    """The larger of the measured floor and an engine's own float64 round-off over its steps at its finest step
+    h: ``(T / h) eps L``, L the largest COM distance from the origin (the size of the numbers carried)."""
+    return max(floor["floor_m"], duration / h * _resolution(floor["size_m"], floor["rho_m"]))
 
 
 # --------------------------------------------------------------------------- verdicts
@@ -177,80 +212,144 @@ def _pose_error(m: dict, rho: float) -> float | None:
     return float(max(ce, rho * oe)) if oe is not None else float(ce)
 
 
-def assess(summary: dict, conformance: list[dict]) -> dict:
-    """Budgets, within_budget and a one-line verdict per engine, in place; returns the summary.
+def _limit_of(r: dict, partners: list[dict], info, summary: dict, runs: dict, ref, motion) -> tuple[str, str]:
+    """The limit test of one fixed-step configuration (its runs at dt, dt/2, dt/4), written into the dt run's
+    ``budget``, ``metrics`` and ``limit_test`` and every partner's ``within_budget``; returns (outcome, note)."""
+    floor, rho, T = summary["reference_floor"], summary["reference_floor"]["rho_m"], summary["duration"]
+    label = f"{r['integrator']}@{r['dt']:g}"
+    bad = [x for x in partners if x["status"] != "ok" or x["id"] not in runs]
+    if bad:
+        why = "; ".join(f"the dt/{round(r['dt'] / x['dt'])} run {x['status']}" for x in bad)
+        outcome = "fail" if any(x["status"] == "failed" for x in bad) else "inconclusive"
+        for x in [r, *partners]:
+            x["within_budget"] = False if outcome == "fail" else None
+        return outcome, f"{label}: {why}"
+    resolution = ROUNDOFF_FACTOR * roundoff_floor(floor, T, r["dt"] / LIMIT_STEPS[-1])
+    devs = [pose_deviation(runs[x["id"]], ref, rho) for x in [r, *partners]]
+    test = limit_test(*devs, info.order, resolution, motion, floor["motion_min_m"])
+    horizon = (test.samples - 1) * summary["sample_dt"]
+    r["metrics"]["limit_distance_m"] = test.limit_m
+    if test.order is not None:
+        r["metrics"]["convergence_order"] = test.order
+    r["limit_test"] = {**asdict(test), "horizon_s": horizon, "steps": [x["dt"] for x in [r, *partners]],
+                       "resolution_m": resolution, "nominal_order": info.order}
+    if test.outcome != "inconclusive":
+        r["budget"] = {"limit_distance_m": test.allowed_m}
+        r["budget_source"] = {"rule": LIMIT_RULE, "paired_runs": [x["id"] for x in partners],
+                              "nominal_order": info.order, "reference_floor_m": floor["floor_m"],
+                              "horizon_s": horizon}
+    for x in [r, *partners]:
+        x["within_budget"] = None if test.outcome == "inconclusive" else test.outcome == "pass"
+    shorter = horizon < T - 1e-9
+    over = f" over the first {horizon:g} s of {T:g} s ({test.tried[-1][1]} over more)" if shorter and \
+        test.outcome != "inconclusive" else ""
+    if test.outcome == "inconclusive":
+        finest = r["dt"] / LIMIT_STEPS[-1]
+        return "inconclusive", (f"{label} not resolved, the steps are not asymptotic ({test.note}); to resolve it, "
+                                f"run --dt {finest:g} (steps {finest:g} .. {finest / 4:g} s) or a shorter --duration")
+    return test.outcome, f"{label}{over}: {test.note}"
 
-    Reads ``summary["reference_floor"]`` (:func:`measured_floor`)."""
-    runs = summary["runs"]
+
+#: budget_source["rule"] of a fixed-step configuration (harness/order_fit.py limit_test).
+LIMIT_RULE = ("measured by validate: the Richardson-extrapolated dt -> 0 limit of the runs at dt, dt/2, dt/4 must "
+              "lie within 3 x its next-order error estimate + 100 x the reference's floor (or the engine's "
+              "round-off) of the reference, over the longest asymptotic horizon")
+
+
+def assess(summary: dict, conformance: list[dict], runs: dict[str, tuple[np.ndarray, np.ndarray]]) -> dict:
+    """The limit test of every fixed-step configuration, budgets, within_budget and a one-line verdict with its
+    power per engine, in place; returns the summary.
+
+    ``runs``: (com, quat) per run id of the folder (:func:`_stored`), the references among them.  Reads
+    ``summary["reference_floor"]`` (:func:`measured_floor`)."""
     floor = summary["reference_floor"]
     rho = floor["rho_m"]
-    vacuous = floor["motion_m"] < floor["motion_min_m"]
-    by_key = {(r["engine"], r["integrator"], r["dt"]): r for r in runs}
+    truth = summary["momentum"]["truth"]
+    ref = runs.get(truth) or next(runs[k] for k in REFERENCES if k in runs)
+    motion = _pose_distances(ref, (np.broadcast_to(ref[0][:1], ref[0].shape),
+                                   np.broadcast_to(ref[1][:1], ref[1].shape)), rho)
+    by_key = {(r["engine"], r["integrator"], r["dt"]): r for r in summary["runs"]}
     notes: dict[str, list[str]] = {}
-    for r in runs:
+    tests: dict[str, list[tuple[str, dict]]] = {}
+    for r in summary["runs"]:
         e = r["engine"]
         if e.startswith("reference") or r["status"] != "ok":
             continue
         r["metrics"]["pose_error_max_m"] = _pose_error(r["metrics"], rho)
-        try:
-            info = get_engine(e).integrators().get(r["integrator"])
-        except EngineUnavailable:
-            info = None
-        half = by_key.get((e, r["integrator"], r["dt"] / 2)) if r["dt"] else None
-        if info is None or not info.fixed_step:
+        info = _fixed_step(e, r["integrator"])
+        if info is None:
             r["within_budget"] = None
             notes.setdefault(e, []).append(f"{r['integrator']}@{r['dt']:g} error-controlled, not assessed "
                                            f"(pose error {r['metrics']['pose_error_max_m']:.1e} m)")
             continue
-        if half is None:          # this run is the dt/2 partner of another
+        partners = [by_key.get((e, r["integrator"], r["dt"] / k)) for k in LIMIT_STEPS[1:]]
+        if any(p is None for p in partners):      # this run is a dt/2 or dt/4 partner of another
             continue
-        e1 = r["metrics"]["pose_error_max_m"]
-        e2 = _pose_error(half.get("metrics") or {}, rho) if half["status"] == "ok" else None
-        if e2 is not None:
-            half["metrics"]["pose_error_max_m"] = e2
-        at_floor = ROUNDOFF_FACTOR * roundoff_floor(floor, summary["duration"], r["dt"])
-        r["budget"] = {"order_min": info.order - ORDER_TOL, "pose_error_floor_m": at_floor}
-        r["budget_source"] = {"rule": "measured by validate: the pose error at dt and dt/2 must converge at the "
-                                      "nominal order, or lie within 100x the reference's measured floor",
-                              "paired_run": half["id"], "nominal_order": info.order,
-                              "reference_floor_m": floor["floor_m"]}
-        if e1 <= at_floor:
-            r["within_budget"] = True
-            notes.setdefault(e, []).append(f"{r['integrator']}@{r['dt']:g} at the reference's floor (pose error "
-                                           f"{e1:.1e} m <= 100 x {at_floor / ROUNDOFF_FACTOR:.1e} m)")
-        elif e2 is None:
-            r["within_budget"] = False
-            notes.setdefault(e, []).append(f"{r['integrator']}@{r['dt']:g}: the dt/2 run {half['status']}")
-        else:
-            order = float(np.log2(e1 / e2)) if e2 > 0 else float("inf")
-            r["metrics"]["convergence_order"] = order
-            r["within_budget"] = bool(order >= info.order - ORDER_TOL)
-            notes.setdefault(e, []).append(f"{r['integrator']}@{r['dt']:g} pose error {e1:.1e} m, order "
-                                           f"{order:.2f} (nominal {info.order})")
-        half["within_budget"] = r["within_budget"]
+        outcome, note = _limit_of(r, partners, info, summary, runs, ref, motion)
+        notes.setdefault(e, []).append(note)
+        tests.setdefault(e, []).append((outcome, r.get("limit_test") or {}))
     verdicts = {}
+    disagree = _references_disagree(floor)
     for c in conformance:
         e = c["engine"]
-        verdicts[e] = _verdict(c, [r for r in runs if r["engine"] == e], notes.get(e, []))
-        if vacuous and verdicts[e]["verdict"] in ("pass", "fail"):
-            verdicts[e] = {"verdict": "vacuous",
-                           "line": f"nothing was tested: the reference moved {floor['motion_m']:.1e} m, below "
-                                   f"{MOTION_FACTOR:g} x its floor ({floor['motion_min_m']:.1e} m); give a state "
-                                   f"with motion (drop --at-rest, --joint-rates, --base-twist or --gravity)"}
+        verdicts[e] = _verdict(c, [r for r in summary["runs"] if r["engine"] == e], notes.get(e, []),
+                               tests.get(e, []), summary["duration"])
+        if floor["motion_m"] < floor["motion_min_m"] and verdicts[e]["verdict"] in ("pass", "fail", "inconclusive"):
+            verdicts[e] = ({"verdict": "inconclusive", "line": disagree} if disagree else
+                           {"verdict": "vacuous",
+                            "line": f"nothing was tested: the reference moved {floor['motion_m']:.1e} m, below "
+                                    f"{MOTION_FACTOR:g} x its floor ({floor['motion_min_m']:.1e} m); give a "
+                                    f"state with motion (drop --at-rest, --joint-rates, --base-twist or --gravity)"})
     summary["verdicts"] = verdicts
     summary["conformance"] = conformance
     return summary
 
 
-def _verdict(c: dict, mine: list[dict], notes: list[str]) -> dict:
+def _references_disagree(floor: dict) -> str | None:
+    """Why nothing can be judged when the reference moved enough to be tested against its float64 resolution but
+    not against its measured floor: the references disagree (issue 27's 240-body chain); None otherwise."""
+    if floor["motion_m"] < MOTION_FACTOR * _resolution(floor["size_m"], floor["rho_m"]):
+        return None
+    name, worst = max(floor["parts_m"].items(), key=lambda kv: kv[1])
+    return (f"not resolved: the references disagree ({name}: {worst:.1e} m), so the reference's floor is "
+            f"{floor['floor_m']:.1e} m and its motion, {floor['motion_m']:.1e} m, is less than {MOTION_FACTOR:g} x "
+            f"that: no engine error can be told from the reference's own; shorten --duration (the references' "
+            f"disagreement grows with time)")
+
+
+def power_of(c: dict, tests: list[tuple[str, dict]], duration: float) -> dict:
+    """A verdict's power: the smallest relative acceleration error the conformance would have caught (its
+    ``accel_power_rel``) and the smallest trajectory bias (m) a limit test would have caught (the smallest over
+    the engine's resolved configurations, over its horizon), and the words."""
+    accel = c.get("accel_power_rel")
+    resolved = [t for o, t in tests if o in ("pass", "fail")]
+    best = min(resolved, key=lambda t: t["bias_power_m"]) if resolved else None
+    bias = best["bias_power_m"] if best else None
+    horizon = best["horizon_s"] if best else None
+    words = ("would have caught " + (f"an acceleration error >= {accel:.0e}" if accel is not None else
+                                     "no acceleration error (not probed)")
+             + (f" and a bias >= {bias:.0e} m" + (f" (over the first {horizon:g} s)" if horizon < duration - 1e-9
+                                                   else "") if bias is not None else
+                " and no trajectory bias (no fixed-step configuration resolved)"))
+    return {"accel_rel": accel, "bias_m": bias, "bias_horizon_s": horizon, "words": words}
+
+
+def _conformance_head(c: dict) -> str:
+    return f"mass matrix matches the reference to {c['mass_matrix_rel_max']:.1e} at {c['states']} states"
+
+
+def _verdict(c: dict, mine: list[dict], notes: list[str], tests: list[tuple[str, dict]], duration: float) -> dict:
     if c["status"] != "ok":
         return {"verdict": c["status"] if c["status"] == "unsupported" else "fail", "line": c.get("reason", "")}
-    head = f"mass matrix matches the reference to {c['mass_matrix_rel_max']:.1e} at {c['states']} states"
+    head = _conformance_head(c)
+    power = power_of(c, tests, duration)
     if not c["passed"]:
-        return {"verdict": "fail", "line": head + f" (bound {MASS_MATRIX_TOL:g})"}
-    failed = [r for r in mine if r["status"] == "failed" or r["within_budget"] is False]
+        return {"verdict": "fail", "line": head + f" (bound {MASS_MATRIX_TOL:g})", "power": power}
+    outcomes = {o for o, _ in tests}
+    failed = [r for r in mine if r["status"] == "failed"] or "fail" in outcomes
     extra = notes + [f"{r['id']} {r['status']}: {r['reason']}" for r in mine if r["status"] != "ok"]
-    return {"verdict": "fail" if failed else "pass", "line": "; ".join([head] + extra)}
+    verdict = "fail" if failed else "inconclusive" if "inconclusive" in outcomes else "pass"
+    return {"verdict": verdict, "line": "; ".join([power["words"], head] + extra), "power": power}
 
 
 # --------------------------------------------------------------------------- the pipeline
@@ -289,7 +388,7 @@ def validate(sc: Scenario, engines: list[str], references: list[str], configs, o
     summary["reference_floor"] = measured_floor(Path(out), summary, res[-1][0])
     # the robot file's format, what its import stripped (notes) and what the opt-ins changed
     summary["import"] = {**sc.params.get("import", {}), "changes": list(sc.params.get("changes", []))}
-    assess(summary, conformance)
+    assess(summary, conformance, _stored(Path(out), len(summary["model"]["bodies"])))
     results.write_json(Path(out) / "summary.json", summary)
     render_report(out)
     return summary

@@ -166,14 +166,14 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
     """Validate a robot file on the engines against the reference; returns the summary with its
     ``verdicts`` (one per engine), also written to ``out`` (default ``results/<robot stem>``).
 
-    Fixed-step integrators run at ``dt`` and ``dt / 2``: both must divide the 0.01 s sample
-    interval and the duration.  Without a given state the robot starts from the default excitation
+    Fixed-step integrators run at ``dt``, ``dt / 2`` and ``dt / 4`` (the limit test): each must divide
+    the 0.01 s sample interval and the duration.  Without a given state the robot starts from the default excitation
     (``seed``); a state in which nothing can move (``at_rest`` in zero gravity) is refused.  The
     import opt-ins are those of :func:`robot_scenario`.
     """
     T = inputs.number("--duration", duration, positive=True)
     if dt is not None:
-        inputs.number("--dt", dt, lo=2 * inputs.MIN_STEP_S, hi=inputs.SAMPLE_DT)
+        inputs.number("--dt", dt, lo=4 * inputs.MIN_STEP_S, hi=inputs.SAMPLE_DT)      # run down to dt / 4
     n_workers = inputs.workers(workers)
     timeout = inputs.number("--timeout", timeout, lo=1.0, hi=inputs.MAX_TIMEOUT_S)
     force = inputs.flag("--force", force)
@@ -187,6 +187,9 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
     if still:
         raise BadInput(still)
     references, names, configs = _configurations(engines, integrator, dt)
+    if base == "fixed" and references == ["reference-reduced"] and not names:
+        raise BadInput("--engines reference-reduced on a fixed base: a fixed base has no first-joint symmetry, so "
+                       "there is no reduced reference; name reference-full or an engine")
     planned = plan_for(names, configs.__getitem__)
     steps = sorted({d for e in names for _, d in configs[e]})
     halved = [d for d in steps if any(abs(h - d / 2) <= 1e-15 for _, (_, h) in planned)]

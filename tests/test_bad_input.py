@@ -39,8 +39,8 @@ CASES = [
     ("dt-nan", ["run", "free-body", "--dt", "nan"], "--dt must be finite"),
     ("dt-tiny", ["run", "free-body", "--dt", "1e-300"], "--dt must be in [1e-06, 0.01]"),
     ("dt-half-not-dividing", ["validate", URDF, "--dt", "0.004"], "validate also runs fixed-step integrators at "
-     "dt/2 = 0.002 s) does not divide the 0.01 s sample interval; the step and its half must divide it (use e.g. "
-     "0.0025 s)"),
+     "dt/2 and dt/4 = 0.002, 0.001 s) does not divide the 0.01 s sample interval; the step and its half and quarter "
+     "must divide it (use e.g. 0.0025 s)"),
     ("validate-at-rest-nothing-moves", ["validate", URDF, "--at-rest"], "nothing moves: the initial state is at "
      "rest (kinetic energy 0) in zero gravity"),
     ("validate-seed-negative", ["validate", URDF, "--seed", "-1"], "--seed must be a whole number >= 0"),

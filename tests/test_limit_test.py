@@ -1,0 +1,131 @@
+"""The limit test of `redham validate` (harness/order_fit.py limit_test, issue 30): Richardson's extrapolation of an
+engine's own runs at h, h/2, h/4 to h -> 0, checked against analytic trajectories, engine-free."""
+import numpy as np
+import pytest
+
+from redham.harness.order_fit import LIMIT_SAFETY, limit_test, pose_norm, richardson_limit
+from redham.harness.validate import pose_deviation
+
+H = 1e-2
+T = np.linspace(0.0, 1.0, 101)                  # 100 sample intervals
+
+
+def _devs(f, h=H):
+    """Deviations (S, 1, 6) of three 'runs' x(h), x(h/2), x(h/4) whose COM x-offset from the truth is f(t, h)."""
+    out = []
+    for k in (1, 2, 4):
+        d = np.zeros((len(T), 1, 6))
+        d[:, 0, 0] = f(T, h / k)
+        out.append(d)
+    return out
+
+
+MOTION = T.copy()               # the reference moved t metres by time t
+RESOLUTION = 1e-12              # float64 round-off x 100, a typical validate value
+
+
+def test_richardson_removes_the_leading_term_and_estimates_the_next_exactly():
+    """x(h) = x0 + a h + b h^2: the extrapolated limit of (h/2, h/4) is x0 - b h^2 / 8 (algebra), and the
+    next-order estimate is exactly that remainder."""
+    x0, a, b = 0.3, 2.0, -5.0
+    xs = [x0 + a * (H / k) + b * (H / k) ** 2 for k in (1, 2, 4)]
+    L, E = richardson_limit(*map(np.array, xs), 1)
+    np.testing.assert_allclose(L, x0 - b * H ** 2 / 8, rtol=0, atol=1e-16)      # float64 round-off of O(1) values
+    np.testing.assert_allclose(L - x0, -E, rtol=1e-9)
+
+
+def test_a_correct_first_order_run_passes_and_states_its_power():
+    r = limit_test(*_devs(lambda t, h: 3 * h * t + h ** 2 * t ** 2), 1, RESOLUTION, MOTION, 1e-8)
+    assert r.outcome == "pass" and r.samples == len(T), r
+    assert abs(r.order - 1) < 0.5
+    # the remainder of the extrapolation is b (h/2)^2 / 2 at t = 1 (b = 1; test above), and the estimate is it
+    np.testing.assert_allclose([r.limit_m, r.estimate_m], [H ** 2 / 8] * 2, rtol=1e-6)
+    assert r.bias_power_m < 3 * H * 1.0 / 100           # far below the discretisation error itself (3e-2 m)
+
+
+@pytest.mark.parametrize("bias", [1e-3, 1e-4])
+def test_a_bias_that_does_not_vanish_with_the_step_fails_far_below_the_discretisation_error(bias):
+    """A first-order run (error 3e-2 m at h) with a dt-independent bias growing like a clock defect, b t: the
+    two-point order test sees order ~1 and passes; the limit sits b off the reference and fails."""
+    f = lambda t, h: 3 * h * t + h ** 2 * t ** 2 + bias * t   # noqa: E731
+    r = limit_test(*_devs(f), 1, RESOLUTION, MOTION, 1e-8)
+    assert r.outcome == "fail", r
+    np.testing.assert_allclose(r.limit_m, bias, atol=r.estimate_m * 1.001, rtol=0)  # the bias, to the estimate
+    assert r.bias_power_m < bias                                # and it was above the stated power
+
+
+def test_a_bias_on_a_step_independent_run_fails_and_none_passes():
+    """A high-order engine at the floor: the three runs agree to round-off; its limit is its run."""
+    noise = lambda t, h: 1e-15 * np.sin(1e3 * t / h)      # noqa: E731
+    assert limit_test(*_devs(noise), 4, RESOLUTION, MOTION, 1e-8).outcome == "pass"
+    r = limit_test(*_devs(lambda t, h: noise(t, h) + 1e-9 * t), 4, RESOLUTION, MOTION, 1e-8)
+    assert r.outcome == "fail" and r.order is None and "step-independent" in r.note, r
+
+
+def test_a_saturated_error_is_not_judged_on_the_whole_horizon_but_on_the_asymptotic_start():
+    """An error that saturates (a chaotic system's: exp growth to the size of the motion) after t = 0.3: the
+    whole horizon and its half are not asymptotic; the first quarter is, and is judged (and says so)."""
+    f = lambda t, h: np.minimum(0.1 * h * np.expm1(10 * t), 0.5 * t)   # noqa: E731
+    r = limit_test(*_devs(f), 1, RESOLUTION, MOTION, 1e-8)
+    assert r.outcome == "pass" and r.samples == 26, r                  # samples 0 .. 25: 0.25 s
+    assert [n for n, _ in r.tried] == [101, 51], r.tried
+
+
+#: Offsets of the three runs (at h, h/2, h/4) that follow no power of h: 0.2 t then 0.15 t, observed order 0.42.
+ERRATIC = {1: 0.30, 2: 0.10, 4: 0.25}
+
+
+def test_never_asymptotic_is_inconclusive_not_fail():
+    r = limit_test(*_devs(lambda t, h: ERRATIC[round(H / h)] * t * 1e-3), 1, RESOLUTION, MOTION, 1e-8)
+    assert r.outcome == "inconclusive" and len(r.tried) == 4, r
+    assert all("observed order 0.42" in why for _, why in r.tried)
+
+
+def test_an_error_large_against_the_motion_is_not_asymptotic():
+    """Order 1 exactly, but the error at h is 20 % of the motion: nonlinear effects are not small."""
+    r = limit_test(*_devs(lambda t, h: 20 * h * t), 1, RESOLUTION, MOTION, 1e-8)
+    assert r.outcome == "inconclusive" and "exceeds 0.1 of the motion" in r.tried[0][1], r
+
+
+def test_a_horizon_that_barely_moves_stops_the_search():
+    r = limit_test(*_devs(lambda t, h: ERRATIC[round(H / h)] * t * 1e-3), 1, RESOLUTION, MOTION, 0.3)
+    assert r.outcome == "inconclusive" and "below 3.0e-01 m" in r.tried[-1][1], r
+
+
+def test_symplectic_euler_of_an_oscillator_extrapolates_to_the_exact_solution_and_catches_a_fast_clock():
+    """An independent oracle: x'' = -x by symplectic Euler, exact solution cos t.  A correct integrator's limit
+    is cos t within the estimate; one whose clock runs 1e-5 fast (it advances h (1 + 1e-5) per step of h)
+    converges to cos((1 + 1e-5) t), a bias of ~1e-5 m, which fails although its error at h is 1e-2 m."""
+    def run(h, clock=1.0):
+        x, v, out = 1.0, 0.0, []
+        steps = int(round(0.01 / h))
+        for _ in T:
+            out.append(x)
+            for _ in range(steps):
+                v -= clock * h * x
+                x += clock * h * v
+        return np.array(out)
+
+    def devs(clock):
+        out = []
+        for k in (1, 2, 4):
+            d = np.zeros((len(T), 1, 6))
+            d[:, 0, 0] = run(H / 4 / k, clock) - np.cos(T)
+            out.append(d)
+        return out
+    ok = limit_test(*devs(1.0), 1, RESOLUTION, 1 - np.cos(T), 1e-8)
+    assert ok.outcome == "pass", ok
+    fast = limit_test(*devs(1 + 1e-5), 1, RESOLUTION, 1 - np.cos(T), 1e-8)
+    assert fast.outcome == "fail" and fast.bias_power_m < 1e-5 < fast.change_m, fast
+
+
+def test_pose_deviation_is_the_com_offset_and_rho_times_the_rotation_vector():
+    """A rotation of 1e-3 rad about z and a COM offset (0, 2e-3, 0) against the identity at the origin: the
+    deviation is (0, 2e-3, 0, 0, 0, rho 1e-3), and its pose norm the larger part."""
+    rho = 0.5
+    half = 0.5e-3                               # the quaternion of a rotation by 1e-3 rad about z, written out
+    run = (np.array([[[0.0, 2e-3, 0.0]]]), np.array([[[np.cos(half), 0, 0, np.sin(half)]]]))
+    ref = (np.zeros((1, 1, 3)), np.array([[[1.0, 0, 0, 0]]]))
+    d = pose_deviation(run, ref, rho)
+    np.testing.assert_allclose(d[0, 0], [0, 2e-3, 0, 0, 0, rho * 1e-3], rtol=0, atol=1e-15)   # float64 round-off
+    np.testing.assert_allclose(pose_norm(d), [[2e-3]], rtol=1e-12)
