@@ -1,29 +1,28 @@
 """The `redham validate` pipeline: import -> per-engine conformance -> references -> engines -> verdicts.
 
-A robot nobody has studied has no committed budget, so validate measures one:
-each fixed-step configuration runs at its step ``dt`` and at ``dt / 2``, and
-the run is within budget when its pose error against the reference converges
-at the integrator's nominal order, ``log2(e(dt) / e(dt/2)) >= p - 0.5``
-(ORDER_TOL), or when ``e(dt)`` is at the reference's floor (within
-ROUNDOFF_FACTOR of it).  A convention bug in an adapter shows as an error that
-does not shrink with the step.  Error-controlled integrators have no such
-scaling and are reported, not assessed.  Before any run, each engine's own
-mass matrix is compared with the reference metric at CONFORMANCE_STATES
-random states (issue 4's bound, 1e-8 norm-wise).
+A robot nobody has studied has no committed budget, so validate measures one, the limit test
+(docs/convergence.md "The limit test"; :func:`redham.harness.order_fit.limit_test`): each fixed-step
+configuration runs at dt, dt/2 and dt/4 (:data:`LIMIT_STEPS`), its pose deviations from the reference are
+Richardson-extrapolated to the engine's own dt -> 0 limit, and that limit must agree with the reference within
+3 x the next-order estimate plus ROUNDOFF_FACTOR x the floor (the larger of the reference's measured floor and
+the engine's float64 round-off).  A defect that does not vanish with the step (a clock, a state-handling slip, a
+wrong force) then fails on a first-order engine as on a fourth-order one, while the integrator's own error never
+fails.  Steps that are not asymptotic over the whole horizon are judged over the longest asymptotic prefix (T/2,
+T/4, T/8), said in the line; none: ``inconclusive``, with what to run.  Error-controlled integrators have no
+such expansion and are reported, not assessed.  Before any run, each engine's own mass matrix is compared with
+the reference metric at CONFORMANCE_STATES random states (issue 4's bound, 1e-8 norm-wise).  Every verdict
+states its power (:func:`power_of`): the smallest acceleration error and trajectory bias it would have caught.
 
-The pose error of a run is the larger of its COM error and its orientation
-error times the system's radius of gyration ``rho = S_L / S_P``
-(docs/design.md §4.1), in metres: a single free body's COM moves uniformly
-whatever the engine does, its rotation is what tests the dynamics.
+The pose error of a run is the larger of its COM error and its orientation error times the system's radius of
+gyration ``rho = S_L / S_P`` (docs/design.md §4.1), in metres: a single free body's COM moves uniformly whatever
+the engine does, its rotation is what tests the dynamics.
 
-The reference's floor is measured, never assumed: the larger pose distance
-of every reference in the folder from a full-order run 10x tighter
-(rtol = atol = 1e-13), and of the two references from each other
-(:func:`measured_floor`), at least the engine's own float64 round-off over its
-steps (:func:`roundoff_floor`).  A validation whose reference moved less than
-MOTION_FACTOR times that floor (or than MOTION_FACTOR times the float64
-resolution of its positions, ``eps L``, where the two references agree
-exactly) tested nothing: its verdicts are ``vacuous`` and the exit status is 1.
+The reference's floor is measured, never assumed: the larger pose distance of every reference in the folder
+from a full-order run 10x tighter (rtol = atol = 1e-13), and of the two references from each other
+(:func:`measured_floor`), at least the engine's own float64 round-off over its steps (:func:`roundoff_floor`).
+A validation whose reference moved less than MOTION_FACTOR times that floor tested nothing: its verdicts are
+``vacuous`` (below MOTION_FACTOR times the float64 resolution of its positions, ``eps L``: nothing moved) or
+``inconclusive`` (above it: the references disagree, :func:`_references_disagree`), and the exit status is 1.
 """
 from __future__ import annotations
 
@@ -35,11 +34,10 @@ import numpy as np
 import pandas as pd
 
 from redham.engines.base import EngineUnavailable, Unsupported, get_engine
+from redham.reduction import lie
 from redham.reduction.model import kinematics, kinetic_energy, metric, potential_gradient
 from redham.reports.html import render_report
 from redham.scenarios import Scenario
-
-from redham.reduction import lie
 
 from . import metrics, results
 from .convergence import reference_run

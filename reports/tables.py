@@ -37,9 +37,13 @@ class _Bound(NamedTuple):
 
 
 # Budget keys that are not metrics of the registry (harness/metrics.py METRICS): those of `redham validate`
-# (harness/validate.py assess), whose run is within budget when EITHER holds: its COM error lies at the
-# reference's round-off level, or it converges at the integrator's nominal order from dt to dt/2.
+# (harness/validate.py assess).  Today's is the limit test's one bound; folders written before it hold the
+# two-point test's, within budget when EITHER held: the COM error at the reference's round-off level, or
+# convergence at the nominal order from dt to dt/2.
 VALIDATE_BOUNDS = {
+    "limit_distance_m": _Bound("distance of the dt → 0 limit (Richardson, from dt, dt/2, dt/4) from the "
+                               "reference", "m", "limit_distance_m",
+                               note="3 x its next-order estimate + 100 x the floor"),
     "com_error_floor_m": _Bound("COM error vs reference", "m", "com_error_max_m", note="the reference's round-off level"),
     "pose_error_floor_m": _Bound("pose error vs reference (COM, and orientation x the radius of gyration)", "m",
                                  "pose_error_max_m", note="100 x the reference's measured floor"),
@@ -201,7 +205,8 @@ def _run_table(summary: dict, palette: _Palette) -> str:
 
 # redham validate's verdict per engine (summary["verdicts"], harness/validate.py) -> badge text, kind
 VERDICT_BADGES = {"pass": ("validation passed", "good"), "fail": ("validation failed", "bad"),
-                  "unsupported": ("unsupported", "neutral"), "vacuous": ("vacuous: nothing moved", "bad")}
+                  "unsupported": ("unsupported", "neutral"), "vacuous": ("vacuous: nothing moved", "bad"),
+                  "inconclusive": ("inconclusive: not resolved", "bad")}
 
 
 def _missing_runs(summary: dict) -> list[str]:

@@ -1,10 +1,16 @@
 """The limit test of `redham validate` (harness/order_fit.py limit_test, issue 30): Richardson's extrapolation of an
 engine's own runs at h, h/2, h/4 to h -> 0, checked against analytic trajectories, engine-free."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from redham.harness.order_fit import LIMIT_SAFETY, limit_test, pose_norm, richardson_limit
-from redham.harness.validate import pose_deviation
+from redham.harness.validate import EPS, MOTION_FACTOR, _references_disagree, pose_deviation
 
 H = 1e-2
 T = np.linspace(0.0, 1.0, 101)                  # 100 sample intervals
@@ -129,3 +135,64 @@ def test_pose_deviation_is_the_com_offset_and_rho_times_the_rotation_vector():
     d = pose_deviation(run, ref, rho)
     np.testing.assert_allclose(d[0, 0], [0, 2e-3, 0, 0, 0, rho * 1e-3], rtol=0, atol=1e-15)   # float64 round-off
     np.testing.assert_allclose(pose_norm(d), [[2e-3]], rtol=1e-12)
+
+
+def _floor(motion, parts, size=1.0, rho=0.1):
+    floor = max(parts.values())
+    return {"floor_m": floor, "parts_m": parts, "motion_m": motion, "size_m": size, "rho_m": rho,
+            "motion_min_m": MOTION_FACTOR * max(floor, EPS * size)}
+
+
+def test_references_that_disagree_are_said_to_and_a_still_reference_is_not():
+    """Issue 27's 240-body chain: it moved 1.3 m but the references disagree by 2e-4 m, so 1e4 x the floor
+    exceeds the motion; that is the references' doing, not a state without motion."""
+    chain = _floor(1.3, {"reference-reduced vs reference-full": 2e-4,
+                         "reference-full vs reference-full at 1e-13": 1e-9})
+    why = _references_disagree(chain)
+    assert why and "the references disagree (reference-reduced vs reference-full: 2.0e-04 m)" in why
+    assert "shorten --duration" in why
+    assert _references_disagree(_floor(1e-13, {"reference-full vs reference-full at 1e-13": 1e-16})) is None
+
+
+# --------------------------------------------------------------------------- through the engines
+
+def _kuka() -> str:
+    import pybullet_data
+    return str(Path(pybullet_data.getDataPath()) / "kuka_iiwa" / "model_for_sdf.urdf")
+
+
+@pytest.mark.crosscheck
+def test_a_fast_clock_on_a_first_order_engine_fails_and_the_correct_engine_passes(tmp_path):
+    """tests/fast_clock_mujoco.py: MuJoCo euler (first order) whose clock runs 1e-4 fast, on the KUKA fixed base
+    under gravity.  Its error halves with the step (order 1.00, what the two-point test passed); its dt -> 0
+    limit is 7.7e-5 m off the reference (measured), beyond the limit test's 1.5e-6 m.  Undamaged MuJoCo euler
+    in the same run passes."""
+    out = tmp_path / "out"
+    env = {**os.environ, "REDHAM_PLUGINS": "fast_clock_mujoco", "PYTHONPATH": str(Path(__file__).parent)}
+    r = subprocess.run([sys.executable, "-m", "redham", "validate", _kuka(), "--base", "fixed", "--engines",
+                        "mujoco-fast-clock,mujoco", "--integrator", "mujoco-fast-clock=euler,mujoco=euler",
+                        "--duration", "0.3", "--out", str(out)], env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1, r.stdout + r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    v = s["verdicts"]
+    assert v["mujoco-fast-clock"]["verdict"] == "fail" and v["mujoco"]["verdict"] == "pass", v
+    runs = {x["id"]: x for x in s["runs"]}
+    fast, good = runs["mujoco-fast-clock-euler-0.001"], runs["mujoco-euler-0.001"]
+    assert abs(fast["limit_test"]["order"] - 1) < 0.1          # converges at its order: to the wrong limit
+    assert fast["limit_test"]["limit_m"] > 10 * fast["limit_test"]["allowed_m"]
+    # the power it states is below the bias it caught, and the same for the undamaged engine
+    assert v["mujoco"]["power"]["bias_m"] < fast["limit_test"]["limit_m"]
+    assert good["within_budget"] is True and fast["within_budget"] is False
+    assert all(runs[p]["within_budget"] is False for p in fast["budget_source"]["paired_runs"])
+    assert "would have caught" in r.stdout and "a bias >= " in v["mujoco"]["line"]
+
+
+def test_a_fixed_base_with_only_the_reduced_reference_is_refused_in_one_line(tmp_path, capsys):
+    """Issue 27: `--base fixed --engines reference-reduced` raised ValueError (no reference to measure a floor
+    against) and wrote a folder with complete: true and no verdicts."""
+    from redham.harness.cli import main
+    out = tmp_path / "out"
+    assert main(["validate", _kuka(), "--base", "fixed", "--engines", "reference-reduced", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no reduced reference" in err[0] and "Traceback" not in err[0], err
+    assert not out.exists()

@@ -164,7 +164,8 @@ def test_kuka_fixed_base_passes_at_the_reference_floor_on_every_engine(tmp_path,
     s = _validated(out)
     assert {e: v["verdict"] for e, v in s["verdicts"].items()} == dict.fromkeys(s["verdicts"], "pass"), s["verdicts"]
     assert code == 0
-    assert "at the reference's floor" in s["verdicts"]["drake"]["line"]
+    assert "rk5-fixed@0.001: limit" in s["verdicts"]["drake"]["line"]
+    assert "step-independent at the floor" in s["verdicts"]["drake"]["line"]
     floor = s["reference_floor"]
     assert "vs reference-full at 1e-13" in floor["how"] and floor["floor_m"] > 0
     assert floor["motion_m"] >= floor["motion_min_m"]
@@ -174,15 +175,20 @@ def test_kuka_fixed_base_passes_at_the_reference_floor_on_every_engine(tmp_path,
 @pytest.mark.crosscheck
 def test_a_broken_adapter_convention_still_fails_on_the_kuka_fixed_base(tmp_path):
     """tests/flipped_mujoco.py hands MuJoCo one joint rate with the wrong sign: its mass matrix conforms, its
-    error is the size of the motion and does not shrink with the step, so the verdict fails (exit 1)."""
+    error is the size of the motion and does not vanish with the step (its dt -> 0 limit is another trajectory),
+    so the verdict fails (exit 1)."""
     out = tmp_path / "out"
     env = {**os.environ, "REDHAM_PLUGINS": "flipped_mujoco", "PYTHONPATH": str(Path(__file__).parent)}
     r = subprocess.run([sys.executable, "-m", "redham", "validate", str(_data("kuka_iiwa/model_for_sdf.urdf")),
                         "--base", "fixed", "--engines", "mujoco-flipped", "--duration", "0.2", "--out", str(out)],
                        env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 1, r.stdout + r.stderr
-    v = _validated(out)["verdicts"]["mujoco-flipped"]
-    assert v["verdict"] == "fail" and "mass matrix matches" in v["line"] and "at the reference's floor" not in v["line"]
+    s = _validated(out)
+    v = s["verdicts"]["mujoco-flipped"]
+    assert v["verdict"] == "fail" and "mass matrix matches" in v["line"], v
+    # rk4's three runs agree to round-off (step-independent) and their common limit is another trajectory
+    test = next(r for r in s["runs"] if r["id"] == "mujoco-flipped-rk4-0.001")["limit_test"]
+    assert test["outcome"] == "fail" and test["limit_m"] > 1e6 * test["allowed_m"], test
 
 
 @pytest.mark.crosscheck
