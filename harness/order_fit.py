@@ -208,8 +208,11 @@ def envelope(dts, errors, p_fixed: float | None, p_max: float, dt_ref: float) ->
 #: verified only to ORDER_TOL, so 3.  The measured ratio of a correct engine's |L - reference| to the estimate is
 #: in docs/convergence.md ("The limit test").
 LIMIT_SAFETY = 3.0
-#: The observed order log2(|x(h) - x(h/2)| / |x(h/2) - x(h/4)|) must lie within this of the nominal order for the
-#: steps to count as asymptotic (issue 5's tolerance on a measured order).
+#: The observed order log2(|x(h) - x(h/2)| / |x(h/2) - x(h/4)|) must lie in [p - ORDER_TOL, p + 1 + ORDER_TOL] for
+#: the steps to count as asymptotic (issue 5's tolerance on a measured order).  Above p the leading terms a h^p and
+#: b h^(p+1) compete (a small a: the reacher's first-order engines measure 2.3); the extrapolation removes a h^p
+#: exactly and, for a remainder of pure order q, |L - x0| / |E| is 3.0 at q -> p+, 1.0 at q = p + 1 and below 1
+#: beyond (docs/convergence.md), within LIMIT_SAFETY.  Further above, higher terms or instability rule.
 ORDER_TOL = 0.5
 #: Shorter horizons tried (prefixes of the same runs, so they cost nothing) when the whole one is not asymptotic:
 #: T / 2, T / 4, T / 8.  A chaotic system's discretisation error grows ~exponentially in time, so halving the
@@ -262,8 +265,8 @@ def limit_test(dev_h: np.ndarray, dev_h2: np.ndarray, dev_h4: np.ndarray, nomina
     are asymptotic is judged:
 
     * asymptotic: the finest change ``max |x(h/2) - x(h/4)|`` is within ``resolution`` (the trajectory no longer
-      depends on the step: step-independent at the floor), or the observed order is within ORDER_TOL of the
-      nominal one and the coarse run's error ``max |x(h) - x(h/2)| / (1 - 2^-p)`` is at most SIZE_FRACTION of the
+      depends on the step: step-independent at the floor), or the observed order lies in [p - ORDER_TOL,
+      p + 1 + ORDER_TOL] and the coarse run's error ``max |x(h) - x(h/2)| / (1 - 2^-p)`` is at most SIZE_FRACTION of the
       motion over the horizon;
     * pass when ``max |L| <= LIMIT_SAFETY max |E| + resolution``, else fail.
 
@@ -288,8 +291,9 @@ def limit_test(dev_h: np.ndarray, dev_h2: np.ndarray, dev_h4: np.ndarray, nomina
         order = None if at_floor else (float(np.log2(change / fine)) if fine > 0 else float("inf"))
         error = change / (1 - 2.0 ** -nominal_order)
         why = None
-        if not at_floor and abs(order - nominal_order) > ORDER_TOL:
-            why = f"observed order {order:.2f}, not {nominal_order} +- {ORDER_TOL:g}"
+        if not at_floor and not nominal_order - ORDER_TOL <= order <= nominal_order + 1 + ORDER_TOL:
+            why = (f"observed order {order:.2f}, outside [{nominal_order - ORDER_TOL:g}, "
+                   f"{nominal_order + 1 + ORDER_TOL:g}]")
         elif not at_floor and error > SIZE_FRACTION * mot:
             why = f"the error at h, {error:.1e} m, exceeds {SIZE_FRACTION:g} of the motion ({mot:.1e} m)"
         if why:

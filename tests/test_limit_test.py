@@ -60,6 +60,27 @@ def test_a_bias_that_does_not_vanish_with_the_step_fails_far_below_the_discretis
     assert r.bias_power_m < bias                                # and it was above the stated power
 
 
+def test_competing_first_and_second_order_terms_are_extrapolated_and_their_estimate_covers_the_rest():
+    """A small first-order coefficient (observed order 1.9 here; the reacher's first-order engines over 0.05 s
+    measure 2.3): the extrapolation removes a h exactly and the estimate is b h^2 / 8, L's remainder, so it
+    passes; a bias of 10x the stated power on top fails."""
+    f = lambda t, h: 0.1 * h * t + 100 * h ** 2 * t   # noqa: E731
+    r = limit_test(*_devs(f), 1, RESOLUTION, MOTION, 1e-8)
+    assert r.outcome == "pass" and 1.5 < r.order < 2.5, r
+    np.testing.assert_allclose(r.limit_m, 100 * H ** 2 / 8, rtol=1e-6)
+    biased = limit_test(*_devs(lambda t, h: f(t, h) + 10 * r.bias_power_m * t), 1, RESOLUTION, MOTION, 1e-8)
+    assert biased.outcome == "fail", biased
+
+
+def test_the_estimate_bounds_a_pure_higher_order_remainder_within_the_safety_factor():
+    """For x(h) = x0 + c h^q (no h^p term), |L - x0| / |E| is below LIMIT_SAFETY wherever the order check accepts
+    q > p (the docstring of ORDER_TOL): 3.0 at q -> p, 1 at q = p + 1."""
+    for p in (1, 2, 4):
+        for q in np.linspace(p + 0.01, p + 1 + 0.5, 20):
+            L, E = richardson_limit(*(np.array([(H / k) ** q]) for k in (1, 2, 4)), p)
+            assert abs(L[0]) <= LIMIT_SAFETY * abs(E[0]), (p, q, L, E)
+
+
 def test_a_bias_on_a_step_independent_run_fails_and_none_passes():
     """A high-order engine at the floor: the three runs agree to round-off; its limit is its run."""
     noise = lambda t, h: 1e-15 * np.sin(1e3 * t / h)      # noqa: E731
@@ -84,7 +105,7 @@ ERRATIC = {1: 0.30, 2: 0.10, 4: 0.25}
 def test_never_asymptotic_is_inconclusive_not_fail():
     r = limit_test(*_devs(lambda t, h: ERRATIC[round(H / h)] * t * 1e-3), 1, RESOLUTION, MOTION, 1e-8)
     assert r.outcome == "inconclusive" and len(r.tried) == 4, r
-    assert all("observed order 0.42" in why for _, why in r.tried)
+    assert all("observed order 0.42, outside [0.5, 2.5]" in why for _, why in r.tried)
 
 
 def test_an_error_large_against_the_motion_is_not_asymptotic():
