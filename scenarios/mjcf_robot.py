@@ -35,8 +35,13 @@ removed, each with a note saying what and how much (validate runs the
 conservative system in free space); equality constraints are refused, since
 they couple or close chains and so change the system itself, as is a
 ``ref`` on a body with several joints (its product chart would need an
-offset).  The file's gravity applies to a grounded robot; a free base runs
-without gravity unless ``--gravity`` is given (a note says so).
+offset).  A ``<contact><pair>`` is noted with the contacts.  A mocap body
+is welded to the world where the file places it (MuJoCo moves it only
+through ``mocap_pos``, which validate does not drive), with a note.  The
+file's gravity applies to a grounded robot (none where the file says
+``<flag gravity="disable"/>``, with a note); a free base runs without
+gravity unless ``--gravity`` is given (a note says so).  :func:`read_files`
+lists the files MuJoCo reads, checked regular before it opens them.
 
 Every refusal is a ``ValueError`` whose message starts with ``<file> (MJCF):``.
 MuJoCo is imported when a file is loaded, as the adapters import their engines.

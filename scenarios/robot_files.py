@@ -11,7 +11,8 @@ parser's diagnosis.  A file neither identifies is refused.
 (:mod:`.mjcf_robot`), SDF through Drake's parser (:mod:`.sdf_robot`).  Every
 refusal is one line that starts with ``<file> (<FORMAT>):``; the notes list
 what the import stripped (damping, armature, actuators, ...), one per
-feature, for the terminal, ``summary.json`` and the report.
+feature, for the terminal, ``summary.json`` and the report; ``files`` every
+file the import read, with its hash (:mod:`.provenance`).
 """
 from __future__ import annotations
 
