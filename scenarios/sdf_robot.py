@@ -177,7 +177,7 @@ def survey(path) -> tuple[list[Path], list[str]]:
         if root is None or root.tag != "sdf":            # a URDF or MJCF include: Drake's own readers
             continue
         for joint in root.iter("joint"):
-            mimic = next((m for tag in ("mimic", "drake_mimic") for m in joint.iter(tag)), None)
+            mimic = next((m for m in joint.iter() if m.tag.rsplit("}", 1)[-1] in ("mimic", "drake_mimic")), None)
             if mimic is not None:
                 raise ValueError(f"{src}: joint {joint.get('name')!r}: <mimic> couples it to joint "
                                  f"{mimic.get('joint')!r}, which the reference does not support (and Drake's "

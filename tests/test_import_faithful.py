@@ -44,7 +44,7 @@ _INERTIA = "<inertial><mass>{m}</mass><inertia><ixx>{a}</ixx><iyy>{b}</iyy><izz>
 
 
 def _sdf(tmp_path, base_inertial=_INERTIA.format(m=1, a=0.1, b=0.1, c=0.1), axis_extra="", name="robot.sdf",
-         model="m", version="1.9"):
+         model="m", version="1.9", joint_extra=""):
     f = tmp_path / name
     f.write_text(f"""<?xml version="1.0"?>
 <sdf version="{version}"><model name="{model}">
@@ -53,7 +53,7 @@ def _sdf(tmp_path, base_inertial=_INERTIA.format(m=1, a=0.1, b=0.1, c=0.1), axis
  <link name="l2">{_INERTIA.format(m=1, a=0.1, b=0.1, c=0.1)}</link>
  <joint name="j1" type="revolute"><parent>base</parent><child>l1</child><axis><xyz>0 0 1</xyz></axis></joint>
  <joint name="j2" type="revolute"><parent>l1</parent><child>l2</child><axis><xyz>1 0 0</xyz>{axis_extra}</axis>
- </joint>
+ {joint_extra}</joint>
 </model></sdf>
 """)
     return f
@@ -79,10 +79,17 @@ def test_sdf_negative_mass_exits_2_in_one_line(tmp_path, capsys):
 
 
 @pytest.mark.crosscheck
-@pytest.mark.parametrize("mimic", ['<mimic joint="j1"><multiplier>2</multiplier><offset>0</offset></mimic>'])
-def test_sdf_mimic_is_refused(tmp_path, mimic):
-    """SDF 1.11's <mimic>: Drake's continuous plant drops the coupling (the joints would move independently)."""
-    f = _sdf(tmp_path, axis_extra=mimic, version="1.11")
+_DRAKE_MIMIC = '<drake:mimic joint="j1" multiplier="2" offset="0"/>'
+
+
+@pytest.mark.parametrize("mimic, drake_mimic, xmlns", [
+    ('<mimic joint="j1"><multiplier>2</multiplier><offset>0</offset></mimic>', "", ""),
+    ("", _DRAKE_MIMIC, ""), ("", _DRAKE_MIMIC, ' xmlns:drake="http://drake.mit.edu"')])
+def test_sdf_mimic_is_refused(tmp_path, mimic, drake_mimic, xmlns):
+    """SDF 1.11's <mimic>: Drake's continuous plant drops the coupling (the joints would move independently);
+    Drake's own <drake:mimic>, with its namespace declared or not, is refused the same way."""
+    f = _sdf(tmp_path, axis_extra=mimic, joint_extra=drake_mimic, version="1.11")
+    f.write_text(f.read_text().replace('<sdf version="1.11">', f'<sdf version="1.11"{xmlns}>'))
     _one_line_refusal(f, "joint 'j2': <mimic> couples it to joint 'j1'")
 
 
