@@ -78,10 +78,10 @@ def test_sdf_negative_mass_exits_2_in_one_line(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.crosscheck
 _DRAKE_MIMIC = '<drake:mimic joint="j1" multiplier="2" offset="0"/>'
 
 
+@pytest.mark.crosscheck
 @pytest.mark.parametrize("mimic, drake_mimic, xmlns", [
     ('<mimic joint="j1"><multiplier>2</multiplier><offset>0</offset></mimic>', "", ""),
     ("", _DRAKE_MIMIC, ""), ("", _DRAKE_MIMIC, ' xmlns:drake="http://drake.mit.edu"')])
