@@ -86,8 +86,8 @@ def compile_mjcf(path):
 
 def read_files(path) -> list[Path]:
     """The files MuJoCo reads to compile the file, each checked a regular file before MuJoCo opens it
-    (:mod:`.provenance`): the file, its ``<include>`` files (resolved against the main file's folder first,
-    then the including file's, as MuJoCo does), then the mesh, height-field, skin and texture files of the
+    (:mod:`.provenance`): the file, its ``<include>`` and ``<asset><model>`` files (resolved against the main
+    file's folder first, then the including file's, as MuJoCo does), then the mesh, height-field, skin and texture files of the
     parsed model (``meshdir`` / ``texturedir`` against the main file's folder).  References that do not
     resolve are left to MuJoCo's own diagnosis."""
     import mujoco
@@ -97,7 +97,8 @@ def read_files(path) -> list[Path]:
     while todo:
         including = todo.pop(0)
         root = xml_root(including)
-        for inc in [] if root is None else root.iter("include"):
+        refs = [] if root is None else [*root.iter("include"), *(m for a in root.iter("asset") for m in a.iter("model"))]
+        for inc in refs:                 # <include file> and <asset><model file> (a model to attach)
             name = inc.get("file") or ""
             found = next((c for c in (folder / name, including.resolve().parent / name)
                           if name and os.path.exists(c)), None)

@@ -163,7 +163,8 @@ def survey(path) -> tuple[list[Path], list[str]]:
     """The files Drake reads to parse the file (it and its ``<include>`` targets, recursively; no geometry
     is loaded), each checked a regular file before Drake opens it (:mod:`.provenance`), and the notes on what
     the file leaves to SDFormat's defaults.  Refused: an include that is not an SDF, URDF or MJCF file (Drake
-    would drop it without a word), and ``<mimic>`` (Drake's continuous plant ignores the coupling, so the
+    would drop it without a word), an MJCF include (Drake's MJCF reader is not MuJoCo's compiler, whose reading
+    redham takes for MJCF, and Drake 1.51 aborts the process on some), and ``<mimic>`` (Drake's continuous plant ignores the coupling, so the
     joints would move independently)."""
     from pydrake.multibody.parsing import PackageMap
     main = Path(path)
@@ -174,7 +175,7 @@ def survey(path) -> tuple[list[Path], list[str]]:
     while todo:
         f = todo.pop(0)
         root = xml_root(f)
-        if root is None or root.tag != "sdf":            # a URDF or MJCF include: Drake's own readers
+        if root is None or root.tag != "sdf":            # a URDF include: Drake's URDF reader (no includes)
             continue
         for joint in root.iter("joint"):
             mimic = next((m for m in joint.iter() if m.tag.rsplit("}", 1)[-1] in ("mimic", "drake_mimic")), None)
@@ -198,7 +199,11 @@ def survey(path) -> tuple[list[Path], list[str]]:
             files.extend(config)
             regular_file(target, f"{src}: included file")
             kind = getattr(xml_root(target), "tag", None)
-            if kind not in ("sdf", "robot", "mujoco"):
+            if kind == "mujoco":
+                raise ValueError(f"{src}: <include> {uri!r} ({target}) is an MJCF file, which Drake would read with "
+                                 f"its own MJCF parser, not MuJoCo's compiler (redham's reading of MJCF; Drake "
+                                 f"{_drake_version()} also aborts on some): validate the MJCF file by itself")
+            if kind not in ("sdf", "robot"):
                 what = f"its root element is <{kind}>" if kind else "it is not well-formed XML"
                 raise ValueError(f"{src}: <include> {uri!r} ({target}) is not an SDF, URDF or MJCF file ({what}); "
                                  f"Drake would drop it without a word")

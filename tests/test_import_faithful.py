@@ -137,6 +137,19 @@ def test_sdf_include_of_a_file_of_no_robot_format_is_refused(tmp_path, text, wha
     assert what in msg and "not an SDF, URDF or MJCF file" in msg
 
 
+@pytest.mark.crosscheck
+def test_sdf_include_of_an_mjcf_file_is_refused_before_drake_reads_it(tmp_path):
+    """Drake's own MJCF reader is not MuJoCo's compiler, and Drake 1.51 aborts the whole process (a failed
+    DRAKE_DEMAND, exit 1, no message of redham's) on an MJCF file with a model name included in an SDF world."""
+    (tmp_path / "arm.xml").write_text('<mujoco model="arm"><worldbody><body name="a"><joint name="j" type="hinge"/>'
+                                      '<geom size=".1" mass="1"/></body></worldbody></mujoco>')
+    world = tmp_path / "world.sdf"
+    world.write_text(f'<sdf version="1.9"><world name="w"><include><uri>file://{tmp_path / "arm.xml"}</uri>'
+                     f'</include></world></sdf>')
+    msg = _one_line_refusal(world, "is an MJCF file, which Drake would read with its own MJCF parser")
+    assert msg.endswith("validate the MJCF file by itself"), msg
+
+
 # --------------------------------------------------------------------------- MJCF
 
 _PENDULUM = """<mujoco>{head}<worldbody>{bodies}
@@ -256,11 +269,16 @@ def test_mjcf_files_read_are_recorded_and_those_outside_named(tmp_path):
                                      '</worldbody></mujoco>')
     _binary_stl(meshes / "tet.stl")
     (robot / "local.xml").write_text('<mujoco><asset><mesh name="tet" file="tet.stl"/></asset></mujoco>')
+    (robot / "finger.xml").write_text('<mujoco><worldbody><body name="f"><joint name="fj" type="hinge"/>'
+                                      '<geom size=".1" mass="1" contype="0" conaffinity="0"/></body></worldbody>'
+                                      '</mujoco>')
     f = _mjcf(robot, head='<compiler meshdir="../meshes"/><include file="local.xml"/>'
-                          '<include file="../shared/part.xml"/>')
-    sc = robot_file_scenario(f, base="fixed", joint_rates=[0.1, 0.2])
+                          '<include file="../shared/part.xml"/><asset><model name="fm" file="finger.xml"/></asset>')
+    f.write_text(f.read_text().replace('<geom size=".1" pos="0 0 -0.5"', '<attach model="fm" body="f" prefix="x_"/>'
+                                       '<geom size=".1" pos="0 0 -0.5"'))
+    sc = robot_file_scenario(f, base="fixed", joint_rates=[0.1, 0.2, 0.3])
     files = sc.params["import"]["files"]
-    expected = [f, robot / "local.xml", shared / "part.xml", meshes / "tet.stl"]
+    expected = [f, robot / "local.xml", shared / "part.xml", robot / "finger.xml", meshes / "tet.stl"]
     assert [r["path"] for r in files] == [str(p.resolve()) for p in expected]
     assert [r["sha256"] for r in files] == [_sha(p) for p in expected]
     assert [r["bytes"] for r in files] == [p.stat().st_size for p in expected]
