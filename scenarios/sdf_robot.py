@@ -32,8 +32,8 @@ geometry are removed with a note each; constraints (Drake's coupler,
 distance, ball and weld constraints, SDF gearbox joints) and ``<mimic>`` are
 refused.  What Drake would change without a word is refused or stated
 (:func:`survey`, docs/design.md §5.3): an inertia Drake finds invalid (it
-puts its default, mass 1, in its place) and an include of a file of no robot
-format are refused; SDFormat's default inertial, where a link gives none, is
+puts its default, mass 1, in its place) and an include of an MJCF file or of
+a file of no robot format are refused; SDFormat's default inertial, where a link gives none, is
 noted.  :func:`survey` also lists the files Drake reads, checked regular.  Gravity: the plant's (Drake's default
 0 0 -9.81) for a grounded robot, none on a free base unless ``--gravity``.
 
