@@ -108,5 +108,6 @@ def outside_note(robot, files) -> list[str]:
     outside = [str(f) for f in dict.fromkeys(Path(f).resolve() for f in files) if not f.is_relative_to(folder)]
     if not outside:
         return []
-    return [f"read {len(outside)} file{'s' if len(outside) > 1 else ''} outside the robot's folder {folder}: "
-            f"{', '.join(outside)} (summary.json import.files has their hashes)"]
+    many = len(outside) > 1
+    return [f"read {len(outside)} file{'s' if many else ''} outside the robot's folder {folder}: "
+            f"{', '.join(outside)} (summary.json import.files has {'their hashes' if many else 'its hash'})"]
