@@ -287,17 +287,17 @@ def assess(summary: dict, conformance: list[dict], runs: dict[str, tuple[np.ndar
         notes.setdefault(e, []).append(note)
         tests.setdefault(e, []).append((outcome, r.get("limit_test") or {}))
     verdicts = {}
-    disagree = _references_disagree(floor)
+    untested = None
+    if floor["motion_m"] < floor["motion_min_m"]:
+        disagree = _references_disagree(floor)
+        untested = (("inconclusive", disagree, "the references disagree") if disagree else
+                    ("vacuous", f"nothing was tested: the reference moved {floor['motion_m']:.1e} m, below "
+                                f"{MOTION_FACTOR:g} x its floor ({floor['motion_min_m']:.1e} m); give a state with "
+                                f"motion (drop --at-rest, --joint-rates, --base-twist or --gravity)", "nothing moved"))
     for c in conformance:
         e = c["engine"]
         verdicts[e] = _verdict(c, [r for r in summary["runs"] if r["engine"] == e], notes.get(e, []),
-                               tests.get(e, []), summary["duration"])
-        if floor["motion_m"] < floor["motion_min_m"] and verdicts[e]["verdict"] in ("pass", "fail", "inconclusive"):
-            verdicts[e] = ({"verdict": "inconclusive", "line": disagree} if disagree else
-                           {"verdict": "vacuous",
-                            "line": f"nothing was tested: the reference moved {floor['motion_m']:.1e} m, below "
-                                    f"{MOTION_FACTOR:g} x its floor ({floor['motion_min_m']:.1e} m); give a "
-                                    f"state with motion (drop --at-rest, --joint-rates, --base-twist or --gravity)"})
+                               tests.get(e, []), summary["duration"], untested)
     summary["verdicts"] = verdicts
     summary["conformance"] = conformance
     return summary
@@ -315,36 +315,49 @@ def _references_disagree(floor: dict) -> str | None:
             f"disagreement grows with time)")
 
 
-def power_of(c: dict, tests: list[tuple[str, dict]], duration: float) -> dict:
+def power_of(c: dict, tests: list[tuple[str, dict]], duration: float, no_bias: str | None = None) -> dict:
     """A verdict's power: the smallest relative acceleration error the conformance would have caught (its
     ``accel_power_rel``) and the smallest trajectory bias (m) a limit test would have caught (the smallest over
-    the engine's resolved configurations, over its horizon), and the words."""
-    accel = c.get("accel_power_rel")
-    resolved = [t for o, t in tests if o in ("pass", "fail")]
+    the engine's resolved configurations, over its horizon; none, and ``no_bias`` says why, when nothing was
+    resolved), and the words."""
+    accel = c.get("accel_power_rel") if c.get("status") == "ok" else None
+    resolved = [t for o, t in tests if o in ("pass", "fail")] if no_bias is None else []
     best = min(resolved, key=lambda t: t["bias_power_m"]) if resolved else None
-    bias = best["bias_power_m"] if best else None
-    horizon = best["horizon_s"] if best else None
-    words = ("would have caught " + (f"an acceleration error >= {accel:.0e}" if accel is not None else
-                                     "no acceleration error (not probed)")
-             + (f" and a bias >= {bias:.0e} m" + (f" (over the first {horizon:g} s)" if horizon < duration - 1e-9
-                                                   else "") if bias is not None else
-                " and no trajectory bias (no fixed-step configuration resolved)"))
-    return {"accel_rel": accel, "bias_m": bias, "bias_horizon_s": horizon, "words": words}
+    bias, horizon = (best["bias_power_m"], best["horizon_s"]) if best else (None, None)
+    if bias is not None:
+        bias_words = f"a bias >= {bias:.0e} m" + (f" (over the first {horizon:g} s)" if horizon < duration - 1e-9
+                                                   else "")
+    else:
+        bias_words = f"no trajectory bias ({no_bias or 'no fixed-step configuration resolved'})"
+    accel_words = (f"an acceleration error >= {accel:.0e}" if accel is not None else
+                   "no acceleration error (not probed)")
+    return {"accel_rel": accel, "bias_m": bias, "bias_horizon_s": horizon,
+            "words": f"would have caught {accel_words} and {bias_words}"}
 
 
 def _conformance_head(c: dict) -> str:
     return f"mass matrix matches the reference to {c['mass_matrix_rel_max']:.1e} at {c['states']} states"
 
 
-def _verdict(c: dict, mine: list[dict], notes: list[str], tests: list[tuple[str, dict]], duration: float) -> dict:
+def _verdict(c: dict, mine: list[dict], notes: list[str], tests: list[tuple[str, dict]], duration: float,
+             untested: tuple[str, str, str] | None = None) -> dict:
+    """One engine's verdict, line and power.  ``untested``: (verdict, line, why no bias) when the reference's
+    motion tested nothing (vacuous, or the references disagree); a conformance mismatch fails regardless."""
     if c["status"] != "ok":
-        return {"verdict": c["status"] if c["status"] == "unsupported" else "fail", "line": c.get("reason", "")}
+        word = c["status"] if c["status"] == "unsupported" else "fail"
+        return {"verdict": word, "line": c.get("reason") or "",
+                "power": power_of(c, [], duration, "the engine was not run" if word == "unsupported" else
+                                  "the conformance did not finish")}
     head = _conformance_head(c)
-    power = power_of(c, tests, duration)
     if not c["passed"]:
-        return {"verdict": "fail", "line": head + f" (bound {MASS_MATRIX_TOL:g})", "power": power}
+        return {"verdict": "fail", "line": head + f" (bound {MASS_MATRIX_TOL:g})",
+                "power": power_of(c, tests, duration)}
+    if untested:
+        power = power_of(c, tests, duration, untested[2])
+        return {"verdict": untested[0], "line": f"{power['words']}; {untested[1]}", "power": power}
+    power = power_of(c, tests, duration)
     outcomes = {o for o, _ in tests}
-    failed = [r for r in mine if r["status"] == "failed"] or "fail" in outcomes
+    failed = any(r["status"] == "failed" for r in mine) or "fail" in outcomes
     extra = notes + [f"{r['id']} {r['status']}: {r['reason']}" for r in mine if r["status"] != "ok"]
     verdict = "fail" if failed else "inconclusive" if "inconclusive" in outcomes else "pass"
     return {"verdict": verdict, "line": "; ".join([power["words"], head] + extra), "power": power}

@@ -186,8 +186,8 @@ def _kuka() -> str:
 def test_a_fast_clock_on_a_first_order_engine_fails_and_the_correct_engine_passes(tmp_path):
     """tests/fast_clock_mujoco.py: MuJoCo euler (first order) whose clock runs 1e-4 fast, on the KUKA fixed base
     under gravity.  Its error halves with the step (order 1.00, what the two-point test passed); its dt -> 0
-    limit is 7.7e-5 m off the reference (measured), beyond the limit test's 1.5e-6 m.  Undamaged MuJoCo euler
-    in the same run passes."""
+    limit is 7.7e-5 m off the reference (measured), beyond the limit test's 1.5e-6 m (the two-point test it
+    replaced passed it: pose error 1.7e-3 m, order 0.95).  Undamaged MuJoCo euler in the same run passes."""
     out = tmp_path / "out"
     env = {**os.environ, "REDHAM_PLUGINS": "fast_clock_mujoco", "PYTHONPATH": str(Path(__file__).parent)}
     r = subprocess.run([sys.executable, "-m", "redham", "validate", _kuka(), "--base", "fixed", "--engines",
@@ -206,6 +206,8 @@ def test_a_fast_clock_on_a_first_order_engine_fails_and_the_correct_engine_passe
     assert good["within_budget"] is True and fast["within_budget"] is False
     assert all(runs[p]["within_budget"] is False for p in fast["budget_source"]["paired_runs"])
     assert "would have caught" in r.stdout and "a bias >= " in v["mujoco"]["line"]
+    report = (out / "report.html").read_text()
+    assert "validation failed" in report and "would have caught" in report
 
 
 def test_a_fixed_base_with_only_the_reduced_reference_is_refused_in_one_line(tmp_path, capsys):
