@@ -279,8 +279,13 @@ def import_notes(rows: list[dict]) -> list[str]:
     return out
 
 
+#: The verdicts listed in full under the table (each exits 1).
+BAD_VERDICTS = ("fail", "vacuous", "inconclusive")
+
+
 def _cell(v: str | None) -> str:
-    return {"pass": "pass", "fail": "**FAIL**", "vacuous": "**VACUOUS**", "unsupported": "unsupported"}.get(v, "—")
+    return {"pass": "pass", "fail": "**FAIL**", "vacuous": "**VACUOUS**", "inconclusive": "**INCONCLUSIVE**",
+            "unsupported": "unsupported"}.get(v, "—")
 
 
 def counts(rows: list[dict]) -> dict:
@@ -322,8 +327,9 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
         f"{c['unclassified']}. Vacuous validations: {c['vacuous']}.** Engine verdicts over the validated rows: "
         f"{ev}.",
         "",
-        "A verdict is `pass` when each fixed-step configuration's pose error converges at its nominal order from "
-        "dt to dt/2 or lies within 100x the reference's measured floor, `unsupported` when the engine cannot "
+        "A verdict is `pass` when each fixed-step configuration's dt -> 0 limit (Richardson, from dt, dt/2, dt/4) "
+        "agrees with the reference (docs/convergence.md, \"The limit test\"), `inconclusive` when its steps are not "
+        "asymptotic on any horizon, `unsupported` when the engine cannot "
         "represent the model (reasons below), `vacuous` when the reference moved less than 10^4 x its floor (docs/design.md "
         "§5.3). *reference-reduced*: its status and realtime factor (a fixed base has none: `unsupported`); over a "
         "0.1 s run in a fresh worker on a shared machine, that factor includes loading the compiled kernels "
@@ -347,12 +353,12 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
             body.append(f"| {r['robot']} | {r['source']} | {r['format']} | {r['base']} | — | — | {opts} | "
                         + " | ".join("—" for _ in ENGINES) + f" | — | {r['wall_s']:.0f} | {kind}: {what} "
                         f"(`{r['line'].replace('|', '/')[:220]}`) |")
-    fails = [r for r in rows if r["status"] == "validated" and any(v in ("fail", "vacuous")
+    fails = [r for r in rows if r["status"] == "validated" and any(v in BAD_VERDICTS
                                                                     for v in r["verdicts"].values())]
-    tail = ["", "## Failed or vacuous verdicts, in full", ""]
+    tail = ["", "## Failed, vacuous or inconclusive verdicts, in full", ""]
     for r in fails:
         for e, v in r["verdicts"].items():
-            if v in ("fail", "vacuous"):
+            if v in BAD_VERDICTS:
                 tail.append(f"* {r['robot']} ({r['base']}), {e}: {r['lines'][e]}")
     if not fails:
         tail.append("None.")
