@@ -222,7 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--engines", help=_ENGINES_HELP)
     v.add_argument("--integrator", help=_INTEGRATOR_HELP)
     v.add_argument("--dt", type=float, metavar="SECONDS",
-                   help=_DT_HELP + "; fixed-step integrators also run at dt/2, which must divide both too")
+                   help=_DT_HELP + "; fixed-step integrators also run at dt/2 and dt/4, which must divide both too")
     v.add_argument("--out", metavar="DIR", help=_OUT_HELP % "ROBOT")
     v.add_argument("--force", action="store_true", help=_FORCE_HELP)
     v.add_argument("--workers", type=int, default=2, help=_WORKERS_HELP)
