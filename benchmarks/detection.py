@@ -114,15 +114,15 @@ def caught_by(summary: dict, engine: str, kind: str) -> tuple[str, list[str]]:
         if c.get("status") not in (None, "ok", "unsupported"):
             checks.append(f"conformance {c['status']}")
     mine = [r for r in summary.get("runs", []) if r.get("engine") == engine]
-    if any(r.get("within_budget") is False for r in mine):
-        checks.append("budget")
+    if any(r.get("within_budget") is False for r in mine):      # validate's budget is its trajectory test
+        checks.append("trajectory" if kind == "validate" else "budget")
     if any(r.get("status") == "failed" for r in mine):
         checks.append("failed run")
     if kind == "validate":
         v = (summary.get("verdicts") or {}).get(engine, {})
         outcome = v.get("verdict", "missing")
-        if outcome == "fail" and not checks:
-            checks.append("trajectory")
+        if outcome == "fail" and not checks:        # a verdict failed by nothing above: validate's own line
+            checks.append("verdict")
         return outcome, sorted(set(checks))
     if checks:
         return "fail", sorted(set(checks))
@@ -191,7 +191,7 @@ def _key(job) -> str:
 # --------------------------------------------------------------------------- the table
 
 _ABBREV = {"mass matrix": "M", "accelerations": "A", "step consistency": "S", "energy/momentum": "E",
-           "trajectory": "T", "budget": "B", "failed run": "F"}
+           "trajectory": "T", "budget": "B", "failed run": "F", "verdict": "V"}
 
 
 def _cell(row: dict | None) -> str:

@@ -1,6 +1,7 @@
 """The committed tolerance budgets, ``harness/budgets.json``, drawn from convergence studies (docs/convergence.md).
 
-A budget holds a run to ``safety * C * dt^p`` on ``com_error_max_m``.
+At each studied step a budget bounds every metric the run exercises by :func:`redham.harness.budgets.regression_limit`
+of its measured value (``points``); between steps it holds the COM error to ``safety * C * dt^p``.
 :func:`budget_entry` draws one from a study of :mod:`redham.harness.convergence`;
 :class:`BudgetFile` files the entries of a command's studies into the file,
 keeping every key and entry other writers put there (the rover's contact
@@ -22,25 +23,27 @@ from pathlib import Path
 from redham.engines.base import get_engine
 
 from . import results
-from .budgets import budget_key
+from .budgets import WIDTH_REASON, budget_key, regression_limit, widths
+from .metrics import METRICS
 from .order_fit import FLOOR_FACTOR, envelope
 from .runner import machine, redham_version, versions
 
-#: Safety factor of every committed budget.  Each budget is an envelope of errors measured on this machine
-#: with pinned engine versions, so the factor is not for noise in those numbers (fixed-step runs repeat
-#: bit for bit); it absorbs what the study did not sample: steps between and around the studied ones,
-#: other horizons up to the studied one, and platform-level floating-point differences (other BLAS, CPU).
-#: 10 is one order of magnitude: a change that loses one order of accuracy at a given step fails the
-#: budget; a change of order (e.g. a first-order path in a second-order scheme) is caught sooner by the
-#: crosscheck's convergence-order test.
+#: Safety factor of the COM envelope ``C dt^p``, the bound at steps that were not studied (at a studied step
+#: every metric has its measured bound, ``points``).  It absorbs what the study did not sample: steps between
+#: and around the studied ones, where the fitted power law is not exact.  10 is one order of magnitude: a
+#: change that loses one order of accuracy at such a step fails it.
 SAFETY = 10.0
+#: The metrics a studied step bounds where its run measured them: every judged, machine-independent metric
+#: of the registry that a study records (harness/convergence.py run_record).
+POINT_METRICS = tuple(k for k, m in METRICS.items() if m.better == "lower" and not m.timing)
 
 #: The crosscheck scenarios (at least these four, the brief of issue 5).
 CROSSCHECK_SCENARIOS = ("spacecraft6dof", "joint-zoo", "free-body", "kuka-free")
 
 #: What the file's convergence keys say about themselves (written into it).
-ABOUT = ("Tolerance budgets of com_error_max_m = safety * C * dt^p per scenario/engine/integrator, from "
-         "convergence studies (harness/convergence.py; benchmarks/convergence.py writes this file). "
+ABOUT = ("Tolerance budgets per scenario/engine/integrator: at each studied step (points) every metric the run "
+         "measured, bounded by measured + max(atol, rtol x measured) (widths, width_reason); between studied steps "
+         "com_error_max_m <= safety * C * dt^p; from convergence studies (harness/convergence.py; benchmarks/convergence.py writes this file). "
          "Tests and reports read it; they never recompute it.")
 METHOD = ("each engine from the scenario's initial state at every step of the sweep "
           "(steps divide the 0.01 s sample interval), COM error max over bodies and "
@@ -49,10 +52,10 @@ METHOD = ("each engine from the scenario's initial state at every step of the sw
           "instability (harness/convergence.py); runs in 2 parallel worker processes on "
           "a shared 2-core machine (wall times are indicative); per scenario under "
           "'convergence_studies': when, by which command, on which commit, engine versions")
-SAFETY_REASON = ("one order of magnitude over an envelope of measured errors: covers steps between and "
-                 "around the studied ones, shorter horizons and platform-level floating-point "
-                 "differences; a change losing an order of accuracy fails it (see SAFETY in "
-                 "harness/budget_writer.py)")
+SAFETY_REASON = ("the COM envelope between studied steps only: one order of magnitude over a power law fitted "
+                 "to the measured errors, for the steps between and around the studied ones; a change losing "
+                 "an order of accuracy fails it (see SAFETY in harness/budget_writer.py); at a studied step the "
+                 "measured bounds apply (width_reason)")
 
 
 # --------------------------------------------------------------------------- one budget
@@ -63,7 +66,12 @@ def budget_entry(study: dict, default_dt: float, date: str, redham_version: str)
     if not dts:
         return None
     C, p, source = _bound(study, dts, errs, default_dt, date)
-    return {"C": C, "p": p, "safety": SAFETY, "duration": study["duration"], "dts": study["dts"],
+    w = widths(list(POINT_METRICS), bool(study["fixed_step"]), study["reference_floor_m"], study["system_size_m"])
+    points = _points(study, w)
+    bounded = {m for pt in points for m in pt["bounds"]}
+    return {"C": C, "p": p, "safety": SAFETY, "duration": study["duration"], "points": points,
+            "widths": {m: w[m] for m in POINT_METRICS if m in bounded}, "width_reason": WIDTH_REASON,
+            "dts": study["dts"],
             "errors": study["errors"], "dt_range": [dts[0], dts[-1]],
             "fitted_order": study["fitted_order"], "C_fit": study["C"], "order_code": study["order_code"],
             "order_note": study["order_note"], "window_dts": study["window_dts"],
@@ -72,6 +80,17 @@ def budget_entry(study: dict, default_dt: float, date: str, redham_version: str)
             "orientation_errors": study["orientation_errors"], "wall_time_s": study["wall_time_s"],
             "date": date, "engine_version": study["engine_version"], "redham_version": redham_version,
             "source": source}
+
+
+def _points(study: dict, w: dict) -> list[dict]:
+    """Per finished run of the study: its step, measured metrics and their bounds."""
+    out = []
+    for r in sorted(study["runs"], key=lambda r: r["dt"]):
+        measured = {m: r[m] for m in POINT_METRICS if r.get(m) is not None} if r["status"] == "ok" else {}
+        if measured:
+            out.append({"dt": r["dt"], "measured": measured,
+                        "bounds": {m: regression_limit(v, w[m]["rtol"], w[m]["atol"]) for m, v in measured.items()}})
+    return out
 
 
 def _covered_errors(study: dict) -> tuple[list[float], list[float]]:
@@ -92,12 +111,14 @@ def _bound(study: dict, dts: list[float], errs: list[float], default_dt: float, 
         return C, p, (f"convergence study {date}, {study['duration']:g} s: order {p:.3f} fitted "
                       f"({study['order_note']}); C fitted {study['C']:.4g}, raised to {C:.4g} so that C dt^p "
                       f"covers the measured COM error at every studied step ({rng}, floor-dominated steps "
-                      f"included); safety {SAFETY:g}")
+                      f"included); safety {SAFETY:g} between studied steps; at a studied step every metric is "
+                      f"bounded by its measured value (points, widths)")
     C, p = envelope(dts, errs, None, float(study["nominal_order"] or 0), default_dt)
     return C, p, (f"convergence study {date}, {study['duration']:g} s: order not measurable "
                   f"({study['order_code']}: {study['order_note']}); budget = the measured COM errors at the "
                   f"studied steps ({rng}): C dt^p, p in [0, nominal] chosen as the smallest power-law envelope "
-                  f"of them at dt = {default_dt:g} s; safety {SAFETY:g}")
+                  f"of them at dt = {default_dt:g} s; safety {SAFETY:g} between studied steps; at a studied step "
+                  f"every metric is bounded by its measured value (points, widths)")
 
 
 def _first_reason(study: dict) -> str | None:

@@ -1,10 +1,14 @@
 """Tolerance budgets: committed data from measured convergence studies, never recomputed by the tests.
 
-``harness/budgets.json`` holds, per (scenario, engine, integrator), the constant
-C and order p fitted to the COM error against the reference, e = C dt^p, from
-a convergence study (``benchmarks/convergence.py``), the
-safety factor applied, and when and how it was measured.  The bound a run is
-held to is ``safety * C * dt^p`` on ``com_error_max_m``.
+``harness/budgets.json`` holds, per (scenario, engine, integrator), a convergence study
+(``benchmarks/convergence.py``) of the run at each studied step, and two kinds of bound drawn from it:
+
+* at a studied step (``points``): every metric the scenario exercises -- COM and orientation error,
+  energy and momentum drift, the engine-native drifts -- each bounded by :func:`regression_limit` of its
+  measured value, with the widths of :func:`widths` (the file states them and why).  It applies to the
+  studied horizon or a shorter one (every bounded metric is a maximum over the samples).
+* at any other step: the COM error only, ``safety * C * dt^p`` (the constant C and order p fitted to
+  ``e = C dt^p``), a coarse bound between studied steps.
 
 Contact runs (the rover's free base on a ground plane, docs/engines.md) have no
 nominal convergence order: their entries carry ``horizons``, a list of
@@ -33,7 +37,57 @@ import json
 from functools import lru_cache
 from pathlib import Path
 
+from .order_fit import FLOOR_FACTOR
+
 BUDGET_FILE = Path(__file__).with_name("budgets.json")
+
+
+# --------------------------------------------------------------------------- what a regression is
+
+#: Relative width of a fixed-step run's metrics.  Fixed-step runs repeat bit for bit on one machine, and were
+#: bit-identical across the newest engine releases and Python 3.11 -> 3.12 (docs/engine-versions.md); between
+#: the budgets of 2026-12-13 and those of 2026-12-24 (redham's reference and adapters changed in between) the
+#: COM errors at 177 studied steps above 1e4 x the reference floor moved by at most 1.2e-6 relative, all within
+#: the floor term below.  The platform (CPU, BLAS, compiler) was not measured: 1e-6 is the headroom left for it
+#: over the measured spread, three orders under the smallest effect of a 1e-4 defect (docs/detection.md).
+FIXED_STEP_RTOL = 1e-6
+#: Relative width of an error-controlled run's metrics: its error is set by the accepted-step sequence, which
+#: a round-off-level change of its inputs moves; between the same two sets of studies Drake rk3's COM error
+#: moved by up to 21 % (kuka-free, dt = 0.002 s), its orientation error by 21 %.  1.0 (a doubling) is ~5x that.
+ERROR_CONTROLLED_RTOL = 1.0
+#: Absolute width of a relative drift (energy over S_E, momentum over S_P, S_L): the float64 floor of a drift
+#: of O(1) sums (~1e-16 per operation) far below it; also compare's default for a metric without a floor.
+DRIFT_ATOL = 1e-12
+#: Why, in one sentence (written into budgets.json beside the widths).
+WIDTH_REASON = ("bound = measured + max(atol, rtol x measured) (harness/budgets.py regression_limit, the rule "
+                "redham compare applies too); rtol 1e-6 for a fixed-step run (bit-identical across the measured "
+                "engine releases and Pythons; 1.2e-6 relative the largest move across redham's own changes, "
+                "within the floor term; the rest headroom for platforms not measured), 1.0 for an "
+                "error-controlled one (moved by up to 21 % across redham's changes); atol FLOOR_FACTOR (100) x "
+                "the reference's floor for the COM error (m), the same over the system's size for the "
+                "orientation error (rad), 1e-12 for a relative drift")
+
+
+def regression_limit(baseline: float, rtol: float, atol: float, better: str = "lower") -> float:
+    """The worst value of a metric that is not a regression from ``baseline``: ``baseline + max(atol, rtol
+    |baseline|)`` (``better == "higher"``: minus).  The one rule: the budget writer bounds a measured value by
+    it, and ``redham compare`` judges a new run against its baseline by it."""
+    w = max(atol, rtol * abs(baseline))
+    return baseline + w if better == "lower" else baseline - w
+
+
+def widths(metrics: list[str], fixed_step: bool, floor_m: float | None, size_m: float | None) -> dict[str, dict]:
+    """``{metric: {"rtol", "atol"}}`` of a run (see the constants above)."""
+    out = {}
+    for m in metrics:
+        if m == "com_error_max_m" and floor_m:
+            atol = FLOOR_FACTOR * floor_m
+        elif m == "orientation_error_max_rad" and floor_m and size_m:
+            atol = FLOOR_FACTOR * floor_m / size_m
+        else:
+            atol = DRIFT_ATOL
+        out[m] = {"rtol": FIXED_STEP_RTOL if fixed_step else ERROR_CONTROLLED_RTOL, "atol": atol}
+    return out
 
 
 class BudgetFileMissing(RuntimeError):
@@ -82,6 +136,9 @@ def budget_for(scenario: str, engine: str, integrator: str | None, dt: float | N
         return dict(h["bounds"])
     if entry is None or duration > entry["duration"] + 1e-9:
         return None
+    at = [p for p in entry.get("points", []) if _same(dt, p["dt"])]
+    if at:
+        return dict(at[0]["bounds"])
     return {"com_error_max_m": entry["safety"] * entry["C"] * dt ** entry["p"]}
 
 
@@ -94,7 +151,8 @@ def budget_provenance(scenario: str, engine: str, integrator: str | None) -> dic
         return {k: entry.get(k) for k in ("safety", "rate_tolerance", "horizons", "source")}
     if "horizons" in entry:
         return {k: entry.get(k) for k in ("safety", "horizons", "source")}
-    return {k: entry.get(k) for k in ("C", "p", "safety", "duration", "source")}
+    return {k: entry.get(k) for k in ("C", "p", "safety", "duration", "widths", "width_reason", "source")
+            if k in entry}
 
 
 def budget_version_note(scenario: str, engine: str, integrator: str | None, engine_version: str | None) -> str | None:

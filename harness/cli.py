@@ -247,9 +247,11 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("new", metavar="NEW_DIR")
     cp.add_argument("-o", "--output", metavar="FILE", help="HTML diff report (default NEW_DIR/diff.html)")
     cp.add_argument("--rtol", type=float, default=None,
-                    help="relative worsening of a metric counted as a regression (default 0.1)")
+                    help="relative worsening of a metric counted as a regression (default: the run's budget's "
+                         "width, 1e-6 for a fixed-step run, 1.0 for an error-controlled one; 1e-6 without a budget)")
     cp.add_argument("--atol", type=float, default=None,
-                    help="absolute worsening below which a change is round-off (default 1e-12)")
+                    help="absolute worsening below which a change is round-off (default: the run's budget's, "
+                         "from the reference's floor; 1e-12 without a budget)")
     return p
 
 

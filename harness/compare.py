@@ -14,17 +14,19 @@ A *regression* (exit 1) is any of:
   absent from the new folder counts as worse than failed);
 * a run that is outside its budget now and was not in the baseline;
 * a judged metric (one whose ``better`` direction the registry,
-  :data:`redham.harness.metrics.METRICS`, gives) that got worse by more than
-  ``max(atol, rtol * |baseline|)``, that is over its budget (a budget names the
-  metric it bounds), or that the baseline measured and the new run does not.
+  :data:`redham.harness.metrics.METRICS`, gives) that got worse than
+  :func:`redham.harness.budgets.regression_limit` of its baseline value, that is
+  over its budget (a budget names the metric it bounds), or that the baseline
+  measured and the new run does not.
 
-Changes the other way are listed as improvements.  Timing metrics depend on
-the machine and are shown, never judged.  The
-defaults, ``rtol`` = 0.1 and ``atol`` = 1e-12, mean: same engine and machine
-give bit-identical results, so any real change is far above 1e-12 (the
-relative figures' round-off floor is ~1e-16, and metres and radians of these
-O(1 m) systems are the same size); a worsening under 10 % across an engine
-upgrade is not worth failing a build for.
+That limit is the one rule of what a regression is: the committed budgets bound
+a measured value by it too.  Its widths are the new run's budget's (the
+``widths`` its ``budget_source`` states: ``rtol`` 1e-6 for a fixed-step run, 1.0
+for an error-controlled one, ``atol`` from the reference's floor; see
+harness/budgets.py for where they come from), else the fixed-step defaults
+(``rtol`` 1e-6, ``atol`` 1e-12); ``--rtol``/``--atol`` replace them for every
+metric.  Changes the other way beyond the same width are listed as
+improvements.  Timing metrics depend on the machine and are shown, never judged.
 """
 from __future__ import annotations
 
@@ -38,13 +40,15 @@ import pandas as pd
 from redham.reports.html import NotAResultFolder, _panel_figure, _Runs, load_result, page
 from redham.reports.page import plotly_asset
 
+from .budgets import DRIFT_ATOL, FIXED_STEP_RTOL, regression_limit
 from .inputs import output_file
 from .metrics import METRICS, SERIES
 from .results import atomic_write
 from .sweep_plan import content_hash
 
-DEFAULT_RTOL = 0.1
-DEFAULT_ATOL = 1e-12
+#: widths of a metric whose run has no budget stating its own (harness/budgets.py)
+DEFAULT_RTOL = FIXED_STEP_RTOL
+DEFAULT_ATOL = DRIFT_ATOL
 _STATUS_RANK = {"ok": 0, "unsupported": 1, "failed": 2, "absent": 3}
 MAX_PLOTS = 40
 
@@ -86,8 +90,8 @@ class Comparison:
     pairs: list[tuple[str, dict, dict]]          # (key, baseline entry, new entry), new folder's order
     changes: list[Change]
     matched_by: str                              # "content key" | "name"
-    rtol: float
-    atol: float
+    rtol: float | None                           # the user's, for every metric; None: each run's widths
+    atol: float | None
     versions: dict[str, tuple[list[str], list[str]]] = field(default_factory=dict)
 
     @property
@@ -140,12 +144,17 @@ def _budget_bounds(entry: dict) -> dict[str, float]:
     return {k: float(v) for k, v in b.items() if k in METRICS and METRICS[k].better == "lower" and _num(v) is not None}
 
 
+def _widths(entry: dict, metric: str, rtol: float | None, atol: float | None) -> tuple[float, float]:
+    """``(rtol, atol)`` of ``metric`` in the new run ``entry``: the user's, else its budget's, else the defaults."""
+    w = ((entry.get("budget_source") or {}).get("widths") or {}).get(metric) or {}
+    return (w.get("rtol", DEFAULT_RTOL) if rtol is None else rtol,
+            w.get("atol", DEFAULT_ATOL) if atol is None else atol)
+
+
 def compare(baseline_dir, new_dir, rtol: float | None = None, atol: float | None = None) -> Comparison:
     """Match the runs of two result folders and list every change (see the module docstring)."""
-    rtol = DEFAULT_RTOL if rtol is None else rtol
-    atol = DEFAULT_ATOL if atol is None else atol
     for name, v in (("--rtol", rtol), ("--atol", atol)):
-        if not (math.isfinite(v) and v >= 0):
+        if v is not None and not (math.isfinite(v) and v >= 0):
             raise CompareInputError(f"{name} must be a non-negative number, got {v}")
     base, new = load_side(baseline_dir), load_side(new_dir)
     by_content = all("match_key" in r for s in (base, new) for r in s.runs.values())
@@ -179,7 +188,7 @@ def compare(baseline_dir, new_dir, rtol: float | None = None, atol: float | None
                 changes.append(Change(rid, "metric", m, vb, vn, vn is None,
                                       "measured in the new run only" if vb is None else "measured in the baseline only"))
                 continue
-            limit = max(atol, rtol * abs(vb))
+            limit = abs(regression_limit(vb, *_widths(n, m, rtol, atol), METRICS[m].better) - vb)
             sign = 1.0 if METRICS[m].better == "lower" else -1.0
             worse, better = sign * (vn - vb) > limit, sign * (vb - vn) > limit
             over = m in bounds and vn > bounds[m]
@@ -218,6 +227,13 @@ def compare(baseline_dir, new_dir, rtol: float | None = None, atol: float | None
 
 # --------------------------------------------------------------------------- text
 
+def _threshold(c: Comparison) -> str:
+    r = f"rtol {c.rtol:g}" if c.rtol is not None else "rtol of each run's budget"
+    a = f"atol {c.atol:g}" if c.atol is not None else "atol of each run's budget"
+    return (f"{r}, {a} (without a budget rtol {DEFAULT_RTOL:g}, atol {DEFAULT_ATOL:g})"
+            if c.rtol is None or c.atol is None else f"{r}, {a}")
+
+
 def _v(x) -> str:
     if isinstance(x, float):
         return f"{x:.3e}"
@@ -226,7 +242,7 @@ def _v(x) -> str:
 
 def text_report(c: Comparison) -> list[str]:
     lines = [f"compare {c.baseline.path} -> {c.new.path}: {len(c.pairs)} run(s) matched by {c.matched_by}; "
-             f"rtol {c.rtol:g}, atol {c.atol:g}"]
+             f"{_threshold(c)}"]
     vs = []
     for e, (b, n) in c.versions.items():
         vb, vn = ", ".join(b) or "(none)", ", ".join(n) or "(none)"
@@ -321,7 +337,7 @@ def render_diff(c: Comparison, plotly_src: str | None = None) -> str:
              f"<tr><th>new</th><td>{_e(c.new.path)}</td></tr>"
              f"<tr><th>runs matched</th><td>{len(c.pairs)} by {_e(c.matched_by)}</td></tr>"
              f"<tr><th>threshold</th><td>a metric regresses when it is worse by more than max(atol, rtol × "
-             f"|baseline|) with rtol = {c.rtol:g}, atol = {c.atol:g}, or over its budget</td></tr></table>",
+             f"|baseline|), {_e(_threshold(c))}, or over its budget</td></tr></table>",
              verdict, '<h2 id="versions-h">Versions</h2>', _versions_table(c),
              '<h2 id="regressions-h">Regressions</h2>', _change_table(regs, "regressions"),
              '<h2 id="changes-h">Improvements and other changes</h2>', _change_table(others, "changes"),

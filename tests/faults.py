@@ -193,7 +193,11 @@ def _drake(sim, model, f: Fault) -> None:
         sim.plant.mutable_gravity_field().set_gravity_vector(np.asarray(model.gravity, float) * (1 + eps))
 
 
-_INJECT = {"mujoco": _mujoco, "pybullet": _pybullet, "dart": _dart, "drake": _drake}
+def _toy(sim, model, f: Fault) -> None:
+    sim.coriolis_error = f.size
+
+
+_INJECT = {"mujoco": _mujoco, "pybullet": _pybullet, "dart": _dart, "drake": _drake, TOY: _toy}
 
 
 class DamagedAdapter:
@@ -219,8 +223,6 @@ class DamagedAdapter:
 
     def build(self, model, integrator, dt, contact=None):
         f = self.fault
-        if f.engine == TOY:
-            return HamiltonianSimulation(model, integrator, dt, coriolis_error=f.size)
         if f.defect == "clock":                       # the engine's own step is set at build, by every engine
             return self._base.build(model, integrator, dt * (1 + f.size), contact)
         sim = self._base.build(model, integrator, dt, contact)
@@ -240,12 +242,12 @@ class HamiltonianSimulation:
     contact_note = None
 
     def __init__(self, model, integrator: str, dt: float, coriolis_error: float = 0.0):
-        self.model, self.integrator, self.dt, self.eps = model, integrator, float(dt), coriolis_error
+        self.model, self.integrator, self.dt, self.coriolis_error = model, integrator, float(dt), coriolis_error
         self.q, self.v = np.zeros(model.D), np.zeros(model.D)
 
     def _qddot(self, q, v, tau) -> np.ndarray:
         kin = kinematics(self.model, q)
-        pdot = (1 + self.eps) * kinetic_gradient(self.model, kin, v) - potential_gradient(self.model, kin)
+        pdot = (1 + self.coriolis_error) * kinetic_gradient(self.model, kin, v) - potential_gradient(self.model, kin)
         if tau is not None:
             pdot = pdot + tau
         _, kdot_v = velocity_gradients(self.model, kin, v)

@@ -112,7 +112,7 @@ def test_rules(tmp_path):
     base = [_run("a"), _run("b"), _run("c", status="failed"), _run("d"), _run("e"),
             _run("f", within=True, budget={"com_error_max_m": 2e-4}), _run("g", energy_drift_rel=1e-16)]
     new = copy.deepcopy(base)
-    new[0]["metrics"]["energy_drift_rel"] = 1.05e-6          # 5 % worse: below rtol 0.1
+    new[0]["metrics"]["energy_drift_rel"] = 1.0000005e-6     # 5e-7 worse, relative: below the default rtol 1e-6
     new[1]["status"], new[1]["metrics"] = "failed", {}         # ok -> failed
     new[2]["status"], new[2]["metrics"] = "ok", dict(base[0]["metrics"])    # failed -> ok
     new[3]["metrics"]["com_error_max_m"] = 0.5e-4              # better
@@ -127,7 +127,7 @@ def test_rules(tmp_path):
     assert got == {("b", "status", "status", True), ("c", "status", "status", False),
                    ("d", "missing", "status", True), ("z", "new", "status", False),
                    ("f", "budget", "budget", True), ("f", "metric", "com_error_max_m", True)}
-    strict = compare(b, n, rtol=0.01, atol=1e-18)
+    strict = compare(b, n, rtol=1e-8, atol=1e-18)
     extra = {(ch.run, ch.what) for ch in strict.regressions} - {(ch.run, ch.what) for ch in c.regressions}
     assert extra == {("a", "energy_drift_rel"), ("g", "energy_drift_rel")}
     assert c.matched_by == "content key"
