@@ -45,7 +45,9 @@ def folders(tmp_path_factory):
         new = run_sweep(d / "sweep.toml", d / "damped", workers=2, progress=False)
     finally:
         register_engine("pybullet", original)
-    assert base.exit_code == 0 and new.exit_code == 0        # no budget is committed for these runs
+    # the committed budget of pybullet-euler at 1e-3 s (every metric of the 2 s study, for shorter horizons too)
+    # holds the shipped engine and fails the damped one
+    assert base.exit_code == 0 and new.exit_code == 1
     return d / "baseline", d / "damped"
 
 

@@ -5,9 +5,9 @@ Parametrised over scenario x engine (``redham.harness.convergence.CROSSCHECK_SCE
 default configurations (``default_configs()``):
 
 * budget: the run at its default step has a COM error within its committed
-  budget, ``safety * C * dt^p`` from ``harness/budgets.json`` (measured at 2 s by
-  ``benchmarks/convergence.py``; a budget holds for shorter horizons).  The
-  table is read, never recomputed here;
+  budget from ``harness/budgets.json`` (the 2 s study's measured value within the
+  widths of docs/convergence.md, by ``benchmarks/convergence.py``; a budget holds
+  for shorter horizons).  The table is read, never recomputed here;
 * order: a sweep of at most 4 steps (the largest steps of the committed
   study's fit window, or of its sweep where the study found the order not
   measurable) gives a fitted order within :data:`ORDER_ATOL` of the nominal
