@@ -298,8 +298,10 @@ def _dispatch(args) -> int:
         return EXIT_OUT_OF_BUDGET
     except KeyboardInterrupt as e:
         name = "SIGTERM" if isinstance(e, Terminated) else "SIGINT"
-        print(f"redham: interrupted ({name}); a result folder keeps the runs that finished and lists the "
-              f"missing ones (complete: false)", file=sys.stderr)
+        kept = getattr(e, "result_folder", None)     # set by harness.folders.new_results when it swapped one in
+        print(f"redham: interrupted ({name}); " + (f"{kept} keeps the runs that finished and lists the missing "
+              f"ones (complete: false)" if kept else "no run had finished, so no result was written"),
+              file=sys.stderr)
         return 143 if isinstance(e, Terminated) else 130
     except BrokenPipeError:            # `redham list | head -1`: the reader left; say nothing more
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

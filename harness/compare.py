@@ -38,12 +38,11 @@ from pathlib import Path
 import pandas as pd
 
 from redham.reports.html import NotAResultFolder, _panel_figure, _Runs, load_result, page
-from redham.reports.page import plotly_asset
+from redham.reports.page import PLOTLY_ASSET, plotly_asset
 
 from .budgets import DRIFT_ATOL, FIXED_STEP_RTOL, regression_limit
-from .inputs import output_file
+from .folders import check_page, write_page
 from .metrics import METRICS, SERIES
-from .results import atomic_write
 from .sweep_plan import content_hash
 
 #: widths of a metric whose run has no budget stating its own (harness/budgets.py)
@@ -361,16 +360,14 @@ def render_diff(c: Comparison, plotly_src: str | None = None) -> str:
 
 
 def write_diff(c: Comparison, out) -> Path:
-    out = Path(out)
-    text = render_diff(c, plotly_asset(out.parent))       # one shared plotly.js beside it, as report.html
-
-    atomic_write(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
-    return out
+    """diff.html at ``out``, with one shared plotly.js beside it as report.html has; it replaces only a page
+    redham wrote (:func:`redham.harness.folders.write_page`)."""
+    return write_page(out, lambda folder: render_diff(c, plotly_asset(folder)), (PLOTLY_ASSET,))
 
 
 def compare_command(args) -> int:
     """``redham compare`` (redham.harness.cli): print the changes, write the diff report, 1 on a regression."""
-    target = output_file(args.output or Path(args.new) / "diff.html")
+    target = check_page(args.output or Path(args.new) / "diff.html")
     c = compare(args.baseline, args.new, rtol=args.rtol, atol=args.atol)
     for line in text_report(c):
         print(line)

@@ -5,10 +5,10 @@ uncontrolled scenario runs ``reference-full`` (001 (2.8), or 002 (3.14) with
 constraints) and ``reference-reduced`` (001 Thm 5.4 / 002 Thm 2) in this
 process and each engine open-loop (:func:`redham.harness.runner.engine_run`);
 a controlled one (002 Thm 3) runs the closed loops of
-:mod:`redham.harness.closed_loop`.  The folder is rewritten atomically after
-every finished run, its runs in plan order (references first, then the plan),
-so an interrupted run leaves what finished and says what is missing
-(``complete``, ``missing_runs``).
+:mod:`redham.harness.closed_loop`.  Each finished run's tables are written
+once; the folder's files are joined from them at the end, its runs in plan
+order (references first, then the plan), or on an interrupt, which leaves
+what finished and says what is missing (``complete``, ``missing_runs``).
 """
 from __future__ import annotations
 
@@ -21,16 +21,24 @@ from redham.scenarios.tracking import tracking_setup
 
 from .closed_loop import closed_loop_run, control_summary, controlled_metrics, reference_closed_loop
 from .convergence import result_sections, system_size
+from .folders import signals_held
 from .parallel import TaskFailure, run_tasks, shared_workers
 from .runner import (RunOutput, engine_run, fixed_base_reduced, initial_state, model_summary, run_id, run_metrics,
                      run_reference_full, run_reference_reduced, scenario_scales, summary_document, summary_entry,
-                     write_result_folder)
+                     drop_run_tables, write_result_folder, write_run_tables)
 
 REFERENCE_ORDER = ("reference-reduced", "reference-full")
 
 
 class ResultFolder:
-    """The runs of one result folder in plan order; :meth:`put` records a run and rewrites the folder."""
+    """The runs of one result folder in plan order.
+
+    :meth:`put` records a finished run and writes its two tables once, into ``out/.parts``
+    (:func:`redham.harness.runner.write_run_tables`); :meth:`write` joins them into the folder's
+    files with summary.json, at the end or on an interrupt, so the work per run does not grow with
+    the number of runs.  ``out`` is the staging folder of :func:`redham.harness.folders.new_results`
+    when the command line or the API runs it.
+    """
 
     def __init__(self, out, sc: Scenario, command: str, expected: list[str], engines: list[str], sections: dict,
                  metrics_of):
@@ -40,24 +48,27 @@ class ResultFolder:
 
     def put(self, run: RunOutput) -> None:
         self.done[run.id] = (run, summary_entry(self.sc, run, self.metrics_of(run), self.duration))
-        self.write()
+        write_run_tables(self.out, self.expected.index(run.id), run, self.sc)
 
     def write(self) -> dict:
         order = [k for k in self.expected if k in self.done]
         summary = summary_document(self.sc.name, self.command, self.sc.description,
                                    [self.done[k][1] for k in order], self.expected, self.engines, **self.sections)
-        return write_result_folder(self.out, summary, [self.done[k][0] for k in order], self.sc)
+        return write_result_folder(self.out, summary, [self.expected.index(k) for k in order], self.sc)
 
     @contextmanager
     def kept_on_interrupt(self, render: bool):
         """On Ctrl-C or SIGTERM (KeyboardInterrupt): the folder as it stands, ``complete: false`` with
-        the missing runs, and its report, then the interrupt goes on."""
+        the missing runs, and its report (``render``), then the interrupt goes on.  Nothing is written
+        when no run had finished."""
         try:
             yield
         except KeyboardInterrupt:
-            self.write()
-            if render:
-                render_report(self.out)
+            with signals_held():
+                if self.done:
+                    self.write()
+                    if render:
+                        render_report(self.out)
             raise
 
     def run_plan(self, plan, tasks, workers: int, timeout: float) -> None:
@@ -175,7 +186,9 @@ def _execute_controlled(sc: Scenario, references: list[str], plan, out, command:
 
 def _finish(folder: ResultFolder, render: bool) -> dict:
     """The last write of a result folder, then its report.html (``render``); returns the summary."""
-    summary = folder.write()
-    if render:
-        render_report(folder.out)
+    with folder.kept_on_interrupt(render):
+        summary = folder.write()
+        if render:
+            render_report(folder.out)
+    drop_run_tables(folder.out)
     return summary

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import signal
 import stat
 import threading
@@ -22,10 +21,6 @@ from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
 from redham.scenarios import provenance
 
 REFERENCE_ENGINES = ("reference-reduced", "reference-full")
-
-# What a result folder of `redham run` / `redham validate` holds; `--force` removes these and nothing else.
-RESULT_FILES = ("summary.json", "trajectories.parquet", "timeseries.parquet", "report.html", "diff.html")
-
 
 class BadInput(ValueError):
     """Input that cannot be used: exit 2 with a one-line message, no traceback."""
@@ -219,21 +214,6 @@ def bounded(seconds: float, what: str, limit: str = "--timeout"):
                        f"FIFO or a device, or code it runs may hang")
 
 
-def output_file(path, what: str = "-o") -> Path:
-    """A file the command will write: not a folder, in a folder that exists or can be made and written."""
-    p = Path(path)
-    if p.is_dir():
-        raise BadInput(f"{what} {p} is a folder; give a file name (e.g. {p / 'report.html'})")
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-        probe = p.parent / f".{p.name}.redham-write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as e:
-        raise BadInput(f"{what} {p} cannot be written: {e.strerror or e}") from None
-    return p
-
-
 def parse_engines(names, where: str = "--engines") -> tuple[list[str], list[str]]:
     """(references, engines) named by ``names``: a comma list or a list of names, or ``all``.
 
@@ -335,48 +315,4 @@ def engine_configs(engines: list[str], spec, steps: list[float] | None,
         for i in flat:
             if i not in offered_anywhere:
                 raise BadInput(f"no engine run offers integrator {i!r}")
-    return out
-
-
-def writable_folder(out) -> Path:
-    """``out`` as a folder that exists (made if need be) and can be written; BadInput otherwise."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise BadInput(f"--out {out} is an existing file, not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".redham-write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as e:
-        raise BadInput(f"--out {out} cannot be written: {e.strerror or e}") from None
-    return out
-
-
-@contextmanager
-def result_folder_for(out, force: bool):
-    """:func:`result_folder`, removed again if the command stops (an error, Ctrl-C) before it wrote
-    anything into it, so an interrupted start leaves no empty folder behind."""
-    existed = Path(out).exists()
-    folder = result_folder(out, force)
-    try:
-        yield folder
-    except BaseException:
-        if not existed and folder.is_dir() and not any(folder.iterdir()):
-            folder.rmdir()
-        raise
-
-
-def result_folder(out, force: bool) -> Path:
-    """The output folder of a run, checked before any work: a folder (not a file) that can be
-    written, and empty of results unless ``force``, which removes the previous result files."""
-    out = Path(out)
-    existing = [f for f in RESULT_FILES if (out / f).exists()] if out.is_dir() else []
-    if existing and not force:
-        raise BadInput(f"--out {out} already holds a result ({', '.join(existing)}); pass --force to replace it, "
-                       f"or choose another --out")
-    writable_folder(out)
-    for f in existing:
-        p = out / f
-        shutil.rmtree(p) if p.is_dir() else p.unlink()
     return out

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import platform
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -326,20 +327,42 @@ def initial_state(sc: Scenario) -> dict:
             "coordinates": list(sc.model.coordinate_names), **sc.params.get("initial_state", {})}
 
 
-def write_result_folder(out, summary: dict, runs: list[RunOutput], sc: Scenario) -> dict:
-    """Write trajectories.parquet, timeseries.parquet and summary.json (each atomically); returns the summary."""
-    out = Path(out)
-    ok = [r for r in runs if r.status == "ok"]
+PARTS = ".parts"      # a result folder's per-run tables while its runs finish (:func:`write_run_tables`)
+
+
+def write_run_tables(out, k: int, run: RunOutput, sc: Scenario) -> None:
+    """Write the trajectory and time-series rows of the ``k``-th planned run, if ok, once, into
+    ``out/.parts``; :func:`write_result_folder` joins them."""
+    if run.status != "ok":
+        return
     bodies = [b.name for b in sc.model.bodies]
-    N = len(bodies)
+    results.write_parquet(Path(out) / PARTS / f"{k:05d}.traj.parquet",
+                          results.trajectory_frame(run.id, run.t, bodies, run.com, run.quat))
+    results.write_parquet(Path(out) / PARTS / f"{k:05d}.ts.parquet", _timeseries(run))
+
+
+def write_result_folder(out, summary: dict, parts: list[int], sc: Scenario) -> dict:
+    """Write trajectories.parquet and timeseries.parquet, joined from the tables of the runs ``parts``
+    (their plan positions, in order) that :func:`write_run_tables` wrote, then summary.json, each
+    atomically; returns the summary."""
+    out = Path(out)
+    have = [k for k in parts if (out / PARTS / f"{k:05d}.traj.parquet").exists()]
+    N = len(sc.model.bodies)
     # before the first ok run (e.g. an unsupported reference written first) the tables are empty, with columns
-    traj = [results.trajectory_frame(r.id, r.t, bodies, r.com, r.quat) for r in ok] or [
-        results.trajectory_frame("", np.empty(0), bodies, np.empty((0, N, 3)), np.empty((0, N, 4)))]
-    ts = [_timeseries(r) for r in ok] or [pd.DataFrame({"run": pd.Series(dtype=str), "t": pd.Series(dtype=float)})]
+    traj = [pd.read_parquet(out / PARTS / f"{k:05d}.traj.parquet") for k in have] or [
+        results.trajectory_frame("", np.empty(0), [b.name for b in sc.model.bodies], np.empty((0, N, 3)),
+                                 np.empty((0, N, 4)))]
+    ts = [pd.read_parquet(out / PARTS / f"{k:05d}.ts.parquet") for k in have] or [
+        pd.DataFrame({"run": pd.Series(dtype=str), "t": pd.Series(dtype=float)})]
     results.write_parquet(out / "trajectories.parquet", pd.concat(traj, ignore_index=True))
     results.write_parquet(out / "timeseries.parquet", pd.concat(ts, ignore_index=True))
     results.write_json(out / "summary.json", summary)
     return summary
+
+
+def drop_run_tables(out) -> None:
+    """Remove the per-run tables once the folder's files are joined from them."""
+    shutil.rmtree(Path(out) / PARTS, ignore_errors=True)
 
 
 def versions(engines=None) -> dict:

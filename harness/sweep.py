@@ -64,6 +64,7 @@ from redham.reports.html import render_report
 from redham.scenarios.tracking import tracking_setup
 
 from . import inputs, results
+from .folders import sweep_folder
 from .closed_loop import control_summary, controlled_metrics
 from .metrics import METRICS
 from .printing import run_lines
@@ -320,11 +321,12 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise SweepInputError(f"--workers must be at least 1, got {workers}")
-    out = inputs.writable_folder(out)          # after the file is read: a refused sweep leaves no folder
-    sweep = SweepRun(plan, out, executor, command)
-    summary = sweep.run(scheduler, workers, timeout, progress)
-    if render:
-        render_report(out)
+    # after the file is read: a refused sweep leaves no folder, nor does one that stores no run
+    with sweep_folder(out) as out:
+        sweep = SweepRun(plan, out, executor, command)
+        summary = sweep.run(scheduler, workers, timeout, progress)
+        if render:
+            render_report(out)
     return SweepResult(summary, out, len(sweep.tasks), sweep.skipped, sweep.stale, results.exit_status(summary), plan)
 
 

@@ -7,7 +7,6 @@ sweep).  It is written last and every file atomically, so a run is either whole 
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from pathlib import Path
@@ -16,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from . import results
+from .folders import sha256
 from .runner import RunOutput, _timeseries, summary_entry
 from .sweep_plan import SCHEMA, RunSpec
 
@@ -38,10 +38,6 @@ def run_record(spec: RunSpec, run: RunOutput, metrics: dict, final: bool, redham
     if extra:
         rec.update(extra)
     return rec
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 class RunStore:
@@ -82,7 +78,7 @@ class RunStore:
         want = rec.get("sha256") or {}
         for name, path in (("traj", self.traj_path(key)), ("ts", self.ts_path(key))):
             try:
-                if _sha256(path) != want.get(name):
+                if sha256(path) != want.get(name):
                     return False
             except OSError:
                 return False
@@ -107,7 +103,7 @@ class RunStore:
         if traj is not None:
             results.write_parquet(self.traj_path(key), traj)
             results.write_parquet(self.ts_path(key), ts)
-            rec = {**rec, "sha256": {"traj": _sha256(self.traj_path(key)), "ts": _sha256(self.ts_path(key))}}
+            rec = {**rec, "sha256": {"traj": sha256(self.traj_path(key)), "ts": sha256(self.ts_path(key))}}
         results.write_json(self._json(key), rec)
         self.records[key] = json.loads(json.dumps(results._jsonable(rec)))
 

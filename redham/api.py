@@ -9,12 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from redham.harness import inputs
+from redham.harness import folders, inputs
 from redham.harness.compare import CompareInputError, compare as _compare
 from redham.harness.execute import execute
-from redham.harness.inputs import BadInput, engine_configs, parse_engines, parse_integrator_option, result_folder_for
+from redham.harness.inputs import BadInput, engine_configs, parse_engines, parse_integrator_option
 from redham.harness.validate import nothing_moves, plan_for, validate as _validate
-from redham.reports.html import NotAResultFolder, render_report
+from redham.reports.html import PLOTLY_ASSET, NotAResultFolder, render_report
 from redham.scenarios import SCENARIOS, Scenario, get_scenario as _get_scenario
 from redham.scenarios.tracking import tracking_setup
 from redham.scenarios.robot_files import load_robot_file, robot_file_scenario
@@ -151,11 +151,19 @@ def run(scenario, engines="all", integrator=None, dt: float | None = None, durat
         for d in steps:
             if not inputs.divides(d, period):
                 raise BadInput(f"the control period {period:g} s is not a whole number of steps of {d:g} s")
-    with result_folder_for(out if out is not None else Path("results") / sc.name.replace(":", "-"), force) as folder:
-        summary = execute(sc, references, runs, folder, command or f"redham.run({sc.name!r})", duration=T,
+    out = Path(out if out is not None else Path("results") / sc.name.replace(":", "-"))
+    with _result_folder(out, force, "run", report) as stage:
+        summary = execute(sc, references, runs, stage, command or f"redham.run({sc.name!r})", duration=T,
                           workers=n_workers, convergence=convergence, control_dt=control_dt, render=report,
                           timeout=timeout)
-    return {**summary, "out": str(folder)}
+    return {**summary, "out": str(out)}
+
+
+def _result_folder(out: Path, force: bool, kind: str, report: bool = True):
+    """The staging folder the results are written into, swapped into ``out`` at the end
+    (:func:`redham.harness.folders.new_results`)."""
+    return folders.new_results(out, force, kind, (*folders.RESULT_FILES, PLOTLY_ASSET) if report
+                               else folders.DATA_FILES, render_report if report else None)
 
 
 def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
@@ -194,18 +202,19 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
     steps = sorted({d for e in names for _, d in configs[e]})
     halved = [d for d in steps if any(abs(h - d / 2) <= 1e-15 for _, (_, h) in planned)]
     inputs.check_steps(steps, sc.sample_dt, T, halves=halved)
-    with result_folder_for(out if out is not None else Path("results") / sc.name.split(":", 1)[1], force) as folder:
-        summary = _validate(sc, [*references, *names], references, configs.__getitem__, folder,
+    out = Path(out if out is not None else Path("results") / sc.name.split(":", 1)[1])
+    with _result_folder(out, force, "validate") as stage:
+        summary = _validate(sc, [*references, *names], references, configs.__getitem__, stage,
                             command or f"redham.validate({str(robot)!r})", workers=n_workers,
                             fixed_base=base == "fixed", timeout=timeout)
-    return {**summary, "out": str(folder)}
+    return {**summary, "out": str(out)}
 
 
 def report(result_dir, out=None) -> Path:
     """Render ``report.html`` (or ``out``) from a result folder alone; returns the written path."""
     result_dir = inputs.existing_folder(result_dir, "result folder")
     try:
-        return render_report(result_dir, None if out is None else inputs.output_file(inputs.as_path(out, "-o")))
+        return render_report(result_dir, None if out is None else inputs.as_path(out, "-o"))
     except NotAResultFolder as e:
         raise BadInput(str(e)) from None
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from redham.harness.results import atomic_write
+from redham.harness.folders import result_path, write_page
 
 from .figures import LOG_FLOOR, MAX_POINTS, _panel_figure, _thin
 from .load import NotAResultFolder, Result, load_result
@@ -31,10 +31,11 @@ def render_report(result_dir, out_path=None) -> Path:
 
     The page loads plotly.js from one shared copy beside it (:func:`plotly_asset`, :data:`PLOTLY_ASSET`), written
     there if missing or different. Raises :class:`NotAResultFolder` when the folder has no readable summary.json
-    with a runs list.
+    with a runs list.  The page replaces only a page redham wrote, and is recorded in the manifest of a
+    result folder (:func:`redham.harness.folders.write_page`); the report of a staging folder names the
+    folder it goes to.
     """
     res = load_result(result_dir)
     out = Path(out_path) if out_path is not None else res.path / "report.html"
-    text = render_html(res, plotly_asset(out.parent))
-    atomic_write(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
-    return out
+    res.path = result_path(res.path)
+    return write_page(out, lambda folder: render_html(res, plotly_asset(folder)), (PLOTLY_ASSET,))

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from plotly.offline import get_plotlyjs, get_plotlyjs_version
 
+from redham.harness.folders import PAGE_MARKER, check_asset
 from redham.harness.results import atomic_write
 
 from .figures import _convergence_figure, _Fig, _speed_figure, _timeseries_figures
@@ -110,7 +111,7 @@ def plotly_asset(folder) -> str:
     """Make sure ``folder`` holds this plotly's :data:`PLOTLY_ASSET` (same size and SHA-256, else it is rewritten,
     atomically); return the path to reference it by from a page in ``folder``."""
     js = _plotly_js()
-    path = Path(folder) / PLOTLY_ASSET
+    path = check_asset(Path(folder) / PLOTLY_ASSET)
     if not (path.is_file() and path.stat().st_size == len(js)
             and hashlib.sha256(path.read_bytes()).digest() == hashlib.sha256(js).digest()):
         atomic_write(path, lambda tmp: Path(tmp).write_bytes(js))
@@ -136,7 +137,7 @@ def page(title: str, body: str, plotly_src: str | None = None) -> str:
     js = (f'<script type="text/javascript">{get_plotlyjs()}</script>' if plotly_src is None else
           f'<script type="text/javascript" charset="utf-8" src="{_e(plotly_src)}"></script>'
           + _missing_plotly(plotly_src))
-    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">" + PAGE_MARKER.decode() +
             f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\"><title>{title}</title>"
             f"<style>{CSS}</style>\n{js}\n</head>"
             f"<body><main>\n{body}\n</main></body></html>\n")

@@ -153,8 +153,10 @@ def _start(tmp_path, tag: str):
     p = subprocess.Popen([sys.executable, "-m", "redham", "run", "spacecraft6dof", "--engines", "all",
                           "--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
-    # the references have run (in workers) and written the folder; the engines' workers are busy
-    while not ((out / "summary.json").exists() and len(_tagged(tag)) >= 3) and time.monotonic() - t0 < 300:
+    # the references have run (in workers) and written their tables into the staging folder; the engines'
+    # workers are busy
+    while not (list(out.glob(".redham-staging-*/.parts/*")) and len(_tagged(tag)) >= 3) \
+            and time.monotonic() - t0 < 300:
         time.sleep(0.2)
     return p, out
 

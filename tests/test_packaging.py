@@ -1,4 +1,5 @@
-"""What a user of the installed distribution relies on: data that ships, loud failures, result folders."""
+"""What a user of the installed distribution relies on: data that ships, loud failures, result files
+(result folders: tests/test_result_folders.py)."""
 from __future__ import annotations
 
 import os
@@ -8,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from redham.harness import budgets
-from redham.harness.inputs import BadInput, parse_engines, parse_integrator_option, result_folder
+from redham.harness.inputs import BadInput, parse_engines, parse_integrator_option
 from redham.harness.results import atomic_write
 
 REPO = Path(__file__).resolve().parents[1]
@@ -39,28 +40,6 @@ def test_result_files_follow_the_umask(tmp_path, umask, mode):
     finally:
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "summary.json").stat().st_mode) == mode
-
-
-def test_a_result_folder_is_never_overwritten_silently(tmp_path):
-    out = tmp_path / "res"
-    out.mkdir()
-    (out / "summary.json").write_text("{}")
-    (out / "report.html").write_text("")
-    (out / "notes.txt").write_text("mine")
-    with pytest.raises(BadInput, match=r"already holds a result \(summary.json, report.html\); pass --force"):
-        result_folder(out, force=False)
-    assert (out / "summary.json").exists()
-    result_folder(out, force=True)
-    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]      # only redham's files go
-
-
-def test_unusable_result_folders(tmp_path):
-    (tmp_path / "file").write_text("")
-    with pytest.raises(BadInput, match="is an existing file, not a folder"):
-        result_folder(tmp_path / "file", force=False)
-    with pytest.raises(BadInput, match="cannot be written"):
-        result_folder(tmp_path / "file" / "below", force=False)
-    assert result_folder(tmp_path / "new" / "deep", force=False).is_dir()
 
 
 def test_engine_names():
