@@ -420,7 +420,7 @@ def write_page(path, text_of: Callable[[Path], str], assets: tuple[str, ...] = (
                         m.files[name] = sha256(p.parent / name)
                 m.write(p.parent)
     except OSError as e:
-        if e.errno in _CANNOT_WRITE:
+        if e.errno in _CANNOT_WRITE and result_path(p.parent) == p.parent:   # a staging folder's: new_results says it
             raise BadInput(f"-o {p}: cannot write it ({e.strerror}); nothing was written") from None
         raise
     return p
