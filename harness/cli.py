@@ -145,7 +145,8 @@ _INTEGRATOR_HELP = ("integrator(s): NAME[,NAME] for every engine that offers it,
 _DT_HELP = (f"fixed engine step in seconds; it must divide the {SAMPLE_DT:g} s sample interval and the duration, "
             "checked before any run (default: each integrator's own default step, shown by `redham list`)")
 _OUT_HELP = "result folder (default results/%s); a folder already holding results is refused without --force"
-_FORCE_HELP = "replace the results already in --out; only redham's result files are removed (default off)"
+_FORCE_HELP = ("replace the results already in --out: only the files redham wrote there (its manifest lists "
+               "them) are replaced or removed, once the command has ended (default off)")
 _WORKERS_HELP = "worker processes; each run, the references included, is crash-isolated in one (default 2)"
 _TIMEOUT_HELP = ("seconds one run (a reference or an engine run) may take before it is failed; it also bounds the "
                  "robot import and the loading of plugins, refused (exit 2) if they take longer (default 600)")

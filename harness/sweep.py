@@ -21,6 +21,8 @@ The result folder::
     DIR/runs/<key>.ts.parquet      its time series
     DIR/summary.json, trajectories.parquet, timeseries.parquet, report.html
                                    rebuilt from runs/ for the runs of this sweep, in sweep order
+    DIR/.redham-manifest.json      kind "sweep" (run and validate refuse the folder, and a sweep
+                                   refuses theirs: :mod:`redham.harness.folders`)
 
 Each file is written atomically (:mod:`redham.harness.results`), so a run is either
 whole or absent, and several processes (pool workers, Dask workers reporting
