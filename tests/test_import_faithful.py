@@ -309,6 +309,23 @@ def test_sdf_includes_read_are_recorded_relative_and_file_uri(tmp_path, monkeypa
 
 
 @pytest.mark.crosscheck
+def test_an_sdf_model_folder_include_records_its_model_config(tmp_path):
+    """A <uri> naming a folder: SDFormat reads its model.config, then the model file that names (the highest
+    SDF version listed)."""
+    folder = tmp_path / "arm"
+    folder.mkdir()
+    arm = _sdf(folder, name="arm_v2.sdf", model="arm")
+    _sdf(folder, name="arm_v1.sdf", model="arm_old").write_text("not read")
+    (folder / "model.config").write_text('<?xml version="1.0"?><model><name>arm</name><sdf version="1.6">arm_v1.sdf'
+                                         '</sdf><sdf version="1.9">arm_v2.sdf</sdf></model>')
+    world = tmp_path / "world.sdf"
+    world.write_text(f'<sdf version="1.9"><world name="w"><include><uri>file://{folder}</uri></include></world></sdf>')
+    imp = load_robot_file(world, base="fixed")
+    assert [r["path"] for r in imp.files] == [str(world), str(folder / "model.config"), str(arm)]
+    assert [b.name for b in imp.model.bodies] == ["l1", "l2"]
+
+
+@pytest.mark.crosscheck
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("fmt, kind", [("MJCF", "fifo"), ("SDF", "fifo"), ("MJCF", "device")])
 def test_an_included_fifo_or_device_is_refused_before_it_is_opened(tmp_path, fmt, kind):
