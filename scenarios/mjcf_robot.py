@@ -48,7 +48,9 @@ MuJoCo is imported when a file is loaded, as the adapters import their engines.
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -84,6 +86,20 @@ def compile_mjcf(path):
         raise ValueError(f"{src}: MuJoCo {mujoco.__version__} does not compile it: {_one_line(e)}") from None
 
 
+@contextlib.contextmanager
+def _silent_stderr():
+    """File descriptor 2 to /dev/null for a moment: MuJoCo's C code writes its warnings there."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def read_files(path) -> list[Path]:
     """The files MuJoCo reads to compile the file, each checked a regular file before MuJoCo opens it
     (:mod:`.provenance`): the file, its ``<include>`` and ``<asset><model>`` files (resolved against the main
@@ -106,7 +122,8 @@ def read_files(path) -> list[Path]:
                 files.append(regular_file(found, f"{main.name} ({FORMAT}): included file"))
                 todo.append(found)
     try:
-        spec = mujoco.MjSpec.from_file(str(main))
+        with _silent_stderr():           # MuJoCo's parser warnings (a NaN, ...) come again from compile_mjcf
+            spec = mujoco.MjSpec.from_file(str(main))
     except Exception:                    # MuJoCo's compile gives the diagnosis, in compile_mjcf
         return files
     assets = [(spec.meshdir, a.file) for a in (*spec.meshes, *spec.hfields, *spec.skins)]

@@ -349,6 +349,15 @@ def test_an_included_fifo_or_device_is_refused_before_it_is_opened(tmp_path, fmt
 
 
 @pytest.mark.crosscheck
+def test_listing_the_mjcf_files_adds_no_mujoco_warning(tmp_path, capfd):
+    """read_files parses the file once more (MjSpec) to find its assets; MuJoCo's warnings are the compile's."""
+    from redham.scenarios.mjcf_robot import read_files
+    f = _mjcf(tmp_path, bodies='<body name="n" pos="nan 0 0"><geom size=".1"/></body>')
+    assert read_files(f) == [f]
+    assert capfd.readouterr().err == ""
+
+
+@pytest.mark.crosscheck
 def test_validate_writes_the_files_read_into_summary_json(tmp_path, capsys):
     robot, shared = tmp_path / "robot", tmp_path / "shared"
     robot.mkdir()
