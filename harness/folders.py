@@ -67,8 +67,8 @@ def sha256(path: Path) -> str:
 
 @dataclass
 class Manifest:
-    """``.redham-manifest.json``: the folder's kind (run, validate or sweep) and the files redham wrote, name -> SHA-256; ``pending``: the files of a swap
-    under way (redham's too, until the swap ends)."""
+    """``.redham-manifest.json``: the folder's kind (run, validate or sweep) and the files redham wrote,
+    name -> SHA-256; ``pending``: the files of a swap under way (redham's too, until the swap ends)."""
 
     kind: str
     files: dict[str, str] = field(default_factory=dict)
@@ -90,7 +90,9 @@ def read_manifest(folder) -> Manifest | None:
         m = Manifest(d["kind"], dict(d["files"]), dict(d.get("pending", {})))
     except (OSError, ValueError, KeyError, TypeError):
         return None
-    ok = lambda x: isinstance(x, dict) and all(isinstance(k, str) and isinstance(v, str) for k, v in x.items())
+    # names of files in the folder itself, never a path leading out of it
+    ok = lambda x: isinstance(x, dict) and all(isinstance(k, str) and isinstance(v, str) and k not in ("", ".", "..")
+                                               and os.path.basename(k) == k for k, v in x.items())
     return m if ok(m.files) and ok(m.pending) and isinstance(m.kind, str) else None
 
 
@@ -113,8 +115,6 @@ def not_redhams(path: Path, manifest: Manifest | None) -> str | None:
     name = path.name
     if manifest is None or (name not in manifest.files and name not in manifest.pending):
         return "is not redham's (no manifest of the folder lists it)"
-    if manifest.kind == "sweep":          # a sweep rebuilds its files from runs/ (docs/sweeps.md)
-        return None
     return None if sha256(path) in (manifest.files.get(name), manifest.pending.get(name)) else \
         "was changed since redham wrote it"
 
@@ -304,7 +304,8 @@ def new_results(out, force: bool, kind: str, names: tuple[str, ...] = RESULT_FIL
     folders this made are removed again when nothing was swapped into them.
     """
     out = Path(out)
-    if os.path.lexists(out) and not out.is_dir():
+    existed = os.path.lexists(out)
+    if existed and not out.is_dir():
         raise BadInput(f"--out {out} is an existing file, not a folder")
     _writable_dir(out, "--out")
     try:
@@ -330,8 +331,9 @@ def new_results(out, force: bool, kind: str, names: tuple[str, ...] = RESULT_FIL
                 shutil.rmtree(stage, ignore_errors=True)
     except OSError as e:
         if e.errno in _CANNOT_WRITE:
-            raise BadInput(f"--out {out}: cannot write the results ({e.strerror}); the folder is as it was "
-                           f"before the command") from None
+            raise BadInput(f"--out {out}: cannot write the results ({e.strerror}); " +
+                           ("the folder is as it was before the command" if existed else "nothing was left there")) \
+                from None
         raise
 
 

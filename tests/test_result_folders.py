@@ -368,7 +368,8 @@ def test_a_full_disk_leaves_the_folder_as_it_was(capsys, serial, tmpfs, made, si
         shutil.copytree(made, d)
     before = tree(disk)
     rc, err = cli(capsys, *RUN, "--duration", "0.2", "--out", d, "--force")
-    assert rc == 2 and "cannot write the results (No space left on device)" in one_line(err)
+    assert rc == 2 and "cannot write the results (No space left on device); " + (
+        "the folder is as it was before the command" if old else "nothing was left there") in one_line(err)
     assert tree(disk) == before
 
 
