@@ -268,7 +268,7 @@ def assess(summary: dict, conformance: list[dict], runs: dict[str, tuple[np.ndar
                                    np.broadcast_to(ref[1][:1], ref[1].shape)), rho)
     by_key = {(r["engine"], r["integrator"], r["dt"]): r for r in summary["runs"]}
     notes: dict[str, list[str]] = {}
-    tests: dict[str, list[tuple[str, dict]]] = {}
+    tests: dict[str, list[tuple[str, dict | None]]] = {}
     for r in summary["runs"]:
         e = r["engine"]
         if e.startswith("reference") or r["status"] != "ok":
@@ -285,7 +285,7 @@ def assess(summary: dict, conformance: list[dict], runs: dict[str, tuple[np.ndar
             continue
         outcome, note = _limit_of(r, partners, info, summary, runs, ref, motion)
         notes.setdefault(e, []).append(note)
-        tests.setdefault(e, []).append((outcome, r.get("limit_test") or {}))
+        tests.setdefault(e, []).append((outcome, r.get("limit_test")))     # None: a partner run did not finish
     verdicts = {}
     untested = None
     if floor["motion_m"] < floor["motion_min_m"]:
@@ -321,7 +321,7 @@ def power_of(c: dict, tests: list[tuple[str, dict]], duration: float, no_bias: s
     the engine's resolved configurations, over its horizon; none, and ``no_bias`` says why, when nothing was
     resolved), and the words."""
     accel = c.get("accel_power_rel") if c.get("status") == "ok" else None
-    resolved = [t for o, t in tests if o in ("pass", "fail")] if no_bias is None else []
+    resolved = [t for o, t in tests if o in ("pass", "fail") and t] if no_bias is None else []
     best = min(resolved, key=lambda t: t["bias_power_m"]) if resolved else None
     bias, horizon = (best["bias_power_m"], best["horizon_s"]) if best else (None, None)
     if bias is not None:

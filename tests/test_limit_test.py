@@ -219,3 +219,75 @@ def test_a_fixed_base_with_only_the_reduced_reference_is_refused_in_one_line(tmp
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no reduced reference" in err[0] and "Traceback" not in err[0], err
     assert not out.exists()
+
+
+# --------------------------------------------------------------------------- the verdicts, engine-free
+
+def _summary(cases: dict, motion_m: float = 1.0):
+    """A validate summary of engines (name -> deviation f(t, h) of the COM x, or "failed-half") on one body,
+    the truth moving along x at 1 m/s, its trajectories, and conformance dicts that pass."""
+    com = np.zeros((len(T), 1, 3))
+    com[:, 0, 0] = T
+    quat = np.tile([1.0, 0, 0, 0], (len(T), 1, 1))
+    runs = [{"id": "reference-full", "engine": "reference-full", "integrator": "dop853", "dt": None, "status": "ok"}]
+    trajectories = {}
+    trajectories["reference-full"] = (com, quat)
+    for e, f in cases.items():
+        for k in (1, 2, 4):
+            h = 1e-3 / k
+            run = {"id": f"{e}-euler-{h:g}", "engine": e, "integrator": "euler", "dt": h, "status": "ok",
+                   "metrics": {"com_error_max_m": 0.0, "orientation_error_max_rad": 0.0}}
+            if f == "failed-half" and k == 2:
+                run.update(status="failed", reason="NaN")
+            else:
+                c = com.copy()
+                c[:, 0, 0] += (lambda t, h: 3 * h * t)(T, h * 10) if f == "failed-half" else f(T, h * 10)
+                trajectories[run["id"]] = (c, quat)
+            runs.append(run)
+    floor = {"floor_m": 1e-14, "parts_m": {"reference-full vs reference-full at 1e-13": 1e-14}, "rho_m": 0.1,
+             "size_m": 1.0, "motion_m": motion_m, "motion_min_m": 1e-10}
+    summary = {"runs": runs, "reference_floor": floor, "duration": 1.0, "sample_dt": 0.01,
+               "momentum": {"truth": "reference-full"}}
+    conformance = [{"engine": e, "status": "ok", "states": 5, "mass_matrix_rel_max": 1e-15, "passed": True}
+                   for e in cases]
+    return summary, conformance, trajectories
+
+
+@pytest.fixture
+def first_order(monkeypatch):
+    """Every engine's "euler" is fixed-step of order 1 (no engine is loaded)."""
+    from redham.engines.base import Integrator
+    from redham.harness import validate
+    monkeypatch.setattr(validate, "_fixed_step", lambda e, i: Integrator(i, 1, True, 1e-3, ""))
+
+
+def test_verdicts_follow_the_limit_tests_and_state_their_power(first_order):
+    from redham.harness.results import exit_status
+    from redham.harness.validate import assess
+    good = lambda t, h: 3 * h * t + h ** 2 * t ** 2            # noqa: E731   (h here is 10 x the engine's dt)
+    cases = {"good": good, "biased": lambda t, h: good(t, h) + 1e-4 * t, "broken": "failed-half",
+             "erratic": lambda t, h: ERRATIC[round(1e-2 / h)] * t * 1e-3}
+    summary, conformance, trajectories = _summary(cases)
+    v = assess(summary, conformance, trajectories)["verdicts"]
+    assert {e: x["verdict"] for e, x in v.items()} == {"good": "pass", "biased": "fail", "broken": "fail",
+                                                        "erratic": "inconclusive"}, v
+    runs = {r["id"]: r for r in summary["runs"]}
+    assert [runs[f"good-euler-{h:g}"]["within_budget"] for h in (1e-3, 5e-4, 2.5e-4)] == [True] * 3
+    assert [runs[f"broken-euler-{h:g}"]["within_budget"] for h in (1e-3, 5e-4, 2.5e-4)] == [False] * 3
+    assert [runs[f"erratic-euler-{h:g}"]["within_budget"] for h in (1e-3, 5e-4, 2.5e-4)] == [None] * 3
+    assert v["good"]["power"]["bias_m"] == runs["good-euler-0.001"]["limit_test"]["bias_power_m"] < 1e-4
+    assert v["good"]["line"].startswith("would have caught ") and "a bias >= " in v["good"]["line"]
+    assert "run --dt 0.00025" in v["erratic"]["line"] and v["erratic"]["power"]["bias_m"] is None
+    assert "the dt/2 run failed" in v["broken"]["line"]
+    assert exit_status({"runs": [], "verdicts": {"erratic": v["erratic"]}}) == 1     # inconclusive exits 1
+
+
+def test_a_reference_that_barely_moved_is_vacuous_but_a_conformance_mismatch_still_fails(first_order):
+    from redham.harness.validate import assess
+    summary, conformance, trajectories = _summary({"good": lambda t, h: 3 * h * t, "bad": lambda t, h: 3 * h * t})
+    summary["reference_floor"].update(motion_m=1e-13, motion_min_m=1e-10)
+    conformance[1].update(passed=False, mass_matrix_rel_max=1e-3)
+    v = assess(summary, conformance, trajectories)["verdicts"]
+    assert v["good"]["verdict"] == "vacuous" and "nothing was tested" in v["good"]["line"], v
+    assert "no trajectory bias (nothing moved)" in v["good"]["power"]["words"]
+    assert v["bad"]["verdict"] == "fail", v
