@@ -215,13 +215,11 @@ def _limit_of(r: dict, partners: list[dict], info, summary: dict, runs: dict, re
     ``budget``, ``metrics`` and ``limit_test`` and every partner's ``within_budget``; returns (outcome, note)."""
     floor, rho, T = summary["reference_floor"], summary["reference_floor"]["rho_m"], summary["duration"]
     label = f"{r['integrator']}@{r['dt']:g}"
-    bad = [x for x in partners if x["status"] != "ok" or x["id"] not in runs]
-    if bad:
-        why = "; ".join(f"the dt/{round(r['dt'] / x['dt'])} run {x['status']}" for x in bad)
-        outcome = "fail" if any(x["status"] == "failed" for x in bad) else "inconclusive"
+    unfinished = _unfinished(r, partners, runs)
+    if unfinished:
         for x in [r, *partners]:
-            x["within_budget"] = False if outcome == "fail" else None
-        return outcome, f"{label}: {why}"
+            x["within_budget"] = False if unfinished[0] == "fail" else None
+        return unfinished[0], f"{label}: {unfinished[1]}"
     resolution = ROUNDOFF_FACTOR * roundoff_floor(floor, T, r["dt"] / LIMIT_STEPS[-1])
     devs = [pose_deviation(runs[x["id"]], ref, rho) for x in [r, *partners]]
     test = limit_test(*devs, info.order, resolution, motion, floor["motion_min_m"])
@@ -248,6 +246,32 @@ def _limit_of(r: dict, partners: list[dict], info, summary: dict, runs: dict, re
     return test.outcome, f"{label}{over}: {test.note}"
 
 
+def _blew_up(run: dict) -> bool:
+    """The run failed with a non-finite state (as harness/convergence.py reads an instability)."""
+    return run["status"] == "failed" and "non-finite" in (run.get("reason") or "")
+
+
+def _unfinished(r: dict, partners: list[dict], runs: dict) -> tuple[str, str] | None:
+    """(outcome, why) of a configuration some of whose runs did not finish, else None: ``unsupported`` when none
+    ran; ``inconclusive`` when those that did not finish blew up (a non-finite state: at a step too large for the
+    integrator's stability, its own error, or from a defect: the runs cannot tell which); ``fail`` when one
+    failed otherwise (an engine error, a crash, a timeout)."""
+    trio = [r, *partners]
+    bad = [x for x in trio if x["status"] != "ok" or x["id"] not in runs]
+    if not bad:
+        return None
+    names = ["dt"] + [f"dt/{k}" for k in LIMIT_STEPS[1:]]
+    why = "; ".join(f"the {n} run {x['status']}" + (f" ({x['reason']})" if x.get("reason") else "")
+                    for n, x in zip(names, trio) if x in bad)
+    if all(x["status"] == "unsupported" for x in trio):
+        return "unsupported", why
+    if any(x["status"] == "failed" and not _blew_up(x) for x in bad):
+        return "fail", why
+    finest = r["dt"] / LIMIT_STEPS[-1]
+    return "inconclusive", (f"not resolved: {why}; a blow-up is the integrator's instability at that step or a "
+                            f"defect, which these runs cannot tell apart: run a smaller --dt (e.g. {finest:g})")
+
+
 #: budget_source["rule"] of a fixed-step configuration (harness/order_fit.py limit_test).
 LIMIT_RULE = ("measured by validate: the Richardson-extrapolated dt -> 0 limit of the runs at dt, dt/2, dt/4 must "
               "lie within 3 x its next-order error estimate + 100 x the reference's floor (or the engine's "
@@ -269,13 +293,17 @@ def assess(summary: dict, conformance: list[dict], runs: dict[str, tuple[np.ndar
     by_key = {(r["engine"], r["integrator"], r["dt"]): r for r in summary["runs"]}
     notes: dict[str, list[str]] = {}
     tests: dict[str, list[tuple[str, dict | None]]] = {}
+    judged: set[str] = set()            # the runs of fixed-step configurations: judged by their limit test
     for r in summary["runs"]:
         e = r["engine"]
-        if e.startswith("reference") or r["status"] != "ok":
+        if e.startswith("reference"):
             continue
-        r["metrics"]["pose_error_max_m"] = _pose_error(r["metrics"], rho)
+        if r["status"] == "ok":
+            r["metrics"]["pose_error_max_m"] = _pose_error(r["metrics"], rho)
         info = _fixed_step(e, r["integrator"])
         if info is None:
+            if r["status"] != "ok":
+                continue
             r["within_budget"] = None
             notes.setdefault(e, []).append(f"{r['integrator']}@{r['dt']:g} error-controlled, not assessed "
                                            f"(pose error {r['metrics']['pose_error_max_m']:.1e} m)")
@@ -283,6 +311,7 @@ def assess(summary: dict, conformance: list[dict], runs: dict[str, tuple[np.ndar
         partners = [by_key.get((e, r["integrator"], r["dt"] / k)) for k in LIMIT_STEPS[1:]]
         if any(p is None for p in partners):      # this run is a dt/2 or dt/4 partner of another
             continue
+        judged.update(x["id"] for x in [r, *partners])
         outcome, note = _limit_of(r, partners, info, summary, runs, ref, motion)
         notes.setdefault(e, []).append(note)
         tests.setdefault(e, []).append((outcome, r.get("limit_test")))     # None: a partner run did not finish
@@ -297,7 +326,7 @@ def assess(summary: dict, conformance: list[dict], runs: dict[str, tuple[np.ndar
     for c in conformance:
         e = c["engine"]
         verdicts[e] = _verdict(c, [r for r in summary["runs"] if r["engine"] == e], notes.get(e, []),
-                               tests.get(e, []), summary["duration"], untested)
+                               tests.get(e, []), summary["duration"], untested, judged)
     summary["verdicts"] = verdicts
     summary["conformance"] = conformance
     return summary
@@ -340,9 +369,10 @@ def _conformance_head(c: dict) -> str:
 
 
 def _verdict(c: dict, mine: list[dict], notes: list[str], tests: list[tuple[str, dict]], duration: float,
-             untested: tuple[str, str, str] | None = None) -> dict:
+             untested: tuple[str, str, str] | None = None, judged: set[str] = frozenset()) -> dict:
     """One engine's verdict, line and power.  ``untested``: (verdict, line, why no bias) when the reference's
-    motion tested nothing (vacuous, or the references disagree); a conformance mismatch fails regardless."""
+    motion tested nothing (vacuous, or the references disagree); a conformance mismatch fails regardless.  A
+    failed run fails the verdict unless it is one of the ``judged`` runs, whose limit test's outcome counts."""
     if c["status"] != "ok":
         word = c["status"] if c["status"] == "unsupported" else "fail"
         return {"verdict": word, "line": c.get("reason") or "",
@@ -357,8 +387,9 @@ def _verdict(c: dict, mine: list[dict], notes: list[str], tests: list[tuple[str,
         return {"verdict": untested[0], "line": f"{power['words']}; {untested[1]}", "power": power}
     power = power_of(c, tests, duration)
     outcomes = {o for o, _ in tests}
-    failed = any(r["status"] == "failed" for r in mine) or "fail" in outcomes
-    extra = notes + [f"{r['id']} {r['status']}: {r['reason']}" for r in mine if r["status"] != "ok"]
+    failed = any(r["status"] == "failed" and r["id"] not in judged for r in mine) or "fail" in outcomes
+    extra = notes + [f"{r['id']} {r['status']}: {r['reason']}" for r in mine
+                     if r["status"] != "ok" and r["id"] not in judged]
     verdict = "fail" if failed else "inconclusive" if "inconclusive" in outcomes else "pass"
     return {"verdict": verdict, "line": "; ".join([power["words"], head] + extra), "power": power}
 

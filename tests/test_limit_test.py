@@ -238,10 +238,12 @@ def _summary(cases: dict, motion_m: float = 1.0):
             run = {"id": f"{e}-euler-{h:g}", "engine": e, "integrator": "euler", "dt": h, "status": "ok",
                    "metrics": {"com_error_max_m": 0.0, "orientation_error_max_rad": 0.0}}
             if f == "failed-half" and k == 2:
-                run.update(status="failed", reason="NaN")
+                run.update(status="failed", reason="TypeError: the adapter's step() got an unexpected argument")
+            elif f == "blown-coarse" and k == 1:
+                run.update(status="failed", reason="the engine returned a non-finite state at t = 0.5 s")
             else:
                 c = com.copy()
-                c[:, 0, 0] += (lambda t, h: 3 * h * t)(T, h * 10) if f == "failed-half" else f(T, h * 10)
+                c[:, 0, 0] += 3 * h * 10 * T if isinstance(f, str) else f(T, h * 10)
                 trajectories[run["id"]] = (c, quat)
             runs.append(run)
     floor = {"floor_m": 1e-14, "parts_m": {"reference-full vs reference-full at 1e-13": 1e-14}, "rho_m": 0.1,
@@ -266,11 +268,14 @@ def test_verdicts_follow_the_limit_tests_and_state_their_power(first_order):
     from redham.harness.validate import assess
     good = lambda t, h: 3 * h * t + h ** 2 * t ** 2            # noqa: E731   (h here is 10 x the engine's dt)
     cases = {"good": good, "biased": lambda t, h: good(t, h) + 1e-4 * t, "broken": "failed-half",
-             "erratic": lambda t, h: ERRATIC[round(1e-2 / h)] * t * 1e-3}
+             "erratic": lambda t, h: ERRATIC[round(1e-2 / h)] * t * 1e-3, "unstable": "blown-coarse"}
     summary, conformance, trajectories = _summary(cases)
     v = assess(summary, conformance, trajectories)["verdicts"]
     assert {e: x["verdict"] for e, x in v.items()} == {"good": "pass", "biased": "fail", "broken": "fail",
-                                                        "erratic": "inconclusive"}, v
+                                                        "erratic": "inconclusive", "unstable": "inconclusive"}, v
+    # a blow-up at the coarse step is the integrator's instability or a defect: not a fail, and it says so
+    assert "the dt run failed (the engine returned a non-finite state" in v["unstable"]["line"]
+    assert "run a smaller --dt (e.g. 0.00025)" in v["unstable"]["line"]
     runs = {r["id"]: r for r in summary["runs"]}
     assert [runs[f"good-euler-{h:g}"]["within_budget"] for h in (1e-3, 5e-4, 2.5e-4)] == [True] * 3
     assert [runs[f"broken-euler-{h:g}"]["within_budget"] for h in (1e-3, 5e-4, 2.5e-4)] == [False] * 3
