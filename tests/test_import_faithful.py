@@ -261,10 +261,10 @@ def _binary_stl(path) -> None:
 
 @pytest.mark.crosscheck
 def test_mjcf_files_read_are_recorded_and_those_outside_named(tmp_path):
-    robot, shared, meshes = tmp_path / "robot", tmp_path / "shared", tmp_path / "meshes"
-    for d in (robot, shared, meshes):
+    robot, common, meshes = tmp_path / "robot", tmp_path / "common", tmp_path / "meshes"
+    for d in (robot, common, meshes):
         d.mkdir()
-    (shared / "part.xml").write_text('<mujoco><worldbody><body name="b" pos="0 0 -1"><joint name="k" '
+    (common / "part.xml").write_text('<mujoco><worldbody><body name="b" pos="0 0 -1"><joint name="k" '
                                      'type="hinge"/><geom size=".1" mass="1" contype="0" conaffinity="0"/></body>'
                                      '</worldbody></mujoco>')
     _binary_stl(meshes / "tet.stl")
@@ -273,18 +273,18 @@ def test_mjcf_files_read_are_recorded_and_those_outside_named(tmp_path):
                                       '<geom size=".1" mass="1" contype="0" conaffinity="0"/></body></worldbody>'
                                       '</mujoco>')
     f = _mjcf(robot, head='<compiler meshdir="../meshes"/><include file="local.xml"/>'
-                          '<include file="../shared/part.xml"/><asset><model name="fm" file="finger.xml"/></asset>')
+                          '<include file="../common/part.xml"/><asset><model name="fm" file="finger.xml"/></asset>')
     f.write_text(f.read_text().replace('<geom size=".1" pos="0 0 -0.5"', '<attach model="fm" body="f" prefix="x_"/>'
                                        '<geom size=".1" pos="0 0 -0.5"'))
     sc = robot_file_scenario(f, base="fixed", joint_rates=[0.1, 0.2, 0.3])
     files = sc.params["import"]["files"]
-    expected = [f, robot / "local.xml", shared / "part.xml", robot / "finger.xml", meshes / "tet.stl"]
+    expected = [f, robot / "local.xml", common / "part.xml", robot / "finger.xml", meshes / "tet.stl"]
     assert [r["path"] for r in files] == [str(p.resolve()) for p in expected]
     assert [r["sha256"] for r in files] == [_sha(p) for p in expected]
     assert [r["bytes"] for r in files] == [p.stat().st_size for p in expected]
     outside = [n for n in sc.params["import"]["notes"] if "outside the robot's folder" in n]
     assert len(outside) == 1 and outside[0].startswith(f"read 2 files outside the robot's folder {robot}: "), outside
-    assert str(shared / "part.xml") in outside[0] and str(meshes / "tet.stl") in outside[0]
+    assert str(common / "part.xml") in outside[0] and str(meshes / "tet.stl") in outside[0]
     inside = robot_file_scenario(_mjcf(robot, name="alone.xml"), base="fixed", joint_rates=[0.1])
     assert not [n for n in inside.params["import"]["notes"] if "outside" in n]
 
@@ -359,11 +359,11 @@ def test_listing_the_mjcf_files_adds_no_mujoco_warning(tmp_path, capfd):
 
 @pytest.mark.crosscheck
 def test_validate_writes_the_files_read_into_summary_json(tmp_path, capsys):
-    robot, shared = tmp_path / "robot", tmp_path / "shared"
+    robot, common = tmp_path / "robot", tmp_path / "common"
     robot.mkdir()
-    shared.mkdir()
-    (shared / "opt.xml").write_text('<mujoco><option timestep="0.002"/></mujoco>')
-    f = _mjcf(robot, head='<include file="../shared/opt.xml"/>')
+    common.mkdir()
+    (common / "opt.xml").write_text('<mujoco><option timestep="0.002"/></mujoco>')
+    f = _mjcf(robot, head='<include file="../common/opt.xml"/>')
     out = tmp_path / "out"
     code = main(["validate", str(f), "--base", "fixed", "--engines", "reference-full", "--duration", "0.02",
                  "--joint-rates", "0.5", "--out", str(out)])
@@ -371,5 +371,5 @@ def test_validate_writes_the_files_read_into_summary_json(tmp_path, capsys):
     assert code == 0
     files = json.loads((out / "summary.json").read_text())["import"]["files"]
     assert files == [{"path": str(p.resolve()), "sha256": _sha(p), "bytes": p.stat().st_size}
-                     for p in (f, shared / "opt.xml")]
-    assert f"MJCF import: read 1 file outside the robot's folder {robot}: {shared / 'opt.xml'}" in printed
+                     for p in (f, common / "opt.xml")]
+    assert f"MJCF import: read 1 file outside the robot's folder {robot}: {common / 'opt.xml'}" in printed
