@@ -7,6 +7,11 @@ link-frame world poses and COM world positions.  It does no mechanics of
 its own beyond converting conventions.  Importing this module never imports
 an engine: each adapter module is imported on first request, so a missing
 engine makes only its own adapter unavailable, with the reason.
+
+Unavailable means *not installed*: the adapter's import raised ModuleNotFoundError for the engine's
+own package (:data:`ENGINE_PACKAGES`).  Anything else an adapter raises while loading (an installed
+engine whose API changed: a renamed attribute, a failing shared library) is :class:`EngineBroken`,
+which the harness turns into a ``failed`` run with the exception's line, never ``unsupported``.
 """
 from __future__ import annotations
 
@@ -23,7 +28,13 @@ from redham.reduction.plugins import load_plugins
 
 
 class EngineUnavailable(RuntimeError):
-    """The engine cannot be used on this machine (not installed, failed to import)."""
+    """The engine cannot be used on this machine: its package is not installed (or, the subclass
+    :class:`EngineBroken`, its adapter failed to load)."""
+
+
+class EngineBroken(EngineUnavailable):
+    """The engine's package is installed but its adapter failed to load (an engine release whose API
+    changed): every run of it is ``failed`` with ``str(e)``, the exception's line, never ``unsupported``."""
 
 
 class Unsupported(ValueError):
@@ -115,6 +126,11 @@ ENGINE_MODULES: dict[str, str] = {
     "dart": "redham.engines.dart",
 }
 
+#: engine name -> the top-level package whose absence makes it unavailable (not installed); a plugin
+#: states its own with :func:`register_engine` (``package``).
+ENGINE_PACKAGES: dict[str, str] = {"drake": "pydrake", "pybullet": "pybullet", "mujoco": "mujoco",
+                                   "dart": "dartpy"}
+
 _cache: dict[str, EngineAdapter | EngineUnavailable] = {}
 
 
@@ -122,10 +138,38 @@ _cache: dict[str, EngineAdapter | EngineUnavailable] = {}
 ENTRY_POINT_GROUP = "redham.engines"
 
 
-def register_engine(name: str, module: str) -> None:
-    """Make ``module`` (which defines ``ADAPTER``) the engine ``name``."""
-    ENGINE_MODULES[name.lower()] = module
-    _cache.pop(name.lower(), None)
+def register_engine(name: str, module: str, package: str | None = None) -> None:
+    """Make ``module`` (which defines ``ADAPTER``) the engine ``name``; ``package`` is the top-level
+    package the engine needs (its absence makes the engine unavailable rather than broken; default:
+    any package outside redham and outside ``module``'s own)."""
+    key = name.lower()
+    ENGINE_MODULES[key] = module
+    if package is not None:
+        ENGINE_PACKAGES[key] = package
+    _cache.pop(key, None)
+
+
+def _not_installed(key: str, e: BaseException) -> bool:
+    """Whether ``e``, raised importing engine ``key``'s adapter, says that the engine's own package is
+    not installed (ModuleNotFoundError for it or one of its submodules)."""
+    if not isinstance(e, ModuleNotFoundError) or not e.name:
+        return False
+    top = e.name.split(".")[0]
+    if key in ENGINE_PACKAGES:
+        return top == ENGINE_PACKAGES[key]
+    return top not in ("redham", ENGINE_MODULES[key].split(".")[0])
+
+
+def _load_failure(name: str, e: BaseException) -> EngineUnavailable:
+    """The exception the registry keeps for an adapter that failed to import: unavailable when the
+    engine's package is absent, else broken, with the exception's line and where it was raised."""
+    if _not_installed(name.lower(), e):
+        return EngineUnavailable(f"{name}: not installed ({type(e).__name__}: {e})")
+    tb = e.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    where = f" at {tb.tb_frame.f_code.co_filename}:{tb.tb_lineno}" if tb is not None else ""
+    return EngineBroken(f"{name}: the adapter failed to load{where}: {type(e).__name__}: {e}")
 
 
 def load_user_plugins() -> None:
@@ -139,7 +183,8 @@ def load_user_plugins() -> None:
 
 
 def get_engine(name: str) -> EngineAdapter:
-    """The adapter for ``name`` (any case); raises EngineUnavailable with the reason, or ValueError.
+    """The adapter for ``name`` (any case); raises EngineUnavailable (not installed) or EngineBroken
+    (installed, the adapter failed to load) with the reason, or ValueError.
 
     Raises RuntimeError, not EngineUnavailable, while ``REDHAM_FORBID_ENGINES`` is set: the test suite
     sets it for every test without the ``crosscheck`` marker (tests/conftest.py), and its subprocesses
@@ -154,8 +199,8 @@ def get_engine(name: str) -> EngineAdapter:
     if key not in _cache:
         try:
             _cache[key] = importlib.import_module(ENGINE_MODULES[key]).ADAPTER
-        except Exception as e:  # an engine that fails to import is unavailable, not fatal
-            _cache[key] = EngineUnavailable(f"{name}: {type(e).__name__}: {e}")
+        except Exception as e:  # not fatal for the other engines; unavailable only when not installed
+            _cache[key] = _load_failure(name, e)
     got = _cache[key]
     if isinstance(got, EngineUnavailable):
         raise got

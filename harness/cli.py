@@ -23,7 +23,7 @@ from .compare import CompareInputError, compare_command
 from .execute import ReferenceFailed
 from . import inputs
 from .inputs import BadInput
-from .printing import run_lines
+from .printing import conformance_lines, judgement_lines, run_lines
 from .sweep import sweep_command
 
 EXIT_OK, EXIT_OUT_OF_BUDGET, EXIT_BAD_INPUT = 0, 1, 2
@@ -78,6 +78,8 @@ def cmd_run(args) -> int:
                       force=args.force, workers=args.workers, control_dt=args.control_dt,
                       convergence=args.convergence, timeout=args.timeout, command=_command())
     _print_summary(summary, Path(summary["out"]))
+    for line in judgement_lines(summary):
+        print(line)
     return results.exit_status(summary)
 
 
@@ -85,7 +87,7 @@ def _print_summary(summary: dict, out: Path) -> None:
     print(f"{summary['scenario']}: mu (linear, angular) = "
           f"{np.array2string(np.asarray(summary['momentum']['mu']), precision=6)}; "
           f"isotropy dim {summary['momentum']['isotropy_dim']}")
-    for line in run_lines(summary["runs"]):
+    for line in run_lines(summary["runs"]) + conformance_lines(summary.get("conformance") or []):
         print(line)
     for r in summary["runs"]:
         if r.get("budget_note"):
@@ -118,6 +120,8 @@ def cmd_validate(args) -> int:
     print("verdicts:")
     for e, v in summary["verdicts"].items():
         print(f"  {e:<10} {v['verdict'].upper():<11} {v['line']}")
+    for line in judgement_lines(summary):
+        print(line)
     return results.exit_status(summary)
 
 

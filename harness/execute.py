@@ -3,7 +3,9 @@
 :func:`execute` is the path of ``redham run`` and ``redham validate``.  An
 uncontrolled scenario runs ``reference-full`` (001 (2.8), or 002 (3.14) with
 constraints) and ``reference-reduced`` (001 Thm 5.4 / 002 Thm 2) in this
-process and each engine open-loop (:func:`redham.harness.runner.engine_run`);
+process, checks each engine's dynamics against the reference at random states
+(:mod:`redham.harness.conformance`, summary.json ``conformance``) and runs
+each engine open-loop (:func:`redham.harness.runner.engine_run`);
 a controlled one (002 Thm 3) runs the closed loops of
 :mod:`redham.harness.closed_loop`.  Each finished run's tables are written
 once; the folder's files are joined from them at the end, its runs in plan
@@ -19,6 +21,7 @@ from redham.reports.html import render_report
 from redham.scenarios import Scenario
 from redham.scenarios.tracking import tracking_setup
 
+from .conformance import conformance_run
 from .closed_loop import closed_loop_run, control_summary, controlled_metrics, reference_closed_loop
 from .convergence import result_sections, system_size
 from .folders import signals_held
@@ -125,6 +128,28 @@ def _engines(plan) -> list[str]:
     return list(dict.fromkeys(e for e, _ in plan))
 
 
+def conformance_tasks(model, plan) -> tuple[list[str], list[tuple]]:
+    """The planned engines and one :func:`~redham.harness.conformance.conformance_run` task per engine,
+    over the configurations the plan runs it with (its step probe covers each fixed-step integrator)."""
+    engines = _engines(plan)
+    return engines, [(conformance_run, (model, e, [c for f, c in plan if f == e])) for e in engines]
+
+
+def conformance_results(engines: list[str], res: list) -> list[dict]:
+    """The conformance of each engine, a worker that died or hung being that engine's failed conformance."""
+    return [c if not isinstance(c, TaskFailure) else
+            {"engine": e, "status": "failed", "reason": f"conformance: {c.reason}", "passed": False, "checks": {},
+             "accel_power_rel": None, "step_power_rel": None, "states": 0}
+            for e, c in zip(engines, res)]
+
+
+def _conformance(sc: Scenario, plan, workers: int, timeout: float) -> list[dict]:
+    """summary.json's ``conformance``: every planned engine's, in worker processes."""
+    engines, tasks = conformance_tasks(sc.model, plan)
+    res = run_tasks(tasks, workers=workers, timeout=timeout, labels=[f"{e} conformance" for e in engines]) if tasks else []
+    return conformance_results(engines, res)
+
+
 def _kept(references: list[str], runs) -> list[RunOutput]:
     """The reference runs a folder shows: those named, or both when none is."""
     return [r for name, r in zip(REFERENCE_ORDER, runs) if name in references or not references]
@@ -133,18 +158,21 @@ def _kept(references: list[str], runs) -> list[RunOutput]:
 @shared_workers()
 def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str, float]]], out, command: str,
             duration: float | None = None, workers: int = 2, render: bool = True, fixed_base: bool = False,
-            convergence: bool = False, control_dt: float | None = None, timeout: float = 600.0) -> dict:
+            convergence: bool = False, control_dt: float | None = None, timeout: float = 600.0,
+            conformance: list[dict] | None = None) -> dict:
     """Run the references and every planned engine configuration; write the result folder as runs finish.
 
     Returns the summary (also written to ``out/summary.json``).  ``convergence`` adds a
     convergence study of every planned (engine, integrator) and the ``convergence`` and
     ``speed_accuracy`` sections (:mod:`redham.harness.convergence`).  A controlled scenario runs
     closed loops, the engines' at ``control_dt`` (default: the scenario's control period).  Every
-    run, the references included, runs in a worker under ``timeout`` seconds.
+    run, the references included, runs in a worker under ``timeout`` seconds.  ``conformance``, when
+    given, is the engines' conformance already measured (validate measures it beside its floor).
     """
     T = sc.duration if duration is None else duration
     if sc.tracking is not None:
-        return _execute_controlled(sc, references, plan, out, command, T, workers, render, control_dt, timeout)
+        return _execute_controlled(sc, references, plan, out, command, T, workers, render, control_dt, timeout,
+                                   conformance)
     if control_dt is not None:
         raise ValueError(f"scenario {sc.name!r} is not controlled: a control period does not apply")
     reduced, full, scales, mu, iso = _references(sc, T, fixed_base, workers, timeout)
@@ -152,7 +180,8 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
     refs = _kept(references, (reduced, full))
     sections = {"duration": T, "sample_dt": sc.sample_dt, "model": model_summary(sc.model),
                 "initial_state": initial_state(sc),
-                "momentum": {"mu": mu, "truth": truth.engine, "isotropy_dim": iso}, "scales": scales}
+                "momentum": {"mu": mu, "truth": truth.engine, "isotropy_dim": iso}, "scales": scales,
+                "conformance": conformance if conformance is not None else _conformance(sc, plan, workers, timeout)}
     folder = ResultFolder(out, sc, command, [r.id for r in refs] + [run_id(e, i, dt) for e, (i, dt) in plan],
                           _engines(plan), sections, lambda r: run_metrics(r, truth, scales))
     with folder.kept_on_interrupt(render):
@@ -166,14 +195,15 @@ def execute(sc: Scenario, references: list[str], plan: list[tuple[str, tuple[str
 
 
 def _execute_controlled(sc: Scenario, references: list[str], plan, out, command: str, T: float, workers: int,
-                        render: bool, control_dt: float | None, timeout: float) -> dict:
+                        render: bool, control_dt: float | None, timeout: float, conformance: list[dict] | None) -> dict:
     """:func:`execute` for a controlled scenario: closed-loop references and engine loops."""
     reduced, full, scales, mu, iso = _references(sc, T, False, workers, timeout)
     refs = _kept(references, (reduced, full))
     sections = {"duration": T, "sample_dt": sc.sample_dt, "model": model_summary(sc.model),
                 "initial_state": initial_state(sc),
                 "momentum": {"mu": mu, "truth": reduced.engine, "isotropy_dim": iso},
-                "control": control_summary(tracking_setup(sc), control_dt), "scales": scales}
+                "control": control_summary(tracking_setup(sc), control_dt), "scales": scales,
+                "conformance": conformance if conformance is not None else _conformance(sc, plan, workers, timeout)}
     folder = ResultFolder(out, sc, command, [r.id for r in refs] + [run_id(e, i, dt) for e, (i, dt) in plan],
                           _engines(plan), sections, lambda r: controlled_metrics(r, reduced, scales))
     with folder.kept_on_interrupt(render):

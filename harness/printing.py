@@ -6,7 +6,9 @@ follows on a line of its own, so nothing measured goes unprinted.
 """
 from __future__ import annotations
 
+from .conformance import describe
 from .metrics import METRICS
+from .results import conformance_failed, exit_status, judgement
 
 _BUDGET_WORD = {True: "pass", False: "FAIL", None: "-"}
 
@@ -33,3 +35,36 @@ def run_lines(runs: list[dict], id_width: int = 34, reasons: str = "all") -> lis
         if r.get("reason") and (reasons == "all" or r["status"] == "failed"):
             lines.append(f"      reason: {r['reason']}")
     return lines
+
+
+def conformance_lines(conformance: list[dict]) -> list[str]:
+    """One line per engine: its conformance (PASS, FAIL, unsupported) and :func:`describe`'s head."""
+    lines = ["conformance (integrator-free, at random states; docs/engines.md §10):"] if conformance else []
+    for c in conformance:
+        word = "FAIL" if conformance_failed(c) else ("pass" if c["status"] == "ok" else c["status"])
+        lines.append(f"  {c['engine']:<12} {word:<11} {describe(c)}")
+    return lines
+
+
+def judgement_lines(summary: dict) -> list[str]:
+    """What was judged and what was not; when nothing was, says that the exit status is therefore 1."""
+    j = judgement(summary)
+    lines = [f"judged: {j['runs']} run(s) against a budget, {j['conformance']} engine conformance(s)"
+             + (f", {j['verdicts']} verdict(s)" if "verdicts" in summary else "")]
+    if j["not_judged"]:
+        lines.append(f"not judged (no budget, no verdict): {len(j['not_judged'])} run(s): {', '.join(j['not_judged'])}")
+    if not (j["runs"] or j["verdicts"] or j["conformance"]):
+        lines.append("nothing was judged: exit status 1 (a run of the references alone, or of engines without "
+                     "a budget or a verdict, checks nothing)")
+    elif exit_status(summary):
+        lines.append("exit status 1: " + "; ".join(_why_bad(summary)))
+    return lines
+
+
+def _why_bad(summary: dict) -> list[str]:
+    why = [f"{r['id']} {r['status']}" for r in summary["runs"] if r["status"] == "failed"]
+    why += [f"{r['id']} outside its budget" for r in summary["runs"] if r.get("within_budget") is False]
+    why += [f"{c['engine']} conformance failed" for c in summary.get("conformance") or [] if conformance_failed(c)]
+    why += [f"{e} verdict {v['verdict']}" for e, v in (summary.get("verdicts") or {}).items()
+            if v["verdict"] in ("fail", "vacuous", "inconclusive")]
+    return why

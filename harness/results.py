@@ -37,13 +37,36 @@ def atomic_write(path: Path, write) -> None:
         raise
 
 
+def conformance_failed(c: dict) -> bool:
+    """An engine's conformance (summary.json ``conformance``) failed: a check did not hold, or an engine
+    call raised; ``unsupported`` (not installed, a model it cannot represent) is not a failure."""
+    return c["status"] == "failed" or (c["status"] == "ok" and not c["passed"])
+
+
+def judgement(summary: dict) -> dict:
+    """What a result judged: ``runs`` (engine runs held to a budget), ``verdicts`` (pass or fail, any but
+    unsupported), ``conformance`` (engines whose conformance ran) and ``not_judged`` (the ids of engine runs
+    that finished with no budget and whose engine has no verdict)."""
+    runs = [r for r in summary["runs"] if not r["engine"].startswith("reference")]
+    verdicts = {e: v["verdict"] for e, v in (summary.get("verdicts") or {}).items()}
+    return {"runs": sum(r.get("within_budget") is not None for r in summary["runs"]),
+            "verdicts": sum(v != "unsupported" for v in verdicts.values()),
+            "conformance": sum(c["status"] != "unsupported" for c in summary.get("conformance") or []),
+            "not_judged": [r["id"] for r in runs if r["status"] == "ok" and r.get("within_budget") is None
+                           and verdicts.get(r["engine"], "unsupported") == "unsupported"]}
+
+
 def exit_status(summary: dict) -> int:
     """The exit status of ``run``, ``validate`` and ``sweep`` (docs/design.md): 1 when some run failed
-    or fell outside its budget, or some verdict failed, is vacuous (nothing moved) or inconclusive (not resolved);
-    else 0.  (2, unusable input, never gets here.)"""
-    bad = any(r["status"] == "failed" or r["within_budget"] is False for r in summary["runs"])
-    bad = bad or any(v["verdict"] in ("fail", "vacuous", "inconclusive") for v in summary.get("verdicts", {}).values())
-    return 1 if bad else 0
+    or fell outside its budget, some engine's conformance failed, some verdict is fail, vacuous or
+    inconclusive, or nothing at all was judged (no budget, no verdict, no conformance: exit 0 never
+    means that nothing was checked); else 0.  (2, unusable input, never gets here.)"""
+    bad = any(r["status"] == "failed" or r.get("within_budget") is False for r in summary["runs"])
+    bad = bad or any(v["verdict"] in ("fail", "vacuous", "inconclusive")
+                     for v in summary.get("verdicts", {}).values())
+    bad = bad or any(conformance_failed(c) for c in summary.get("conformance") or [])
+    j = judgement(summary)
+    return 1 if bad or not (j["runs"] or j["verdicts"] or j["conformance"]) else 0
 
 
 def _jsonable(x):

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from redham.engines.base import ENGINE_MODULES, EngineUnavailable, Unsupported, get_engine
+from redham.engines.base import ENGINE_MODULES, EngineBroken, EngineUnavailable, Unsupported, get_engine
 from redham.reduction import compiled
 from redham.reduction.chaplygin import simulate_chaplygin
 from redham.reduction.constrained import simulate_constrained
@@ -216,8 +216,9 @@ def start_engine_run(sc: Scenario, engine: str, integrator: str, dt: float,
     rid = run_id(engine, integrator, dt)
     try:
         adapter = get_engine(engine)
-    except EngineUnavailable as e:
-        return RunOutput(rid, engine, "unavailable", integrator, dt, status="unsupported", reason=str(e))
+    except EngineUnavailable as e:         # EngineBroken (installed, the adapter failed to load) fails the run
+        return RunOutput(rid, engine, "unavailable", integrator, dt,
+                         status="failed" if isinstance(e, EngineBroken) else "unsupported", reason=str(e))
     base = dict(id=rid, engine=engine, engine_version=adapter.version(), integrator=integrator, dt=dt)
     for name, period in (("the sample interval", sc.sample_dt), *periods):
         n = int(round(period / dt))

@@ -9,8 +9,9 @@ the engine's float64 round-off).  A defect that does not vanish with the step (a
 wrong force) then fails on a first-order engine as on a fourth-order one, while the integrator's own error never
 fails.  Steps that are not asymptotic over the whole horizon are judged over the longest asymptotic prefix (T/2,
 T/4, T/8), said in the line; none: ``inconclusive``, with what to run.  Error-controlled integrators have no
-such expansion and are reported, not assessed.  Before any run, each engine's own mass matrix is compared with
-the reference metric at CONFORMANCE_STATES random states (issue 4's bound, 1e-8 norm-wise).  Every verdict
+such expansion and are reported, not assessed.  Before any run, each engine's dynamics are checked against the
+reference at random states, integrator-free (:mod:`redham.harness.conformance`: mass matrix, accelerations,
+one-step consistency, native energy and momentum).  Every verdict
 states its power (:func:`power_of`): the smallest acceleration error and trajectory bias it would have caught.
 
 The pose error of a run is the larger of its COM error and its orientation error times the system's radius of
@@ -33,20 +34,19 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from redham.engines.base import EngineUnavailable, Unsupported, get_engine
+from redham.engines.base import EngineUnavailable, get_engine
 from redham.reduction import lie
-from redham.reduction.model import kinematics, kinetic_energy, metric, potential_gradient
+from redham.reduction.model import kinematics, kinetic_energy, potential_gradient
 from redham.reports.html import render_report
 from redham.scenarios import Scenario
 
 from . import metrics, results
 from .convergence import reference_run
-from .execute import ReferenceFailed, execute
+from .conformance import describe
+from .execute import ReferenceFailed, conformance_results, conformance_tasks, execute
 from .order_fit import limit_test
 from .parallel import TaskFailure, run_tasks, shared_workers
 
-CONFORMANCE_STATES = 5
-MASS_MATRIX_TOL = 1e-8      # issue 4: ||M_engine - M_ref|| / ||M_ref||
 #: The steps of the limit test, dt / k (harness/order_fit.py limit_test).
 LIMIT_STEPS = (1, 2, 4)
 ROUNDOFF_FACTOR = 100.0     # errors below 100x the reference's measured floor are the reference's, not the engine's
@@ -72,34 +72,6 @@ def nothing_moves(sc: Scenario) -> str | None:
     return (f"nothing moves: the initial state is at rest (kinetic energy 0) in {why}, so every engine would "
             f"pass without being tested; drop --at-rest for the default excitation, or give --joint-rates, "
             f"--base-twist or --gravity")
-
-
-def conformance_run(model, engine: str, n_states: int = CONFORMANCE_STATES, seed: int = 0) -> dict:
-    """The engine's mass matrix against the reference metric at random states (runs in a worker)."""
-    try:
-        adapter = get_engine(engine)
-    except EngineUnavailable as e:
-        return {"engine": engine, "status": "unsupported", "reason": str(e)}
-    integrator, dt = adapter.default_configs()[0]
-    try:
-        sim = adapter.build(model, integrator, dt)
-    except Unsupported as e:
-        return {"engine": engine, "status": "unsupported", "reason": str(e)}
-    rng = np.random.default_rng(seed)
-    worst = 0.0
-    try:
-        for _ in range(n_states):
-            q = rng.uniform(-0.5, 0.5, model.D)     # Euler middle angles stay clear of +-pi/2
-            v = rng.normal(size=model.D)
-            sim.set_state(q, v)
-            K = metric(model, q)
-            worst = max(worst, float(np.linalg.norm(sim.mass_matrix() - K) / np.linalg.norm(K)))
-    except Exception as e:
-        return {"engine": engine, "status": "failed", "reason": f"{type(e).__name__}: {e}"}
-    finally:
-        sim.close()
-    return {"engine": engine, "status": "ok", "states": n_states, "mass_matrix_rel_max": worst,
-            "passed": worst <= MASS_MATRIX_TOL}
 
 
 def plan_for(engines: list[str], configs) -> list[tuple[str, tuple[str, float]]]:
@@ -364,10 +336,6 @@ def power_of(c: dict, tests: list[tuple[str, dict]], duration: float, no_bias: s
             "words": f"would have caught {accel_words} and {bias_words}"}
 
 
-def _conformance_head(c: dict) -> str:
-    return f"mass matrix matches the reference to {c['mass_matrix_rel_max']:.1e} at {c['states']} states"
-
-
 def _verdict(c: dict, mine: list[dict], notes: list[str], tests: list[tuple[str, dict]], duration: float,
              untested: tuple[str, str, str] | None = None, judged: set[str] = frozenset()) -> dict:
     """One engine's verdict, line and power.  ``untested``: (verdict, line, why no bias) when the reference's
@@ -378,10 +346,9 @@ def _verdict(c: dict, mine: list[dict], notes: list[str], tests: list[tuple[str,
         return {"verdict": word, "line": c.get("reason") or "",
                 "power": power_of(c, [], duration, "the engine was not run" if word == "unsupported" else
                                   "the conformance did not finish")}
-    head = _conformance_head(c)
+    head = describe(c)
     if not c["passed"]:
-        return {"verdict": "fail", "line": head + f" (bound {MASS_MATRIX_TOL:g})",
-                "power": power_of(c, tests, duration)}
+        return {"verdict": "fail", "line": head, "power": power_of(c, tests, duration)}
     if untested:
         power = power_of(c, tests, duration, untested[2])
         return {"verdict": untested[0], "line": f"{power['words']}; {untested[1]}", "power": power}
@@ -417,16 +384,16 @@ def validate(sc: Scenario, engines: list[str], references: list[str], configs, o
     for line in state_lines(sc):
         print(f"redham: {line}", file=sys.stderr, flush=True)
     engine_names = [e for e in engines if not e.startswith("reference")]
-    tasks = [(conformance_run, (sc.model, e)) for e in engine_names] + [(reference_run, (sc, sc.duration, "full-tight"))]
-    res = run_tasks(tasks, workers=workers, timeout=timeout,
-                    labels=[f"{e} conformance" for e in engine_names] + ["reference-full at 1e-13 (the floor)"])
-    conformance = [c if not isinstance(c, TaskFailure) else {"engine": e, "status": "failed", "reason": c.reason}
-                   for e, c in zip(engine_names, res)]
+    plan = plan_for(engine_names, configs)
+    names, tasks = conformance_tasks(sc.model, plan)
+    res = run_tasks(tasks + [(reference_run, (sc, sc.duration, "full-tight"))], workers=workers, timeout=timeout,
+                    labels=[f"{e} conformance" for e in names] + ["reference-full at 1e-13 (the floor)"])
+    conformance = conformance_results(names, res[:-1])
     if isinstance(res[-1], TaskFailure):
         raise ReferenceFailed(f"the 10x tighter reference-full failed ({res[-1].reason}); the reference's floor "
                               f"cannot be measured, so no engine can be judged")
-    summary = execute(sc, references, plan_for(engine_names, configs), out, command, workers=workers,
-                      render=False, fixed_base=fixed_base, timeout=timeout)
+    summary = execute(sc, references, plan, out, command, workers=workers, render=False, fixed_base=fixed_base,
+                      timeout=timeout, conformance=conformance)
     summary["reference_floor"] = measured_floor(Path(out), summary, res[-1][0])
     # the robot file's format, what its import stripped (notes) and what the opt-ins changed
     summary["import"] = {**sc.params.get("import", {}), "changes": list(sc.params.get("changes", []))}

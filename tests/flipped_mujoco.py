@@ -2,9 +2,9 @@
 
 One engine, ``mujoco-flipped`` (registered on import, so ``REDHAM_PLUGINS=flipped_mujoco`` runs it in the
 worker processes): MuJoCo whose ``set_state`` hands the engine the *last* coordinate's rate with the wrong
-sign, as an adapter that reads one joint axis the wrong way round would.  Its mass matrix is right (the
-conformance check passes), so only the runs can catch it: the error is the size of the motion and does not
-shrink with the step.
+sign, as an adapter that reads one joint axis the wrong way round would.  Its mass matrix is right; the
+conformance's step consistency catches it (one step does not move the state at its rates), and so do the
+runs (the error is the size of the motion and does not shrink with the step).
 """
 from __future__ import annotations
 

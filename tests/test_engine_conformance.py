@@ -1,10 +1,10 @@
 """Engine conformance: every registered engine against the reference, on the 001 §6 spacecraft and random trees.
 
 Parametrised over ``redham.engines.base.ENGINE_MODULES``.  An engine is skipped, with
-the reason, only when its adapter module does not exist yet or the engine
-itself cannot be imported (or the adapter says ``EngineUnavailable``); an
-adapter that exists and fails to import for any other reason, or disagrees
-with the reference, fails.
+the reason, only when its adapter module does not exist yet or the engine's own
+package is not installed (``get_engine`` raises ``EngineUnavailable``); an
+adapter that fails to load for any other reason (``EngineBroken``: an installed
+engine whose API changed), or disagrees with the reference, fails.
 
 Forward dynamics.  The engine side is ``Simulation.accelerations(tau)``: the
 engine's forward dynamics mapped to reference coordinates by the adapter
@@ -16,14 +16,14 @@ tolerance below.
 """
 from __future__ import annotations
 
-import importlib
 import importlib.util
 
 import numpy as np
 import pytest
 
 from conftest import random_tree, rel_norm
-from redham.engines.base import ENGINE_MODULES, EngineAdapter, EngineUnavailable, Integrator, Unsupported
+from redham.engines.base import (ENGINE_MODULES, EngineAdapter, EngineBroken, EngineUnavailable, Integrator,
+                                 Unsupported, get_engine)
 from redham.reduction import joints as J
 from redham.reduction.model import (Joint, MultibodyModel, hamilton_rhs, hamiltonian, kinematics, legendre, link_poses, metric,
                              spatial_momentum)
@@ -67,15 +67,11 @@ def _adapter_or_skip(name: str) -> EngineAdapter:
     if importlib.util.find_spec(module) is None:
         pytest.skip(f"{name}: adapter module {module} does not exist yet")
     try:
-        mod = importlib.import_module(module)
-    except EngineUnavailable as e:
-        pytest.skip(f"{name}: {e}")
-    except ModuleNotFoundError as e:
-        # Only the engine's own package missing is a reason to skip; a broken adapter is a failure.
-        if e.name and e.name.split(".")[0] not in ("engines", "reduction", "scenarios", "harness"):
-            pytest.skip(f"{name}: engine not installed ({e})")
+        return get_engine(name)
+    except EngineBroken:      # installed, but the adapter fails to load: a failure, never a skip
         raise
-    return mod.ADAPTER
+    except EngineUnavailable as e:     # only the engine's own package missing (redham.engines.base)
+        pytest.skip(f"{name}: {e}")
 
 
 @pytest.fixture(params=ENGINES, scope="module")

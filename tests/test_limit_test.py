@@ -250,8 +250,9 @@ def _summary(cases: dict, motion_m: float = 1.0):
              "size_m": 1.0, "motion_m": motion_m, "motion_min_m": 1e-10}
     summary = {"runs": runs, "reference_floor": floor, "duration": 1.0, "sample_dt": 0.01,
                "momentum": {"truth": "reference-full"}}
-    conformance = [{"engine": e, "status": "ok", "states": 5, "mass_matrix_rel_max": 1e-15, "passed": True}
-                   for e in cases]
+    conformance = [{"engine": e, "status": "ok", "reason": None, "states": 5, "passed": True,
+                    "checks": {"mass matrix": {"value": 1e-15, "bound": 1e-8, "passed": True, "how": "test"}},
+                    "accel_power_rel": 1e-10, "step_power_rel": 1e-6, "notes": []} for e in cases]
     return summary, conformance, trajectories
 
 
@@ -291,7 +292,8 @@ def test_a_reference_that_barely_moved_is_vacuous_but_a_conformance_mismatch_sti
     from redham.harness.validate import assess
     summary, conformance, trajectories = _summary({"good": lambda t, h: 3 * h * t, "bad": lambda t, h: 3 * h * t})
     summary["reference_floor"].update(motion_m=1e-13, motion_min_m=1e-10)
-    conformance[1].update(passed=False, mass_matrix_rel_max=1e-3)
+    conformance[1].update(passed=False, checks={"mass matrix": {"value": 1e-3, "bound": 1e-8, "passed": False,
+                                                                "how": "test"}})
     v = assess(summary, conformance, trajectories)["verdicts"]
     assert v["good"]["verdict"] == "vacuous" and "nothing was tested" in v["good"]["line"], v
     assert "no trajectory bias (nothing moved)" in v["good"]["power"]["words"]

@@ -174,9 +174,10 @@ def test_kuka_fixed_base_passes_at_the_reference_floor_on_every_engine(tmp_path,
 
 @pytest.mark.crosscheck
 def test_a_broken_adapter_convention_still_fails_on_the_kuka_fixed_base(tmp_path):
-    """tests/flipped_mujoco.py hands MuJoCo one joint rate with the wrong sign: its mass matrix conforms, its
-    error is the size of the motion and does not vanish with the step (its dt -> 0 limit is another trajectory),
-    so the verdict fails (exit 1)."""
+    """tests/flipped_mujoco.py hands MuJoCo one joint rate with the wrong sign: its mass matrix conforms, but one
+    step from a state does not move it at the state's rates (the conformance's step consistency), and its error is
+    the size of the motion and does not vanish with the step (its dt -> 0 limit is another trajectory), so the
+    verdict fails (exit 1)."""
     out = tmp_path / "out"
     env = {**os.environ, "REDHAM_PLUGINS": "flipped_mujoco", "PYTHONPATH": str(Path(__file__).parent)}
     r = subprocess.run([sys.executable, "-m", "redham", "validate", str(_data("kuka_iiwa/model_for_sdf.urdf")),
@@ -185,7 +186,7 @@ def test_a_broken_adapter_convention_still_fails_on_the_kuka_fixed_base(tmp_path
     assert r.returncode == 1, r.stdout + r.stderr
     s = _validated(out)
     v = s["verdicts"]["mujoco-flipped"]
-    assert v["verdict"] == "fail" and "mass matrix matches" in v["line"], v
+    assert v["verdict"] == "fail" and "step consistency" in v["line"] and "FAILS for rk4" in v["line"], v
     # rk4's three runs agree to round-off (step-independent) and their common limit is another trajectory
     test = next(r for r in s["runs"] if r["id"] == "mujoco-flipped-rk4-0.001")["limit_test"]
     assert test["outcome"] == "fail" and test["limit_m"] > 1e6 * test["allowed_m"], test
