@@ -757,6 +757,12 @@ class PybulletSimulation:
         (a,) = self._probe(q, [tau], _PROBE_STEP)
         return np.linalg.solve(B, a - bdv)
 
+    #: what accelerations() and energy() / momentum() are, for the conformance's report (PyBullet has no
+    #: forward-dynamics call and no energy or momentum API)
+    accelerations_source = ("a probing step: the velocity change of one semi-implicit Euler step of 1 s "
+                            "from the state, restored afterwards (no forward-dynamics call in PyBullet)")
+    energy_source = "redham's sums over PyBullet's link states, masses and inertias (no PyBullet API)"
+
     @property
     def mass_matrix_source(self) -> str:
         return ("forward dynamics (velocity response of one step to unit generalised impulses): "

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from redham import api
-from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine, load_user_plugins
+from redham.engines.base import ENGINE_MODULES, EngineBroken, EngineUnavailable, get_engine, load_user_plugins
 from redham.reduction.joints import JOINT_TYPES, joint_type
 from redham.reduction.plugins import ENV_VAR as PLUGINS_ENV_VAR
 from redham.scenarios import SCENARIOS, get_scenario
@@ -50,7 +50,7 @@ def cmd_list(args) -> int:
         try:
             ad = get_engine(name)
         except EngineUnavailable as e:
-            print(f"  {name:<19} unavailable: {e}")
+            print(f"  {name:<19} {'BROKEN (its runs fail)' if isinstance(e, EngineBroken) else 'unavailable'}: {e}")
             continue
         defaults = ", ".join(f"{i}@{dt:g}" for i, dt in ad.default_configs())
         print(f"  {name:<19} {ad.version()}; defaults {defaults}")
@@ -142,7 +142,10 @@ def cmd_compare(args) -> int:
 
 
 _ENGINES_HELP = ("engines to run: a comma list of names (reference-reduced, reference-full, drake, pybullet, "
-                 "mujoco, dart, or a registered plugin) or 'all' (default: all; `redham list` shows them)")
+                 "mujoco, dart, or a registered plugin) or 'all' (default: all; `redham list` shows them). With "
+                 "'all', an engine whose package is not installed is listed as unsupported and judged nowhere "
+                 "(it does not change the exit status); an installed engine whose adapter fails to load fails "
+                 "its runs (exit 1)")
 _INTEGRATOR_HELP = ("integrator(s): NAME[,NAME] for every engine that offers it, or ENGINE=NAME[,ENGINE=NAME] per "
                     "engine, e.g. mujoco=rk4,drake=rk3 (default: each engine's default configurations, shown by "
                     "`redham list`)")
@@ -166,8 +169,10 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="redham", description=__doc__.splitlines()[0],
-                                epilog="Exit status: 0 every run within its budget, 1 a run outside it or failed, "
-                                       "2 unusable input (one line, no traceback).")
+                epilog="Exit status: 0 everything judged held and something was judged (a budget, "
+                       "a verdict or an engine's conformance), 1 a run outside its budget or "
+                       "failed, a conformance or verdict failed, or nothing was judged, "
+                       "2 unusable input (one line, no traceback).")
     p.add_argument("--version", action="version", version=f"redham {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sub.add_parser("list", help="scenarios, engines (and why one is unavailable), integrators, joint types")

@@ -49,13 +49,16 @@ MASS_MATRIX_TOL = 1e-8
 #: base, gravity) on all four engines: error / (eps cond(K)) <= 0.03 (docs/engines.md §10); 100 is
 #: 3000x that and covers c for D <= 50.
 ACCEL_FACTOR = 100.0
-#: Step-consistency probe: steps h, h/2, h/4 with h = STEP_H0 / w, w the state's fastest rate
-#: (max |v_i|, |a|_K / |v|_K, 1/s).  The Richardson residual is O((w h)^3) ~ 1e-9 relative; the
-#: round-off of (x(h) - x(0)) / h is ~15 eps |x| / h (the extrapolation's weights), ~1e-11 for |x| ~ 1.
-STEP_H0 = 1e-3
+#: Step-consistency probe: steps h, h/2, h/4 with h = STEP_H0 / w, w the largest state's fastest rate
+#: (max |v_i|, |a|_K / |v|_K, 1/s).  The Richardson residual is O((w h)^3): measured 1.1e-10 for MuJoCo rk4
+#: on spacecraft6dof at 5e-4 (8x per halving of h); the round-off of (x(h) - x(0)) / h, ~15 eps |x| / h
+#: after the extrapolation's weights, is ~1e-11 for |x| ~ 1 and takes over below h ~ 2.5e-4.  DART's
+#: semi-implicit Euler on free joints deviates from a polynomial in h above h ~ 1e-3 (1.8e-7 at 4e-3,
+#: 5.8e-8 at 1e-3, 1.4e-11 at 5e-4), so 5e-4 and not 1e-3.
+STEP_H0 = 5e-4
 #: Bound of the step consistency (relative, K-norm, position and velocity parts apart): far above
-#: both terms above and the engines' measured agreement (docs/engines.md §conformance), far below
-#: the 1e-4 defects it must catch.
+#: both terms above and the engines' measured agreement (<= 6e-10 on every registered scenario, all four
+#: engines, docs/engines.md §10), far below the 1e-4 defects it must catch.
 STEP_TOL = 1e-6
 #: Native energy against T + V (relative to T + |V|) and momentum against the reference's (relative to
 #: the Cauchy-Schwarz bound of each part, sqrt(2 T m_tot) and sqrt(2 T sum_i (m_i |p_i|^2 + lambda_max J_i))):
@@ -121,7 +124,8 @@ def _step_derivatives(adapter, model, integrator: str, states, h0: float) -> lis
 
 
 def richardson(d_h: np.ndarray, d_h2: np.ndarray, d_h4: np.ndarray) -> np.ndarray:
-    """The h -> 0 limit of ``D(h) = f + c1 h + c2 h^2 + O(h^3)`` from h, h/2, h/4: ``(8 D(h/4) - 6 D(h/2) + D(h)) / 3``."""
+    """The h -> 0 limit of ``D(h) = f + c1 h + c2 h^2 + O(h^3)`` from h, h/2, h/4:
+    ``(8 D(h/4) - 6 D(h/2) + D(h)) / 3``, leaving ``c3 h^3 / 8``."""
     return (8 * d_h4 - 6 * d_h2 + d_h) / 3
 
 
@@ -139,11 +143,12 @@ def _momentum_scales(model, q, T: float) -> tuple[float, float]:
 
 
 def _result(engine: str, status: str, reason: str | None, checks: dict | None = None,
-            accel_power: float | None = None, step_power: float | None = None, states: int = 0) -> dict:
+            accel_power: float | None = None, step_power: float | None = None, states: int = 0,
+            notes: list[str] | None = None) -> dict:
     checks = checks or {}
     return {"engine": engine, "status": status, "reason": reason, "states": states,
             "passed": status == "ok" and all(c["passed"] for c in checks.values()),
-            "checks": checks, "accel_power_rel": accel_power, "step_power_rel": step_power}
+            "checks": checks, "accel_power_rel": accel_power, "step_power_rel": step_power, "notes": notes or []}
 
 
 def conformance_run(model, engine: str, configs=None, n_states: int = CONFORMANCE_STATES, seed: int = 0) -> dict:
@@ -183,8 +188,11 @@ def conformance_run(model, engine: str, configs=None, n_states: int = CONFORMANC
     step = [c for k, c in checks.items() if k.startswith("step consistency")]
     step_power = max((c["bound"] + c["value"] for c in step), default=None)
     acc = checks.get("accelerations")
+    notes = [] if acc is not None else [
+        "no forward-dynamics call: the accelerations are judged through the step consistency only"
+        if step else "no forward-dynamics call and no fixed-step integrator: the accelerations are not judged"]
     accel_power = acc["bound"] + acc["value"] if acc is not None else step_power
-    return _result(engine, "ok", None, checks, accel_power, step_power, n_states)
+    return _result(engine, "ok", None, checks, accel_power, step_power, n_states, notes)
 
 
 def _state_checks(sim, model, states, refs) -> dict[str, dict]:
@@ -257,4 +265,4 @@ def describe(c: dict) -> str:
         failed = [i for i, k in step.items() if not k["passed"]]
         parts.append(f"step consistency {worst['value']:.1e} (bound {worst['bound']:.0e}, {len(step)} integrator"
                      f"{'s' if len(step) > 1 else ''})" + (f" FAILS for {', '.join(failed)}" if failed else ""))
-    return ", ".join(parts) + f" at {c['states']} states"
+    return ", ".join(parts) + f" at {c['states']} states" + "".join(f"; {n}" for n in c.get("notes") or [])

@@ -139,15 +139,17 @@ def conformance_results(engines: list[str], res: list) -> list[dict]:
     """The conformance of each engine, a worker that died or hung being that engine's failed conformance."""
     return [c if not isinstance(c, TaskFailure) else
             {"engine": e, "status": "failed", "reason": f"conformance: {c.reason}", "passed": False, "checks": {},
-             "accel_power_rel": None, "step_power_rel": None, "states": 0}
+             "accel_power_rel": None, "step_power_rel": None, "states": 0, "notes": []}
             for e, c in zip(engines, res)]
 
 
 def _conformance(sc: Scenario, plan, workers: int, timeout: float) -> list[dict]:
     """summary.json's ``conformance``: every planned engine's, in worker processes."""
     engines, tasks = conformance_tasks(sc.model, plan)
-    res = run_tasks(tasks, workers=workers, timeout=timeout, labels=[f"{e} conformance" for e in engines]) if tasks else []
-    return conformance_results(engines, res)
+    if not tasks:
+        return []
+    return conformance_results(engines, run_tasks(tasks, workers=workers, timeout=timeout,
+                                                  labels=[f"{e} conformance" for e in engines]))
 
 
 def _kept(references: list[str], runs) -> list[RunOutput]:

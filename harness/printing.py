@@ -46,17 +46,18 @@ def conformance_lines(conformance: list[dict]) -> list[str]:
     return lines
 
 
-def judgement_lines(summary: dict) -> list[str]:
-    """What was judged and what was not; when nothing was, says that the exit status is therefore 1."""
+def judgement_lines(summary: dict, unjudged_fails: bool = True) -> list[str]:
+    """What was judged and what was not, and why the exit status is 1 where it is
+    (``unjudged_fails``: as :func:`~redham.harness.results.exit_status`)."""
     j = judgement(summary)
     lines = [f"judged: {j['runs']} run(s) against a budget, {j['conformance']} engine conformance(s)"
              + (f", {j['verdicts']} verdict(s)" if "verdicts" in summary else "")]
     if j["not_judged"]:
         lines.append(f"not judged (no budget, no verdict): {len(j['not_judged'])} run(s): {', '.join(j['not_judged'])}")
-    if not (j["runs"] or j["verdicts"] or j["conformance"]):
+    if unjudged_fails and not (j["runs"] or j["verdicts"] or j["conformance"]):
         lines.append("nothing was judged: exit status 1 (a run of the references alone, or of engines without "
                      "a budget or a verdict, checks nothing)")
-    elif exit_status(summary):
+    elif exit_status(summary, unjudged_fails):
         lines.append("exit status 1: " + "; ".join(_why_bad(summary)))
     return lines
 

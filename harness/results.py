@@ -56,17 +56,18 @@ def judgement(summary: dict) -> dict:
                            and verdicts.get(r["engine"], "unsupported") == "unsupported"]}
 
 
-def exit_status(summary: dict) -> int:
+def exit_status(summary: dict, unjudged_fails: bool = True) -> int:
     """The exit status of ``run``, ``validate`` and ``sweep`` (docs/design.md): 1 when some run failed
     or fell outside its budget, some engine's conformance failed, some verdict is fail, vacuous or
-    inconclusive, or nothing at all was judged (no budget, no verdict, no conformance: exit 0 never
-    means that nothing was checked); else 0.  (2, unusable input, never gets here.)"""
+    inconclusive, or (``unjudged_fails``) nothing at all was judged (no budget, no verdict, no
+    conformance: exit 0 never means that nothing was checked); else 0.  A sweep runs no conformance
+    yet and passes ``unjudged_fails=False``.  (2, unusable input, never gets here.)"""
     bad = any(r["status"] == "failed" or r.get("within_budget") is False for r in summary["runs"])
     bad = bad or any(v["verdict"] in ("fail", "vacuous", "inconclusive")
                      for v in summary.get("verdicts", {}).values())
     bad = bad or any(conformance_failed(c) for c in summary.get("conformance") or [])
     j = judgement(summary)
-    return 1 if bad or not (j["runs"] or j["verdicts"] or j["conformance"]) else 0
+    return 1 if bad or (unjudged_fails and not (j["runs"] or j["verdicts"] or j["conformance"])) else 0
 
 
 def _jsonable(x):

@@ -69,7 +69,7 @@ from . import inputs, results
 from .folders import sweep_folder
 from .closed_loop import control_summary, controlled_metrics
 from .metrics import METRICS
-from .printing import run_lines
+from .printing import judgement_lines, run_lines
 from .runner import RunOutput, initial_state, model_summary, run_metrics, summary_document, summary_entry
 from .sweep_exec import LostTask, dask_executor, engine_task, local_executor, references_task
 from .sweep_plan import (DEFAULT_PERTURBATION, REFERENCE_INTEGRATOR, SCHEMA, Case, Plan, RunSpec, SweepInputError,
@@ -329,7 +329,8 @@ def run_sweep(path, out, executor: str = "local", scheduler: str | None = None, 
         summary = sweep.run(scheduler, workers, timeout, progress)
         if render:
             render_report(out)
-    return SweepResult(summary, out, len(sweep.tasks), sweep.skipped, sweep.stale, results.exit_status(summary), plan)
+    return SweepResult(summary, out, len(sweep.tasks), sweep.skipped, sweep.stale,
+                       results.exit_status(summary, unjudged_fails=False), plan)
 
 
 # --------------------------------------------------------------------------- command line
@@ -359,4 +360,6 @@ def sweep_command(args) -> int:
     written = [f for f in ("summary.json", "trajectories.parquet", "timeseries.parquet", "report.html")
                if (out / f).exists()]
     print(f"wrote {out}/{', '.join(written)}")
+    for line in judgement_lines(s, unjudged_fails=False):
+        print(line)
     return res.exit_code

@@ -25,8 +25,8 @@ from .fmt import _e
 from .load import Result, _control_info
 from .runs import _EXTRA_COLOURS, _Runs, engine_order_key
 from .style import CSS
-from .tables import (_control_section, _header, _joint_support, _machine, _run_table, _verdict, _versions,
-                     _convergence_table)
+from .tables import (_conformance_table, _control_section, _convergence_table, _header, _joint_support, _machine,
+                     _run_table, _verdict, _versions)
 
 
 def render_html(res: Result, plotly_src: str | None = None) -> str:
@@ -61,7 +61,7 @@ def render_html(res: Result, plotly_src: str | None = None) -> str:
              '<a href="#provenance">Versions, machine, command</a></nav>']
     if res.notes:
         parts.append('<div class="notes">' + "<br>".join(_e(n) for n in res.notes) + "</div>")
-    parts += [_header(s), '<h2 id="runs">Runs</h2>', _verdict(s), _run_table(s, palette)]
+    parts += [_header(s), '<h2 id="runs">Runs</h2>', _verdict(s), _run_table(s, palette), _conformance_table(s)]
     control = _control_section(s)
     if control:
         parts += ['<h2 id="control">Control (closed-loop output tracking)</h2>',

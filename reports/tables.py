@@ -247,6 +247,28 @@ def _verdict(summary: dict) -> str:
     return out + _import_notes(summary)
 
 
+def _conformance_table(summary: dict) -> str:
+    """summary["conformance"] (harness/conformance.py): one row per engine and check, value against bound;
+    "" for a folder without it."""
+    conf = summary.get("conformance")
+    if not isinstance(conf, list) or not conf:
+        return ""
+    rows = []
+    for c in conf:
+        checks = c.get("checks") or {}
+        if not checks:
+            rows.append(f"<tr><td>{_e(c.get('engine', '?'))}</td><td>{_status_badge(c.get('status'))}</td>"
+                        f"<td></td><td></td><td></td><td>{_e(c.get('reason') or '')}</td></tr>")
+        for name, k in checks.items():
+            ok = k.get("passed")
+            rows.append(f"<tr><td>{_e(c.get('engine', '?'))}</td><td>{_e(name)}</td><td>{_sci(k.get('value'))}</td>"
+                        f"<td>{_sci(k.get('bound'))}</td><td>{_badge('pass' if ok else 'FAIL', 'good' if ok else 'bad')}"
+                        f"</td><td>{_e(k.get('how', ''))}</td></tr>")
+    return ('<h3 id="conformance">Dynamics conformance (integrator-free, at random states)</h3>'
+            '<table class="conformance"><tr><th>engine</th><th>check</th><th>value</th><th>bound</th><th></th>'
+            '<th>how</th></tr>' + "".join(rows) + "</table>")
+
+
 def _import_notes(summary: dict) -> str:
     """What the robot file's import stripped (summary["import"], scenarios/robot_files.py), one per feature."""
     imported = summary.get("import")

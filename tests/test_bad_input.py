@@ -89,7 +89,7 @@ def result(tmp_path_factory):
     out = tmp_path_factory.mktemp("res") / "r"
     r = subprocess.run([sys.executable, "-m", "redham", "run", "free-body", "--engines", "reference-full",
                         "--duration", "0.05", "--out", str(out)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 1 and "nothing was judged" in r.stdout, r.stderr     # the references alone judge nothing
     return out
 
 

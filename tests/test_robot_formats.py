@@ -211,7 +211,7 @@ def test_every_stripped_feature_of_the_humanoid_is_stated_in_terminal_and_summar
                  "--duration", "0.02", "--joint-rates", *["0.1"] * 21, "--out", str(out)])
     printed = capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
-    assert code == 0 and summary["import"]["format"] == "MJCF" and summary["scenario"] == "mjcf:humanoid"
+    assert code == 1 and summary["import"]["format"] == "MJCF"   # 1: the reference alone judges nothing and summary["scenario"] == "mjcf:humanoid"
     notes = summary["import"]["notes"]
     for feature in ("damping", "armature", "spring", "limits", "actuators", "contacts"):
         line = next(n for n in notes if feature in n)

@@ -83,7 +83,8 @@ def test_missing_meshes_do_not_matter(tmp_path):
                                                          '</visual></link>'), _joint("j", "a", "b"), _link("b")))
     out = tmp_path / "out"
     assert main(["validate", str(urdf), "--engines", "reference-reduced,reference-full", "--duration", "0.2",
-                 "--joint-rates", "1.0", "--base-twist", "0", "0", "0.1", "0.2", "0", "0", "--out", str(out)]) == 0
+                 "--joint-rates", "1.0", "--base-twist", "0", "0", "0.1", "0.2", "0", "0", "--out", str(out)]) == 1
+    # exit 1: the references alone give no verdict (nothing judged)
     assert json.loads((out / "summary.json").read_text())["runs"][0]["status"] == "ok"
 
 
@@ -93,7 +94,7 @@ def test_fixed_base_has_no_reduced_reference(tmp_path):
     urdf.write_text(_urdf(*TWO))
     out = tmp_path / "out"
     assert main(["validate", str(urdf), "--base", "fixed", "--engines", "reference-reduced,reference-full",
-                 "--joint-rates", "1.0", "--duration", "0.2", "--out", str(out)]) == 0
+                 "--joint-rates", "1.0", "--duration", "0.2", "--out", str(out)]) == 1   # nothing judged
     runs = {r["id"]: r for r in json.loads((out / "summary.json").read_text())["runs"]}
     assert runs["reference-reduced"]["status"] == "unsupported"
     assert "fixed base has no first-joint symmetry" in runs["reference-reduced"]["reason"]
@@ -107,7 +108,7 @@ def test_planar_base_keeps_the_symmetry(tmp_path):
     out = tmp_path / "out"
     assert main(["validate", str(urdf), "--base", "planar", "--engines", "reference-reduced,reference-full",
                  "--joint-rates", "1.0", "--base-twist", "0.1", "0", "0", "0", "0", "0.3", "--duration", "0.3",
-                 "--out", str(out)]) == 0
+                 "--out", str(out)]) == 1   # nothing judged
     s = json.loads((out / "summary.json").read_text())
     runs = {r["id"]: r for r in s["runs"]}
     assert runs["reference-reduced"]["status"] == "ok"

@@ -59,7 +59,8 @@ class ToySimulation:
         return metric(self.model, self.q)
 
     def accelerations(self, tau=None) -> np.ndarray:
-        raise Unsupported("toy: no forward-dynamics query (the harness never needs one)")
+        raise Unsupported("toy: no forward-dynamics query (the conformance then judges the accelerations "
+                          "through the one-step consistency)")
 
     def energy(self) -> float:
         return float(hamiltonian(self.model, self.q, self.p))
