@@ -368,7 +368,7 @@ def test_validate_writes_the_files_read_into_summary_json(tmp_path, capsys):
     code = main(["validate", str(f), "--base", "fixed", "--engines", "reference-full", "--duration", "0.02",
                  "--joint-rates", "0.5", "--out", str(out)])
     printed = capsys.readouterr().out
-    assert code == 0
+    assert code == 1 and "nothing was judged" in printed        # the reference alone judges nothing
     files = json.loads((out / "summary.json").read_text())["import"]["files"]
     assert files == [{"path": str(p.resolve()), "sha256": _sha(p), "bytes": p.stat().st_size}
                      for p in (f, common / "opt.xml")]

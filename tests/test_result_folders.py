@@ -86,7 +86,7 @@ def made(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("made") / "res"
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(execute, "run_tasks", serial_tasks)
-        assert main([*RUN, "--out", str(out)]) == 0
+        assert main([*RUN, "--out", str(out)]) == 1          # 1: the reference alone judges nothing
     return out
 
 
@@ -156,7 +156,7 @@ def test_force_replaces_redhams_files_only(capsys, serial, old):
     mine, edited, summary = (old / "mine.txt").read_bytes(), (old / "again.html").read_bytes(), \
         (old / "summary.json").read_bytes()
     rc, err = cli(capsys, *RUN, "--duration", "0.2", "--out", old, "--force")
-    assert rc == 0, err
+    assert rc == 1, err                   # the reference alone judges nothing
     assert "kept " + str(old / "again.html") in err and "changed since redham wrote it" in err
     assert (old / "mine.txt").read_bytes() == mine and (old / "again.html").read_bytes() == edited
     assert not (old / "diff.html").exists()
@@ -380,5 +380,5 @@ def test_each_run_is_written_once(capsys, serial, tmp_path):
     writes = []
     write_json = results.write_json
     serial.setattr(results, "write_json", lambda path, obj: (writes.append(Path(path).name), write_json(path, obj)))
-    assert cli(capsys, *RUN[:3], "reference-full,reference-reduced", *RUN[4:], "--out", tmp_path / "res")[0] == 0
+    assert cli(capsys, *RUN[:3], "reference-full,reference-reduced", *RUN[4:], "--out", tmp_path / "res")[0] == 1
     assert writes.count("summary.json") == 1
