@@ -23,7 +23,7 @@ target has no gravity is *n/a*.  The undamaged engines (``REDHAM_FAULTS`` empty)
 Bounded: (targets x classes x sizes x 5 + controls) commands of one to a few tens of seconds each, one at a
 time by default, each with validate's/run's 2 worker processes (``--jobs 2`` doubles the load on a
 2-core machine for little gain).  Rows are cached in ``--out``/rows.json: a re-run redoes only what is missing
-(``--fresh`` redoes everything).
+(``--fresh`` redoes everything; ``--no-run`` only tables what is there).
 """
 from __future__ import annotations
 
@@ -194,9 +194,9 @@ _ABBREV = {"mass matrix": "M", "accelerations": "A", "step consistency": "S", "e
            "trajectory": "T", "budget": "B", "failed run": "F", "verdict": "V"}
 
 
-def _cell(row: dict | None) -> str:
+def _cell(row: dict | None, applies: bool) -> str:
     if row is None:
-        return "n/a"
+        return "·" if applies else "n/a"
     if row["caught"]:
         return "**" + "".join(_ABBREV.get(c, "?") for c in row["checks"]) + "**"
     return {"pass": "–", "not judged": "nj", "inconclusive": "inc"}.get(row["outcome"], row["outcome"])
@@ -215,7 +215,8 @@ def table(rows: list[dict], sizes) -> list[str]:
             for e in CLASSES[cls]:
                 for d in ENGINE_DEFECTS[e]:
                     cells = [by.get((t, cls, e, d, s)) for s in sizes]
-                    lines.append(f"| {cls} | {e} | {d} | " + " | ".join(_cell(c) for c in cells) + " |")
+                    applies = d != "gravity" or targets()[t]["gravity"]
+                    lines.append(f"| {cls} | {e} | {d} | " + " | ".join(_cell(c, applies) for c in cells) + " |")
         lines.append("")
     lines += ["### Undamaged engines", "", "| target | class | engine | verdict / outcome | checks failed |",
               "|---|---|---|---|---|"]
@@ -250,6 +251,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "results" / "detection"))
     ap.add_argument("--fresh", action="store_true", help="ignore the rows cached in --out")
     ap.add_argument("--write", help="write the markdown table to this file")
+    ap.add_argument("--no-run", action="store_true",
+                    help="run nothing: table what --out holds (a command not run shows as ·)")
     args = ap.parse_args(argv)
     sizes = [float(s) for s in args.sizes.split(",")]
     names = [t for t in args.targets.split(",") if t]
@@ -259,7 +262,7 @@ def main(argv=None) -> int:
     cache_file = out / "rows.json"
     cache = {} if args.fresh or not cache_file.exists() else json.loads(cache_file.read_text())
     jobs = plan(names, classes, sizes)
-    todo = [j for j in jobs if _key(j) not in cache]
+    todo = [] if args.no_run else [j for j in jobs if _key(j) not in cache]
     print(f"{len(jobs)} commands, {len(todo)} to run", flush=True)
     t0 = time.time()
 
@@ -274,7 +277,7 @@ def main(argv=None) -> int:
 
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         list(pool.map(one, todo))
-    rows = [r for j in jobs for r in cache[_key(j)]]
+    rows = [r for j in jobs if _key(j) in cache for r in cache[_key(j)]]
     wall = time.time() - t0
     lines = [f"Measured {datetime.date.today().isoformat()} at commit `{_git('rev-parse', '--short', 'HEAD')}`"
              + (" (with uncommitted changes)" if _git("status", "--porcelain", "--", "reduction", "engines", "harness",

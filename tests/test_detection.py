@@ -3,7 +3,8 @@ same engines undamaged pass (issue 30; the full table is benchmarks/detection.py
 
 A selection at relative size 1e-4 on first-order configurations (the ones people run), each engine with a
 different defect in one command: through ``redham run kuka-free``, held to the committed budgets of every
-metric it exercises.  The undamaged engines run through the same wrapper at size 0, so a pass there also
+metric it exercises, and through ``redham validate`` on the KUKA (fixed base, gravity), failed by the
+conformance checks.  The undamaged engines run through the same wrapper at size 0, so a pass there also
 shows that the wrapper itself changes nothing.
 """
 from __future__ import annotations
@@ -61,6 +62,33 @@ def test_the_same_engines_undamaged_pass_their_budgets(tmp_path):
         assert run["within_budget"] is True, (e, run["metrics"], run["budget"])
         assert set(run["budget"]) >= {"com_error_max_m", "orientation_error_max_rad", "energy_drift_rel",
                                       "momentum_linear_drift_rel", "momentum_angular_drift_rel"}, run["budget"]
+
+
+#: engine -> its defect in the validate test: on the KUKA (fixed base, gravity) every defect kind is visible.
+VALIDATE_SELECTION = {"mujoco": "friction", "pybullet": "gravity", "dart": "clock", "drake": "damping", faults.TOY: "coriolis"}
+
+
+@pytest.mark.crosscheck
+def test_validate_catches_first_order_defects_of_1e_4_by_the_conformance_checks(tmp_path):
+    """Integrator-free: the forward dynamics (accelerations) and the one-step consistency at random states
+    see what a first-order trajectory's own error hides; each damaged engine fails with the check named."""
+    import pybullet_data
+    env = {**os.environ, "PYTHONPATH": str(TESTS), "REDHAM_PLUGINS": "faults",
+           faults.ENV_VAR: ",".join(f"{e}~{d}~{SIZE:g}" for e, d in VALIDATE_SELECTION.items())}
+    integ = {**FIRST_ORDER, faults.TOY: "semi-implicit-euler"}
+    out = tmp_path / "out"
+    urdf = Path(pybullet_data.getDataPath()) / "kuka_iiwa" / "model.urdf"
+    r = subprocess.run([sys.executable, "-m", "redham", "validate", str(urdf), "--base", "fixed", "--gravity", "0", "0",
+                        "-9.81", "--engines", ",".join(integ), "--integrator",
+                        ",".join(f"{e}={i}" for e, i in integ.items()), "--duration", "0.2", "--out", str(out)],
+                       env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1, r.stdout + r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    for e in integ:
+        assert summary["verdicts"][e]["verdict"] == "fail", (e, summary["verdicts"][e])
+        (c,) = [c for c in summary["conformance"] if c["engine"] == e]
+        failed = [name for name, check in c["checks"].items() if not check["passed"]]
+        assert failed, (e, c["checks"])
 
 
 def test_a_fault_spec_names_an_engine_whose_api_carries_the_defect():
