@@ -55,16 +55,23 @@ def judgement_lines(summary: dict, unjudged_fails: bool = True) -> list[str]:
     if j["not_judged"]:
         lines.append(f"not judged (no budget, no verdict): {len(j['not_judged'])} run(s): {', '.join(j['not_judged'])}")
     if unjudged_fails and not (j["runs"] or j["verdicts"] or j["conformance"]):
-        lines.append("nothing was judged: exit status 1 (a run of the references alone, or of engines without "
-                     "a budget or a verdict, checks nothing)")
+        lines.append("nothing was judged: exit status 1 (only the references ran, or engines that are not "
+                     "installed or have no budget and no verdict: nothing was checked)")
     elif exit_status(summary, unjudged_fails):
         lines.append("exit status 1: " + "; ".join(_why_bad(summary)))
     return lines
 
 
+def _runs(ids: list[str], what: str) -> list[str]:
+    """``what`` of the runs ``ids``, named when few, counted (the first named) when many."""
+    if len(ids) <= 3:
+        return [f"{i} {what}" for i in ids]
+    return [f"{len(ids)} runs {what} ({ids[0]}, ...)"]
+
+
 def _why_bad(summary: dict) -> list[str]:
-    why = [f"{r['id']} {r['status']}" for r in summary["runs"] if r["status"] == "failed"]
-    why += [f"{r['id']} outside its budget" for r in summary["runs"] if r.get("within_budget") is False]
+    why = _runs([r["id"] for r in summary["runs"] if r["status"] == "failed"], "failed")
+    why += _runs([r["id"] for r in summary["runs"] if r.get("within_budget") is False], "outside the budget")
     why += [f"{c['engine']} conformance failed" for c in summary.get("conformance") or [] if conformance_failed(c)]
     why += [f"{e} verdict {v['verdict']}" for e, v in (summary.get("verdicts") or {}).items()
             if v["verdict"] in ("fail", "vacuous", "inconclusive")]

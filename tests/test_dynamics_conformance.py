@@ -110,6 +110,18 @@ def test_an_installed_engine_whose_api_changed_fails_the_run_with_its_line(tmp_p
     assert conf["dart"]["passed"]
 
 
+def test_an_engine_that_is_not_installed_is_unsupported_and_judged_nowhere(tmp_path):
+    """tests/uninstalled_dart.py hides dartpy: DART's runs and conformance are unsupported, MuJoCo's are judged,
+    and the exit status is MuJoCo's (0): the rule for ``--engines all`` on a machine without an engine."""
+    out = tmp_path / "out"
+    r = _redham("run", "free-body", "--engines", "mujoco,dart", "--duration", "0.05", "--out", str(out),
+                plugins="uninstalled_dart", tmp_path=tmp_path)
+    assert r.returncode == 0, r.stdout + r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    dart = [x for x in s["runs"] + s["conformance"] if x["engine"] == "dart"]
+    assert dart and all(x["status"] == "unsupported" and "dart: not installed" in x["reason"] for x in dart), dart
+
+
 def test_only_a_missing_package_makes_an_engine_unavailable(tmp_path, monkeypatch):
     """A plugin adapter whose own package is absent is unavailable; one that raises anything else, or
     misses a module of redham, is broken."""
