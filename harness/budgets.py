@@ -147,12 +147,24 @@ def budget_provenance(scenario: str, engine: str, integrator: str | None) -> dic
     entry = load_budgets().get("budgets", {}).get(budget_key(scenario, engine, integrator or ""))
     if entry is None:
         return None
-    if entry.get("kind") == "closed-loop":
-        return {k: entry.get(k) for k in ("safety", "rate_tolerance", "horizons", "source")}
-    if "horizons" in entry:
-        return {k: entry.get(k) for k in ("safety", "horizons", "source")}
+    if "horizons" in entry:        # contact and closed loop: bounds = measured x safety (decay rate x (1 - tol))
+        keys = ("safety", "rate_tolerance", "horizons", "source") if entry.get("kind") == "closed-loop" else \
+            ("safety", "horizons", "source")
+        return {**{k: entry.get(k) for k in keys}, "widths": _measured_times_widths(entry)}
     return {k: entry.get(k) for k in ("C", "p", "safety", "duration", "widths", "width_reason", "source")
             if k in entry}
+
+
+def _measured_times_widths(entry: dict) -> dict[str, dict]:
+    """The widths under which :func:`regression_limit` of a measured value is its contact or closed-loop bound
+    (measured x safety: rtol = safety - 1; a decay rate's lower bound, measured x (1 - rate_tolerance)),
+    so that ``redham compare`` judges these runs by their budgets' rule too."""
+    out = {}
+    for h in entry["horizons"]:
+        for key in h["bounds"]:
+            metric, lower = bounded_metric(key)
+            out[metric] = {"rtol": entry["rate_tolerance"] if lower else entry["safety"] - 1.0, "atol": 0.0}
+    return out
 
 
 def budget_version_note(scenario: str, engine: str, integrator: str | None, engine_version: str | None) -> str | None:

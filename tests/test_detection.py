@@ -16,11 +16,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import faults
-from redham.harness.budgets import budget_for, load_budgets, regression_limit, within
+from redham.harness.budgets import budget_for, budget_provenance, load_budgets, regression_limit, within
 from redham.harness.compare import compare
+from redham.harness.metrics import METRICS
 
 TESTS = Path(__file__).resolve().parent
 
@@ -128,3 +130,21 @@ def test_compare_and_the_budgets_draw_the_line_of_a_regression_at_the_same_value
             folders.append(d)
         got = {ch.what for ch in compare(*folders).regressions}
         assert (metric in got) is regression, (name, got)
+
+
+def test_every_committed_bound_is_the_regression_limit_of_its_measured_value():
+    """One rule: each bound of budgets.json (a studied step's, a contact or closed-loop horizon's) is
+    regression_limit of the measured value under the widths its provenance states, the widths compare uses."""
+    checked = 0
+    for key, entry in load_budgets()["budgets"].items():
+        scenario, engine, integrator = key.split("/")
+        widths = budget_provenance(scenario, engine, integrator)["widths"]
+        for h in entry.get("points", []) + entry.get("horizons", []):
+            for bound_key, bound in h["bounds"].items():
+                metric = bound_key.removesuffix("_min")
+                w = widths[metric]
+                want = regression_limit(h["measured"][metric], w["rtol"], w["atol"], METRICS[metric].better)
+                # the writers multiply where regression_limit adds: equal to float64 round-off
+                np.testing.assert_allclose(bound, want, rtol=1e-14, atol=0, err_msg=f"{key} {bound_key}")
+                checked += 1
+    assert checked > 1000
