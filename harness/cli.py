@@ -103,9 +103,14 @@ def cmd_validate(args) -> int:
                            engines="all" if args.engines is None else args.engines,
                            integrator=args.integrator, dt=args.dt, out=args.out,
                            force=args.force, workers=args.workers, timeout=args.timeout, command=_command(),
-                           seed=args.seed, at_rest=args.at_rest, repair_inertia=args.repair_inertia,
-                           mimic_independent=args.mimic_independent, lenient_xml=args.lenient_xml)
+                           seed=args.seed, at_rest=args.at_rest, ignore_limits=args.ignore_limits,
+                           options=api.ImportOptions(args.repair_inertia, args.mimic_independent, args.lenient_xml,
+                                                     args.drop_equality))
     _print_summary(summary, Path(summary["out"]))
+    b = summary.get("base")
+    if b:
+        print(f"base: {b['kind']} ({b['from']}: {b['how']}); gravity {' '.join(f'{g:g}' for g in b['gravity'])} "
+              f"m/s^2 ({b['gravity_from']})")
     imported = summary.get("import") or {}
     for note in imported.get("notes", []):
         print(f"{imported['format']} import: {note}")
@@ -196,12 +201,18 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="validate a robot (URDF, MJCF or SDF) on the engines against the reference")
     v.add_argument("robot", help="the robot's URDF, MJCF (MuJoCo) or SDF file; the format is read from the "
                                  "root element, else the extension")
-    v.add_argument("--base", choices=["free", "fixed", "planar"], default="free",
-                   help="free: a free joint at the root, zero gravity unless --gravity; planar: moves in the "
-                        "world XY plane under gravity -Z; fixed: the root welded to the world (default free)")
+    v.add_argument("--base", choices=["free", "fixed", "planar"],
+                   help="free: the root on a free joint, zero gravity unless --gravity; planar: the root moves in "
+                        "the world XY plane; fixed: the root welded to the world; fixed and planar bases take the "
+                        "file's gravity (URDF, which states none: 0 0 -9.81). Default: the file's base where it "
+                        "states one (a root welded to the world, e.g. a 'world' link, is fixed; a free joint in "
+                        "the file is free, at the file's pose), else free (default: the file's, else free). --base replaces a file's free joint "
+                        "(stated), never a weld or joints that hold the robot (hinges or slides to the world): "
+                        "those stand, and the base line says so")
     v.add_argument("--joint-positions", type=float, nargs="+", metavar="Q",
                    help="initial joint coordinates (rad or m), one per coordinate of each movable joint in the "
-                        "file's joint order (default all 0 when a state is given, else the default excitation)")
+                        "file's joint order and coordinates (MJCF: MuJoCo's qpos, ref included) (default all 0 when a "
+                        "state is given, else the default excitation)")
     v.add_argument("--joint-rates", type=float, nargs="+", metavar="QDOT",
                    help="initial joint rates (rad/s or m/s), in the same order (default all 0 when a state is "
                         "given, else the default excitation, see --seed)")
@@ -217,18 +228,27 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start from rest instead of the default excitation; a state in which nothing can move "
                         "(at rest in zero gravity) is refused (exit 2) (default off: the default excitation)")
     v.add_argument("--repair-inertia", action="store_true",
-                   help="replace an inertia that violates the triangle inequality by at most 5%% by the nearest "
-                        "valid one (principal axes kept) and drop a massless link's inertia, stating each change; "
-                        "larger violations stay refused (default off: refused, naming this option)")
+                   help="where a body (the links merged by fixed joints) is not physical: replace a link inertia "
+                        "that violates the triangle inequality by at most 5%% by the nearest valid one (principal "
+                        "axes kept) and drop a massless link's inertia, stating each change; larger violations "
+                        "stay refused (default off: refused, naming this option)")
     v.add_argument("--mimic-independent", action="store_true",
                    help="treat <mimic> joints as independent joints (each its own d.o.f.; the coupling is not "
                         "simulated nor checked), stating each; default: refused")
+    v.add_argument("--drop-equality", action="store_true",
+                   help="MJCF: drop the equality constraints, stating each (the coupling is then neither simulated "
+                        "nor checked); default: refused")
+    v.add_argument("--ignore-limits", action="store_true",
+                   help="let the default excitation leave the file's joint limits; default: its rates are halved "
+                        "(at most 3 times), then the duration cut, until every joint stays inside its limits over "
+                        "the duration (limits never enter the dynamics), stating what was done")
     v.add_argument("--lenient-xml", action="store_true",
                    help="read a file with whitespace before its XML declaration or NUL bytes after the document "
                         "(as PyBullet does), stating what was removed; default: refused, saying what to fix")
     v.add_argument("--duration", type=float, metavar="SECONDS", help="simulated time in seconds (default 1)")
     v.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
-                   help="gravity in m/s^2, world frame (default 0 0 0 on a free base, 0 0 -9.81 on a planar one)")
+                   help="gravity in m/s^2, world frame (default: 0 0 0 on a free base, whatever the file says; "
+                        "else the file's, 0 0 -9.81 for URDF)")
     v.add_argument("--engines", help=_ENGINES_HELP)
     v.add_argument("--integrator", help=_INTEGRATOR_HELP)
     v.add_argument("--dt", type=float, metavar="SECONDS",

@@ -397,6 +397,8 @@ def validate(sc: Scenario, engines: list[str], references: list[str], configs, o
     summary["reference_floor"] = measured_floor(Path(out), summary, res[-1][0])
     # the robot file's format, what its import stripped (notes) and what the opt-ins changed
     summary["import"] = {**sc.params.get("import", {}), "changes": list(sc.params.get("changes", []))}
+    if isinstance(sc.params.get("base"), dict):    # kind, from the file or an option, gravity and its source
+        summary["base"] = sc.params["base"]
     assess(summary, conformance, _stored(Path(out), len(summary["model"]["bodies"])))
     results.write_json(Path(out) / "summary.json", summary)
     render_report(out)

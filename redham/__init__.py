@@ -16,7 +16,7 @@ from __future__ import annotations
 from redham.version import __version__
 
 __all__ = ["__version__", "BadInput", "list_scenarios", "get_scenario", "load_robot", "robot_scenario", "plan", "run",
-           "validate", "report", "compare"]
+           "validate", "report", "compare", "ImportOptions"]
 
 
 def __getattr__(name: str):      # the subpackages (redham.scenarios, ...) are not API names: no clash

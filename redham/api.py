@@ -7,6 +7,8 @@ one-line message.  ``docs/api.md`` has a worked example.
 """
 from __future__ import annotations
 
+import ast
+import sys
 from pathlib import Path
 
 from redham.harness import folders, inputs
@@ -14,10 +16,49 @@ from redham.harness.compare import CompareInputError, compare as _compare
 from redham.harness.execute import execute
 from redham.harness.inputs import BadInput, engine_configs, parse_engines, parse_integrator_option
 from redham.harness.validate import nothing_moves, plan_for, validate as _validate
+from redham.reduction.symmetry import check_gravity_invariant, first_joint_algebra
 from redham.reports.html import PLOTLY_ASSET, NotAResultFolder, render_report
 from redham.scenarios import SCENARIOS, Scenario, get_scenario as _get_scenario
 from redham.scenarios.tracking import tracking_setup
-from redham.scenarios.robot_files import load_robot_file, robot_file_scenario
+from redham.scenarios.robot_files import ImportOptions, load_robot_file, robot_file_scenario
+
+
+def _is_main_guard(stmt: ast.stmt) -> bool:
+    """``if __name__ == "__main__":`` (either operand order)."""
+    if not isinstance(stmt, ast.If) or not isinstance(stmt.test, ast.Compare) or len(stmt.test.ops) != 1:
+        return False
+    sides = [stmt.test.left, *stmt.test.comparators]
+    return isinstance(stmt.test.ops[0], ast.Eq) and {getattr(x, "id", getattr(x, "value", None)) for x in sides} \
+        == {"__name__", "__main__"}
+
+
+def _outside_main_guard(what: str) -> None:
+    """Refuse, in one line, a call that would start workers from a script's top level outside the main guard.
+
+    The workers are spawned (:mod:`redham.harness.parallel`) and Python's spawn imports the main script again
+    in each (``multiprocessing.spawn``; a ``-m`` package's ``__main__``, ``-c`` and interactive sessions are
+    not re-imported), so an unguarded call would run again in every worker and fail there."""
+    main = sys.modules.get("__main__")
+    spec = getattr(main, "__spec__", None)
+    path = spec.origin if spec is not None else getattr(main, "__file__", None)
+    if main is None or not path or not str(path).endswith(".py") or (spec is not None and
+                                                                      spec.name.endswith("__main__")):
+        return
+    frame = sys._getframe(1)
+    while frame is not None and not (frame.f_globals is vars(main) and frame.f_code.co_name == "<module>"):
+        frame = frame.f_back
+    if frame is None:
+        return
+    try:
+        tree = ast.parse(Path(path).read_text(encoding="utf-8"))
+    except (OSError, SyntaxError, UnicodeError):
+        return
+    line = frame.f_lineno
+    stmt = next((st for st in tree.body if st.lineno <= line <= (st.end_lineno or st.lineno)), None)
+    if stmt is not None and not _is_main_guard(stmt):
+        raise BadInput(f"redham.{what} is called at the top level of {Path(path).name}:{line}; redham's worker "
+                       f"processes are spawned and import the script again, so put the calls under "
+                       f"`if __name__ == \"__main__\":` (docs/api.md)")
 
 
 def list_scenarios() -> list[str]:
@@ -43,50 +84,60 @@ def _robot_file(path) -> Path:
 
 def _import_options(base, gravity) -> tuple[str, object]:
     """The base and gravity of an import, checked as the command line checks them."""
-    return inputs.choice("--base", base, ("free", "fixed", "planar")), \
+    return None if base is None else inputs.choice("--base", base, ("free", "fixed", "planar")), \
         inputs.vector("--gravity", gravity, 3, bound=inputs.MAX_GRAVITY)
 
 
-def load_robot(path, base: str = "free", gravity=None):
+def _options(options) -> ImportOptions:
+    """The import options, each an on/off flag (checked as the command line's)."""
+    if options is None:
+        return ImportOptions()
+    if not isinstance(options, ImportOptions):
+        raise BadInput(f"options must be a redham.ImportOptions, got {type(options).__name__}")
+    for name, v in vars(options).items():
+        inputs.flag(f"--{name.replace('_', '-')}", v)
+    return options
+
+
+def load_robot(path, base: str | None = None, gravity=None, options: ImportOptions | None = None):
     """The reference :class:`~redham.reduction.model.MultibodyModel` of a URDF, MJCF or SDF file
     (the format by content and extension, ``redham.scenarios.robot_files``).
 
-    ``base`` is ``free`` (a free joint at the root, zero gravity unless
-    ``gravity``), ``planar`` (moves in the world XY plane, gravity -Z) or
-    ``fixed``.
+    ``base`` None takes the file's base (a root welded to the world or a free joint in the file), else
+    ``free``; ``free`` (a free joint at the root, zero gravity unless ``gravity``), ``planar`` (moves in the
+    world XY plane) or ``fixed`` (welded) replace it (``redham validate --help``).  ``options``: the
+    import options for vendor files (:class:`ImportOptions`, the command line's).
     """
     path = _robot_file(path)
     base, gravity = _import_options(base, gravity)
     try:
-        return load_robot_file(path, base=base, gravity=gravity).model
+        return load_robot_file(path, base=base, gravity=gravity, options=_options(options)).model
     except (ValueError, OSError) as e:
         raise BadInput(str(e).splitlines()[0]) from None
 
 
-def robot_scenario(path, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
+def robot_scenario(path, base: str | None = None, joint_positions=None, joint_rates=None, base_twist=None,
                    duration: float = 1.0, gravity=None, seed: int | None = None, at_rest: bool = False,
-                   repair_inertia: bool = False, mimic_independent: bool = False,
-                   lenient_xml: bool = False) -> Scenario:
+                   options: ImportOptions | None = None, ignore_limits: bool = False) -> Scenario:
     """A scenario of a robot file with the ``redham validate`` initial-state convention
-    (``docs/design.md``): joint values in the file's joint order, the base twist in the base frame;
-    with none given, the default excitation drawn with ``seed`` (default 0), or rest (``at_rest``).
-    ``repair_inertia``, ``mimic_independent`` and ``lenient_xml`` are the import's opt-ins for
-    vendor files (:mod:`redham.reduction.urdf`); the scenario's ``params["changes"]`` lists what they did."""
+    (``docs/design.md``): joint values in the file's joint order and coordinates, the base twist in the base
+    frame; with none given, the default excitation drawn with ``seed`` (default 0) and kept inside the file's
+    joint limits over ``duration`` (unless ``ignore_limits``), or rest (``at_rest``).  ``options`` are the
+    import options (:class:`ImportOptions`); ``params["changes"]`` lists what they did, ``params["base"]``
+    the base and its gravity with their sources."""
     path = _robot_file(path)
     base, gravity = _import_options(base, gravity)
     seed = inputs.seed(seed)
     duration = inputs.number("--duration", duration, positive=True)
     flags = {k: inputs.flag(f"--{k.replace('_', '-')}", v) for k, v in
-             (("at_rest", at_rest), ("repair_inertia", repair_inertia), ("mimic_independent", mimic_independent),
-              ("lenient_xml", lenient_xml))}
+             (("at_rest", at_rest), ("ignore_limits", ignore_limits))}
+    options = _options(options)
     try:
         return robot_file_scenario(path, base=base, joint_positions=inputs.vector("--joint-positions", joint_positions),
-                                 joint_rates=inputs.vector("--joint-rates", joint_rates),
-                                 base_twist=inputs.vector("--base-twist", base_twist, 6), duration=duration,
-                                 gravity=gravity, seed=seed, at_rest=flags["at_rest"],
-                                 repair_inertia=flags["repair_inertia"],
-                                 mimic="independent" if flags["mimic_independent"] else "refuse",
-                                 lenient_xml=flags["lenient_xml"])
+                                   joint_rates=inputs.vector("--joint-rates", joint_rates),
+                                   base_twist=inputs.vector("--base-twist", base_twist, 6), duration=duration,
+                                   gravity=gravity, seed=seed, at_rest=flags["at_rest"], options=options,
+                                   ignore_limits=flags["ignore_limits"])
     except (ValueError, OSError) as e:
         raise BadInput(str(e).splitlines()[0]) from None
 
@@ -128,6 +179,7 @@ def run(scenario, engines="all", integrator=None, dt: float | None = None, durat
     Every input is checked before any work (:mod:`redham.harness.inputs`); a non-empty result
     folder is refused unless ``force``.
     """
+    _outside_main_guard("run")
     sc = _scenario(scenario)
     force = inputs.flag("--force", force)
     for name, v in (("--convergence", convergence), ("report", report)):
@@ -166,20 +218,24 @@ def _result_folder(out: Path, force: bool, kind: str, report: bool = True):
                                else folders.DATA_FILES, render_report if report else None)
 
 
-def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
+def validate(robot, base: str | None = None, joint_positions=None, joint_rates=None, base_twist=None,
              duration: float = 1.0, gravity=None, engines="all", integrator=None, dt: float | None = None,
              out=None, force: bool = False, workers: int = 2, timeout: float = 600.0,
              command: str | None = None, seed: int | None = None, at_rest: bool = False,
-             repair_inertia: bool = False, mimic_independent: bool = False, lenient_xml: bool = False) -> dict:
+             options: ImportOptions | None = None, ignore_limits: bool = False) -> dict:
     """Validate a robot file on the engines against the reference; returns the summary with its
     ``verdicts`` (one per engine), also written to ``out`` (default ``results/<robot stem>``).
 
     Fixed-step integrators run at ``dt``, ``dt / 2`` and ``dt / 4`` (the limit test): each must divide
-    the 0.01 s sample interval and the duration.  Without a given state the robot starts from the default excitation
-    (``seed``); a state in which nothing can move (``at_rest`` in zero gravity) is refused.  The
-    import opt-ins are those of :func:`robot_scenario`.
+    the 0.01 s sample interval and the duration.  Without a given state the robot starts from the default
+    excitation (``seed``), kept inside the file's joint limits (the duration may be cut, which the summary's
+    ``initial_state`` says); a state in which nothing can move (``at_rest`` in zero gravity) is refused.
+    ``base``, ``options`` and ``ignore_limits`` are those of :func:`robot_scenario`.  reference-reduced runs
+    wherever the first-joint symmetry holds, whatever base stated the system.
     """
+    _outside_main_guard("validate")
     T = inputs.number("--duration", duration, positive=True)
+    inputs.check_steps([], inputs.SAMPLE_DT, T)    # the sample count, before the limits check runs the excitation
     if dt is not None:
         inputs.number("--dt", dt, lo=4 * inputs.MIN_STEP_S, hi=inputs.SAMPLE_DT)      # run down to dt / 4
     n_workers = inputs.workers(workers)
@@ -189,25 +245,34 @@ def validate(robot, base: str = "free", joint_positions=None, joint_rates=None, 
     with inputs.bounded(timeout, f"the import of {robot}"):
         sc = robot_scenario(robot, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
                             base_twist=base_twist, duration=T, gravity=gravity, seed=seed, at_rest=at_rest,
-                            repair_inertia=repair_inertia, mimic_independent=mimic_independent,
-                            lenient_xml=lenient_xml)
+                            options=options, ignore_limits=ignore_limits)
     still = nothing_moves(sc)
     if still:
         raise BadInput(still)
     references, names, configs = _configurations(engines, integrator, dt)
-    if base == "fixed" and references == ["reference-reduced"] and not names:
-        raise BadInput("--engines reference-reduced on a fixed base: a fixed base has no first-joint symmetry, so "
-                       "there is no reduced reference; name reference-full or an engine")
+    if references == ["reference-reduced"] and not names:
+        why = _no_reduction(sc.model)
+        if why:
+            raise BadInput(f"--engines reference-reduced: {why}, so there is no reduced reference; name "
+                           f"reference-full or an engine")
     planned = plan_for(names, configs.__getitem__)
     steps = sorted({d for e in names for _, d in configs[e]})
     halved = [d for d in steps if any(abs(h - d / 2) <= 1e-15 for _, (_, h) in planned)]
-    inputs.check_steps(steps, sc.sample_dt, T, halves=halved)
+    inputs.check_steps(steps, sc.sample_dt, sc.duration, halves=halved)
     out = Path(out if out is not None else Path("results") / sc.name.split(":", 1)[1])
     with _result_folder(out, force, "validate") as stage:
         summary = _validate(sc, [*references, *names], references, configs.__getitem__, stage,
-                            command or f"redham.validate({str(robot)!r})", workers=n_workers,
-                            fixed_base=base == "fixed", timeout=timeout)
+                            command or f"redham.validate({str(robot)!r})", workers=n_workers, timeout=timeout)
     return {**summary, "out": str(out)}
+
+
+def _no_reduction(model) -> str | None:
+    """Why the first joint is no symmetry of the model (paper 001 §4: a subgroup, gravity-invariant), or None."""
+    try:
+        check_gravity_invariant(model, first_joint_algebra(model))
+    except ValueError as e:
+        return str(e)
+    return None
 
 
 def report(result_dir, out=None) -> Path:

@@ -30,57 +30,35 @@ about Z of the fixed frame, R = R_Z(yaw) R_Y(pitch) R_X(roll)):
   lists each).  A joint whose ``type`` is the name of a
   registered redham joint type (``docs/joint_types.md``) becomes that type in
   the URDF joint frame.
-* ``fixed`` joints are merged: a link welded to its parent by a fixed joint
-  joins its parent's *cluster*, and each cluster is one body, named after
-  its head (the link its movable joint, or the free base, moves).  Merged
-  links disappear from the body list.  A body's mass is the cluster's
-  total; its COM frame is the URDF inertial frame of the cluster's one
-  massive link if there is exactly one (so an unmerged link keeps its
-  inertial frame exactly), otherwise a frame at the combined COM with the
-  axes of the head's link frame, holding the parallel-axis sum of the
-  members' inertias.  ``Body.link_pose`` is the head's link frame.
-* A root link named ``world`` is the inertial frame (the ROS and Drake
-  convention; its inertial, if any, is ignored): it is ground whatever ``base`` says, and its children hang
-  from it by their own joints (a ``floating`` one gives a free base).
-* ``base='planar'``: the root link (cluster) moves on a planar (SE(2)) joint
-  named ``root_joint`` in the world XY plane (coordinates x, y, yaw), with
-  gravity along -Z by default, normal to the plane, so the first-joint
-  symmetry holds.
-* ``base='free'``: the root link (cluster) is mounted on a free joint named
-  ``root_joint`` (:func:`redham.reduction.joints.free` with chart ``free_chart``)
-  whose joint frame is the root link frame at the world identity, so its
-  coordinates are the root link's position and Euler angles and its
-  velocity ``T^Y thetadot`` is the root link's body twist.
-  ``base='fixed'``: the root cluster is welded to the world and is part of
-  the ground; it is dropped and its children are mounted on the world by
-  their own joints (the reference needs one joint per body).
-* Coordinates: the free joint's first, then one per movable joint in URDF
+* The tree goes to :func:`redham.reduction.link_tree.assemble`, which
+  merges the links ``fixed`` joints join (then judges the merged bodies
+  only: a massless frame or a point mass is legal inside a physical body),
+  applies the one base rule of every format and sets gravity.  A root link
+  named ``world`` is the inertial frame (the ROS and Drake convention; its
+  inertial, if any, is ignored): its joints are the file's joints to the
+  world, so a ``fixed`` one welds the robot (a fixed base stated by the
+  file) and a ``floating`` one gives a free base.  Any other root link has
+  no joint: ``base`` (default free) mounts it.
+* Coordinates: the base joint's first, then one per movable joint in URDF
   document order (:class:`MultibodyModel` keeps that order whenever the file
   lists parents before children, as URDF writers do; otherwise it is the
   first topological order, see ``model.coordinate_names``).
 * Masses: a negative mass is refused anywhere; a link of mass 0 (or without
-  ``<inertial>``, which URDF reads as mass 0) is fine when a fixed joint
-  merges it into a massive cluster or when it belongs to the ground, but the
-  reference cannot represent a massless *moving* body, so a cluster of total
-  mass 0 is refused naming its head (PyBullet would read mass 0 as a static
-  body).  A mass-0 link with a non-zero inertia inside a moving cluster is
-  refused too (it is not a physical body); a ground link's inertia is
-  irrelevant and is not checked.  Every link of positive mass must have a
-  positive definite inertia obeying the triangle inequality.
+  ``<inertial>``, which URDF reads as mass 0) is fine when it belongs to a
+  physical merged body or to the ground.
 
 Vendor realities, each an opt-in that :func:`import_urdf` records as a change
 (:attr:`UrdfImport.changes`, one sentence each), refused with a message that
 names the option otherwise:
 
-* ``repair_inertia``: a principal inertia that violates the triangle
-  inequality (A + B < C) by at most :data:`INERTIA_REPAIR_MAX` of C (CAD
-  exports rounded to a few digits land there) is replaced by the nearest
-  valid one in the Frobenius norm: the principal axes are kept and the
-  principal moments projected onto A + B >= C, i.e. ``d = (C - A - B) / 3``
-  is added to A and B and taken from C (with a margin of 1e-9 of C, so
-  that the engines' own float64 triangle tests hold too).  A larger violation is no rounding
-  and stays refused.  A link of mass 0 with a non-zero inertia (a placeholder
-  some exporters write) gets inertia zero, the nearest physical one.
+* ``repair_inertia``: a merged body that is not physical because a link's
+  principal inertia violates the triangle inequality (A + B < C) by at most
+  :data:`~redham.reduction.link_tree.INERTIA_REPAIR_MAX` of C (CAD exports
+  rounded to a few digits land there), or because a link of mass 0 carries an
+  inertia (a placeholder some exporters write), is repaired
+  (:func:`redham.reduction.link_tree.nearest_valid_inertia`: principal axes
+  kept, moments projected onto A + B >= C; a massless link's inertia
+  dropped).  A larger violation is no rounding and stays refused.
 * ``lenient_xml``: whitespace before the XML declaration, and trailing NUL
   bytes and whitespace after the document (both are read by PyBullet's
   parser) are removed before parsing.
@@ -89,9 +67,8 @@ names the option otherwise:
   ``world`` is ground whatever its inertial says (Drake ignores it).  This is
   no change of the robot and is always on.
 
-Gravity: ``gravity=None`` means none for a free base (a free-floating system,
-docs/design.md; also a ``floating`` joint from a ``world`` root) and (0, 0, -9.81)
-for a fixed or planar base.
+Gravity (:mod:`.link_tree`): ``gravity=None`` means none on a free base and
+(0, 0, -9.81) otherwise (URDF states no gravity).
 
 Every refusal is a ``ValueError`` whose message starts with the source (file
 name or ``<string>``) and names the link or joint.
@@ -108,24 +85,17 @@ from pathlib import Path
 import numpy as np
 
 from . import joints as J, lie
-from .model import Body, Joint, MultibodyModel, lumped_inertia, validate_inertia
+from .link_tree import BASE_KINDS, Link, TreeJoint, assemble
+from .model import MultibodyModel
 
 #: URDF joint types this importer maps (every type of the URDF specification).
 MOVABLE_TYPES = ("revolute", "continuous", "prismatic", "floating", "planar")
 URDF_TYPES = MOVABLE_TYPES + ("fixed",)
 
-#: Name of the free joint that mounts the root link with ``base='free'``.
-FREE_JOINT_NAME = "root_joint"
-
 #: Gravity of a fixed-base model when none is given (m/s^2, world Z up).
 DEFAULT_FIXED_BASE_GRAVITY = (0.0, 0.0, -9.81)
 
 _XACRO_NS = "{http://www.ros.org/wiki/xacro}"
-
-#: The largest triangle-inequality violation ``(C - A - B) / C`` that ``repair_inertia`` repairs.  The
-#: vendor files met so far violate it by 0.7 % (xarm6 link2, TwoJointRobot) to 4.2 % (mini_cheetah
-#: thigh_fr): principal moments rounded to three or four digits; 80 % (spherical_joint_limit) is no rounding.
-INERTIA_REPAIR_MAX = 0.05
 
 #: The name of the world link (ROS and Drake): a root link so named, or an undefined parent so named, is ground.
 WORLD_LINK = "world"
@@ -172,6 +142,7 @@ class UrdfImport:
     model: MultibodyModel
     changes: tuple[str, ...]
     limits: dict[str, tuple[float, float]]      # joint name -> (lower, upper) where the file gives them
+    base: dict                                  # the base as summary.json states it (link_tree.Assembly.base)
 
 
 def rpy_to_rotation(rpy) -> np.ndarray:
@@ -394,195 +365,84 @@ def _tree(robot: UrdfRobot) -> tuple[str, list[UrdfJoint]]:
     return roots[0], order
 
 
-# --------------------------------------------------------------------------- bodies
-
-def triangle_violation(I: np.ndarray) -> float:
-    """``(C - A - B) / C`` of the principal moments A <= B <= C: > 0 where the triangle inequality fails."""
-    a, b, c = np.linalg.eigvalsh(0.5 * (I + I.T))
-    return float((c - a - b) / c) if c > 0 else 0.0
-
-
-#: The repaired moments obey A + B >= (1 + margin) C: on the boundary itself, the engines' own float64 tests of
-#: the triangle inequality (on their own eigen-decompositions, ~1e-16 relative) fail half the time (MuJoCo
-#: refuses the model, PyBullet zeroes the inertia); 1e-9 is far above that round-off and moves the moments by
-#: 1e-9 of C more than the exact projection.
-REPAIR_MARGIN = 1e-9
-
-
-def nearest_valid_inertia(I: np.ndarray) -> np.ndarray:
-    """The Frobenius-nearest inertia obeying A + B >= (1 + REPAIR_MARGIN) C: the principal axes kept, the
-    principal moments projected onto that half-space (``d`` added to A and B, taken from C)."""
-    ev, U = np.linalg.eigh(0.5 * (I + I.T))
-    m = REPAIR_MARGIN
-    d = max(0.0, (ev[2] * (1 + m) - ev[0] - ev[1]) / (3.0 + m))
-    fixed = U @ np.diag(ev + np.array([d, d, -d])) @ U.T
-    return 0.5 * (fixed + fixed.T)
-
-
-def _checked_inertia(robot: UrdfRobot, ln: UrdfLink, repair: bool, changes: list[str]) -> np.ndarray:
-    """A massive link's inertia, valid or repaired (``repair``, within INERTIA_REPAIR_MAX), else refused."""
-    src = robot.source
-    I = ln.inertia
-    viol = triangle_violation(I)
-    if viol > 1e-9 and np.linalg.eigvalsh(0.5 * (I + I.T))[0] > 0:
-        if repair and viol <= INERTIA_REPAIR_MAX:
-            fixed = nearest_valid_inertia(I)
-            changes.append(f"link {ln.name!r}: inertia repaired (triangle inequality violated by {viol:.2%} of "
-                           f"the largest principal moment): moments {np.round(np.linalg.eigvalsh(I), 9).tolist()} "
-                           f"-> {np.round(np.linalg.eigvalsh(fixed), 9).tolist()} kg m^2, axes kept "
-                           f"(Frobenius change {np.linalg.norm(fixed - I):.3g})")
-            return fixed
-        a, b, c = np.linalg.eigvalsh(I)
-        advice = (f"--repair-inertia repairs violations up to {INERTIA_REPAIR_MAX:.0%}; this one is no rounding"
-                  if viol > INERTIA_REPAIR_MAX else
-                  f"--repair-inertia replaces it by the nearest valid inertia (violations up to "
-                  f"{INERTIA_REPAIR_MAX:.0%})")
-        raise ValueError(f"{src}: link {ln.name!r}: inertia violates the triangle inequality "
-                         f"({a:.6g} + {b:.6g} < {c:.6g}, by {viol:.2%}); {advice}")
-    return I
-
-
-def _cluster_body(robot: UrdfRobot, head: str, members: list[str], world: dict[str, np.ndarray],
-                  repair: bool = False, changes: list[str] | None = None) -> Body:
-    """One body from a cluster of links welded together (``members[0] == head``)."""
-    src = robot.source
-    changes = [] if changes is None else changes
-    merged = f" (with the links merged into it by fixed joints: {members[1:]})" if len(members) > 1 else ""
-    massive = [robot.links[name] for name in members if robot.links[name].mass > 0]
-    if not massive:
-        raise ValueError(f"{src}: link {head!r} has zero mass{merged}: the reference cannot represent a "
-                         f"massless moving body (PyBullet reads mass 0 as static); give it a mass or weld "
-                         f"it to a massive link with a fixed joint")
-    inertia = {}
-    for name in members:
-        ln = robot.links[name]
-        if ln.mass > 0:
-            inertia[name] = _checked_inertia(robot, ln, repair, changes)
-            try:
-                validate_inertia(name, ln.mass, inertia[name])
-            except ValueError as e:
-                raise ValueError(f"{src}: link {name!r}: {str(e).split(': ', 1)[-1]}") from None
-        elif np.any(ln.inertia != 0):
-            if not repair:
-                raise ValueError(f"{src}: link {name!r} has mass 0 but a non-zero inertia: not a physical body; "
-                                 f"--repair-inertia drops the inertia (a massless link's nearest physical "
-                                 f"inertia is zero)")
-            changes.append(f"link {name!r}: mass 0 with inertia diag {np.diag(ln.inertia).tolist()} kg m^2: the "
-                           f"inertia dropped (a massless link has none)")
-    if len(massive) == 1:
-        ln = massive[0]
-        return Body(head, ln.mass, inertia[ln.name].copy(), world[ln.name] @ ln.inertial_origin, world[head])
-    m, frame, Jc = lumped_inertia([(ln.mass, world[ln.name] @ ln.inertial_origin, inertia[ln.name])
-                                   for ln in massive], world[head][:3, :3])
-    try:
-        validate_inertia(head, m, Jc)
-    except ValueError as e:
-        raise ValueError(f"{src}: link {head!r}{merged}: {str(e).split(': ', 1)[-1]}") from None
-    return Body(head, m, Jc, frame, world[head])
-
-
 MIMIC_MODES = ("refuse", "independent")
 
 
-def load_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str = "YXZ") -> MultibodyModel:
+def load_urdf(path_or_string, base: str | None = None, gravity=None, free_chart: str = "YXZ") -> MultibodyModel:
     """A :class:`MultibodyModel` of a URDF (file path or XML string); see the module docstring.
 
-    ``base`` is ``'free'`` (the root link on a free joint, chart ``free_chart``)
-    or ``'fixed'`` (the root link welded to the world).  Raises ``ValueError``
-    naming the problem for any input the reference cannot use.
+    ``base`` is ``'free'``, ``'fixed'`` or ``'planar'`` (:mod:`.link_tree`'s base rule; None: the file's, else
+    free).  Raises ``ValueError`` naming the problem for any input the reference cannot use.
     """
     return import_urdf(path_or_string, base, gravity, free_chart).model
 
 
-def _mimic_check(robot: UrdfRobot, mimic: str, changes: list[str]) -> None:
+def _mimic_problems(robot: UrdfRobot, mimic: str, changes: list[str]) -> list[str]:
     coupled = [j for j in robot.joints if j.mimic is not None and j.type != "fixed"]
     if not coupled:
-        return
+        return []
     by_name = {j.name: j for j in robot.joints}
+    broken = []
     for j in coupled:                   # a coupling that names no coordinate is a broken file, in either mode
         target = by_name.get(j.mimic)
         if target is None or target.type == "fixed" or j.mimic == j.name:
             why = ("itself" if j.mimic == j.name else f"joint {j.mimic!r}, which " +
                    ("does not exist" if target is None else "is fixed"))
-            raise ValueError(f"{robot.source}: joint {j.name!r}: <mimic> couples it to {why}: fix the file")
+            broken.append(f"joint {j.name!r}: <mimic> couples it to {why}: fix the file")
+            continue
         seen = [j.name]
         while target is not None and target.mimic is not None and target.type != "fixed":
             if target.name in seen:
-                raise ValueError(f"{robot.source}: joint {j.name!r}: <mimic> couplings form a cycle "
-                                 f"({' -> '.join(seen[seen.index(target.name):] + [target.name])}): fix the file")
+                broken.append(f"joint {j.name!r}: <mimic> couplings form a cycle "
+                              f"({' -> '.join(seen[seen.index(target.name):] + [target.name])}): fix the file")
+                break
             seen.append(target.name)
             target = by_name.get(target.mimic)
+    if broken:
+        return broken
     if mimic != "independent":
         j = coupled[0]
-        raise ValueError(f"{robot.source}: joint {j.name!r}: <mimic> couples it to joint {j.mimic!r} "
-                         f"({len(coupled)} mimic joint(s) in the file), which the reference does not support; "
-                         f"--mimic-independent treats each mimic joint as an independent joint (the robot then "
-                         f"has {len(coupled)} more d.o.f. than the vendor's, and the coupling is not checked)")
+        return [f"joint {j.name!r}: <mimic> couples it to joint {j.mimic!r} ({len(coupled)} mimic joint(s) in "
+                f"the file), which the reference does not support; --mimic-independent treats each mimic joint as "
+                f"an independent joint (the robot then has {len(coupled)} more d.o.f. than the vendor's, and the "
+                f"coupling is not checked)"]
     for j in coupled:
         changes.append(f"joint {j.name!r}: <mimic joint={j.mimic!r}> dropped; it moves as an independent joint "
                        f"(one more d.o.f.; the coupling is not simulated)")
+    return []
 
 
-def import_urdf(path_or_string, base: str = "free", gravity=None, free_chart: str = "YXZ",
+def import_urdf(path_or_string, base: str | None = None, gravity=None, free_chart: str = "YXZ",
                 repair_inertia: bool = False, mimic: str = "refuse", lenient_xml: bool = False) -> UrdfImport:
     """:func:`load_urdf` with the vendor-reality opt-ins of the module docstring; returns the model, the
-    changes they made (one sentence each) and the joints' limits."""
-    if base not in ("free", "fixed", "planar"):
+    changes they made (one sentence each), the joints' limits and the base (:class:`.link_tree.Assembly`)."""
+    if base is not None and base not in BASE_KINDS:
         raise ValueError(f"base must be 'free', 'fixed' or 'planar', got {base!r}")
     if mimic not in MIMIC_MODES:
         raise ValueError(f"mimic must be one of {', '.join(MIMIC_MODES)}, got {mimic!r}")
     robot = read_urdf(path_or_string, lenient_xml=lenient_xml)
-    src = robot.source
     changes = list(robot.changes)
-    _mimic_check(robot, mimic, changes)
+    problems = _mimic_problems(robot, mimic, changes)
     root, order = _tree(robot)
     world = {root: np.eye(4)}                      # link frames at q = 0, root link at the world identity
-    head_of = {root: root}                         # cluster head of every link
     for j in order:
         world[j.child] = world[j.parent] @ j.origin
-        head_of[j.child] = head_of[j.parent] if j.type == "fixed" else j.child
-    members: dict[str, list[str]] = {}
-    for name in [root] + [j.child for j in order]:
-        members.setdefault(head_of[name], []).append(name)
-
-    bodies: list[Body] = []
-    joints: list[Joint] = []
-    index: dict[str, int] = {}
-    world_root = root == WORLD_LINK
-    grounded = base == "fixed" or world_root
-    if not grounded:
-        index[root] = 0
-        if not any(robot.links[n].mass > 0 for n in members[root]):
-            raise ValueError(f"{src}: link {root!r} has zero mass and is the root (with the links fixed to it): PyBullet "
-                             f"reads a massless root as welded to the world; --base fixed does so, a free or "
-                             f"planar base cannot be massless")
-        bodies.append(_cluster_body(robot, root, members[root], world, repair_inertia, changes))
-        names = {j.name for j in robot.joints}
-        base_name = FREE_JOINT_NAME
-        while base_name in names:
-            base_name += "_"
-        jt = J.free(free_chart) if base == "free" else J.planar()
-        joints.append(Joint(base_name, jt, -1, 0, np.eye(4)))
-    movable = [j for j in robot.joints if j.type != "fixed"]          # document order
-    if not movable and grounded:
-        raise ValueError(f"{src}: nothing moves: the root link {root!r} is welded to the world and "
-                         f"every joint is fixed")
-    for j in movable:
-        index[j.child] = len(bodies)
-        bodies.append(_cluster_body(robot, j.child, members[j.child], world, repair_inertia, changes))
-    for j in movable:
-        parent_head = head_of[j.parent]
-        parent = -1 if (grounded and parent_head == root) else index[parent_head]
-        jt, pose = _joint_type(j, free_chart), world[j.child]
+    ground = root if root == WORLD_LINK else None  # a root named world is the inertial frame (its inertial ignored)
+    links = [Link(n, robot.links[n].mass, world[n] @ robot.links[n].inertial_origin, robot.links[n].inertia,
+                  world[n]) for n in [root] + [j.child for j in robot.joints] if n != ground]
+    joints = []
+    for j in robot.joints:
+        pose = world[j.child]
         if j.type == "planar":
             pose = pose @ lie.se3(R=_rotation_z_onto(j.axis))
-        joints.append(Joint(j.name, jt, parent, index[j.child], pose))
-    if gravity is None:
-        free_floating = (base == "free" and not world_root) or any(
-            j.type == "floating" and head_of[j.parent] == root for j in movable) and world_root
-        gravity = (0.0, 0.0, 0.0) if free_floating else DEFAULT_FIXED_BASE_GRAVITY
-    model = MultibodyModel(bodies, joints, gravity=gravity, name=robot.name)
-    return UrdfImport(model, tuple(changes), {j.name: j.limits for j in movable if j.limits is not None})
+        joints.append(TreeJoint(j.name, J.fixed() if j.type == "fixed" else _joint_type(j, free_chart),
+                                None if j.parent == ground else j.parent, j.child, pose))
+    got = assemble(links, joints, robot.source, robot.name, base=base, gravity=gravity,
+                   file_gravity=DEFAULT_FIXED_BASE_GRAVITY,
+                   file_gravity_from="redham's default for a grounded robot (URDF states no gravity)",
+                   free_chart=free_chart, repair_inertia=repair_inertia, refusals=problems)
+    limits = {j.name: j.limits for j in robot.joints if j.type != "fixed" and j.limits is not None}
+    return UrdfImport(got.model, tuple(changes) + got.changes, limits, got.base)
 
 
 def _joint_type(j: UrdfJoint, free_chart: str) -> J.JointType:

@@ -4,7 +4,7 @@ MuJoCo compiles the file, so every number redham uses is the one MuJoCo
 simulates: inertias from geoms and ``density``, default classes, ``fromto``
 capsules and cylinders, ``inertiafromgeom``, ``<include>`` files, joint axes
 and anchors.  Nothing is parsed by hand.  The importer reads the compiled
-model at qpos = 0 (identity quaternions for ball and free joints):
+model at the file's pose, qpos = qpos0 (see Coordinates below):
 
 * each body's frame (``xpos``, ``xmat``), its COM frame (``xipos``,
   ``ximat``, the principal frame MuJoCo diagonalised) and principal inertia
@@ -19,26 +19,32 @@ model at qpos = 0 (identity quaternions for ball and free joints):
   ``prismatic``, one ball a ``spherical`` (chart R_X R_Y R_Z), a free joint on
   a top-level body a ``free`` joint; several are a ``product(...)`` of them;
 * a body without joints is welded to its parent; a top-level body without
-  joints is the robot's base, mounted as ``--base`` says (MuJoCo welds it to
-  the world, which is ``--base fixed``); see :mod:`redham.reduction.link_tree`.
+  joints is a jointless root, a ``<freejoint>`` the file's free base
+  (:mod:`redham.reduction.link_tree`'s base rule: MuJoCo welds a jointless
+  top-level body, which is ``--base fixed``).
 
-Coordinates: for hinge and slide joints redham's coordinates are MuJoCo's
-qpos and qvel (qpos = 0 is the rest frame even where a joint has a ``ref``),
-in MuJoCo's joint order, so ``--joint-positions`` / ``--joint-rates`` take
-values in the file's joint order.  Ball and free joints use redham's Euler
-charts, not MuJoCo's quaternions.
+Coordinates: the model is read at the file's pose, ``qpos = qpos0`` (every
+hinge and slide at its ``ref``, a free body where the file puts it), and
+redham's coordinate of a hinge or slide is ``qpos - ref``, so MuJoCo's
+``exp((qpos_k - ref_k) xi_k)`` of each of a body's joints, applied in order
+about the body's file frame, is the product chart exactly, whatever the refs.
+``--joint-positions`` takes MuJoCo's qpos (the file's coordinates) in the
+file's joint order; the scenario turns it into q = qpos - ref and records
+both.  Ball and free joints use redham's Euler charts, not MuJoCo's
+quaternions, about the file's pose.
 
 What the conservative reference does not have (:mod:`.stripped`, and
 ``REFUSED``): damping, armature, friction loss, joint springs, joint limits,
 actuators, tendons, contacts, gravity compensation and fluid forces are
 removed, each with a note saying what and how much (validate runs the
 conservative system in free space); equality constraints are refused, since
-they couple or close chains and so change the system itself, as is a
-``ref`` on a body with several joints (its product chart would need an
-offset).  A ``<contact><pair>`` is noted with the contacts.  A mocap body
-is welded to the world where the file places it (MuJoCo moves it only
-through ``mocap_pos``, which validate does not drive), with a note.  The
-file's gravity applies to a grounded robot (none where the file says
+they couple or close chains and so change the system itself, unless
+``drop_equality`` (``--drop-equality``) drops them, one note each.  The
+joints' ranges bound the default excitation (in redham's coordinates).  A
+``<contact><pair>`` is noted with the contacts.  A mocap body is welded to
+the world where the file places it (MuJoCo moves it only through
+``mocap_pos``, which validate does not drive), with a note.  The file's
+gravity applies to a grounded robot (none where the file says
 ``<flag gravity="disable"/>``, with a note); a free base runs without
 gravity unless ``--gravity`` is given (a note says so).  :func:`read_files`
 lists the files MuJoCo reads, checked regular before it opens them.
@@ -56,8 +62,7 @@ from pathlib import Path
 import numpy as np
 
 from redham.reduction import joints as J
-from redham.reduction.link_tree import Link, TreeJoint, assemble
-from redham.reduction.model import MultibodyModel
+from redham.reduction.link_tree import Assembly, Link, TreeJoint, assemble
 
 from .provenance import regular_file, xml_root
 from .stripped import amount, plural, removed
@@ -172,22 +177,28 @@ def stripped_features(m) -> list[str]:
     return notes
 
 
-def _refusals(m, src: str) -> None:
-    if m.neq:
-        names = [_name(m, "mjOBJ_EQUALITY", k, f"#{k}") for k in range(m.neq)]
-        raise ValueError(f"{src}: {m.neq} equality constraint{'s' if m.neq > 1 else ''} ({', '.join(names)}): "
-                         f"{REFUSED['equality']}; remove them to validate the open chain")
+def _equality(m, drop: bool, notes: list[str]) -> list[str]:
+    """The refusal of the file's equality constraints, or (``drop``) one note per constraint dropped."""
+    if not m.neq:
+        return []
+    import mujoco
+    names = [_name(m, "mjOBJ_EQUALITY", k, f"#{k}") for k in range(m.neq)]
+    if not drop:
+        return [f"{m.neq} equality constraint{'s' if m.neq > 1 else ''} ({', '.join(names)}): {REFUSED['equality']}; "
+                f"--drop-equality drops them (the coupling is then neither simulated nor checked)"]
+    for k, name in enumerate(names):
+        kind = mujoco.mjtEq(int(m.eq_type[k])).name.removeprefix("mjEQ_").lower()
+        notes.append(f"equality constraint {name!r} ({kind}) dropped (--drop-equality): the coupling is neither "
+                     f"simulated nor checked")
+    return []
 
 
 def _rest_data(m):
-    """MuJoCo's kinematics at qpos = 0 (identity quaternions for ball and free joints)."""
+    """MuJoCo's kinematics at the file's pose, qpos = qpos0 (each joint at its ``ref``, free joints where the
+    file puts their body, ball joints at the identity)."""
     import mujoco
     d = mujoco.MjData(m)
-    d.qpos[:] = 0.0
-    for j in range(m.njnt):
-        if m.jnt_type[j] in (_BALL, _FREE):
-            a = m.jnt_qposadr[j] + (3 if m.jnt_type[j] == _FREE else 0)
-            d.qpos[a] = 1.0
+    d.qpos[:] = m.qpos0
     mujoco.mj_kinematics(m, d)
     return d
 
@@ -208,9 +219,6 @@ def _body_joint(m, b: int, body_pose: np.ndarray, src: str, body: str) -> tuple[
         if len(js) > 1 or m.body_parentid[b] != 0:
             raise ValueError(f"{src}: body {body!r}: a free joint must be the only joint of a top-level body")
         return J.free(), body_pose
-    if len(js) > 1 and any(m.qpos0[m.jnt_qposadr[j]] != 0 for j in js if m.jnt_type[j] in (_HINGE, _SLIDE)):
-        raise ValueError(f"{src}: body {body!r} has several joints and a non-zero joint ref: its product chart "
-                         f"would need an offset; set ref to 0")
     balls = [j for j in js if m.jnt_type[j] == _BALL]
     if len({tuple(m.jnt_pos[j]) for j in balls}) > 1:
         raise ValueError(f"{src}: body {body!r} has ball joints at different anchors")
@@ -240,41 +248,80 @@ def _joint_names(m, b: int) -> str:
     return "+".join(_name(m, "mjOBJ_JOINT", j, f"joint{j}") for j in js)
 
 
-def load_mjcf(path, base: str = "free", gravity=None) -> tuple[MultibodyModel, list[str]]:
-    """The reference model of an MJCF file and the notes on what was stripped (module docstring)."""
+def _limits_and_offsets(m, b: int, joint_name: str, first: int) -> tuple[dict, dict]:
+    """Body ``b``'s hinge and slide limits in redham's coordinates (q = qpos - ref) and the file's value at
+    q = 0 (the ref) per coordinate index, from ``first`` (the body's first coordinate)."""
+    limits, offsets = {}, {}
+    js = range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b])
+    k = first
+    for j in js:
+        dof = {_HINGE: 1, _SLIDE: 1, _BALL: 3, _FREE: 6}[int(m.jnt_type[j])]
+        if dof == 1:
+            ref = float(m.qpos0[m.jnt_qposadr[j]])
+            if ref:
+                offsets[k] = ref
+            if m.jnt_limited[j] and m.jnt_range[j][0] < m.jnt_range[j][1]:
+                key = joint_name if m.body_jntnum[b] == 1 else f"{joint_name}.{_name(m, 'mjOBJ_JOINT', j, f'joint{j}')}"
+                limits[key] = (float(m.jnt_range[j][0]) - ref, float(m.jnt_range[j][1]) - ref)
+        k += dof
+    return limits, offsets
+
+
+def load_mjcf(path, base: str | None = None, gravity=None, repair_inertia: bool = False,
+              drop_equality: bool = False) -> tuple[Assembly, list[str], dict, dict]:
+    """The reference model of an MJCF file (with its base), the notes on what was stripped, the joints'
+    limits and the joint refs (module docstring)."""
     src = f"{Path(path).name} ({FORMAT})"
     m = compile_mjcf(path)
-    _refusals(m, src)
+    notes = stripped_features(m)
+    problems = _equality(m, drop_equality, notes)
     d = _rest_data(m)
-    links, tree, mocap = [], [], []
+    links, tree, mocap, jointed = [], [], [], []
     body_names = [_name(m, "mjOBJ_BODY", b, f"body{b}") for b in range(m.nbody)]
     for b in range(1, m.nbody):
         pose = _pose(d.xmat[b], d.xpos[b])
         links.append(Link(body_names[b], float(m.body_mass[b]), _pose(d.ximat[b], d.xipos[b]),
                           np.diag(m.body_inertia[b]).astype(float), pose))
         parent = None if m.body_parentid[b] == 0 else body_names[m.body_parentid[b]]
-        joint = _body_joint(m, b, pose, src, body_names[b])
+        try:
+            joint = _body_joint(m, b, pose, src, body_names[b])
+        except ValueError as e:
+            problems.append(str(e).removeprefix(f"{src}: "))
+            continue
         if m.body_mocapid[b] >= 0:      # MuJoCo moves it only through mocap_pos, which validate leaves still
             tree.append(TreeJoint(f"{body_names[b]}_mocap", J.fixed(), None, body_names[b], pose))
             mocap.append(body_names[b])
         elif joint is not None:
             tree.append(TreeJoint(_joint_names(m, b), joint[0], parent, body_names[b], joint[1]))
+            jointed.append(b)
         elif parent is not None:
             tree.append(TreeJoint(f"{body_names[b]}_weld", J.fixed(), parent, body_names[b], pose))
-    notes = stripped_features(m)
     if mocap:
         notes.append(f"mocap {'body' if len(mocap) == 1 else 'bodies'} {', '.join(map(repr, mocap))} welded to "
                      f"the world where the file places {'it' if len(mocap) == 1 else 'them'}: MuJoCo moves a "
                      f"mocap body only through mocap_pos and mocap_quat, which validate does not drive")
     file_gravity = np.array(m.opt.gravity, float)
+    gravity_from = "the file's (<option gravity>)"
     if m.opt.disableflags & _DISABLE_GRAVITY:      # MuJoCo keeps opt.gravity but applies none
         notes.append(f"the file disables gravity (<flag gravity=\"disable\"/>; its gravity "
                      f"{' '.join(f'{g:g}' for g in file_gravity)} is not used): the model has none unless "
                      f"--gravity is given")
-        file_gravity = np.zeros(3)
-    model = assemble(links, tree, src, Path(path).stem, base=base, gravity=gravity,
-                     grounded_gravity=tuple(float(g) for g in file_gravity))
-    if gravity is None and np.any(file_gravity) and not np.any(model.gravity):
+        file_gravity, gravity_from = np.zeros(3), "the file's: none (<flag gravity=\"disable\"/>)"
+    got = assemble(links, tree, src, Path(path).stem, base=base, gravity=gravity,
+                   file_gravity=tuple(float(g) for g in file_gravity), file_gravity_from=gravity_from,
+                   repair_inertia=repair_inertia, refusals=problems)
+    limits, offsets = {}, {}
+    first = dict(zip((j.name for j in got.model.joints), np.cumsum([0] + [j.type.dof for j in got.model.joints])))
+    for b in jointed:
+        name = _joint_names(m, b)
+        if name in first:
+            lim, off = _limits_and_offsets(m, b, name, int(first[name]))
+            limits.update(lim)
+            offsets.update(off)
+    if gravity is None and np.any(file_gravity) and not np.any(got.model.gravity):
         notes.append(f"the file's gravity ({' '.join(f'{g:g}' for g in file_gravity)}) is not applied: a free "
                      f"base runs without gravity unless --gravity is given")
-    return model, notes
+    if offsets:
+        notes.append(f"joint coordinates are measured from the file's pose: {plural(len(offsets), 'joint')} with a "
+                     f"non-zero ref, MuJoCo's qpos = q + ref (--joint-positions takes qpos)")
+    return got, notes, limits, offsets

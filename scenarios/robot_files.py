@@ -65,20 +65,59 @@ def _urdf_notes(path: Path, changes=()) -> list[str]:
     return notes
 
 
-def _load_urdf(path: Path, base: str, gravity, **opt_ins):
-    """The model and notes; ``opt_ins`` (repair_inertia, mimic, lenient_xml) are :func:`import_urdf`'s."""
-    got = import_urdf(path, base=base, gravity=gravity, **opt_ins)
-    return got.model, _urdf_notes(path, got.changes), got.limits, got.changes
+@dataclass(frozen=True)
+class ImportOptions:
+    """The import options of ``redham validate`` for vendor files, one object for the command line and the API
+    (``redham.ImportOptions``).  Each changes the robot only as it says, and the import states each change.
+
+    * ``repair_inertia`` (``--repair-inertia``, every format): a merged body that is not physical because of a
+      rounding-size triangle-inequality violation or a massless link's inertia is repaired
+      (:mod:`redham.reduction.link_tree`).
+    * ``mimic_independent`` (``--mimic-independent``, URDF): each ``<mimic>`` joint moves as an independent joint.
+    * ``lenient_xml`` (``--lenient-xml``, URDF): whitespace before the XML declaration and NUL bytes after the
+      document are removed.
+    * ``drop_equality`` (``--drop-equality``, MJCF): equality constraints are dropped, each stated; the coupling
+      is then neither simulated nor checked.
+    """
+
+    repair_inertia: bool = False
+    mimic_independent: bool = False
+    lenient_xml: bool = False
+    drop_equality: bool = False
+
+    def asked(self) -> list[str]:
+        """The options set, as the command line spells them."""
+        return [f"--{k.replace('_', '-')}" for k, v in vars(self).items() if v]
 
 
-#: the command-line option of each opt-in, for messages (the user knows the options, not the parameters)
-OPT_IN_OPTIONS = {"repair_inertia": "--repair-inertia", "mimic": "--mimic-independent", "lenient_xml": "--lenient-xml"}
+#: The formats each option applies to
+APPLIES = {"--repair-inertia": ("URDF", "MJCF", "SDF"), "--mimic-independent": ("URDF",), "--lenient-xml": ("URDF",),
+           "--drop-equality": ("MJCF",)}
 
-#: The engine-parsed formats (URDF goes through redham's own reader, :func:`_load_urdf`, with its opt-ins)
-LOADERS = {"MJCF": load_mjcf, "SDF": load_sdf}
 #: format -> the files its parser reads, checked regular before it runs, and notes on what the file leaves to
 #: the format's defaults (:mod:`.provenance`); redham's URDF reader reads the file alone
 SURVEYS = {"URDF": lambda p: ([p], []), "MJCF": lambda p: (read_mjcf_files(p), []), "SDF": survey_sdf}
+
+
+def _load_urdf(path: Path, base, gravity, options: ImportOptions):
+    got = import_urdf(path, base=base, gravity=gravity, repair_inertia=options.repair_inertia,
+                      mimic="independent" if options.mimic_independent else "refuse", lenient_xml=options.lenient_xml)
+    return got.model, _urdf_notes(path, got.changes), got.limits, got.changes, got.base, {}
+
+
+def _load_mjcf(path: Path, base, gravity, options: ImportOptions):
+    got, notes, limits, offsets = load_mjcf(path, base, gravity, repair_inertia=options.repair_inertia,
+                                            drop_equality=options.drop_equality)
+    return got.model, notes, limits, got.changes, got.base, offsets
+
+
+def _load_sdf(path: Path, base, gravity, options: ImportOptions):
+    got, notes = load_sdf(path, base, gravity, repair_inertia=options.repair_inertia)
+    return got.model, notes, {}, got.changes, got.base, {}
+
+
+#: format -> loader(path, base, gravity, options) -> (model, notes, limits, changes, base, offsets)
+LOADERS = {"URDF": _load_urdf, "MJCF": _load_mjcf, "SDF": _load_sdf}
 
 
 @dataclass(frozen=True)
@@ -89,9 +128,11 @@ class RobotImport:
     format: str
     notes: tuple[str, ...]
     source: str
-    limits: dict = field(default_factory=dict)        # joint name -> (lower, upper): bounds the default excitation
-    changes: tuple[str, ...] = ()                      # what the URDF opt-ins changed (--repair-inertia, ...)
+    limits: dict = field(default_factory=dict)        # joint or coordinate name -> (lower, upper), model coordinates
+    changes: tuple[str, ...] = ()                      # what the options changed (--repair-inertia, ...)
     files: tuple[dict, ...] = ()                       # every file the import read: path, sha256, bytes
+    base: dict = field(default_factory=dict)           # the base as summary.json states it (link_tree.Assembly)
+    offsets: dict = field(default_factory=dict)        # coordinate index -> the file's value at q = 0 (MJCF ref)
 
 
 def _root_element(path: Path) -> str | None:
@@ -122,45 +163,46 @@ def detect_format(path) -> str:
                      f"format (URDF <robot> .urdf, MJCF <mujoco> .xml, SDF <sdf> .sdf)")
 
 
-def load_robot_file(path, base: str = "free", gravity=None, **opt_ins) -> RobotImport:
+def load_robot_file(path, base: str | None = None, gravity=None, options: ImportOptions | None = None) -> RobotImport:
     """The reference model of a URDF, MJCF or SDF file; a one-line ``ValueError`` naming the format otherwise.
-    ``opt_ins`` are the URDF reader's vendor-file opt-ins (:func:`redham.reduction.urdf.import_urdf`)."""
+    ``base`` None: the file's base, else free (:mod:`redham.reduction.link_tree`)."""
     p = Path(path)
+    options = options or ImportOptions()
     fmt = detect_format(p)
-    asked = sorted(k for k, v in opt_ins.items() if v not in (False, None, "refuse"))
-    if asked and fmt != "URDF":
-        options = [OPT_IN_OPTIONS.get(k, k) for k in asked]
-        raise ValueError(f"{p.name} ({fmt}): {', '.join(options)} appl{'y' if len(options) > 1 else 'ies'} "
-                         f"to URDF files only")
-    limits, changes = {}, ()
+    wrong = [o for o in options.asked() if fmt not in APPLIES[o]]
+    if wrong:
+        raise ValueError(f"{p.name} ({fmt}): {', '.join(wrong)} appl{'y' if len(wrong) > 1 else 'ies'} to "
+                         f"{' and '.join(APPLIES[wrong[0]])} files only")
     try:
         files, defaults = SURVEYS[fmt](p)
-        if fmt == "URDF":
-            model, notes, limits, changes = _load_urdf(p, base, gravity, **opt_ins)
-        else:
-            model, notes = LOADERS[fmt](p, base, gravity)
+        model, notes, limits, changes, based, offsets = LOADERS[fmt](p, base, gravity, options)
         notes = [*defaults, *notes, *outside_note(p, files)]
     except ValueError as e:
         line = str(e).splitlines()[0] if str(e) else type(e).__name__
         own = f"{p.name}: "                 # redham's URDF reader names the file only
         line = line[len(own):] if line.startswith(own) else line      # (the model's own checks name no file)
         raise ValueError(line if line.startswith(f"{p.name} ({fmt})") else f"{p.name} ({fmt}): {line}") from None
-    return RobotImport(model, fmt, tuple(notes), p.name, limits, tuple(changes), tuple(records(files)))
+    return RobotImport(model, fmt, tuple(notes), p.name, limits, tuple(changes), tuple(records(files)), based,
+                       offsets)
 
 
-def robot_file_scenario(path, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
+def robot_file_scenario(path, base: str | None = None, joint_positions=None, joint_rates=None, base_twist=None,
                         duration: float = 1.0, gravity=None, sample_dt: float = 0.01, seed: int | None = None,
-                        at_rest: bool = False, **opt_ins) -> Scenario:
+                        at_rest: bool = False, options: ImportOptions | None = None,
+                        ignore_limits: bool = False) -> Scenario:
     """A robot file's scenario with the validate initial-state convention (a given state, rest, or the default
-    excitation drawn with ``seed``); its params record the format and the import notes (``params["import"]``),
-    the state's provenance and the opt-ins' changes (:func:`redham.scenarios.urdf_robot.model_scenario`)."""
-    imp = load_robot_file(path, base=base, gravity=gravity, **opt_ins)
+    excitation drawn with ``seed``, kept inside the file's limits unless ``ignore_limits``); its params record
+    the format and the import notes (``params["import"]``), the base (``params["base"]``), the state's
+    provenance and the options' changes (:func:`redham.scenarios.urdf_robot.model_scenario`)."""
+    imp = load_robot_file(path, base=base, gravity=gravity, options=options)
     tag = imp.format.lower()
-    params = {tag: str(path), "base": base, "import": {"format": imp.format, "file": str(path),
-                                                        "notes": list(imp.notes), "files": list(imp.files)}}
+    params = {tag: str(path), "base": imp.base, "import": {"format": imp.format, "file": str(path),
+                                                            "notes": list(imp.notes), "files": list(imp.files)}}
     try:
-        return model_scenario(imp.model, f"{tag}:{Path(str(path)).stem}", f"{path} ({imp.format}) on a {base} base",
-                              params, base, joint_positions, joint_rates, base_twist, duration, sample_dt,
-                              seed=seed, at_rest=at_rest, limits=imp.limits, changes=imp.changes)
+        return model_scenario(imp.model, f"{tag}:{Path(str(path)).stem}",
+                              f"{path} ({imp.format}) on a {imp.base['kind']} base ({imp.base['how']})",
+                              params, imp.base, joint_positions, joint_rates, base_twist, duration, sample_dt,
+                              seed=seed, at_rest=at_rest, limits=imp.limits, changes=imp.changes,
+                              offsets=imp.offsets, ignore_limits=ignore_limits)
     except ValueError as e:
         raise ValueError(f"{imp.source} ({imp.format}): {e}") from None

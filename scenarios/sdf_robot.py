@@ -52,8 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from redham.reduction import joints as J, lie
-from redham.reduction.link_tree import Link, TreeJoint, assemble
-from redham.reduction.model import MultibodyModel
+from redham.reduction.link_tree import Assembly, Link, TreeJoint, assemble
 
 from .provenance import regular_file, xml_root
 from .stripped import STRIPPED, amount, plural, removed
@@ -284,8 +283,9 @@ def stripped_features(plant, declared_joints: list, path) -> list[str]:
     return notes
 
 
-def load_sdf(path, base: str = "free", gravity=None) -> tuple[MultibodyModel, list[str]]:
-    """The reference model of an SDF file and the notes on what was stripped (module docstring)."""
+def load_sdf(path, base: str | None = None, gravity=None, repair_inertia: bool = False) -> tuple[Assembly, list[str]]:
+    """The reference model of an SDF file (with its base, :class:`~redham.reduction.link_tree.Assembly`) and
+    the notes on what was stripped (module docstring)."""
     from pydrake.multibody.tree import BodyIndex, JointIndex
     src = f"{Path(path).name} ({FORMAT})"
     plant, declared, warnings = parse_sdf(path)
@@ -327,8 +327,10 @@ def load_sdf(path, base: str = "free", gravity=None) -> tuple[MultibodyModel, li
                               _pose(j.frame_on_child().CalcPoseInWorld(ctx))))
     notes = stripped_features(plant, joints, path) + [f"Drake: {w.split(': warning: ')[-1]}" for w in warnings]
     g = np.asarray(plant.gravity_field().gravity_vector(), float)
-    model = assemble(links, tree, src, Path(path).stem, base=base, gravity=gravity, grounded_gravity=tuple(g))
-    if gravity is None and np.any(g) and not np.any(model.gravity):
+    got = assemble(links, tree, src, Path(path).stem, base=base, gravity=gravity, file_gravity=tuple(g),
+                   file_gravity_from="the plant's (the file's <gravity>, else Drake's default)",
+                   repair_inertia=repair_inertia)
+    if gravity is None and np.any(g) and not np.any(got.model.gravity):
         notes.append(f"gravity ({' '.join(f'{x:g}' for x in g)}) is not applied: a free base runs without "
                      f"gravity unless --gravity is given")
-    return model, notes
+    return got, notes

@@ -3,16 +3,20 @@
 A URDF here; MJCF and SDF through :mod:`redham.scenarios.robot_files`, which
 calls :func:`model_scenario` on the model the engine's parser gave.
 
-The base link frame starts at the world identity; ``base_twist`` is the base
-link's body twist (linear, then angular, in the base link frame);
-``joint_positions`` / ``joint_rates`` give one value per coordinate of each
-movable joint in the file's joint order.  A free base means zero gravity
-unless ``gravity`` says otherwise.
+The base starts as the base rule says (:mod:`redham.reduction.link_tree`: a
+mounted root link at the world identity, a file's free body at its pose in
+the file); ``base_twist`` is the base link's body twist (linear, then
+angular, in the base link frame); ``joint_positions`` / ``joint_rates`` give
+one value per coordinate of each movable joint in the file's joint order, in
+the file's coordinates.  A free base means zero gravity unless ``gravity``
+says otherwise.
 
 When none of the three is given the state is the *default excitation*, drawn
 from ``numpy.random.default_rng(seed)`` so that every body moves
 (:func:`default_excitation`): a validation from rest in zero gravity tests
-nothing.  ``at_rest`` asks for rest explicitly.
+nothing.  It is kept inside the file's joint limits over the duration
+(:func:`within_limits`) unless ``ignore_limits``.  ``at_rest`` asks for rest
+explicitly.
 """
 from __future__ import annotations
 
@@ -20,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from redham.reduction.integrate import simulate_full
 from redham.reduction.model import com_body_twists, joint_values, kinematics, kinetic_energy
-from redham.reduction.urdf import FREE_JOINT_NAME, import_urdf
+from redham.reduction.urdf import import_urdf
 
 from .base import Scenario
 
@@ -37,11 +42,22 @@ LINEAR_RATE_RANGE = (0.05, 0.1)
 MOVING_BODY_MIN = 1e-3
 _REDRAWS = 10
 
-EXCITATION_HOW = (f"default excitation: the base at the world identity; each joint coordinate uniform in "
-                  f"+-{ANGLE_RANGE:g} rad or +-{LENGTH_RANGE:g} m (within the joint's <limit>); every coordinate's "
-                  f"rate, the base's included, a random sign times a magnitude uniform in "
-                  f"[{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}] rad/s or [{LINEAR_RATE_RANGE[0]:g}, "
-                  f"{LINEAR_RATE_RANGE[1]:g}] m/s; numpy default_rng(seed)")
+#: Within the limits: the default excitation is run in the full reference (LIMIT_RTOL: the limits are checked
+#: to ~1e-6 of the motion, far finer than any limit margin matters) and, while a joint leaves the file's range,
+#: its rates are halved, at most LIMIT_HALVINGS times; then the duration is cut to the last sample inside.
+LIMIT_RTOL = 1e-8
+LIMIT_HALVINGS = 3
+
+
+def excitation_how(start: str) -> str:
+    """The default excitation in one sentence, the base's start as the base rule puts it."""
+    return (f"default excitation: {start}; each joint coordinate uniform in +-{ANGLE_RANGE:g} rad or "
+            f"+-{LENGTH_RANGE:g} m (within the joint's limits); every coordinate's rate, the base's included, a "
+            f"random sign times a magnitude uniform in [{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}] rad/s or "
+            f"[{LINEAR_RATE_RANGE[0]:g}, {LINEAR_RATE_RANGE[1]:g}] m/s; numpy default_rng(seed)")
+
+
+EXCITATION_HOW = excitation_how("the base link frame at the world identity")
 
 
 def _angular(model) -> np.ndarray:
@@ -57,7 +73,15 @@ def _position_range(angular: bool, limits) -> tuple[float, float]:
     return (lo, hi) if lo < hi else limits       # a limit range clear of zero: draw inside the limits
 
 
-def default_excitation(model, nb: int, limits: dict, seed: int) -> tuple[np.ndarray, np.ndarray, dict]:
+def _limit(model, limits: dict, i: int, a: int):
+    """The range of coordinate ``a`` (of joint ``i``): a one-coordinate joint's by its name, a product
+    joint's factor by the coordinate's name (MJCF)."""
+    j = model.joints[i]
+    return limits.get(j.name) if j.type.dof == 1 else limits.get(model.coordinate_names[a])
+
+
+def default_excitation(model, nb: int, limits: dict, seed: int,
+                       start: str = "the base link frame at the world identity") -> tuple[np.ndarray, np.ndarray, dict]:
     """(q0, v0, record) of the default excitation (module constants); the record states the draw, the
     kinetic energy and the slowest body.  Redraws (at most 10 times) while some body is at rest."""
     rng = np.random.default_rng(seed)
@@ -65,8 +89,7 @@ def default_excitation(model, nb: int, limits: dict, seed: int) -> tuple[np.ndar
     starts = np.cumsum([0] + [j.type.dof for j in model.joints])
     ranges = []
     for i, j in enumerate(model.joints):
-        lim = limits.get(j.name) if j.type.dof == 1 else None
-        ranges += [_position_range(angular[a], lim) for a in range(starts[i], starts[i + 1])]
+        ranges += [_position_range(angular[a], _limit(model, limits, i, a)) for a in range(starts[i], starts[i + 1])]
     for _ in range(_REDRAWS):
         q0 = np.array([rng.uniform(lo, hi) for lo, hi in ranges])
         q0[:nb] = 0.0                                       # the base starts at the world identity
@@ -76,34 +99,79 @@ def default_excitation(model, nb: int, limits: dict, seed: int) -> tuple[np.ndar
         if speeds.min() >= MOVING_BODY_MIN:
             break
     k = int(np.argmin(speeds))
-    return q0, v0, {"seed": int(seed), "how": EXCITATION_HOW, "kinetic_energy_J": kinetic_energy(model, q0, v0),
+    return q0, v0, {"seed": int(seed), "how": excitation_how(start), "kinetic_energy_J": kinetic_energy(model, q0, v0),
                     "slowest_body": model.bodies[k].name, "slowest_body_twist_norm": float(speeds[k]),
                     "every_body_moves": bool(speeds.min() >= MOVING_BODY_MIN)}
 
 
-def urdf_scenario(path, base: str = "free", joint_positions=None, joint_rates=None, base_twist=None,
+def within_limits(model, q0, v0, duration: float, sample_dt: float, limits: dict) -> tuple[np.ndarray, float, dict]:
+    """(v0, duration, record): the default excitation kept inside the file's joint limits over the validated
+    duration (LIMIT_RTOL, LIMIT_HALVINGS): rates halved, then the duration cut, each stated in the record,
+    which also gives the largest excursion (coordinate, range reached, limits).  Limits stay out of the
+    dynamics: this only chooses the state and the duration."""
+    starts = np.cumsum([0] + [j.type.dof for j in model.joints])
+    checked = [(a, lim) for i in range(len(model.joints)) for a in range(starts[i], starts[i + 1])
+               if (lim := _limit(model, limits, i, a)) is not None]
+    if not checked:
+        return v0, duration, {"checked": 0}
+    idx = np.array([a for a, _ in checked])
+    lo, hi = np.array([lim[0] for _, lim in checked]), np.array([lim[1] for _, lim in checked])
+    v, scale = np.array(v0, float), 1.0
+    for halving in range(LIMIT_HALVINGS + 1):
+        tr = simulate_full(model, q0, v, duration, sample_dt, rtol=LIMIT_RTOL, atol=LIMIT_RTOL * 1e-2)
+        q = tr.q[:, idx]
+        outside = np.maximum(lo - q, q - hi).max(axis=1) > 0       # per sample: some joint out of its range
+        if not outside.any() or halving == LIMIT_HALVINGS:
+            break
+        v, scale = 0.5 * v, 0.5 * scale
+    T, how = duration, []
+    if scale < 1:
+        how.append(f"rates scaled by {scale:g}")
+    if outside.any():
+        first = int(np.argmax(outside))
+        T = max(1, first - 1) * sample_dt
+        how.append(f"duration cut from {duration:g} s to {T:g} s (a joint leaves its range at "
+                   f"{tr.t[first]:.3g} s)")
+        q = q[:first]
+    lo_q, hi_q = q.min(axis=0), q.max(axis=0)
+    share = np.maximum((hi_q - lo_q) / (hi - lo), 0)
+    k = int(np.argmax(share))
+    return v, T, {"checked": len(checked), "how": "; ".join(how) or "inside the limits as drawn",
+                  "rates_scale": scale, "duration_s": T,
+                  "largest_excursion": {"coordinate": model.coordinate_names[idx[k]], "reached": [lo_q[k], hi_q[k]],
+                                        "limits": [lo[k], hi[k]], "share_of_range": float(share[k])}}
+
+
+def urdf_scenario(path, base: str | None = None, joint_positions=None, joint_rates=None, base_twist=None,
                   duration: float = 1.0, gravity=None, sample_dt: float = 0.01, seed: int | None = None,
                   at_rest: bool = False, repair_inertia: bool = False, mimic: str = "refuse",
-                  lenient_xml: bool = False) -> Scenario:
+                  lenient_xml: bool = False, ignore_limits: bool = False) -> Scenario:
     """Raises ValueError with a one-line message for anything unusable (URDF, counts, a state that is both
     given and asked at rest or drawn); the import opt-ins are :func:`redham.reduction.urdf.import_urdf`'s."""
     got = import_urdf(path, base=base, gravity=gravity, repair_inertia=repair_inertia, mimic=mimic,
                       lenient_xml=lenient_xml)
-    return model_scenario(got.model, f"urdf:{Path(str(path)).stem}", f"{path} on a {base} base",
-                          {"urdf": str(path), "base": base}, base, joint_positions, joint_rates, base_twist,
-                          duration, sample_dt, seed=seed, at_rest=at_rest, limits=got.limits, changes=got.changes)
+    return model_scenario(got.model, f"urdf:{Path(str(path)).stem}",
+                          f"{path} on a {got.base['kind']} base ({got.base['how']})",
+                          {"urdf": str(path), "base": got.base}, got.base, joint_positions, joint_rates, base_twist,
+                          duration, sample_dt, seed=seed, at_rest=at_rest, limits=got.limits, changes=got.changes,
+                          ignore_limits=ignore_limits)
 
 
-def model_scenario(model, name: str, description: str, params: dict, base: str, joint_positions=None,
+def model_scenario(model, name: str, description: str, params: dict, base: dict, joint_positions=None,
                    joint_rates=None, base_twist=None, duration: float = 1.0, sample_dt: float = 0.01,
                    seed: int | None = None, at_rest: bool = False, limits: dict | None = None,
-                   changes=()) -> Scenario:
+                   changes=(), offsets: dict | None = None, ignore_limits: bool = False) -> Scenario:
     """The validate initial-state convention on a robot model, whatever its file format: a given state,
     rest (``at_rest``) or the default excitation (``seed``, inside ``limits``: joint name -> (lower,
-    upper)).  ``params`` gains the state's provenance (``initial_state``) and the import's ``changes``."""
-    mounted = base in ("free", "planar") and model.joints[0].name.startswith(FREE_JOINT_NAME)
-    nb = model.joints[0].type.dof if mounted else 0
+    upper), over the duration unless ``ignore_limits``, :func:`within_limits`).  ``base`` is the import's
+    base record (:class:`redham.reduction.link_tree.Assembly`); ``offsets`` (coordinate index -> the file's
+    value at q = 0) turn the file's coordinates of ``joint_positions`` into the model's.  ``params`` gains
+    the state's provenance (``initial_state``) and the import's ``changes``."""
+    nb = model.joints[0].type.dof if base.get("joint") == model.joints[0].name else 0
     n_joint = model.D - nb
+    offset = np.zeros(model.D)
+    for a, x in (offsets or {}).items():
+        offset[a] = x
     given = [n for n, x in (("--joint-positions", joint_positions), ("--joint-rates", joint_rates),
                             ("--base-twist", base_twist)) if x is not None]
     if given and at_rest:
@@ -113,10 +181,18 @@ def model_scenario(model, name: str, description: str, params: dict, base: str, 
     if at_rest and seed is not None:
         raise ValueError("--seed draws the default excitation; --at-rest starts from rest instead")
     if not given and not at_rest:
-        q0, v0, record = default_excitation(model, nb, limits or {}, 0 if seed is None else seed)
+        q0, v0, record = default_excitation(model, nb, limits or {}, 0 if seed is None else seed, base["start"])
         model.check_chart(q0)
-        return _scenario(name, description, params, model, q0, v0, duration, sample_dt, record, changes)
-    jp = np.zeros(n_joint) if joint_positions is None else np.asarray(joint_positions, float)
+        if not ignore_limits:
+            v0, duration, record["limits"] = within_limits(model, q0, v0, duration, sample_dt, limits or {})
+            if record["limits"].get("how", "inside the limits as drawn") != "inside the limits as drawn":
+                record["how"] += f"; kept inside the file's joint limits: {record['limits']['how']}"
+                record["kinetic_energy_J"] = kinetic_energy(model, q0, v0)
+                record["slowest_body_twist_norm"] *= record["limits"]["rates_scale"]
+        else:
+            record["how"] += "; the file's joint limits ignored (--ignore-limits)"
+        return _scenario(name, description, params, model, q0, v0, duration, sample_dt, record, changes, offset)
+    jp = np.zeros(n_joint) if joint_positions is None else np.asarray(joint_positions, float) - offset[nb:]
     jr = np.zeros(n_joint) if joint_rates is None else np.asarray(joint_rates, float)
     for option, arr in (("--joint-positions", jp), ("--joint-rates", jr)):
         if arr.shape != (n_joint,):
@@ -128,7 +204,7 @@ def model_scenario(model, name: str, description: str, params: dict, base: str, 
         tw = np.asarray(base_twist, float)
         if tw.shape != (6,):
             raise ValueError(f"--base-twist needs 6 values (vx vy vz wx wy wz), got {tw.size}")
-        if not mounted:
+        if not nb:
             raise ValueError("--base-twist applies to a free or planar base only")
         _, Ts = joint_values(model, q0)                 # the base joint's frame is the base link frame
         v0[:nb] = np.linalg.lstsq(Ts[0], tw, rcond=None)[0]
@@ -136,10 +212,12 @@ def model_scenario(model, name: str, description: str, params: dict, base: str, 
             raise ValueError("--base-twist leaves the planar base's plane: only vx, vy and wz may be non-zero")
     model.check_chart(q0)                  # a state on a chart's singular set: refused, naming the coordinate
     how = "at rest (--at-rest)" if at_rest else f"given ({', '.join(given)}; the rest 0)"
-    record = {"seed": None, "how": how, "kinetic_energy_J": kinetic_energy(model, q0, v0)}
-    return _scenario(name, description, params, model, q0, v0, duration, sample_dt, record, changes)
+    record = {"seed": None, "how": how, "start": base["start"], "kinetic_energy_J": kinetic_energy(model, q0, v0)}
+    return _scenario(name, description, params, model, q0, v0, duration, sample_dt, record, changes, offset)
 
 
-def _scenario(name, description, params, model, q0, v0, duration, sample_dt, record, changes) -> Scenario:
+def _scenario(name, description, params, model, q0, v0, duration, sample_dt, record, changes, offset) -> Scenario:
+    if np.any(offset):                     # the file's coordinates (MJCF ref): q + offset
+        record["q0_file"] = (q0 + offset).tolist()
     return Scenario(name, description, model, q0, v0, duration=duration, sample_dt=sample_dt,
                     params={**params, "initial_state": record, "changes": list(changes)})

@@ -68,11 +68,10 @@ def test_help_gives_units_and_forms(sub, option, unit):
 
 @pytest.mark.crosscheck
 def test_api_example_runs_as_documented(tmp_path):
-    """The example block of docs/api.md, run as it stands (MuJoCo and the references)."""
-    text = (REPO / "docs" / "api.md").read_text()
-    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
-    assert len(blocks) == 1
-    r = _python(blocks[0], tmp_path)
+    """docs/examples/api_example.py, the example of docs/api.md, run as a user runs a script (MuJoCo and the
+    references, in spawned workers that import the script again)."""
+    r = subprocess.run([sys.executable, str(REPO / "docs" / "examples" / "api_example.py")], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "mujoco-rk4-0.001" in r.stdout and "within budget: True" in r.stdout
     assert re.search(r"verdict: pass", r.stdout), r.stdout

@@ -19,7 +19,7 @@ import pytest
 
 from redham.harness.cli import main
 from redham.reduction.urdf import import_urdf
-from redham.scenarios.robot_files import detect_format, load_robot_file, robot_file_scenario
+from redham.scenarios.robot_files import ImportOptions, detect_format, load_robot_file, robot_file_scenario
 
 BAD = 2
 
@@ -219,7 +219,7 @@ def test_a_urdf_named_xml_behind_whitespace_is_urdf(tmp_path, lead):
     f = tmp_path / "robot.xml"
     f.write_text(lead + _URDF, encoding="utf-8")
     assert detect_format(f) == "URDF"
-    imp = load_robot_file(f, base="fixed", lenient_xml=True)
+    imp = load_robot_file(f, base="fixed", options=ImportOptions(lenient_xml=True))
     assert imp.format == "URDF" and [b.name for b in imp.model.bodies] == ["b"]   # link 'a' is the welded base
 
 

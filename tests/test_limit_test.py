@@ -212,10 +212,12 @@ def test_a_fast_clock_on_a_first_order_engine_fails_and_the_correct_engine_passe
 
 def test_a_fixed_base_with_only_the_reduced_reference_is_refused_in_one_line(tmp_path, capsys):
     """Issue 27: `--base fixed --engines reference-reduced` raised ValueError (no reference to measure a floor
-    against) and wrote a folder with complete: true and no verdicts."""
+    against) and wrote a folder with complete: true and no verdicts.  Since issue 26 a fixed base reduces where
+    its first joint is a symmetry; gravity across the kuka's vertical first axis makes it none."""
     from redham.harness.cli import main
     out = tmp_path / "out"
-    assert main(["validate", _kuka(), "--base", "fixed", "--engines", "reference-reduced", "--out", str(out)]) == 2
+    assert main(["validate", _kuka(), "--base", "fixed", "--gravity", "9.81", "0", "0", "--engines",
+                 "reference-reduced", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no reduced reference" in err[0] and "Traceback" not in err[0], err
     assert not out.exists()

@@ -315,25 +315,33 @@ def test_validate_passes_shipped_robots_on_every_engine(robot, args, unsupported
 
 
 def _mujoco_state(model, m, q, v, h=1e-6):
-    """MuJoCo's qpos and qvel of the reference state (q, v): hinges and slides as they are; a ball's quaternion
-    from redham's Euler angles (R_X R_Y R_Z: scipy's intrinsic 'XYZ'), a free joint's position and quaternion
-    (R_Y R_X R_Z: 'YXZ'); angular velocities in the body frame from central differences of the rotation."""
+    """MuJoCo's qpos and qvel of the reference state (q, v), whose q = 0 is the file's pose qpos0: hinges and
+    slides q + ref; a ball's quaternion from redham's Euler angles (R_X R_Y R_Z: scipy's intrinsic 'XYZ'), a
+    free joint's position and quaternion (R_Y R_X R_Z: 'YXZ') composed with its body's file pose; angular
+    velocities in the body frame from central differences of the rotation."""
     from scipy.spatial.transform import Rotation
     qpos, qvel = [], []
     for j, c in zip(model.joints, model.start):
         kind = j.type.name
+        k = len(qpos)                       # MuJoCo's qpos address of this joint (the same joint order)
         if kind not in ("spherical", "free"):
-            qpos += list(q[c:c + j.type.dof])
+            qpos += list(q[c:c + j.type.dof] + m.qpos0[k:k + j.type.dof])
             qvel += list(v[c:c + j.type.dof])
             continue
         a = c + (3 if kind == "free" else 0)
         order = "YXZ" if kind == "free" else "XYZ"
         R = lambda t: Rotation.from_euler(order, q[a:a + 3] + t * v[a:a + 3]).as_matrix()   # noqa: E731
         W = R(0.0).T @ (R(h) - R(-h)) / (2 * h)
-        x, y, z, w = Rotation.from_euler(order, q[a:a + 3]).as_quat()
-        lin = (list(q[c:c + 3]), list(v[c:c + 3])) if kind == "free" else ([], [])  # a root: world = parent
-        qpos += lin[0] + [w, x, y, z]
-        qvel += lin[1] + [W[2, 1], W[0, 2], W[1, 0]]
+        if kind == "free":                  # the joint frame is the body's file pose (p0, R0)
+            w0, x0, y0, z0 = m.qpos0[k + 3:k + 7]
+            R0 = Rotation.from_quat([x0, y0, z0, w0]).as_matrix()
+            x, y, z, w = Rotation.from_matrix(R0 @ R(0.0)).as_quat()
+            qpos += list(m.qpos0[k:k + 3] + R0 @ q[c:c + 3]) + [w, x, y, z]
+            qvel += list(R0 @ v[c:c + 3]) + [W[2, 1], W[0, 2], W[1, 0]]
+        else:
+            x, y, z, w = Rotation.from_euler(order, q[a:a + 3]).as_quat()
+            qpos += [w, x, y, z]
+            qvel += [W[2, 1], W[0, 2], W[1, 0]]
     assert len(qpos) == m.nq and len(qvel) == m.nv
     return np.array(qpos), np.array(qvel)
 
@@ -347,8 +355,10 @@ def test_mjcf_kinematics_and_energies_are_mujocos_in_its_own_chart(path):
     import mujoco
     from redham.reduction.model import kinematics
     path = path if isinstance(path, Path) else _pybullet_mjcf(path)
-    model = load_robot_file(path, base="fixed").model
     m = mujoco.MjModel.from_xml_path(str(path))
+    # MuJoCo's own system: its jointless top-level bodies welded, a free joint the file's free base, its gravity
+    model = load_robot_file(path, base=None if mujoco.mjtJoint.mjJNT_FREE in m.jnt_type else "fixed",
+                            gravity=m.opt.gravity).model
     m.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_ENERGY
     d = mujoco.MjData(m)
     # a body without joints moves with its parent: the reference's body is the cluster, its COM the cluster's

@@ -8,8 +8,8 @@ import pytest
 
 from redham.reduction import lie
 from redham.reduction.model import body_twists, com_body_twists, kinematics, validate_inertia
-from redham.reduction.urdf import (REPAIR_MARGIN, import_urdf, load_urdf, nearest_valid_inertia, rpy_to_rotation,
-                                   triangle_violation)
+from redham.reduction.link_tree import REPAIR_MARGIN, nearest_valid_inertia, triangle_violation
+from redham.reduction.urdf import import_urdf, load_urdf, rpy_to_rotation
 from redham.scenarios.urdf_robot import (ANGLE_RANGE, LENGTH_RANGE, LINEAR_RATE_RANGE, MOVING_BODY_MIN, RATE_RANGE,
                                          urdf_scenario)
 
@@ -55,9 +55,9 @@ REFUSED = {
     "massless cluster": (_robot(_link("base"), _joint("j1", "base", "arm"), '<link name="arm"/>',
                                 _joint("f", "arm", "tip", "fixed"), '<link name="tip"/>'),
                          ["'arm'", "zero mass", "'tip'"]),
-    "mass 0 with inertia, merged": (_robot(_link("base"), _joint("f", "base", "arm", "fixed"),
-                                           _link("arm", mass=0), _joint("j1", "base", "x"), _link("x")),
-                                    ["'arm'", "mass 0 but a non-zero inertia"]),
+    "mass 0 with inertia, alone": (_robot(_link("base"), _joint("j0", "base", "arm"), _link("arm", mass=0),
+                                          _joint("j1", "base", "x"), _link("x")),
+                                   ["'arm'", "zero mass"]),
     "two parents": (_robot(_link("a"), _link("b"), _link("c"), _joint("j1", "a", "b"), _joint("j2", "b", "c"),
                            _joint("j3", "a", "c")), ["'c'", "two parents"]),
     "cycle through the root": (_robot(_link("a"), _link("b"), _joint("j1", "a", "b"), _joint("j2", "b", "a")),
@@ -367,7 +367,8 @@ def test_mimic_joints_refused_with_advice_or_independent():
     got = import_urdf(path, base="fixed", repair_inertia=True, mimic="independent")
     assert got.model.D == 9                     # 7 arm joints and both fingers, each its own coordinate
     assert any("panda_finger_joint2" in c and "independent joint" in c for c in got.changes)
-    assert any("panda_link8" in c and "inertia dropped" in c for c in got.changes)
+    # panda_link8 (mass 0, a placeholder inertia) merges into the physical panda_link7: nothing to repair
+    assert not any("panda_link8" in c for c in got.changes)
 
 
 def test_lenient_xml_is_an_opt_in_and_says_what_to_fix():

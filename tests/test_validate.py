@@ -89,16 +89,20 @@ def test_missing_meshes_do_not_matter(tmp_path):
 
 
 @pytest.mark.crosscheck
-def test_fixed_base_has_no_reduced_reference(tmp_path):
-    urdf = tmp_path / "arm.urdf"
-    urdf.write_text(_urdf(*TWO))
-    out = tmp_path / "out"
-    assert main(["validate", str(urdf), "--base", "fixed", "--engines", "reference-reduced,reference-full",
-                 "--joint-rates", "1.0", "--duration", "0.2", "--out", str(out)]) == 1   # nothing judged
-    runs = {r["id"]: r for r in json.loads((out / "summary.json").read_text())["runs"]}
-    assert runs["reference-reduced"]["status"] == "unsupported"
-    assert "fixed base has no first-joint symmetry" in runs["reference-reduced"]["reason"]
-    assert runs["reference-full"]["status"] == "ok"
+def test_a_fixed_base_is_reduced_where_the_first_joint_symmetry_holds(tmp_path):
+    """A hinge about the gravity axis from a welded root: the first joint's SO(2) is a symmetry, so
+    reference-reduced runs (issue 26); a hinge across gravity has none, and says so."""
+    for axis, status in (("0 0 1", "ok"), ("1 0 0", "unsupported")):
+        urdf = tmp_path / "arm.urdf"
+        urdf.write_text(_urdf(*TWO).replace('xyz="0 0 1"', f'xyz="{axis}"'))
+        out = tmp_path / f"out{status}"
+        main(["validate", str(urdf), "--base", "fixed", "--engines", "reference-reduced,reference-full",
+              "--joint-rates", "1.0", "--duration", "0.2", "--out", str(out)])
+        summary = json.loads((out / "summary.json").read_text())
+        runs = {r["id"]: r for r in summary["runs"]}
+        assert runs["reference-reduced"]["status"] == status, runs["reference-reduced"]["reason"]
+        assert runs["reference-full"]["status"] == "ok"
+        assert summary["base"]["kind"] == "fixed" and summary["base"]["from"] == "option"
 
 
 @pytest.mark.crosscheck
