@@ -31,7 +31,7 @@ def free_scenario(path, duration: float):
     opts: dict = {}
     while True:
         try:
-            return redham.robot_scenario(path, duration=duration, **opts), sorted(opts)
+            return redham.robot_scenario(path, duration=duration, options=redham.ImportOptions(**opts)), sorted(opts)
         except redham.BadInput as e:
             opt = _opt_in_for(str(e))
             if opt is None or _KWARG[opt] in opts or len(opts) == len(OPT_INS):
