@@ -135,35 +135,38 @@ class _El:
     child: str = ""                  # URDF name of the link it moves
     Ib: np.ndarray = field(default_factory=lambda: np.eye(4))   # that link's inertial frame in its link frame
     tree: int = 0
+    point: np.ndarray = field(default_factory=lambda: np.zeros(3))   # a revolute's axis point, joint frame
     link: int = -1                   # PyBullet joint/link index (-1: the base)
     u: slice = field(default_factory=lambda: slice(0, 0))        # its columns of the tree's velocity vector
     nu: int = 0
 
 
 def decompose(jt: JointType, *, root: bool) -> list[tuple]:
-    """PyBullet joints reproducing ``jt``'s chart exactly: (kind, ncoord, axis, scale, euler) in chart order.
+    """PyBullet joints reproducing ``jt``'s chart exactly: (kind, ncoord, axis, scale, euler, point) in chart
+    order; ``point`` (None: the origin) is where a revolute's axis crosses the joint frame, for a rotation
+    about an axis off the joint origin (twist ``(p x w, w)``, ``p = w x v / |w|^2``), which the chain of
+    massless links places there (:meth:`PybulletSimulation._urdf`).
 
     Raises ``Unsupported`` with the reason.
     """
     if jt.dof == 0:
         return []
     if charts.is_free_euler(jt) and root:
-        return [("base", 6, None, 1.0, charts.EulerChart(jt.factors[1]))]
+        return [("base", 6, None, 1.0, charts.EulerChart(jt.factors[1]), None)]
     out = []
     for f in jt.factors:
         if charts.is_euler_factor(f):
-            out.append(("spherical", 3, None, 1.0, charts.EulerChart(f)))
+            out.append(("spherical", 3, None, 1.0, charts.EulerChart(f), None))
             continue
         for xi in f.basis:
             v, w = xi[:3], xi[3:]
             nv, nw = np.linalg.norm(v), np.linalg.norm(w)
             if nw < _AXIS_TOL:
-                out.append(("prismatic", 1, v / nv, nv, None))
+                out.append(("prismatic", 1, v / nv, nv, None, None))
             elif nv < _AXIS_TOL * nw:
-                out.append(("revolute", 1, w / nw, nw, None))
+                out.append(("revolute", 1, w / nw, nw, None, None))
             elif abs(v @ w) < _AXIS_TOL * nv * nw:
-                raise Unsupported(f"{jt.name} joint: a rotation about an axis off the joint origin (twist "
-                                  f"{xi.tolist()}) is not composed for PyBullet")
+                out.append(("revolute", 1, w / nw, nw, None, np.cross(w, v) / nw ** 2))
             else:
                 raise Unsupported(f"{jt.name} joint: its chart has a screw motion (twist {xi.tolist()}, pitch "
                                   f"{v @ w / nw**2:.6g} m/rad); PyBullet has no helical joint")
@@ -171,7 +174,8 @@ def decompose(jt: JointType, *, root: bool) -> list[tuple]:
 
 
 def _describe(name: str, jt: JointType) -> JointSupport:
-    kinds = [e[0] for e in decompose(jt, root=True)]
+    spec = decompose(jt, root=True)
+    kinds = [e[0] for e in spec]
     if not kinds:
         return JointSupport("native", "URDF fixed joint (a link of its own, not merged)")
     if kinds == ["base"]:
@@ -185,8 +189,10 @@ def _describe(name: str, jt: JointType) -> JointSupport:
         return JointSupport("native", {"revolute": "URDF continuous joint",
                                        "prismatic": "URDF prismatic joint with an empty limit range"}[kinds[0]])
     note = " (PyBullet's own planar joint is broken, see the module docstring)" if name == "planar" else ""
+    off = " (a revolute off the joint origin: its link placed at the axis point)" if any(
+        e[5] is not None for e in spec) else ""
     return JointSupport("composed", " then ".join(kinds) + " through massless intermediate links, "
-                        "exact in PyBullet's Featherstone dynamics" + note)
+                        "exact in PyBullet's Featherstone dynamics" + off + note)
 
 
 # --------------------------------------------------------------------------- URDF
@@ -294,14 +300,17 @@ class PybulletSimulation:
         for i, j in enumerate(model.joints):
             spec = decompose(j.type, root=j.parent < 0)
             els, c = [], int(model.start[i])
-            for k, (kind, n, axis, scale, euler) in enumerate(spec):
+            for k, (kind, n, axis, scale, euler, point) in enumerate(spec):
                 last = k == len(spec) - 1
                 els.append(_El(kind, i, c, axis, scale, euler,
                                child=model.bodies[i].name if last else f"{model.bodies[i].name}__{j.name}__{k}",
-                               Ib=self._Ib[i] if last else np.eye(4), tree=int(self._tree_of[i])))
+                               Ib=self._Ib[i] if last else np.eye(4), tree=int(self._tree_of[i]),
+                               point=np.zeros(3) if point is None else point))
                 c += n
             self._els.append(els)
             self._trees[self._tree_of[i]].els.extend(els)
+        # PyBullet's link frame of body i: the reference joint-chain frame moved to its last axis point
+        self._shift = [lie.se3(p=els[-1].point if els else np.zeros(3)) for els in self._els]
         self._spherical = any(e.kind == "spherical" for els in self._els for e in els)
         #: coordinates whose engine force ``B^-T tau`` changes with the state (an Euler chart's tangent)
         self._state_dependent = np.zeros(model.D, bool)
@@ -337,7 +346,7 @@ class PybulletSimulation:
             for e in self._els[i][:-1]:
                 lines.append(f'<link name={_attr(e.child)}>{_MASSLESS}</link>')
             b, ev = model.bodies[i], self._principal[i]
-            lines.append(f'<link name={_attr(b.name)}><inertial>{_origin(self._Ib[i])}<mass value="{_f(b.mass)}"/>'
+            lines.append(f'<link name={_attr(b.name)}><inertial>{_origin(self._urdf_inertial(i))}<mass value="{_f(b.mass)}"/>'
                          f'<inertia ixx="{_f(ev[0])}" iyy="{_f(ev[1])}" izz="{_f(ev[2])}" '
                          'ixy="0" ixz="0" iyz="0"/></inertial>' + self._collision(i) + '</link>')
         for i in tree.bodies:
@@ -345,12 +354,15 @@ class PybulletSimulation:
             if els and els[0].kind == "base":
                 continue
             parent = _WORLD if j.parent < 0 else model.bodies[j.parent].name
-            origin = _origin(self._place[i].joint_in_parent)
+            origin = self._place[i].joint_in_parent if j.parent < 0 else \
+                lie.se3_inv(self._shift[j.parent]) @ self._place[i].joint_in_parent
             if not els:
                 lines.append(f'<joint name={_attr(j.name)} type="fixed"><parent link={_attr(parent)}/>'
-                             f'<child link={_attr(model.bodies[i].name)}/>{origin}</joint>')
+                             f'<child link={_attr(model.bodies[i].name)}/>{_origin(origin)}</joint>')
                 continue
             for k, e in enumerate(els):
+                # exp(t xi) = T(p) R(t) T(-p) about a point p: each link frame sits at its joint's axis point
+                at = lie.se3(p=e.point - (els[k - 1].point if k else np.zeros(3)))
                 extra = ""
                 if e.kind == "spherical":
                     extra = '<axis xyz="0 0 1"/>'   # unused by PyBullet; present so urdfdom does not warn
@@ -361,10 +373,15 @@ class PybulletSimulation:
                     extra += '<limit lower="1" upper="-1" effort="0" velocity="0"/>'   # empty range: no limit
                 urdf_type = {"revolute": "continuous", "prismatic": "prismatic", "spherical": "spherical"}[e.kind]
                 lines.append(f'<joint name={_attr(f"{j.name}__{k}")} type="{urdf_type}"><parent link={_attr(parent)}/>'
-                             f'<child link={_attr(e.child)}/>{origin if k == 0 else _origin(np.eye(4))}{extra}</joint>')
+                             f'<child link={_attr(e.child)}/>{_origin((origin if k == 0 else np.eye(4)) @ at)}{extra}'
+                             '</joint>')
                 parent = e.child
         lines.append("</robot>")
         return "\n".join(lines)
+
+    def _urdf_inertial(self, i: int) -> np.ndarray:
+        """Body i's principal COM frame in its PyBullet link frame (``_shift``)."""
+        return lie.se3_inv(self._shift[i]) @ self._Ib[i]
 
     def _collision(self, i: int) -> str:
         """A wheel's collision sphere (pybullet_collision) for a contact scenario, else nothing."""
@@ -426,7 +443,7 @@ class PybulletSimulation:
             # PyBullet must have kept the principal inertial frame and diagonal exactly.
             info = pybullet.getDynamicsInfo(bid, int(self._body_link[i]), physicsClientId=c)
             self._dyn[i] = (float(info[0]), np.array(info[2], float))   # PyBullet's own mass and inertia
-            R, Ib, ev = _rot_xyzw(info[4]), self._Ib[i], self._principal[i]
+            R, Ib, ev = _rot_xyzw(info[4]), self._urdf_inertial(i), self._principal[i]
             if (abs(info[0] - model.bodies[i].mass) > 1e-12 * model.bodies[i].mass
                     or np.abs(np.array(info[2]) - ev).max() > 1e-12 * ev.max()
                     or np.abs(np.array(info[3]) - Ib[:3, 3]).max() > 1e-12 or np.abs(R - Ib[:3, :3]).max() > 1e-12):

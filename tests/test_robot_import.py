@@ -236,3 +236,27 @@ def test_import_options_reach_the_api_and_wrong_ones_are_named(tmp_path):
     assert redham.load_robot(path, options=redham.ImportOptions(drop_equality=True)).D == 10
     with pytest.raises(BadInput, match=r"--mimic-independent applies to URDF files only"):
         redham.load_robot(path, options=redham.ImportOptions(mimic_independent=True))
+
+
+@pytest.mark.crosscheck
+def test_pybullet_places_a_hinge_off_the_joint_origin_at_its_axis_point(tmp_path):
+    """A body with a slide, a slide and a hinge whose anchor is off the first joint's (the product joint's
+    rooty is a rotation about a line through (0, 0, 0.1)): PyBullet's mass matrix and COM positions are the
+    reference's at random states."""
+    from redham.engines.base import get_engine
+    path = tmp_path / "ref.xml"
+    path.write_text(_MJCF_REF)
+    model = load_robot_file(path, options=ImportOptions(drop_equality=True)).model
+    adapter = get_engine("pybullet")
+    sim = adapter.build(model, *adapter.default_configs()[0])
+    rng = np.random.default_rng(4)
+    try:
+        for _ in range(3):
+            q, v = rng.uniform(-0.5, 0.5, model.D), rng.normal(size=model.D)
+            sim.set_state(q, v)
+            K = metric(model, q)
+            # issue 4's conformance bound is 1e-8; measured 4e-16: Featherstone's massless links are exact
+            np.testing.assert_allclose(sim.mass_matrix(), K, rtol=0, atol=1e-12 * np.abs(K).max())
+            np.testing.assert_allclose(sim.com_positions(), kinematics(model, q).g[:, :3, 3], rtol=0, atol=1e-12)
+    finally:
+        sim.close()
