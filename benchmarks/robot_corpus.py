@@ -43,7 +43,7 @@ from redham.scenarios.robot_files import load_robot_file
 
 REPO = Path(__file__).resolve().parents[1]
 ENGINES = ("dart", "drake", "mujoco", "pybullet")
-OPT_INS = ("--repair-inertia", "--mimic-independent", "--lenient-xml")
+OPT_INS = ("--repair-inertia", "--mimic-independent", "--lenient-xml", "--drop-equality")
 
 
 @dataclass(frozen=True)
@@ -72,12 +72,27 @@ def _drake_share() -> Path | None:
     return Path(pydrake.__file__).parent / "share" / "drake"
 
 
+def _site(*parts: str):
+    """A folder of a package installed next to redham (``pip install --no-deps``: robot files, never redham's
+    dependencies), found without importing it."""
+    import site
+    for root in site.getsitepackages():
+        folder = Path(root).joinpath(*parts)
+        if folder.is_dir():
+            return lambda: folder
+    return lambda: None
+
+
 #: (source name, folder finder, format, the sub-folder searched ("" the whole folder),
-#: {sub-folder: take every n-th file of that family})
+#: {sub-folder: take every n-th file of that family, 0: none})
 SOURCES = [("pybullet_data", _pybullet_data, "urdf", "", {"random_urdfs": 100}),
            ("pybullet_data", _pybullet_data, "mjcf", "mjcf", {}),
            ("drake", _drake_share, "urdf", "", {}),
-           ("drake", _drake_share, "sdf", "", {})]
+           ("drake", _drake_share, "sdf", "", {}),
+           # pip install --no-deps example-robot-data dm_control gymnasium (issue 26)
+           ("example-robot-data", _site("cmeel.prefix", "share", "example-robot-data", "robots"), "urdf", "", {}),
+           ("dm_control", _site("dm_control", "suite"), "mjcf", "", {"common": 0}),     # common/: includes
+           ("gymnasium", _site("gymnasium", "envs", "mujoco", "assets"), "mjcf", "", {})]
 
 
 @dataclass(frozen=True)
@@ -101,7 +116,7 @@ def corpus(all_random: bool = False) -> list[Robot]:
         files = sorted((root / under).rglob(f"*{FORMATS[fmt].suffix}"))
         for family, every in thinned.items():
             fam = [f for f in files if f.relative_to(root).parts[0] == family]
-            keep = set(fam if all_random else fam[::every])
+            keep = set() if every == 0 else set(fam if all_random else fam[::every])     # 0: none of them
             files = [f for f in files if f not in fam or f in keep]
         robots += [Robot(source, root, f, fmt) for f in files]
     return robots
@@ -316,7 +331,9 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
         f"run {started}; {wall / 60:.0f} min of validations in all.  Sources: every URDF in the installed "
         "`pybullet_data` (its `random_urdfs`, 1000 single-body objects of one generator: every 100th) and every "
         "MJCF in its `mjcf/` (compiled by MuJoCo); every URDF and SDF (parsed by Drake) under `share/drake` of "
-        "the pydrake install (this wheel ships examples only, no manipulation models).  Each file is "
+        "the pydrake install (this wheel ships examples only, no manipulation models); installed next to redham "
+        "with `pip install --no-deps` (never its dependencies), every URDF of `example-robot-data`, every MJCF "
+        "of `dm_control`'s suite and of `gymnasium`'s MuJoCo assets.  Each file is "
         "validated on a free base, arms also on a fixed base (a massless root, or several jointless roots, "
         "only on a fixed one); *the file's* base: the file's own joints hold the robot to the world, so "
         "`--base` does not apply.  A file refused for a vendor reality is retried with the opt-in its refusal "
@@ -331,7 +348,8 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
         "agrees with the reference (docs/convergence.md, \"The limit test\"), `inconclusive` when its steps are not "
         "asymptotic on any horizon, `unsupported` when the engine cannot "
         "represent the model (reasons below), `vacuous` when the reference moved less than 10^4 x its floor (docs/design.md "
-        "§5.3). *reference-reduced*: its status and realtime factor (a fixed base has none: `unsupported`); over a "
+        "§5.3). *reference-reduced*: its status and realtime factor (`unsupported` where the first joint is no "
+        "symmetry, e.g. a hinge across gravity); over a "
         "0.1 s run in a fresh worker on a shared machine, that factor includes loading the compiled kernels "
         "(about 1 s), so it is no measure of the reference's speed: `benchmarks/bench_pinocchio_route.py` is. "
         "Wall time is the whole `redham validate` process.",
@@ -385,7 +403,8 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="worker processes of each validation (default 2)")
     ap.add_argument("--timeout", type=float, default=900.0,
                     help="seconds one validation may take (default 900); each of its runs gets a third of it")
-    ap.add_argument("--only", help="validate only robots whose path contains this text")
+    ap.add_argument("--only", help="validate only robots whose path contains one of these texts (a comma list)")
+    ap.add_argument("--source", help="validate only the robots of these sources (a comma list, e.g. dm_control)")
     ap.add_argument("--all-random", action="store_true", help="all 1000 random_urdfs, not every 100th")
     ap.add_argument("--out", default=str(REPO / "docs" / "robots.md"), help="the table (default docs/robots.md)")
     ap.add_argument("--rows", help="also write the rows as JSON here")
@@ -422,7 +441,8 @@ def main(argv=None) -> int:
             Path(args.rows).write_text(json.dumps(rows, indent=1))
         print(json.dumps(counts(rows)))
         return 0
-    robots = [r for r in everything if not args.only or args.only in r.name]
+    robots = [r for r in everything if (not args.only or any(o in r.name for o in args.only.split(",")))
+              and (not args.source or r.source in args.source.split(","))]
     if args.part:
         k, n = (int(x) for x in args.part.split("/"))
         size = -(-len(robots) // n)

@@ -49,10 +49,11 @@ LIMIT_RTOL = 1e-8
 LIMIT_HALVINGS = 3
 
 
-def excitation_how(start: str) -> str:
+def excitation_how(start: str, base_moves: bool = True) -> str:
     """The default excitation in one sentence, the base's start as the base rule puts it."""
+    base = ", the base's included" if base_moves else ""
     return (f"default excitation: {start}; each joint coordinate uniform in +-{ANGLE_RANGE:g} rad or "
-            f"+-{LENGTH_RANGE:g} m (within the joint's limits); every coordinate's rate, the base's included, a "
+            f"+-{LENGTH_RANGE:g} m (within the joint's limits); every coordinate's rate{base}, a "
             f"random sign times a magnitude uniform in [{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}] rad/s or "
             f"[{LINEAR_RATE_RANGE[0]:g}, {LINEAR_RATE_RANGE[1]:g}] m/s; numpy default_rng(seed)")
 
@@ -99,7 +100,7 @@ def default_excitation(model, nb: int, limits: dict, seed: int,
         if speeds.min() >= MOVING_BODY_MIN:
             break
     k = int(np.argmin(speeds))
-    return q0, v0, {"seed": int(seed), "how": excitation_how(start), "kinetic_energy_J": kinetic_energy(model, q0, v0),
+    return q0, v0, {"seed": int(seed), "how": excitation_how(start, nb > 0), "kinetic_energy_J": kinetic_energy(model, q0, v0),
                     "slowest_body": model.bodies[k].name, "slowest_body_twist_norm": float(speeds[k]),
                     "every_body_moves": bool(speeds.min() >= MOVING_BODY_MIN)}
 

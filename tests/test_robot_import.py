@@ -260,3 +260,15 @@ def test_pybullet_places_a_hinge_off_the_joint_origin_at_its_axis_point(tmp_path
             np.testing.assert_allclose(sim.com_positions(), kinematics(model, q).g[:, :3, 3], rtol=0, atol=1e-12)
     finally:
         sim.close()
+
+
+def test_an_unguarded_script_is_refused_in_one_line_before_any_worker(tmp_path):
+    """Spawned workers import the main script again: redham.run at a script's top level says so at once."""
+    import subprocess
+    script = tmp_path / "unguarded.py"
+    script.write_text("import redham\n\nredham.run('free-body', engines='reference-full', out='out')\n")
+    done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1 and not (tmp_path / "out").exists()
+    assert done.stderr.strip().splitlines()[-1].endswith(
+        "redham.run is called at the top level of unguarded.py:3; redham's worker processes are spawned and import "
+        "the script again, so put the calls under `if __name__ == \"__main__\":` (docs/api.md)")
