@@ -159,6 +159,8 @@ REFUSALS = [
      "fixed, nothing to validate"),
     (r"violates the triangle inequality .*no rounding", "legitimate", "physically impossible inertia "
      "(triangle inequality violated beyond rounding)"),
+    (r"<mimic> couples it to .*: fix the file|<mimic> couplings form a cycle", "legitimate", "a broken "
+     "<mimic> (of a missing or fixed joint, of itself, or in a cycle)"),
     (r"has mass 0 but a non-zero inertia", "legitimate", "a massless link with an inertia (not a physical "
      "body)"),
     (r"has zero mass: the reference cannot represent a massless moving body", "limitation", "a massless moving "
@@ -320,6 +322,20 @@ def counts(rows: list[dict]) -> dict:
     return c
 
 
+def _per_source(rows: list[dict], args) -> list[str]:
+    """The scope of the run (``--source``, ``--only``) and the counts per source."""
+    out = []
+    if getattr(args, "source", None) or getattr(args, "only", None):
+        out += [f"Rows of this run: sources {args.source or 'all'}" + (f"; only files whose path holds one of "
+                f"`{args.only}`" if args.only else "") + ".", ""]
+    for source in dict.fromkeys(r["source"] for r in rows):
+        c = counts([r for r in rows if r["source"] == source])
+        out.append(f"* {source}: {sum(r['source'] == source for r in rows)} rows; validated {c['validated']}, "
+                   f"refused legitimately {c['refused legitimately']}, refused for a redham limitation "
+                   f"{c['refused for a redham limitation']}, unclassified {c['unclassified']}; vacuous {c['vacuous']}")
+    return out + [""]
+
+
 def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[str] = ()) -> str:
     c = counts(rows)
     ev = ", ".join(f"{k} {v}" for k, v in sorted(c["engine verdicts"].items()))
@@ -344,6 +360,7 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
         f"{c['unclassified']}. Vacuous validations: {c['vacuous']}.** Engine verdicts over the validated rows: "
         f"{ev}.",
         "",
+        *_per_source(rows, args),
         "A verdict is `pass` when each fixed-step configuration's dt -> 0 limit (Richardson, from dt, dt/2, dt/4) "
         "agrees with the reference (docs/convergence.md, \"The limit test\"), `inconclusive` when its steps are not "
         "asymptotic on any horizon, `unsupported` when the engine cannot "
@@ -397,6 +414,23 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
     return "\n".join(head + body + tail) + "\n"
 
 
+def _write(path: Path, text: str, section: str | None) -> None:
+    """The table into ``path``: the whole file, or (``section``) only the part between its markers, the rest of
+    the file kept (a section is appended where the file has none)."""
+    if not section:
+        path.write_text(text)
+        return
+    begin, end = f"<!-- section {section}: written by benchmarks/robot_corpus.py -->", f"<!-- end {section} -->"
+    body = "".join(("#" + ln if ln.startswith("#") else ln) + "\n" for ln in text.splitlines())   # one level down
+    old = path.read_text() if path.exists() else ""
+    block = f"{begin}\n{body}{end}\n"
+    if begin in old and end in old:
+        new = old[:old.index(begin)] + block + old[old.index(end) + len(end) + 1:]
+    else:
+        new = old.rstrip("\n") + "\n\n" + block
+    path.write_text(new)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=0.1, help="simulated seconds per validation (default 0.1)")
@@ -408,6 +442,8 @@ def main(argv=None) -> int:
     ap.add_argument("--all-random", action="store_true", help="all 1000 random_urdfs, not every 100th")
     ap.add_argument("--out", default=str(REPO / "docs" / "robots.md"), help="the table (default docs/robots.md)")
     ap.add_argument("--rows", help="also write the rows as JSON here")
+    ap.add_argument("--section", metavar="NAME",
+                    help="write the table as the section NAME of --out (between its markers), keeping the rest")
     ap.add_argument("--update", action="store_true",
                     help="read --rows first and redo only the robots --only selects, keeping the other rows")
     ap.add_argument("--part", metavar="K/N", help="only the K-th of N contiguous parts of the corpus (to run "
@@ -435,8 +471,8 @@ def main(argv=None) -> int:
         have = {r["robot"] for r in rows}
         merged = (f"from {len(args.merge)} row files (parts run side by side), merged "
                   f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
-        Path(args.out).write_text(markdown(rows, args, merged, wall, [r.name for r in everything
-                                                                           if r.name not in have]))
+        _write(Path(args.out), markdown(rows, args, merged, wall, [r.name for r in everything
+                                                                    if r.name not in have]), args.section)
         if args.rows:
             Path(args.rows).write_text(json.dumps(rows, indent=1))
         print(json.dumps(counts(rows)))
@@ -463,7 +499,7 @@ def main(argv=None) -> int:
         for r in new:
             print(f"[{k}/{len(robots)}] {r['robot']} ({r['base']}): {r['status']} "
                   f"{r.get('verdicts') or r.get('line')} {r['wall_s']:.0f} s", flush=True)
-        Path(args.out).write_text(markdown(rows, args, started, time.perf_counter() - t0))
+        _write(Path(args.out), markdown(rows, args, started, time.perf_counter() - t0), args.section)
         if args.rows:
             Path(args.rows).write_text(json.dumps(rows, indent=1))
     print(json.dumps(counts(rows)))

@@ -204,11 +204,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--base", choices=["free", "fixed", "planar"],
                    help="free: the root on a free joint, zero gravity unless --gravity; planar: the root moves in "
                         "the world XY plane; fixed: the root welded to the world; fixed and planar bases take the "
-                        "file's gravity (URDF, which states none: 0 0 -9.81). Default: the file's base where it "
-                        "states one (a root welded to the world, e.g. a 'world' link, is fixed; a free joint in "
-                        "the file is free, at the file's pose), else free (default: the file's, else free). --base replaces a file's free joint "
-                        "(stated), never a weld or joints that hold the robot (hinges or slides to the world): "
-                        "those stand, and the base line says so")
+                        "file's gravity (URDF states none: 0 0 -9.81). It replaces a file's free joint (stated), "
+                        "never a weld or joints that hold the robot (hinges or slides to the world): those stand, "
+                        "and the printed base line says so (default: the file's base where it states one, a root "
+                        "welded to the world, e.g. by a 'world' link, fixed, a free joint in the file free at the "
+                        "file's pose; else free)")
     v.add_argument("--joint-positions", type=float, nargs="+", metavar="Q",
                    help="initial joint coordinates (rad or m), one per coordinate of each movable joint in the "
                         "file's joint order and coordinates (MJCF: MuJoCo's qpos, ref included) (default all 0 when a "
@@ -221,8 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "link frame (default 0)")
     v.add_argument("--seed", type=int, metavar="N",
                    help="seed of the default excitation, the state drawn when no --joint-positions, --joint-rates "
-                        "or --base-twist is given: joint positions uniform in +-0.5 rad / +-0.05 m (inside the "
-                        "file's limits), every rate a random sign times 0.5-1 rad/s or 0.05-0.1 m/s, so every "
+                        "or --base-twist is given: joint positions uniform in +-0.5 rad / +-0.05 m (kept 10%% "
+                        "of the range off the file's limits), every rate a random sign times 0.5-1 rad/s or 0.05-0.1 m/s, so every "
                         "body moves (default 0)")
     v.add_argument("--at-rest", action="store_true",
                    help="start from rest instead of the default excitation; a state in which nothing can move "

@@ -49,6 +49,7 @@ SUMMARY_SCHEMA = {
     "joint_support": ("table", (dict,)), "control": (dict,),
     "reference_floor": {"floor_m": _NUM, "how": _STR, "motion_m": _NUM, "motion_how": _STR, "motion_min_m": _NUM},
     "import": {"format": _STR, "file": _STR, "notes": ("list", _STR), "changes": ("list", _STR)},
+    "base": {"kind": _STR, "from": _STR, "how": _STR, "gravity": _NUMS, "gravity_from": _STR},
     "verdicts": ("table", {"verdict": _STR, "line": _STR}),
     "convergence": ("list", (dict,)), "speed_accuracy": ("list", (dict,)), "conformance": ("list", (dict,)),
 }

@@ -385,6 +385,10 @@ def _header(summary: dict) -> str:
         bits.append(f"<tr><th>model</th><td>{_e(model.get('dof'))} dof; bodies "
                     f"{_e(', '.join(map(str, model.get('bodies', []))))}; joints {_e(joints)}</td></tr>")
     bits.append(f'<tr><th>gravity</th><td id="gravity">{_gravity(model.get("gravity"))}</td></tr>')
+    base = summary.get("base") or {}
+    if base.get("kind"):                               # redham validate: the base rule's outcome and its sources
+        bits.append(f'<tr><th>base</th><td id="base">{_e(base["kind"])} ({_e(base.get("from"))}: '
+                    f'{_e(base.get("how"))}); gravity from {_e(base.get("gravity_from"))}</td></tr>')
     bits.append(f'<tr><th>initial state</th><td>{_initial_state(summary.get("initial_state"), model)}</td></tr>')
     changes = (summary.get("import") or {}).get("changes")
     if isinstance(changes, list) and changes:        # redham validate's opt-ins (--repair-inertia, ...)

@@ -47,13 +47,18 @@ _REDRAWS = 10
 #: its rates are halved, at most LIMIT_HALVINGS times; then the duration is cut to the last sample inside.
 LIMIT_RTOL = 1e-8
 LIMIT_HALVINGS = 3
+#: Positions are drawn this share of a joint's range (at most a quarter of the drawn interval) away from its
+#: limits (a1's calf, drawn 0.005 rad from its limit and moving towards it, left it within 0.05 s even at an
+#: eighth of its rate)
+LIMIT_MARGIN = 0.1
 
 
 def excitation_how(start: str, base_moves: bool = True) -> str:
     """The default excitation in one sentence, the base's start as the base rule puts it."""
     base = ", the base's included" if base_moves else ""
     return (f"default excitation: {start}; each joint coordinate uniform in +-{ANGLE_RANGE:g} rad or "
-            f"+-{LENGTH_RANGE:g} m (within the joint's limits); every coordinate's rate{base}, a "
+            f"+-{LENGTH_RANGE:g} m (kept {LIMIT_MARGIN:.0%} of the range off the joint's limits); every "
+            f"coordinate's rate{base}, a "
             f"random sign times a magnitude uniform in [{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}] rad/s or "
             f"[{LINEAR_RATE_RANGE[0]:g}, {LINEAR_RATE_RANGE[1]:g}] m/s; numpy default_rng(seed)")
 
@@ -71,7 +76,10 @@ def _position_range(angular: bool, limits) -> tuple[float, float]:
     if limits is None:
         return -r, r
     lo, hi = max(-r, limits[0]), min(r, limits[1])
-    return (lo, hi) if lo < hi else limits       # a limit range clear of zero: draw inside the limits
+    if lo >= hi:                                 # a limit range clear of zero: draw inside the limits
+        lo, hi = limits
+    margin = min(LIMIT_MARGIN * (limits[1] - limits[0]), 0.25 * (hi - lo))     # kept off an end that is a limit
+    return lo + (margin if lo == limits[0] else 0.0), hi - (margin if hi == limits[1] else 0.0)
 
 
 def _limit(model, limits: dict, i: int, a: int):

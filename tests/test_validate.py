@@ -103,6 +103,7 @@ def test_a_fixed_base_is_reduced_where_the_first_joint_symmetry_holds(tmp_path):
         assert runs["reference-reduced"]["status"] == status, runs["reference-reduced"]["reason"]
         assert runs["reference-full"]["status"] == "ok"
         assert summary["base"]["kind"] == "fixed" and summary["base"]["from"] == "option"
+        assert 'id="base">fixed (option: --base fixed' in (out / "report.html").read_text()
 
 
 @pytest.mark.crosscheck
