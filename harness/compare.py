@@ -42,6 +42,7 @@ from redham.reports.page import PLOTLY_ASSET, plotly_asset
 
 from .budgets import DRIFT_ATOL, FIXED_STEP_RTOL, regression_limit
 from .folders import check_page, write_page
+from .inputs import number
 from .metrics import METRICS, SERIES
 from .sweep_plan import content_hash
 
@@ -152,9 +153,7 @@ def _widths(entry: dict, metric: str, rtol: float | None, atol: float | None) ->
 
 def compare(baseline_dir, new_dir, rtol: float | None = None, atol: float | None = None) -> Comparison:
     """Match the runs of two result folders and list every change (see the module docstring)."""
-    for name, v in (("--rtol", rtol), ("--atol", atol)):
-        if v is not None and not (math.isfinite(v) and v >= 0):
-            raise CompareInputError(f"{name} must be a non-negative number, got {v}")
+    rtol, atol = (None if v is None else number(name, v, lo=0.0) for name, v in (("--rtol", rtol), ("--atol", atol)))
     base, new = load_side(baseline_dir), load_side(new_dir)
     by_content = all("match_key" in r for s in (base, new) for r in s.runs.values())
     kb, kn = _keyed(base, by_content), _keyed(new, by_content)

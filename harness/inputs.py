@@ -273,6 +273,8 @@ def engine_configs(engines: list[str], spec, steps: list[float] | None,
     """
     table = isinstance(spec, dict)
     if table:
+        if not all(isinstance(e, str) for e in spec):
+            raise BadInput(f"{where} per engine must be a table engine name -> integrator(s), got {spec!r}")
         spec = {e.lower(): v for e, v in spec.items()}
         for e in spec:
             if e not in engines:

@@ -68,6 +68,8 @@ def list_scenarios() -> list[str]:
 
 def get_scenario(name: str) -> Scenario:
     """A registered scenario by name (any case): model, initial state, duration, momentum."""
+    if not isinstance(name, str):
+        raise BadInput(f"a scenario is a name (a string, `redham list` shows them) or a Scenario, got {name!r}")
     try:
         return _get_scenario(name)
     except ValueError as e:
@@ -166,6 +168,13 @@ def _configurations(engines, integrator, dt: float | None) -> tuple[list[str], l
     return references, names, {e: c[2] for e, c in configs.items()}
 
 
+def _command(command) -> str | None:
+    """The command line a summary records: a string, or None for the API call's own description."""
+    if command is not None and not isinstance(command, str):
+        raise BadInput(f"command must be a string (the command line the summary records), got {command!r}")
+    return command
+
+
 def _scenario(scenario) -> Scenario:
     return scenario if isinstance(scenario, Scenario) else get_scenario(scenario)
 
@@ -182,6 +191,7 @@ def run(scenario, engines="all", integrator=None, dt: float | None = None, durat
     _outside_main_guard("run")
     sc = _scenario(scenario)
     force = inputs.flag("--force", force)
+    command = _command(command)
     for name, v in (("--convergence", convergence), ("report", report)):
         inputs.flag(name, v)
     out = None if out is None else inputs.as_path(out, "--out")
@@ -241,6 +251,7 @@ def validate(robot, base: str | None = None, joint_positions=None, joint_rates=N
     n_workers = inputs.workers(workers)
     timeout = inputs.number("--timeout", timeout, lo=1.0, hi=inputs.MAX_TIMEOUT_S)
     force = inputs.flag("--force", force)
+    command = _command(command)
     out = None if out is None else inputs.as_path(out, "--out")
     with inputs.bounded(timeout, f"the import of {robot}"):
         sc = robot_scenario(robot, base=base, joint_positions=joint_positions, joint_rates=joint_rates,

@@ -85,10 +85,20 @@ def compile_mjcf(path):
     """MuJoCo's compiled model of the file; a ``ValueError`` naming the file and format otherwise."""
     import mujoco
     src = f"{Path(path).name} ({FORMAT})"
+    # MuJoCo's own warning handler prints to the terminal and appends to MUJOCO_LOG.TXT in the working
+    # folder; a warning while compiling (a NaN in the XML, which it replaces by a default) is a refusal here
+    warnings, previous = [], mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(warnings.append)
     try:
-        return mujoco.MjModel.from_xml_path(str(path))
+        m = mujoco.MjModel.from_xml_path(str(path))
     except Exception as e:           # MuJoCo raises ValueError for XML and compiler errors alike
         raise ValueError(f"{src}: MuJoCo {mujoco.__version__} does not compile it: {_one_line(e)}") from None
+    finally:
+        mujoco.set_mju_user_warning(previous)
+    if warnings:
+        raise ValueError(f"{src}: MuJoCo {mujoco.__version__} warns while compiling it: {_one_line(warnings[0])} "
+                         f"(it would replace what the file says by a default)")
+    return m
 
 
 @contextlib.contextmanager

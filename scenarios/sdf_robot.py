@@ -5,7 +5,7 @@ geometry is loaded: meshes and collision shapes are ignored), resolving
 everything SDFormat defines as Drake does: ``<pose relative_to=...>``,
 ``<xyz expressed_in=...>``, nested models and frames, ``<include>`` with
 ``package://`` and ``model://`` URIs (through the package map, populated
-from the ``package.xml`` files above the file and ``ROS_PACKAGE_PATH``).
+from the ``package.xml`` files above the file and, for the packages the file names, ``ROS_PACKAGE_PATH``).
 The importer then reads the finalized plant at q = 0:
 
 * each link's pose ``X_WB``, mass, COM ``p_BoBcm`` and rotational inertia
@@ -115,7 +115,8 @@ def _drake_warnings():
 
 def _add_packages(packages, path: Path) -> None:
     """``package://`` and ``model://`` roots: the ``package.xml`` files in the file's folder and above it
-    (a ROS package layout), then ``ROS_PACKAGE_PATH``, as Drake's own tools populate the map."""
+    (a ROS package layout), then, for each package the file names that is still unknown, the folders of
+    ``ROS_PACKAGE_PATH``, searched for that package only (:func:`_find_packages`)."""
     for folder in path.resolve().parents:
         manifest = folder / "package.xml"
         if manifest.is_file():
@@ -123,7 +124,31 @@ def _add_packages(packages, path: Path) -> None:
                 packages.AddPackageXml(str(manifest))
             except Exception:         # a package of that name is already known (the nearer one wins)
                 pass
-    packages.PopulateFromRosPackagePath()
+    named = set(re.findall(r"(?:package|model)://([^/\s<>\"']+)", path.read_text(errors="replace")))
+    _find_packages({n for n in named if not packages.Contains(n)}, packages)
+
+
+#: pseudo file systems, never searched for packages: Drake's own crawl of ROS_PACKAGE_PATH=/ walks /proc's
+#: self-referencing links and fails every file with "Too many levels of symbolic links"
+_PSEUDO_FOLDERS = ("/proc", "/sys", "/dev")
+
+
+def _find_packages(wanted: set[str], packages) -> None:
+    """Add the packages ``wanted`` from the folders of ``ROS_PACKAGE_PATH`` (first found wins, as in ROS),
+    walking each folder without following symbolic links, not into a package (ROS packages do not nest) nor
+    a pseudo file system, and stopping when every wanted package is found."""
+    for root in filter(None, os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)):
+        for folder, dirs, files in os.walk(root):          # unreadable folders are skipped (onerror None)
+            if "package.xml" in files:
+                dirs[:] = []
+                manifest = xml_root(Path(folder) / "package.xml")
+                name = "" if manifest is None else (manifest.findtext("name") or "").strip()
+                if name in wanted:
+                    packages.Add(name, folder)
+                    wanted.discard(name)
+                    if not wanted:
+                        return
+            dirs[:] = [d for d in dirs if os.path.join(folder, d) not in _PSEUDO_FOLDERS]
 
 
 #: SDFormat's inertial values where the file gives none (no ``<inertial>``, or one without them)
