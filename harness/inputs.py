@@ -163,6 +163,20 @@ def regular_file(x, what: str) -> Path:
         raise BadInput(str(e)) from None
 
 
+def usable_path(x, what: str) -> Path:
+    """``x`` as a path that exists or can be made: a missing file is fine, but a name over the system's
+    limit, a symlink loop or a file where a folder should be is BadInput with :func:`regular_file`'s
+    reasons (a command's output, before it writes)."""
+    p = as_path(x, what)
+    try:
+        os.stat(p)
+    except FileNotFoundError:
+        pass
+    except OSError as e:
+        raise BadInput(f"{what} {p} {provenance.path_error(p, e)}") from None
+    return p
+
+
 def existing_folder(x, what: str) -> Path:
     """``x`` as an existing folder (a result folder to read), with :func:`regular_file`'s reasons."""
     p = as_path(x, what)

@@ -194,7 +194,7 @@ def run(scenario, engines="all", integrator=None, dt: float | None = None, durat
     command = _command(command)
     for name, v in (("--convergence", convergence), ("report", report)):
         inputs.flag(name, v)
-    out = None if out is None else inputs.as_path(out, "--out")
+    out = None if out is None else inputs.usable_path(out, "--out")
     T = sc.duration if duration is None else inputs.number("--duration", duration, positive=True)
     if dt is not None:
         inputs.number("--dt", dt, lo=inputs.MIN_STEP_S, hi=sc.sample_dt)
@@ -252,7 +252,7 @@ def validate(robot, base: str | None = None, joint_positions=None, joint_rates=N
     timeout = inputs.number("--timeout", timeout, lo=1.0, hi=inputs.MAX_TIMEOUT_S)
     force = inputs.flag("--force", force)
     command = _command(command)
-    out = None if out is None else inputs.as_path(out, "--out")
+    out = None if out is None else inputs.usable_path(out, "--out")
     with inputs.bounded(timeout, f"the import of {robot}"):
         sc = robot_scenario(robot, base=base, joint_positions=joint_positions, joint_rates=joint_rates,
                             base_twist=base_twist, duration=T, gravity=gravity, seed=seed, at_rest=at_rest,

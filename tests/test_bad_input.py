@@ -80,6 +80,27 @@ CASES = [
     ("compare-not-a-result", ["compare", str(REPO / "tests"), str(REPO / "tests")], "summary.json"),
     ("compare-output-is-a-folder", ["compare", "RESULT", "RESULT", "-o", str(REPO / "tests")], "is a folder"),
     ("compare-rtol-nan", ["compare", "RESULT", "RESULT", "--rtol", "nan"], "--rtol must be"),
+    # paths that are not regular files are refused before anything opens them, saying what they are
+    ("robot-fifo", ["validate", "FIFO"], "is a FIFO (named pipe), not a regular file"),
+    ("robot-device", ["validate", "/dev/zero"], "/dev/zero is a character device, not a regular file"),
+    ("robot-symlink-loop", ["validate", "LOOP"], "is a loop of symbolic links"),
+    ("robot-long-name", ["validate", "LONG.urdf"], "a component of 305 bytes; at most 255"),
+    ("robot-under-a-file", ["validate", "FILE/robot.urdf"], "is under a path component that is a file"),
+    ("report-long-name", ["report", "LONG"], "a component of 300 bytes"),
+    ("report-output-long-name", ["report", "RESULT", "-o", "LONG.html"], "a component of 305 bytes"),
+    ("compare-long-name", ["compare", "RESULT", "LONG"], "a component of 300 bytes"),
+    ("run-out-long-name", ["run", "free-body", "--engines", "reference-full", "--out", "LONG"],
+     "a component of 300 bytes"),
+    ("validate-out-long-name", ["validate", URDF, "--engines", "reference-full", "--out", "LONG"],
+     "a component of 300 bytes"),
+    ("sweep-fifo", ["sweep", "FIFO"], "sweep file TMP/fifo.urdf is a FIFO"),
+    ("sweep-long-name", ["sweep", "LONG.toml"], "a component of 305 bytes"),
+    # a rest pose a float64 product of lengths cannot hold: refused at import, before any work
+    ("robot-far-away", ["validate", "FAR"], "far.urdf (URDF): body 'b': its COM frame is at (1e+308 0 0) m; a "
+     "rest pose must be finite and within 1e+06 m of the world origin"),
+    # opt-ins are named as the options the user typed, not the parameters behind them
+    ("opt-in-names-the-option", ["validate", "MJCF", "--lenient-xml", "--mimic-independent"],
+     "robot.xml (MJCF): --lenient-xml, --mimic-independent apply to URDF files only"),
 ]
 
 
@@ -92,6 +113,12 @@ def result(tmp_path_factory):
     assert r.returncode == 1 and "nothing was judged" in r.stdout, r.stderr     # the references alone judge nothing
     return out
 
+
+#: a URDF whose second link's COM is 1e308 m away: every number parses, the first squared length overflows
+FAR_URDF = ('<robot name="r"><link name="a"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" '
+            'ixz="0" iyz="0"/></inertial></link><link name="b"><inertial><origin xyz="1e308 0 0"/><mass value="1"/>'
+            '<inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link><joint name="j" '
+            'type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/></joint></robot>')
 
 #: cases whose rule is about an engine's configuration: planning them asks the engine (crosscheck)
 NEEDS_ENGINE = {"duration-not-whole-steps", "dt-not-dividing", "dt-half-not-dividing", "integrator-unknown",
@@ -106,7 +133,15 @@ def test_bad_input_is_refused_in_one_line(case, tmp_path, result, capsys, monkey
     _, args, phrase = case
     monkeypatch.chdir(tmp_path)
     (tmp_path / "FILE").write_text("")
-    args = [str(tmp_path / "FILE") if a == "FILE" else str(result) if a == "RESULT" else a for a in args]
+    os.mkfifo(tmp_path / "fifo.urdf")
+    (tmp_path / "loop").symlink_to(tmp_path / "loop")
+    (tmp_path / "far.urdf").write_text(FAR_URDF)
+    (tmp_path / "robot.xml").write_text("<mujoco><worldbody/></mujoco>")
+    paths = {"FILE": "FILE", "FIFO": "fifo.urdf", "LOOP": "loop", "FAR": "far.urdf", "MJCF": "robot.xml",
+             "LONG": "a" * 300, "LONG.urdf": "a" * 300 + ".urdf", "LONG.html": "a" * 300 + ".html",
+             "LONG.toml": "a" * 300 + ".toml", "FILE/robot.urdf": "FILE/robot.urdf"}
+    args = [str(tmp_path / paths[a]) if a in paths else str(result) if a == "RESULT" else a for a in args]
+    phrase = phrase.replace("TMP", str(tmp_path))
     out = tmp_path / "out"
     if args[0] in ("run", "validate") and "--out" not in args:
         args += ["--out", str(out)]
@@ -377,3 +412,202 @@ def test_an_interrupt_before_any_result_leaves_no_folder(tmp_path):
     assert p.returncode == 130 and not out.exists()
     time.sleep(1.0)
     assert _tagged(tag) == []
+
+
+# --------------------------------------------------------------------------- issue 27: sweeps, folders, plugins, API
+
+def _one_line_refusal(capsys, code, phrase):
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == BAD, (code, lines)
+    assert len(lines) == 1 and lines[0].startswith("redham: ") and "Traceback" not in lines[0], lines
+    assert phrase in lines[0], lines
+
+
+_SWEEP = 'scenarios = ["free-body"]\nengines = ["reference-full"]\n'
+
+
+@pytest.mark.parametrize("text, phrase", [
+    # 1000 seeds x 100 durations, each instance with its two references: counted, never expanded
+    (_SWEEP + f"seeds = {list(range(1000))}\ndurations = {[round(0.01 * k, 2) for k in range(1, 101)]}\n",
+     "the sweep plans 2e+05 runs (1e+05 scenario instances"),
+    ('name = "a\\nb"\n' + _SWEEP, "`name` must be a non-empty string without '/', newlines or control characters"),
+    (_SWEEP + "seeds = [1]\nperturbation = 1e300\n", "`perturbation` must be in [0, 10000], got 1e+300"),
+    (_SWEEP + "seeds = [1]\nperturbation = 9000\n", "seed 1's initial"),      # 9000 N(0, 1) leaves the 1e4 bound
+    ('engines = ["reference-full"]\n[[urdf]]\npath = "fifo.urdf"\n', "urdf #1 (fifo.urdf): robot file"),
+    ('engines = ["reference-full"]\n[[urdf]]\npath = "fifo.urdf"\nname = "x\\ty"\n', "urdf #1 (fifo.urdf)"),
+], ids=["10^5-instances", "newline-in-name", "perturbation-1e300", "perturbation-leaves-the-bound", "fifo-robot",
+        "fifo-before-name"])
+def test_sweeps_refuse_before_any_work(tmp_path, capsys, text, phrase):
+    os.mkfifo(tmp_path / "fifo.urdf")
+    (tmp_path / "s.toml").write_text(text)
+    t0 = time.monotonic()
+    _one_line_refusal(capsys, main(["sweep", str(tmp_path / "s.toml"), "--out", str(tmp_path / "out")]), phrase)
+    assert time.monotonic() - t0 < 30 and not (tmp_path / "out").exists()
+
+
+def _damaged(result, tmp_path, edit):
+    bad = tmp_path / "bad"
+    import shutil
+    shutil.copytree(result, bad)
+    s = json.loads((bad / "summary.json").read_text())
+    text = edit(s)
+    (bad / "summary.json").write_text(text if isinstance(text, str) else json.dumps(s))
+    return bad
+
+
+@pytest.mark.parametrize("edit, phrase", [
+    (lambda s: '{"runs": [], "model": ' + "[" * 100000 + "]" * 100000 + "}", "nests deeper than 32 levels"),
+    (lambda s: s.update(model="a robot"), "summary.model is a string, not a table"),
+    (lambda s: s.update(scales=[1.0, 2.0]), "summary.scales is a list, not a table"),
+    (lambda s: s.update(verdicts={"mujoco": "pass"}), "summary.verdicts['mujoco'] is a string, not a table"),
+    (lambda s: s["runs"][0].update(status=["ok"]), "summary.runs[0].status is a list, not a string"),
+    (lambda s: s["runs"][0].update(metrics="energy 1e-3"), "summary.runs[0].metrics is a string, not a table"),
+], ids=["deep", "model-string", "scales-list", "verdict-string", "status-list", "metrics-string"])
+@pytest.mark.parametrize("command", ["report", "compare"])
+def test_a_hand_edited_summary_is_refused_in_one_line(tmp_path, result, capsys, edit, phrase, command):
+    bad = _damaged(result, tmp_path, edit)
+    args = ["report", str(bad)] if command == "report" else ["compare", str(result), str(bad)]
+    _one_line_refusal(capsys, main(args + ["-o", str(tmp_path / "x.html")]), phrase)
+    assert not (tmp_path / "x.html").exists()
+
+
+PLUGINS = {
+    "exits_0": ("import sys\nsys.exit(0)\n", "plugin module 'exits_0' called sys.exit(0) while it was imported"),
+    "exits_3": ("import sys\nsys.exit(3)\n", "called sys.exit(3)"),
+    "os_exits": ("import os\nos._exit(7)\n", "called os._exit(7) while it was imported"),
+    "interrupts": ("raise KeyboardInterrupt\n", "raised KeyboardInterrupt while it was imported (no Ctrl-C"),
+    "two_lines": ("raise RuntimeError('first\\nsecond')\n", "failed to import: RuntimeError: first (and 1 more line)"),
+    "hangs": ("import time\ntime.sleep(1e6)\n", "loading the plugins (REDHAM_PLUGINS) did not finish within 1 s "
+              "(--timeout)"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(PLUGINS))
+def test_a_plugin_that_misbehaves_at_import_is_refused_in_one_line(tmp_path, capsys, monkeypatch, name):
+    """sys.exit(0) made validate exit 0 with no word, os._exit(7) exit 7, a plugin's own KeyboardInterrupt was
+    reported as SIGINT, and a plugin that hangs hung every command."""
+    from redham.reduction import plugins
+    text, phrase = PLUGINS[name]
+    (tmp_path / f"{name}.py").write_text(text)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("REDHAM_PLUGINS", name)
+    monkeypatch.setattr(plugins, "_loaded", False)
+    code = main(["validate", URDF, "--engines", "reference-full", "--timeout", "1", "--out", str(tmp_path / "out")])
+    _one_line_refusal(capsys, code, phrase)
+    assert not (tmp_path / "out").exists() and os._exit.__module__ == "posix"
+
+
+def test_a_real_ctrl_c_while_plugins_load_stays_an_interrupt(tmp_path, capsys, monkeypatch):
+    from redham.reduction import plugins
+    (tmp_path / "slow.py").write_text("import os, signal, time\nos.kill(os.getpid(), signal.SIGINT)\ntime.sleep(5)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("REDHAM_PLUGINS", "slow")
+    monkeypatch.setattr(plugins, "_loaded", False)
+    assert main(["list"]) == 130
+    assert "interrupted (SIGINT)" in capsys.readouterr().err
+
+
+def test_the_robot_import_is_bounded_by_the_timeout(tmp_path, capsys, monkeypatch):
+    """An import that blocks (a FIFO among its files, a slow parser) ends at --timeout with one line."""
+    import redham.api
+    monkeypatch.setattr(redham.api, "robot_file_scenario", lambda *a, **k: time.sleep(1e6))
+    t0 = time.monotonic()
+    code = main(["validate", URDF, "--engines", "reference-full", "--timeout", "1", "--out", str(tmp_path / "out")])
+    _one_line_refusal(capsys, code, "did not finish within 1 s (--timeout)")
+    assert time.monotonic() - t0 < 10
+
+
+def test_a_usage_error_is_one_line(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["run", "free-body", "--bogus"])
+    assert e.value.code == BAD
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "redham: unrecognized arguments: --bogus (see `redham --help`)"]
+    with pytest.raises(SystemExit) as e:
+        main(["validate"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == BAD and lines == ["redham: the following arguments are required: robot "
+                                             "(see `redham validate --help`)"], lines
+
+
+def _api_cases(result):
+    import redham
+    nan = float("nan")
+    run = lambda **k: redham.run("free-body", engines="reference-full", duration=0.05, **k)  # noqa: E731
+    val = lambda **k: redham.validate(URDF, engines="reference-full", duration=0.05, **k)  # noqa: E731
+    return [
+        ("scenario-none", lambda: redham.run(None), "a scenario is a name"),
+        ("robot-none", lambda: redham.load_robot(None), "robot file must be a path"),
+        ("robot-bytes", lambda: redham.robot_scenario(URDF.encode()), "robot file must be a path"),
+        ("gravity-down", lambda: val(gravity="down"), "--gravity must be a list of numbers"),
+        ("gravity-nan", lambda: val(gravity=[nan, 0, 0]), "--gravity: value 1 is nan"),
+        ("gravity-two", lambda: redham.robot_scenario(URDF, gravity=[1, 2]), "--gravity needs 3 values, got 2"),
+        ("base-int", lambda: redham.load_robot(URDF, base=5), "--base must be one of free, fixed, planar"),
+        ("out-int", lambda: run(out=5), "--out must be a path"),
+        ("integrator-int-key", lambda: redham.plan("mujoco", integrator={5: "rk4"}), "must be a table engine name"),
+        ("compare-rtol-string", lambda: redham.compare(result, result, rtol="x"), "--rtol must be a number"),
+        ("duration-nan", lambda: redham.run("free-body", engines="reference-full", duration=nan),
+         "--duration must be finite"),
+        ("duration-negative", lambda: redham.validate(URDF, duration=-1), "--duration must be positive"),
+        ("plan-dt-negative", lambda: redham.plan("reference-full", dt=-1), "--dt must be positive"),
+        ("force-string", lambda: run(force="no", out=result), "--force must be True or False, got 'no'"),
+        ("at-rest-string", lambda: redham.robot_scenario(URDF, at_rest="yes"), "--at-rest must be True or False"),
+        ("joint-rates-huge", lambda: redham.robot_scenario(URDF, joint_rates=[1e200, 0, 0]),
+         "--joint-rates: value 1 is 1e+200"),
+        ("command-int", lambda: run(command=5), "command must be a string"),
+        ("report-none", lambda: redham.report(None), "result folder must be a path"),
+    ]
+
+
+def test_the_api_refuses_what_the_command_line_refuses(result):
+    """Each call raised AttributeError or TypeError, or ran (gravity=[1, 2], force="no" deleting results, a
+    joint rate of 1e200 that hung the run): BadInput now, with the command line's one line, before any work."""
+    import redham
+    before = (result / "summary.json").read_bytes()
+    failures = []
+    for name, call, phrase in _api_cases(result):
+        try:
+            call()
+            failures.append(f"{name}: accepted")
+        except redham.BadInput as e:
+            if phrase not in str(e) or "\n" in str(e):
+                failures.append(f"{name}: {e}")
+        except Exception as e:  # noqa: BLE001 - any other exception is the defect under test
+            failures.append(f"{name}: {type(e).__name__}: {e}")
+    assert failures == []
+    assert (result / "summary.json").read_bytes() == before, "a refused call changed a result folder"
+
+
+@pytest.mark.crosscheck
+def test_a_nan_in_mjcf_is_refused_and_mujoco_writes_no_log(tmp_path, capsys, monkeypatch):
+    """MuJoCo replaced mass="nan" by a density-derived mass, printed a warning to the terminal and appended it
+    to MUJOCO_LOG.TXT in the working folder."""
+    monkeypatch.chdir(tmp_path)
+    f = tmp_path / "nan.xml"
+    f.write_text('<mujoco><worldbody><body name="a"><joint type="hinge" axis="0 0 1"/><geom type="sphere" '
+                 'size="0.1" mass="nan"/></body></worldbody></mujoco>')
+    code = main(["validate", str(f), "--engines", "reference-full", "--out", str(tmp_path / "out")])
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert code == BAD and len(lines) == 1 and "nan.xml (MJCF): MuJoCo" in lines[0] and "'NaN'" in lines[0], lines
+    assert "WARNING" not in out and sorted(p.name for p in tmp_path.iterdir()) == ["nan.xml"]
+
+
+@pytest.mark.crosscheck
+def test_ros_package_path_at_the_root_is_not_crawled(tmp_path, monkeypatch):
+    """ROS_PACKAGE_PATH=/ made Drake crawl /proc and fail every SDF with "Too many levels of symbolic links";
+    a file that names no package searches no folder, and a package it names is found on the path."""
+    from redham.scenarios.robot_files import load_robot_file
+    arm = REPO / "tests" / "data" / "formats" / "arm3.sdf"
+    monkeypatch.setenv("ROS_PACKAGE_PATH", "/")
+    direct = load_robot_file(arm).model
+    pkg = tmp_path / "ros" / "src" / "mypkg"
+    pkg.mkdir(parents=True)
+    (pkg / "package.xml").write_text('<?xml version="1.0"?><package format="2"><name>mypkg</name></package>')
+    (pkg / "arm3.sdf").write_text(arm.read_text())
+    outer = tmp_path / "elsewhere" / "outer.sdf"
+    outer.parent.mkdir()
+    outer.write_text('<?xml version="1.0"?><sdf version="1.9"><model name="outer"><include>'
+                     '<uri>package://mypkg/arm3.sdf</uri><name>arm</name></include></model></sdf>')
+    monkeypatch.setenv("ROS_PACKAGE_PATH", f"{tmp_path / 'nothing'}:{tmp_path / 'ros'}")
+    assert [b.name for b in load_robot_file(outer).model.bodies] == [b.name for b in direct.bodies]
