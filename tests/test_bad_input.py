@@ -559,22 +559,23 @@ def _api_cases(result):
     ]
 
 
-def test_the_api_refuses_what_the_command_line_refuses(result):
+API_CASES = ["scenario-none", "robot-none", "robot-bytes", "gravity-down", "gravity-nan", "gravity-two", "base-int",
+             "out-int", "integrator-int-key", "compare-rtol-string", "duration-nan", "duration-negative",
+             "plan-dt-negative", "force-string", "at-rest-string", "joint-rates-huge", "command-int", "report-none"]
+
+
+@pytest.mark.parametrize("name", API_CASES)
+def test_the_api_refuses_what_the_command_line_refuses(result, name):
     """Each call raised AttributeError or TypeError, or ran (gravity=[1, 2], force="no" deleting results, a
     joint rate of 1e200 that hung the run): BadInput now, with the command line's one line, before any work."""
     import redham
+    cases = {n: (call, phrase) for n, call, phrase in _api_cases(result)}
+    assert sorted(cases) == sorted(API_CASES)
+    call, phrase = cases[name]
     before = (result / "summary.json").read_bytes()
-    failures = []
-    for name, call, phrase in _api_cases(result):
-        try:
-            call()
-            failures.append(f"{name}: accepted")
-        except redham.BadInput as e:
-            if phrase not in str(e) or "\n" in str(e):
-                failures.append(f"{name}: {e}")
-        except Exception as e:  # noqa: BLE001 - any other exception is the defect under test
-            failures.append(f"{name}: {type(e).__name__}: {e}")
-    assert failures == []
+    with pytest.raises(redham.BadInput) as e:
+        call()
+    assert phrase in str(e.value) and "\n" not in str(e.value), str(e.value)
     assert (result / "summary.json").read_bytes() == before, "a refused call changed a result folder"
 
 
