@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from .inputs import BadInput
+from .inputs import BadInput, usable_path
 from .results import atomic_write
 
 MANIFEST = ".redham-manifest.json"
@@ -375,7 +375,7 @@ def sweep_folder(out):
 def check_page(path, what: str = "-o") -> Path:
     """Before any work: ``path`` is a file a page may be written to (absent, or a regular file holding a
     page redham wrote), in a folder that exists or can be made, and can be written."""
-    p = Path(path)
+    p = usable_path(path, what)             # a name over the system's limit, a symlink loop: one line
     if os.path.lexists(p):
         why = _page(p)
         if why:
