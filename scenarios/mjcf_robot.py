@@ -56,7 +56,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -82,19 +81,15 @@ def _one_line(err: Exception) -> str:
 
 
 def compile_mjcf(path):
-    """MuJoCo's compiled model of the file; a ``ValueError`` naming the file and format otherwise."""
+    """MuJoCo's compiled model of the file; a ``ValueError`` naming the file and format otherwise, also for a
+    warning while compiling (a NaN in the XML, which MuJoCo replaces by a default)."""
     import mujoco
     src = f"{Path(path).name} ({FORMAT})"
-    # MuJoCo's own warning handler prints to the terminal and appends to MUJOCO_LOG.TXT in the working
-    # folder; a warning while compiling (a NaN in the XML, which it replaces by a default) is a refusal here
-    warnings, previous = [], mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(warnings.append)
-    try:
-        m = mujoco.MjModel.from_xml_path(str(path))
-    except Exception as e:           # MuJoCo raises ValueError for XML and compiler errors alike
-        raise ValueError(f"{src}: MuJoCo {mujoco.__version__} does not compile it: {_one_line(e)}") from None
-    finally:
-        mujoco.set_mju_user_warning(previous)
+    with _mujoco_warnings() as warnings:
+        try:
+            m = mujoco.MjModel.from_xml_path(str(path))
+        except Exception as e:           # MuJoCo raises ValueError for XML and compiler errors alike
+            raise ValueError(f"{src}: MuJoCo {mujoco.__version__} does not compile it: {_one_line(e)}") from None
     if warnings:
         raise ValueError(f"{src}: MuJoCo {mujoco.__version__} warns while compiling it: {_one_line(warnings[0])} "
                          f"(it would replace what the file says by a default)")
@@ -102,17 +97,16 @@ def compile_mjcf(path):
 
 
 @contextlib.contextmanager
-def _silent_stderr():
-    """File descriptor 2 to /dev/null for a moment: MuJoCo's C code writes its warnings there."""
-    sys.stderr.flush()
-    saved = os.dup(2)
+def _mujoco_warnings():
+    """MuJoCo's warnings collected in a list instead of its own handler's way: printed to the terminal and
+    appended to MUJOCO_LOG.TXT in the working folder."""
+    import mujoco
+    warnings, previous = [], mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(warnings.append)
     try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 2)
-        yield
+        yield warnings
     finally:
-        os.dup2(saved, 2)
-        os.close(saved)
+        mujoco.set_mju_user_warning(previous)
 
 
 def read_files(path) -> list[Path]:
@@ -137,7 +131,7 @@ def read_files(path) -> list[Path]:
                 files.append(regular_file(found, f"{main.name} ({FORMAT}): included file"))
                 todo.append(found)
     try:
-        with _silent_stderr():           # MuJoCo's parser warnings (a NaN, ...) come again from compile_mjcf
+        with _mujoco_warnings():         # MuJoCo's parser warnings (a NaN, ...) come again from compile_mjcf
             spec = mujoco.MjSpec.from_file(str(main))
     except Exception:                    # MuJoCo's compile gives the diagnosis, in compile_mjcf
         return files
