@@ -100,7 +100,7 @@ CASES = [
      "rest pose must be finite and within 1e+06 m of the world origin"),
     # opt-ins are named as the options the user typed, not the parameters behind them
     ("opt-in-names-the-option", ["validate", "MJCF", "--lenient-xml", "--mimic-independent"],
-     "robot.xml (MJCF): --lenient-xml, --mimic-independent apply to URDF files only"),
+     "robot.xml (MJCF): --mimic-independent, --lenient-xml apply to URDF files only"),
 ]
 
 
