@@ -37,8 +37,9 @@ def _exit_instead(status=0):
     raise _PluginExit(status)
 
 
-def _import_plugin(mod: str) -> str | None:
-    """Import a plugin module; None if it imported, else what it did, in one line.
+def _import_plugin(load) -> tuple[object, str | None]:
+    """``load()`` (the import of a plugin module, or an entry point's load): (what it returned, None), else
+    (None, what the plugin did, in one line).
 
     A plugin's own error is the user's input: an exception, ``sys.exit`` and ``os._exit`` (replaced
     while the module imports, so the process does not end with the plugin's status and no word) are
@@ -58,20 +59,19 @@ def _import_plugin(mod: str) -> str | None:
                 previous[sig] = signal.signal(sig, recording)
     real_exit, os._exit = os._exit, _exit_instead
     try:
-        importlib.import_module(mod)
-        return None
+        return load(), None
     except _PluginExit as e:
-        return f"called os._exit({e.args[0]!r}) while it was imported"
+        return None, f"called os._exit({e.args[0]!r}) while it was imported"
     except SystemExit as e:
-        return f"called sys.exit({e.code!r}) while it was imported"
+        return None, f"called sys.exit({e.code!r}) while it was imported"
     except KeyboardInterrupt:
         if interrupted:
             raise
-        return "raised KeyboardInterrupt while it was imported (no Ctrl-C was pressed)"
+        return None, "raised KeyboardInterrupt while it was imported (no Ctrl-C was pressed)"
     except Exception as e:
         lines = str(e).strip().splitlines()
         more = f" (and {len(lines) - 1} more line{'s' if len(lines) > 2 else ''})" if len(lines) > 1 else ""
-        return f"failed to import: {type(e).__name__}" + (f": {lines[0]}{more}" if lines else "")
+        return None, f"failed to import: {type(e).__name__}" + (f": {lines[0]}{more}" if lines else "")
     finally:
         os._exit = real_exit
         for sig, handler in previous.items():
@@ -85,9 +85,12 @@ def load_plugins() -> list[str]:
         return []
     before = set(JOINT_TYPES)
     for ep in entry_points(group=ENTRY_POINT_GROUP):
-        register_joint_type(ep.name, ep.load())
+        factory, failure = _import_plugin(ep.load)
+        if failure:
+            raise ValueError(f"entry point {ep.name} = {ep.value!r} ({ENTRY_POINT_GROUP}): its module {failure}")
+        register_joint_type(ep.name, factory)
     for mod in filter(None, (m.strip() for m in os.environ.get(ENV_VAR, "").split(","))):
-        failure = _import_plugin(mod)
+        _, failure = _import_plugin(lambda: importlib.import_module(mod))
         if failure:
             raise ValueError(f"{ENV_VAR}: plugin module {mod!r} {failure}")
     _loaded = True

@@ -612,3 +612,17 @@ def test_ros_package_path_at_the_root_is_not_crawled(tmp_path, monkeypatch):
                      '<uri>package://mypkg/arm3.sdf</uri><name>arm</name></include></model></sdf>')
     monkeypatch.setenv("ROS_PACKAGE_PATH", f"{tmp_path / 'nothing'}:{tmp_path / 'ros'}")
     assert [b.name for b in load_robot_file(outer).model.bodies] == [b.name for b in direct.bodies]
+
+
+def test_an_entry_point_plugin_that_exits_is_refused_in_one_line(tmp_path, capsys, monkeypatch):
+    """The same guard for a joint type declared as an entry point (a distribution's redham.joint_types)."""
+    from redham.reduction import plugins
+    dist = tmp_path / "fake_plugin-0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: fake-plugin\nVersion: 0\n")
+    (dist / "entry_points.txt").write_text("[redham.joint_types]\nbad = exits_at_import:factory\n")
+    (tmp_path / "exits_at_import.py").write_text("import sys\nsys.exit(3)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(plugins, "_loaded", False)
+    _one_line_refusal(capsys, main(["list"]), "entry point bad = 'exits_at_import:factory' (redham.joint_types): "
+                                              "its module called sys.exit(3) while it was imported")
