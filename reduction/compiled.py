@@ -517,7 +517,7 @@ def _block(M, r0, r1, c0, c1):
 @_jit
 def reduced_core(qbar, Y0, T1, m, pbar, exp_table, frequencies, basis, seq_coord, seq_const, seq_start, parents,
                  rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord, start, dof, incl, strict_T, before,
-                 masses, gravity, m_sub):
+                 masses, gravity, m_sub, gradients):
     """The tree-sized terms of the reduced equations at ``q_1 = Y0`` (joint frame) with base tangent ``T1``.
 
     With the metric blocks of 001 Lemma 5.2, ``A = K11^-1 K1s`` 001 (5.29), ``Kbar = Kss - K1s^T A``,
@@ -526,6 +526,7 @@ def reduced_core(qbar, Y0, T1, m, pbar, exp_table, frequencies, basis, seq_coord
     at the horizontal velocity ``Vh = (-A w, w)`` and ``Vn = (nu, 0)``, and
     ``Gamma_ss = beta - beta^T`` with ``beta_kl = (d(Vn^T K)/dq)_k . hl(e_l)`` (reduced.py).
     Returns ``(K, A, Kbar, nu, w, H, dHs, Gss, ok)``; ``ok`` False if K11 or Kbar is not positive definite.
+    Without ``gradients`` (a sample's state, not its rate) ``dHs`` and ``Gss`` are left zero.
     """
     k = T1.shape[1]
     ns = qbar.shape[0]
@@ -567,6 +568,8 @@ def reduced_core(qbar, Y0, T1, m, pbar, exp_table, frequencies, basis, seq_coord
         H += 0.5 * pbar[i] * w[i, 0]
     for r in range(k):
         H += 0.5 * m[r] * nu[r, 0]
+    if not gradients:
+        return K, A, Kbar, nu[:, 0], w[:, 0], H, dHs, Gss, True
     Z = np.zeros((D, 2))
     for r in range(k):
         acc = 0.0
@@ -688,7 +691,8 @@ def reduced_rhs(z, n1, center, s_exp_table, s_frequencies, s_basis, s_coord, s_c
     _, A, _, nu, w, _, dHs, Gss, ok = reduced_core(z[n1:o_p], _NO_SECTION_POSE, T1, m, z[o_p:o_z], exp_table,
                                                     frequencies, basis, seq_coord, seq_const, seq_start, parents,
                                                     rest_from_parent, joint_to_com, pseudo_inertia, joint_of_coord,
-                                                    start, dof, incl, strict_T, before, masses, gravity, m_sub)
+                                                    start, dof, incl, strict_T, before, masses, gravity, m_sub,
+                                                    True)
     zdot = np.zeros(z.shape[0])
     if not ok:
         return zdot, False
@@ -741,7 +745,7 @@ def reduced_samples(Z, n1, section_centers, Y0s, s_exp_table, s_frequencies, s_b
                                                        exp_table, frequencies, basis, seq_coord, seq_const, seq_start,
                                                        parents, rest_from_parent, joint_to_com, pseudo_inertia,
                                                        joint_of_coord, start, dof, incl, strict_T, before, masses,
-                                                       gravity, m_sub)
+                                                       gravity, m_sub, False)
         if not ok:
             return xi, W, H, chi, com, link, energy, mom, s
         w = np.ascontiguousarray(w)
@@ -947,6 +951,12 @@ def compiled_kernel(name: str):
     return globals()[name]
 
 
+def _owned(a, dtype=None) -> np.ndarray:
+    """A C-ordered writable copy: numba types an array by its layout and its read-only flag, so the arrays a
+    model hands the kernels must not vary in either from model to model (each variant is another compile)."""
+    return np.array(a, dtype=dtype, order="C")
+
+
 #: Chart sequences with centres kept per tree (re-centring makes a new one rarely; a run has few).
 _SEQUENCE_CACHE_SIZE = 64
 
@@ -960,20 +970,20 @@ class CompiledTree:
         self.D, self.N = D, N
         self._factors = [[f.dim for f in j.type.factors] for j in model.joints]
         gen = model.generators
-        self._constants = tuple(np.ascontiguousarray(a) for a in (
+        self._constants = tuple(_owned(a) for a in (
             gen._exp_table.reshape(D, 4, 16), gen._frequencies.reshape(D, 2), model.basis.reshape(D, 6)))
-        self._tree = tuple(np.ascontiguousarray(a) for a in (
+        self._tree = tuple(_owned(a) for a in (
             model.parent.astype(np.int64), model._rest_from_parent.reshape(N, 4, 4),
             model._joint_to_com.reshape(N, 4, 4), model._pseudo_inertia.reshape(N, 4, 4),
             model.joint_of_coord.astype(np.int64), model.start.astype(np.int64), model.dof_of.astype(np.int64),
             model._mask_incl.astype(np.bool_), model._mask_strict_T.astype(np.bool_)))
-        self._before = np.ascontiguousarray(model._before.astype(np.bool_))
-        self._mass = tuple(np.ascontiguousarray(a, dtype=float) for a in (
+        self._before = _owned(model._before.astype(np.bool_))
+        self._mass = tuple(_owned(a, dtype=float) for a in (
             model.masses, model.gravity, model.m_sub[model.joint_of_coord]))
         self._sequences = {(): self._sequence({})}
         self._no_force = np.zeros(D)
         self._no_base = (np.eye(4), np.zeros((6, 0)))
-        self._joint_to_link = np.ascontiguousarray((model.r0_inv @ model.link_pose).reshape(N, 4, 4))
+        self._joint_to_link = _owned((model.r0_inv @ model.link_pose).reshape(N, 4, 4))
 
     def _sequence(self, centers: dict):
         """``(seq_coord, seq_const, seq_start)`` of the chart with ``centers`` {(joint, factor): element}."""
@@ -1023,7 +1033,7 @@ class CompiledTree:
         positive definite."""
         out = reduced_core(np.asarray(qbar, float), np.ascontiguousarray(Y0, float), T1, np.asarray(m, float),
                            np.asarray(pbar, float), *self._constants, *self.sequence(centers), *self._tree,
-                           self._before, *self._mass)
+                           self._before, *self._mass, True)
         return out[:-1] if out[-1] else None
 
 
@@ -1040,10 +1050,10 @@ class CompiledReduced:
             arrays = (gen._exp_table.reshape(n1, 4, 16), gen._frequencies.reshape(n1, 2), section.basis.reshape(n1, 6))
         else:                              # g_mu is all of g: no section coordinates, chi is its centre
             arrays = (np.zeros((0, 4, 16)), np.zeros((0, 2)), np.zeros((0, 6)))
-        self._arrays = tuple(np.ascontiguousarray(a, dtype=float) for a in arrays)
+        self._arrays = tuple(_owned(a, dtype=float) for a in arrays)
         self._sequence = (np.arange(n1, dtype=np.int64), np.zeros((n1, 4, 4)), np.array([0, n1], np.int64))
-        self._algebra = tuple(np.ascontiguousarray(a, dtype=float) for a in (b, bpinv, mu_world))
-        self._rest = tuple(np.ascontiguousarray(a, dtype=float) for a in (c, c_mu, T1)) + (float(small_angle),)
+        self._algebra = tuple(_owned(a, dtype=float) for a in (b, bpinv, mu_world))
+        self._rest = tuple(_owned(a, dtype=float) for a in (c, c_mu, T1)) + (float(small_angle),)
 
     def terms(self, qt1, center):
         """``(chi, Z^b, Z^s, m)`` at ``q~_1`` with the section's centre ``center``."""

@@ -110,10 +110,10 @@ def integrate_segments(rhs, z0, ts, events, on_event, snapshot, rtol: float = RT
     snaps = [None] * len(ts)
     out[0], snaps[0] = z0, snapshot()
     filled, t0, z = 1, ts[0], np.asarray(z0, float)
-    log = []
+    log, step = [], None
     while filled < len(ts):
         sol = solve_ivp(rhs, (t0, ts[-1]), z, method="DOP853", rtol=rtol, atol=atol, dense_output=True,
-                        events=events or None)
+                        events=events or None, first_step=step)
         if sol.status == -1:
             raise RuntimeError(f"reference integration failed at t = {sol.t[-1]:.6g}: {sol.message}")
         t_end = sol.t[-1]
@@ -128,6 +128,10 @@ def integrate_segments(rhs, z0, ts, events, on_event, snapshot, rtol: float = RT
             raise RuntimeError(f"chart event {hit} repeats at t = {t_end:.6g} without progress")
         z = on_event(hit, t_end, sol.y[:, -1])
         log.append((t_end, hit))
+        # The motion goes on smoothly through a re-chart: the step before the event is the next segment's
+        # first (instead of DOP853's estimate from scratch and the ramp up from it).
+        step = min(sol.t[-2] - sol.t[-3], ts[-1] - t_end) if len(sol.t) > 2 else 0.0
+        step = step if step > 0 else None
         t0 = t_end
     return out, snaps, log
 

@@ -5,8 +5,9 @@ process compiles every kernel; it must do so before its clock starts, report the
 ``kernel_load_s``, and say on stderr that it is compiling.  The runs go in a subprocess: numba reads
 ``NUMBA_CACHE_DIR`` once, at import, and this process has its kernels loaded already.
 
-One small system (the spacecraft of paper 001 §6) over 0.05 s: compiling is the cost (~10 s of CPU), the
-runs themselves take milliseconds.
+Three small systems over 0.05 s (the spacecraft of paper 001 §6, a planar base, a cart on a slider with no
+section coordinates), whose kernels' argument types differ in what a model hands them: compiling is the
+cost (~10 s of CPU), the runs themselves take milliseconds.
 """
 from __future__ import annotations
 
@@ -19,9 +20,12 @@ import sys
 #: timed region: simulate_full / simulate_reduced as the runner calls them) was running at the time.
 SCRIPT = r"""
 import json, sys
+import numpy as np
 from numba.core import event
 from redham.harness import runner
-from redham.scenarios import get_scenario
+from redham.reduction import joints
+from redham.reduction.model import Body, Joint, MultibodyModel
+from redham.scenarios import Scenario, get_scenario
 
 timed, compiles = [False], []
 
@@ -43,12 +47,21 @@ class Listener(event.Listener):
     def on_end(self, ev):
         pass
 
-sc = get_scenario("spacecraft6dof")
+# A cart on a slider carrying a pendulum: its symmetry group is the slider's, all of it isotropy (no section
+# coordinates), unlike the spacecraft's and the warm-up's free base.
+at = np.eye(4)
+at[2, 3] = -0.4
+J = np.diag([0.01, 0.02, 0.03])
+cart = MultibodyModel([Body("cart", 1.0, J, np.eye(4)), Body("pole", 0.3, J, at)],
+                      [Joint("slider", joints.prismatic((1, 0, 0)), -1, 0, np.eye(4)),
+                       Joint("hinge", joints.revolute((0, 1, 0)), 0, 1, np.eye(4))], gravity=(0, 0, -9.81))
+runs = []
 with event.install_listener("numba:compile", Listener()):
-    reduced = runner.run_reference_reduced(sc, 0.05)[0]
-    full = runner.run_reference_full(sc, 0.05)[0]
+    for sc in (get_scenario("spacecraft6dof"), get_scenario("planar-space-robot"),
+               Scenario("cart", "cart", cart, np.array([0.0, 0.3]), np.array([0.1, -0.5]), 0.05)):
+        runs += [runner.run_reference_reduced(sc, 0.05)[0], runner.run_reference_full(sc, 0.05)[0]]
 json.dump({"compiles": len(compiles), "compiles_timed": sum(compiles),
-           "runs": [{k: getattr(r, k) for k in ("status", "wall_time_s", "kernel_load_s")} for r in (reduced, full)]},
+           "runs": [{k: getattr(r, k) for k in ("status", "wall_time_s", "kernel_load_s")} for r in runs]},
           sys.stdout)
 """
 
@@ -58,13 +71,13 @@ def test_reference_times_exclude_compilation_on_an_empty_cache(tmp_path):
     proc = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     got = json.loads(proc.stdout)
-    reduced, full = got["runs"]
+    reduced = got["runs"][0]
     assert got["compiles"] > 0, "the cache was not empty: nothing was compiled, so nothing is tested"
     assert got["compiles_timed"] == 0, f"{got['compiles_timed']} kernels compiled inside a reference's clock"
     assert "compiling the reference's kernels, once per install" in proc.stderr
-    assert reduced["status"] == full["status"] == "ok"
-    # The first run of the process paid the compilation, apart; the second found the kernels loaded.
-    assert reduced["kernel_load_s"] > 0 and full["kernel_load_s"] == 0.0
+    assert [r["status"] for r in got["runs"]] == ["ok"] * 6
+    # The first run of the process paid the compilation, apart; the others found the kernels loaded.
+    assert reduced["kernel_load_s"] > 0 and [r["kernel_load_s"] for r in got["runs"][1:]] == [0.0] * 5
     # Compiling takes seconds (~10 s of CPU here); 0.05 s of this 13-coordinate system integrates in
     # milliseconds: a reported time that held the compilation would exceed the load itself.
     assert reduced["wall_time_s"] < reduced["kernel_load_s"]
