@@ -62,12 +62,9 @@ def cpu_min(f, repeat: int):
     return best, out
 
 
-def bench_robot(path: Path, duration: float, repeat: int) -> dict | None:
-    """One robot in its worker: the load, both references' CPU times, their disagreement; None if the file
-    is refused or held by its own joints (no free base: no reduced reference)."""
+def bench_robot(path: Path, duration: float, repeat: int) -> dict:
+    """One free-base robot in its worker: the load, both references' CPU times, their disagreement."""
     sc, opts = free_scenario(path, duration)
-    if isinstance(sc, str) or sc.model.joints[0].type.name != "free":
-        return None
     load = load_kernels()
     m, q0, v0 = sc.model, sc.q0, sc.v0
     try:
@@ -91,10 +88,11 @@ def main(argv=None) -> int:
             "reduced realtime x | full realtime x | max COM distance (m) |\n|---|---|---|---|---|---|---|---|---|---|")
     print(head, flush=True)
     for r in corpus():
+        sc, _ = free_scenario(r.path, T)
+        if isinstance(sc, str) or sc.model.joints[0].type.name != "free":
+            continue                        # refused (docs/robots.md says why), or held by the file's own joints
         # a fresh worker per robot: its kernel load is the one a validation of that robot pays
         res, = run_tasks([(bench_robot, (r.path, T, args.repeat))], workers=1, labels=[r.name], progress=False)
-        if res is None:
-            continue
         if isinstance(res, TaskFailure):
             line = f"| {r.name} | | | | failed: {res.reason} | | | | | |"
         else:

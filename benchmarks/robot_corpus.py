@@ -366,9 +366,8 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
         "asymptotic on any horizon, `unsupported` when the engine cannot "
         "represent the model (reasons below), `vacuous` when the reference moved less than 10^4 x its floor (docs/design.md "
         "§5.3). *reference-reduced*: its status and realtime factor (`unsupported` where the first joint is no "
-        "symmetry, e.g. a hinge across gravity); over a "
-        "0.1 s run in a fresh worker on a shared machine, that factor includes loading the compiled kernels "
-        "(about 1 s), so it is no measure of the reference's speed: `benchmarks/bench_pinocchio_route.py` is. "
+        "symmetry, e.g. a hinge across gravity), over a 0.1 s run on a shared machine, the compiled kernels' load "
+        "apart (`kernel_load_s`); both references' timings on this corpus are docs/reference-timing.md. "
         "Wall time is the whole `redham validate` process.",
         "",
         "| robot | source | format | base | d.o.f. | joint types | options | " + " | ".join(ENGINES)

@@ -127,6 +127,9 @@ def _describe_exit(code: int | None) -> str:
     return f"the engine process exited with status {code}"
 
 
+#: A task's outcome while it has none yet (a task may return None).
+_RUNNING = object()
+
 _idle: list[_Worker] | None = None      # inside shared_workers(): live workers no run_tasks call is using
 
 
@@ -185,7 +188,7 @@ def run_tasks(tasks: list[tuple[Callable, tuple]], workers: int = 2, timeout: fl
             ready = wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=0.5)
             now = time.monotonic()
             for w in busy:
-                i, finished = w.task, None
+                i, finished = w.task, _RUNNING
                 if w.conn in ready or w.conn.poll():
                     try:
                         status, payload = w.conn.recv()
@@ -198,7 +201,7 @@ def run_tasks(tasks: list[tuple[Callable, tuple]], workers: int = 2, timeout: fl
                     finished = TaskFailure(_describe_exit(w.proc.exitcode))
                 elif now - w.started > timeout:
                     finished = TaskFailure(f"timed out after {timeout:.0f} s")
-                if finished is None:
+                if finished is _RUNNING:
                     continue
                 if w.task is not None:   # the worker is dead or hung: replace it
                     w.kill()
