@@ -701,14 +701,62 @@ def reduced_rhs(z, n1, center, s_exp_table, s_frequencies, s_basis, s_coord, s_c
         for j in range(k):
             for a in range(k):
                 c_m[i, j] += c[i, j, a] * m[a]
-    w, nu = np.ascontiguousarray(w), np.ascontiguousarray(nu)
-    G1s = zb.T @ (c_m @ A)
-    qt1_dot = np.linalg.solve(zs.T @ c_mu @ zs, zb.T @ (c_m @ nu) - G1s @ w) if n1 else np.zeros(0)
+    G1s = _tmm(zb, _mm(c_m, A))
+    qt1_dot = np.linalg.solve(_tmm(zs, _mm(c_mu, zs)), _tmv(zb, _mv(c_m, nu)) - _mv(G1s, w)) if n1 else np.zeros(0)
     zdot[:n1] = qt1_dot
     zdot[n1:o_p] = w
-    zdot[o_p:o_z] = -dHs - G1s.T @ qt1_dot - Gss.T @ w
-    zdot[o_z:] = reconstruction_rate(z[o_z:], nu - A @ w, b, bpinv, small_angle)
+    zdot[o_p:o_z] = -dHs - _tmv(G1s, qt1_dot) - _tmv(Gss, w)
+    zdot[o_z:] = reconstruction_rate(z[o_z:], nu - _mv(A, w), b, bpinv, small_angle)
     return zdot, True
+
+
+# The products of the reduced algebra by loops: its blocks are k x k, k x ns, n1 x k (k <= 6), where a BLAS
+# call's own overhead (~0.4 us through numba's ``@``) is most of the product's cost.
+
+@_jit
+def _mm(A, B):
+    """``A B``."""
+    n, m, p = A.shape[0], A.shape[1], B.shape[1]
+    out = np.zeros((n, p))
+    for i in range(n):
+        for l in range(m):
+            a = A[i, l]
+            for j in range(p):
+                out[i, j] += a * B[l, j]
+    return out
+
+
+@_jit
+def _tmm(A, B):
+    """``A^T B``."""
+    m, n, p = A.shape[0], A.shape[1], B.shape[1]
+    out = np.zeros((n, p))
+    for l in range(m):
+        for i in range(n):
+            a = A[l, i]
+            for j in range(p):
+                out[i, j] += a * B[l, j]
+    return out
+
+
+@_jit
+def _mv(A, x):
+    """``A x``."""
+    out = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            out[i] += A[i, j] * x[j]
+    return out
+
+
+@_jit
+def _tmv(A, x):
+    """``A^T x``."""
+    out = np.zeros(A.shape[1])
+    for l in range(A.shape[0]):
+        for i in range(A.shape[1]):
+            out[i] += A[l, i] * x[l]
+    return out
 
 
 @_jit
@@ -748,8 +796,7 @@ def reduced_samples(Z, n1, section_centers, Y0s, s_exp_table, s_frequencies, s_b
                                                        gravity, m_sub, False)
         if not ok:
             return xi, W, H, chi, com, link, energy, mom, s
-        w = np.ascontiguousarray(w)
-        xi[s] = nu - A @ w
+        xi[s] = nu - _mv(A, w)
         W[s] = w
         q[k:], v[:k], v[k:] = z[n1:n1 + ns], xi[s], w
         _, com[s], link[s], energy[s], mom[s], _ = state_outputs(q, v, False, Y0s[s], T1, exp_table, frequencies,
@@ -1054,6 +1101,9 @@ class CompiledReduced:
         self._sequence = (np.arange(n1, dtype=np.int64), np.zeros((n1, 4, 4)), np.array([0, n1], np.int64))
         self._algebra = tuple(_owned(a, dtype=float) for a in (b, bpinv, mu_world))
         self._rest = tuple(_owned(a, dtype=float) for a in (c, c_mu, T1)) + (float(small_angle),)
+        # reduced_rhs's arguments before and after the shape chart's (made once: a right-hand side is ~10 us)
+        self._rhs_head = self._arrays + self._sequence + self._algebra + self._rest + tree._constants
+        self._rhs_tail = tree._tree + (tree._before,) + tree._mass
 
     def terms(self, qt1, center):
         """``(chi, Z^b, Z^s, m)`` at ``q~_1`` with the section's centre ``center``."""
@@ -1075,8 +1125,6 @@ class CompiledReduced:
 
     def rhs(self, z, centers, center):
         """:func:`reduced_rhs`: ``zdot``, or ``None`` where K11 or Kbar is not positive definite."""
-        tree = self._tree
         zdot, ok = reduced_rhs(np.ascontiguousarray(z, float), self.n1, np.ascontiguousarray(center, dtype=float),
-                               *self._arrays, *self._sequence, *self._algebra, *self._rest, *tree._constants,
-                               *tree.sequence(centers), *tree._tree, tree._before, *tree._mass)
+                               *self._rhs_head, *self._tree.sequence(centers), *self._rhs_tail)
         return zdot if ok else None
