@@ -111,7 +111,8 @@ def main(argv=None) -> int:
     slower = [name for (name, _), x in zip(timed, ratios) if x > 1]
     summary = (f"{len(timed)} free-base robots, {T:g} s each, CPU time min of {args.repeat}: reduced / full "
                f"median {np.median(ratios):.2f}, largest {max(ratios):.2f}; reference-reduced slower than "
-               f"reference-full on {len(slower)} ({', '.join(slower) or 'none'}); kernel load in a fresh worker "
+               f"reference-full on {len(slower)}" + (f" ({', '.join(slower)})" if 0 < len(slower) <= 8 else "")
+               + f"; kernel load in a fresh worker "
                f"median {np.median(loads):.2f} s, largest {max(loads):.2f} s")
     print(summary)
     if args.out:
@@ -124,7 +125,8 @@ def main(argv=None) -> int:
             "process before any clock, summary.json's `kernel_load_s` (docs/design.md §4.2), which the references' "
             "`wall_time_s` excludes. *reduced*, *full*: the CPU time of each reference over the run (integration and "
             "every sample's poses, energy and momentum), the minimum of the repeats. *max COM distance*: the two "
-            "references' disagreement, the reference's own error.\n\n"
+            "references' disagreement, the reference's own error. The reduced route against Pinocchio's ABA on "
+            "the same motion: `benchmarks/bench_pinocchio_route.py`.\n\n"
             f"**{summary}.**\n\n{head}\n" + "\n".join(lines) + "\n")
     return 0
 
