@@ -36,7 +36,7 @@ from redham.reduction.integrate import simulate_full
 from redham.reduction.reduced import simulate_reduced
 
 _KWARG = {"--repair-inertia": "repair_inertia", "--mimic-independent": "mimic_independent",
-          "--lenient-xml": "lenient_xml"}
+          "--lenient-xml": "lenient_xml", "--drop-equality": "drop_equality"}
 
 
 def free_scenario(path, duration: float):
