@@ -59,6 +59,11 @@ from . import charts, convert
 from .base import Integrator, JointSupport, Unsupported
 from .free_base import PlanarView, floating_model
 
+# MuJoCo's default warning handler prints the warning and appends it to MUJOCO_LOG.TXT in the working folder
+# (the user's): a diverging run left a file there.  The adapter reads mjData's warning counters itself
+# (``_check``), naming each warning in the run's failure, so the text has nowhere else to go.
+mujoco.set_mju_user_warning(lambda text: None)
+
 #: Relative size below which a twist component counts as zero when classifying
 #: a chart's exponentials (slide / hinge / screw); basis twists are O(1).
 _AXIS_TOL = 1e-12

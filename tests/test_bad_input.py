@@ -626,3 +626,22 @@ def test_an_entry_point_plugin_that_exits_is_refused_in_one_line(tmp_path, capsy
     monkeypatch.setattr(plugins, "_loaded", False)
     _one_line_refusal(capsys, main(["list"]), "entry point bad = 'exits_at_import:factory' (redham.joint_types): "
                                               "its module called sys.exit(3) while it was imported")
+
+
+@pytest.mark.crosscheck
+def test_a_diverging_mujoco_run_writes_nothing_in_the_working_folder(tmp_path, monkeypatch):
+    """MuJoCo's own warning handler appended "Nan, Inf or huge value in QACC" to MUJOCO_LOG.TXT in the working
+    folder; the run still fails with the reason (the adapter reads the warning counters)."""
+    import numpy as np
+    from redham.engines.base import get_engine
+    monkeypatch.chdir(tmp_path)
+    from redham.scenarios.robot_files import load_robot_file
+    model = load_robot_file(REPO / "tests" / "data" / "formats" / "arm3.urdf", base="fixed").model
+    sim = get_engine("mujoco").build(model, "euler", 1e-2)
+    sim.set_state(np.zeros(model.D), np.full(model.D, 1e4))     # the state bound: Euler at 0.01 s diverges (t = 20 s)
+    with pytest.raises(FloatingPointError, match="MuJoCo"):
+        for _ in range(200):
+            sim.advance(10)
+            sim.get_state()
+    sim.close()
+    assert list(tmp_path.iterdir()) == []
