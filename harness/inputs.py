@@ -12,6 +12,7 @@ import os
 import signal
 import stat
 import threading
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -214,7 +215,8 @@ def bounded(seconds: float, what: str, limit: str = "--timeout"):
         raise _TimedOut()
 
     previous = signal.signal(signal.SIGALRM, alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    t0 = time.monotonic()
+    outer, interval = signal.setitimer(signal.ITIMER_REAL, seconds)   # an alarm already set (pytest-timeout's)
     try:
         yield
     except BaseException:
@@ -223,6 +225,8 @@ def bounded(seconds: float, what: str, limit: str = "--timeout"):
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
+        if outer > 0:                   # set again for what is left of it (due already: at once)
+            signal.setitimer(signal.ITIMER_REAL, max(outer - (time.monotonic() - t0), 1e-6), interval)
     if fired:
         raise BadInput(f"{what} did not finish within {seconds:g} s ({limit}); a file it reads may be a "
                        f"FIFO or a device, or code it runs may hang")

@@ -645,3 +645,22 @@ def test_a_diverging_mujoco_run_writes_nothing_in_the_working_folder(tmp_path, m
             sim.get_state()
     sim.close()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_import_bound_keeps_an_alarm_already_set():
+    """bounded() arms SIGALRM; an alarm set before (pytest-timeout's, a caller's) is set again for what is left."""
+    import signal
+    from redham.harness.inputs import bounded
+    fired = []
+    outer = signal.getitimer(signal.ITIMER_REAL)              # pytest-timeout's own, put back after
+    previous = signal.signal(signal.SIGALRM, lambda s, f: fired.append(s))
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 30.0)
+        with bounded(5.0, "nothing"):
+            pass
+        left = signal.getitimer(signal.ITIMER_REAL)[0]
+        assert 25.0 < left <= 30.0, left
+    finally:
+        signal.signal(signal.SIGALRM, previous)
+        signal.setitimer(signal.ITIMER_REAL, *outer)
+    assert fired == []
