@@ -89,8 +89,8 @@ class PlanarView:
 
     def __getattr__(self, name):
         """The wrapped simulation's optional ``raw_state``, where it has it (the raw state is the engine's
-        own, free base included)."""
-        if name == "raw_state":
+        own, free base included), and its descriptions of what its mass matrix, accelerations and energy are."""
+        if name in ("raw_state", "mass_matrix_source", "accelerations_source", "energy_source"):
             return getattr(self.sim, name)
         raise AttributeError(name)
 

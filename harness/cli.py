@@ -83,11 +83,14 @@ def cmd_run(args) -> int:
     return results.exit_status(summary)
 
 
-def _print_summary(summary: dict, out: Path) -> None:
+def _print_summary(summary: dict, out: Path, conformance: bool = True) -> None:
+    """The runs' table, the engines' conformance (``validate`` heads each verdict with it instead) and the
+    files written."""
     print(f"{summary['scenario']}: mu (linear, angular) = "
           f"{np.array2string(np.asarray(summary['momentum']['mu']), precision=6)}; "
           f"isotropy dim {summary['momentum']['isotropy_dim']}")
-    for line in run_lines(summary["runs"]) + conformance_lines(summary.get("conformance") or []):
+    for line in run_lines(summary["runs"]) + (conformance_lines(summary.get("conformance") or []) if conformance
+                                              else []):
         print(line)
     for r in summary["runs"]:
         if r.get("budget_note"):
@@ -106,7 +109,7 @@ def cmd_validate(args) -> int:
                            seed=args.seed, at_rest=args.at_rest, ignore_limits=args.ignore_limits,
                            options=api.ImportOptions(args.repair_inertia, args.mimic_independent, args.lenient_xml,
                                                      args.drop_equality))
-    _print_summary(summary, Path(summary["out"]))
+    _print_summary(summary, Path(summary["out"]), conformance=False)
     b = summary.get("base")
     if b:
         print(f"base: {b['kind']} ({b['from']}: {b['how']}); gravity {' '.join(f'{g:g}' for g in b['gravity'])} "
