@@ -88,10 +88,10 @@ def reference_run(sc: Scenario, duration: float, which: str):
         scales = scenario_scales(sc, tr)
         return out, {"size": system_size(sc, tr, scales), "scales": scales}
     if which == "full-tight":
-        load_kernels()                      # outside the run, as the references' (this run is not timed)
+        load = load_kernels()               # outside the run, as the references' (this run is not timed)
         tr = simulate_full(sc.model, sc.q0, sc.v0, duration, sc.sample_dt, rtol=RTOL / 10, atol=ATOL / 10)
         return RunOutput("reference-full-tight", "reference-full", "", "dop853", None, t=tr.t, com=tr.com,
-                         quat=tr.quat, energy=tr.energy, momentum=tr.momentum), None
+                         quat=tr.quat, energy=tr.energy, momentum=tr.momentum, kernel_load_s=load), None
     out, _, _ = run_reference_reduced(sc, duration)
     return out, None
 

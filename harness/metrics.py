@@ -170,7 +170,8 @@ TIMING = {
     "kernel_load_s": "the reference's compiled kernels (numba) compiled, on a first run after installing, or "
                      "loaded from numba's on-disk cache in the run's worker process before the run's clock "
                      "starts, so in neither wall_time_s nor harness_time_s; 0 where an earlier run in the same "
-                     "process had loaded them",
+                     "process had loaded them (validate: the floor's 10x tighter run, in no table, gives its "
+                     "process's as reference_floor.kernel_load_s)",
 }
 
 

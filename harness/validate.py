@@ -395,6 +395,8 @@ def validate(sc: Scenario, engines: list[str], references: list[str], configs, o
     summary = execute(sc, references, plan, out, command, workers=workers, render=False, fixed_base=fixed_base,
                       timeout=timeout, conformance=conformance)
     summary["reference_floor"] = measured_floor(Path(out), summary, res[-1][0])
+    # the floor's run is in no table: its process's kernel load (a first run's compile, often) is said here
+    summary["reference_floor"]["kernel_load_s"] = res[-1][0].kernel_load_s
     # the robot file's format, what its import stripped (notes) and what the opt-ins changed
     summary["import"] = {**sc.params.get("import", {}), "changes": list(sc.params.get("changes", []))}
     if isinstance(sc.params.get("base"), dict):    # kind, from the file or an option, gravity and its source

@@ -64,9 +64,10 @@ def _compile() -> None:
 #: The kernels Python calls (the others are compiled into them); the cache holds these or nothing.
 _ENTRY_POINTS = ("full_rhs", "reduced_rhs", "reduced_samples", "section_kks_smin", "reduced_core", "section_terms", "state_outputs", "reconstruction_rate",
                  "euler_inverse")
-#: Compiling every kernel from an empty cache: 9.2 s of CPU (14 s wall) on the development machine (2 shared
-#: cores, numba 0.68), measured with an empty NUMBA_CACHE_DIR; loading them from the cache: 0.2 s of CPU.
-COMPILE_ESTIMATE_S = 10.0
+#: Compiling every kernel from an empty cache: 27 s of CPU (89 s wall) on the development machine (2 cores
+#: shared with other work, numba 0.68), measured with an empty NUMBA_CACHE_DIR; loading them from the cache
+#: about 1 s there.
+COMPILE_ESTIMATE_S = 25.0
 #: Seconds this process took to load the kernels (None: not yet loaded).
 _loaded_in: float | None = None
 

@@ -7,7 +7,7 @@ process compiles every kernel; it must do so before its clock starts, report the
 
 Three small systems over 0.05 s (the spacecraft of paper 001 §6, a planar base, a cart on a slider with no
 section coordinates), whose kernels' argument types differ in what a model hands them: compiling is the
-cost (~10 s of CPU), the runs themselves take milliseconds.
+cost (~25 s of CPU), the runs themselves take milliseconds.
 """
 from __future__ import annotations
 
@@ -78,7 +78,7 @@ def test_reference_times_exclude_compilation_on_an_empty_cache(tmp_path):
     assert [r["status"] for r in got["runs"]] == ["ok"] * 6
     # The first run of the process paid the compilation, apart; the others found the kernels loaded.
     assert reduced["kernel_load_s"] > 0 and [r["kernel_load_s"] for r in got["runs"][1:]] == [0.0] * 5
-    # Compiling takes seconds (~10 s of CPU here); 0.05 s of this 13-coordinate system integrates in
+    # Compiling takes seconds (~25 s of CPU here); 0.05 s of this 13-coordinate system integrates in
     # milliseconds: a reported time that held the compilation would exceed the load itself.
     assert reduced["wall_time_s"] < reduced["kernel_load_s"]
     # The cache now holds the kernels: a second process loads them (no compile) and says nothing.
