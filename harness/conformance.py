@@ -174,6 +174,7 @@ def conformance_run(model, engine: str, configs=None, n_states: int = CONFORMANC
     except Unsupported as e:
         return _result(engine, "unsupported", str(e))
     checks: dict[str, dict] = {}
+    notes: list[str] = []
     try:
         try:
             checks.update(_state_checks(sim, model, states, refs))
@@ -182,15 +183,19 @@ def conformance_run(model, engine: str, configs=None, n_states: int = CONFORMANC
         rates = [_step_rate(K, v, a) for (_, v, _), (a, K) in zip(states, refs)]
         h0 = STEP_H0 / max(rates)
         for integ in fixed:
-            checks[f"step consistency {integ}"] = _step_check(adapter, model, integ, states, refs, h0)
+            try:
+                checks[f"step consistency {integ}"] = _step_check(adapter, model, integ, states, refs, h0)
+            except Unsupported as e:        # this integrator cannot build the model: its runs say so too
+                notes.append(f"step consistency {integ} not run: {e}")
     except Exception as e:        # an engine call that raises is the engine's failure, with its line
         return _result(engine, "failed", f"conformance: {type(e).__name__}: {e}", checks, states=n_states)
     step = [c for k, c in checks.items() if k.startswith("step consistency")]
     step_power = max((c["bound"] + c["value"] for c in step), default=None)
     acc = checks.get("accelerations")
-    notes = [] if acc is not None else [
-        "no forward-dynamics call: the accelerations are judged through the step consistency only"
-        if step else "no forward-dynamics call and no fixed-step integrator: the accelerations are not judged"]
+    if acc is None:
+        notes.append("no forward-dynamics call: the accelerations are judged through the step consistency only"
+                     if step else "no forward-dynamics call and no fixed-step integrator: the accelerations are "
+                                  "not judged")
     accel_power = acc["bound"] + acc["value"] if acc is not None else step_power
     return _result(engine, "ok", None, checks, accel_power, step_power, n_states, notes)
 
@@ -226,10 +231,10 @@ def _state_checks(sim, model, states, refs) -> dict[str, dict]:
                                  f"||M - K||_F / ||K||_F at {n} states, M from "
                                  + getattr(sim, "mass_matrix_source", "the engine's mass matrix"))}
     if acc:
+        how = getattr(sim, "accelerations_source", "the engine's forward dynamics")
         out["accelerations"] = _check(max(acc), ACCEL_FACTOR * EPS * max(cond),
                                       f"|a - a_ref|_K / |a_ref|_K at {n} states and random forces under gravity, a "
-                                      f"from {getattr(sim, 'accelerations_source', 'the engine forward dynamics')}; "
-                                      f"bound {ACCEL_FACTOR:g} eps cond(K), cond(K) <= {max(cond):.1e}")
+                                      f"from {how}; bound {ACCEL_FACTOR:g} eps cond(K), cond(K) <= {max(cond):.1e}")
     source = getattr(sim, "energy_source", "the engine's own")
     if en:
         out["energy"] = _check(max(en), NATIVE_TOL, f"|E - (T + V)| / (T + |V|), E {source}")
