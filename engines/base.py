@@ -124,6 +124,7 @@ ENGINE_MODULES: dict[str, str] = {
     "pybullet": "redham.engines.pybullet",
     "mujoco": "redham.engines.mujoco",
     "dart": "redham.engines.dart",
+    "mujoco-warp": "redham.engines.mujoco_warp",
 }
 
 #: engine name -> the top-level package whose absence makes it unavailable (not installed); a plugin
