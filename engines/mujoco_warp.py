@@ -45,6 +45,7 @@ from .quiet import silenced
 with silenced(2, drop=b"Warp CUDA warning"), silenced(1):
     import warp as wp
     wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING    # no per-module "load on device ... took N ms" lines
     import mujoco_warp as mjw
     wp.init()
 
