@@ -177,9 +177,56 @@ class MujocoWarpSimulation(MujocoSimulation):
         L = wd.subtree_angmom.numpy()[0, 0].astype(float) + np.cross(wd.subtree_com.numpy()[0, 0], P)
         return np.concatenate([P, L])
 
+    def batch(self, n: int) -> "MujocoWarpBatch":
+        """``n`` worlds of this simulation's model, stepped together, this simulation their decoder."""
+        return MujocoWarpBatch(self, n)
+
     def close(self) -> None:
         self.wm = self.wd = None
         super().close()
+
+
+class MujocoWarpBatch:
+    """``n`` worlds of one model in one MuJoCo Warp ``Data``: one ``mujoco_warp.step`` advances them all.
+
+    States go in and out in the reference's conventions through :attr:`decoder`, a single-world
+    :class:`MujocoWarpSimulation` of the same compiled model: :meth:`set_states` encodes each world's
+    ``(q, v)`` with it, :meth:`raw_states` returns every world's ``qpos, qvel`` row as
+    :meth:`MujocoWarpSimulation.raw_state` would, and a row put back with ``decoder.restore_raw`` is read
+    as that world's state (the harness decodes the worlds one by one after a batched run).
+    """
+
+    def __init__(self, decoder: MujocoWarpSimulation, n: int):
+        self.decoder, self.n = decoder, int(n)
+        self.wd = mjw.put_data(decoder.m, decoder.d, nworld=self.n)
+        self._nq = decoder.m.nq
+
+    def set_states(self, Q: np.ndarray, V: np.ndarray) -> None:
+        dec = self.decoder
+        rows = np.empty((self.n, dec.m.nq + dec.m.nv))
+        for k in range(self.n):
+            dec.set_state(Q[k], V[k])
+            rows[k] = dec.raw_state()
+        self.wd.qpos.assign(rows[:, :self._nq].astype(np.float32))
+        self.wd.qvel.assign(rows[:, self._nq:].astype(np.float32))
+        self.wd.time.zero_()
+        self.wd.qacc_warmstart.zero_()
+        self.wd.qfrc_applied.zero_()
+
+    def advance(self, steps: int) -> None:
+        try:
+            for _ in range(steps):
+                mjw.step(self.decoder.wm, self.wd)
+        except Exception as err:
+            raise RuntimeError(f"MuJoCo Warp batched step failed: {err}") from err
+
+    def raw_states(self) -> np.ndarray:
+        """(n, nq + nv): every world's qpos and qvel, float64 copies of the device's float32."""
+        return np.concatenate((self.wd.qpos.numpy(), self.wd.qvel.numpy()), axis=1).astype(float)
+
+    def close(self) -> None:
+        self.wd = None
+        self.decoder.close()
 
 
 class MujocoWarpAdapter:
@@ -217,6 +264,10 @@ class MujocoWarpAdapter:
         if contact is not None:
             raise Unsupported(self.contact_support(key))
         return MujocoWarpSimulation(model, key, dt)
+
+    def build_batch(self, model, integrator: str, dt: float, n: int) -> MujocoWarpBatch:
+        """``n`` worlds of the model stepped in one call (``redham validate --states N``)."""
+        return self.build(model, integrator, dt).batch(n)
 
 
 ADAPTER = MujocoWarpAdapter()

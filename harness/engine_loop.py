@@ -244,3 +244,50 @@ def _read_sample(sim, model, rows: _Rows, s: int, state, constraint) -> None:
 def _check_sample(rows: _Rows, s: int, ts: np.ndarray) -> None:
     if not (np.all(np.isfinite(rows.com[s])) and np.isfinite(rows.energy[s])):
         raise EngineFault(f"non-finite state at t = {ts[s]:.6g} s")
+
+
+def sample_engine_batch(batch, scs: list, ts: np.ndarray, dt: float) -> list[Samples | EngineFault]:
+    """Step a batched simulation (``adapter.build_batch``: ``n`` worlds, one call advances all) from each
+    scenario's initial state over ``ts``, open loop; one :class:`Samples` per world, or the world's
+    :class:`EngineFault`.
+
+    The run records every world's raw state at each sample (``batch.raw_states()``); after the last step
+    each world's rows are decoded through ``batch.decoder`` as a single-world run's are
+    (:func:`_decode_samples`).  ``wall_time_s`` of each world is the batch's stepping time divided by
+    the number of worlds (the cost per world of the batched call); ``harness_time_s`` is each world's
+    decoding plus its share of the recording."""
+    model = scs[0].model
+    n, S = batch.n, len(ts)
+    instants = np.rint(ts / dt).astype(int)
+    t_loop = time.perf_counter()
+    batch.set_states(np.stack([sc.q0 for sc in scs]), np.stack([sc.v0 for sc in scs]))
+    raw = None
+    wall, n_prev = 0.0, 0
+    for k, step in enumerate(instants):
+        if step > n_prev:
+            t0 = time.perf_counter()
+            batch.advance(int(step - n_prev))
+            wall += time.perf_counter() - t0
+            n_prev = int(step)
+        row = batch.raw_states()
+        if raw is None:
+            raw = np.empty((n, S, row.shape[1]))
+        raw[:, k] = row
+    t_record = time.perf_counter() - t_loop - wall
+    out: list[Samples | EngineFault] = []
+    sim = batch.decoder
+    for w, sc in enumerate(scs):
+        t0 = time.perf_counter()
+        rows = _Rows(S, model.N, None, False)
+        try:
+            _check_rows(raw[w], 0, S, list(instants), dt)
+            _decode_samples(sim, sc, rows, raw[w], ts, None)
+        except EngineFault as e:
+            out.append(e)
+            continue
+        t_decode = time.perf_counter() - t0
+        out.append(Samples(ts, rows.com, rows.quat, rows.energy, rows.momentum,
+                           None if np.isnan(rows.native_energy).all() else rows.native_energy,
+                           None if np.isnan(rows.native_momentum).all() else rows.native_momentum, None,
+                           wall / n, t_record / n + t_decode, None, t_record / n, t_decode))
+    return out

@@ -6,7 +6,7 @@ import platform
 import shutil
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +25,7 @@ from redham.version import __version__
 
 from . import metrics, results
 from .budgets import budget_for, budget_provenance, budget_version_note, within
-from .engine_loop import EngineFault, sample_engine
+from .engine_loop import EngineFault, sample_engine, sample_engine_batch
 
 
 @dataclass
@@ -262,6 +262,37 @@ def engine_run(sc: Scenario, engine: str, integrator: str, dt: float, duration: 
                                        native_momentum=smp.native_momentum, wall_time_s=smp.wall_time_s,
                                        harness_time_s=smp.harness_time_s, kernel_load_s=load), smp.slip,
                              smp.departure)
+
+
+def engine_run_batch(scs: list[Scenario], engine: str, integrator: str, dt: float, duration: float,
+                     ids: list[str]) -> list[RunOutput]:
+    """One engine run per scenario of ``scs`` (one model, several initial states), run ids ``ids``.
+
+    A simulation with ``batch(n)`` (engines/mujoco_warp.py) steps them all in one batched simulation
+    (:func:`redham.harness.engine_loop.sample_engine_batch`); any other loops over them with
+    :func:`engine_run`.  Open loop only (no contact, no control)."""
+    start = start_engine_run(scs[0], engine, integrator, dt)
+    if isinstance(start, RunOutput):
+        return [replace(start, id=i) for i in ids]
+    if not hasattr(start.sim, "batch"):
+        start.close()
+        return [replace(engine_run(sc, engine, integrator, dt, duration), id=i) for sc, i in zip(scs, ids)]
+    batch = start.sim.batch(len(scs))
+    try:
+        got = sample_engine_batch(batch, scs, sample_times(duration, scs[0].sample_dt), dt)
+    finally:
+        batch.close()
+    runs = []
+    for smp, i in zip(got, ids):
+        base = {**start.base, "id": i}
+        if isinstance(smp, EngineFault):
+            runs.append(RunOutput(**base, status="failed", reason=str(smp)))
+            continue
+        runs.append(RunOutput(**base, t=smp.t, com=smp.com, quat=smp.quat, energy=smp.energy,
+                              momentum=smp.momentum, native_energy=smp.native_energy,
+                              native_momentum=smp.native_momentum, wall_time_s=smp.wall_time_s,
+                              harness_time_s=smp.harness_time_s))
+    return runs
 
 
 # --------------------------------------------------------------------------- a whole scenario
