@@ -130,7 +130,7 @@ ENGINE_MODULES: dict[str, str] = {
 #: engine name -> the top-level package whose absence makes it unavailable (not installed); a plugin
 #: states its own with :func:`register_engine` (``package``).
 ENGINE_PACKAGES: dict[str, str] = {"drake": "pydrake", "pybullet": "pybullet", "mujoco": "mujoco",
-                                   "dart": "dartpy"}
+                                   "dart": "dartpy", "mujoco-warp": "mujoco_warp"}
 
 _cache: dict[str, EngineAdapter | EngineUnavailable] = {}
 

@@ -42,11 +42,13 @@ from .quiet import silenced
 # warp prints a banner of several lines (version, devices, kernel cache) to stdout when it initialises,
 # which would break the command line's output: the block's stdout is discarded, and on a machine
 # without CUDA its stderr line saying so (the CPU device is used then; ``version()`` names it).
+# mujoco_warp first: where the extra is not installed, its ModuleNotFoundError is what makes the engine
+# unavailable (engines/base.py ENGINE_PACKAGES); warp missing under an installed mujoco_warp is a broken install.
 with silenced(2, drop=b"Warp CUDA warning"), silenced(1):
+    import mujoco_warp as mjw
     import warp as wp
     wp.config.quiet = True
     wp.config.log_level = wp.LOG_WARNING    # no per-module "load on device ... took N ms" lines
-    import mujoco_warp as mjw
     wp.init()
 
 #: float32 resolution: the unit round-off of every number MuJoCo Warp carries.

@@ -5,7 +5,7 @@ A robot nobody has studied has no committed budget, so validate measures one, th
 configuration runs at dt, dt/2 and dt/4 (:data:`LIMIT_STEPS`), its pose deviations from the reference are
 Richardson-extrapolated to the engine's own dt -> 0 limit, and that limit must agree with the reference within
 3 x the next-order estimate plus ROUNDOFF_FACTOR x the floor (the larger of the reference's measured floor and
-the engine's float64 round-off).  A defect that does not vanish with the step (a clock, a state-handling slip, a
+the engine's own round-off: float64's, float32's for MuJoCo Warp).  A defect that does not vanish with the step (a clock, a state-handling slip, a
 wrong force) then fails on a first-order engine as on a fourth-order one, while the integrator's own error never
 fails.  Steps that are not asymptotic over the whole horizon are judged over the longest asymptotic prefix (T/2,
 T/4, T/8), said in the line; none: ``inconclusive``, with what to run.  Error-controlled integrators have no
@@ -20,7 +20,8 @@ the engine does, its rotation is what tests the dynamics.
 
 The reference's floor is measured, never assumed: the larger pose distance of every reference in the folder
 from a full-order run 10x tighter (rtol = atol = 1e-13), and of the two references from each other
-(:func:`measured_floor`), at least the engine's own float64 round-off over its steps (:func:`roundoff_floor`).
+(:func:`measured_floor`), at least the engine's own round-off over its steps (:func:`roundoff_floor`; float64's,
+float32's for MuJoCo Warp).
 A validation whose reference moved less than MOTION_FACTOR times that floor tested nothing: its verdicts are
 ``vacuous`` (below MOTION_FACTOR times the float64 resolution of its positions, ``eps L``: nothing moved) or
 ``inconclusive`` (above it: the references disagree, :func:`_references_disagree`), and the exit status is 1.
@@ -162,15 +163,26 @@ def measured_floor(out: Path, summary: dict, tight) -> dict:
             "motion_min_m": MOTION_FACTOR * max(floor, _resolution(size, rho))}
 
 
-def _resolution(size: float, rho: float) -> float:
-    """The float64 resolution of the positions carried, eps L (L: the larger of the system's size and rho)."""
-    return EPS * max(size, rho)
+def _resolution(size: float, rho: float, eps: float = EPS) -> float:
+    """The resolution of the positions carried in arithmetic of unit round-off ``eps`` (float64's unless given),
+    eps L (L: the larger of the system's size and rho)."""
+    return eps * max(size, rho)
 
 
-def roundoff_floor(floor: dict, duration: float, h: float) -> float:
-    """The larger of the measured floor and an engine's own float64 round-off over its steps at its finest step
-    h: ``(T / h) eps L``, L the largest COM distance from the origin (the size of the numbers carried)."""
-    return max(floor["floor_m"], duration / h * _resolution(floor["size_m"], floor["rho_m"]))
+def engine_eps(engine: str) -> float:
+    """The unit round-off of an engine's arithmetic: its adapter's ``float_eps`` (MuJoCo Warp: float32's),
+    float64's for the others."""
+    try:
+        return float(getattr(get_engine(engine), "float_eps", EPS))
+    except EngineUnavailable:
+        return EPS
+
+
+def roundoff_floor(floor: dict, duration: float, h: float, eps: float = EPS) -> float:
+    """The larger of the measured floor and an engine's own round-off over its steps at its finest step h:
+    ``(T / h) eps L``, eps the engine's unit round-off (:func:`engine_eps`), L the largest COM distance from the
+    origin (the size of the numbers carried)."""
+    return max(floor["floor_m"], duration / h * _resolution(floor["size_m"], floor["rho_m"], eps))
 
 
 # --------------------------------------------------------------------------- verdicts
@@ -192,7 +204,7 @@ def _limit_of(r: dict, partners: list[dict], info, summary: dict, runs: dict, re
         for x in [r, *partners]:
             x["within_budget"] = False if unfinished[0] == "fail" else None
         return unfinished[0], f"{label}: {unfinished[1]}"
-    resolution = ROUNDOFF_FACTOR * roundoff_floor(floor, T, r["dt"] / LIMIT_STEPS[-1])
+    resolution = ROUNDOFF_FACTOR * roundoff_floor(floor, T, r["dt"] / LIMIT_STEPS[-1], engine_eps(r["engine"]))
     devs = [pose_deviation(runs[x["id"]], ref, rho) for x in [r, *partners]]
     test = limit_test(*devs, info.order, resolution, motion, floor["motion_min_m"])
     horizon = (test.samples - 1) * summary["sample_dt"]

@@ -33,7 +33,7 @@ load_plugins()
 # --------------------------------------------------------------------------- the crosscheck marker, enforced
 
 #: The engines' own packages (``pybullet_data``, robot files only, is not one).
-ENGINE_PACKAGES = ("pydrake", "pybullet", "mujoco", "dartpy")
+ENGINE_PACKAGES = ("pydrake", "pybullet", "mujoco", "dartpy", "mujoco_warp", "warp")
 #: Read by redham.engines.base.get_engine, which refuses every engine while it is set.
 FORBID_ENGINES = "REDHAM_FORBID_ENGINES"
 _ENGINES_BEFORE = pytest.StashKey[frozenset]()
