@@ -64,6 +64,18 @@ STEP_TOL = 1e-6
 #: the Cauchy-Schwarz bound of each part, sqrt(2 T m_tot) and sqrt(2 T sum_i (m_i |p_i|^2 + lambda_max J_i))):
 #: float64 sums over the bodies, the engine's own kinematics included.
 NATIVE_TOL = 1e-9
+#: An engine computing in arithmetic coarser than float64 (an adapter's ``float_eps``: MuJoCo Warp's float32,
+#: eps = 1.2e-7) is judged at its own precision, the bounds above kept as floors:
+#: * mass matrix: each entry is a sum along the chain of at most D composite-inertia terms, relative round-off
+#:   <= D eps (Higham, Accuracy and Stability, §4.2), x ROUNDOFF_FACTOR for the products inside each term
+#:   (measured 2.7-3.2 eps32 on kuka-free and spacecraft6dof);
+#: * accelerations: ACCEL_FACTOR eps cond(K) with the engine's eps (the backward-stable solve above);
+#: * native energy and momentum: sums over the N bodies, N eps x ROUNDOFF_FACTOR;
+#: * step consistency: its Richardson residual c (w h)^3 (c ~ 1, measured 0.88 above) and its round-off
+#:   15 eps / (w h) balance at w h = (15 eps)^(1/4) (0.037 for float32), where each is (15 eps)^(3/4); the
+#:   probe steps there and its bound is 2 x ROUNDOFF_FACTOR x (15 eps)^(3/4) (1e-3 for float32).  A float32
+#:   engine's clock is thus resolved to ~1e-3, its forces to ACCEL_FACTOR eps32 cond(K): that is its power.
+ROUNDOFF_FACTOR = 10.0
 
 
 def reference_accelerations(model, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -165,6 +177,7 @@ def conformance_run(model, engine: str, configs=None, n_states: int = CONFORMANC
         return _result(engine, "failed", str(e))
     except EngineUnavailable as e:
         return _result(engine, "unsupported", str(e))
+    eps = float(getattr(adapter, "float_eps", EPS))
     configs = list(configs or adapter.default_configs())
     first, fixed = _integrators(adapter, configs)
     states = random_states(model, n_states, seed)
@@ -177,14 +190,17 @@ def conformance_run(model, engine: str, configs=None, n_states: int = CONFORMANC
     notes: list[str] = []
     try:
         try:
-            checks.update(_state_checks(sim, model, states, refs))
+            checks.update(_state_checks(sim, model, states, refs, eps))
         finally:
             sim.close()
         rates = [_step_rate(K, v, a) for (_, v, _), (a, K) in zip(states, refs)]
-        h0 = STEP_H0 / max(rates)
+        if eps > EPS:        # coarser arithmetic: the step where residual and round-off balance (ROUNDOFF_FACTOR)
+            h0, step_tol = (15 * eps) ** 0.25 / max(rates), max(STEP_TOL, 2 * ROUNDOFF_FACTOR * (15 * eps) ** 0.75)
+        else:
+            h0, step_tol = STEP_H0 / max(rates), STEP_TOL
         for integ in fixed:
             try:
-                checks[f"step consistency {integ}"] = _step_check(adapter, model, integ, states, refs, h0)
+                checks[f"step consistency {integ}"] = _step_check(adapter, model, integ, states, refs, h0, step_tol)
             except Unsupported as e:        # this integrator cannot build the model: its runs say so too
                 notes.append(f"step consistency {integ} not run: {e}")
     except Exception as e:        # an engine call that raises is the engine's failure, with its line
@@ -200,8 +216,9 @@ def conformance_run(model, engine: str, configs=None, n_states: int = CONFORMANC
     return _result(engine, "ok", None, checks, accel_power, step_power, n_states, notes)
 
 
-def _state_checks(sim, model, states, refs) -> dict[str, dict]:
-    """Mass matrix, accelerations, energy and momentum of one simulation at each state."""
+def _state_checks(sim, model, states, refs, eps: float = EPS) -> dict[str, dict]:
+    """Mass matrix, accelerations, energy and momentum of one simulation at each state; ``eps`` the engine's
+    unit round-off (float64's unless its adapter says otherwise, see ROUNDOFF_FACTOR)."""
     mm, acc, cond, en, mo = [], [], [], [], []
     offers_accelerations = True
     for (q, v, tau), (a, K) in zip(states, refs):
@@ -227,31 +244,32 @@ def _state_checks(sim, model, states, refs) -> dict[str, dict]:
             mom = np.asarray(mom, float)
             mo.append(max(float(np.linalg.norm(mom[:3] - ref[:3])) / sp, float(np.linalg.norm(mom[3:] - ref[3:])) / sl))
     n = len(states)
-    out = {"mass matrix": _check(max(mm), MASS_MATRIX_TOL,
+    native_tol = max(NATIVE_TOL, ROUNDOFF_FACTOR * model.N * eps)
+    out = {"mass matrix": _check(max(mm), max(MASS_MATRIX_TOL, ROUNDOFF_FACTOR * model.D * eps),
                                  f"||M - K||_F / ||K||_F at {n} states, M from "
                                  + getattr(sim, "mass_matrix_source", "the engine's mass matrix"))}
     if acc:
         how = getattr(sim, "accelerations_source", "the engine's forward dynamics")
-        out["accelerations"] = _check(max(acc), ACCEL_FACTOR * EPS * max(cond),
+        out["accelerations"] = _check(max(acc), ACCEL_FACTOR * eps * max(cond),
                                       f"|a - a_ref|_K / |a_ref|_K at {n} states and random forces under gravity, a "
                                       f"from {how}; bound {ACCEL_FACTOR:g} eps cond(K), cond(K) <= {max(cond):.1e}")
     source = getattr(sim, "energy_source", "the engine's own")
     if en:
-        out["energy"] = _check(max(en), NATIVE_TOL, f"|E - (T + V)| / (T + |V|), E {source}")
+        out["energy"] = _check(max(en), native_tol, f"|E - (T + V)| / (T + |V|), E {source}")
     if mo:
-        out["momentum"] = _check(max(mo), NATIVE_TOL, f"spatial momentum about the world origin, {source}, "
+        out["momentum"] = _check(max(mo), native_tol, f"spatial momentum about the world origin, {source}, "
                                                       f"relative to its Cauchy-Schwarz bound")
     return out
 
 
-def _step_check(adapter, model, integ: str, states, refs, h0: float) -> dict:
+def _step_check(adapter, model, integ: str, states, refs, h0: float, bound: float = STEP_TOL) -> dict:
     """One step at h0, h0/2, h0/4 from each state, Richardson-extrapolated, against (v, qddot)."""
     worst = 0.0
     D = model.D
     for (q, v, tau), (a, K), ds in zip(states, refs, _step_derivatives(adapter, model, integ, states, h0)):
         lim = richardson(*ds)
         worst = max(worst, _knorm(K, lim[:D] - v) / _knorm(K, v), _knorm(K, lim[D:] - a) / _knorm(K, a))
-    return _check(worst, STEP_TOL, f"one step at h = {h0:.2g}, h/2, h/4, (x(h) - x(0)) / h Richardson-extrapolated "
+    return _check(worst, bound, f"one step at h = {h0:.2g}, h/2, h/4, (x(h) - x(0)) / h Richardson-extrapolated "
                                    f"to h -> 0 against (v, qddot), K-norm, positions and velocities apart")
 
 
