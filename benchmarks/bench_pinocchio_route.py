@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import pinocchio_oracle as po  # noqa: E402
 
 from redham.reduction import integrate, reduced  # noqa: E402
-from redham.reduction.compiled import load_kernels  # noqa: E402
+from redham.reduction.kernels import load_kernels  # noqa: E402
 from redham.reduction.integrate import ATOL, RTOL, sample_times, simulate_full  # noqa: E402
 from redham.reduction.model import hamilton_rhs  # noqa: E402
 from redham.reduction.reduced import simulate_reduced  # noqa: E402

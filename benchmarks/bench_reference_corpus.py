@@ -5,7 +5,7 @@ refusal names, as the corpus does), both references integrate ``--duration`` sec
 excitation (seed 0), each robot in a fresh worker process, as ``redham validate`` runs them:
 
 * **kernel load**: the compiled kernels' compile or cache load in that process
-  (:func:`redham.reduction.compiled.load_kernels`), before any clock, as summary.json's ``kernel_load_s``;
+  (:func:`redham.reduction.kernels.load_kernels`), before any clock, as summary.json's ``kernel_load_s``;
 * **reduced / full**: the CPU time of ``reference-reduced`` (001 Thm 5.4 in the form 002 (2.7),
   reconstructed: every body's pose, energy and momentum per sample) and of ``reference-full``
   (Hamilton's equations, the same outputs), the minimum over ``--repeat`` runs (CPU time, which other
@@ -31,7 +31,7 @@ from robot_corpus import OPT_INS, _opt_in_for, corpus
 
 import redham
 from redham.harness.parallel import TaskFailure, run_tasks
-from redham.reduction.compiled import load_kernels
+from redham.reduction.kernels import load_kernels
 from redham.reduction.integrate import simulate_full
 from redham.reduction.reduced import simulate_reduced
 

@@ -35,6 +35,7 @@ import mujoco
 import numpy as np
 
 from .mujoco import _INTEGRATORS as _MUJOCO_INTEGRATORS
+from .mujoco import ADAPTER as C_MUJOCO
 from .mujoco import MujocoSimulation
 from .base import Integrator, JointSupport, Unsupported
 from .quiet import silenced
@@ -250,7 +251,6 @@ class MujocoWarpAdapter:
         return [("euler", 1e-3), ("rk4", 1e-3)]
 
     def joint_support(self) -> dict[str, JointSupport]:
-        from .mujoco import ADAPTER as C_MUJOCO
         return C_MUJOCO.joint_support()
 
     def contact_support(self, integrator: str) -> str | None:

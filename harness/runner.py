@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from redham.engines.base import ENGINE_MODULES, EngineBroken, EngineUnavailable, Unsupported, get_engine
-from redham.reduction import compiled
+from redham.reduction import kernels
 from redham.reduction.chaplygin import simulate_chaplygin
 from redham.reduction.constrained import simulate_constrained
 from redham.reduction.integrate import Trajectory, sample_times, simulate_full
@@ -59,8 +59,8 @@ def redham_version() -> str:
 def load_kernels() -> float:
     """The reference's compiled kernels loaded in this process before a run's clock starts, compiled first
     where numba's cache lacks them (saying so on stderr: a first run after installing); the seconds it
-    took, 0 where this process had loaded them already (:func:`redham.reduction.compiled.load_kernels`)."""
-    return compiled.load_kernels(lambda s: print(f"redham: compiling the reference's kernels, once per install: "
+    took, 0 where this process had loaded them already (:func:`redham.reduction.kernels.load_kernels`)."""
+    return kernels.load_kernels(lambda s: print(f"redham: compiling the reference's kernels, once per install: "
                                                  f"~{s:.0f} s", file=sys.stderr, flush=True))
 
 

@@ -35,6 +35,11 @@ from contextlib import contextmanager
 
 import numpy as np
 
+try:                 # the compile lock (POSIX); elsewhere processes may compile side by side
+    import fcntl
+except ImportError:
+    fcntl = None
+
 #: The kernels by name: :func:`_compile` turns each into a numba dispatcher.
 _KERNELS: list[str] = []
 
@@ -68,8 +73,6 @@ _ENTRY_POINTS = ("full_rhs", "reduced_rhs", "reduced_samples", "section_kks_smin
 #: shared with other work, numba 0.68), measured with an empty NUMBA_CACHE_DIR; loading them from the cache
 #: about 1 s there.
 COMPILE_ESTIMATE_S = 25.0
-#: Seconds this process took to load the kernels (None: not yet loaded).
-_loaded_in: float | None = None
 
 
 def kernels_cached() -> bool | None:
@@ -83,15 +86,17 @@ def kernels_cached() -> bool | None:
 
 
 @contextmanager
-def _cache_lock():
+def cache_lock():
     """One process compiles at a time: the others wait, then load what it cached (worker processes started
     together would otherwise each compile every kernel, on the same cores)."""
+    if fcntl is None:
+        yield
+        return
     try:
-        import fcntl
         path = globals()["full_rhs"]._cache.cache_path
         os.makedirs(path, exist_ok=True)
         f = open(os.path.join(path, "redham-compile.lock"), "a")
-    except (ImportError, AttributeError, OSError):    # no cache location, or no flock (not POSIX)
+    except (AttributeError, OSError):    # no cache location
         yield
         return
     with f:
@@ -100,45 +105,6 @@ def _cache_lock():
             yield
         finally:
             fcntl.flock(f, fcntl.LOCK_UN)
-
-
-def load_kernels(on_compile=None) -> float:
-    """Compile, or load from the on-disk cache, every kernel at the argument types the references and the
-    engine adapters call it with, once per process; returns the seconds this call took (0 once loaded).
-
-    ``on_compile(seconds)`` is called first where the cache lacks them (a first run after installing, or
-    after the source changed), with the expected duration.  The kernels are exercised by both references
-    over 1 ms of a free body carrying a hinged one (every entry point, at the types of every call site).
-    """
-    global _loaded_in
-    if _loaded_in is not None:
-        return 0.0
-    t0 = time.perf_counter()
-    _compile()
-    with _cache_lock():
-        if on_compile is not None and kernels_cached() is False:
-            on_compile(COMPILE_ESTIMATE_S)
-        _exercise()
-    _loaded_in = time.perf_counter() - t0
-    return _loaded_in
-
-
-def _exercise() -> None:
-    """Both references over 1 ms of a free body with a hinged child, and one Euler-chart inverse."""
-    from . import joints
-    from .integrate import simulate_full
-    from .model import Body, Joint, MultibodyModel
-    from .reduced import simulate_reduced
-    at = np.eye(4)
-    at[:3, 3] = (0.3, 0.0, 0.1)
-    J = np.diag([0.02, 0.03, 0.04])
-    model = MultibodyModel([Body("base", 1.0, J, np.eye(4)), Body("arm", 0.5, J, at)],
-                           [Joint("free", joints.free(), -1, 0, np.eye(4)),
-                            Joint("hinge", joints.revolute((0, 1, 0)), 0, 1, at)])
-    q0, v0 = np.full(model.D, 0.1), np.linspace(0.2, 0.9, model.D)
-    simulate_full(model, q0, v0, 1e-3, 1e-3)
-    simulate_reduced(model, q0, v0, 1e-3, 1e-3)
-    euler_inverse(np.eye(3), np.array([0, 1, 2, 1], np.int64), np.eye(3), np.zeros(3), np.zeros(3))
 
 
 # ---------------------------------------------------------------------------- small SE(3) algebra

@@ -63,7 +63,7 @@ def test_dynamics_at_float32_resolution(warp_adapter, scenario):
     Bounds from float32's round-off: an entry of M (composite-rigid-body sums over at most N = 8
     bodies) and the energy are sums of O(N) float32 products, relative error <= N eps32 times the
     sum's condition (Higham, Accuracy and Stability, §4.2): 1e2 eps32.  qacc solves M qacc = tau - c
-    in float32, which loses up to cond(M) eps32 relative (Higham, Thm 7.2), times 10 for the
+    in float32, which loses up to cond(M) eps32 relative (Higham's perturbation bound, his §7.1), times 10 for the
     factorisation's growth."""
     sc = get_scenario(scenario)
     w = warp_adapter.build(sc.model, "rk4", 1e-3)

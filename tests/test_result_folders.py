@@ -361,7 +361,7 @@ def tmpfs(tmp_path):
 def test_a_full_disk_leaves_the_folder_as_it_was(capsys, serial, tmpfs, made, size, old):
     """On a full file system: one line, no traceback, the old folder intact, never complete without report.
 
-    300 KB holds no report's plotly.js (4.8 MB); 7 MB holds one result folder but not a second beside it."""
+    300 KB holds no report's plotly.js, 4.8 MB; 7 MB holds one result folder but not a second beside it."""
     disk = tmpfs(size)
     d = disk / "res"
     if old:
