@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import errno
 import fcntl
-import hashlib
 import json
 import os
 import shutil
@@ -41,6 +40,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
+
+from redham.scenarios.provenance import sha256
 
 from .inputs import BadInput, usable_path
 from .results import atomic_write
@@ -55,14 +56,6 @@ RESULT_FILES = (*DATA_FILES, "report.html")
 PAGE_MARKER = b'<meta name="generator" content="redham">'
 _MARKER_BYTES = 4096          # the marker is in the head, well inside the first 4 KB of a page
 _CANNOT_WRITE = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)
-
-
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 @dataclass
