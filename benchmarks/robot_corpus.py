@@ -1,7 +1,9 @@
 """`redham validate` on every robot file shipped with the installed engines: the table of docs/robots.md.
 
-Sources (:data:`SOURCES`): the URDFs of ``pybullet_data`` and its MJCF (``mjcf/``), and the URDFs and SDFs
-under ``share/drake`` of the pydrake install.  Each file is validated with the default excitation (a seeded
+Sources (:data:`SOURCES`): the URDFs of ``pybullet_data`` and its MJCF (``mjcf/``), the URDFs and SDFs
+under ``share/drake`` of the pydrake install, and three collections installed next to redham, never as its
+dependencies (``pip install --no-deps example-robot-data dm_control gymnasium``): example-robot-data's URDFs,
+dm_control's suite and gymnasium's MuJoCo assets (MJCF).  Each file is validated with the default excitation (a seeded
 state in which every body moves), on a free base, and also on a fixed base for arms (:func:`bases_for`); a
 file whose own joints hold it to the world is validated once (*the file's* base: ``--base`` does not apply);
 a file with several jointless roots is validated on a fixed base, as its engine welds them; a file refused
@@ -23,6 +25,10 @@ that matches no rule is listed as *unclassified*, which the table counts separat
 (``--all-random`` takes all).
 
     nohup .venv/bin/python benchmarks/robot_corpus.py --duration 0.1 > corpus.log 2>&1 &
+
+``--source`` and ``--only`` select robots; ``--section NAME`` writes the table as one marked section of
+``--out`` and keeps the rest (docs/robots.md holds the collections of issue 26 so); ``--merge`` rewrites a
+table from row files alone.
 
 CPU-heavy (minutes per dozen robots): one validation at a time, ``--workers`` worker processes each.
 """
@@ -360,6 +366,7 @@ def markdown(rows: list[dict], args, started: str, wall: float, not_run: list[st
         f"{c['unclassified']}. Vacuous validations: {c['vacuous']}.** Engine verdicts over the validated rows: "
         f"{ev}.",
         "",
+        *([args.note, ""] if getattr(args, "note", None) else []),
         *_per_source(rows, args),
         "A verdict is `pass` when each fixed-step configuration's dt -> 0 limit (Richardson, from dt, dt/2, dt/4) "
         "agrees with the reference (docs/convergence.md, \"The limit test\"), `inconclusive` when its steps are not "
@@ -441,6 +448,7 @@ def main(argv=None) -> int:
     ap.add_argument("--all-random", action="store_true", help="all 1000 random_urdfs, not every 100th")
     ap.add_argument("--out", default=str(REPO / "docs" / "robots.md"), help="the table (default docs/robots.md)")
     ap.add_argument("--rows", help="also write the rows as JSON here")
+    ap.add_argument("--note", help="a paragraph written under the table's heading")
     ap.add_argument("--section", metavar="NAME",
                     help="write the table as the section NAME of --out (between its markers), keeping the rest")
     ap.add_argument("--update", action="store_true",
@@ -451,33 +459,37 @@ def main(argv=None) -> int:
     ap.add_argument("--merge", nargs="+", metavar="ROWS.json",
                     help="write the table from these rows files alone (a later file's rows of a robot win)")
     args = ap.parse_args(argv)
-    everything = corpus(args.all_random)
-    order = {r.name: i for i, r in enumerate(everything)}
+    everything = [r for r in corpus(args.all_random) if not args.source or r.source in args.source.split(",")]
+    order = {(r.source, r.name): i for i, r in enumerate(everything)}     # two sources may share a file name
+
+    def key(row: dict) -> tuple[str, str]:
+        return row["source"], row["robot"]
+
     if args.merge:
-        by_robot: dict[str, list[dict]] = {}
+        by_robot: dict[tuple[str, str], list[dict]] = {}
         for f in args.merge:                  # a later file's rows of a robot replace an earlier file's
-            fresh: dict[str, list[dict]] = {}
+            fresh: dict[tuple[str, str], list[dict]] = {}
             for r in json.loads(Path(f).read_text()):
-                fresh.setdefault(r["robot"], []).append(r)
+                fresh.setdefault(key(r), []).append(r)
             by_robot.update(fresh)
-        robots = {r.name: r for r in everything}
-        for name, rs in by_robot.items():     # the rows of the bases the rule gives (it may have changed since)
+        robots = {(r.source, r.name): r for r in everything}
+        for k, rs in by_robot.items():        # the rows of the bases the rule gives (it may have changed since)
             free = next((r for r in rs if r["base"] == "free"), None)
-            if free is not None and name in robots:
-                by_robot[name] = [r for r in rs if r["base"] in bases_for(robots[name], free)]
-        rows = sorted((r for rs in by_robot.values() for r in rs), key=lambda r: order.get(r["robot"], -1))
+            if free is not None and k in robots:
+                by_robot[k] = [r for r in rs if r["base"] in bases_for(robots[k], free)]
+        rows = sorted((r for rs in by_robot.values() for r in rs), key=lambda r: order.get(key(r), -1))
         wall = sum(r["wall_s"] for r in rows)
-        have = {r["robot"] for r in rows}
+        have = {key(r) for r in rows}
         merged = (f"from {len(args.merge)} row files (parts run side by side), merged "
                   f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
-        _write(Path(args.out), markdown(rows, args, merged, wall, [r.name for r in everything
-                                                                    if r.name not in have]), args.section)
+        _write(Path(args.out), markdown(rows, args, merged, wall, [f"{r.source}: {r.name}" for r in everything
+                                                                    if (r.source, r.name) not in have]),
+               args.section)
         if args.rows:
             Path(args.rows).write_text(json.dumps(rows, indent=1))
         print(json.dumps(counts(rows)))
         return 0
-    robots = [r for r in everything if (not args.only or any(o in r.name for o in args.only.split(",")))
-              and (not args.source or r.source in args.source.split(","))]
+    robots = [r for r in everything if not args.only or any(o in r.name for o in args.only.split(","))]
     if args.part:
         k, n = (int(x) for x in args.part.split("/"))
         size = -(-len(robots) // n)
@@ -487,14 +499,14 @@ def main(argv=None) -> int:
         robots = robots[a:b]
     started, t0 = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), time.perf_counter()
     kept: list[dict] = json.loads(Path(args.rows).read_text()) if args.update else []
-    redo = {r.name for r in robots}
-    kept = [r for r in kept if r["robot"] not in redo]
+    redo = {(r.source, r.name) for r in robots}
+    kept = [r for r in kept if (r["source"], r["robot"]) not in redo]
     done: list[dict] = []
     rows: list[dict] = []
     for k, robot in enumerate(robots, 1):
         new = rows_for(robot, args.duration, args.workers, args.timeout)
         done += new
-        rows = sorted(kept + done, key=lambda r: order.get(r["robot"], -1))      # stable: free before fixed
+        rows = sorted(kept + done, key=lambda r: order.get(key(r), -1))      # stable: free before fixed
         for r in new:
             print(f"[{k}/{len(robots)}] {r['robot']} ({r['base']}): {r['status']} "
                   f"{r.get('verdicts') or r.get('line')} {r['wall_s']:.0f} s", flush=True)
