@@ -49,7 +49,8 @@ BUDGET_FILE = Path(__file__).with_name("budgets.json")
 #: the budgets of 2026-12-13 and those of 2026-12-24 (redham's reference and adapters changed in between) the
 #: COM errors at 177 studied steps above 1e4 x the reference floor moved by at most 1.2e-6 relative, all within
 #: the floor term below.  The platform (CPU, BLAS, compiler) was not measured: 1e-6 is the headroom left for it
-#: over the measured spread, three orders under the smallest effect of a 1e-4 defect (docs/detection.md).
+#: over the measured spread; with it the budgets fail every injected first-order defect down to 1e-6 on
+#: kuka-free and spacecraft6dof (docs/detection.md).
 FIXED_STEP_RTOL = 1e-6
 #: Relative width of an error-controlled run's metrics: its error is set by the accepted-step sequence, which
 #: a round-off-level change of its inputs moves; between the same two sets of studies Drake rk3's COM error
