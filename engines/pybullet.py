@@ -202,15 +202,22 @@ def _f(x) -> str:
 
 
 def _rpy(R: np.ndarray) -> tuple[float, float, float]:
-    """URDF angles with ``R = R_z(yaw) R_y(pitch) R_x(roll)``.
+    """URDF angles with ``R = R_z(yaw) R_y(pitch) R_x(roll)``, round-tripping to float64 round-off everywhere.
 
-    At pitch = +-pi/2 only yaw - roll (or yaw + roll) is defined; roll is set
-    to 0 there and yaw = atan2(-R_01, R_11) (the general formula divides 0 by 0).
+    pitch = atan2(-R_20, |first column in XY|) (arcsin near +-1 loses half the digits); roll = atan2(R_21,
+    R_22).  Near pitch = +-pi/2 the first column is small and only yaw -+ roll is well defined: yaw is then
+    solved from the second column given roll, ``[R_01, R_11] = [[s sr, -cr], [cr, s sr]] [cy, sy]`` (exact for
+    any pitch), so the matrix comes back to round-off (ur5_gripper's wrist, 1.8e-9 rad from the lock, came
+    back 1.8e-9 off with the old snap to pi/2, and PyBullet's mass matrix 1.2e-9 off the reference).
     """
-    if abs(R[2, 0]) > 1.0 - 1e-12:
-        return 0.0, float(np.copysign(np.pi / 2, -R[2, 0])), float(np.arctan2(-R[0, 1], R[1, 1]))
-    pitch = np.arcsin(np.clip(-R[2, 0], -1.0, 1.0))
-    return float(np.arctan2(R[2, 1], R[2, 2])), float(pitch), float(np.arctan2(R[1, 0], R[0, 0]))
+    c = float(np.hypot(R[0, 0], R[1, 0]))
+    pitch = float(np.arctan2(-R[2, 0], c))
+    roll = float(np.arctan2(R[2, 1], R[2, 2]))
+    if c > 0.5:                               # far from the lock: yaw from the first column
+        return roll, pitch, float(np.arctan2(R[1, 0], R[0, 0]))
+    s, sr, cr = np.sin(pitch), np.sin(roll), np.cos(roll)
+    cy, sy = np.linalg.solve(np.array([[s * sr, -cr], [cr, s * sr]]), np.array([R[0, 1], R[1, 1]]))
+    return roll, pitch, float(np.arctan2(sy, cy))
 
 
 def _principal_axes(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -346,7 +353,8 @@ class PybulletSimulation:
             for e in self._els[i][:-1]:
                 lines.append(f'<link name={_attr(e.child)}>{_MASSLESS}</link>')
             b, ev = model.bodies[i], self._principal[i]
-            lines.append(f'<link name={_attr(b.name)}><inertial>{_origin(self._urdf_inertial(i))}<mass value="{_f(b.mass)}"/>'
+            lines.append(f'<link name={_attr(b.name)}><inertial>{_origin(self._urdf_inertial(i))}'
+                         f'<mass value="{_f(b.mass)}"/>'
                          f'<inertia ixx="{_f(ev[0])}" iyy="{_f(ev[1])}" izz="{_f(ev[2])}" '
                          'ixy="0" ixz="0" iyz="0"/></inertial>' + self._collision(i) + '</link>')
         for i in tree.bodies:

@@ -225,7 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--seed", type=int, metavar="N",
                    help="seed of the default excitation, the state drawn when no --joint-positions, --joint-rates "
                         "or --base-twist is given: joint positions uniform in +-0.5 rad / +-0.05 m (kept 10%% "
-                        "of the range off the file's limits), every rate a random sign times 0.5-1 rad/s or 0.05-0.1 m/s, so every "
+                        "of the range off the file's limits), every rate a random sign times 0.5-1 rad/s or "
+                        "0.05-0.1 m/s, so every "
                         "body moves (default 0)")
     v.add_argument("--at-rest", action="store_true",
                    help="start from rest instead of the default excitation; a state in which nothing can move "

@@ -108,7 +108,8 @@ def default_excitation(model, nb: int, limits: dict, seed: int,
         if speeds.min() >= MOVING_BODY_MIN:
             break
     k = int(np.argmin(speeds))
-    return q0, v0, {"seed": int(seed), "how": excitation_how(start, nb > 0), "kinetic_energy_J": kinetic_energy(model, q0, v0),
+    return q0, v0, {"seed": int(seed), "how": excitation_how(start, nb > 0),
+                    "kinetic_energy_J": kinetic_energy(model, q0, v0),
                     "slowest_body": model.bodies[k].name, "slowest_body_twist_norm": float(speeds[k]),
                     "every_body_moves": bool(speeds.min() >= MOVING_BODY_MIN)}
 

@@ -58,8 +58,8 @@ MERGED = ('<robot name="merged">'
           f'{_joint("j1", "base", "arm", xyz="0 0 0.1")}<link name="arm">{_inertial(1.0, 0.01, 0.01, 0.015)}</link>'
           f'{_joint("f1", "arm", "tip", "fixed", xyz="0.3 0 0")}<link name="tip">{_inertial(0.5, xyz="0.01 0 0")}'
           f'</link>{_joint("f2", "tip", "camera", "fixed", xyz="0 0.05 0")}<link name="camera"/>'
-          f'{_joint("j2", "arm", "hand", xyz="0.2 0.1 0", axis="0 1 0")}<link name="hand">{_inertial(0.3, 0.001, 0.002, 0.002, xyz="0 0 0.02")}'
-          '</link></robot>')
+          f'{_joint("j2", "arm", "hand", xyz="0.2 0.1 0", axis="0 1 0")}<link name="hand">'
+          f'{_inertial(0.3, 0.001, 0.002, 0.002, xyz="0 0 0.02")}</link></robot>')
 
 
 def _pinocchio_bodies_agree(model, path: Path, free: bool) -> float:
@@ -272,3 +272,19 @@ def test_an_unguarded_script_is_refused_in_one_line_before_any_worker(tmp_path):
     assert done.stderr.strip().splitlines()[-1].endswith(
         "redham.run is called at the top level of unguarded.py:3; redham's worker processes are spawned and import "
         "the script again, so put the calls under `if __name__ == \"__main__\":` (docs/api.md)")
+
+
+@pytest.mark.crosscheck
+def test_pybullet_urdf_angles_round_trip_to_round_off_near_the_gimbal_lock():
+    """The adapter writes each frame as URDF rpy: 1.8e-9 rad from pitch = pi/2 (ur5_gripper's wrist) the old
+    arcsin-and-snap lost 1.8e-9 of the matrix, and PyBullet's mass matrix followed (1.2e-9 off)."""
+    from redham.engines.pybullet import _rpy
+    from redham.reduction.urdf import rpy_to_rotation
+    rng = np.random.default_rng(7)
+    for k in range(2000):
+        r, y = rng.uniform(-np.pi, np.pi, 2)
+        near_lock = np.sign(rng.normal()) * (np.pi / 2 - 10.0 ** rng.uniform(-17, -1))
+        p = rng.uniform(-np.pi / 2, np.pi / 2) if k % 2 else near_lock
+        R = rpy_to_rotation((r, p, y))
+        # float64 round-off of a product of three rotations (measured 6.7e-16 worst over 20000 draws)
+        np.testing.assert_allclose(rpy_to_rotation(_rpy(R)), R, rtol=0, atol=4e-15)
