@@ -16,6 +16,7 @@ which the harness turns into a ``failed`` run with the exception's line, never `
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import os
 from dataclasses import dataclass
 from importlib.metadata import entry_points
@@ -131,6 +132,18 @@ ENGINE_MODULES: dict[str, str] = {
 #: states its own with :func:`register_engine` (``package``).
 ENGINE_PACKAGES: dict[str, str] = {"drake": "pydrake", "pybullet": "pybullet", "mujoco": "mujoco",
                                    "dart": "dartpy", "mujoco-warp": "mujoco_warp"}
+
+#: Optional engines (an extra of the distribution, not a dependency) -> how to install them.  ``--engines all``
+#: leaves out an optional engine whose package is not installed (harness/inputs.py): its absence is the normal
+#: case, not a finding.  The four engines above are dependencies, so their absence is listed.
+OPTIONAL_ENGINES: dict[str, str] = {"mujoco-warp": "pip install redham[warp]"}
+
+
+def optional_not_installed(name: str) -> bool:
+    """Whether ``name`` is an optional engine whose package is not installed (found without importing it)."""
+    key = name.lower()
+    return key in OPTIONAL_ENGINES and importlib.util.find_spec(ENGINE_PACKAGES[key]) is None
+
 
 _cache: dict[str, EngineAdapter | EngineUnavailable] = {}
 

@@ -152,7 +152,8 @@ def cmd_compare(args) -> int:
 _ENGINES_HELP = ("engines to run: a comma list of names (reference-reduced, reference-full, drake, pybullet, "
                  "mujoco, dart, or a registered plugin) or 'all' (default: all; `redham list` shows them). With "
                  "'all', an engine whose package is not installed is listed as unsupported and judged nowhere "
-                 "(it does not change the exit status); an installed engine whose adapter fails to load fails "
+                 "(it does not change the exit status), except an optional one (mujoco-warp, `pip install "
+                 "redham[warp]`), which 'all' leaves out; an installed engine whose adapter fails to load fails "
                  "its runs (exit 1)")
 _INTEGRATOR_HELP = ("integrator(s): NAME[,NAME] for every engine that offers it, or ENGINE=NAME[,ENGINE=NAME] per "
                     "engine, e.g. mujoco=rk4,drake=rk3 (default: each engine's default configurations, shown by "

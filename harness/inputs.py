@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine
+from redham.engines.base import ENGINE_MODULES, EngineUnavailable, get_engine, optional_not_installed
 from redham.scenarios import provenance
 
 REFERENCE_ENGINES = ("reference-reduced", "reference-full")
@@ -235,7 +235,8 @@ def bounded(seconds: float, what: str, limit: str = "--timeout"):
 def parse_engines(names, where: str = "--engines") -> tuple[list[str], list[str]]:
     """(references, engines) named by ``names``: a comma list or a list of names, or ``all``.
 
-    Case-insensitive; ``all`` means both references and every registered engine.
+    Case-insensitive; ``all`` means both references and every registered engine but an optional one that is
+    not installed (engines/base.py ``OPTIONAL_ENGINES``: MuJoCo Warp).
     An unknown name, a duplicate or an empty list is refused.
     """
     if isinstance(names, str):
@@ -246,7 +247,7 @@ def parse_engines(names, where: str = "--engines") -> tuple[list[str], list[str]
     if not names:
         raise BadInput(f"{where} names no engine; give a comma list (e.g. mujoco,drake) or 'all'")
     if names == ["all"]:
-        return list(REFERENCE_ENGINES), sorted(ENGINE_MODULES)
+        return list(REFERENCE_ENGINES), sorted(e for e in ENGINE_MODULES if not optional_not_installed(e))
     known = set(REFERENCE_ENGINES) | set(ENGINE_MODULES)
     for n in names:
         if n not in known:

@@ -112,8 +112,8 @@ def _load_mjcf(path: Path, base, gravity, options: ImportOptions):
 
 
 def _load_sdf(path: Path, base, gravity, options: ImportOptions):
-    got, notes = load_sdf(path, base, gravity, repair_inertia=options.repair_inertia)
-    return got.model, notes, {}, got.changes, got.base, {}
+    got, notes, limits = load_sdf(path, base, gravity, repair_inertia=options.repair_inertia)
+    return got.model, notes, limits, got.changes, got.base, {}
 
 
 #: format -> loader(path, base, gravity, options) -> (model, notes, limits, changes, base, offsets)

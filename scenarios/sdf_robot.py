@@ -308,9 +308,12 @@ def stripped_features(plant, declared_joints: list, path) -> list[str]:
     return notes
 
 
-def load_sdf(path, base: str | None = None, gravity=None, repair_inertia: bool = False) -> tuple[Assembly, list[str]]:
-    """The reference model of an SDF file (with its base, :class:`~redham.reduction.link_tree.Assembly`) and
-    the notes on what was stripped (module docstring)."""
+def load_sdf(path, base: str | None = None, gravity=None,
+             repair_inertia: bool = False) -> tuple[Assembly, list[str], dict[str, tuple[float, float]]]:
+    """The reference model of an SDF file (with its base, :class:`~redham.reduction.link_tree.Assembly`), the
+    notes on what was stripped (module docstring), and the file's position limits of its one-coordinate
+    joints (joint name -> (lower, upper), Drake's coordinate, which is redham's), which bound the default
+    excitation only, as a URDF's do."""
     from pydrake.multibody.tree import BodyIndex, JointIndex
     src = f"{Path(path).name} ({FORMAT})"
     plant, declared, warnings = parse_sdf(path)
@@ -351,6 +354,10 @@ def load_sdf(path, base: str | None = None, gravity=None, repair_inertia: bool =
         tree.append(TreeJoint(j.name(), _joint_type(plant, j, ctx, src), parent, name_of[j.child_body().index()],
                               _pose(j.frame_on_child().CalcPoseInWorld(ctx))))
     notes = stripped_features(plant, joints, path) + [f"Drake: {w.split(': warning: ')[-1]}" for w in warnings]
+    limits = {j.name(): (float(j.position_lower_limits()[0]), float(j.position_upper_limits()[0]))
+              for j in joints if j.num_positions() == 1
+              and np.isfinite(j.position_lower_limits()[0]) and np.isfinite(j.position_upper_limits()[0])
+              and j.position_lower_limits()[0] < j.position_upper_limits()[0]}
     g = np.asarray(plant.gravity_field().gravity_vector(), float)
     got = assemble(links, tree, src, Path(path).stem, base=base, gravity=gravity, file_gravity=tuple(g),
                    file_gravity_from="the plant's (the file's <gravity>, else Drake's default)",
@@ -358,4 +365,4 @@ def load_sdf(path, base: str | None = None, gravity=None, repair_inertia: bool =
     if gravity is None and np.any(g) and not np.any(got.model.gravity):
         notes.append(f"gravity ({' '.join(f'{x:g}' for x in g)}) is not applied: a free base runs without "
                      f"gravity unless --gravity is given")
-    return got, notes
+    return got, notes, limits

@@ -358,4 +358,7 @@ def register() -> None:
     _register(TOY, HamiltonianAdapter if toy is None else lambda: DamagedAdapter(toy, HamiltonianAdapter()))
 
 
-register()
+# Loaded as a plugin (named in REDHAM_PLUGINS) it registers its engines; imported by a test for its names and
+# parsers it registers nothing, so the session's registry (and every test parametrised over it) stays as it was.
+if __name__ in (m.strip() for m in os.environ.get("REDHAM_PLUGINS", "").split(",")):
+    register()

@@ -260,10 +260,11 @@ def _summary(cases: dict, motion_m: float = 1.0):
 
 @pytest.fixture
 def first_order(monkeypatch):
-    """Every engine's "euler" is fixed-step of order 1 (no engine is loaded)."""
+    """Every engine's "euler" is fixed-step of order 1 and computes in float64 (no engine is loaded)."""
     from redham.engines.base import Integrator
     from redham.harness import validate
     monkeypatch.setattr(validate, "_fixed_step", lambda e, i: Integrator(i, 1, True, 1e-3, ""))
+    monkeypatch.setattr(validate, "engine_eps", lambda e: validate.EPS)
 
 
 def test_verdicts_follow_the_limit_tests_and_state_their_power(first_order):
