@@ -25,7 +25,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from redham.reduction.model import MultibodyModel
-from redham.reduction.plugins import load_plugins
+from redham.reduction.plugins import guarded_import, load_plugins
 
 
 class EngineUnavailable(RuntimeError):
@@ -196,6 +196,14 @@ def load_user_plugins() -> None:
     load_plugins()
 
 
+def _adapter_or_error(module: str):
+    """The module's ``ADAPTER``, or the exception its import raised (kept whole for :func:`_load_failure`)."""
+    try:
+        return importlib.import_module(module).ADAPTER
+    except Exception as e:
+        return e
+
+
 def get_engine(name: str) -> EngineAdapter:
     """The adapter for ``name`` (any case); raises EngineUnavailable (not installed) or EngineBroken
     (installed, the adapter failed to load) with the reason, or ValueError.
@@ -211,10 +219,13 @@ def get_engine(name: str) -> EngineAdapter:
         raise RuntimeError(f"engine {name!r} loaded by a test without the crosscheck marker "
                            "(REDHAM_FORBID_ENGINES is set; see tests/conftest.py)")
     if key not in _cache:
-        try:
-            _cache[key] = importlib.import_module(ENGINE_MODULES[key]).ADAPTER
-        except Exception as e:  # not fatal for the other engines; unavailable only when not installed
-            _cache[key] = _load_failure(name, e)
+        # guarded: an adapter module (a plugin's above all) that calls sys.exit or os._exit while it imports
+        # is a broken engine, said in one line, not the end of the command with the module's status
+        got, exited = guarded_import(lambda: _adapter_or_error(ENGINE_MODULES[key]))
+        if exited:
+            _cache[key] = EngineBroken(f"{name}: the adapter {exited}")
+        else:   # an exception is not fatal for the other engines; unavailable only when not installed
+            _cache[key] = _load_failure(name, got) if isinstance(got, Exception) else got
     got = _cache[key]
     if isinstance(got, EngineUnavailable):
         raise got

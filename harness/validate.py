@@ -45,6 +45,7 @@ from . import metrics, results
 from .convergence import reference_run
 from .conformance import describe
 from .execute import ReferenceFailed, conformance_results, conformance_tasks, execute
+from .folders import signals_held
 from .order_fit import limit_test
 from .parallel import TaskFailure, run_tasks, shared_workers
 
@@ -406,14 +407,17 @@ def validate(sc: Scenario, engines: list[str], references: list[str], configs, o
                               f"cannot be measured, so no engine can be judged")
     summary = execute(sc, references, plan, out, command, workers=workers, render=False, fixed_base=fixed_base,
                       timeout=timeout, conformance=conformance)
-    summary["reference_floor"] = measured_floor(Path(out), summary, res[-1][0])
-    # the floor's run is in no table: its process's kernel load (a first run's compile, often) is said here
-    summary["reference_floor"]["kernel_load_s"] = res[-1][0].kernel_load_s
-    # the robot file's format, what its import stripped (notes) and what the opt-ins changed
-    summary["import"] = {**sc.params.get("import", {}), "changes": list(sc.params.get("changes", []))}
-    if isinstance(sc.params.get("base"), dict):    # kind, from the file or an option, gravity and its source
-        summary["base"] = sc.params["base"]
-    assess(summary, conformance, _stored(Path(out), len(summary["model"]["bodies"])))
-    results.write_json(Path(out) / "summary.json", summary)
+    # Every run is in the folder and its summary says complete: a Ctrl-C from here until the verdicts are
+    # written would swap in a complete folder without them, so the signals wait (well under a second).
+    with signals_held():
+        summary["reference_floor"] = measured_floor(Path(out), summary, res[-1][0])
+        # the floor's run is in no table: its process's kernel load (a first run's compile, often) is said here
+        summary["reference_floor"]["kernel_load_s"] = res[-1][0].kernel_load_s
+        # the robot file's format, what its import stripped (notes) and what the opt-ins changed
+        summary["import"] = {**sc.params.get("import", {}), "changes": list(sc.params.get("changes", []))}
+        if isinstance(sc.params.get("base"), dict):    # kind, from the file or an option, gravity and its source
+            summary["base"] = sc.params["base"]
+        assess(summary, conformance, _stored(Path(out), len(summary["model"]["bodies"])))
+        results.write_json(Path(out) / "summary.json", summary)
     render_report(out)
     return summary

@@ -29,15 +29,17 @@ ENV_VAR = "REDHAM_PLUGINS"
 _loaded = False
 
 
-class _PluginExit(Exception):
-    """``os._exit`` called by a plugin while it is imported (it would end the process with no word)."""
+class _PluginExit(BaseException):
+    """``os._exit`` called by a plugin while it is imported (it would end the process with no word).  A
+    BaseException, as SystemExit is, so that no ``except Exception`` on the way (the plugin's own, the engine
+    registry's) takes it for an error of the module."""
 
 
 def _exit_instead(status=0):
     raise _PluginExit(status)
 
 
-def _import_plugin(load) -> tuple[object, str | None]:
+def guarded_import(load) -> tuple[object, str | None]:
     """``load()`` (the import of a plugin module, or an entry point's load): (what it returned, None), else
     (None, what the plugin did, in one line).
 
@@ -85,12 +87,12 @@ def load_plugins() -> list[str]:
         return []
     before = set(JOINT_TYPES)
     for ep in entry_points(group=ENTRY_POINT_GROUP):
-        factory, failure = _import_plugin(ep.load)
+        factory, failure = guarded_import(ep.load)
         if failure:
             raise ValueError(f"entry point {ep.name} = {ep.value!r} ({ENTRY_POINT_GROUP}): its module {failure}")
         register_joint_type(ep.name, factory)
     for mod in filter(None, (m.strip() for m in os.environ.get(ENV_VAR, "").split(","))):
-        _, failure = _import_plugin(lambda: importlib.import_module(mod))
+        _, failure = guarded_import(lambda: importlib.import_module(mod))
         if failure:
             raise ValueError(f"{ENV_VAR}: plugin module {mod!r} {failure}")
     _loaded = True

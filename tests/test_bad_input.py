@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -626,6 +627,22 @@ def test_an_entry_point_plugin_that_exits_is_refused_in_one_line(tmp_path, capsy
     monkeypatch.setattr(plugins, "_loaded", False)
     _one_line_refusal(capsys, main(["list"]), "entry point bad = 'exits_at_import:factory' (redham.joint_types): "
                                               "its module called sys.exit(3) while it was imported")
+
+
+@pytest.mark.parametrize("body, phrase", [("import sys\nsys.exit(0)\n", "called sys.exit(0) while it was imported"),
+                                          ("import os\nos._exit(7)\n", "called os._exit(7) while it was imported")])
+def test_an_engine_adapter_that_exits_at_import_is_a_broken_engine(tmp_path, capsys, monkeypatch, body, phrase):
+    """An engine plugin's adapter module that calls sys.exit(0) at import ended the command with status 0 and no
+    word (get_engine imported it unguarded): now the engine is broken, said in one line; no engine is loaded."""
+    from redham.engines import base
+    (tmp_path / "exiting_adapter.py").write_text(body)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(base, "ENGINE_MODULES", {**base.ENGINE_MODULES, "exiter": "exiting_adapter"})
+    monkeypatch.setattr(base, "_cache", {})
+    monkeypatch.delenv("REDHAM_FORBID_ENGINES", raising=False)
+    with pytest.raises(base.EngineBroken, match=re.escape(f"exiter: the adapter {phrase}")):
+        base.get_engine("exiter")
+    assert os._exit.__module__ == "posix"
 
 
 @pytest.mark.crosscheck
