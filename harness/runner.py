@@ -378,7 +378,7 @@ def write_result_folder(out, summary: dict, parts: list[int], sc: Scenario) -> d
     (their plan positions, in order) that :func:`write_run_tables` wrote, then summary.json, each
     atomically; returns the summary."""
     out = Path(out)
-    have = [k for k in parts if (out / PARTS / f"{k:05d}.traj.parquet").exists()]
+    have = [k for k in parts if all((out / PARTS / f"{k:05d}.{t}.parquet").exists() for t in ("traj", "ts"))]
     N = len(sc.model.bodies)
     # before the first ok run (e.g. an unsupported reference written first) the tables are empty, with columns
     traj = [pd.read_parquet(out / PARTS / f"{k:05d}.traj.parquet") for k in have] or [
