@@ -50,11 +50,12 @@ class ResultFolder:
         self.done: dict[str, tuple[RunOutput, dict]] = {}
 
     def put(self, run: RunOutput) -> None:
-        # the tables first: an interrupt while they are written leaves the run out of ``done``, so it is
-        # missing from the folder rather than listed without its tables
+        """Record a finished run: its tables written and its entry kept as one step, SIGINT and SIGTERM held
+        meanwhile, so an interrupt finds every recorded run with its tables and no table without its run."""
         entry = summary_entry(self.sc, run, self.metrics_of(run), self.duration)
-        write_run_tables(self.out, self.expected.index(run.id), run, self.sc)
-        self.done[run.id] = (run, entry)
+        with signals_held():
+            write_run_tables(self.out, self.expected.index(run.id), run, self.sc)
+            self.done[run.id] = (run, entry)
 
     def write(self) -> dict:
         order = [k for k in self.expected if k in self.done]
