@@ -12,13 +12,19 @@ forces tau, under the model's gravity, with the engine's own model built from th
   metric's norm ``|x|_K = sqrt(x^T K x)``, the one norm in which coordinates of different units
   (m, rad) compare: ``|a_e - a|_K / |a|_K``.  This sees damping, friction, gravity, inertia,
   velocity-term (Coriolis, gyroscopic) and force-mapping defects whatever the integrator.
-- **step consistency**: for each fixed-step integrator, one engine step from (q, v) with tau at
+- **step consistency**: for each integrator run, one engine step from (q, v) with tau at
   steps h, h/2, h/4 (a simulation built per step, since engines fix their step at build),
   ``D(h) = (x(h) - x(0)) / h`` Richardson-extrapolated to h -> 0 against the vector field
   (v, qddot).  Whatever the integrator's order, a consistent one-step method has
   ``D(h) = f + O(h)``; an engine clock off by eps gives ``(1 + eps) f``, a state-handling defect
   (a wrong chart, a velocity stored in the wrong frame) a deviation that does not vanish with h.
-  Forward dynamics cannot see either.
+  Forward dynamics cannot see either.  An error-controlled integrator (Drake rk3, rk5) given the
+  maximum step h takes that one step wherever its error estimate is below its tolerance, which at
+  these h (local error ~ (w h)^4 ~ 1e-13) it is: its step map is then a fixed-step one, and where it
+  subdivides its result is only closer to the flow.  Measured: 1.2e-11 .. 1.4e-10 for Drake rk3 and
+  rk5 on free-body, kuka-free and spacecraft6dof, as for its fixed-step schemes; a clock 1e-4 fast
+  gives 1.0e-4.  (validate's limit test does not assess error-controlled integrators: this probe is
+  what sees their clock.)
 - **energy** and **momentum**: the engine's own ``energy()`` and ``momentum()`` at the state
   against the reference's ``T + V`` and spatial momentum about the world origin, where the engine
   has an API (``None``: not checked).  PyBullet has none; its adapter's values are redham's own
@@ -105,11 +111,12 @@ def random_states(model, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray
 
 
 def _integrators(adapter, configs) -> tuple[str, list[str]]:
-    """The integrator whose build serves the state checks (the first configured) and the fixed-step ones
-    the step probe runs, each once, in configuration order."""
+    """The integrator whose build serves the state checks (the first configured) and the ones the step
+    probe runs (every configured integrator the engine offers, fixed-step or error-controlled, module
+    docstring), each once, in configuration order."""
     names = list(dict.fromkeys(i for i, _ in configs))
     info = adapter.integrators()
-    return names[0], [i for i in names if i in info and info[i].fixed_step]
+    return names[0], [i for i in names if i in info]
 
 
 def _step_rate(K: np.ndarray, v: np.ndarray, a: np.ndarray) -> float:
@@ -167,7 +174,7 @@ def conformance_run(model, engine: str, configs=None, n_states: int = CONFORMANC
     """Every check of the module docstring for one engine (runs in a worker).
 
     ``configs`` are the (integrator, dt) pairs the caller runs (default: the engine's defaults): the
-    state checks use the first one's build, the step probe every fixed-step integrator among them.
+    state checks use the first one's build, the step probe every integrator among them.
     Returns the conformance dict (``engine``, ``status`` "ok" | "unsupported" | "failed", ``reason``,
     ``passed``, ``checks``, ``accel_power_rel``, ``step_power_rel``, ``states``).
     """
@@ -179,7 +186,7 @@ def conformance_run(model, engine: str, configs=None, n_states: int = CONFORMANC
         return _result(engine, "unsupported", str(e))
     eps = float(getattr(adapter, "float_eps", EPS))
     configs = list(configs or adapter.default_configs())
-    first, fixed = _integrators(adapter, configs)
+    first, probed = _integrators(adapter, configs)
     states = random_states(model, n_states, seed)
     refs = [reference_accelerations(model, q, v, tau) for q, v, tau in states]
     try:
@@ -198,7 +205,7 @@ def conformance_run(model, engine: str, configs=None, n_states: int = CONFORMANC
             h0, step_tol = (15 * eps) ** 0.25 / max(rates), max(STEP_TOL, 2 * ROUNDOFF_FACTOR * (15 * eps) ** 0.75)
         else:
             h0, step_tol = STEP_H0 / max(rates), STEP_TOL
-        for integ in fixed:
+        for integ in probed:
             try:
                 checks[f"step consistency {integ}"] = _step_check(adapter, model, integ, states, refs, h0, step_tol)
             except Unsupported as e:        # this integrator cannot build the model: its runs say so too
@@ -210,7 +217,7 @@ def conformance_run(model, engine: str, configs=None, n_states: int = CONFORMANC
     acc = checks.get("accelerations")
     if acc is None:
         notes.append("no forward-dynamics call: the accelerations are judged through the step consistency only"
-                     if step else "no forward-dynamics call and no fixed-step integrator: the accelerations are "
+                     if step else "no forward-dynamics call and no integrator probed: the accelerations are "
                                   "not judged")
     accel_power = acc["bound"] + acc["value"] if acc is not None else step_power
     return _result(engine, "ok", None, checks, accel_power, step_power, n_states, notes)

@@ -148,3 +148,23 @@ def test_every_committed_bound_is_the_regression_limit_of_its_measured_value():
                 np.testing.assert_allclose(bound, want, rtol=1e-14, atol=0, err_msg=f"{key} {bound_key}")
                 checked += 1
     assert checked > 1000
+
+
+@pytest.mark.crosscheck
+@pytest.mark.parametrize("size, caught", [(0.0, False), (SIZE, True)])
+def test_an_error_controlled_integrators_clock_is_caught_by_the_step_probe(monkeypatch, size, caught):
+    """Drake rk3 and rk5 (error-controlled: validate's limit test does not assess them) with the clock 1e-4 fast
+    failed no check of validate; the conformance's step probe, run at their maximum step, sees it (1.0e-4
+    against its 1e-6 bound), and the undamaged Drake through the same wrapper passes (~1e-10)."""
+    from redham.engines import base
+    from redham.harness.conformance import conformance_run
+    from redham.scenarios import get_scenario
+    monkeypatch.setattr(base, "ENGINE_MODULES", dict(base.ENGINE_MODULES))
+    monkeypatch.setattr(base, "_cache", {})
+    monkeypatch.setenv(faults.ENV_VAR, f"drake~clock~{size:g}")
+    faults.register()
+    c = conformance_run(get_scenario("kuka-free").model, "drake", [("rk3", 1e-3), ("rk5", 1e-3)])
+    steps = {k: v for k, v in c["checks"].items() if k.startswith("step consistency")}
+    assert sorted(steps) == ["step consistency rk3", "step consistency rk5"], c
+    assert all(v["passed"] is not caught for v in steps.values()), steps
+    assert c["passed"] is not caught
