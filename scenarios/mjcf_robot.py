@@ -81,8 +81,11 @@ def _one_line(err: Exception) -> str:
 
 
 def compile_mjcf(path):
-    """MuJoCo's compiled model of the file; a ``ValueError`` naming the file and format otherwise, also for a
-    warning while compiling (a NaN in the XML, which MuJoCo replaces by a default)."""
+    """MuJoCo's compiled model of the file and the notes of its deprecation warnings; a ``ValueError`` naming
+    the file and format otherwise, also for any other warning while compiling (a NaN in the XML, which MuJoCo
+    replaces by a default).  A deprecation warning (``settotalmass`` in 4.0.1: dm_control's cheetah,
+    gymnasium's half_cheetah) changes nothing of the model, MuJoCo still applies the attribute, so it is
+    stated, not refused."""
     import mujoco
     src = f"{Path(path).name} ({FORMAT})"
     with _mujoco_warnings() as warnings:
@@ -90,10 +93,12 @@ def compile_mjcf(path):
             m = mujoco.MjModel.from_xml_path(str(path))
         except Exception as e:           # MuJoCo raises ValueError for XML and compiler errors alike
             raise ValueError(f"{src}: MuJoCo {mujoco.__version__} does not compile it: {_one_line(e)}") from None
-    if warnings:
-        raise ValueError(f"{src}: MuJoCo {mujoco.__version__} warns while compiling it: {_one_line(warnings[0])} "
+    deprecated = [w for w in warnings if "deprecated" in str(w)]
+    others = [w for w in warnings if w not in deprecated]
+    if others:
+        raise ValueError(f"{src}: MuJoCo {mujoco.__version__} warns while compiling it: {_one_line(others[0])} "
                          f"(it would replace what the file says by a default)")
-    return m
+    return m, [f"MuJoCo {mujoco.__version__} warns: {_one_line(w)} (it still applies it)" for w in deprecated]
 
 
 @contextlib.contextmanager
@@ -276,8 +281,8 @@ def load_mjcf(path, base: str | None = None, gravity=None, repair_inertia: bool 
     """The reference model of an MJCF file (with its base), the notes on what was stripped, the joints'
     limits and the joint refs (module docstring)."""
     src = f"{Path(path).name} ({FORMAT})"
-    m = compile_mjcf(path)
-    notes = stripped_features(m)
+    m, notes = compile_mjcf(path)
+    notes += stripped_features(m)
     problems = _equality(m, drop_equality, notes)
     d = _rest_data(m)
     links, tree, mocap, jointed = [], [], [], []

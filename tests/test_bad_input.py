@@ -596,6 +596,20 @@ def test_a_nan_in_mjcf_is_refused_and_mujoco_writes_no_log(tmp_path, capsys, mon
 
 
 @pytest.mark.crosscheck
+def test_a_deprecation_warning_of_mujoco_is_stated_not_refused(tmp_path):
+    """Refusing every compile warning refused dm_control's cheetah and gymnasium's half_cheetah for MuJoCo 4.0.1's
+    "settotalmass is deprecated", which MuJoCo still applies: the model is the file's, and the warning a note."""
+    import numpy as np
+    from redham.scenarios.robot_files import load_robot_file
+    f = tmp_path / "total.xml"
+    f.write_text('<mujoco><compiler settotalmass="3"/><worldbody><body name="a"><joint type="hinge" axis="0 0 1"/>'
+                 '<geom type="sphere" size="0.1" pos="0.2 0 0"/></body></worldbody></mujoco>')
+    imp = load_robot_file(f, base="fixed")
+    assert any("settotalmass" in n and "deprecated" in n for n in imp.notes), imp.notes
+    np.testing.assert_allclose(imp.model.total_mass, 3.0, rtol=1e-12)      # the attribute applied, as MuJoCo does
+
+
+@pytest.mark.crosscheck
 def test_ros_package_path_at_the_root_is_not_crawled(tmp_path, monkeypatch):
     """ROS_PACKAGE_PATH=/ made Drake crawl /proc and fail every SDF with "Too many levels of symbolic links";
     a file that names no package searches no folder, and a package it names is found on the path."""
