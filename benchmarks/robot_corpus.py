@@ -140,7 +140,7 @@ def bases_for(robot: Robot, free: dict) -> list[str]:
     (PyBullet's reading of a massless root: welded); only ``free`` when the file itself was refused
     (another base reads the same file).  ``free`` is the row of the free-base validation."""
     refusal = free.get("line") if free["status"] == "refused" else None
-    if refusal and "is the root" in refusal and "zero mass" in refusal:
+    if refusal and "zero mass" in refusal and ("is the root" in refusal or "a free base cannot be massless" in refusal):
         return ["fixed"]
     if refusal and "have no joint" in refusal and "--base fixed" in refusal:
         return ["fixed"]                  # several jointless roots (MJCF, SDF): their engine's examples weld them
@@ -169,6 +169,8 @@ REFUSALS = [
      "<mimic> (of a missing or fixed joint, of itself, or in a cycle)"),
     (r"has mass 0 but a non-zero inertia", "legitimate", "a massless link with an inertia (not a physical "
      "body)"),
+    (r"a free base cannot be massless", "legitimate", "a massless root on a free base (PyBullet welds it: run "
+                                                       "--base fixed)"),
     (r"has zero mass: the reference cannot represent a massless moving body", "limitation", "a massless moving "
      "body: the reference needs a positive mass per moving body"),
     (r"has zero mass and is the root", "legitimate", "a massless root on a free base (PyBullet welds it: run "
