@@ -8,30 +8,15 @@ spawned and Dask worker processes alike (this directory is on their sys.path).
 """
 from __future__ import annotations
 
+from faults import WrappedAdapter    # importing it registers nothing (it is a plugin only when named)
+
 PYBULLET_DEFAULT_DAMPING = 0.04
 
 
-class DampedPybullet:
-    name = "pybullet"
-
+class DampedPybullet(WrappedAdapter):
     def __init__(self):
         from redham.engines.pybullet import ADAPTER
-        self._base = ADAPTER
-
-    def version(self) -> str:
-        return self._base.version() + "+default-damping"
-
-    def integrators(self):
-        return self._base.integrators()
-
-    def default_configs(self):
-        return self._base.default_configs()
-
-    def joint_support(self):
-        return self._base.joint_support()
-
-    def contact_support(self, integrator):
-        return self._base.contact_support(integrator)
+        super().__init__("pybullet", ADAPTER, "default-damping")
 
     def build(self, model, integrator, dt, contact=None):
         import pybullet

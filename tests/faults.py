@@ -200,14 +200,15 @@ def _toy(sim, model, f: Fault) -> None:
 _INJECT = {"mujoco": _mujoco, "pybullet": _pybullet, "dart": _dart, "drake": _drake, TOY: _toy}
 
 
-class DamagedAdapter:
-    """The real adapter of ``fault.engine``, whose simulations carry the fault."""
+class WrappedAdapter:
+    """A real adapter (``base``) under its own name, every Protocol call forwarded but ``build`` (the
+    subclass's: the base's build, then the damage) and ``version`` (the base's release + ``suffix``)."""
 
-    def __init__(self, fault: Fault, base):
-        self.fault, self.name, self._base = fault, fault.engine, base
+    def __init__(self, name: str, base, suffix: str):
+        self.name, self._base, self._suffix = name, base, suffix
 
     def version(self) -> str:
-        return f"{self._base.version()}+{self.fault.defect}~{self.fault.size:g}"
+        return f"{self._base.version()}+{self._suffix}"
 
     def integrators(self):
         return self._base.integrators()
@@ -220,6 +221,14 @@ class DamagedAdapter:
 
     def contact_support(self, integrator):
         return self._base.contact_support(integrator)
+
+
+class DamagedAdapter(WrappedAdapter):
+    """The real adapter of ``fault.engine``, whose simulations carry the fault."""
+
+    def __init__(self, fault: Fault, base):
+        super().__init__(fault.engine, base, f"{fault.defect}~{fault.size:g}")
+        self.fault = fault
 
     def build(self, model, integrator, dt, contact=None):
         f = self.fault
